@@ -1,0 +1,1 @@
+"""Mission entry script, rosbag2 recorder, bag analysis and the paper's figures."""

@@ -1,0 +1,7 @@
+# Plant state machine. Latched on /uav/flight_status.
+std_msgs/Header header
+string state                      # "waiting" / "flying" / "complete" / "aborted"
+float64 t                         # sim time since the plan started [s]
+float64 horizon_s                 # T of the plan being flown [s]
+float64 final_position_error_m    # |p(T) - p_F| [m] (valid in "complete"/"aborted")
+string message                    # reason for an abort or a rejected plan

@@ -1,0 +1,8 @@
+# A time-parametrised reference for the tracker, finely sampled (paper Fig. 5 trajectories).
+std_msgs/Header header            # frame_id "map"
+string scheme                     # "P0" / "P1" / "P2"
+float64[] t                       # sample times, seconds from mission start (strictly increasing)
+geometry_msgs/Point[] position    # p(t) [m] (z = altitude)
+geometry_msgs/Vector3[] velocity  # p'(t) [m/s]
+geometry_msgs/Vector3[] acceleration  # p''(t) [m/s^2]
+geometry_msgs/Vector3[] attitude  # (roll zeta, pitch eta, yaw gamma) [rad]; zeros where the model has none
