@@ -1,0 +1,57 @@
+"""`isac` subcommands. Each lives in its own module with a ``main(argv) -> int``; this file
+only dispatches, so `isac --help` works before any heavy import."""
+from __future__ import annotations
+
+import importlib
+import sys
+
+# name -> (module, one-line help)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    'mission': ('isac_bringup.mission', 'plan, fly and record a mission; write metrics and figures'),
+    'beamform': ('isac_beamformer.cli', 'solve the beamforming of one slot at one position'),
+    'analyze': ('isac_bringup.analyze', 'metrics.json and figures from a recorded mission bag'),
+    'sweep': ('isac_bringup.sweep', 'average rate vs sensing threshold over schemes (paper Fig. 9)'),
+}
+
+USAGE = """usage: isac <subcommand> [options]
+
+Runs inside the workspace environment (venv + ros2_ws/install), bootstrapping it if needed.
+
+subcommands:
+  run PKG EXE [--ros-args ...]   run one node, as `ros2 run` would
+  exec CMD [ARGS...]             run any command in the workspace environment
+{table}
+
+`isac <subcommand> --help` shows the options of each.
+"""
+
+
+def _usage() -> str:
+    width = max(len(n) for n in SUBCOMMANDS) + 2
+    table = '\n'.join(f'  {n:<{width + 21}}{h}' for n, (_, h) in SUBCOMMANDS.items())
+    return USAGE.format(table=table)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ('-h', '--help', 'help'):
+        print(_usage())
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name not in SUBCOMMANDS:
+        print(f'isac: unknown subcommand {name!r} (try: isac --help)', file=sys.stderr)
+        return 2
+    module_name = SUBCOMMANDS[name][0]
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name == module_name:
+            print(f'isac {name}: not available yet in this version ({module_name} is not built)',
+                  file=sys.stderr)
+            return 3
+        raise
+    return int(module.main(rest) or 0)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

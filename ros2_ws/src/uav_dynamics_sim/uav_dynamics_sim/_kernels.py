@@ -1,0 +1,230 @@
+"""numba-compiled RK4 kernels built from the single copy of the equations in ``_equations``.
+
+``numba.njit`` is applied to the very functions the numpy API uses, so there is one source of the
+model.  If numba is missing, ``AVAILABLE`` is False and callers fall back to the numpy reference.
+Model ids: 0 = 3-DoF (13), 1 = 6-DoF (36).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import _equations as eq
+
+try:  # numba is an accelerator, never a requirement
+    import numba
+    AVAILABLE = True
+except Exception:  # pragma: no cover - exercised only without numba
+    numba = None
+    AVAILABLE = False
+
+__all__ = ['AVAILABLE', 'rhs_into', 'jac_into', 'rk4_step', 'rk4_rollout', 'rk4_rollout_sens', 'f_batch',
+           'jac_batch']
+
+if AVAILABLE:
+    _jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+    _eq3_accel = _jit(eq.eq3_accel)
+    _eq3_partials = _jit(eq.eq3_partials)
+    _eq6_rotor_sq = _jit(eq.eq6_rotor_sq)
+    _eq6_lambda = _jit(eq.eq6_lambda)
+    _eq6_accel = _jit(eq.eq6_accel)
+    _eq6_lambda_partials = _jit(eq.eq6_lambda_partials)
+    _eq6_partials = _jit(eq.eq6_partials)
+
+    _EQ3_KIN = eq.EQ3_KIN
+    _EQ3_ACC_ROWS = eq.EQ3_ACC_ROWS
+    _EQ3_JAC = eq.EQ3_JAC
+    _EQ6_KIN = eq.EQ6_KIN
+    _EQ6_ACC_ROWS = eq.EQ6_ACC_ROWS
+    _EQ6_JAC = eq.EQ6_JAC
+
+    @_jit
+    def rhs_into(mid, x, u, p, out):
+        """out = h(x, u) for one state (eq. 13 if mid == 0 else eq. 36)."""
+        if mid == 0:
+            a = _eq3_accel(x[2], x[3], u[0], u[1], p)
+            for k in range(len(_EQ3_KIN)):
+                out[_EQ3_KIN[k][0]] = x[_EQ3_KIN[k][1]]
+            for k in range(len(_EQ3_ACC_ROWS)):
+                out[_EQ3_ACC_ROWS[k]] = a[k]
+        else:
+            a = _eq6_accel(x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], u[0], u[1], u[2], p)
+            for k in range(len(_EQ6_KIN)):
+                out[_EQ6_KIN[k][0]] = x[_EQ6_KIN[k][1]]
+            for k in range(len(_EQ6_ACC_ROWS)):
+                out[_EQ6_ACC_ROWS[k]] = a[k]
+
+    @_jit
+    def jac_into(mid, x, u, p, A, B):
+        """A = dh/dx, B = dh/du for one state (overwrites A and B)."""
+        A[:, :] = 0.0
+        B[:, :] = 0.0
+        if mid == 0:
+            d = _eq3_partials(x[2], x[3], u[0], u[1], p)
+            for k in range(len(_EQ3_KIN)):
+                A[_EQ3_KIN[k][0], _EQ3_KIN[k][1]] = 1.0
+            for k in range(len(_EQ3_JAC)):
+                m, r, c = _EQ3_JAC[k]
+                if m == 0:
+                    A[r, c] = d[k]
+                else:
+                    B[r, c] = d[k]
+        else:
+            d = _eq6_partials(x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], u[0], u[1], u[2], p)
+            for k in range(len(_EQ6_KIN)):
+                A[_EQ6_KIN[k][0], _EQ6_KIN[k][1]] = 1.0
+            for k in range(len(_EQ6_JAC)):
+                m, r, c = _EQ6_JAC[k]
+                if m == 0:
+                    A[r, c] = d[k]
+                else:
+                    B[r, c] = d[k]
+
+    @_jit
+    def _rk4_core(mid, x, u, h, p, dist, xn, k1, k2, k3, k4, xt):
+        """Classical RK4 step x -> xn with u held constant; ``dist`` is added to xdot (plant forces)."""
+        n = x.shape[0]
+        rhs_into(mid, x, u, p, k1)
+        for i in range(n):
+            k1[i] += dist[i]
+            xt[i] = x[i] + 0.5 * h * k1[i]
+        rhs_into(mid, xt, u, p, k2)
+        for i in range(n):
+            k2[i] += dist[i]
+            xt[i] = x[i] + 0.5 * h * k2[i]
+        rhs_into(mid, xt, u, p, k3)
+        for i in range(n):
+            k3[i] += dist[i]
+            xt[i] = x[i] + h * k3[i]
+        rhs_into(mid, xt, u, p, k4)
+        for i in range(n):
+            k4[i] += dist[i]
+            xn[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+    @_jit
+    def rk4_step(mid, x, u, h, p, dist, xn):
+        """One RK4 step (eq. 40 over one integration step); writes xn."""
+        n = x.shape[0]
+        k1 = np.empty(n)
+        k2 = np.empty(n)
+        k3 = np.empty(n)
+        k4 = np.empty(n)
+        xt = np.empty(n)
+        _rk4_core(mid, x, u, h, p, dist, xn, k1, k2, k3, k4, xt)
+
+    @_jit
+    def rk4_rollout(mid, x0, controls, K, h, p, xs):
+        """RK4 over piecewise-constant controls (39)-(40): xs[0] = x0, K steps of h per slot."""
+        n = x0.shape[0]
+        k1 = np.empty(n)
+        k2 = np.empty(n)
+        k3 = np.empty(n)
+        k4 = np.empty(n)
+        xt = np.empty(n)
+        dist = np.zeros(n)
+        xs[0, :] = x0
+        s = 0
+        for j in range(controls.shape[0]):
+            u = controls[j]
+            for _ in range(K):
+                _rk4_core(mid, xs[s], u, h, p, dist, xs[s + 1], k1, k2, k3, k4, xt)
+                s += 1
+
+    @_jit
+    def _sparse_mm_acc(A, M, alpha, out):
+        """out += alpha * A @ M, skipping the (many) structural zeros of A."""
+        n = A.shape[0]
+        m = M.shape[1]
+        for r in range(n):
+            for c in range(n):
+                a = A[r, c]
+                if a != 0.0:
+                    a *= alpha
+                    for j in range(m):
+                        out[r, j] += a * M[c, j]
+
+    @_jit
+    def rk4_rollout_sens(mid, x0, controls, K, h, p, xs, Ad, Bd):
+        """RK4 rollout plus the exact Jacobians of each discrete step (chain rule through the stages).
+
+        With x_{k+1} = x_k + h/6 (k1 + 2 k2 + 2 k3 + k4), k_i = h(x_k + c_i h k_{i-1}, u):
+        dk_i/dx = A_i (I + c_i h dk_{i-1}/dx), dk_i/du = A_i c_i h dk_{i-1}/du + B_i.
+        """
+        n = x0.shape[0]
+        nu = controls.shape[1]
+        k1 = np.empty(n)
+        k2 = np.empty(n)
+        k3 = np.empty(n)
+        k4 = np.empty(n)
+        xt = np.empty(n)
+        As = np.empty((n, n))
+        Bs = np.empty((n, nu))
+        Dx = np.empty((n, n))   # d k_i / d x_k (current stage)
+        Du = np.empty((n, nu))
+        Px = np.empty((n, n))   # previous stage
+        Pu = np.empty((n, nu))
+        xs[0, :] = x0
+        s = 0
+        cs = (0.0, 0.5, 0.5, 1.0)
+        ws = (1.0, 2.0, 2.0, 1.0)
+        for j in range(controls.shape[0]):
+            u = controls[j]
+            for _ in range(K):
+                x = xs[s]
+                A_out = Ad[s]
+                B_out = Bd[s]
+                # A_out, B_out accumulate sum_i w_i dk_i; identity added at the end.
+                A_out[:, :] = 0.0
+                B_out[:, :] = 0.0
+                for st in range(4):
+                    if st == 0:
+                        kk = k1
+                        for i in range(n):
+                            xt[i] = x[i]
+                    else:
+                        prev = k1 if st == 1 else (k2 if st == 2 else k3)
+                        kk = k2 if st == 1 else (k3 if st == 2 else k4)
+                        for i in range(n):
+                            xt[i] = x[i] + cs[st] * h * prev[i]
+                    rhs_into(mid, xt, u, p, kk)
+                    jac_into(mid, xt, u, p, As, Bs)
+                    # Dx = A_s (I + c h Px) ; Du = c h A_s Pu + B_s
+                    for r in range(n):
+                        for c in range(n):
+                            Dx[r, c] = As[r, c]
+                        for c in range(nu):
+                            Du[r, c] = Bs[r, c]
+                    if st > 0:
+                        _sparse_mm_acc(As, Px, cs[st] * h, Dx)
+                        _sparse_mm_acc(As, Pu, cs[st] * h, Du)
+                    w = ws[st]
+                    for r in range(n):
+                        for c in range(n):
+                            A_out[r, c] += w * Dx[r, c]
+                            Px[r, c] = Dx[r, c]
+                        for c in range(nu):
+                            B_out[r, c] += w * Du[r, c]
+                            Pu[r, c] = Du[r, c]
+                xn = xs[s + 1]
+                for i in range(n):
+                    xn[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+                for r in range(n):
+                    for c in range(n):
+                        A_out[r, c] *= h / 6.0
+                    A_out[r, r] += 1.0
+                    for c in range(nu):
+                        B_out[r, c] *= h / 6.0
+                s += 1
+
+    @_jit
+    def f_batch(mid, X, U, p, out):
+        """out[i] = h(X[i], U[i]) for flattened batches."""
+        for i in range(X.shape[0]):
+            rhs_into(mid, X[i], U[i], p, out[i])
+
+    @_jit
+    def jac_batch(mid, X, U, p, A, B):
+        for i in range(X.shape[0]):
+            jac_into(mid, X[i], U[i], p, A[i], B[i])
+else:  # pragma: no cover
+    rhs_into = jac_into = rk4_step = rk4_rollout = rk4_rollout_sens = f_batch = jac_batch = None

@@ -1,0 +1,188 @@
+"""3-DoF (eq. 13) and 6-DoF (eqs. 33-36) quad-rotor models, vectorised numpy API.
+
+The equations themselves live once in :mod:`uav_dynamics_sim._equations`; this module applies them
+to numpy arrays with arbitrary leading (batch) axes.  The numba kernels in
+:mod:`uav_dynamics_sim._kernels` compile the very same functions for the RK4 hot loop.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional, Tuple
+
+import numpy as np
+
+from . import _equations as eq
+from .vehicle import VehicleParams
+
+__all__ = ['ThreeDofModel', 'SixDofModel', 'Feasibility', 'make_model']
+
+
+def _prep(x, u, nx: int, nu: int) -> Tuple[np.ndarray, np.ndarray, Tuple[int, ...]]:
+    x = np.asarray(x, dtype=np.float64)
+    u = np.asarray(u, dtype=np.float64)
+    if x.shape[-1:] != (nx,):
+        raise ValueError(f'state must have trailing dimension {nx}, got shape {x.shape}')
+    if u.shape[-1:] != (nu,):
+        raise ValueError(f'control must have trailing dimension {nu}, got shape {u.shape}')
+    batch = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+    return x, u, batch
+
+
+class _Model:
+    """Common machinery: assemble f, A, B from the equation tables of :mod:`_equations`."""
+
+    name: str
+    nx: int
+    nu: int
+    model_id: int           # selects the numba kernel branch
+    _kin: tuple
+    _acc_rows: tuple
+    _jac_table: tuple
+
+    def __init__(self, params: Optional[VehicleParams] = None) -> None:
+        self.params = params if params is not None else VehicleParams()
+        self.p = eq.param_vector(self.params)
+
+    # Subclasses: unpack x, u into the equation arguments.
+    def _accel(self, x: np.ndarray, u: np.ndarray) -> tuple:
+        raise NotImplementedError
+
+    def _partials(self, x: np.ndarray, u: np.ndarray) -> tuple:
+        raise NotImplementedError
+
+    def f(self, x, u) -> np.ndarray:
+        """State derivative h(x, u) (eq. 13 resp. 36/37), vectorised over leading axes."""
+        x, u, batch = _prep(x, u, self.nx, self.nu)
+        out = np.empty(batch + (self.nx,))
+        for r, c in self._kin:
+            out[..., r] = x[..., c]
+        for r, a in zip(self._acc_rows, self._accel(x, u)):
+            out[..., r] = a
+        return out
+
+    def jacobians(self, x, u) -> Tuple[np.ndarray, np.ndarray]:
+        """Exact analytic A = dh/dx (..., nx, nx) and B = dh/du (..., nx, nu)."""
+        x, u, batch = _prep(x, u, self.nx, self.nu)
+        A = np.zeros(batch + (self.nx, self.nx))
+        B = np.zeros(batch + (self.nx, self.nu))
+        for r, c in self._kin:
+            A[..., r, c] = 1.0
+        mats = (A, B)
+        for (m, r, c), val in zip(self._jac_table, self._partials(x, u)):
+            mats[m][..., r, c] = val
+        return A, B
+
+    def __repr__(self) -> str:
+        return f'{type(self).__name__}(name={self.name!r}, nx={self.nx}, nu={self.nu})'
+
+
+class ThreeDofModel(_Model):
+    """Point-mass model (13) in horizontal flight.
+
+    State (x, y, vx, vy); controls (chi, delta): attack angle chi in [0, chi_max] and heading delta
+    (unbounded: the heading is an angle and the planner must be free to wrap it).
+    """
+
+    name = '3dof'
+    nx = 4
+    nu = 2
+    model_id = 0
+    _kin = eq.EQ3_KIN
+    _acc_rows = eq.EQ3_ACC_ROWS
+    _jac_table = eq.EQ3_JAC
+
+    def __init__(self, params: Optional[VehicleParams] = None) -> None:
+        super().__init__(params)
+        self.control_lower = np.array([0.0, -np.inf])
+        self.control_upper = np.array([self.params.chi_max, np.inf])
+
+    def _accel(self, x, u):
+        return eq.eq3_accel(x[..., 2], x[..., 3], u[..., 0], u[..., 1], self.p)
+
+    def _partials(self, x, u):
+        return eq.eq3_partials(x[..., 2], x[..., 3], u[..., 0], u[..., 1], self.p)
+
+
+@dataclass(frozen=True)
+class Feasibility:
+    """Result of :meth:`SixDofModel.control_feasibility` (arrays over the leading axes)."""
+
+    feasible: np.ndarray          # bool (...,): all xi_i^2 >= 0 and |u_i| <= U_max
+    rotor_speeds_squared: np.ndarray   # (..., 4)
+    negative_rotor: np.ndarray    # bool (..., 4): xi_i^2 < 0 (rotor speed not real)
+    over_bound: np.ndarray        # bool (..., 3): |u_i| > U_i^max (38a)
+    min_rotor_speed_squared: np.ndarray  # (...,)
+    bound_ratio: np.ndarray       # (...,) max_i |u_i| / U_i^max
+
+    @property
+    def all_feasible(self) -> bool:
+        return bool(np.all(self.feasible))
+
+
+class SixDofModel(_Model):
+    """Rigid-body model (36) with the sec(eta) correction; state (33), controls (34)/(35).
+
+    State x = (x, y, vx, vy, zeta, eta, gamma, zeta', eta', gamma') with zeta = roll, eta = pitch,
+    gamma = yaw; controls u = (u1, u2, u3) in rad^2/s^2 with |u_i| <= U_i^max (38a).
+    """
+
+    name = '6dof'
+    nx = 10
+    nu = 3
+    model_id = 1
+    _kin = eq.EQ6_KIN
+    _acc_rows = eq.EQ6_ACC_ROWS
+    _jac_table = eq.EQ6_JAC
+
+    def __init__(self, params: Optional[VehicleParams] = None) -> None:
+        super().__init__(params)
+        self.control_upper = np.array(self.params.u_max, dtype=np.float64)
+        self.control_lower = -self.control_upper
+
+    def _args(self, x, u):
+        return (x[..., 2], x[..., 3], x[..., 4], x[..., 5], x[..., 6], x[..., 7], x[..., 8], x[..., 9],
+                u[..., 0], u[..., 1], u[..., 2], self.p)
+
+    def _accel(self, x, u):
+        return eq.eq6_accel(*self._args(x, u))
+
+    def _partials(self, x, u):
+        return eq.eq6_partials(*self._args(x, u))
+
+    def rotor_speeds_squared(self, x, u) -> np.ndarray:
+        """xi_i^2, i = 1..4 (..., 4), from (34) and the total lift (20); may be negative (infeasible)."""
+        x, u, batch = _prep(x, u, self.nx, self.nu)
+        s1, s2, s3, s4, _ = eq.eq6_rotor_sq(x[..., 4], x[..., 5], u[..., 0], u[..., 1], u[..., 2], self.p)
+        return np.stack(np.broadcast_arrays(s1, s2, s3, s4), axis=-1)
+
+    def gyro_lambda(self, x, u) -> np.ndarray:
+        """Lambda = -xi1 + xi2 - xi3 + xi4 of (18) (with the sqrt floor of _equations.XI_SQ_FLOOR)."""
+        x, u, batch = _prep(x, u, self.nx, self.nu)
+        lam = eq.eq6_lambda(x[..., 4], x[..., 5], u[..., 0], u[..., 1], u[..., 2], self.p)
+        return np.broadcast_to(lam, batch).copy()
+
+    def control_feasibility(self, x, u) -> Feasibility:
+        """Check that the rotor speeds are real (xi_i^2 >= 0) and |u_i| <= U_i^max (38a)."""
+        x, u, batch = _prep(x, u, self.nx, self.nu)
+        s = self.rotor_speeds_squared(x, u)
+        ub = np.broadcast_to(u, batch + (self.nu,))
+        neg = s < 0.0
+        ratio = np.abs(ub) / self.control_upper
+        over = ratio > 1.0
+        feasible = ~(neg.any(axis=-1) | over.any(axis=-1))
+        return Feasibility(feasible=feasible, rotor_speeds_squared=s, negative_rotor=neg, over_bound=over,
+                           min_rotor_speed_squared=s.min(axis=-1), bound_ratio=ratio.max(axis=-1))
+
+    def hover_rotor_speed(self) -> float:
+        """Rotor speed at level hover, sqrt(m g / (4 K_p)) [rad/s]."""
+        return math.sqrt(self.params.hover_lift_sum / 4.0)
+
+
+def make_model(name: str, params: Optional[VehicleParams] = None) -> _Model:
+    """Model by its contract name: '3dof' or '6dof'."""
+    if name == '3dof':
+        return ThreeDofModel(params)
+    if name == '6dof':
+        return SixDofModel(params)
+    raise ValueError(f'model: unknown name {name!r} (expected "3dof" or "6dof")')

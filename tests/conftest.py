@@ -1,0 +1,67 @@
+"""Fixtures of the graph tests: an isolated ROS domain per test session, a test node,
+and a graph of processes torn down (with exit-code checks) after each test."""
+from __future__ import annotations
+
+import os
+import random
+import socket
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from graph import Graph, TestNode  # noqa: E402
+
+_reservation: socket.socket | None = None
+
+
+def _reserve_domain() -> int:
+    """Reserve a ROS domain id for this session (as ament_cmake_ros's domain_coordinator
+    does: by binding TCP port 32768 + id), so parallel test runs never cross-talk."""
+    global _reservation
+    ids = list(range(1, 102))
+    random.Random(os.getpid()).shuffle(ids)
+    for domain in ids:
+        s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        try:
+            s.bind(('127.0.0.1', 32768 + domain))
+        except OSError:
+            s.close()
+            continue
+        _reservation = s
+        return domain
+    raise RuntimeError('no free ROS domain id in 1..101')
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if 'ROS_DOMAIN_ID' not in os.environ or os.environ.get('ISAC_TEST_DOMAIN') != 'fixed':
+        os.environ['ROS_DOMAIN_ID'] = str(_reserve_domain())
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+
+def pytest_report_header(config: pytest.Config) -> str:
+    return f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST"
+
+
+@pytest.fixture(scope='session')
+def test_node():
+    node = TestNode()
+    yield node
+    node.close()
+
+
+@pytest.fixture
+def graph(test_node, tmp_path):
+    """Start processes with ``graph.start``/``graph.run_node``; at teardown every process
+    is stopped and must have exited cleanly (post-shutdown check), unless the test
+    recorded the codes it expects in ``graph.expected_exit``."""
+    g = Graph(test_node, tmp_path)
+    g.expected_exit = {}
+    yield g
+    codes = g.shutdown()
+    bad = {name: code for name, code in codes.items()
+           if code not in g.expected_exit.get(name, (0,))}
+    if bad:
+        details = '\n'.join(f'--- {n} (exit {c}) ---\n{g.procs[n].tail(25)}' for n, c in bad.items())
+        pytest.fail(f'post-shutdown check: unexpected exit codes {bad}\n{details}')
