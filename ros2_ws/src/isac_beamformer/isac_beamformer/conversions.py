@@ -1,0 +1,101 @@
+"""Conversions between the plain-Python beamforming objects and isac_msgs messages.
+
+No rclpy import: message classes are plain Python. Layouts follow SlotBeamforming.msg:
+w as M x N row-major (row m is w_m), G_d as N x N row-major, in the paper's watt units.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from isac_beamformer.scenario import Scenario, scenario_from_dict
+
+
+def point(x: float, y: float, z: float = 0.0) -> Any:
+    from geometry_msgs.msg import Point
+    return Point(x=float(x), y=float(y), z=float(z))
+
+
+def scenario_to_msg(scn: Scenario) -> Any:
+    """isac_msgs/Scenario of a scenario (stamp and frame left to the caller)."""
+    from isac_msgs.msg import Scenario as ScenarioMsg
+    m = ScenarioMsg()
+    m.header.frame_id = 'map'
+    m.name = scn.name
+    m.altitude = float(scn.altitude)
+    m.num_antennas = int(scn.num_antennas)
+    m.p_max_w = float(scn.p_max_w)
+    m.beta0 = float(scn.beta0)
+    m.noise_power_w = float(scn.noise_power_w)
+    m.path_loss_exponent = float(scn.path_loss_exponent)
+    m.v_max = float(scn.v_max)
+    m.users = [point(x, y) for x, y in scn.users]
+    m.user_weights = [float(v) for v in scn.user_weights]
+    m.targets = [point(x, y) for x, y in scn.targets]
+    m.gain_thresholds_w = [float(v) for v in scn.gain_thresholds_w]
+    m.start = point(scn.start[0], scn.start[1], scn.altitude)
+    m.goal = point(scn.goal[0], scn.goal[1], scn.altitude)
+    m.horizon_s = float(scn.horizon_s)
+    m.num_slots = int(scn.num_slots)
+    return m
+
+
+def scenario_from_msg(m: Any, base: Scenario) -> Scenario:
+    """Scenario from an isac_msgs/Scenario; fields the message lacks (vehicle, initial
+    states) come from ``base``. Raises ScenarioError on invalid content."""
+    d = base.to_dict()
+    d.update({
+        'name': m.name or base.name, 'altitude': m.altitude, 'num_antennas': int(m.num_antennas),
+        'p_max_w': m.p_max_w, 'beta0': m.beta0, 'noise_power_w': m.noise_power_w,
+        'path_loss_exponent': m.path_loss_exponent, 'v_max': m.v_max,
+        'users': [[p.x, p.y] for p in m.users], 'user_weights': list(m.user_weights),
+        'targets': [[p.x, p.y] for p in m.targets], 'gain_thresholds_w': list(m.gain_thresholds_w),
+        'start': [m.start.x, m.start.y], 'goal': [m.goal.x, m.goal.y],
+        'horizon_s': m.horizon_s, 'num_slots': int(m.num_slots),
+    })
+    return scenario_from_dict(d, source='message')
+
+
+def slot_to_msg(res: Any, slot: int, position: np.ndarray, scn: Scenario,
+                slot_start_s: float = 0.0, slot_end_s: float = 0.0) -> Any:
+    """isac_msgs/SlotBeamforming of a slot_solver result."""
+    from isac_msgs.msg import SlotBeamforming
+    w = np.asarray(res.w, dtype=complex)
+    gd = np.asarray(res.gd, dtype=complex)
+    m = SlotBeamforming()
+    m.header.frame_id = 'map'
+    m.slot = int(slot)
+    m.slot_start_s = float(slot_start_s)
+    m.slot_end_s = float(slot_end_s)
+    m.uav_position = point(position[0], position[1], scn.altitude)
+    m.num_antennas = int(scn.num_antennas)
+    m.num_users = int(scn.num_users)
+    m.w_real = w.real.ravel().tolist()
+    m.w_imag = w.imag.ravel().tolist()
+    m.gd_real = gd.real.ravel().tolist()
+    m.gd_imag = gd.imag.ravel().tolist()
+    m.user_rates = [float(v) for v in np.asarray(res.user_rates).ravel()]
+    m.weighted_sum_rate = float(res.weighted_sum_rate)
+    m.target_gains_w = [float(v) for v in np.asarray(res.target_gains_w).ravel()]
+    m.power_w = float(res.power_w)
+    m.sca_iterations = int(res.sca_iterations)
+    m.solve_time_s = float(res.solve_time_s)
+    m.status = str(res.status)
+    m.message = str(getattr(res, 'message', '') or '')
+    return m
+
+
+def beams_from_msg(m: Any) -> tuple[np.ndarray, np.ndarray]:
+    """(w (M, N), G_d (N, N)) complex arrays of a SlotBeamforming; ValueError on bad sizes."""
+    n, k = int(m.num_antennas), int(m.num_users)
+    if n <= 0:
+        raise ValueError('num_antennas must be positive')
+    for name, size in (('w_real', k * n), ('w_imag', k * n), ('gd_real', n * n), ('gd_imag', n * n)):
+        if len(getattr(m, name)) != size:
+            raise ValueError(f'{name} has {len(getattr(m, name))} values, expected {size}')
+    w = (np.asarray(m.w_real, float) + 1j * np.asarray(m.w_imag, float)).reshape(k, n)
+    gd = (np.asarray(m.gd_real, float) + 1j * np.asarray(m.gd_imag, float)).reshape(n, n)
+    if not (np.all(np.isfinite(w)) and np.all(np.isfinite(gd))):
+        raise ValueError('beams contain NaN or inf')
+    return w, gd

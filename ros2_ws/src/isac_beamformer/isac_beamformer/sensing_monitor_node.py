@@ -1,0 +1,110 @@
+"""The sensing monitor: from odometry and the beams in force, the received beam-pattern
+gain (12) at every target and the user rates (11), at every odometry sample.
+
+Odometry and beams arrive on different topics; a sample whose slot has no beams yet is
+held (bounded queue) until they arrive, so under the plant's lock-step every sample is
+evaluated with the beams actually in force for its slot.
+"""
+from __future__ import annotations
+
+import collections
+import math
+import sys
+
+import numpy as np
+import rclpy
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from isac_beamformer import channel
+from isac_beamformer.beamformer_node import SIM_TIME_OFFSET_S
+from isac_beamformer.conversions import beams_from_msg, point
+from isac_beamformer.scenario import ScenarioError, load_scenario
+from isac_msgs.msg import BeamPatternGain, CommRates, SlotBeamforming
+
+
+class SensingMonitor(Node):
+    def __init__(self) -> None:
+        super().__init__('sensing_monitor')
+        self.declare_parameter('scenario', 'paper', ParameterDescriptor(
+            description='shipped scenario name or path (thresholds, targets, users)', read_only=True))
+        self.declare_parameter('max_pending', 2000, ParameterDescriptor(
+            description='odometry samples held while their slot has no beams yet'))
+        try:
+            self.scn = load_scenario(self.get_parameter('scenario').value)
+        except (ScenarioError, OSError) as exc:
+            raise SystemExit(f'sensing_monitor: {exc}')
+        self.beams: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.pending: collections.deque[Odometry] = collections.deque(
+            maxlen=int(self.get_parameter('max_pending').value))
+        self.gain_pub = self.create_publisher(BeamPatternGain, '/isac/sensing/beam_pattern_gain', 50)
+        self.rate_pub = self.create_publisher(CommRates, '/isac/comm/rates', 50)
+        self.create_subscription(SlotBeamforming, '/isac/beamforming', self.on_beams, 10)
+        self.create_subscription(Odometry, '/uav/odometry', self.on_odometry, 200)
+        self.get_logger().info(f'sensing_monitor ready: J={self.scn.num_targets} targets, '
+                               f'M={self.scn.num_users} users')
+
+    def slot_of(self, msg: Odometry) -> int:
+        t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec - SIM_TIME_OFFSET_S
+        return max(0, min(int(math.floor(t / self.scn.slot_duration_s + 1e-9)), self.scn.num_slots - 1))
+
+    def on_beams(self, msg: SlotBeamforming) -> None:
+        try:
+            w, gd = beams_from_msg(msg)
+            if w.shape != (self.scn.num_users, self.scn.num_antennas):
+                raise ValueError(f'beams for M={w.shape[0]}, N={w.shape[1]}')
+        except ValueError as exc:
+            self.get_logger().warning(f'ignoring malformed beams for slot {msg.slot}: {exc}')
+            return
+        self.beams[int(msg.slot)] = (w, gd)
+        while self.pending and self.slot_of(self.pending[0]) in self.beams:
+            self.evaluate(self.pending.popleft())
+
+    def on_odometry(self, msg: Odometry) -> None:
+        p = msg.pose.pose.position
+        if not (math.isfinite(p.x) and math.isfinite(p.y)):
+            self.get_logger().warning('ignoring odometry with a non-finite position')
+            return
+        if self.slot_of(msg) in self.beams and not self.pending:
+            self.evaluate(msg)
+        else:
+            self.pending.append(msg)
+
+    def evaluate(self, msg: Odometry) -> None:
+        slot = self.slot_of(msg)
+        w, gd = self.beams[slot]
+        pos = np.array([[msg.pose.pose.position.x, msg.pose.pose.position.y]])
+        gains = channel.beam_pattern_gains(pos, w[None], gd[None], self.scn)[0]
+        rates = channel.user_rates(pos, w[None], gd[None], self.scn)[0]
+        th = self.scn.gain_thresholds_w
+        with np.errstate(divide='ignore'):
+            margins = 10.0 * np.log10(np.maximum(gains, 1e-300) / np.where(th > 0, th, 1e-300))
+        where = point(pos[0, 0], pos[0, 1], self.scn.altitude)
+        g = BeamPatternGain(header=msg.header, uav_position=where, gains_w=gains.tolist(),
+                            thresholds_w=th.tolist(), min_margin_db=float(np.min(margins)),
+                            violated=bool(np.any(gains < th)), slot=slot)
+        g.header.frame_id = 'map'
+        self.gain_pub.publish(g)
+        r = CommRates(header=g.header, uav_position=where, user_rates=rates.tolist(),
+                      weighted_sum_rate=float(np.dot(self.scn.user_weights, rates)), slot=slot)
+        self.rate_pub.publish(r)
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=sys.argv if args is None else args)
+    node = None
+    try:
+        node = SensingMonitor()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
