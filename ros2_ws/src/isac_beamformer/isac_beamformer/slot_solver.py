@@ -61,6 +61,7 @@ class SolverOptions:
     drop_users: bool = True           # PSD blocks only for users that get power (KKT-checked)
     user_off_tol: float = 1e-9        # g^H W g / sigma^2 below this: user switched off in (30)
     active_sinr_tol: float = 1e-4     # users below this SINR get no PSD block in the next SDP
+    max_add_users: int = 3            # users added per KKT round (small SDPs beat one 8-user SDP)
     kkt_tol: float = 1e-6             # relative tolerance of the KKT eigenvalue checks
     psd_tol: float = 1e-7             # smallest eigenvalue of G_d allowed, relative to P_max
     feas_tol: float = 1e-7            # relative slack allowed on power and sensing constraints
@@ -219,8 +220,11 @@ class _SCAProblem:
     def __init__(self, r: int, n_active: int, rho: np.ndarray, n_targets: int) -> None:
         n2, M = 2 * r, len(rho)
         self.r, self.n_active = r, n_active
-        self.Z = [cp.Variable((n2, n2), PSD=True) for _ in range(n_active + 1)]  # last: G_d
-        zs = self.Z[0] if n_active == 0 else sum(self.Z)
+        # Blocks for the active users only; G_d gets a block only when no user is active: moving
+        # G_d into any W_i keeps S = sum W + G_d (so power and sensing) and raises (28) by
+        # rho_i h_i^H G_d h_i / E_i >= 0, hence some optimum of (P2.5)^(k) has G_d = 0.
+        self.Z = [cp.Variable((n2, n2), PSD=True) for _ in range(max(n_active, 1))]
+        zs = self.Z[0] if len(self.Z) == 1 else sum(self.Z)
         vs = cp.vec(zs, order='C')
         self.Hs = cp.Parameter((M, n2 * n2))          # rows: h_m functionals / E_m
         self.Ho = cp.Parameter((max(n_active, 1), n2 * n2))  # rho_m h_m functionals / E_m, active m
@@ -273,7 +277,7 @@ def _solve_conic(prob: cp.Problem, opts: SolverOptions, attempt: int) -> str:
         warnings.simplefilter('ignore')
         try:
             if opts.solver.upper() == 'SCS':
-                prob.solve(solver=cp.SCS, eps_abs=opts.scs_eps, eps_rel=opts.scs_eps,
+                prob.solve(solver=cp.SCS, warm_start=False, eps_abs=opts.scs_eps, eps_rel=opts.scs_eps,
                            max_iters=200000 * (attempt + 1), acceleration_lookback=0 if attempt else 10)
             else:
                 kw: dict[str, Any] = {}
@@ -281,7 +285,9 @@ def _solve_conic(prob: cp.Problem, opts: SolverOptions, attempt: int) -> str:
                     kw = dict(max_iter=400, static_regularization_constant=1e-7)
                 elif attempt >= 2:
                     kw = dict(max_iter=400, equilibrate_enable=False)
-                prob.solve(solver=cp.CLARABEL, **kw)
+                # warm_start=False: cvxpy would otherwise update a cached Clarabel instance, whose
+                # results then depend on the solve history (not deterministic across workers)
+                prob.solve(solver=cp.CLARABEL, warm_start=False, **kw)
         except cp.error.SolverError:
             return 'solver_error'
     return str(prob.status)
@@ -460,16 +466,17 @@ def _kkt_violations(sl: _Slot, E: np.ndarray, Xs: np.ndarray, G: np.ndarray, lam
     lamZ, Q = np.linalg.eigh(ZG)
     scale = max(abs(lam), float(np.max(sl.rho / E * np.sum(np.abs(sl.h) ** 2, axis=1))) * 1e-3, 1e-12)
     basis_bad = lamZ[0] < -opts.kkt_tol * scale * 1e3
-    add = []
+    viol = []
     for m in range(sl.h.shape[0]):
         if m in active:
             continue
         cm = sl.rho[m] / E[m]
         Zm = ZG - cm * hh[m]
         lm = float(np.linalg.eigvalsh(0.5 * (Zm + Zm.conj().T))[0])
-        if lm < -opts.kkt_tol * max(scale, cm * float(np.sum(np.abs(sl.h[m]) ** 2))):
-            add.append(m)
-    return add, bool(basis_bad)
+        ref = max(scale, cm * float(np.sum(np.abs(sl.h[m]) ** 2)))
+        if lm < -opts.kkt_tol * ref:
+            viol.append((lm / ref, m))
+    return [m for _, m in sorted(viol)], bool(basis_bad)
 
 
 def _sca_step(sl: _Slot, pt: _Point, U: np.ndarray, active: list[int], opts: SolverOptions,
@@ -479,7 +486,8 @@ def _sca_step(sl: _Slot, pt: _Point, U: np.ndarray, active: list[int], opts: Sol
     M = sl.h.shape[0]
     msgs: list[str] = []
     n_solves, t_sdp = 0, 0.0
-    full_basis = U.shape[1] == sl.h.shape[1] and opts.basis_tol <= 0
+    full_basis = opts.basis_tol <= 0
+    basis_tol = opts.basis_tol
     while True:
         act = sorted(active) if opts.drop_users else list(range(M))
         pr = _sca_problem(U.shape[1], len(act), sl.rho, len(sl.c))
@@ -502,7 +510,7 @@ def _sca_step(sl: _Slot, pt: _Point, U: np.ndarray, active: list[int], opts: Sol
             msgs.append(f'{opts.solver} returned {status} (attempt {attempt + 1}), retrying')
             if attempt == 0 and not full_basis:
                 # a differently mixed basis of the same span changes the conditioning
-                U = _basis(basis_vectors, opts.basis_tol, opts.seed + 1 + n_solves)
+                U = _basis(basis_vectors, basis_tol, opts.seed + 1 + n_solves)
                 pr = _sca_problem(U.shape[1], len(act), sl.rho, len(sl.c))
                 Fh = _functionals(sl.h, U)
                 Fa = _functionals(sl.a, U)
@@ -516,20 +524,24 @@ def _sca_step(sl: _Slot, pt: _Point, U: np.ndarray, active: list[int], opts: Sol
             raise SolverError(f'(P2.5) solve failed after {opts.max_retries} attempts: {status}')
         Zv = [z.value for z in pr.Z]
         Xs = np.zeros((M,) + (sl.h.shape[1],) * 2, dtype=complex)
+        G = np.zeros(Xs.shape[1:], dtype=complex)
         for i, m in enumerate(act):
             Xs[m] = _unembed(Zv[i], U)
-        G = _unembed(Zv[-1], U)
+        if not act:
+            G = _unembed(Zv[0], U)
         lam = 2.0 * float(pr.cons[0].dual_value)
         mu = np.asarray(pr.cons[1].dual_value, dtype=float).reshape(-1)
         add, basis_bad = _kkt_violations(sl, E, Xs, G, lam, mu, act, opts)
         if add and opts.drop_users:
+            add = add[:opts.max_add_users]
             active = sorted(set(active) | set(add))
             msgs.append(f'KKT: users {add} added')
             continue
         if basis_bad and not full_basis:
-            U = _basis(basis_vectors, 0.0, opts.seed)
-            full_basis = True
-            msgs.append('KKT: reduced basis insufficient, full space used')
+            basis_tol = basis_tol * 1e-2 if basis_tol > 1e-12 else 0.0
+            U = _basis(basis_vectors, basis_tol, opts.seed)
+            full_basis = basis_tol <= 0
+            msgs.append(f'KKT: reduced basis insufficient, basis tolerance {basis_tol:g} (r = {U.shape[1]})')
             continue
         break
     sur_sdp = _surrogate(sl, Xs, G, E)
@@ -628,3 +640,62 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
                    surrogate_history=shist if opts.record_history else [],
                    prop1_max_rel_error=e_prop, prop1_min_eig_gd=float(lam_min_all),
                    active_users=tuple(active))
+
+
+def _solve_chunk(args: tuple) -> list[SlotResult]:
+    """Worker: solve a contiguous chunk of slots, chaining warm starts inside the chunk."""
+    scn, positions, warms, opts, chain = args
+    out: list[SlotResult] = []
+    prev: SlotResult | None = None
+    for p, w in zip(positions, warms):
+        ws = w if w is not None else (prev if chain and prev is not None and prev.ok else None)
+        try:
+            res = solve_slot(scn, p, warm_start=ws, options=opts)
+        except Exception as exc:  # keep the schedule going; the slot reports the error
+            sl = _slot(scn, p)
+            M, N = sl.h.shape
+            res = _result(sl, np.zeros((M, N), complex), np.zeros((N, N), complex), status='error',
+                          message=f'{type(exc).__name__}: {exc}', sca_iterations=0, solve_time_s=0.0)
+        out.append(res)
+        prev = res
+    return out
+
+
+def solve_schedule(scn: Scenario, positions: np.ndarray, warm_starts: Sequence[Any] | None = None,
+                   workers: int = 2, options: SolverOptions | None = None, chain_warm_starts: bool = True,
+                   chunk_size: int = 6) -> list[SlotResult]:
+    """Solve (P2.2n) for every slot position (P, 2) (the slots of (P2.2) decouple, Section III-A).
+
+    Slots are cut into fixed contiguous chunks of ``chunk_size`` (independent of ``workers``, so the
+    results do not depend on the worker count); inside a chunk each slot is warm-started from the
+    previous slot's solution when ``chain_warm_starts`` and no explicit ``warm_starts[n]`` is given.
+    Chunks run in ``workers`` processes (fork where available); the output keeps the slot order.
+    """
+    pos = np.asarray(positions, dtype=float).reshape(-1, 2)
+    P = len(pos)
+    opts = options or SolverOptions()
+    warms = list(warm_starts) if warm_starts is not None else [None] * P
+    if len(warms) != P:
+        raise ValueError(f'warm_starts has {len(warms)} entries for {P} positions')
+    chunk_size = max(1, int(chunk_size))
+    jobs = [(scn, pos[i:i + chunk_size], warms[i:i + chunk_size], opts, chain_warm_starts)
+            for i in range(0, P, chunk_size)]
+    workers = max(1, min(int(workers), len(jobs)))
+    if workers == 1:
+        chunks = [_solve_chunk(j) for j in jobs]
+    else:
+        method = 'fork' if 'fork' in mp.get_all_start_methods() else 'spawn'
+        # BLAS threads would oversubscribe the cores the worker processes already use
+        with mp.get_context(method).Pool(workers, initializer=_worker_init) as pool:
+            chunks = pool.map(_solve_chunk, jobs, chunksize=1)
+    return [r for c in chunks for r in c]
+
+
+def _worker_init() -> None:
+    for var in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
+        os.environ.setdefault(var, '1')
+    try:
+        from threadpoolctl import threadpool_limits  # optional
+        threadpool_limits(1)
+    except ImportError:
+        pass
