@@ -1,0 +1,105 @@
+"""Typed options of the planner: the constants the paper leaves open, with documented defaults.
+
+Exact penalty (43)-(49) constants (paper: kappa > 0, theta > 2, epsilon > 0, O in (0, 1)):
+- ``kappa = 1``: weight varsigma^-kappa on the violation Gamma + Omega.  A larger kappa makes the
+  penalty weight explode faster as varsigma shrinks and made SLSQP badly scaled in our trials.
+- ``theta = 3`` (> 2): the cost mu varsigma^theta that drives varsigma to 0 (Remark 2).
+- ``epsilon = 1``, ``O = 0.1``: the constraint relaxation varsigma^epsilon O of (44); at the paper's
+  varsigma^(0) = 0.1 it tolerates a 1 % relative violation, vanishing with varsigma.
+- Algorithm 2 initialisation as in the paper: mu^(0) = 10, varsigma^(0) = 0.1, varsigma_min = 1e-9,
+  mu_max = 1e8; varsigma_max = 1 (box (46)); varsigma's lower box bound is varsigma_floor = 1e-12 > 0
+  so that varsigma^-kappa stays finite (the "otherwise: infinity" branch of (43) is then never hit).
+
+Scaling (the constraints are evaluated as relative violations so that the ~1e-7 W gains and the
+30 m/s speed bound are commensurate): gain violation (Theta^th_j - Theta_r,j) / Theta^th_j,
+speed violation (|v| - V_max) / V_max, terminal Omega (45) divided by ``terminal_scale_m``^2.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Optional
+
+
+@dataclass(frozen=True)
+class PenaltyOptions:
+    """Constants of the exact penalty function (43)-(49) and of Algorithm 2."""
+
+    kappa: float = 1.0
+    theta: float = 3.0
+    epsilon: float = 1.0
+    O: float = 0.1
+    mu0: float = 10.0
+    mu_growth: float = 10.0            # Algorithm 2 steps 3 and 9: mu <- 10 mu
+    mu_max: float = 1e8
+    varsigma0: float = 0.1
+    varsigma_min: float = 1e-9
+    varsigma_max: float = 1.0
+    varsigma_floor: float = 1e-12      # lower box bound of varsigma (keeps varsigma^-kappa finite)
+    terminal_scale_m: float = 1.0      # Omega (45) is measured in units of terminal_scale_m^2
+    max_penalty_rounds: int = 8        # cap on the mu <- 10 mu loop of Algorithm 2 (steps 1-4)
+    max_adjustments: int = 2           # cap on Algorithm 2 step 9 (parameter adjustment) rounds
+    kappa_growth: float = 1.5          # step 9: kappa <- kappa_growth * kappa (stronger penalty)
+    epsilon_growth: float = 1.5        # step 9: epsilon <- epsilon_growth * epsilon (tighter relaxation)
+
+    def __post_init__(self) -> None:
+        if not self.kappa > 0:
+            raise ValueError('penalty.kappa must be > 0')
+        if not self.theta > 2:
+            raise ValueError('penalty.theta must be > 2')
+        if not self.epsilon > 0:
+            raise ValueError('penalty.epsilon must be > 0')
+        if not 0 < self.O < 1:
+            raise ValueError('penalty.O must be in (0, 1)')
+        if not 0 < self.varsigma_floor <= self.varsigma_min < self.varsigma0 <= self.varsigma_max:
+            raise ValueError('penalty: need 0 < varsigma_floor <= varsigma_min < varsigma0 <= varsigma_max')
+        if not 0 < self.mu0 < self.mu_max or not self.mu_growth > 1:
+            raise ValueError('penalty: need 0 < mu0 < mu_max and mu_growth > 1')
+
+
+@dataclass(frozen=True)
+class PlannerOptions:
+    """Options of :func:`isac_planner.plan` (Algorithm 1, Algorithm 2/3, polishing, P0)."""
+
+    penalty: PenaltyOptions = field(default_factory=PenaltyOptions)
+    # --- Algorithm 1 (alternating optimisation)
+    max_outer_iterations: int = 6
+    rel_gain_tol: Optional[float] = 1e-3     # stop when (R^(v) - R^(v-1)) / R^(v-1) < rel_gain_tol
+    abs_gain_tol: Optional[float] = None     # the paper's Gamma^th = 0.5 (absolute) when set
+    beam_position: str = 'start'             # beams of slot n designed at p(tau_{n-1}) ('start') or mid-slot
+    # --- trajectory subproblem (P2.7)_{vartheta, varsigma} with SLSQP (Algorithm 3)
+    sqp_maxiter: int = 60                    # SLSQP iterations per Algorithm 3 call
+    sqp_ftol: float = 1e-9
+    polish: str = 'auto'                     # 'auto' (only if Algorithm 2 ends infeasible), 'always', 'never'
+    polish_maxiter: int = 150
+    polish_rounds: int = 4                   # working-set refinement rounds of the polishing step
+    polish_terminal_m: float = 0.05          # polishing enforces |p(T) - p_F| <= this radius
+    polish_gain_margin: float = 1e-6         # polishing enforces Theta_r / Theta^th - 1 >= this
+    polish_speed_margin: float = 1e-6        # polishing enforces 1 - |v|^2 / V_max^2 >= this
+    working_set_gain: float = 0.05           # (slot, target) enters the working set below this rel. margin
+    working_set_speed: float = 0.05          # a grid point enters below this rel. speed margin
+    # --- acceptance of a plan (the "feasible" test of Algorithm 2 step 6 and the final report)
+    terminal_tol_m: float = 0.5
+    speed_tol: float = 1e-3                  # m/s above V_max still accepted (rounding)
+    gain_rel_tol: float = 1e-9               # Theta_r >= Theta^th (1 - gain_rel_tol) accepted
+    # --- control scaling of the NLP variables (SLSQP's identity start Hessian needs O(1) variables)
+    six_dof_control_scale: tuple = (2e3, 2e3, 4e3)  # rad^2/s^2 per unit; useful torques are ~1 % of U_max
+    three_dof_delta_box: float = 8.0 * 3.141592653589793   # heading delta in [-8 pi, 8 pi] ("wide box")
+    # --- initial trajectory (documented in isac_planner.initial)
+    init_maxiter: int = 60
+    # --- P0 benchmark
+    p0_maxiter: int = 200
+    beamform_workers: int = 2
+
+    def __post_init__(self) -> None:
+        if self.beam_position not in ('start', 'mid'):
+            raise ValueError("beam_position must be 'start' or 'mid'")
+        if self.polish not in ('auto', 'always', 'never'):
+            raise ValueError("polish must be 'auto', 'always' or 'never'")
+        if self.max_outer_iterations < 1:
+            raise ValueError('max_outer_iterations must be >= 1')
+        if self.rel_gain_tol is None and self.abs_gain_tol is None:
+            raise ValueError('give rel_gain_tol or abs_gain_tol')
+
+    def replace(self, **kw) -> 'PlannerOptions':
+        return dataclasses.replace(self, **kw)

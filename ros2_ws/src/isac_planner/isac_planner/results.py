@@ -1,0 +1,124 @@
+"""Result and progress records of the planner (scipy.optimize style)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Optional
+
+import numpy as np
+
+
+@dataclass
+class PlannerProgress:
+    """One progress report, emitted at every outer (Algorithm 1) and inner (Algorithm 2/3) iteration.
+
+    ``phase``: 'init', 'beamforming', 'trajectory', 'polish', 'done'.  ``penalty`` is mu of (43)
+    (0 outside the penalty loop); ``max_constraint_violation`` the largest relative violation of
+    (38b)/(38c) over the integration grid, or the terminal error in metres, whichever is larger.
+    """
+
+    scheme: str
+    phase: str
+    outer: int
+    inner: int
+    avg_rate: float
+    penalty: float
+    max_constraint_violation: float
+    elapsed_s: float
+    converged: bool = False
+    message: str = ''
+
+
+ProgressCallback = Callable[[PlannerProgress], None]
+
+
+@dataclass
+class FineTrajectory:
+    """Planned trajectory on the RK4 grid: ``t`` (K,), ``position``/``velocity``/``acceleration`` (K, 2),
+    ``attitude`` (K, 3) roll/pitch/yaw (zeros for the 3-DoF model and P0)."""
+
+    t: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    attitude: np.ndarray
+    state: Optional[np.ndarray] = None   # full model state (K, nx), None for P0
+
+
+@dataclass
+class ConstraintReport:
+    """Constraint check of a plan over every integration grid point, with the planned beams."""
+
+    max_speed: float
+    v_max: float
+    min_gain_margin_db: float            # min over grid points and targets of 10 log10(Theta_r / Theta^th)
+    min_gain_margin_rel: float           # same as Theta_r / Theta^th - 1
+    worst_gain_time_s: float
+    terminal_error_m: float
+    control_bound_ratio: float           # max_i |u_i| / U_i^max (6-DoF), chi / chi_max (3-DoF); 0 for P0
+    start_error_m: float
+    speed_ok: bool
+    gain_ok: bool
+    terminal_ok: bool
+    controls_ok: bool
+    rotor_speeds_real: Optional[bool] = None   # 6-DoF: every xi_i^2 >= 0 along the plan
+    waypoint_min_gain_margin_db: Optional[float] = None   # P0: at its waypoints only (22a)
+
+    @property
+    def feasible(self) -> bool:
+        return self.speed_ok and self.gain_ok and self.terminal_ok and self.controls_ok
+
+    def violations(self) -> list[str]:
+        out = []
+        if not self.terminal_ok:
+            out.append(f'terminal error {self.terminal_error_m:.3g} m')
+        if not self.speed_ok:
+            out.append(f'max speed {self.max_speed:.6g} > V_max {self.v_max:g} m/s')
+        if not self.gain_ok:
+            out.append(f'beam-pattern gain {self.min_gain_margin_db:.3g} dB below threshold at t = '
+                       f'{self.worst_gain_time_s:.3f} s')
+        if not self.controls_ok:
+            out.append(f'controls outside bounds (ratio {self.control_bound_ratio:.4g})')
+        return out
+
+
+@dataclass
+class PlanResult:
+    """Outcome of :func:`isac_planner.plan`.
+
+    ``status``: 0 converged and feasible; 1 outer-iteration cap reached (feasible); 2 a step would
+    have lowered R_ave and the better iterate was kept (feasible); 3 the plan violates a constraint
+    (see ``message`` and ``constraints``); 4 error.  ``success`` is True iff the plan satisfies every
+    constraint of the acceptance test.
+    """
+
+    status: int
+    success: bool
+    message: str
+    nit: int
+    scheme: str
+    model: str                                # '3dof', '6dof' or 'none' (P0)
+    controls: np.ndarray                      # (P, nu); (P, 0) for P0
+    slot_times: np.ndarray                    # (P + 1,)
+    initial_state: np.ndarray
+    trajectory: FineTrajectory
+    beams: list                               # per slot results (SlotResult-like: .w, .gd, ...)
+    avg_rate: float                           # planned R_ave (time average over the RK4 grid)
+    avg_rate_history: list = field(default_factory=list)
+    timings: dict = field(default_factory=dict)
+    constraints: Optional[ConstraintReport] = None
+    waypoints: Optional[np.ndarray] = None    # (P + 1, 2) positions at the slot boundaries
+    info: dict = field(default_factory=dict)
+
+    def __repr__(self) -> str:  # the arrays are long; keep the summary readable
+        return (f'PlanResult(scheme={self.scheme!r}, status={self.status}, success={self.success}, '
+                f'avg_rate={self.avg_rate:.6g}, nit={self.nit}, message={self.message!r})')
+
+
+def emit(cb: Optional[ProgressCallback], **kw: Any) -> None:
+    """Call the progress callback if there is one (a failing callback must not kill the plan)."""
+    if cb is None:
+        return
+    try:
+        cb(PlannerProgress(**kw))
+    except Exception:  # noqa: BLE001 - user callback; progress is best effort
+        pass

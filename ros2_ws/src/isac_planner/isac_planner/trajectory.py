@@ -1,0 +1,199 @@
+"""Trajectory subproblem (P2.7) / (P1) for a fixed beam schedule: control parametrisation (39)-(41),
+exact penalty (43)-(49) and its exact discrete gradient (Appendix C, (56)-(67)).
+
+Discretisation (the "discretised system" whose gradient is exact):
+- controls vartheta^n piecewise constant on the P slots (39); RK4 with ``steps_per_slot`` = K steps per
+  slot from ``uav_dynamics_sim.integrate`` (the plant's model code), x_0 = x^(38d);
+- slot n's beams {w_m[tau_n]}, G_d[tau_n] are held over the whole slot; the rate integral of Q and
+  the gain part of Gamma (44) use the trapezoid rule over that slot's K+1 grid points (the slot's end
+  point with the slot's own beams); the speed part of (44) uses the trapezoid rule over the global grid
+  (it does not depend on the beams).  Trapezoid weights are positive, so Gamma = 0 means the
+  constraints hold at every integration grid point (up to the relaxation varsigma^epsilon O).
+- relative violations: gain (Theta^th_j - Theta_r,j)/Theta^th_j, speed (|v| - V_max)/V_max; the
+  terminal term Omega (45) is divided by ``terminal_scale_m``^2.
+
+Q_mu = Q + varsigma^-kappa (Gamma + Omega) + mu varsigma^theta (43) with Q the negative average
+weighted sum rate; the gradient w.r.t. vartheta is the discrete adjoint of :mod:`isac_planner._sens`
+(equivalent to integrating (61) forward), w.r.t. varsigma analytic.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+from isac_beamformer import channel
+from isac_beamformer.scenario import Scenario
+from uav_dynamics_sim.integrate import Rollout, rollout, rollout_with_sensitivities
+
+from ._sens import adjoint_gradient, forward_sensitivities
+from .options import PenaltyOptions
+
+
+def stack_beams(beams: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
+    """(W (P, M, N), Gd (P, N, N)) from per-slot results with ``.w``/``.gd`` (or (w, gd) pairs)."""
+    ws, gs = [], []
+    for b in beams:
+        if isinstance(b, (tuple, list)):
+            w, gd = b
+        else:
+            w, gd = b.w, b.gd
+        ws.append(np.asarray(w, dtype=complex))
+        gs.append(np.asarray(gd, dtype=complex))
+    return np.stack(ws), np.stack(gs)
+
+
+def trapezoid_weights(n_points: int, dt: float) -> np.ndarray:
+    w = np.full(n_points, dt)
+    w[0] = w[-1] = 0.5 * dt
+    return w
+
+
+@dataclass
+class Evaluation:
+    """Everything computed at one control vector (cached by :class:`TrajectoryProblem`)."""
+
+    controls: np.ndarray
+    ro: Rollout
+    pos: np.ndarray           # (P*(K+1), 2) slot-grid positions
+    wsr: np.ndarray           # (P*(K+1),) weighted sum rate with the slot's beams
+    dwsr: np.ndarray          # (P*(K+1), 2)
+    gains: np.ndarray         # (P*(K+1), J) received beam-pattern gains (12)
+    dgains: np.ndarray        # (P*(K+1), J, 2)
+    avg_rate: float           # R_ave = -Q
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.ro.x
+
+
+class TrajectoryProblem:
+    """(P2.7)_{vartheta,varsigma} (or its 3-DoF twin for P1) for a given beam schedule.
+
+    ``model``: ``uav_dynamics_sim.models.ThreeDofModel`` / ``SixDofModel``; ``beams``: P per-slot
+    results (``.w`` (M, N), ``.gd`` (N, N)).  Controls are physical (P, nu) arrays throughout.
+    """
+
+    def __init__(self, scn: Scenario, model: Any, x0: np.ndarray, beams: Sequence[Any],
+                 steps_per_slot: int, penalty: Optional[PenaltyOptions] = None) -> None:
+        self.scn = scn
+        self.model = model
+        self.x0 = np.asarray(x0, dtype=float).copy()
+        self.P = int(scn.num_slots)
+        self.K = int(steps_per_slot)
+        self.T = float(scn.horizon_s)
+        self.Ts = self.T / self.P
+        self.dt = self.Ts / self.K
+        self.penalty = penalty or PenaltyOptions()
+        W, Gd = stack_beams(beams)
+        if W.shape[0] != self.P:
+            raise ValueError(f'beams: expected {self.P} slots, got {W.shape[0]}')
+        self.W, self.Gd = W, Gd
+        # slot-grid sample indices into the global grid: slot n uses x_{nK} .. x_{(n+1)K}
+        self.idx = (np.arange(self.P)[:, None] * self.K + np.arange(self.K + 1)[None, :]).ravel()
+        self.Wr = np.repeat(W, self.K + 1, axis=0)
+        self.Gr = np.repeat(Gd, self.K + 1, axis=0)
+        self.wq = np.tile(trapezoid_weights(self.K + 1, self.dt), self.P)        # slot grids
+        self.wg = trapezoid_weights(self.P * self.K + 1, self.dt)                # global grid
+        th = np.asarray(scn.gain_thresholds_w, dtype=float)
+        self.tmask = th > 0
+        self.th = np.where(self.tmask, th, 1.0)
+        self.goal = np.asarray(scn.goal, dtype=float)
+        self.vmax = float(scn.v_max)
+        self._cache: dict = {}
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self, controls: np.ndarray, sensitivities: bool = True) -> Evaluation:
+        """Roll out (40) and evaluate rates and gains on the slot grids (cached on the bytes of u)."""
+        u = np.ascontiguousarray(controls, dtype=float).reshape(self.P, self.model.nu)
+        key = (u.tobytes(), sensitivities)
+        hit = self._cache.get(key)
+        if hit is None and not sensitivities:
+            hit = self._cache.get((u.tobytes(), True))
+        if hit is not None:
+            return hit
+        fn = rollout_with_sensitivities if sensitivities else rollout
+        ro = fn(self.model, self.x0, u, self.Ts, self.K)
+        pos = ro.x[self.idx, :2]
+        wsr, dwsr = channel.weighted_sum_rate_and_gradient(pos, self.Wr, self.Gr, self.scn)
+        gains, dgains = channel.beam_pattern_gains_and_gradients(pos, self.Wr, self.Gr, self.scn)
+        ev = Evaluation(u.copy(), ro, pos, wsr, dwsr, gains, dgains, float(self.wq @ wsr) / self.T)
+        if len(self._cache) > 8:
+            self._cache.clear()
+        self._cache[key] = ev
+        return ev
+
+    def _scatter_pos(self, gpos: np.ndarray) -> np.ndarray:
+        """Accumulate slot-grid position gradients (P*(K+1), 2) onto the global grid (N+1, nx)."""
+        gx = np.zeros((self.P * self.K + 1, self.model.nx))
+        np.add.at(gx[:, 0], self.idx, gpos[:, 0])
+        np.add.at(gx[:, 1], self.idx, gpos[:, 1])
+        return gx
+
+    def terms(self, ev: Evaluation, varsigma: float, pen: Optional[PenaltyOptions] = None,
+              want_grad: bool = True) -> dict:
+        """Q, Gamma (44), Omega (45) with explicit state gradients and dGamma/dvarsigma."""
+        pen = pen or self.penalty
+        c = varsigma ** pen.epsilon * pen.O
+        dc = pen.epsilon * varsigma ** (pen.epsilon - 1.0) * pen.O
+        # Q: negative time-average weighted sum rate
+        Q = -ev.avg_rate
+        # Gamma, gain part: relative violation per (grid point, target)
+        r = (self.th - ev.gains) / self.th
+        hg = np.where(self.tmask[None, :], np.maximum(0.0, r - c), 0.0)
+        Gam_g = float(self.wq @ np.sum(hg * hg, axis=1))
+        # Gamma, speed part on the global grid
+        v = ev.x[:, 2:4]
+        s = np.sqrt(np.sum(v * v, axis=1))
+        hv = np.maximum(0.0, (s - self.vmax) / self.vmax - c)
+        Gam_v = float(self.wg @ (hv * hv))
+        e = ev.x[-1, :2] - self.goal
+        L2 = pen.terminal_scale_m ** 2
+        Om = float(e @ e) / L2
+        out = dict(Q=Q, Gamma=Gam_g + Gam_v, Gamma_gain=Gam_g, Gamma_speed=Gam_v, Omega=Om,
+                   dGamma_dvs=float(-2.0 * dc * (self.wq @ np.sum(hg, axis=1) + self.wg @ hv)))
+        if want_grad:
+            gx_Q = self._scatter_pos(-(self.wq / self.T)[:, None] * ev.dwsr)
+            gpos = np.einsum('kj,kjd->kd', -2.0 * self.wq[:, None] * hg / self.th, ev.dgains)
+            gx_G = self._scatter_pos(gpos)
+            with np.errstate(invalid='ignore', divide='ignore'):
+                fac = np.where(hv > 0, 2.0 * self.wg * hv / (self.vmax * np.maximum(s, 1e-300)), 0.0)
+            gx_G[:, 2:4] += fac[:, None] * v
+            gx_O = np.zeros_like(gx_G)
+            gx_O[-1, :2] = 2.0 * e / L2
+            out.update(gx_Q=gx_Q, gx_Gamma=gx_G, gx_Omega=gx_O)
+        return out
+
+    def penalized(self, controls: np.ndarray, varsigma: float, mu: float,
+                  pen: Optional[PenaltyOptions] = None) -> tuple[float, np.ndarray, float, dict]:
+        """Q_mu of (43) and its exact gradient: (value, dQ_mu/dvartheta (P, nu), dQ_mu/dvarsigma, terms)."""
+        pen = pen or self.penalty
+        ev = self.evaluate(controls)
+        t = self.terms(ev, varsigma, pen)
+        w = varsigma ** (-pen.kappa)
+        val = t['Q'] + w * (t['Gamma'] + t['Omega']) + mu * varsigma ** pen.theta
+        gx = t['gx_Q'] + w * (t['gx_Gamma'] + t['gx_Omega'])
+        gu = adjoint_gradient(ev.ro.A_k, ev.ro.B_k, ev.ro.slot_of_step, gx, self.P)
+        gvs = (-pen.kappa * varsigma ** (-pen.kappa - 1.0) * (t['Gamma'] + t['Omega'])
+               + w * t['dGamma_dvs'] + mu * pen.theta * varsigma ** (pen.theta - 1.0))
+        return float(val), gu, float(gvs), t
+
+    def objective(self, controls: np.ndarray) -> tuple[float, np.ndarray]:
+        """Q (negative R_ave) and its exact gradient (P, nu) (used by the polishing step)."""
+        ev = self.evaluate(controls)
+        gx = self._scatter_pos(-(self.wq / self.T)[:, None] * ev.dwsr)
+        return -ev.avg_rate, adjoint_gradient(ev.ro.A_k, ev.ro.B_k, ev.ro.slot_of_step, gx, self.P)
+
+    # ------------------------------------------------------------------ constraint checks
+    def violation_summary(self, ev: Evaluation) -> dict:
+        """Worst relative gain shortfall, speed excess, terminal error over the whole grid."""
+        ratio = np.where(self.tmask[None, :], ev.gains / self.th, np.inf)
+        k, j = np.unravel_index(int(np.argmin(ratio)), ratio.shape)
+        s = np.sqrt(np.sum(ev.x[:, 2:4] ** 2, axis=1))
+        term = float(np.linalg.norm(ev.x[-1, :2] - self.goal))
+        min_ratio = float(ratio[k, j]) if np.isfinite(ratio[k, j]) else np.inf
+        t_slot = (self.idx[k] * self.dt)
+        return dict(min_gain_ratio=min_ratio, worst_gain_t=float(t_slot), max_speed=float(s.max()),
+                    terminal_error=term,
+                    max_violation=max(0.0, 1.0 - min_ratio, (s.max() - self.vmax) / self.vmax, term))

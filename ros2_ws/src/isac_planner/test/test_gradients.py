@@ -1,0 +1,98 @@
+"""Exact gradient of the penalised objective (43) vs central finite differences (P1 and P2).
+
+The beams are a fixed, simple but physical schedule (random communication beams plus an isotropic
+sensing covariance, power-normalised to P_max); the gain thresholds are set to the 60 % quantile
+of the gains along the rolled-out trajectory so that the sensing part of Gamma (44) is active, the
+speed bound is lowered so that the speed part is active, and varsigma = 0.05 keeps the relaxation
+varsigma^epsilon O below the violations.
+"""
+import numpy as np
+import pytest
+
+from isac_beamformer import channel
+from isac_beamformer.scenario import load_scenario
+from uav_dynamics_sim.models import SixDofModel, ThreeDofModel
+
+from isac_planner.options import PenaltyOptions
+from isac_planner.trajectory import TrajectoryProblem
+
+
+def _beams(scn, rng):
+    P, M, N = scn.num_slots, scn.num_users, scn.num_antennas
+    W = rng.standard_normal((P, M, N)) + 1j * rng.standard_normal((P, M, N))
+    G = np.tile(np.eye(N, dtype=complex), (P, 1, 1))
+    for p in range(P):
+        s = np.sum(np.abs(W[p]) ** 2) + np.trace(G[p]).real
+        W[p] *= np.sqrt(0.7 * scn.p_max_w / s)
+        G[p] *= 0.7 * scn.p_max_w / s
+    return [(W[p], G[p]) for p in range(P)]
+
+
+def _problem(scheme, seed):
+    rng = np.random.default_rng(seed)
+    scn = load_scenario('quick')
+    beams = _beams(scn, rng)
+    if scheme == 'P1':
+        model, x0 = ThreeDofModel(scn.vehicle_params()), scn.initial_state_3dof
+        u = np.column_stack([rng.uniform(0.2, 0.6, scn.num_slots), rng.uniform(-np.pi, np.pi, scn.num_slots)])
+    else:
+        model, x0 = SixDofModel(scn.vehicle_params()), scn.initial_state_6dof
+        u = rng.normal(0.0, 300.0, (scn.num_slots, 3))
+    K = 20    # fewer RK4 steps than the plant (0.05 s) keeps the test fast; the maths is the same
+    pen = PenaltyOptions(terminal_scale_m=30.0)
+    prob = TrajectoryProblem(scn, model, x0, beams, K, pen)
+    ev = prob.evaluate(u)
+    th = np.quantile(ev.gains, 0.6)
+    vmax = 0.8 * np.max(np.linalg.norm(ev.x[:, 2:4], axis=1))
+    scn2 = scn.with_threshold(th).replace(v_max=float(vmax))
+    return TrajectoryProblem(scn2, model, x0, beams, K, pen), u
+
+
+@pytest.mark.parametrize('scheme,seed', [('P1', 3), ('P1', 4), ('P2', 5), ('P2', 6)])
+def test_penalised_gradient_matches_central_fd(scheme, seed):
+    prob, u = _problem(scheme, seed)
+    vs, mu = 0.05, 100.0
+    f, gu, gvs, t = prob.penalized(u, vs, mu)
+    # every penalty term active
+    assert t['Gamma_gain'] > 0 and t['Gamma_speed'] > 0 and t['Omega'] > 0
+    w = vs ** -prob.penalty.kappa
+    assert w * t['Gamma'] > 1e-3 * abs(t['Q'])
+    rng = np.random.default_rng(seed + 100)
+    entries = [(i, j) for i in range(u.shape[0]) for j in range(u.shape[1])]
+    picks = [entries[k] for k in rng.choice(len(entries), size=8, replace=False)]
+    scale = np.abs(gu).max()
+    for (i, j) in picks:
+        h = 1e-6 if scheme == 'P1' else 1e-3
+        up, um = u.copy(), u.copy()
+        up[i, j] += h
+        um[i, j] -= h
+        fd = (prob.penalized(up, vs, mu)[0] - prob.penalized(um, vs, mu)[0]) / (2 * h)
+        err = abs(gu[i, j] - fd) / max(abs(fd), 1e-3 * scale)
+        assert err < 1e-5, (i, j, gu[i, j], fd, err)
+    h = 1e-7
+    fd = (prob.penalized(u, vs + h, mu)[0] - prob.penalized(u, vs - h, mu)[0]) / (2 * h)
+    assert abs(gvs - fd) / abs(fd) < 1e-5
+
+
+@pytest.mark.parametrize('scheme', ['P1', 'P2'])
+def test_rate_objective_gradient_matches_fd(scheme):
+    prob, u = _problem(scheme, 11)
+    f, g = prob.objective(u)
+    assert np.isclose(f, -prob.evaluate(u).avg_rate)
+    d = np.random.default_rng(2).standard_normal(u.shape)
+    h = 1e-6 if scheme == 'P1' else 1e-2
+    fd = (prob.objective(u + h * d)[0] - prob.objective(u - h * d)[0]) / (2 * h)
+    assert abs(np.sum(g * d) - fd) / abs(fd) < 1e-5
+
+
+def test_forward_sensitivities_match_adjoint():
+    from isac_planner._sens import adjoint_gradient, forward_sensitivities
+    prob, u = _problem('P2', 7)
+    ev = prob.evaluate(u)
+    S = forward_sensitivities(ev.ro.A_k, ev.ro.B_k, ev.ro.slot_of_step, prob.P, 4)
+    gx = np.zeros_like(ev.x)
+    gx[-1, 0] = 1.0
+    gx[123, 3] = 2.0
+    ga = adjoint_gradient(ev.ro.A_k, ev.ro.B_k, ev.ro.slot_of_step, gx, prob.P).ravel()
+    gf = S[-1, 0] + 2.0 * S[123, 3]
+    np.testing.assert_allclose(ga, gf, rtol=1e-10, atol=1e-12 * np.abs(gf).max())
