@@ -14,6 +14,14 @@ from __future__ import annotations
 
 import numpy as np
 
+try:
+    # register_jitable leaves the function a normal Python function and also makes it callable
+    # (compiled) from numba code: the single-source mechanism.
+    from numba.extending import register_jitable as _jitable
+except Exception:  # pragma: no cover - numba missing: plain Python/numpy only
+    def _jitable(fn):
+        return fn
+
 # Layout of the parameter vector (shared by numpy and numba back-ends).
 P_MASS, P_G, P_L, P_KP, P_KM, P_KD, P_KDX, P_KDY, P_KDMX, P_KDMY, P_KDMZ, P_IM, P_IXX, P_IYY, P_IZZ = range(15)
 N_PARAMS = 15
@@ -49,6 +57,7 @@ def param_vector(params) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # 3-DoF point-mass model, eq. (13): state (x, y, vx, vy), controls (chi, delta).
 # --------------------------------------------------------------------------------------------
+@_jitable
 def eq3_accel(vx, vy, chi, delta, p):
     """Accelerations of (13): x'' = g tan(chi) cos(delta) - K_d |vx| vx / m, same for y with sin."""
     m = p[P_MASS]
@@ -60,6 +69,7 @@ def eq3_accel(vx, vy, chi, delta, p):
     return ax, ay
 
 
+@_jitable
 def eq3_partials(vx, vy, chi, delta, p):
     """Non-trivial partials of (13): (dax/dvx, dax/dchi, dax/ddelta, day/dvy, day/dchi, day/ddelta)."""
     m = p[P_MASS]
@@ -77,6 +87,7 @@ def eq3_partials(vx, vy, chi, delta, p):
 # --------------------------------------------------------------------------------------------
 # 6-DoF model, eq. (36) with the sec(eta) correction: state (33), controls (34).
 # --------------------------------------------------------------------------------------------
+@_jitable
 def eq6_rotor_sq(roll, pitch, u1, u2, u3, p):
     """Rotor speeds squared xi_i^2 from the controls (34) and the total lift (20).
 
@@ -93,6 +104,7 @@ def eq6_rotor_sq(roll, pitch, u1, u2, u3, p):
     return s1, s2, s3, s4, S
 
 
+@_jitable
 def eq6_lambda(roll, pitch, u1, u2, u3, p):
     """Lambda = -xi1 + xi2 - xi3 + xi4 of (18), xi_i = sqrt(max(xi_i^2, XI_SQ_FLOOR))."""
     s1, s2, s3, s4, S = eq6_rotor_sq(roll, pitch, u1, u2, u3, p)
@@ -100,6 +112,7 @@ def eq6_lambda(roll, pitch, u1, u2, u3, p):
             - np.sqrt(np.maximum(s3, XI_SQ_FLOOR)) + np.sqrt(np.maximum(s4, XI_SQ_FLOOR)))
 
 
+@_jitable
 def eq6_accel(vx, vy, roll, pitch, yaw, wr, wp, wy, u1, u2, u3, p):
     """Second-order rows of (36): returns (vx', vy', roll'', pitch'', yaw'').
 
@@ -133,6 +146,7 @@ def eq6_accel(vx, vy, roll, pitch, yaw, wr, wp, wy, u1, u2, u3, p):
     return ax, ay, dwr, dwp, dwy
 
 
+@_jitable
 def eq6_lambda_partials(roll, pitch, u1, u2, u3, p):
     """Lambda and its partials (dL/droll, dL/dpitch, dL/du1, dL/du2, dL/du3).
 
@@ -159,6 +173,7 @@ def eq6_lambda_partials(roll, pitch, u1, u2, u3, p):
     return lam, dl_droll, dl_dpitch, dl_du1, dl_du2, dl_du3
 
 
+@_jitable
 def eq6_partials(vx, vy, roll, pitch, yaw, wr, wp, wy, u1, u2, u3, p):
     """Exact non-trivial partials of :func:`eq6_accel` (A = dh/dx, B = dh/du of (37)).
 

@@ -23,13 +23,11 @@ __all__ = ['AVAILABLE', 'rhs_into', 'jac_into', 'rk4_step', 'rk4_rollout', 'rk4_
 if AVAILABLE:
     _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
-    _eq3_accel = _jit(eq.eq3_accel)
-    _eq3_partials = _jit(eq.eq3_partials)
-    _eq6_rotor_sq = _jit(eq.eq6_rotor_sq)
-    _eq6_lambda = _jit(eq.eq6_lambda)
-    _eq6_accel = _jit(eq.eq6_accel)
-    _eq6_lambda_partials = _jit(eq.eq6_lambda_partials)
-    _eq6_partials = _jit(eq.eq6_partials)
+    # The equation functions are register_jitable: calling them here compiles the same source.
+    _eq3_accel = eq.eq3_accel
+    _eq3_partials = eq.eq3_partials
+    _eq6_accel = eq.eq6_accel
+    _eq6_partials = eq.eq6_partials
 
     _EQ3_KIN = eq.EQ3_KIN
     _EQ3_ACC_ROWS = eq.EQ3_ACC_ROWS

@@ -118,6 +118,12 @@ class VehicleParams:
 
 
 def _as_float(name: str, value: Any) -> float:
+    # PyYAML (YAML 1.1) reads 1e5 or 1.0e5 (no exponent sign) as a *string*: accept numeric strings.
+    if isinstance(value, str):
+        try:
+            value = float(value)
+        except ValueError:
+            raise ValueError(f'vehicle field {name!r}: expected a number, got str {value!r}') from None
     # bool is an int subclass; a YAML 'true' for a mass is a typo, not 1.0.
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ValueError(f'vehicle field {name!r}: expected a number, got {type(value).__name__} {value!r}')

@@ -1,0 +1,111 @@
+#!/usr/bin/env python3
+"""Benchmark of uav_dynamics_sim: tracking speed and the planner's RK4 hot loop.
+
+Run from the repository root:
+    PYTHONPATH=ros2_ws/src/uav_dynamics_sim .venv/bin/python bench/bench_dynamics.py [--json]
+
+Reports
+1. simulated seconds per wall second of the 30 s mission flown by the 6-DoF plant with the cascaded
+   PID at 100 Hz and the 0.01 s RK4 step (target >= 200x real time), PID-only and with feed-forward;
+2. RK4 rollout of the 6-DoF model over 60 slots x 50 steps: numba vs pure numpy, same process;
+3. rollout_with_sensitivities (per-step exact A_k, B_k) for the same horizon.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+_PKG = os.path.join(_ROOT, 'ros2_ws', 'src', 'uav_dynamics_sim')
+if _PKG not in sys.path:
+    sys.path.insert(0, _PKG)
+
+from uav_dynamics_sim import integrate  # noqa: E402
+from uav_dynamics_sim.models import SixDofModel  # noqa: E402
+from uav_dynamics_sim.tracker import circle_reference, plan_from_profile, simulate_tracking  # noqa: E402
+from uav_dynamics_sim.vehicle import VehicleParams  # noqa: E402
+
+P2_X0 = np.array([450.0, 525.0, -1.0, -15.0, 0.67638, -0.001, -0.26295, 0.0, 0.0, 0.0])
+
+
+def best_of(fn, repeat: int) -> float:
+    best = float('inf')
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def doublets(rng, n_slots, amp=(1500.0, 1500.0, 1.5e4)):
+    a = rng.uniform(-1, 1, (n_slots // 4, 3)) * np.asarray(amp)
+    return np.stack([a, -a, -a, a], axis=1).reshape(-1, 3)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('--repeat', type=int, default=5, help='timing repetitions (best is reported)')
+    ap.add_argument('--json', action='store_true', help='also print the figures as one JSON line')
+    args = ap.parse_args(argv)
+
+    params = VehicleParams()
+    model = SixDofModel(params)
+    P, K, T_slot = 60, 50, 0.5
+    horizon = P * T_slot
+    rng = np.random.default_rng(0)
+    U = doublets(rng, P)
+    res = {'numba_available': integrate.NUMBA_AVAILABLE}
+
+    # JIT: compile or load the on-disk cache (first call in a fresh process)
+    t0 = time.perf_counter()
+    integrate.rollout(model, P2_X0, U[:1], T_slot, 1)
+    integrate.rollout_with_sensitivities(model, P2_X0, U[:1], T_slot, 1)
+    res['jit_warmup_s'] = time.perf_counter() - t0
+
+    # 1. tracking, 30 s mission at 100 Hz
+    ref = circle_reference(150.0, 20.0, horizon, params=params)
+    x0 = ref.state6(0.0)
+    simulate_tracking(x0, 0.5, ref, params=params)   # warm-up
+    t_pid = best_of(lambda: simulate_tracking(x0, horizon, ref, params=params), args.repeat)
+    ff, plan = plan_from_profile(np.arange(P + 1) * T_slot, U, P2_X0, params)
+    t_ff = best_of(lambda: simulate_tracking(P2_X0, horizon, plan, params=params, feedforward=ff), args.repeat)
+    t_np = best_of(lambda: simulate_tracking(x0, horizon, ref, params=params, backend='numpy'), 1)
+    res['tracking_realtime_factor_pid'] = horizon / t_pid
+    res['tracking_realtime_factor_feedforward'] = horizon / t_ff
+    res['tracking_realtime_factor_pid_numpy_plant'] = horizon / t_np
+    print(f'tracking, 30 s mission, 100 Hz control, RK4 0.01 s (3000 periods):')
+    print(f'  PID only            {t_pid * 1e3:8.1f} ms  -> {horizon / t_pid:7.0f}x real time (target >= 200x)')
+    print(f'  with feed-forward   {t_ff * 1e3:8.1f} ms  -> {horizon / t_ff:7.0f}x real time')
+    print(f'  numpy plant (ref.)  {t_np * 1e3:8.1f} ms  -> {horizon / t_np:7.0f}x real time')
+
+    # 2. rollout 60 slots x 50 steps
+    t_nb = best_of(lambda: integrate.rollout(model, P2_X0, U, T_slot, K, backend='numba'), args.repeat)
+    t_npr = best_of(lambda: integrate.rollout(model, P2_X0, U, T_slot, K, backend='numpy'), max(1, args.repeat // 2))
+    res['rollout_numba_ms'] = t_nb * 1e3
+    res['rollout_numpy_ms'] = t_npr * 1e3
+    res['rollout_speedup'] = t_npr / t_nb
+    print(f'RK4 rollout, 6-DoF, {P} slots x {K} steps ({P * K} steps):')
+    print(f'  numba {t_nb * 1e3:8.2f} ms   numpy {t_npr * 1e3:8.1f} ms   ratio {t_npr / t_nb:6.0f}x')
+
+    # 3. rollout with exact discrete sensitivities
+    t_snb = best_of(lambda: integrate.rollout_with_sensitivities(model, P2_X0, U, T_slot, K, backend='numba'),
+                    args.repeat)
+    t_snp = best_of(lambda: integrate.rollout_with_sensitivities(model, P2_X0, U, T_slot, K, backend='numpy'), 1)
+    res['sens_numba_ms'] = t_snb * 1e3
+    res['sens_numpy_ms'] = t_snp * 1e3
+    res['sens_speedup'] = t_snp / t_snb
+    print(f'rollout_with_sensitivities (A_k 10x10, B_k 10x3 per step), {P * K} steps:')
+    print(f'  numba {t_snb * 1e3:8.2f} ms   numpy {t_snp * 1e3:8.1f} ms   ratio {t_snp / t_snb:6.0f}x')
+    print(f'JIT warm-up (compile or cache load): {res["jit_warmup_s"]:.2f} s')
+    if args.json:
+        print(json.dumps(res))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
