@@ -1,0 +1,434 @@
+"""rosbag2 bags with the `rosbags` library: typestore, writer with periodic flush, reader
+helpers and the repair of a bag whose writer was killed. No rclpy import.
+
+Type definitions
+    :func:`load_typestore` starts from rosbags' ROS 2 Kilted store and registers the
+    ``.msg`` files installed in the ament index (``share/<pkg>/msg/*.msg``) of
+    ``isac_msgs`` and of any other package whose type is recorded. The writer then embeds
+    the full definition (with all dependencies) of every recorded type in the bag, so any
+    rosbag2 reader decodes it without this project installed.
+
+Durability
+    rosbags keeps an MCAP chunk (up to 1 MiB) in memory and commits SQLite only on close.
+    :meth:`BagWriter.flush` closes the pending MCAP chunk and flushes the file (or commits
+    the SQLite transaction), so a SIGKILL loses at most what arrived since the last flush.
+    A killed writer leaves no ``metadata.yaml`` and, for MCAP, no summary/footer: rosbags
+    (and rosbag2) refuse such a bag. :func:`repair` rebuilds a complete bag from the
+    flushed part: ``python -m isac_bringup.bag_io repair BAG [--out DIR]``.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sqlite3
+import struct
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Iterator, Sequence
+
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.metadata import parse_qos
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+STORAGES: dict[str, StoragePlugin] = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
+_MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+class BagError(Exception):
+    """A bag cannot be written, read or repaired; the message is one line for the user."""
+
+
+# --------------------------------------------------------------------------- typestore
+def _share_dirs() -> list[Path]:
+    """``share`` directories of every prefix on AMENT_PREFIX_PATH (the ament index)."""
+    return [Path(p) / 'share' for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+
+
+def find_msg_file(msgtype: str) -> Path | None:
+    """The installed ``.msg`` file of ``pkg/msg/Name`` (or ``pkg/Name``), if any."""
+    parts = msgtype.split('/')
+    if len(parts) not in (2, 3):
+        return None
+    pkg, name = parts[0], parts[-1]
+    for share in _share_dirs():
+        path = share / pkg / 'msg' / f'{name}.msg'
+        if path.is_file():
+            return path
+    return None
+
+
+def ensure_type(ts: Typestore, msgtype: str) -> bool:
+    """Register ``msgtype`` and its dependencies from the installed ``.msg`` files unless the
+    store already knows it. Returns False if the type cannot be found."""
+    if msgtype in ts.fielddefs:
+        return True
+    pending, types = [msgtype], {}
+    while pending:
+        name = pending.pop()
+        if name in ts.fielddefs or name in types:
+            continue
+        path = find_msg_file(name)
+        if path is None:
+            return False
+        parsed = get_types_from_msg(path.read_text(), name)
+        types.update(parsed)
+        # Nested fields name their types; queue those the store does not have yet.
+        for _, fdef in parsed[name][1]:
+            for ref in _referenced_types(fdef):
+                if ref not in ts.fielddefs and ref not in types:
+                    pending.append(ref)
+    ts.register(types)
+    return msgtype in ts.fielddefs
+
+
+def _referenced_types(fdef: object) -> Iterator[str]:
+    """Message type names referenced by a rosbags field definition tuple."""
+    if isinstance(fdef, tuple):
+        for item in fdef:
+            if isinstance(item, str) and '/msg/' in item:
+                yield item
+            elif isinstance(item, tuple):
+                yield from _referenced_types(item)
+
+
+def load_typestore(packages: Iterable[str] = ('isac_msgs',)) -> Typestore:
+    """Kilted typestore plus every installed ``.msg`` of ``packages`` (ament index)."""
+    ts = get_typestore(Stores.ROS2_KILTED)
+    for pkg in packages:
+        found = False
+        for share in _share_dirs():
+            msg_dir = share / pkg / 'msg'
+            if msg_dir.is_dir():
+                found = True
+                for path in sorted(msg_dir.glob('*.msg')):
+                    if not ensure_type(ts, f'{pkg}/msg/{path.stem}'):
+                        raise BagError(f'cannot register {pkg}/msg/{path.stem} from {path}')
+                break
+        if not found:
+            raise BagError(f'package {pkg!r} has no share/{pkg}/msg in AMENT_PREFIX_PATH '
+                           f'(is the workspace sourced?)')
+    return ts
+
+
+# --------------------------------------------------------------------------- QoS
+def make_qos(*, reliable: bool = True, transient_local: bool = False, depth: int = 10) -> Qos:
+    """A rosbags QoS record (what ``offered_qos_profiles`` stores for a connection)."""
+    zero = QosTime(0, 0)
+    return Qos(QosHistory.KEEP_LAST, depth,
+               QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
+               QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
+               zero, zero, QosLiveliness.AUTOMATIC, zero, False)
+
+
+# --------------------------------------------------------------------------- writing
+@dataclass
+class BagWriter:
+    """A rosbags ``Writer`` with lazily added connections, per-topic counts and ``flush``.
+
+    Use it as a context manager; like ``Writer`` it aborts the bag (no metadata.yaml) if
+    the block raises, so callers catch their stop conditions inside the block.
+    """
+
+    path: Path
+    storage: str = 'mcap'
+    typestore: Typestore = field(default_factory=load_typestore)
+    counts: dict[str, int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.path = Path(self.path)
+        if self.storage not in STORAGES:
+            raise BagError(f'storage {self.storage!r} not supported (use one of {", ".join(STORAGES)})')
+        if self.path.exists():
+            raise BagError(f'output {self.path} exists already; choose a new bag directory')
+        if not self.path.parent.is_dir():
+            raise BagError(f'parent directory of output {self.path} does not exist')
+        self._writer = Writer(self.path, version=9, storage_plugin=STORAGES[self.storage])
+        self._connections: dict[str, object] = {}
+
+    def __enter__(self) -> 'BagWriter':
+        self._writer.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> bool:
+        return self._writer.__exit__(*exc)  # type: ignore[arg-type]
+
+    def add_topic(self, topic: str, msgtype: str, qos: Sequence[Qos] = ()) -> None:
+        """Add the connection of ``topic`` (idempotent). Raises BagError for unknown types."""
+        if topic in self._connections:
+            return
+        if not ensure_type(self.typestore, msgtype):
+            raise BagError(f'no message definition for {msgtype} (topic {topic}): not in the '
+                           f'Kilted store and no installed .msg file')
+        self._connections[topic] = self._writer.add_connection(
+            topic, msgtype, typestore=self.typestore, offered_qos_profiles=list(qos))
+        self.counts.setdefault(topic, 0)
+
+    def has_topic(self, topic: str) -> bool:
+        return topic in self._connections
+
+    def write(self, topic: str, t_ns: int, data: bytes | memoryview) -> None:
+        """Write one serialized (CDR, with its 4-byte header) message at ``t_ns``."""
+        self._writer.write(self._connections[topic], int(t_ns), data)  # type: ignore[arg-type]
+        self.counts[topic] += 1
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def flush(self) -> None:
+        """Make everything written so far durable on disk (bounded loss on SIGKILL).
+
+        Reaches into the rosbags storage backends (``close_chunk``/``bio`` of MCAP, ``conn``
+        of SQLite); tests/test_recorder.py kills a recorder and repairs its bag, so a change
+        in those internals shows up as a failing test, not as silent data loss.
+        """
+        storage = getattr(self._writer, 'storage', None)
+        if storage is None:
+            return
+        if hasattr(storage, 'close_chunk'):
+            if storage.chunk.bio.tell():
+                storage.close_chunk()
+            storage.bio.flush()
+            os.fsync(storage.bio.fileno())
+        elif hasattr(storage, 'conn'):
+            storage.conn.commit()
+
+
+# --------------------------------------------------------------------------- reading
+def storage_file(bag: Path) -> Path | None:
+    """The single storage file (.mcap or .db3) of a bag directory (or the file itself)."""
+    bag = Path(bag)
+    if bag.is_file() and bag.suffix in ('.mcap', '.db3'):
+        return bag
+    files = sorted(bag.glob('*.mcap')) + sorted(bag.glob('*.db3')) if bag.is_dir() else []
+    return files[0] if files else None
+
+
+def check_bag(bag: Path) -> None:
+    """Raise BagError with one clear line if ``bag`` is not a readable rosbag2 bag dir."""
+    bag = Path(bag)
+    if not bag.exists():
+        raise BagError(f'bag {bag} does not exist')
+    if not bag.is_dir():
+        raise BagError(f'{bag} is not a rosbag2 bag directory')
+    if not (bag / 'metadata.yaml').is_file():
+        if storage_file(bag) is not None:
+            raise BagError(f'bag {bag} was not closed (no metadata.yaml: writer killed?); repair it '
+                           f'with: ./isac exec python -m isac_bringup.bag_io repair {bag}')
+        raise BagError(f'{bag} is not a rosbag2 bag (no metadata.yaml)')
+
+
+def open_reader(bag: Path):  # -> rosbags.highlevel.AnyReader (opened)
+    """An opened AnyReader on ``bag`` using only the definitions stored in the bag."""
+    from rosbags.highlevel import AnyReader, AnyReaderError
+    check_bag(bag)
+    reader = AnyReader([Path(bag)])
+    try:
+        reader.open()
+    except (AnyReaderError, Exception) as exc:  # rosbags raises several error types
+        raise BagError(f'cannot read bag {bag}: {exc}') from None
+    return reader
+
+
+# --------------------------------------------------------------------------- repair
+@dataclass
+class RepairedData:
+    """What could be recovered from a damaged storage file."""
+
+    schemas: dict[str, tuple[str, str]] = field(default_factory=dict)   # type -> (encoding, def)
+    topics: dict[str, tuple[str, list[Qos]]] = field(default_factory=dict)  # topic -> (type, qos)
+    messages: list[tuple[str, int, bytes]] = field(default_factory=list)  # (topic, t_ns, data)
+    truncated_bytes: int = 0
+
+
+class _Buf:
+    """Little-endian cursor over bytes; raises EOFError past the end."""
+
+    def __init__(self, data: bytes) -> None:
+        self.data, self.pos = data, 0
+
+    def take(self, n: int) -> bytes:
+        if self.pos + n > len(self.data):
+            raise EOFError
+        out = self.data[self.pos:self.pos + n]
+        self.pos += n
+        return out
+
+    def u16(self) -> int:
+        return struct.unpack('<H', self.take(2))[0]
+
+    def u32(self) -> int:
+        return struct.unpack('<I', self.take(4))[0]
+
+    def u64(self) -> int:
+        return struct.unpack('<Q', self.take(8))[0]
+
+    def string(self) -> str:
+        return self.take(self.u32()).decode()
+
+    def left(self) -> int:
+        return len(self.data) - self.pos
+
+
+def _mcap_records(buf: _Buf) -> Iterator[tuple[int, _Buf]]:
+    """Complete records (opcode, body) until the end or the first truncated record."""
+    while buf.left() >= 9:
+        start = buf.pos
+        op = buf.take(1)[0]
+        length = buf.u64()
+        if buf.left() < length:
+            buf.pos = start
+            return
+        yield op, _Buf(buf.take(length))
+
+
+def _scan_mcap(path: Path) -> RepairedData:
+    data = path.read_bytes()
+    if not data.startswith(_MCAP_MAGIC):
+        raise BagError(f'{path} is not an MCAP file')
+    out = RepairedData()
+    schemas: dict[int, tuple[str, str, str]] = {}
+    channels: dict[int, str] = {}
+    top = _Buf(data)
+    top.pos = len(_MCAP_MAGIC)
+
+    def handle(op: int, rec: _Buf, depth: int) -> None:
+        if op == 0x03:      # schema: id, name, encoding, data
+            sid, name, enc = rec.u16(), rec.string(), rec.string()
+            schemas[sid] = (name, enc, rec.take(rec.u32()).decode())
+            out.schemas[name] = (enc, schemas[sid][2])
+        elif op == 0x04:    # channel: id, schema id, topic, encoding, metadata map
+            cid, sid, topic, _enc = rec.u16(), rec.u16(), rec.string(), rec.string()
+            meta, mbuf = {}, _Buf(rec.take(rec.u32()))
+            while mbuf.left():
+                key = mbuf.string()
+                meta[key] = mbuf.string()
+            channels[cid] = topic
+            qos = parse_qos(meta['offered_qos_profiles']) if meta.get('offered_qos_profiles') else []
+            out.topics[topic] = (schemas[sid][0], qos)
+        elif op == 0x05:    # message: channel, sequence, log time, publish time, data
+            cid, _seq, log_time, _pub = rec.u16(), rec.u32(), rec.u64(), rec.u64()
+            out.messages.append((channels[cid], log_time, rec.take(rec.left())))
+        elif op == 0x06 and depth == 0:  # chunk: times, size, crc, compression, records
+            rec.u64(), rec.u64()
+            size, _crc, compression = rec.u64(), rec.u32(), rec.string()
+            body = rec.take(rec.u64())
+            if compression == 'zstd':
+                try:
+                    from compression import zstd  # type: ignore[import-not-found]
+                except ImportError:
+                    from backports import zstd  # type: ignore[no-redef]
+                body = zstd.decompress(body)
+            elif compression:
+                raise BagError(f'{path}: chunk compression {compression!r} not supported')
+            inner = _Buf(body[:size])
+            for iop, irec in _mcap_records(inner):
+                handle(iop, irec, depth + 1)
+        # everything else (indexes, statistics, metadata, footer) is rebuilt by the writer
+
+    complete = False
+    for op, rec in _mcap_records(top):
+        if op == 0x02:  # footer: the file was complete after all
+            complete = True
+            break
+        handle(op, rec, 0)
+    out.truncated_bytes = 0 if complete else top.left()
+    return out
+
+
+def _scan_sqlite(path: Path) -> RepairedData:
+    out = RepairedData()
+    with tempfile.TemporaryDirectory() as tmp:
+        # Work on a copy: opening read-write rolls back a hot journal, which we must not
+        # do to the user's only copy.
+        copy = Path(tmp) / path.name
+        for suffix in ('', '-journal', '-wal', '-shm'):
+            src = path.with_name(path.name + suffix)
+            if src.exists():
+                shutil.copy2(src, copy.with_name(copy.name + suffix))
+        conn = sqlite3.connect(str(copy))
+        try:
+            for name, enc, text in conn.execute(
+                    'SELECT topic_type, encoding, encoded_message_definition FROM message_definitions'):
+                out.schemas[name] = (enc, text)
+            ids = {}
+            for tid, name, typ, qos in conn.execute(
+                    'SELECT id, name, type, offered_qos_profiles FROM topics'):
+                ids[tid] = name
+                out.topics[name] = (typ, parse_qos(qos) if qos else [])
+            for tid, stamp, blob in conn.execute(
+                    'SELECT topic_id, timestamp, data FROM messages ORDER BY timestamp, id'):
+                out.messages.append((ids[tid], stamp, bytes(blob)))
+        except sqlite3.DatabaseError as exc:
+            raise BagError(f'{path}: cannot read SQLite bag: {exc}') from None
+        finally:
+            conn.close()
+    return out
+
+
+def repair(bag: Path, out: Path | None = None, storage: str | None = None) -> tuple[Path, dict[str, int]]:
+    """Rebuild a complete bag from the flushed part of a bag whose writer was killed.
+
+    ``out`` defaults to ``<bag>.repaired``; ``storage`` defaults to the damaged bag's.
+    Returns the new bag path and its per-topic message counts.
+    """
+    bag = Path(bag)
+    src = storage_file(bag)
+    if src is None:
+        raise BagError(f'{bag}: no .mcap or .db3 storage file to repair')
+    data = _scan_mcap(src) if src.suffix == '.mcap' else _scan_sqlite(src)
+    if not data.messages:
+        raise BagError(f'{bag}: nothing recoverable (no complete message was flushed)')
+    out = Path(out) if out else bag.with_name(bag.name + '.repaired')
+    storage = storage or ('mcap' if src.suffix == '.mcap' else 'sqlite3')
+    # Definitions come from the damaged bag itself, not from this installation.
+    ts = get_typestore(Stores.EMPTY)
+    types: dict = {}
+    for name, (enc, text) in data.schemas.items():
+        if enc != 'ros2msg':
+            raise BagError(f'{bag}: definition encoding {enc!r} of {name} not supported')
+        types.update(get_types_from_msg(text, name))
+    ts.register(types)
+    writer = BagWriter(out, storage, typestore=ts)
+    with writer:
+        for topic, (typ, qos) in data.topics.items():
+            writer.add_topic(topic, typ, qos)
+        for topic, stamp, raw in sorted(data.messages, key=lambda m: m[1]):
+            writer.write(topic, stamp, raw)
+    return out, dict(writer.counts)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m isac_bringup.bag_io repair BAG [--out DIR]`` / ``info BAG``."""
+    parser = argparse.ArgumentParser(prog='python -m isac_bringup.bag_io')
+    sub = parser.add_subparsers(dest='cmd', required=True)
+    rep = sub.add_parser('repair', help='rebuild a complete bag from a killed recorder\'s output')
+    rep.add_argument('bag', type=Path)
+    rep.add_argument('--out', type=Path, default=None, help='new bag directory (default BAG.repaired)')
+    info = sub.add_parser('info', help='topics, types and message counts of a bag')
+    info.add_argument('bag', type=Path)
+    args = parser.parse_args(argv)
+    try:
+        if args.cmd == 'repair':
+            out, counts = repair(args.bag, args.out)
+            print(f'repaired {args.bag} -> {out}: {sum(counts.values())} messages on {len(counts)} topics')
+            return 0
+        reader = open_reader(args.bag)
+        try:
+            for conn in reader.connections:
+                print(f'{conn.topic}  {conn.msgtype}  {conn.msgcount}')
+        finally:
+            reader.close()
+        return 0
+    except BagError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

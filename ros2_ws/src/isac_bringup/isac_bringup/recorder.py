@@ -1,0 +1,160 @@
+"""Recorder logic without rclpy: which topics to record, with which QoS, and the bag they
+go to. ``recorder_node.py`` wires this to raw rclpy subscriptions.
+
+QoS per topic (DESIGN.md contract)
+    - latched (``/isac/scenario``, ``/isac/plan/*``, ``/uav/flight_status``): RELIABLE +
+      TRANSIENT_LOCAL, depth 1, so a recorder that starts late still receives the last
+      message; the bag's ``offered_qos_profiles`` say so, so a player re-latches them.
+    - ``/clock``: BEST_EFFORT (what rclpy's time source publishes and expects).
+    - everything else: RELIABLE + VOLATILE with a deep queue (no drop under bursts).
+    Topics found only through ``include_regex`` take the QoS their publishers offer.
+"""
+from __future__ import annotations
+
+import re
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable, Sequence
+
+from .bag_io import BagWriter, make_qos
+
+LATCHED, RELIABLE, BEST_EFFORT = 'latched', 'reliable', 'best_effort'
+
+# The topic table of DESIGN.md: name -> (type, QoS kind).
+MISSION_TOPICS: dict[str, tuple[str, str]] = {
+    '/isac/scenario': ('isac_msgs/msg/Scenario', LATCHED),
+    '/isac/planner/status': ('isac_msgs/msg/PlannerStatus', RELIABLE),
+    '/isac/plan/control_profile': ('isac_msgs/msg/ControlProfile', LATCHED),
+    '/isac/plan/waypoints': ('isac_msgs/msg/Waypoints', LATCHED),
+    '/isac/plan/path': ('nav_msgs/msg/Path', LATCHED),
+    '/isac/plan/beamforming': ('isac_msgs/msg/BeamformingSchedule', LATCHED),
+    '/clock': ('rosgraph_msgs/msg/Clock', BEST_EFFORT),
+    '/uav/odometry': ('nav_msgs/msg/Odometry', RELIABLE),
+    '/uav/control': ('isac_msgs/msg/ControlInput', RELIABLE),
+    '/uav/flight_status': ('isac_msgs/msg/FlightStatus', LATCHED),
+    '/isac/beamforming': ('isac_msgs/msg/SlotBeamforming', RELIABLE),
+    '/isac/sensing/beam_pattern_gain': ('isac_msgs/msg/BeamPatternGain', RELIABLE),
+    '/isac/comm/rates': ('isac_msgs/msg/CommRates', RELIABLE),
+}
+DEFAULT_INCLUDE_REGEX = r'^/(isac|uav)/'
+# Graph-internal topics never worth recording even if a regex matches them.
+_NEVER = {'/rosout', '/parameter_events'}
+
+
+@dataclass(frozen=True)
+class TopicPlan:
+    """One topic to subscribe: its type and QoS kind (latched / reliable / best_effort)."""
+
+    topic: str
+    msgtype: str
+    kind: str
+
+    def depth(self, deep: int) -> int:
+        return 1 if self.kind == LATCHED else deep
+
+
+def kind_from_publishers(offers: Sequence[tuple[bool, bool]]) -> str:
+    """QoS kind for a topic from its publishers' (reliable, transient_local) offers.
+
+    Best effort if any publisher is best effort (a reliable reader would not match it);
+    latched only if every publisher is transient_local (a transient_local reader does not
+    match a volatile writer).
+    """
+    if not offers:
+        return RELIABLE
+    if not all(rel for rel, _ in offers):
+        return BEST_EFFORT
+    if all(tl for _, tl in offers):
+        return LATCHED
+    return RELIABLE
+
+
+def initial_plans(topics: Iterable[str]) -> tuple[list[TopicPlan], list[str]]:
+    """Plans for the requested topics whose type the contract fixes; the rest (returned
+    second) wait for discovery to learn their type."""
+    known, unknown = [], []
+    for name in topics:
+        if name in MISSION_TOPICS:
+            msgtype, kind = MISSION_TOPICS[name]
+            known.append(TopicPlan(name, msgtype, kind))
+        else:
+            unknown.append(name)
+    return known, unknown
+
+
+def discovered_plans(graph: Iterable[tuple[str, Sequence[str]]], wanted: set[str],
+                     include_regex: str, subscribed: set[str],
+                     offers: Callable[[str], Sequence[tuple[bool, bool]]]) -> list[TopicPlan]:
+    """New topics to subscribe from a graph snapshot ``[(name, [types])]``.
+
+    A topic is wanted if it is named in ``wanted`` or matches ``include_regex``; the type
+    is the contract's for table topics, else the first type the graph reports; ``offers``
+    maps a topic to its publishers' (reliable, transient_local) pairs.
+    """
+    pattern = re.compile(include_regex) if include_regex else None
+    plans = []
+    for name, types in graph:
+        if name in subscribed or name in _NEVER or not types:
+            continue
+        if name not in wanted and not (pattern and pattern.search(name)):
+            continue
+        if name in MISSION_TOPICS:
+            msgtype, kind = MISSION_TOPICS[name]
+        else:
+            msgtype, kind = types[0], kind_from_publishers(offers(name))
+        plans.append(TopicPlan(name, msgtype, kind))
+    return plans
+
+
+class Recorder:
+    """Writes raw messages of planned topics into a :class:`BagWriter`, flushing it every
+    ``flush_period_s`` so a SIGKILL loses at most that tail."""
+
+    def __init__(self, writer: BagWriter, flush_period_s: float = 1.0) -> None:
+        self.writer = writer
+        self.flush_period_s = flush_period_s
+        self.plans: dict[str, TopicPlan] = {}
+        self._last_flush = time.monotonic()
+        self._dirty = False
+
+    def plan(self, plan: TopicPlan) -> None:
+        """Register a topic we subscribed to (counted as 0 until its first message)."""
+        self.plans[plan.topic] = plan
+        self.writer.counts.setdefault(plan.topic, 0)
+
+    def record(self, topic: str, t_ns: int, data: bytes) -> bool:
+        """Write one message; the bag connection is added at the topic's first message.
+        Returns True for that first message."""
+        first = not self.writer.has_topic(topic)
+        if first:
+            plan = self.plans[topic]
+            qos = make_qos(reliable=plan.kind != BEST_EFFORT, transient_local=plan.kind == LATCHED,
+                           depth=plan.depth(1000))
+            self.writer.add_topic(topic, plan.msgtype, [qos])
+        self.writer.write(topic, t_ns, data)
+        self._dirty = True
+        return first
+
+    def maybe_flush(self, force: bool = False) -> bool:
+        """Flush if the period has passed (or ``force``) and something was written."""
+        now = time.monotonic()
+        if self._dirty and (force or now - self._last_flush >= self.flush_period_s):
+            self.writer.flush()
+            self._dirty = False
+            self._last_flush = now
+            return True
+        return False
+
+    @property
+    def counts(self) -> dict[str, int]:
+        return dict(sorted(self.writer.counts.items()))
+
+
+def summary_line(counts: dict[str, int], bag: Path, storage: str, kept: bool) -> str:
+    """The recorder's last line: total, per-topic counts and where the bag is."""
+    total = sum(counts.values())
+    recorded = {t: n for t, n in counts.items() if n}
+    per_topic = ', '.join(f'{t}={n}' for t, n in sorted(recorded.items())) or 'none'
+    where = f'into {bag} ({storage})' if kept else f'(no bag kept at {bag})'
+    return f'recorder summary: {total} messages on {len(recorded)} topics {where}: {per_topic}'

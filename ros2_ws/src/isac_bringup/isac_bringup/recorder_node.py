@@ -1,0 +1,242 @@
+"""``isac_bringup recorder``: records the mission topics into a rosbag2 bag.
+
+    ./isac run isac_bringup recorder --ros-args -p output:=runs/x/bag [-p storage:=sqlite3]
+        [-p topics:="['/isac/scenario', ...]"] [-p include_regex:='^/(isac|uav)/']
+        [-p flush_period_s:=1.0] [-p discovery_period_s:=0.5] [-p use_sim_time:=false]
+
+Parameters
+    output (string, required): bag directory; must not exist yet.
+    storage: ``mcap`` (default) or ``sqlite3``.
+    topics: topics to record (default: the DESIGN.md table, all 13 mission topics).
+        Table topics are subscribed at start with the contract's type and QoS; other names
+        are subscribed once discovery sees their type.
+    include_regex: also record any discovered topic matching it (default
+        ``^/(isac|uav)/``; empty string turns it off).
+    discovery_period_s: how often the graph is polled for new topics.
+    flush_period_s: how often the bag is made durable on disk.
+    queue_depth: history depth of the non-latched subscriptions.
+
+Messages are recorded as the serialized bytes DDS delivered (raw subscriptions; no
+deserialise/serialise round trip), with the full definitions of their types in the bag.
+
+Timestamps: each message is stamped with its **receive time** on the recorder's host,
+taken from the middleware's reception timestamp (system clock, ns since the Unix epoch),
+like ``ros2 bag record``. With ``use_sim_time:=true`` it is stamped with the node's ROS
+clock instead, i.e. sim time from ``/clock`` (messages received before the first
+``/clock`` are then stamped 0). Message header stamps are left as published (the mission
+nodes stamp in sim time, t = 1 s at plan start).
+
+Stopping: SIGINT, SIGTERM and SIGHUP make the spin loop return and the bag is closed
+normally (metadata.yaml, MCAP summary). So does the death of the parent process (Linux
+PR_SET_PDEATHSIG, plus a parent-pid check) and the end of the ROS context. Other nodes
+crashing is harmless: their topics simply go quiet. A SIGKILL of the recorder leaves the
+flushed part only (at most ``flush_period_s`` of data lost): a storage file without
+metadata.yaml (MCAP: no summary or footer), which readers refuse; rebuild it with
+``./isac exec python -m isac_bringup.bag_io repair BAG``.
+
+At the end it logs the count of every topic and prints one summary line to stdout. If
+nothing was recorded the bag directory is removed and the exit code is 1; exit 2 is a
+bad parameter (e.g. an existing ``output``).
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import shutil
+import signal
+import sys
+import time
+from importlib import import_module
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from .bag_io import STORAGES, BagError, BagWriter, ensure_type
+from .recorder import (BEST_EFFORT, DEFAULT_INCLUDE_REGEX, LATCHED, MISSION_TOPICS, Recorder,
+                       TopicPlan, discovered_plans, initial_plans, summary_line)
+
+
+def _msg_class(msgtype: str) -> Any:
+    """The rclpy message class of ``pkg/msg/Name``."""
+    pkg, _, name = msgtype.split('/')
+    return getattr(import_module(f'{pkg}.msg'), name)
+
+
+def _qos(plan: TopicPlan, depth: int) -> QoSProfile:
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=plan.depth(depth),
+        reliability=ReliabilityPolicy.BEST_EFFORT if plan.kind == BEST_EFFORT else ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if plan.kind == LATCHED else DurabilityPolicy.VOLATILE)
+
+
+class RecorderNode(Node):
+    """Raw subscriptions feeding a :class:`Recorder`; discovery and flush on timers."""
+
+    def __init__(self, context: Any = None) -> None:
+        super().__init__('recorder', context=context)
+        d = ParameterDescriptor
+        self.declare_parameter('output', '', d(description='bag directory (must not exist)', read_only=True))
+        self.declare_parameter('storage', 'mcap', d(description='mcap or sqlite3', read_only=True))
+        self.declare_parameter('topics', list(MISSION_TOPICS), d(description='topics to record', read_only=True))
+        self.declare_parameter('include_regex', DEFAULT_INCLUDE_REGEX,
+                               d(description='also record discovered topics matching this', read_only=True))
+        self.declare_parameter('discovery_period_s', 0.5, d(description='graph poll period [s]'))
+        self.declare_parameter('flush_period_s', 1.0, d(description='bag flush period [s]'))
+        self.declare_parameter('queue_depth', 1000, d(description='depth of non-latched subscriptions'))
+        p = self.get_parameter
+        self.output = Path(p('output').value) if p('output').value else None
+        self.storage = str(p('storage').value)
+        self.wanted = set(p('topics').value)
+        self.include_regex = str(p('include_regex').value)
+        self.depth = int(p('queue_depth').value)
+        self.flush_period = float(p('flush_period_s').value)
+        self.discovery_period = float(p('discovery_period_s').value)
+        self.use_sim_time = bool(p('use_sim_time').value)
+        self.recorder: Recorder | None = None
+        self._subs: dict[str, Any] = {}
+
+    def validate(self) -> None:
+        """Raise BagError (a one-line message) for parameters we cannot record with."""
+        if self.output is None:
+            raise BagError('parameter output (bag directory) is required: -p output:=DIR')
+        if self.storage not in STORAGES:
+            raise BagError(f'parameter storage is {self.storage!r}; use one of {", ".join(STORAGES)}')
+        if self.flush_period <= 0 or self.discovery_period <= 0 or self.depth < 1:
+            raise BagError('flush_period_s, discovery_period_s and queue_depth must be positive')
+
+    def start(self, writer: BagWriter) -> None:
+        """Subscribe the table topics now, the rest on discovery; start the timers."""
+        self.recorder = Recorder(writer, self.flush_period)
+        known, _pending = initial_plans(sorted(self.wanted))
+        for plan in known:
+            self._subscribe(plan)
+        self.discover()
+        self.create_timer(self.discovery_period, self.discover)
+        self.create_timer(min(self.flush_period, 0.5), self.recorder.maybe_flush)
+
+    def _subscribe(self, plan: TopicPlan) -> None:
+        try:
+            cls = _msg_class(plan.msgtype)
+            if not ensure_type(self.recorder.writer.typestore, plan.msgtype):
+                raise BagError(f'no message definition for {plan.msgtype}')
+        except (ImportError, AttributeError, ValueError, BagError) as exc:
+            self.get_logger().warning(f'not recording {plan.topic} ({plan.msgtype}): {exc}')
+            self._subs[plan.topic] = None  # do not retry every discovery round
+            return
+        self.recorder.plan(plan)
+        topic = plan.topic
+
+        def on_message(data: bytes, info: Any) -> None:
+            if self.recorder.record(topic, self._stamp(info), data):
+                self.get_logger().info(f'first message on {topic}')
+
+        self._subs[topic] = self.create_subscription(cls, topic, on_message, _qos(plan, self.depth), raw=True)
+        self.get_logger().debug(f'subscribed {topic} [{plan.msgtype}] ({plan.kind})')
+
+    def _stamp(self, info: Any) -> int:
+        if self.use_sim_time:
+            return self.get_clock().now().nanoseconds
+        stamp = info.get('received_timestamp', 0) if isinstance(info, dict) else 0
+        return stamp or time.time_ns()
+
+    def discover(self) -> None:
+        """Subscribe topics that appeared since the last poll."""
+        def offers(topic: str) -> list[tuple[bool, bool]]:
+            return [(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE,
+                     i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL)
+                    for i in self.get_publishers_info_by_topic(topic)]
+        for plan in discovered_plans(self.get_topic_names_and_types(), self.wanted, self.include_regex,
+                                     set(self._subs), offers):
+            self._subscribe(plan)
+            self.get_logger().info(f'recording discovered topic {plan.topic} [{plan.msgtype}]')
+
+
+class _Stop:
+    """Set by signal handlers and the parent watch; the spin loop polls it."""
+
+    def __init__(self) -> None:
+        self.reason = ''
+
+    def __call__(self, signum: int, _frame: Any = None) -> None:
+        self.reason = self.reason or signal.Signals(signum).name
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to send SIGTERM when our parent dies (best effort elsewhere)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``recorder``; returns (and exits with) 0 on a clean stop."""
+    stop = _Stop()
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, stop)
+    _die_with_parent()
+    parent = os.getppid()
+    # Our own handlers: rclpy's would shut the context down under the spin loop and we
+    # want to close the bag inside its with-block first.
+    rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.NO)
+    node = RecorderNode()
+    log = node.get_logger()
+    code = 0
+    kept = False
+    writer: BagWriter | None = None
+    try:
+        node.validate()
+        writer = BagWriter(node.output, node.storage)
+    except BagError as exc:
+        log.error(str(exc))
+        print(f'recorder: error: {exc}', file=sys.stderr)
+        node.destroy_node()
+        rclpy.try_shutdown()
+        return 2
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    with writer:
+        try:
+            node.start(writer)
+            log.info(f'recorder ready: recording {len(node.recorder.plans)} topics into '
+                     f'{node.output} ({node.storage})')
+            while not stop.reason and rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+                if os.getppid() != parent:
+                    stop.reason = 'parent exited'
+            # Take what DDS already delivered before closing.
+            deadline = time.monotonic() + 0.3
+            while time.monotonic() < deadline and rclpy.ok():
+                executor.spin_once(timeout_sec=0.02)
+        except Exception as exc:  # noqa: BLE001 - keep the bag: leave the with-block normally
+            log.error(f'recorder failed: {type(exc).__name__}: {exc}; closing the bag')
+            code = 1
+        counts = node.recorder.counts if node.recorder else {}
+        log.info(f'stopping ({stop.reason or "context shut down"}); messages per topic:')
+        for topic, n in counts.items():
+            log.info(f'  {topic}: {n}')
+    # The with-block closed the bag (metadata.yaml + MCAP summary) at this point.
+    total = sum(counts.values())
+    if total == 0:
+        # An empty bag must not look like a recording.
+        shutil.rmtree(node.output, ignore_errors=True)
+        log.error(f'no messages recorded; removed {node.output}')
+        code = code or 1
+    else:
+        kept = True
+    print(summary_line(counts, node.output, node.storage, kept), flush=True)
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
