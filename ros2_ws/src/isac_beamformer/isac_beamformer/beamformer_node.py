@@ -76,7 +76,7 @@ class BeamformerNode(Node):
             description='processes used for a multi-position service request'))
         self.declare_parameter('sca_tolerance', 1e-4, ParameterDescriptor(
             description='SCA stop: relative change of the true weighted sum rate'))
-        self.declare_parameter('max_sca_iterations', 30, ParameterDescriptor(
+        self.declare_parameter('max_sca_iterations', 60, ParameterDescriptor(
             description='cap on SCA iterations per slot'))
         try:
             self.scenario = load_scenario(self.get_parameter('scenario').value)
@@ -100,9 +100,9 @@ class BeamformerNode(Node):
                                f'N={self.scenario.num_antennas}, M={self.scenario.num_users}, '
                                f'J={self.scenario.num_targets}, beam_mode {mode}')
 
-    def solver_options(self) -> dict:
-        return {'tolerance': float(self.get_parameter('sca_tolerance').value),
-                'max_iterations': int(self.get_parameter('max_sca_iterations').value)}
+    def solver_options(self) -> slot_solver.SolverOptions:
+        return slot_solver.SolverOptions(rel_tol=float(self.get_parameter('sca_tolerance').value),
+                                         max_iterations=int(self.get_parameter('max_sca_iterations').value))
 
     # -- service -------------------------------------------------------------------------
     def on_solve(self, req: SolveBeamforming.Request, resp: SolveBeamforming.Response):
@@ -122,8 +122,7 @@ class BeamformerNode(Node):
         positions = np.array([[p.x, p.y] for p in req.positions])
         warm = None
         if req.warm_start:
-            warm = [slot_solver.warm_start_from_beams(*beams_from_msg(ws)) if ws.w_real else None
-                    for ws in req.warm_start]
+            warm = [beams_from_msg(ws) if ws.w_real else None for ws in req.warm_start]
         try:
             results = slot_solver.solve_schedule(scn, positions, warm_starts=warm,
                                                  workers=int(self.get_parameter('workers').value),
@@ -190,7 +189,7 @@ class BeamformerNode(Node):
         self.last_slot_published = slot
 
     def solve_online(self, slot: int, pos: np.ndarray, planned: SlotBeamforming) -> SlotBeamforming:
-        warm = slot_solver.warm_start_from_beams(*beams_from_msg(planned))
+        warm = beams_from_msg(planned)  # (w, G_d) of the planned slot
         res = slot_solver.solve_slot(self.scenario, pos, warm_start=warm, options=self.solver_options())
         if res.status != 'optimal':
             self.get_logger().warning(f'online slot {slot}: {res.status} ({res.message}); '

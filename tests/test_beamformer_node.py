@@ -1,0 +1,123 @@
+"""Graph tests of the beamformer node (service + beams in force) and the sensing monitor."""
+import math
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Point
+
+from graph import latched_qos
+
+POSITIONS = [(450.0, 525.0), (500.0, 420.0), (550.0, 525.0)]
+
+
+def start_beamformer(graph, **params):
+    base = {'scenario': 'quick', 'workers': 2}
+    base.update(params)
+    return graph.run_node('beamformer', 'isac_beamformer', 'beamformer', node_name='isac_beamformer',
+                          params=base, ready_services=['/isac_beamformer/solve'], timeout=30.0)
+
+
+def solve(test_node, positions, **fields):
+    from isac_msgs.srv import SolveBeamforming
+    req = SolveBeamforming.Request(positions=[Point(x=x, y=y, z=100.0) for x, y in positions])
+    for k, v in fields.items():
+        setattr(req, k, v)
+    return test_node.call(SolveBeamforming, '/isac_beamformer/solve', req, timeout=120.0)
+
+
+def odometry(t_plan, x, y):
+    from nav_msgs.msg import Odometry
+    m = Odometry()
+    ns = int(round((t_plan + 1.0) * 1e9))
+    m.header.stamp.sec, m.header.stamp.nanosec = ns // 10**9, ns % 10**9
+    m.header.frame_id = 'map'
+    m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z = x, y, 100.0
+    return m
+
+
+def test_service_answers_rejects_malformed_and_keeps_serving(graph, test_node):
+    from isac_beamformer.scenario import load_scenario
+    from isac_beamformer import slot_solver
+    from isac_msgs.msg import SlotBeamforming
+    start_beamformer(graph)
+    resp = solve(test_node, POSITIONS)
+    assert resp.success, resp.message
+    assert [s.slot for s in resp.slots] == [0, 1, 2]
+    scn = load_scenario('quick')
+    for s, (x, y) in zip(resp.slots, POSITIONS):
+        assert (s.uav_position.x, s.uav_position.y) == (x, y)
+        assert len(s.w_real) == scn.num_users * scn.num_antennas and len(s.gd_real) == scn.num_antennas ** 2
+        assert s.status == 'optimal'
+        # the constraints hold on the beams as received over the wire
+        w = (np.array(s.w_real) + 1j * np.array(s.w_imag)).reshape(scn.num_users, scn.num_antennas)
+        gd = (np.array(s.gd_real) + 1j * np.array(s.gd_imag)).reshape(scn.num_antennas, scn.num_antennas)
+        power = np.sum(np.abs(w) ** 2) + np.trace(gd).real
+        assert power <= scn.p_max_w * (1 + 1e-6)
+        assert min(np.array(s.target_gains_w) / scn.gain_thresholds_w) >= 1 - 1e-6
+    local = slot_solver.solve_slot(scn, np.array(POSITIONS[0]))
+    assert resp.slots[0].weighted_sum_rate == pytest.approx(local.weighted_sum_rate, rel=1e-3)
+
+    for bad, reason in (({'positions': []}, 'no positions'),):
+        from isac_msgs.srv import SolveBeamforming
+        r = test_node.call(SolveBeamforming, '/isac_beamformer/solve', SolveBeamforming.Request())
+        assert not r.success and reason in r.message
+    r = solve(test_node, [(float('nan'), 1.0)])
+    assert not r.success and 'not finite' in r.message
+    r = solve(test_node, POSITIONS, warm_start=[SlotBeamforming(num_antennas=3, num_users=1, w_real=[1.0])] * 3)
+    assert not r.success and 'warm_start 0' in r.message
+    r = solve(test_node, POSITIONS[:1], slot_start_s=[0.0, 1.0])
+    assert not r.success and 'slot_start_s' in r.message
+    again = solve(test_node, POSITIONS[:1], warm_start=[resp.slots[0]])
+    assert again.success
+    assert again.slots[0].weighted_sum_rate == pytest.approx(resp.slots[0].weighted_sum_rate, rel=1e-3)
+
+
+@pytest.mark.parametrize('mode', ['planned', 'online'])
+def test_beams_in_force_and_sensing_monitor(graph, test_node, mode):
+    from isac_beamformer import channel
+    from isac_beamformer.conversions import beams_from_msg
+    from isac_beamformer.scenario import load_scenario
+    from isac_msgs.msg import BeamformingSchedule, BeamPatternGain, CommRates, SlotBeamforming
+    from nav_msgs.msg import Odometry
+    scn = load_scenario('quick')
+    bf = start_beamformer(graph, beam_mode=mode)
+    graph.run_node('monitor', 'isac_beamformer', 'sensing_monitor', node_name='sensing_monitor',
+                   params={'scenario': 'quick'}, ready_nodes=['sensing_monitor'],
+                   ready_topics=['/isac/sensing/beam_pattern_gain'])
+    path = [(450.0 + 10.0 * n, 525.0) for n in range(scn.num_slots)]
+    plan = solve(test_node, path)
+    assert plan.success, plan.message
+    in_force = test_node.collect(SlotBeamforming, '/isac/beamforming', qos=100)
+    gains = test_node.collect(BeamPatternGain, '/isac/sensing/beam_pattern_gain', qos=100)
+    rates = test_node.collect(CommRates, '/isac/comm/rates', qos=100)
+    pub_plan = test_node.publisher(BeamformingSchedule, '/isac/plan/beamforming', latched_qos())
+    pub_plan.publish(BeamformingSchedule(scheme='P2', slots=plan.slots))
+    pub_odom = test_node.publisher(Odometry, '/uav/odometry', 100)
+    test_node.wait_for_subscribers('/uav/odometry', 2)
+    bf.wait_for_output('beamforming plan received', timeout=20.0)   # before any odometry
+    dur = scn.slot_duration_s
+    offsets = [(2.0, 1.0), (-1.0, 3.0), (0.5, 0.5)]   # measured position off the plan
+    for n in range(3):
+        x, y = path[n][0] + offsets[n][0], path[n][1] + offsets[n][1]
+        pub_odom.publish(odometry(n * dur, x, y))
+        got = test_node.next(in_force, 60.0, f'beams of slot {n}', lambda m, n=n: m.slot == n)
+        assert got.slot_start_s == pytest.approx(n * dur) and got.slot_end_s == pytest.approx((n + 1) * dur)
+        if mode == 'planned':
+            assert got.status == 'planned'
+            assert list(got.w_real) == list(plan.slots[n].w_real)
+        else:
+            assert got.status == 'optimal'
+            assert (got.uav_position.x, got.uav_position.y) == (x, y)
+        g = test_node.next(gains, 30.0, f'gains at slot {n}', lambda m, n=n: m.slot == n)
+        r = test_node.next(rates, 30.0, f'rates at slot {n}', lambda m, n=n: m.slot == n)
+        w, gd = beams_from_msg(got)
+        expect = channel.beam_pattern_gains(np.array([[x, y]]), w[None], gd[None], scn)[0]
+        np.testing.assert_allclose(g.gains_w, expect, rtol=1e-12)
+        assert g.violated == bool(np.any(expect < scn.gain_thresholds_w))
+        assert g.min_margin_db == pytest.approx(10 * math.log10(np.min(expect / scn.gain_thresholds_w)))
+        expect_r = channel.user_rates(np.array([[x, y]]), w[None], gd[None], scn)[0]
+        np.testing.assert_allclose(r.user_rates, expect_r, rtol=1e-12)
+        if mode == 'online':   # re-solved at the measured position: its own rate is reproduced
+            assert r.weighted_sum_rate == pytest.approx(got.weighted_sum_rate, rel=1e-6)
+    test_node.node.destroy_publisher(pub_plan)
+    test_node.node.destroy_publisher(pub_odom)
