@@ -18,7 +18,7 @@ except Exception:  # pragma: no cover - exercised only without numba
     AVAILABLE = False
 
 __all__ = ['AVAILABLE', 'rhs_into', 'jac_into', 'rk4_step', 'rk4_rollout', 'rk4_rollout_sens', 'f_batch',
-           'jac_batch']
+           'jac_batch', 'lambda_scalar']
 
 if AVAILABLE:
     _jit = numba.njit(cache=True, fastmath=False, nogil=True)
@@ -28,6 +28,13 @@ if AVAILABLE:
     _eq3_partials = eq.eq3_partials
     _eq6_accel = eq.eq6_accel
     _eq6_partials = eq.eq6_partials
+    _eq6_lambda = eq.eq6_lambda
+
+    @_jit
+    def lambda_scalar(roll, pitch, u1, u2, u3, p):
+        """Lambda of (18) for scalars (the tracker's gyroscopic compensation, ~20x faster than
+        evaluating the numpy form on Python floats)."""
+        return _eq6_lambda(roll, pitch, u1, u2, u3, p)
 
     _EQ3_KIN = eq.EQ3_KIN
     _EQ3_ACC_ROWS = eq.EQ3_ACC_ROWS
@@ -128,35 +135,45 @@ if AVAILABLE:
                 _rk4_core(mid, xs[s], u, h, p, dist, xs[s + 1], k1, k2, k3, k4, xt)
                 s += 1
 
+    # Sparsity of A = dh/dx and B = dh/du as index arrays (from the same tables as the numpy API).
+    _KIN3 = np.array(eq.EQ3_KIN, dtype=np.int64)
+    _KIN6 = np.array(eq.EQ6_KIN, dtype=np.int64)
+    _JAC3 = np.array(eq.EQ3_JAC, dtype=np.int64)
+    _JAC6 = np.array(eq.EQ6_JAC, dtype=np.int64)
+    _NJAC_MAX = max(len(eq.EQ3_JAC), len(eq.EQ6_JAC))
+
     @_jit
-    def _sparse_mm_acc(A, M, alpha, out):
-        """out += alpha * A @ M, skipping the (many) structural zeros of A."""
-        n = A.shape[0]
-        m = M.shape[1]
-        for r in range(n):
-            for c in range(n):
-                a = A[r, c]
-                if a != 0.0:
-                    a *= alpha
-                    for j in range(m):
-                        out[r, j] += a * M[c, j]
+    def _partials_into(mid, x, u, p, vals):
+        """The non-trivial partials (ordered as the EQ*_JAC table) into ``vals``."""
+        if mid == 0:
+            d = _eq3_partials(x[2], x[3], u[0], u[1], p)
+            for k in range(len(_EQ3_JAC)):
+                vals[k] = d[k]
+        else:
+            d = _eq6_partials(x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], u[0], u[1], u[2], p)
+            for k in range(len(_EQ6_JAC)):
+                vals[k] = d[k]
 
     @_jit
     def rk4_rollout_sens(mid, x0, controls, K, h, p, xs, Ad, Bd):
         """RK4 rollout plus the exact Jacobians of each discrete step (chain rule through the stages).
 
         With x_{k+1} = x_k + h/6 (k1 + 2 k2 + 2 k3 + k4), k_i = h(x_k + c_i h k_{i-1}, u):
-        dk_i/dx = A_i (I + c_i h dk_{i-1}/dx), dk_i/du = A_i c_i h dk_{i-1}/du + B_i.
+        dk_i/dx = A_i (I + c_i h dk_{i-1}/dx), dk_i/du = c_i h A_i dk_{i-1}/du + B_i.
+        The products only visit the structural non-zeros of A_i (29 of 100 for the 6-DoF model).
         """
         n = x0.shape[0]
         nu = controls.shape[1]
+        kin = _KIN3 if mid == 0 else _KIN6
+        jac = _JAC3 if mid == 0 else _JAC6
+        nkin = kin.shape[0]
+        njac = jac.shape[0]
+        vals = np.empty(_NJAC_MAX)
         k1 = np.empty(n)
         k2 = np.empty(n)
         k3 = np.empty(n)
         k4 = np.empty(n)
         xt = np.empty(n)
-        As = np.empty((n, n))
-        Bs = np.empty((n, nu))
         Dx = np.empty((n, n))   # d k_i / d x_k (current stage)
         Du = np.empty((n, nu))
         Px = np.empty((n, n))   # previous stage
@@ -171,8 +188,7 @@ if AVAILABLE:
                 x = xs[s]
                 A_out = Ad[s]
                 B_out = Bd[s]
-                # A_out, B_out accumulate sum_i w_i dk_i; identity added at the end.
-                A_out[:, :] = 0.0
+                A_out[:, :] = 0.0     # accumulates sum_i w_i dk_i/dx; scaled and + I at the end
                 B_out[:, :] = 0.0
                 for st in range(4):
                     if st == 0:
@@ -185,24 +201,42 @@ if AVAILABLE:
                         for i in range(n):
                             xt[i] = x[i] + cs[st] * h * prev[i]
                     rhs_into(mid, xt, u, p, kk)
-                    jac_into(mid, xt, u, p, As, Bs)
-                    # Dx = A_s (I + c h Px) ; Du = c h A_s Pu + B_s
-                    for r in range(n):
-                        for c in range(n):
-                            Dx[r, c] = As[r, c]
-                        for c in range(nu):
-                            Du[r, c] = Bs[r, c]
-                    if st > 0:
-                        _sparse_mm_acc(As, Px, cs[st] * h, Dx)
-                        _sparse_mm_acc(As, Pu, cs[st] * h, Du)
+                    _partials_into(mid, xt, u, p, vals)
+                    ch = cs[st] * h
+                    Dx[:, :] = 0.0
+                    Du[:, :] = 0.0
+                    # kinematic rows: A[r, c] = 1
+                    for e in range(nkin):
+                        r = kin[e, 0]
+                        c = kin[e, 1]
+                        Dx[r, c] += 1.0
+                        if st > 0:
+                            for q in range(n):
+                                Dx[r, q] += ch * Px[c, q]
+                            for q in range(nu):
+                                Du[r, q] += ch * Pu[c, q]
+                    for e in range(njac):
+                        a = vals[e]
+                        r = jac[e, 1]
+                        c = jac[e, 2]
+                        if jac[e, 0] == 1:
+                            Du[r, c] += a
+                        else:
+                            Dx[r, c] += a
+                            if st > 0:
+                                ac = a * ch
+                                for q in range(n):
+                                    Dx[r, q] += ac * Px[c, q]
+                                for q in range(nu):
+                                    Du[r, q] += ac * Pu[c, q]
                     w = ws[st]
                     for r in range(n):
                         for c in range(n):
                             A_out[r, c] += w * Dx[r, c]
-                            Px[r, c] = Dx[r, c]
                         for c in range(nu):
                             B_out[r, c] += w * Du[r, c]
-                            Pu[r, c] = Du[r, c]
+                    Px, Dx = Dx, Px
+                    Pu, Du = Du, Pu
                 xn = xs[s + 1]
                 for i in range(n):
                     xn[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
@@ -226,3 +260,4 @@ if AVAILABLE:
             jac_into(mid, X[i], U[i], p, A[i], B[i])
 else:  # pragma: no cover
     rhs_into = jac_into = rk4_step = rk4_rollout = rk4_rollout_sens = f_batch = jac_batch = None
+    lambda_scalar = None

@@ -449,6 +449,8 @@ class CascadedPidTracker:
         return tr, tp, ty
 
     def _lambda(self, roll: float, pitch: float, u: Sequence[float]) -> float:
+        if _kernels.AVAILABLE:
+            return _kernels.lambda_scalar(roll, pitch, u[0], u[1], u[2], self._p)
         return float(eq.eq6_lambda(roll, pitch, u[0], u[1], u[2], self._p))
 
     def compute(self, t: float, x: Sequence[float], dt: Optional[float] = None) -> ControlOutput:
