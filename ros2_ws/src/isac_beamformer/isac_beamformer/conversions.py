@@ -99,3 +99,17 @@ def beams_from_msg(m: Any) -> tuple[np.ndarray, np.ndarray]:
     if not (np.all(np.isfinite(w)) and np.all(np.isfinite(gd))):
         raise ValueError('beams contain NaN or inf')
     return w, gd
+
+
+def slot_result_from_msg(m: Any, scn: Scenario) -> Any:
+    """A slot_solver.SlotResult from a SlotBeamforming (e.g. a service answer)."""
+    from isac_beamformer.slot_solver import SlotResult
+    w, gd = beams_from_msg(m)
+    return SlotResult(position=np.array([m.uav_position.x, m.uav_position.y]), w=w, gd=gd,
+                      user_rates=np.asarray(m.user_rates, dtype=float),
+                      weighted_sum_rate=float(m.weighted_sum_rate),
+                      target_gains_w=np.asarray(m.target_gains_w, dtype=float),
+                      gain_thresholds_w=np.asarray(scn.gain_thresholds_w, dtype=float),
+                      power_w=float(m.power_w), status=m.status, message=m.message,
+                      sca_iterations=int(m.sca_iterations), solve_time_s=float(m.solve_time_s),
+                      min_gain_ratio=float('nan'))

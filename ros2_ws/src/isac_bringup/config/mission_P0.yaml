@@ -1,0 +1,39 @@
+# Default ROS parameters of a mission with scheme P0 (used by `isac mission --scheme P0`).
+# Layout: node_name: ros__parameters: {...}. `isac mission --params FILE` merges a file of the
+# same layout over this one; unknown nodes or keys and wrong types are refused.
+planner:
+  ros__parameters:
+    scheme: P0                    # P0 (model-free [15]), P1 (3-DoF, eq. 13), P2 (6-DoF, eq. 36)
+    use_beamformer_service: true  # per-slot beams from /isac_beamformer/solve
+    service_timeout_s: 60.0
+    call_timeout_s: 900.0
+    max_outer_iterations: 6       # Algorithm 1 cap
+    rel_gain_tol: 0.001           # Algorithm 1 stop: relative R_ave gain
+    abs_gain_tol: 0.0             # the paper's absolute Gamma^th = 0.5 when > 0
+    sqp_maxiter: 60               # SLSQP iterations per Algorithm 3 call
+isac_beamformer:
+  ros__parameters:
+    beam_mode: planned            # planned (the paper) or online (re-solved at the measured position)
+    workers: 2                    # processes per multi-slot request
+    sca_tolerance: 0.0001         # relative change of the true sum rate
+    max_sca_iterations: 60
+plant:
+  ros__parameters:
+    real_time_factor: 0.0         # 0: as fast as possible (sim time)
+    odometry_decimation: 1        # odometry at the control rate (100 Hz)
+    lock_step: true               # enter a slot only once its beams are published: reproducible
+    lock_step_timeout_s: 120.0
+    use_feedforward: true         # 6-DoF control profile as feed-forward (P2)
+    wind_force_n: [0.0, 0.0]      # disturbances: off by default
+    gust_std_n: 0.0
+    gust_tau_s: 2.0
+    odom_pos_std_m: 0.0
+    odom_vel_std_mps: 0.0
+    motor_tau_s: 0.0
+    seed: 0
+sensing_monitor:
+  ros__parameters:
+    max_pending: 2000
+recorder:
+  ros__parameters:
+    storage: mcap                 # mcap or sqlite3

@@ -1,0 +1,435 @@
+"""`isac mission`: plan, fly and record one mission as real ROS 2 processes (the launch
+replacement), then analyse the bag.
+
+Processes (own names, own logs in OUT/logs/): recorder, isac_beamformer, sensing_monitor,
+plant, planner. The entry script waits until all are discovered, shows progress (planner
+phase / iteration / R_ave; flight sim time / horizon), waits for `/uav/flight_status`
+complete, stops the graph in order (recorder last, so the bag holds everything), then
+writes OUT/metrics.json and OUT/figures/. If any process dies, or on SIGINT/SIGTERM, the
+others are stopped, the bag is closed, and the exit code is non-zero; OUT/FAILED then says
+why (a complete run has OUT/metrics.json and no FAILED).
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any, Optional
+
+import yaml
+
+SCHEMES = ('P0', 'P1', 'P2')
+NODES = ('recorder', 'isac_beamformer', 'sensing_monitor', 'plant', 'planner')
+EXECUTABLES = {
+    'recorder': ('isac_bringup', 'recorder'),
+    'isac_beamformer': ('isac_beamformer', 'beamformer'),
+    'sensing_monitor': ('isac_beamformer', 'sensing_monitor'),
+    'plant': ('uav_dynamics_sim', 'plant'),
+    'planner': ('isac_planner', 'planner'),
+}
+# Parameters the mission sets itself (not in the defaults files).
+MISSION_SET = {'scenario', 'output'}
+
+
+class MissionError(Exception):
+    """A one-line error for the user (exit code 2: bad input; 1: the run failed)."""
+
+    def __init__(self, message: str, code: int = 2) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+def config_dir() -> Path:
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory('isac_bringup')) / 'config'
+    except Exception:  # running from the source tree
+        return Path(__file__).resolve().parents[1] / 'config'
+
+
+def install_prefix() -> Path:
+    from ament_index_python.packages import get_package_prefix
+    return Path(get_package_prefix('isac_bringup')).parent
+
+
+# -- parameters ----------------------------------------------------------------------------
+def _load_yaml(path: Path, what: str) -> Any:
+    if not path.is_file():
+        raise MissionError(f'{what} {path} not found')
+    try:
+        return yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise MissionError(f'{what} {path} is not valid YAML: {str(exc).splitlines()[0]}')
+
+
+def _same_type(default: Any, value: Any) -> bool:
+    if isinstance(default, bool) or isinstance(value, bool):
+        return isinstance(default, bool) and isinstance(value, bool)
+    if isinstance(default, float):
+        return isinstance(value, (int, float))
+    if isinstance(default, list):
+        return isinstance(value, list) and all(_same_type(default[0], v) for v in value) if default else isinstance(value, list)
+    return type(default) is type(value)
+
+
+def merge_params(defaults: dict, override: dict, source: str) -> dict:
+    """Merge a user's params file over the defaults, refusing unknown nodes/keys and wrong types."""
+    merged = {n: {'ros__parameters': dict(v.get('ros__parameters', {}))} for n, v in defaults.items()}
+    if not isinstance(override, dict):
+        raise MissionError(f'params file {source}: expected `node_name: ros__parameters: ...` mappings')
+    for node, body in override.items():
+        if node not in merged:
+            raise MissionError(f"params file {source}: unknown node {node!r} (nodes: {', '.join(merged)})")
+        if not isinstance(body, dict) or set(body) != {'ros__parameters'} or not isinstance(body['ros__parameters'], dict):
+            raise MissionError(f'params file {source}: node {node!r} must hold exactly `ros__parameters: {{...}}`')
+        known = merged[node]['ros__parameters']
+        for key, value in body['ros__parameters'].items():
+            if key in MISSION_SET:
+                raise MissionError(f'params file {source}: {node}.{key} is set by `isac mission` itself')
+            if key not in known:
+                raise MissionError(f"params file {source}: unknown parameter {node}.{key} "
+                                   f"(known: {', '.join(sorted(known))})")
+            if not _same_type(known[key], value):
+                raise MissionError(f'params file {source}: {node}.{key} must be of type '
+                                   f'{type(known[key]).__name__}, got {value!r}')
+            known[key] = float(value) if isinstance(known[key], float) else value
+    return merged
+
+
+# -- processes -------------------------------------------------------------------------------
+class Child:
+    """A node process whose output goes to OUT/logs/NAME.log; the last lines are kept."""
+
+    def __init__(self, name: str, cmd: list[str], log_path: Path, env: dict[str, str]) -> None:
+        self.name = name
+        self.tail: collections.deque[str] = collections.deque(maxlen=40)
+        self.log = open(log_path, 'w', buffering=1)
+        self.popen = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                      bufsize=1, env=env, start_new_session=True)
+        self.thread = threading.Thread(target=self._pump, daemon=True)
+        self.thread.start()
+
+    def _pump(self) -> None:
+        for line in self.popen.stdout:
+            self.log.write(line)
+            self.tail.append(line.rstrip('\n'))
+        self.popen.stdout.close()
+
+    def poll(self) -> Optional[int]:
+        return self.popen.poll()
+
+    def stop(self, sigint_timeout: float = 10.0) -> int:
+        for sig, wait in ((signal.SIGINT, sigint_timeout), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+            if self.popen.poll() is not None:
+                break
+            try:
+                self.popen.send_signal(sig) if sig != signal.SIGKILL else os.killpg(self.popen.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                self.popen.wait(wait)
+            except subprocess.TimeoutExpired:
+                continue
+        self.thread.join(2.0)
+        self.log.close()
+        return self.popen.returncode
+
+
+class Watcher:
+    """A graph-watching node of the entry script: discovery, progress and the flight status."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        from isac_msgs.msg import FlightStatus, PlannerStatus
+        from rosgraph_msgs.msg import Clock
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, args=[], signal_handler_options=rclpy.SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('isac_mission', context=self.context)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.status: Any = None
+        self.flight: Any = None
+        self.sim_time = 0.0
+        self.events: collections.deque = collections.deque()
+        self.node.create_subscription(PlannerStatus, '/isac/planner/status', self._on_status, 50)
+        self.node.create_subscription(FlightStatus, '/uav/flight_status', self._on_flight, latched)
+        self.node.create_subscription(Clock, '/clock', self._on_clock,
+                                      QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = False
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop and self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:
+                if self._stop:
+                    return
+                raise
+
+    def _on_status(self, m: Any) -> None:
+        self.status = m
+        self.events.append(('status', m))
+
+    def _on_flight(self, m: Any) -> None:
+        self.flight = m
+        self.events.append(('flight', m))
+
+    def _on_clock(self, m: Any) -> None:
+        self.sim_time = m.clock.sec + 1e-9 * m.clock.nanosec - 1.0
+
+    def nodes(self) -> set[str]:
+        return {n for n, _ in self.node.get_node_names_and_namespaces()}
+
+    def close(self) -> None:
+        self._stop = True
+        self.thread.join(2.0)
+        self.node.destroy_node()
+        self.rclpy.shutdown(context=self.context)
+
+
+class Mission:
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.out = Path(args.out)
+        self.children: dict[str, Child] = {}
+        self.interrupted: Optional[int] = None
+
+    def say(self, text: str) -> None:
+        print(f'[mission] {text}', flush=True)
+
+    # -- set-up --------------------------------------------------------------------------
+    def prepare(self) -> None:
+        from isac_beamformer.scenario import ScenarioError, load_scenario
+        a = self.args
+        if a.scheme not in SCHEMES:
+            raise MissionError(f'--scheme must be one of {", ".join(SCHEMES)}, not {a.scheme!r}')
+        try:
+            scn = load_scenario(a.scenario)
+            if a.theta_th_dbm is not None:
+                if not math.isfinite(a.theta_th_dbm):
+                    raise MissionError('--theta-th-dbm must be a finite number')
+                scn = scn.with_threshold(10 ** (a.theta_th_dbm / 10.0) * 1e-3)
+        except (ScenarioError, OSError) as exc:
+            raise MissionError(f'scenario {a.scenario}: {exc}')
+        self.scenario = scn
+        defaults = _load_yaml(config_dir() / f'mission_{a.scheme}.yaml', 'default params file')
+        override = _load_yaml(Path(a.params), 'params file') if a.params else {}
+        params = merge_params(defaults, override, a.params or '')
+        if a.beam_mode is not None:
+            params['isac_beamformer']['ros__parameters']['beam_mode'] = a.beam_mode
+        params['planner']['ros__parameters']['scheme'] = a.scheme
+        params['plant']['ros__parameters']['seed'] = int(a.seed)
+        if a.storage is not None:
+            params['recorder']['ros__parameters']['storage'] = a.storage
+        self.check_feasible_thresholds()
+        if self.out.exists() and any(self.out.iterdir()):
+            raise MissionError(f'output directory {self.out} is not empty; choose another --out or remove it')
+        (self.out / 'logs').mkdir(parents=True, exist_ok=True)
+        scenario_file = self.out / 'scenario.yaml'
+        scenario_file.write_text(yaml.safe_dump(scn.to_dict(), sort_keys=False))
+        for node in params:
+            params[node]['ros__parameters']['scenario'] = str(scenario_file.resolve())
+        params['recorder']['ros__parameters']['output'] = str((self.out / 'bag').resolve())
+        self.params_file = self.out / 'params.yaml'
+        self.params_file.write_text(yaml.safe_dump(params, sort_keys=False))
+        self.beam_mode = params['isac_beamformer']['ros__parameters']['beam_mode']
+
+    def check_feasible_thresholds(self) -> None:
+        """Refuse a threshold no beam can reach anywhere near the route, before starting."""
+        import numpy as np
+        scn = self.scenario
+        # Upper bound of the received gain (12) at any target: b^H S b <= |b|^2 tr(S) = N P_max,
+        # and the distance is at least the altitude.
+        bound = scn.num_antennas * scn.p_max_w / scn.altitude ** scn.path_loss_exponent
+        worst = float(np.max(scn.gain_thresholds_w))
+        if worst > bound:
+            raise MissionError(f'gain threshold {worst:.3g} W exceeds what any beam can deliver '
+                               f'({bound:.3g} W with all {scn.p_max_w} W on one target from straight above)')
+
+    def start(self, name: str) -> Child:
+        pkg, exe = EXECUTABLES[name]
+        cmd = [str(install_prefix() / pkg / 'lib' / pkg / exe), '--ros-args', '-r', f'__node:={name}',
+               '--params-file', str(self.params_file)]
+        env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
+        child = Child(name, cmd, self.out / 'logs' / f'{name}.log', env)
+        self.children[name] = child
+        return child
+
+    # -- run -------------------------------------------------------------------------------
+    def check_children(self) -> None:
+        for name, c in self.children.items():
+            code = c.poll()
+            if code is not None:
+                c.thread.join(2.0)
+                tail = '\n'.join(f'    {l}' for l in list(c.tail)[-15:])
+                raise MissionError(f'process {name} died (exit code {code}); its last output:\n{tail}', code=1)
+
+    def wait_discovered(self, watcher: Watcher, names: list[str], timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while True:
+            self.check_children()
+            missing = [n for n in names if n not in watcher.nodes()]
+            if not missing:
+                return
+            if time.monotonic() > deadline:
+                raise MissionError(f'nodes not discovered within {timeout:.0f} s: {", ".join(missing)}', code=1)
+            self.sleep(0.1)
+
+    def sleep(self, s: float) -> None:
+        if self.interrupted is not None:
+            raise KeyboardInterrupt
+        time.sleep(s)
+
+    def run(self) -> int:
+        t0 = time.monotonic()
+        watcher = Watcher()
+        timings: dict[str, float] = {}
+        try:
+            # the recorder first: everything after it is in the bag (latched topics anyway)
+            for name in ('recorder', 'isac_beamformer', 'sensing_monitor', 'plant'):
+                self.start(name)
+            self.wait_discovered(watcher, ['recorder', 'isac_beamformer', 'sensing_monitor', 'plant'], 60.0)
+            self.say(f'graph up ({time.monotonic() - t0:.1f} s): recorder, isac_beamformer, sensing_monitor, '
+                     f'plant; starting the planner ({self.args.scheme}, beams {self.beam_mode})')
+            t_plan = time.monotonic()
+            self.start('planner')
+            deadline = t0 + self.args.timeout
+            last_print, last_frac = 0.0, -1
+            planned = False
+            while True:
+                self.check_children()
+                while watcher.events:
+                    kind, m = watcher.events.popleft()
+                    if kind == 'status':
+                        if m.phase == 'failed':
+                            raise MissionError(f'planner failed: {m.message}', code=1)
+                        now = time.monotonic()
+                        if m.phase in ('done', 'beamforming') or now - last_print > 2.0:
+                            last_print = now
+                            self.say(f'plan {m.scheme}: {m.phase:<12} outer {m.outer_iteration} inner '
+                                     f'{m.inner_iteration:<3} R_ave {m.avg_rate:8.4f} bits/s/Hz  '
+                                     f'mu {m.penalty:8.3g}  violation {m.max_constraint_violation:8.3g}  '
+                                     f'({m.elapsed_s:6.1f} s)')
+                        if m.phase == 'done':
+                            planned = True
+                            timings['planning_wall_s'] = time.monotonic() - t_plan
+                            t_fly = time.monotonic()
+                    elif kind == 'flight':
+                        if m.state == 'aborted':
+                            raise MissionError(f'flight aborted: {m.message}', code=1)
+                        if m.state == 'complete':
+                            timings['flight_wall_s'] = time.monotonic() - (t_fly if planned else t_plan)
+                            self.say(f'flight complete: t = {m.t:.2f} s, final position error '
+                                     f'{m.final_position_error_m:.3f} m')
+                            return self.finish(watcher, timings)
+                        if m.state == 'waiting' and m.message.startswith('rejected'):
+                            raise MissionError(f'plant {m.message}', code=1)
+                if planned and watcher.flight is not None and watcher.flight.state == 'flying':
+                    horizon = watcher.flight.horizon_s or self.scenario.horizon_s
+                    frac = int(10 * watcher.sim_time / horizon)
+                    if frac != last_frac and frac >= 0:
+                        last_frac = frac
+                        self.say(f'flight: {watcher.sim_time:6.2f} / {horizon:.2f} s sim time')
+                if time.monotonic() > deadline:
+                    raise MissionError(f'mission not complete within --timeout {self.args.timeout:.0f} s', code=1)
+                self.sleep(0.05)
+        finally:
+            self.shutdown()
+            watcher.close()
+
+    def shutdown(self) -> None:
+        # in order: the producers first, the recorder last so that the bag is complete
+        for name in ('planner', 'plant', 'sensing_monitor', 'isac_beamformer', 'recorder'):
+            c = self.children.get(name)
+            if c is not None:
+                code = c.stop(sigint_timeout=30.0 if name == 'recorder' else 10.0)
+                if code not in (0, None) and name == 'recorder':
+                    self.say(f'warning: recorder exited with {code}; see {self.out}/logs/recorder.log')
+        rec = self.children.get('recorder')
+        if rec is not None:
+            for line in list(rec.tail)[-25:]:
+                if 'messages' in line or 'recorded' in line:
+                    self.say(f'recorder: {line.split("]: ")[-1]}')
+
+    def finish(self, watcher: Watcher, timings: dict[str, float]) -> int:
+        self.shutdown()
+        (self.out / 'timings.yaml').write_text(yaml.safe_dump(timings))
+        if self.args.no_analysis:
+            self.say(f'bag: {self.out / "bag"} (analysis skipped)')
+            return 0
+        from isac_bringup import analyze
+        code = analyze.main([str(self.out / 'bag'), '--out', str(self.out)])
+        if code != 0:
+            raise MissionError(f'analysis of {self.out / "bag"} failed (exit {code})', code=1)
+        self.say(f'done: {self.out / "metrics.json"}, figures in {self.out / "figures"}')
+        return 0
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog='isac mission', description=__doc__.split('\n\n')[0])
+    ap.add_argument('--scheme', default='P2', help='P0 (model-free benchmark), P1 (3-DoF), P2 (6-DoF); default P2')
+    ap.add_argument('--scenario', default='paper', help='shipped name (paper, quick) or scenario YAML; default paper')
+    ap.add_argument('--params', default=None, help='ROS params YAML merged over the scheme defaults')
+    ap.add_argument('--theta-th-dbm', type=float, default=None, help='gain threshold of every target [dBm]')
+    ap.add_argument('--beam-mode', choices=('planned', 'online'), default=None,
+                    help='beams in force in flight (default: planned, as in the paper)')
+    ap.add_argument('--out', default=None, help='output directory (default out/mission-SCHEME-TIME)')
+    ap.add_argument('--seed', type=int, default=0, help='seed of the plant disturbances (if enabled)')
+    ap.add_argument('--storage', choices=('mcap', 'sqlite3'), default=None, help='bag storage (default mcap)')
+    ap.add_argument('--timeout', type=float, default=3600.0, help='wall-time limit of the mission [s]')
+    ap.add_argument('--no-analysis', action='store_true', help='record only; skip metrics and figures')
+    args = ap.parse_args(argv)
+    if args.out is None:
+        args.out = f'out/mission-{args.scheme}-{time.strftime("%Y%m%d-%H%M%S")}'
+    return args
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    args = parse_args(list(sys.argv[1:] if argv is None else argv))
+    mission = Mission(args)
+    try:
+        mission.prepare()
+    except MissionError as exc:
+        print(f'isac mission: error: {exc}', file=sys.stderr)
+        return exc.code
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        mission.interrupted = signum
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        return mission.run()
+    except MissionError as exc:
+        (mission.out / 'FAILED').write_text(str(exc) + '\n')
+        print(f'isac mission: error: {exc}', file=sys.stderr)
+        print(f'isac mission: logs in {mission.out / "logs"}; the bag {mission.out / "bag"} holds the run '
+              'up to the failure', file=sys.stderr)
+        return exc.code
+    except KeyboardInterrupt:
+        name = signal.Signals(mission.interrupted or signal.SIGINT).name
+        (mission.out / 'FAILED').write_text(f'interrupted by {name}\n')
+        print(f'isac mission: interrupted by {name}; graph stopped, bag {mission.out / "bag"} closed',
+              file=sys.stderr)
+        return 128 + int(mission.interrupted or signal.SIGINT)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

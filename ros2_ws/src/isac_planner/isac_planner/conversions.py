@@ -1,0 +1,72 @@
+"""A PlanResult as the latched plan messages (no rclpy import)."""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from isac_beamformer.conversions import point, slot_to_msg
+from isac_beamformer.scenario import Scenario
+
+
+def _stamped(msg: Any, stamp: Any) -> Any:
+    msg.header.stamp = stamp
+    msg.header.frame_id = 'map'
+    return msg
+
+
+def control_profile_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
+    from isac_msgs.msg import ControlProfile
+    u = np.asarray(res.controls, dtype=float).reshape(len(res.slot_times) - 1, -1)
+    m = ControlProfile(model=res.model, slot_times=[float(v) for v in res.slot_times],
+                       num_controls=int(u.shape[1]) if res.model != 'none' else 0,
+                       values=u.ravel().tolist() if res.model != 'none' else [],
+                       initial_state=[float(v) for v in res.initial_state],
+                       integration_step_s=float(scn.vehicle_params().integration_step_s))
+    return _stamped(m, stamp)
+
+
+def waypoints_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
+    from geometry_msgs.msg import Vector3
+    from isac_msgs.msg import Waypoints
+    tr = res.trajectory
+    m = Waypoints(scheme=res.scheme, t=[float(v) for v in tr.t])
+    m.position = [point(x, y, scn.altitude) for x, y in tr.position]
+    m.velocity = [Vector3(x=float(a), y=float(b), z=0.0) for a, b in tr.velocity]
+    m.acceleration = [Vector3(x=float(a), y=float(b), z=0.0) for a, b in tr.acceleration]
+    m.attitude = [Vector3(x=float(r), y=float(p), z=float(y)) for r, p, y in tr.attitude]
+    return _stamped(m, stamp)
+
+
+def path_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path
+    m = _stamped(Path(), stamp)
+    for x, y in res.trajectory.position:
+        ps = PoseStamped()
+        ps.header = m.header
+        ps.pose.position = point(x, y, scn.altitude)
+        ps.pose.orientation.w = 1.0
+        m.poses.append(ps)
+    return m
+
+
+def schedule_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
+    from isac_msgs.msg import BeamformingSchedule
+    st = np.asarray(res.slot_times, dtype=float)
+    m = BeamformingSchedule(scheme=res.scheme)
+    for n, b in enumerate(res.beams):
+        pos = np.asarray(getattr(b, 'position', res.waypoints[n] if res.waypoints is not None else (0, 0)))
+        s = slot_to_msg(b, n, pos, scn, st[n], st[n + 1])
+        s.header.stamp = stamp
+        m.slots.append(s)
+    return _stamped(m, stamp)
+
+
+def status_msg(p: Any, stamp: Any) -> Any:
+    from isac_msgs.msg import PlannerStatus
+    m = PlannerStatus(scheme=p.scheme, phase=p.phase, outer_iteration=int(p.outer),
+                      inner_iteration=int(p.inner), avg_rate=float(p.avg_rate), penalty=float(p.penalty),
+                      max_constraint_violation=float(p.max_constraint_violation),
+                      elapsed_s=float(p.elapsed_s), converged=bool(p.converged), message=str(p.message))
+    return _stamped(m, stamp)

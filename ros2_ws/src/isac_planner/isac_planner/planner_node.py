@@ -1,0 +1,211 @@
+"""The planner node: runs Algorithm 1 for the configured scheme (P0 / P1 / P2) on start and
+on ``~/plan`` (std_srvs/Trigger), asking the beamformer service for the per-slot beams.
+
+Planning runs in a worker thread; the beamformer is called with ``call_async`` and the
+worker waits on the future, so the executor keeps spinning (no deadlock) and status
+messages flow while the solver works. Progress on ``/isac/planner/status`` at every outer
+and inner iteration; at the end the latched plan: ``/isac/plan/control_profile`` first,
+then ``/isac/plan/waypoints`` (same header stamp: the plant pairs them),
+``/isac/plan/path`` and ``/isac/plan/beamforming``.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+import traceback
+from typing import Any, Optional
+
+import numpy as np
+import rclpy
+from nav_msgs.msg import Path
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+
+from isac_beamformer.conversions import scenario_to_msg, slot_result_from_msg, slot_to_msg, point
+from isac_beamformer.scenario import ScenarioError, load_scenario
+from isac_msgs.msg import (BeamformingSchedule, ControlProfile, PlannerStatus, Scenario as ScenarioMsg,
+                           Waypoints)
+from isac_msgs.srv import SolveBeamforming
+from isac_planner.conversions import (control_profile_msg, path_msg, schedule_msg, status_msg,
+                                      waypoints_msg)
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class BeamformerUnavailable(RuntimeError):
+    pass
+
+
+class PlannerNode(Node):
+    def __init__(self) -> None:
+        super().__init__('planner')
+        d = self.declare_parameter
+        d('scenario', 'paper', ParameterDescriptor(description='scenario name or YAML path', read_only=True))
+        d('scheme', 'P2', ParameterDescriptor(description='P0 (model-free [15]), P1 (3-DoF), P2 (6-DoF)'))
+        d('autostart', True, ParameterDescriptor(description='plan once on start'))
+        d('use_beamformer_service', True, ParameterDescriptor(
+            description='beams from /isac_beamformer/solve (else the library in-process)'))
+        d('service_timeout_s', 60.0, ParameterDescriptor(
+            description='wait this long for the beamformer service before failing'))
+        d('call_timeout_s', 900.0, ParameterDescriptor(description='timeout of one solve call'))
+        d('max_outer_iterations', 6, ParameterDescriptor(description='cap on Algorithm 1 iterations'))
+        d('rel_gain_tol', 1e-3, ParameterDescriptor(
+            description='Algorithm 1 stop: relative R_ave gain below this'))
+        d('abs_gain_tol', 0.0, ParameterDescriptor(
+            description="Algorithm 1 stop on the absolute gain (the paper's 0.5); 0 = off"))
+        d('sqp_maxiter', 60, ParameterDescriptor(description='SLSQP iterations per Algorithm 3 call'))
+        d('workers', 2, ParameterDescriptor(description='beamforming processes (in-process mode)'))
+        try:
+            self.scenario = load_scenario(self.get_parameter('scenario').value)
+        except (ScenarioError, OSError) as exc:
+            raise SystemExit(f'planner: {exc}')
+        scheme = self.get_parameter('scheme').value
+        if scheme not in ('P0', 'P1', 'P2'):
+            raise SystemExit(f"planner: scheme must be P0, P1 or P2, not {scheme!r}")
+        self.group = ReentrantCallbackGroup()
+        self.status_pub = self.create_publisher(PlannerStatus, '/isac/planner/status', 50)
+        self.scenario_pub = self.create_publisher(ScenarioMsg, '/isac/scenario', LATCHED)
+        self.profile_pub = self.create_publisher(ControlProfile, '/isac/plan/control_profile', LATCHED)
+        self.waypoints_pub = self.create_publisher(Waypoints, '/isac/plan/waypoints', LATCHED)
+        self.path_pub = self.create_publisher(Path, '/isac/plan/path', LATCHED)
+        self.schedule_pub = self.create_publisher(BeamformingSchedule, '/isac/plan/beamforming', LATCHED)
+        self.client = self.create_client(SolveBeamforming, '/isac_beamformer/solve', callback_group=self.group)
+        self.create_service(Trigger, '~/plan', self.on_plan_request, callback_group=self.group)
+        self.worker: Optional[threading.Thread] = None
+        self.stop_event = threading.Event()
+        self.result = None
+        msg = scenario_to_msg(self.scenario)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.scenario_pub.publish(msg)
+        self.get_logger().info(f'planner ready: scenario {self.scenario.name}, scheme {scheme}')
+        if self.get_parameter('autostart').value:
+            self.start_planning()
+
+    # -- control ----------------------------------------------------------------------
+    def on_plan_request(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        if self.worker is not None and self.worker.is_alive():
+            resp.success, resp.message = False, 'already planning'
+        else:
+            self.start_planning()
+            resp.success, resp.message = True, f'planning {self.get_parameter("scheme").value} started'
+        return resp
+
+    def start_planning(self) -> None:
+        self.worker = threading.Thread(target=self.run, daemon=True)
+        self.worker.start()
+
+    def options(self) -> Any:
+        from isac_planner.options import PlannerOptions
+        abs_tol = float(self.get_parameter('abs_gain_tol').value)
+        return PlannerOptions(max_outer_iterations=int(self.get_parameter('max_outer_iterations').value),
+                              rel_gain_tol=float(self.get_parameter('rel_gain_tol').value),
+                              abs_gain_tol=abs_tol if abs_tol > 0 else None,
+                              sqp_maxiter=int(self.get_parameter('sqp_maxiter').value))
+
+    def publish_progress(self, p: Any) -> None:
+        self.status_pub.publish(status_msg(p, self.get_clock().now().to_msg()))
+        if p.phase != 'trajectory' or p.inner == 0:
+            self.get_logger().info(f'[{p.scheme}] {p.phase} outer {p.outer} inner {p.inner}: '
+                                   f'R_ave {p.avg_rate:.4f} mu {p.penalty:.3g} '
+                                   f'violation {p.max_constraint_violation:.3g} ({p.elapsed_s:.1f} s) {p.message}')
+
+    def fail(self, scheme: str, message: str, t0: float) -> None:
+        from isac_planner.results import PlannerProgress
+        self.get_logger().error(f'planning failed: {message}')
+        self.publish_progress(PlannerProgress(scheme=scheme, phase='failed', outer=0, inner=0,
+                                              avg_rate=float('nan'), penalty=0.0,
+                                              max_constraint_violation=float('nan'),
+                                              elapsed_s=time.monotonic() - t0, message=message))
+
+    # -- beamforming through the service ------------------------------------------------
+    def beamform_via_service(self, positions: np.ndarray, warm_starts: Any = None) -> list:
+        if not self.client.service_is_ready():
+            timeout = float(self.get_parameter('service_timeout_s').value)
+            self.get_logger().info(f'waiting up to {timeout:.0f} s for /isac_beamformer/solve')
+            if not self.client.wait_for_service(timeout_sec=timeout):
+                raise BeamformerUnavailable(
+                    f'beamformer service /isac_beamformer/solve not available within {timeout:.0f} s')
+        req = SolveBeamforming.Request(positions=[point(x, y, self.scenario.altitude) for x, y in positions])
+        if warm_starts is not None and any(w is not None for w in warm_starts):
+            from isac_msgs.msg import SlotBeamforming
+            req.warm_start = [slot_to_msg(w, i, positions[i], self.scenario) if w is not None else SlotBeamforming()
+                              for i, w in enumerate(warm_starts)]
+        done = threading.Event()
+        future = self.client.call_async(req)
+        future.add_done_callback(lambda _f: done.set())
+        timeout = float(self.get_parameter('call_timeout_s').value)
+        while not done.wait(0.5):
+            timeout -= 0.5
+            if self.stop_event.is_set() or timeout <= 0:
+                self.client.remove_pending_request(future)
+                raise BeamformerUnavailable('beamformer call timed out' if timeout <= 0 else 'shutting down')
+        resp = future.result()
+        if resp is None:
+            raise BeamformerUnavailable('beamformer call failed (no response)')
+        if len(resp.slots) != len(positions):
+            raise BeamformerUnavailable(f'beamformer: {resp.message}')
+        return [slot_result_from_msg(s, self.scenario) for s in resp.slots]
+
+    # -- planning -----------------------------------------------------------------------
+    def run(self) -> None:
+        from isac_planner import plan
+        scheme = self.get_parameter('scheme').value
+        t0 = time.monotonic()
+        beamform = self.beamform_via_service if self.get_parameter('use_beamformer_service').value else None
+        try:
+            res = plan(self.scenario, scheme, self.options(), beamform=beamform,
+                       on_progress=self.publish_progress)
+        except BeamformerUnavailable as exc:
+            self.fail(scheme, str(exc), t0)
+            return
+        except Exception as exc:  # report as a status, not a traceback on the console
+            self.get_logger().debug(traceback.format_exc())
+            self.fail(scheme, f'{type(exc).__name__}: {exc}', t0)
+            return
+        self.result = res
+        if res.status == 4:
+            self.fail(scheme, res.message, t0)
+            return
+        stamp = self.get_clock().now().to_msg()
+        self.profile_pub.publish(control_profile_msg(res, self.scenario, stamp))
+        self.waypoints_pub.publish(waypoints_msg(res, self.scenario, stamp))
+        self.path_pub.publish(path_msg(res, self.scenario, stamp))
+        self.schedule_pub.publish(schedule_msg(res, self.scenario, stamp))
+        from isac_planner.results import PlannerProgress
+        c = res.constraints
+        viol = max(0.0, -c.min_gain_margin_rel, c.max_speed / c.v_max - 1.0, c.terminal_error_m) if c else float('nan')
+        self.publish_progress(PlannerProgress(
+            scheme=scheme, phase='done', outer=res.nit, inner=0, avg_rate=res.avg_rate, penalty=0.0,
+            max_constraint_violation=viol, elapsed_s=time.monotonic() - t0, converged=res.status == 0,
+            message=res.message))
+        self.get_logger().info(f'plan {scheme} published: R_ave {res.avg_rate:.4f} bits/s/Hz after '
+                               f'{res.nit} outer iterations in {time.monotonic() - t0:.1f} s '
+                               f'(status {res.status}: {res.message})')
+
+
+def main(args: Optional[list[str]] = None) -> None:
+    rclpy.init(args=sys.argv if args is None else args)
+    node = None
+    try:
+        node = PlannerNode()
+        executor = MultiThreadedExecutor(num_threads=3)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.stop_event.set()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
