@@ -175,3 +175,29 @@ def test_generic_model_uses_numpy_backend(params):
     np.testing.assert_allclose(r.B_k[0, :, 0], [0.25 ** 2 / 2, 0.25], atol=1e-15)
     with pytest.raises(ValueError):
         I.rollout(Integrator1D(), [0.0, 0.0], np.ones((2, 1)), 1.0, 4, backend='numba')
+
+
+def test_rollout_is_reproducible_across_processes(params):
+    """Same numbers bit-for-bit in a fresh interpreter (what exact re-runs of a mission rely on)."""
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    import uav_dynamics_sim
+
+    code = (
+        'import hashlib, numpy as np\n'
+        'from uav_dynamics_sim import integrate as I\n'
+        'from uav_dynamics_sim.models import SixDofModel\n'
+        'U = np.array([[800.0, -500.0, 9000.0], [-800.0, 500.0, -9000.0]] * 4)\n'
+        'x0 = np.array([450.0, 525.0, -1.0, -15.0, 0.67638, -0.001, -0.26295, 0.0, 0.0, 0.0])\n'
+        'r = I.rollout_with_sensitivities(SixDofModel(), x0, U, 0.5, 50)\n'
+        'print(hashlib.sha256(r.x.tobytes() + r.A_k.tobytes() + r.B_k.tobytes()).hexdigest())\n')
+    pkg_root = os.path.dirname(os.path.dirname(os.path.abspath(uav_dynamics_sim.__file__)))
+    env = dict(os.environ, PYTHONPATH=pkg_root + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    U = np.array([[800.0, -500.0, 9000.0], [-800.0, 500.0, -9000.0]] * 4)
+    r = I.rollout_with_sensitivities(SixDofModel(params), P2_X0, U, 0.5, 50)
+    assert out.stdout.strip() == hashlib.sha256(r.x.tobytes() + r.A_k.tobytes() + r.B_k.tobytes()).hexdigest()

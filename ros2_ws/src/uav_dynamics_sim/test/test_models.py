@@ -210,3 +210,21 @@ def test_jacobian_on_clamped_rotor_branch():
     Afd, Bfd = fd_jacobians(big.f, x, u, u_scale=1e5)
     assert_rel_close(A, Afd, what='A')
     assert_rel_close(B, Bfd, what='B')
+
+
+@pytest.mark.parametrize('model_cls', [SixDofModel, ThreeDofModel])
+def test_numba_batch_api_matches_numpy(params, model_cls):
+    from uav_dynamics_sim import _kernels
+    if not _kernels.AVAILABLE:
+        pytest.skip('numba not installed')
+    m = model_cls(params)
+    rng = np.random.default_rng(8)
+    x, u = random_6dof_states(rng, 24)
+    if m.name == '3dof':
+        x, u = x[:, :4], np.column_stack([rng.uniform(0, 0.7, 24), rng.uniform(-3, 3, 24)])
+    X, U = x.reshape(2, 12, -1), u.reshape(2, 12, -1)
+    np.testing.assert_allclose(m.f(X, U, backend='numba'), m.f(X, U), rtol=1e-14, atol=1e-12)
+    A1, B1 = m.jacobians(X, U, backend='numba')
+    A0, B0 = m.jacobians(X, U)
+    np.testing.assert_allclose(A1, A0, rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(B1, B0, rtol=1e-14, atol=1e-20)

@@ -13,6 +13,7 @@ from typing import Optional, Tuple
 import numpy as np
 
 from . import _equations as eq
+from . import _kernels
 from .vehicle import VehicleParams
 
 __all__ = ['ThreeDofModel', 'SixDofModel', 'Feasibility', 'make_model']
@@ -51,9 +52,24 @@ class _Model:
     def _partials(self, x: np.ndarray, u: np.ndarray) -> tuple:
         raise NotImplementedError
 
-    def f(self, x, u) -> np.ndarray:
-        """State derivative h(x, u) (eq. 13 resp. 36/37), vectorised over leading axes."""
+    def _flat(self, x, u, batch):
+        X = np.ascontiguousarray(np.broadcast_to(x, batch + (self.nx,)).reshape(-1, self.nx))
+        U = np.ascontiguousarray(np.broadcast_to(u, batch + (self.nu,)).reshape(-1, self.nu))
+        return X, U
+
+    def f(self, x, u, backend: str = 'numpy') -> np.ndarray:
+        """State derivative h(x, u) (eq. 13 resp. 36/37), vectorised over leading axes.
+
+        ``backend='numba'`` evaluates the compiled kernel (same equations) in a loop over the batch.
+        """
         x, u, batch = _prep(x, u, self.nx, self.nu)
+        if backend == 'numba' and _kernels.AVAILABLE:
+            X, U = self._flat(x, u, batch)
+            out = np.empty_like(X)
+            _kernels.f_batch(self.model_id, X, U, self.p, out)
+            return out.reshape(batch + (self.nx,))
+        if backend not in ('numpy', 'numba'):
+            raise ValueError(f"backend: expected 'numpy' or 'numba', got {backend!r}")
         out = np.empty(batch + (self.nx,))
         for r, c in self._kin:
             out[..., r] = x[..., c]
@@ -61,9 +77,17 @@ class _Model:
             out[..., r] = a
         return out
 
-    def jacobians(self, x, u) -> Tuple[np.ndarray, np.ndarray]:
+    def jacobians(self, x, u, backend: str = 'numpy') -> Tuple[np.ndarray, np.ndarray]:
         """Exact analytic A = dh/dx (..., nx, nx) and B = dh/du (..., nx, nu)."""
         x, u, batch = _prep(x, u, self.nx, self.nu)
+        if backend == 'numba' and _kernels.AVAILABLE:
+            X, U = self._flat(x, u, batch)
+            A = np.empty((X.shape[0], self.nx, self.nx))
+            B = np.empty((X.shape[0], self.nx, self.nu))
+            _kernels.jac_batch(self.model_id, X, U, self.p, A, B)
+            return A.reshape(batch + (self.nx, self.nx)), B.reshape(batch + (self.nx, self.nu))
+        if backend not in ('numpy', 'numba'):
+            raise ValueError(f"backend: expected 'numpy' or 'numba', got {backend!r}")
         A = np.zeros(batch + (self.nx, self.nx))
         B = np.zeros(batch + (self.nx, self.nu))
         for r, c in self._kin:
