@@ -1,0 +1,222 @@
+"""``isac analyze BAG [--out DIR]``: metrics.json and figures from a recorded mission bag.
+
+The bag is read with rosbags' AnyReader using only the message definitions stored in it,
+so bags from other machines or versions open without this project's types. DIR defaults
+to the bag's parent directory (``isac mission --out DIR`` records ``DIR/bag``). Writes
+``DIR/figures/*.png`` then ``DIR/metrics.json`` (last, atomically: a metrics.json exists
+only for a finished analysis). A bag left unclosed by a killed recorder is analysed from
+its flushed part (repaired into a temporary copy; the original is not modified).
+
+Exit codes: 0 done (possibly with ``warnings`` in metrics.json and nulls for what the bag
+lacks), 2 bad input (missing path, not a bag, unreadable bag, no mission topics).
+Metric definitions and the time convention: :mod:`isac_bringup.metrics`.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from .bag_io import BagError, check_bag, open_reader, repair, storage_file
+from .metrics import MissionData, Series, compute
+
+MISSION_INPUTS = ('/isac/scenario', '/isac/plan/waypoints', '/isac/plan/beamforming', '/uav/odometry',
+                  '/isac/comm/rates', '/isac/sensing/beam_pattern_gain', '/uav/flight_status',
+                  '/isac/planner/status')
+
+
+class AnalysisError(Exception):
+    """Bad input; the message is the one line shown to the user."""
+
+
+def _s(stamp: Any) -> float:
+    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+
+
+def _xyz(p: Any) -> list[float]:
+    return [float(p.x), float(p.y), float(p.z)]
+
+
+def _stack(rows: list[Any], width: int | None = None) -> np.ndarray:
+    """2-D array of equal-length rows; ragged rows (a malformed message) padded with NaN."""
+    n = width if width is not None else max((len(r) for r in rows), default=0)
+    out = np.full((len(rows), n), np.nan)
+    for i, r in enumerate(rows):
+        r = np.asarray(r, float)[:n]
+        out[i, :len(r)] = r
+    return out
+
+
+def load_mission(bag: Path) -> MissionData:
+    """Read the mission topics of ``bag`` into arrays (raises BagError/AnalysisError)."""
+    reader = open_reader(bag)
+    data = MissionData()
+    try:
+        conns = [c for c in reader.connections if c.topic in MISSION_INPUTS]
+        data.counts = {c.topic: c.msgcount for c in reader.connections}
+        if not conns:
+            raise AnalysisError(f'bag {bag} has none of the mission topics ({", ".join(MISSION_INPUTS)})')
+        odo: dict[str, list] = {'stamp': [], 'recv': [], 'pos': [], 'vel': []}
+        rat: dict[str, list] = {'stamp': [], 'recv': [], 'wsr': [], 'ur': []}
+        gai: dict[str, list] = {'stamp': [], 'recv': [], 'g': [], 'th': []}
+        for conn, t_ns, raw in reader.messages(connections=conns):
+            try:
+                msg = reader.deserialize(raw, conn.msgtype)
+            except Exception as exc:  # noqa: BLE001 - one bad message must not end the analysis
+                data.warnings.append(f'{conn.topic}: undecodable message skipped ({exc})')
+                continue
+            topic, recv = conn.topic, t_ns * 1e-9
+            if topic == '/isac/scenario':
+                data.scenario = {
+                    'name': msg.name, 'altitude': float(msg.altitude), 'v_max': float(msg.v_max),
+                    'users': np.array([_xyz(p) for p in msg.users]).reshape(-1, 3),
+                    'user_weights': np.asarray(msg.user_weights, float),
+                    'targets': np.array([_xyz(p) for p in msg.targets]).reshape(-1, 3),
+                    'gain_thresholds_w': np.asarray(msg.gain_thresholds_w, float),
+                    'start': _xyz(msg.start), 'goal': _xyz(msg.goal),
+                    'horizon_s': float(msg.horizon_s), 'num_slots': int(msg.num_slots)}
+            elif topic == '/isac/plan/waypoints':
+                data.waypoints = {'scheme': msg.scheme, 't': np.asarray(msg.t, float),
+                                  'position': np.array([_xyz(p) for p in msg.position]).reshape(-1, 3)}
+            elif topic == '/isac/plan/beamforming':
+                slots = list(msg.slots)
+                data.schedule = {
+                    'scheme': msg.scheme,
+                    'start': np.array([s.slot_start_s for s in slots], float),
+                    'end': np.array([s.slot_end_s for s in slots], float),
+                    'wsr': np.array([s.weighted_sum_rate for s in slots], float),
+                    'user_rates': _stack([s.user_rates for s in slots]),
+                    'target_gains': _stack([s.target_gains_w for s in slots]),
+                    'position': np.array([_xyz(s.uav_position) for s in slots]).reshape(-1, 3)}
+            elif topic == '/uav/odometry':
+                odo['stamp'].append(_s(msg.header.stamp))
+                odo['recv'].append(recv)
+                odo['pos'].append(_xyz(msg.pose.pose.position))
+                odo['vel'].append(_xyz(msg.twist.twist.linear))
+            elif topic == '/isac/comm/rates':
+                rat['stamp'].append(_s(msg.header.stamp))
+                rat['recv'].append(recv)
+                rat['wsr'].append(float(msg.weighted_sum_rate))
+                rat['ur'].append(np.asarray(msg.user_rates, float))
+            elif topic == '/isac/sensing/beam_pattern_gain':
+                gai['stamp'].append(_s(msg.header.stamp))
+                gai['recv'].append(recv)
+                gai['g'].append(np.asarray(msg.gains_w, float))
+                gai['th'].append(np.asarray(msg.thresholds_w, float))
+            elif topic == '/uav/flight_status':
+                data.flight_status.append({
+                    'stamp_s': _s(msg.header.stamp), 'recv_s': recv, 'state': msg.state, 't': float(msg.t),
+                    'horizon_s': float(msg.horizon_s),
+                    'final_position_error_m': float(msg.final_position_error_m), 'message': msg.message})
+            elif topic == '/isac/planner/status':
+                data.planner_status.append({'scheme': msg.scheme, 'phase': msg.phase,
+                                            'elapsed_s': float(msg.elapsed_s), 'avg_rate': float(msg.avg_rate)})
+    finally:
+        reader.close()
+    if odo['stamp']:
+        data.odometry = Series(np.array(odo['stamp']), np.array(odo['recv']),
+                               {'position': np.array(odo['pos']), 'velocity': np.array(odo['vel'])})
+    if rat['stamp']:
+        data.rates = Series(np.array(rat['stamp']), np.array(rat['recv']),
+                            {'wsr': np.array(rat['wsr']), 'user_rates': _stack(rat['ur'])})
+    if gai['stamp']:
+        widths = {len(g) for g in gai['g']}
+        if len(widths) > 1:
+            data.warnings.append(f'beam_pattern_gain messages have {sorted(widths)} targets; using the first '
+                                 f'{min(widths)}')
+        n = min(widths)
+        data.gains = Series(np.array(gai['stamp']), np.array(gai['recv']),
+                            {'gains': _stack(gai['g'], n), 'thresholds': _stack(gai['th'], n)})
+        if data.scenario is not None and np.isnan(data.gains.values['thresholds']).any():
+            # thresholds missing from the messages: take the scenario's
+            th = data.scenario['gain_thresholds_w'][:n]
+            if len(th) == n:
+                data.gains.values['thresholds'] = np.broadcast_to(th, (len(gai['stamp']), n)).copy()
+    return data
+
+
+def analyze(bag: Path, out: Path) -> dict[str, Any]:
+    """Metrics and figures of ``bag`` into ``out``; returns the metrics."""
+    bag = Path(bag)
+    if not bag.exists():
+        raise AnalysisError(f'bag {bag} does not exist')
+    notes: list[str] = []
+    with tempfile.TemporaryDirectory(prefix='isac-analyze-') as tmp:
+        try:
+            check_bag(bag)
+            source = bag
+        except BagError as exc:
+            if not bag.is_dir() or (bag / 'metadata.yaml').exists() or storage_file(bag) is None:
+                raise AnalysisError(str(exc)) from None
+            source, _counts = repair(bag, Path(tmp) / 'repaired')
+            notes.append(f'bag {bag} was not closed (recorder killed?): analysed its flushed part '
+                         f'(repaired copy; original untouched)')
+        data = load_mission(source)
+    data.warnings[:0] = notes
+    metrics = compute(data)
+    metrics['bag'] = str(bag.resolve())
+    from .plots import make_figures  # matplotlib only once the input is known to be good
+    figures = make_figures(data, metrics, out / 'figures')
+    metrics['figures'] = [str(p.relative_to(out)) for p in figures]
+    _write_json_atomic(out / 'metrics.json', metrics)
+    return metrics
+
+
+def _write_json_atomic(path: Path, obj: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix('.json.tmp')
+    tmp.write_text(json.dumps(obj, indent=2, default=_json_default) + '\n')
+    os.replace(tmp, path)
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f'not JSON serialisable: {type(o).__name__}')
+
+
+def _headline(m: dict[str, Any]) -> Iterable[str]:
+    def f(x: Any, fmt: str = '.3f') -> str:
+        return 'n/a' if x is None else format(x, fmt)
+    yield (f"scheme {m['scheme'] or 'n/a'}  theta_th {f(m['theta_th_dbm'], '.1f') if not isinstance(m['theta_th_dbm'], list) else 'per target'} dBm"
+           f"  horizon {f(m['horizon_s'], '.1f')} s")
+    yield f"average weighted sum rate: planned {f(m['planned_avg_rate'])}  actual {f(m['actual_avg_rate'])} bits/s/Hz"
+    yield (f"min gain margin {f(m['min_gain_margin_db'], '.2f')} dB  time below threshold "
+           f"{f(m['time_below_threshold_s'], '.2f')} s")
+    yield (f"tracking error RMS {f(m['tracking_rms_error_m'])} m  max {f(m['tracking_max_error_m'])} m  "
+           f"final position error {f(m['final_position_error_m'])} m  max speed {f(m['max_speed_mps'], '.2f')} m/s")
+    yield f"planning wall {f(m['planning_wall_time_s'], '.1f')} s  flight wall {f(m['flight_wall_time_s'], '.1f')} s"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='isac analyze', description=__doc__.split('\n\n')[0])
+    parser.add_argument('bag', type=Path, help='rosbag2 bag directory (mcap or sqlite3)')
+    parser.add_argument('--out', type=Path, default=None,
+                        help='output directory for metrics.json and figures/ (default: the bag\'s parent)')
+    parser.add_argument('--quiet', action='store_true', help='do not print the headline numbers')
+    args = parser.parse_args(argv)
+    out = args.out if args.out is not None else args.bag.resolve().parent
+    try:
+        metrics = analyze(args.bag, out)
+    except (AnalysisError, BagError) as exc:
+        print(f'isac analyze: error: {exc}', file=sys.stderr)
+        return 2
+    if not args.quiet:
+        for line in _headline(metrics):
+            print(line)
+        for w in metrics['warnings']:
+            print(f'warning: {w}', file=sys.stderr)
+        print(f'wrote {out / "metrics.json"} and {len(metrics["figures"])} figures in {out / "figures"}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

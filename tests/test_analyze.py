@@ -1,0 +1,141 @@
+"""`isac analyze` on synthetic mission bags written with rosbags from known trajectories and
+series: every metric against its closed-form value, the time alignment, the figures, the
+bad-input exit codes, partial bags and an unclosed bag."""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from graph import ISAC, ROOT
+
+sys.path.insert(0, str(Path(__file__).parent / 'helpers'))
+import synthetic_bag as syn  # noqa: E402
+
+from isac_bringup import analyze  # noqa: E402
+
+FIGURES = ['trajectory.png', 'beam_gain.png', 'user_rates.png', 'tracking_error.png']
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([ISAC, 'analyze', *args], capture_output=True, text=True, timeout=120, cwd=ROOT)
+
+
+@pytest.mark.parametrize('t0', [1.0, 3.0], ids=['plan-start-1s', 'plan-start-3s'])
+def test_metrics_match_closed_form(tmp_path, t0):
+    bag = syn.write_bag(tmp_path / 'bag', t0=t0)
+    out = tmp_path / 'out'
+    assert analyze.main([str(bag), '--out', str(out), '--quiet']) == 0
+    m = json.loads((out / 'metrics.json').read_text())
+    for key, want in syn.EXPECTED.items():
+        assert m[key] == pytest.approx(want, abs=1e-3), key
+    assert m['time_alignment']['plan_start_sim_time_s'] == pytest.approx(t0)
+    assert m['scheme'] == 'P2' and m['scenario'] == 'synthetic'
+    assert m['theta_th_w'] == pytest.approx(syn.TH)
+    assert m['theta_th_dbm'] == pytest.approx(10 * math.log10(syn.TH * 1e3))
+    assert m['horizon_s'] == syn.T
+    assert m['final_position_error_odometry_m'] == pytest.approx(syn.D0, abs=1e-6)
+    assert m['max_speed_mps'] == pytest.approx(syn.max_speed(), rel=1e-4)
+    assert m['actual_user_avg_rates'] == pytest.approx([2.5, 2.5], abs=1e-9)
+    t = {x['index']: x for x in m['targets']}
+    assert t[0]['time_below_threshold_s'] == pytest.approx(syn.T / 2, abs=1e-6)
+    assert t[0]['min_margin_db'] == pytest.approx(10 * math.log10(0.5), abs=1e-9)
+    assert t[1]['time_below_threshold_s'] == 0.0 and t[2]['time_below_threshold_s'] == 0.0
+    assert t[1]['min_margin_db'] == pytest.approx(10 * math.log10(2.0))
+    assert t[0]['position'] == [500.0, 600.0, 0.0]
+    assert m['fig8_target'] == 0
+    assert m['warnings'] == []
+    assert m['message_counts']['/uav/odometry'] == 2001
+    for name in FIGURES:
+        png = out / 'figures' / name
+        assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and png.stat().st_size > 5000, name
+
+
+def test_misaligned_plan_would_show_as_tracking_error(tmp_path):
+    """Without FlightStatus the default alignment (plan start at sim time 1 s) is used and
+    said; a bag whose plan started at 3 s then shows the 2 s lag as a large error."""
+    topics = {'/isac/scenario', '/isac/plan/waypoints', '/uav/odometry'}
+    ok = syn.write_bag(tmp_path / 'ok', t0=1.0, topics=topics)
+    lag = syn.write_bag(tmp_path / 'lag', t0=3.0, topics=topics)
+    assert analyze.main([str(ok), '--out', str(tmp_path / 'o1'), '--quiet']) == 0
+    assert analyze.main([str(lag), '--out', str(tmp_path / 'o2'), '--quiet']) == 0
+    m1 = json.loads((tmp_path / 'o1' / 'metrics.json').read_text())
+    m2 = json.loads((tmp_path / 'o2' / 'metrics.json').read_text())
+    assert m1['tracking_rms_error_m'] == pytest.approx(syn.EXPECTED['tracking_rms_error_m'], abs=1e-3)
+    assert m2['tracking_rms_error_m'] > 20  # 2 s behind on a 100 m circle at 31 m/s
+    assert any('assumed plan start' in w for w in m1['warnings'])
+
+
+def test_partial_bag_gives_nulls_and_warnings(tmp_path):
+    bag = syn.write_bag(tmp_path / 'bag', topics={'/isac/scenario', '/uav/odometry'})
+    out = tmp_path / 'out'
+    assert analyze.main([str(bag), '--out', str(out), '--quiet']) == 0
+    m = json.loads((out / 'metrics.json').read_text())
+    for key in ('planned_avg_rate', 'actual_avg_rate', 'min_gain_margin_db', 'tracking_rms_error_m',
+                'final_position_error_m', 'planning_wall_time_s', 'scheme'):
+        assert m[key] is None, key
+    assert m['final_position_error_odometry_m'] == pytest.approx(syn.D0, abs=1e-6)
+    assert m['max_speed_mps'] == pytest.approx(syn.max_speed(), rel=1e-4)
+    text = ' '.join(m['warnings'])
+    for topic in ('/isac/plan/beamforming', '/isac/comm/rates', 'beam_pattern_gain', 'complete', 'planner'):
+        assert topic in text, topic
+    assert (out / 'figures' / 'trajectory.png').is_file()
+    assert not (out / 'figures' / 'beam_gain.png').exists()
+
+
+def test_sqlite_bag_and_unclosed_bag(tmp_path):
+    from rosbags.rosbag2 import StoragePlugin
+    bag = syn.write_bag(tmp_path / 'bag', storage=StoragePlugin.SQLITE3)
+    assert analyze.main([str(bag), '--out', str(tmp_path / 'o1'), '--quiet']) == 0
+    m = json.loads((tmp_path / 'o1' / 'metrics.json').read_text())
+    assert m['tracking_rms_error_m'] == pytest.approx(syn.EXPECTED['tracking_rms_error_m'], abs=1e-3)
+    # An MCAP bag whose writer never wrote metadata.yaml (recorder killed): repaired copy.
+    mcap = syn.write_bag(tmp_path / 'killed')
+    (mcap / 'metadata.yaml').unlink()
+    assert analyze.main([str(mcap), '--out', str(tmp_path / 'o2'), '--quiet']) == 0
+    m2 = json.loads((tmp_path / 'o2' / 'metrics.json').read_text())
+    assert m2['actual_avg_rate'] == pytest.approx(syn.EXPECTED['actual_avg_rate'], abs=1e-9)
+    assert any('was not closed' in w for w in m2['warnings'])
+    assert not (mcap / 'metadata.yaml').exists()  # original untouched
+
+
+def test_default_out_is_the_bag_parent_via_the_cli(tmp_path):
+    bag = syn.write_bag(tmp_path / 'bag')
+    r = run_cli(str(bag))
+    assert r.returncode == 0, r.stderr
+    assert 'average weighted sum rate: planned 3.050  actual 2.500' in r.stdout
+    assert (tmp_path / 'metrics.json').is_file() and (tmp_path / 'figures' / 'trajectory.png').is_file()
+
+
+def _one_clear_line(r: subprocess.CompletedProcess, text: str) -> None:
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert 'Traceback' not in r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith('isac analyze: error:') and text in lines[0], r.stderr
+
+
+def test_bad_input_exits_non_zero_with_one_line(tmp_path):
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+    out = tmp_path / 'out'
+    _one_clear_line(run_cli(str(tmp_path / 'missing'), '--out', str(out)), 'does not exist')
+    (tmp_path / 'notes.txt').write_text('not a bag')
+    _one_clear_line(run_cli(str(tmp_path / 'notes.txt'), '--out', str(out)), 'not a rosbag2 bag')
+    empty = tmp_path / 'emptydir'
+    empty.mkdir()
+    _one_clear_line(run_cli(str(empty), '--out', str(out)), 'no metadata.yaml')
+    broken = tmp_path / 'broken'
+    broken.mkdir()
+    (broken / 'metadata.yaml').write_text('rosbag2_bagfile_information: {version: 9}\n')
+    _one_clear_line(run_cli(str(broken), '--out', str(out)), 'cannot read bag')
+    ts = get_typestore(Stores.ROS2_KILTED)
+    other = tmp_path / 'other'
+    with Writer(other, version=9) as w:
+        c = w.add_connection('/chatter', 'std_msgs/msg/String', typestore=ts)
+        w.write(c, 1, ts.serialize_cdr(ts.types['std_msgs/msg/String'](data='hi'), 'std_msgs/msg/String'))
+    _one_clear_line(run_cli(str(other), '--out', str(out)), 'none of the mission topics')
+    assert not out.exists()  # nothing written for bad input
