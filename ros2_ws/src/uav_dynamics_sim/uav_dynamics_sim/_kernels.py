@@ -10,7 +10,11 @@ import numpy as np
 
 from . import _equations as eq
 
+import os
+
 try:  # numba is an accelerator, never a requirement
+    if os.environ.get('UAV_DYNAMICS_SIM_DISABLE_NUMBA', '') not in ('', '0'):
+        raise ImportError('disabled by UAV_DYNAMICS_SIM_DISABLE_NUMBA')
     import numba
     AVAILABLE = True
 except Exception:  # pragma: no cover - exercised only without numba
@@ -21,7 +25,14 @@ __all__ = ['AVAILABLE', 'rhs_into', 'jac_into', 'rk4_step', 'rk4_rollout', 'rk4_
            'jac_batch', 'lambda_scalar']
 
 if AVAILABLE:
-    _jit = numba.njit(cache=True, fastmath=False, nogil=True)
+    def _jit(fn):
+        # cache=True keeps the compiled code on disk (import ~0.3 s instead of seconds of compile);
+        # numba refuses caching when no writable cache location exists (read-only install
+        # without a writable NUMBA_CACHE_DIR): compile in memory then.
+        try:
+            return numba.njit(cache=True, fastmath=False, nogil=True)(fn)
+        except RuntimeError:  # pragma: no cover - depends on the file system
+            return numba.njit(cache=False, fastmath=False, nogil=True)(fn)
 
     # The equation functions are register_jitable: calling them here compiles the same source.
     _eq3_accel = eq.eq3_accel
