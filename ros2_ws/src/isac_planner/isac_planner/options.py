@@ -70,6 +70,7 @@ class PlannerOptions:
     # --- trajectory subproblem (P2.7)_{vartheta, varsigma} with SLSQP (Algorithm 3)
     sqp_maxiter: int = 60                    # SLSQP iterations per Algorithm 3 call
     sqp_ftol: float = 1e-9
+    penalty_rate_tol: float = 1e-4           # leave the mu loop early once feasible and R_ave moved less
     polish: str = 'auto'                     # 'auto' (only if Algorithm 2 ends infeasible), 'always', 'never'
     polish_maxiter: int = 150
     polish_rounds: int = 4                   # working-set refinement rounds of the polishing step

@@ -155,7 +155,7 @@ class PlannerNode(Node):
 
     # -- planning -----------------------------------------------------------------------
     def run(self) -> None:
-        from isac_planner import plan
+        from isac_planner.planner import plan
         scheme = self.get_parameter('scheme').value
         t0 = time.monotonic()
         beamform = self.beamform_via_service if self.get_parameter('use_beamformer_service').value else None

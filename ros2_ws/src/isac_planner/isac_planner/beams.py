@@ -1,0 +1,66 @@
+"""The beamforming step of Algorithm 1 (problem (P2.2) per slot) as a pluggable callable.
+
+``Beamformer = Callable[[positions (P, 2), warm_starts (list | None)], list of slot results]``; a slot
+result needs ``.w`` (M, N) and ``.gd`` (N, N) in watts (``isac_beamformer.slot_solver.SlotResult``
+or anything alike, e.g. what the ROS node builds from the ``/isac_beamformer/solve`` response).
+"""
+from __future__ import annotations
+
+from typing import Any, Callable, Optional, Sequence
+
+import numpy as np
+
+from isac_beamformer import channel
+from isac_beamformer.scenario import Scenario
+
+Beamformer = Callable[[np.ndarray, Optional[Sequence[Any]]], list]
+
+
+def library_beamformer(scn: Scenario, workers: int = 2) -> Beamformer:
+    """Beamformer backed by ``isac_beamformer.slot_solver`` (``solve_schedule`` when it exists,
+    else ``solve_slot`` per slot)."""
+    from isac_beamformer import slot_solver
+
+    def beamform(positions: np.ndarray, warm_starts: Optional[Sequence[Any]] = None) -> list:
+        positions = np.asarray(positions, dtype=float)
+        if hasattr(slot_solver, 'solve_schedule'):
+            return list(slot_solver.solve_schedule(scn, positions, warm_starts=warm_starts, workers=workers))
+        ws = list(warm_starts) if warm_starts is not None else [None] * len(positions)
+        return [slot_solver.solve_slot(scn, p, warm_start=w) for p, w in zip(positions, ws)]
+
+    return beamform
+
+
+def select_per_slot(scn: Scenario, pos_grid: np.ndarray, weights: np.ndarray, new: Sequence[Any],
+                    old: Optional[Sequence[Any]], gain_rel_tol: float = 1e-9) -> tuple[list, int]:
+    """Per slot, keep the new beams unless the previous ones give a higher slot-integrated weighted
+    sum rate on the current trajectory while meeting the gain threshold (12) on the whole slot grid.
+
+    SCA from a warm start can land in a worse local optimum than the beams in force; this makes the
+    beamforming step of Algorithm 1 monotone in R_ave.  ``pos_grid`` (P, K+1, 2), ``weights`` (K+1,).
+    Returns (beams, number of slots where the old beams were kept).
+    """
+    if old is None:
+        return list(new), 0
+    th = np.asarray(scn.gain_thresholds_w, float)
+    mask = th > 0
+    out, kept = [], 0
+    for n, (bn, bo) in enumerate(zip(new, old)):
+        p = pos_grid[n]
+
+        def score(b):
+            W = np.broadcast_to(b.w, (len(p),) + np.shape(b.w))
+            G = np.broadcast_to(b.gd, (len(p),) + np.shape(b.gd))
+            r = float(weights @ channel.weighted_sum_rate(p, W, G, scn))
+            g = channel.beam_pattern_gains(p, W, G, scn)
+            ok = bool(np.all(g[:, mask] >= th[mask] * (1 - gain_rel_tol))) if np.any(mask) else True
+            return r, ok
+
+        rn, okn = score(bn)
+        ro, oko = score(bo)
+        if oko and (not okn or ro > rn):
+            out.append(bo)
+            kept += 1
+        else:
+            out.append(bn)
+    return out, kept

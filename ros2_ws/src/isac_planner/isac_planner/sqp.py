@@ -1,0 +1,332 @@
+"""Algorithm 2 (exact penalty loop) with Algorithm 3 (one SQP solve of (P2.7)_{vartheta,varsigma})
+and the final polishing step.
+
+Solver: scipy SLSQP.  (P2.7)_{vartheta,varsigma} has only box constraints (41), (46) and a smooth
+objective with an exact gradient, and the polishing step adds a few hundred smooth inequalities; SLSQP
+handles both in one dense SQP with a BFGS Hessian at a cost that is negligible next to the rollout
+(n = P nu + 1 <= 181 variables), while trust-constr's interior-point loop needed several times more
+function evaluations in our trials and has no warm start of its multipliers either.
+
+Polishing (documented deviation from the paper): when Algorithm 2 ends with a plan that fails the
+acceptance test (terminal error <= ``terminal_tol_m``, speed <= V_max, gains >= threshold at every
+grid point, controls in bounds) - or always, with ``polish='always'`` - the rate objective Q is
+minimised by SLSQP with the terminal condition (38e) as |p(T) - p_F| <= ``polish_terminal_m`` and
+the path constraints (38b)/(38c) as explicit inequalities on a working set of grid points (per slot
+and target the worst grid point below ``working_set_gain`` relative margin, per slot the fastest grid
+point above (1 - ``working_set_speed``) V_max), refined until the whole grid passes.  Its Jacobians
+come from the forward sensitivities (61).  A plan that still fails says so in its message.
+"""
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable, Optional
+
+import numpy as np
+from scipy.optimize import minimize
+
+from ._sens import forward_sensitivities
+from .options import PenaltyOptions, PlannerOptions
+from .trajectory import Evaluation, TrajectoryProblem
+
+
+class ControlScaler:
+    """Maps physical controls (P, nu) to O(1) NLP variables and gives the box (41)."""
+
+    def __init__(self, model: Any, opts: PlannerOptions, P: int) -> None:
+        self.P, self.nu = P, model.nu
+        if model.name == '6dof':
+            self.scale = np.asarray(opts.six_dof_control_scale, dtype=float)
+            lo, hi = np.asarray(model.control_lower), np.asarray(model.control_upper)
+        else:
+            chi_max = float(model.control_upper[0])
+            self.scale = np.array([chi_max, 1.0])
+            lo = np.array([0.0, -opts.three_dof_delta_box])
+            hi = np.array([chi_max, opts.three_dof_delta_box])
+        self.lo = np.tile(lo / self.scale, P)
+        self.hi = np.tile(hi / self.scale, P)
+        self.u_lo, self.u_hi = lo, hi
+
+    def to_z(self, u: np.ndarray) -> np.ndarray:
+        return (np.asarray(u, dtype=float) / self.scale).ravel()
+
+    def to_u(self, z: np.ndarray) -> np.ndarray:
+        return np.asarray(z[:self.P * self.nu], dtype=float).reshape(self.P, self.nu) * self.scale
+
+    def clip_u(self, u: np.ndarray) -> np.ndarray:
+        return np.clip(u, self.u_lo, self.u_hi)
+
+    def bounds(self, with_varsigma: Optional[tuple] = None) -> list:
+        b = list(zip(self.lo, self.hi))
+        if with_varsigma is not None:
+            b.append(with_varsigma)
+        return b
+
+
+@dataclass
+class FeasibilityCheck:
+    ok: bool
+    terminal_error: float
+    max_speed: float
+    min_gain_ratio: float
+    worst_gain_t: float
+    controls_ok: bool
+    max_violation: float
+    message: str
+
+
+def check_plan(prob: TrajectoryProblem, u: np.ndarray, opts: PlannerOptions,
+               scaler: ControlScaler) -> FeasibilityCheck:
+    """The acceptance test of a plan (Algorithm 2 step 6) over every integration grid point."""
+    ev = prob.evaluate(u, sensitivities=False)
+    s = prob.violation_summary(ev)
+    ctrl_ok = bool(np.all(u >= scaler.u_lo - 1e-9 * np.abs(scaler.u_lo))
+                   and np.all(u <= scaler.u_hi + 1e-9 * np.abs(scaler.u_hi)))
+    msgs = []
+    if s['terminal_error'] > opts.terminal_tol_m:
+        msgs.append(f"terminal error {s['terminal_error']:.3g} m > {opts.terminal_tol_m} m")
+    if s['max_speed'] > prob.vmax + opts.speed_tol:
+        msgs.append(f"speed {s['max_speed']:.6g} m/s > V_max {prob.vmax:g}")
+    if s['min_gain_ratio'] < 1.0 - opts.gain_rel_tol:
+        msgs.append(f"gain {10 * np.log10(max(s['min_gain_ratio'], 1e-300)):.3g} dB below threshold "
+                    f"at t = {s['worst_gain_t']:.3f} s")
+    if not ctrl_ok:
+        msgs.append('controls outside bounds (41)')
+    return FeasibilityCheck(ok=not msgs, terminal_error=s['terminal_error'], max_speed=s['max_speed'],
+                            min_gain_ratio=s['min_gain_ratio'], worst_gain_t=s['worst_gain_t'],
+                            controls_ok=ctrl_ok, max_violation=s['max_violation'],
+                            message='; '.join(msgs) or 'feasible')
+
+
+@dataclass
+class TrajectorySolution:
+    """Result of :func:`solve_trajectory` (Algorithm 2 + optional polishing)."""
+
+    controls: np.ndarray
+    avg_rate: float
+    feasible: bool
+    check: FeasibilityCheck
+    mu: float
+    varsigma: float
+    penalty_rounds: int
+    sqp_iterations: int
+    polished: bool
+    message: str
+    timings: dict = field(default_factory=dict)
+
+
+Progress = Callable[..., None]
+
+
+def algorithm3(prob: TrajectoryProblem, scaler: ControlScaler, u: np.ndarray, varsigma: float, mu: float,
+               pen: PenaltyOptions, opts: PlannerOptions,
+               on_iter: Optional[Callable[[np.ndarray, float], None]] = None) -> tuple[np.ndarray, float, int, str]:
+    """Algorithm 3: one SLSQP solve of (P2.7)_{vartheta,varsigma} from (vartheta^(o), varsigma^(o)).
+
+    Steps 1-3 (controls (39), states (40), gradients of Q_mu) are inside the objective callback;
+    step 4 is the SLSQP call.  Returns (vartheta^(o+1), varsigma^(o+1), iterations, message).
+    """
+    P = prob.P
+
+    def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
+        uu = scaler.to_u(z)
+        vs = float(z[-1])
+        f, gu, gvs, _ = prob.penalized(uu, vs, mu, pen)
+        g = np.empty_like(z)
+        g[:-1] = (gu * scaler.scale).ravel()
+        g[-1] = gvs
+        return f, g
+
+    z0 = np.concatenate([scaler.to_z(scaler.clip_u(u)), [np.clip(varsigma, pen.varsigma_floor, pen.varsigma_max)]])
+    cb = None
+    if on_iter is not None:
+        def cb(zk: np.ndarray) -> None:
+            on_iter(scaler.to_u(zk), float(zk[-1]))
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore')
+        res = minimize(fun, z0, jac=True, method='SLSQP',
+                       bounds=scaler.bounds((pen.varsigma_floor, pen.varsigma_max)),
+                       options=dict(maxiter=opts.sqp_maxiter, ftol=opts.sqp_ftol), callback=cb)
+    z = res.x
+    # SLSQP may return its last iterate when the line search fails: keep the better of start / end
+    f_end = fun(z)[0]
+    f_start = fun(z0)[0]
+    if not np.isfinite(f_end) or f_end > f_start:
+        z = z0
+    return scaler.to_u(z), float(z[-1]), int(res.nit), str(res.message)
+
+
+def _working_set(prob: TrajectoryProblem, ev: Evaluation, opts: PlannerOptions,
+                 gain_set: set, speed_set: set) -> None:
+    """Add the worst grid point per (slot, target) / per slot that is near or beyond its bound."""
+    P, K1 = prob.P, prob.K + 1
+    ratio = np.where(prob.tmask[None, :], ev.gains / prob.th, np.inf).reshape(P, K1, -1)
+    kmin = np.argmin(ratio, axis=1)                        # (P, J)
+    rmin = np.take_along_axis(ratio, kmin[:, None, :], axis=1)[:, 0, :]
+    for n, j in zip(*np.nonzero(rmin < 1.0 + opts.working_set_gain)):
+        k = int(kmin[n, j])
+        if n == 0 and k == 0:
+            continue   # x_0 is fixed: not controllable
+        gain_set.add((n * K1 + k, int(j)))
+    s = np.sqrt(np.sum(ev.x[:, 2:4] ** 2, axis=1))
+    K = prob.K
+    for n in range(P):
+        seg = s[n * K + 1:(n + 1) * K + 1]
+        k = int(np.argmax(seg))
+        if seg[k] > (1.0 - opts.working_set_speed) * prob.vmax:
+            speed_set.add(n * K + 1 + k)
+
+
+def polish(prob: TrajectoryProblem, scaler: ControlScaler, u: np.ndarray, opts: PlannerOptions,
+           on_iter: Optional[Callable[[np.ndarray, int], None]] = None) -> tuple[np.ndarray, int, str]:
+    """Minimise Q with (38b), (38c), (38e) as explicit SLSQP constraints on a refined working set."""
+    gain_set: set = set()
+    speed_set: set = set()
+    u = scaler.clip_u(u)
+    n_it = 0
+    msg = ''
+    r2 = opts.polish_terminal_m ** 2
+    sens_cache: dict = {}
+
+    def sens(ev: Evaluation) -> np.ndarray:
+        key = ev.controls.tobytes()
+        if key not in sens_cache:
+            sens_cache.clear()
+            sens_cache[key] = forward_sensitivities(ev.ro.A_k, ev.ro.B_k, ev.ro.slot_of_step, prob.P, 4)
+        return sens_cache[key]
+
+    zscale = np.tile(scaler.scale, prob.P)
+    for rnd in range(opts.polish_rounds):
+        ev = prob.evaluate(u)
+        _working_set(prob, ev, opts, gain_set, speed_set)
+        gl = sorted(gain_set)
+        gk = np.array([g[0] for g in gl], dtype=int)
+        gj = np.array([g[1] for g in gl], dtype=int)
+        sk = np.array(sorted(speed_set), dtype=int)
+
+        def fun(z):
+            f, g = prob.objective(scaler.to_u(z))
+            return f, (g * scaler.scale).ravel()
+
+        def cons(z):
+            e = prob.evaluate(scaler.to_u(z))
+            out = [np.array([1.0 - np.sum((e.x[-1, :2] - prob.goal) ** 2) / r2])]
+            if len(sk):
+                out.append(1.0 - np.sum(e.x[sk, 2:4] ** 2, axis=1) / prob.vmax ** 2 - opts.polish_speed_margin)
+            if len(gk):
+                out.append(e.gains[gk, gj] / prob.th[gj] - 1.0 - opts.polish_gain_margin)
+            return np.concatenate(out)
+
+        def cons_jac(z):
+            e = prob.evaluate(scaler.to_u(z))
+            S = sens(e)                                    # (N+1, 4, P nu)
+            rows = [(-2.0 / r2 * (e.x[-1, :2] - prob.goal) @ S[-1, 0:2])[None, :]]
+            if len(sk):
+                v = e.x[sk, 2:4]
+                rows.append(-2.0 / prob.vmax ** 2 * np.einsum('kd,kdc->kc', v, S[sk, 2:4]))
+            if len(gk):
+                gidx = prob.idx[gk]
+                dg = e.dgains[gk, gj] / prob.th[gj][:, None]          # (m, 2)
+                rows.append(np.einsum('kd,kdc->kc', dg, S[gidx, 0:2]))
+            return np.vstack(rows) * zscale[None, :]
+
+        cb = None
+        if on_iter is not None:
+            def cb(zk):
+                on_iter(scaler.to_u(zk), rnd)
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            res = minimize(fun, scaler.to_z(u), jac=True, method='SLSQP', bounds=scaler.bounds(),
+                           constraints=[dict(type='ineq', fun=cons, jac=cons_jac)],
+                           options=dict(maxiter=opts.polish_maxiter, ftol=1e-10), callback=cb)
+        n_it += int(res.nit)
+        msg = str(res.message)
+        u_new = scaler.clip_u(scaler.to_u(res.x))
+        chk_new = check_plan(prob, u_new, opts, scaler)
+        chk_old = check_plan(prob, u, opts, scaler)
+        # accept the new point if it passes, or is no further from feasibility than the old one
+        if chk_new.ok or chk_new.max_violation <= chk_old.max_violation:
+            u = u_new
+            if chk_new.ok:
+                break   # the full-grid check passed: the working set was sufficient
+    return u, n_it, msg
+
+
+def solve_trajectory(prob: TrajectoryProblem, u0: np.ndarray, opts: PlannerOptions,
+                     progress: Optional[Progress] = None) -> TrajectorySolution:
+    """Algorithm 2: exact penalty loop mu <- 10 mu over Algorithm 3, feasibility check, parameter
+    adjustment (step 9), then polishing when needed.  ``progress(phase, inner, u, mu, check_or_None)``."""
+    t0 = time.perf_counter()
+    scaler = ControlScaler(prob.model, opts, prob.P)
+    pen = prob.penalty
+    mu, vs = pen.mu0, pen.varsigma0
+    u = scaler.clip_u(np.asarray(u0, dtype=float))
+    total_it = 0
+    inner = 0
+    rounds = 0
+    adjustments = 0
+    msgs: list[str] = []
+
+    def on_iter(uu, vv):
+        nonlocal inner
+        inner += 1
+        if progress is not None:
+            progress('trajectory', inner, uu, mu, None)
+
+    while True:
+        r_before = prob.evaluate(u, sensitivities=False).avg_rate
+        u, vs, nit, m = algorithm3(prob, scaler, u, vs, mu, pen, opts, on_iter)          # step 1
+        total_it += nit
+        rounds += 1
+        r_after = prob.evaluate(u, sensitivities=False).avg_rate
+        # Early exit from the mu loop (our addition): the plan already passes the acceptance test and
+        # the round changed R_ave by less than penalty_rate_tol (relative): more rounds only shrink varsigma.
+        settled = (rounds >= 2 and abs(r_after - r_before) <= opts.penalty_rate_tol * max(abs(r_after), 1e-12)
+                   and check_plan(prob, u, opts, scaler).ok)
+        if (not settled and vs > pen.varsigma_min and mu < pen.mu_max
+                and rounds < pen.max_penalty_rounds):                                       # step 2
+            mu *= pen.mu_growth                                                            # step 3
+            continue
+        vs = max(vs, pen.varsigma_min) if vs > pen.varsigma_min else pen.varsigma_min      # step 5
+        chk = check_plan(prob, u, opts, scaler)                                           # step 6
+        if chk.ok or adjustments >= pen.max_adjustments:
+            break
+        # step 9: adjust kappa, epsilon (stronger penalty, tighter relaxation), mu <- 10 mu, varsigma <- 0.1 varsigma
+        adjustments += 1
+        pen = replace(pen, kappa=pen.kappa * pen.kappa_growth, epsilon=pen.epsilon * pen.epsilon_growth)
+        mu = min(mu * pen.mu_growth, pen.mu_max)
+        vs = max(0.1 * vs, pen.varsigma_floor * 10)
+        rounds = 0
+        msgs.append(f'penalty adjusted (kappa={pen.kappa:.3g}, epsilon={pen.epsilon:.3g}) after: {chk.message}')
+    t_pen = time.perf_counter() - t0
+    polished = False
+    if opts.polish == 'always' or (opts.polish == 'auto' and not chk.ok):
+        if not chk.ok:
+            msgs.append(f'exact penalty ended infeasible ({chk.message}); polished with explicit constraints')
+        else:
+            msgs.append('polished with explicit constraints')
+
+        def on_pol(uu, rnd):
+            nonlocal inner
+            inner += 1
+            if progress is not None:
+                progress('polish', inner, uu, mu, None)
+        u_pol, nit, m = polish(prob, scaler, u, opts, on_pol)
+        total_it += nit
+        chk_pol = check_plan(prob, u_pol, opts, scaler)
+        rate_pol = prob.evaluate(u_pol, sensitivities=False).avg_rate
+        rate_old = prob.evaluate(u, sensitivities=False).avg_rate
+        if chk_pol.ok and (not chk.ok or rate_pol >= rate_old):
+            u, chk, polished = u_pol, chk_pol, True
+        elif not chk.ok and chk_pol.max_violation < chk.max_violation:
+            u, chk, polished = u_pol, chk_pol, True
+        else:
+            msgs.append('polished plan not better: kept the penalty solution')
+    timings = dict(penalty_s=t_pen, polish_s=time.perf_counter() - t0 - t_pen)
+    if not chk.ok:
+        msgs.append(f'INFEASIBLE: {chk.message}')
+    return TrajectorySolution(controls=u, avg_rate=prob.evaluate(u, sensitivities=False).avg_rate,
+                              feasible=chk.ok, check=chk, mu=mu, varsigma=vs, penalty_rounds=rounds,
+                              sqp_iterations=total_it, polished=polished,
+                              message='; '.join(msgs) or 'feasible', timings=timings)
