@@ -38,7 +38,7 @@ def make_plan(stamp_sec=5):
 
 
 def start_plant(graph, **params):
-    base = {'scenario': 'quick'}
+    base = {'scenario': 'quick', 'real_time_factor': 10.0}
     base.update(params)
     return graph.run_node('plant', 'uav_dynamics_sim', 'plant', node_name='plant', params=base,
                           ready_nodes=['plant'], ready_topics=['/uav/odometry', '/uav/flight_status'])

@@ -42,7 +42,7 @@ class SensingMonitor(Node):
         self.gain_pub = self.create_publisher(BeamPatternGain, '/isac/sensing/beam_pattern_gain', 50)
         self.rate_pub = self.create_publisher(CommRates, '/isac/comm/rates', 50)
         self.create_subscription(SlotBeamforming, '/isac/beamforming', self.on_beams, 10)
-        self.create_subscription(Odometry, '/uav/odometry', self.on_odometry, 200)
+        self.create_subscription(Odometry, "/uav/odometry", self.on_odometry, 1000)
         self.get_logger().info(f'sensing_monitor ready: J={self.scn.num_targets} targets, '
                                f'M={self.scn.num_users} users')
 

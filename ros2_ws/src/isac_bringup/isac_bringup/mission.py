@@ -208,6 +208,7 @@ class Mission:
         self.out = Path(args.out)
         self.children: dict[str, Child] = {}
         self.interrupted: Optional[int] = None
+        self.stopped = False
 
     def say(self, text: str) -> None:
         print(f'[mission] {text}', flush=True)
@@ -353,6 +354,9 @@ class Mission:
             watcher.close()
 
     def shutdown(self) -> None:
+        if self.stopped:
+            return
+        self.stopped = True
         # in order: the producers first, the recorder last so that the bag is complete
         for name in ('planner', 'plant', 'sensing_monitor', 'isac_beamformer', 'recorder'):
             c = self.children.get(name)

@@ -110,6 +110,8 @@ class PlannerNode(Node):
                               sqp_maxiter=int(self.get_parameter('sqp_maxiter').value))
 
     def publish_progress(self, p: Any) -> None:
+        if p.phase == 'done' and not p.message.startswith('plan published'):
+            p.phase = 'publishing'   # the node says 'done' once the plan is on the latched topics
         self.status_pub.publish(status_msg(p, self.get_clock().now().to_msg()))
         if p.phase != 'trajectory' or p.inner == 0:
             self.get_logger().info(f'[{p.scheme}] {p.phase} outer {p.outer} inner {p.inner}: '
@@ -184,7 +186,7 @@ class PlannerNode(Node):
         self.publish_progress(PlannerProgress(
             scheme=scheme, phase='done', outer=res.nit, inner=0, avg_rate=res.avg_rate, penalty=0.0,
             max_constraint_violation=viol, elapsed_s=time.monotonic() - t0, converged=res.status == 0,
-            message=res.message))
+            message=f'plan published: {res.message}'))
         self.get_logger().info(f'plan {scheme} published: R_ave {res.avg_rate:.4f} bits/s/Hz after '
                                f'{res.nit} outer iterations in {time.monotonic() - t0:.1f} s '
                                f'(status {res.status}: {res.message})')

@@ -144,8 +144,10 @@ class PlantNode(Node):
         self.flight_thread: Optional[threading.Thread] = None
         self.stop_event = threading.Event()
         self.clock_pub = self.create_publisher(Clock, '/clock', CLOCK_QOS)
-        self.odom_pub = self.create_publisher(Odometry, '/uav/odometry', 100)
-        self.control_pub = self.create_publisher(ControlInput, '/uav/control', 100)
+        # Deep reliable queues: a fast sim-time flight publishes in bursts, and a recorder or
+        # monitor that falls behind must not lose samples.
+        self.odom_pub = self.create_publisher(Odometry, '/uav/odometry', 1000)
+        self.control_pub = self.create_publisher(ControlInput, '/uav/control', 1000)
         self.status_pub = self.create_publisher(FlightStatus, '/uav/flight_status', LATCHED)
         self.create_subscription(ControlProfile, '/isac/plan/control_profile', self.on_profile, LATCHED)
         self.create_subscription(Waypoints, '/isac/plan/waypoints', self.on_waypoints, LATCHED)
@@ -270,7 +272,8 @@ class PlantNode(Node):
                 ahead = (sim.t - t0) / rtf - (time.monotonic() - wall0)
                 if ahead > 0:
                     time.sleep(ahead)
-            if (k + 1) % decim == 0 or k + 1 == n_steps:
+            at_boundary = abs((sim.t - t0) / slot_dur - round((sim.t - t0) / slot_dur)) < 1e-9
+            if (k + 1) % decim == 0 or k + 1 == n_steps or at_boundary:   # lock-step needs boundaries
                 self.publish_sample(sim)
             if not np.all(np.isfinite(sim.x)):
                 raise FloatingPointError(f'state became non-finite at t={sim.t:.2f} s')
