@@ -200,18 +200,21 @@ def test_mcap_decodes_independently_with_mcap_ros2(graph, test_node, tmp_path):
 
 def test_sigkill_loses_at_most_the_unflushed_tail_and_repairs(graph, test_node, tmp_path):
     from isac_msgs.msg import CommRates
-    from isac_bringup.bag_io import BagError, check_bag as check_bag_dir, repair
+    from isac_bringup.bag_io import BagError, _scan_mcap, check_bag as check_bag_dir, repair
     bag = tmp_path / 'bag'
     proc = start_recorder(graph, bag, flush_period_s=0.2)
-    pub = test_node.publisher(CommRates, '/isac/comm/rates', 10)
+    # depth >= messages: a KEEP_LAST(10) writer overwrites unacknowledged samples in a burst
+    pub = test_node.publisher(CommRates, '/isac/comm/rates', 100)
     wait_matched(pub)
     sent = [CommRates(weighted_sum_rate=float(i), slot=i, user_rates=[i, 2.0 * i]) for i in range(20)]
     for m in sent:
         pub.publish(m)
     proc.wait_for_output('first message on /isac/comm/rates', stream='stderr')
     mcap = bag / 'bag.mcap'
-    # A flushed chunk holds the 20 messages (~100 B each) once the file grows past them.
-    _wait_until(lambda: mcap.exists() and mcap.stat().st_size > 20 * 60, 10, 'no flush')
+
+    def flushed() -> int:  # complete messages on disk right now (what a kill would leave)
+        return len(_scan_mcap(mcap).messages) if mcap.exists() else 0
+    _wait_until(lambda: flushed() == len(sent), 10, f'not all messages flushed to disk')
     graph.expected_exit['recorder'] = (-signal.SIGKILL,)
     proc.signal(signal.SIGKILL)
     assert proc.wait_exit(10) == -signal.SIGKILL

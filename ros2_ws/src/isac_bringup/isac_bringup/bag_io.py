@@ -152,6 +152,7 @@ class BagWriter:
 
     def __enter__(self) -> 'BagWriter':
         self._writer.__enter__()
+        self._sync()  # the MCAP header sits in a Python buffer until the first flush
         return self
 
     def __exit__(self, *exc: object) -> bool:
@@ -188,11 +189,15 @@ class BagWriter:
         in those internals shows up as a failing test, not as silent data loss.
         """
         storage = getattr(self._writer, 'storage', None)
+        if storage is not None and hasattr(storage, 'close_chunk') and storage.chunk.bio.tell():
+            storage.close_chunk()
+        self._sync()
+
+    def _sync(self) -> None:
+        storage = getattr(self._writer, 'storage', None)
         if storage is None:
             return
-        if hasattr(storage, 'close_chunk'):
-            if storage.chunk.bio.tell():
-                storage.close_chunk()
+        if hasattr(storage, 'bio'):
             storage.bio.flush()
             os.fsync(storage.bio.fileno())
         elif hasattr(storage, 'conn'):
@@ -289,6 +294,8 @@ def _mcap_records(buf: _Buf) -> Iterator[tuple[int, _Buf]]:
 
 def _scan_mcap(path: Path) -> RepairedData:
     data = path.read_bytes()
+    if len(data) < len(_MCAP_MAGIC) and _MCAP_MAGIC.startswith(data):
+        return RepairedData()  # killed before anything reached the disk
     if not data.startswith(_MCAP_MAGIC):
         raise BagError(f'{path} is not an MCAP file')
     out = RepairedData()

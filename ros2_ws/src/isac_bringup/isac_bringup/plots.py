@@ -40,7 +40,7 @@ def _title(m: dict[str, Any], what: str) -> str:
 def trajectory(data: MissionData, m: dict[str, Any], path: Path) -> Path | None:
     if data.waypoints is None and data.odometry is None:
         return None
-    fig, ax = plt.subplots(figsize=(7, 6))
+    fig, ax = plt.subplots(figsize=(8.5, 6))
     scn = data.scenario
     if data.waypoints is not None:
         p = data.waypoints['position']
@@ -65,7 +65,8 @@ def trajectory(data: MissionData, m: dict[str, Any], path: Path) -> Path | None:
     ax.set_ylabel('y [m]')
     ax.set_aspect('equal', adjustable='datalim')
     ax.grid(alpha=0.3)
-    ax.legend(loc='best', fontsize=8)
+    # outside the axes: a closed trajectory leaves 'best' only the middle, over the targets
+    ax.legend(loc='upper left', bbox_to_anchor=(1.02, 1.0), fontsize=8)
     ax.set_title(_title(m, 'Trajectories'))
     return _save(fig, path)
 
