@@ -32,13 +32,15 @@ def library_beamformer(scn: Scenario, workers: int = 2) -> Beamformer:
 
 
 def select_per_slot(scn: Scenario, pos_grid: np.ndarray, weights: np.ndarray, new: Sequence[Any],
-                    old: Optional[Sequence[Any]], gain_rel_tol: float = 1e-9) -> tuple[list, int]:
+                    old: Optional[Sequence[Any]], gain_rel_tol: float = 1e-9,
+                    gain_check: Optional[Sequence[int]] = None) -> tuple[list, int]:
     """Per slot, keep the new beams unless the previous ones give a higher slot-integrated weighted
     sum rate on the current trajectory while meeting the gain threshold (12) on the whole slot grid.
 
     SCA from a warm start can land in a worse local optimum than the beams in force; this makes the
     beamforming step of Algorithm 1 monotone in R_ave.  ``pos_grid`` (P, K+1, 2), ``weights`` (K+1,).
-    Returns (beams, number of slots where the old beams were kept).
+    ``gain_check``: indices into each slot grid where the gain must hold (default: all; P0 checks
+    its waypoint only).  Returns (beams, number of slots where the old beams were kept).
     """
     if old is None:
         return list(new), 0
@@ -53,6 +55,8 @@ def select_per_slot(scn: Scenario, pos_grid: np.ndarray, weights: np.ndarray, ne
             G = np.broadcast_to(b.gd, (len(p),) + np.shape(b.gd))
             r = float(weights @ channel.weighted_sum_rate(p, W, G, scn))
             g = channel.beam_pattern_gains(p, W, G, scn)
+            if gain_check is not None:
+                g = g[list(gain_check)]
             ok = bool(np.all(g[:, mask] >= th[mask] * (1 - gain_rel_tol))) if np.any(mask) else True
             return r, ok
 

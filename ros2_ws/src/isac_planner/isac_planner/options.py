@@ -37,7 +37,7 @@ class PenaltyOptions:
     varsigma_max: float = 1.0
     varsigma_floor: float = 1e-12      # lower box bound of varsigma (keeps varsigma^-kappa finite)
     terminal_scale_m: float = 1.0      # Omega (45) is measured in units of terminal_scale_m^2
-    max_penalty_rounds: int = 8        # cap on the mu <- 10 mu loop of Algorithm 2 (steps 1-4)
+    max_penalty_rounds: int = 5        # cap on the mu <- 10 mu loop of Algorithm 2 (steps 1-4)
     max_adjustments: int = 2           # cap on Algorithm 2 step 9 (parameter adjustment) rounds
     kappa_growth: float = 1.5          # step 9: kappa <- kappa_growth * kappa (stronger penalty)
     epsilon_growth: float = 1.5        # step 9: epsilon <- epsilon_growth * epsilon (tighter relaxation)
@@ -68,7 +68,7 @@ class PlannerOptions:
     abs_gain_tol: Optional[float] = None     # the paper's Gamma^th = 0.5 (absolute) when set
     beam_position: str = 'start'             # beams of slot n designed at p(tau_{n-1}) ('start') or mid-slot
     # --- trajectory subproblem (P2.7)_{vartheta, varsigma} with SLSQP (Algorithm 3)
-    sqp_maxiter: int = 60                    # SLSQP iterations per Algorithm 3 call
+    sqp_maxiter: int = 50                    # SLSQP iterations per Algorithm 3 call
     sqp_ftol: float = 1e-9
     penalty_rate_tol: float = 1e-4           # leave the mu loop early once feasible and R_ave moved less
     polish: str = 'auto'                     # 'auto' (only if Algorithm 2 ends infeasible), 'always', 'never'

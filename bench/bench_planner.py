@@ -1,0 +1,71 @@
+#!/usr/bin/env python3
+"""Planner benchmark: wall time per phase (initial fit, beamforming, trajectory) and total, and the
+planned R_ave, for P0, P1 and P2 on a scenario (default: the paper's, 60 slots, 30 s).
+
+Usage (repo root):
+  PYTHONPATH=ros2_ws/src/uav_dynamics_sim:ros2_ws/src/isac_beamformer:ros2_ws/src/isac_planner \
+      .venv/bin/python bench/bench_planner.py [--scenario paper] [--schemes P0 P1 P2] [--max-outer 6]
+Prints figures; it is not a timed test.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+for _pkg in ('uav_dynamics_sim', 'isac_beamformer', 'isac_planner'):
+    _p = os.path.join(_ROOT, 'ros2_ws', 'src', _pkg)
+    if _p not in sys.path:
+        sys.path.insert(0, _p)
+
+from isac_beamformer.scenario import load_scenario  # noqa: E402
+from isac_planner import PenaltyOptions, PlannerOptions, plan  # noqa: E402
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--scenario', default='paper')
+    ap.add_argument('--schemes', nargs='+', default=['P0', 'P1', 'P2'])
+    ap.add_argument('--max-outer', type=int, default=PlannerOptions().max_outer_iterations)
+    ap.add_argument('--sqp-maxiter', type=int, default=PlannerOptions().sqp_maxiter)
+    ap.add_argument('--penalty-rounds', type=int, default=PenaltyOptions().max_penalty_rounds)
+    ap.add_argument('--json', default='', help='also write the figures to this JSON file')
+    ap.add_argument('--verbose', action='store_true', help='print every outer-iteration progress report')
+    a = ap.parse_args()
+    scn = load_scenario(a.scenario)
+    opts = PlannerOptions(max_outer_iterations=a.max_outer, sqp_maxiter=a.sqp_maxiter,
+                          penalty=PenaltyOptions(max_penalty_rounds=a.penalty_rounds))
+    print(f'scenario {scn.name}: {scn.num_slots} slots, {scn.horizon_s} s, cores {os.cpu_count()}', flush=True)
+    rows = []
+    for scheme in a.schemes:
+        def cb(p, _s=scheme):
+            if a.verbose and p.phase in ('beamforming', 'done', 'init'):
+                print(f'  [{_s} {p.elapsed_s:7.1f}s] {p.phase} outer {p.outer}: R_ave {p.avg_rate:.5f} {p.message[:120]}',
+                      flush=True)
+        t0 = time.perf_counter()
+        res = plan(scn, scheme, opts, on_progress=cb)
+        wall = time.perf_counter() - t0
+        c = res.constraints
+        row = dict(scheme=scheme, avg_rate=res.avg_rate, history=res.avg_rate_history, nit=res.nit,
+                   status=res.status, success=res.success, message=res.message, wall_s=wall,
+                   init_s=res.timings.get('init_s', 0.0), beamforming_s=res.timings['beamforming_s'],
+                   trajectory_s=res.timings['trajectory_s'], terminal_error_m=c.terminal_error_m,
+                   max_speed=c.max_speed, min_gain_margin_db=c.min_gain_margin_db)
+        rows.append(row)
+        print(f'{scheme}: R_ave {res.avg_rate:.5f} bit/s/Hz  outer {res.nit}  status {res.status} '
+              f'success {res.success}\n    time: init {row["init_s"]:.1f} s, beamforming {row["beamforming_s"]:.1f} s, '
+              f'trajectory {row["trajectory_s"]:.1f} s, total {wall:.1f} s\n'
+              f'    terminal error {c.terminal_error_m:.3g} m, max speed {c.max_speed:.4f} m/s, '
+              f'min gain margin {c.min_gain_margin_db:.3g} dB\n    history {[round(h, 5) for h in res.avg_rate_history]}'
+              f'\n    {res.message}', flush=True)
+    if a.json:
+        with open(a.json, 'w') as fh:
+            json.dump(rows, fh, indent=2)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,215 @@
+"""P0: the model-free benchmark of Lyu, Zhu, Xu (TWC 2023), the paper's [15].
+
+Variables: the waypoints q_0 .. q_P at the slot boundaries tau_0 .. tau_P, with q_0 = p_I (22c) and
+q_P = p_F (22d) fixed.  Constraints: the speed bound (22b) as |q_{n+1} - q_n| <= V_max T/P, and the
+sensing threshold (22a) at every waypoint (q_n with slot n's beams, q_P with the last slot's).
+No vehicle model: the flown path is piecewise linear, velocity piecewise constant, acceleration zero
+inside slots and an impulse (Delta v / dt, reported on the grid point of the boundary) at each
+boundary - which the plant cannot fly (paper Fig. 6).  The objective is the same time-average
+weighted sum rate as for P1/P2 (trapezoid over the slot grid of the linear segments, slot beams
+held), so R_ave is comparable across schemes; solved by SLSQP with exact gradients.  Alternates
+with the same beamformer as Algorithm 1, from the straight line p_I -> p_F.
+"""
+from __future__ import annotations
+
+import time
+import warnings
+from typing import Optional
+
+import numpy as np
+from scipy.optimize import minimize
+
+from isac_beamformer import channel
+from isac_beamformer.scenario import Scenario
+
+from .beams import Beamformer, select_per_slot
+from .initial import straight_line
+from .options import PlannerOptions
+from .results import ConstraintReport, FineTrajectory, PlanResult, ProgressCallback, emit
+from .trajectory import stack_beams, trapezoid_weights
+
+
+class P0Problem:
+    """Waypoint problem for a fixed beam schedule; positions on the RK4-sized grid of each segment."""
+
+    def __init__(self, scn: Scenario, beams: list, K: int) -> None:
+        self.scn, self.P, self.K = scn, scn.num_slots, K
+        self.Ts = scn.horizon_s / self.P
+        self.W, self.Gd = stack_beams(beams)
+        self.Wr = np.repeat(self.W, K + 1, axis=0)
+        self.Gr = np.repeat(self.Gd, K + 1, axis=0)
+        self.s = np.arange(K + 1) / K
+        self.wq = np.tile(trapezoid_weights(K + 1, self.Ts / K), self.P)
+        th = np.asarray(scn.gain_thresholds_w, float)
+        self.tmask = th > 0
+        self.th = np.where(self.tmask, th, 1.0)
+        # beams used at waypoint q_n: slot n's, and the last slot's at q_P
+        self.Wq = np.concatenate([self.W, self.W[-1:]])
+        self.Gq = np.concatenate([self.Gd, self.Gd[-1:]])
+
+    def full(self, z: np.ndarray) -> np.ndarray:
+        q = np.empty((self.P + 1, 2))
+        q[0], q[-1] = self.scn.start, self.scn.goal
+        q[1:-1] = z.reshape(-1, 2)
+        return q
+
+    def grid(self, q: np.ndarray) -> np.ndarray:
+        """Slot-grid positions (P*(K+1), 2) on the linear segments."""
+        a, b = q[:-1, None, :], q[1:, None, :]
+        return ((1 - self.s)[None, :, None] * a + self.s[None, :, None] * b).reshape(-1, 2)
+
+    def rate(self, z: np.ndarray) -> tuple[float, np.ndarray]:
+        """R_ave and dR_ave/dz."""
+        q = self.full(z)
+        pos = self.grid(q)
+        r, dr = channel.weighted_sum_rate_and_gradient(pos, self.Wr, self.Gr, self.scn)
+        T = self.scn.horizon_s
+        R = float(self.wq @ r) / T
+        g = (self.wq / T)[:, None] * dr
+        g = g.reshape(self.P, self.K + 1, 2)
+        gq = np.zeros((self.P + 1, 2))
+        gq[:-1] += np.einsum('k,nkd->nd', 1 - self.s, g)
+        gq[1:] += np.einsum('k,nkd->nd', self.s, g)
+        return R, gq[1:-1].ravel()
+
+    def cons(self, z: np.ndarray) -> np.ndarray:
+        q = self.full(z)
+        d = np.diff(q, axis=0)
+        lim = self.scn.v_max * self.Ts
+        speed = 1.0 - np.sum(d * d, axis=1) / lim ** 2
+        gains = channel.beam_pattern_gains(q[1:], self.Wq[1:], self.Gq[1:], self.scn)
+        sens = (gains / self.th - 1.0)[:, self.tmask].ravel()
+        return np.concatenate([speed, sens])
+
+    def cons_jac(self, z: np.ndarray) -> np.ndarray:
+        q = self.full(z)
+        P = self.P
+        n = 2 * (P - 1)
+        d = np.diff(q, axis=0)
+        lim2 = (self.scn.v_max * self.Ts) ** 2
+        Js = np.zeros((P, P + 1, 2))
+        Js[np.arange(P), np.arange(P)] = 2 * d / lim2
+        Js[np.arange(P), np.arange(1, P + 1)] = -2 * d / lim2
+        Js = Js[:, 1:-1].reshape(P, n)
+        _, dg = channel.beam_pattern_gains_and_gradients(q[1:], self.Wq[1:], self.Gq[1:], self.scn)
+        dg = dg[:, self.tmask] / self.th[self.tmask][None, :, None]     # (P, J', 2)
+        Jg = np.zeros((P, dg.shape[1], P + 1, 2))
+        for i in range(P):
+            Jg[i, :, i + 1] = dg[i]
+        Jg = Jg[:, :, 1:-1].reshape(-1, n)
+        return np.vstack([Js, Jg])
+
+
+def _fine(q: np.ndarray, P: int, K: int, Ts: float) -> FineTrajectory:
+    dt = Ts / K
+    t = (np.arange(P * K + 1) / K) * Ts
+    s = np.arange(K) / K
+    pos = np.vstack([((1 - s)[None, :, None] * q[:-1, None] + s[None, :, None] * q[1:, None]).reshape(-1, 2),
+                     q[-1:]])
+    v_seg = np.diff(q, axis=0) / Ts
+    vel = np.vstack([np.repeat(v_seg, K, axis=0), v_seg[-1:]])
+    acc = np.zeros_like(vel)
+    acc[np.arange(1, P) * K] = np.diff(v_seg, axis=0) / dt       # impulses at the boundaries
+    return FineTrajectory(t=t, position=pos, velocity=vel, acceleration=acc, attitude=np.zeros((len(t), 3)))
+
+
+def plan_p0(scn: Scenario, opts: PlannerOptions, beamform: Beamformer,
+            on_progress: Optional[ProgressCallback] = None) -> PlanResult:
+    """Alternate beamforming and the waypoint problem (Algorithm 1 structure) for P0."""
+    from .planner import steps_per_slot, _gain_small
+    t_start = time.perf_counter()
+    el = lambda: time.perf_counter() - t_start  # noqa: E731
+    P, K = scn.num_slots, steps_per_slot(scn)
+    Ts = scn.slot_duration_s
+    q = straight_line(scn, np.arange(P + 1) * Ts)
+    timings = dict(init_s=0.0, beamforming_s=0.0, trajectory_s=0.0)
+    beams = None
+    best = None
+    history: list[float] = []
+    log: list[str] = ['initial waypoints: straight line p_I -> p_F']
+    status, nit, converged = 1, 0, False
+    w_slot = trapezoid_weights(K + 1, Ts / K)
+    for v in range(1, opts.max_outer_iterations + 1):
+        nit = v
+        t0 = time.perf_counter()
+        new = beamform(np.ascontiguousarray(q[:-1]), beams)
+        prob_old = P0Problem(scn, new, K)
+        new, kept = select_per_slot(scn, prob_old.grid(q).reshape(P, K + 1, 2), w_slot, new, beams,
+                                    opts.gain_rel_tol, gain_check=[0])
+        timings['beamforming_s'] += time.perf_counter() - t0
+        prob = P0Problem(scn, new, K)
+        z0 = q[1:-1].ravel()
+        r_bf = prob.rate(z0)[0]
+        emit(on_progress, scheme='P0', phase='beamforming', outer=v, inner=0, avg_rate=r_bf, penalty=0.0,
+             max_constraint_violation=float(max(0.0, -prob.cons(z0).min())), elapsed_s=el(),
+             message=f'outer {v}: beamforming R_ave {r_bf:.6g}')
+        t0 = time.perf_counter()
+        it = [0]
+
+        def cb(zk, _v=v):
+            it[0] += 1
+            emit(on_progress, scheme='P0', phase='trajectory', outer=_v, inner=it[0],
+                 avg_rate=prob.rate(zk)[0], penalty=0.0,
+                 max_constraint_violation=float(max(0.0, -prob.cons(zk).min())), elapsed_s=el())
+
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            res = minimize(lambda z: tuple(-a for a in prob.rate(z)), z0, jac=True, method='SLSQP',
+                           constraints=[dict(type='ineq', fun=prob.cons, jac=prob.cons_jac)],
+                           options=dict(maxiter=opts.p0_maxiter, ftol=1e-10), callback=cb)
+        timings['trajectory_s'] += time.perf_counter() - t0
+        feas_new = bool(prob.cons(res.x).min() >= -1e-9)
+        feas_old = bool(prob.cons(z0).min() >= -1e-9)
+        cands = [(feas_new, prob.rate(res.x)[0], res.x), (feas_old, r_bf, z0)]
+        cand = max(cands, key=lambda c: (c[0], c[1]))
+        log.append(f'outer {v}: beamforming R_ave {r_bf:.6g}, waypoints R_ave {cands[0][1]:.6g} ({res.message})')
+        prev = best
+        if best is None or (cand[0], cand[1]) >= (best[0], best[1]):
+            best = (cand[0], cand[1], cand[2], new, prob)
+            history.append(cand[1])
+        else:
+            status = 2
+            log.append(f'outer {v}: R_ave would drop to {cand[1]:.6g}; kept the better iterate')
+            break
+        q, beams = best[4].full(best[2]), best[3]
+        if prev is not None and prev[0] == best[0] and _gain_small(best[1], prev[1], opts):
+            status, converged = 0, True
+            break
+    feasible, rate, z, beams, prob = best
+    q = prob.full(z)
+    traj = _fine(q, P, K, Ts)
+    # report: its own constraints (waypoints) and, for information, the gains on the whole flown grid
+    gq = channel.beam_pattern_gains(q, prob.Wq, prob.Gq, scn)
+    pos = prob.grid(q)
+    gg = channel.beam_pattern_gains(pos, prob.Wr, prob.Gr, scn)
+    ratio_w = float(np.min((gq / prob.th)[:, prob.tmask])) if np.any(prob.tmask) else np.inf
+    ratio_g = (gg / prob.th)[:, prob.tmask]
+    kk = int(np.argmin(ratio_g.min(axis=1)))
+    seg_speed = float(np.max(np.linalg.norm(np.diff(q, axis=0), axis=1)) / Ts)
+    rep = ConstraintReport(
+        max_speed=seg_speed, v_max=scn.v_max, min_gain_margin_db=float(10 * np.log10(ratio_g.min())),
+        min_gain_margin_rel=float(ratio_g.min() - 1), worst_gain_time_s=float((kk // (K + 1)) * Ts + (kk % (K + 1)) * Ts / K),
+        terminal_error_m=float(np.linalg.norm(q[-1] - scn.goal)), control_bound_ratio=0.0,
+        start_error_m=float(np.linalg.norm(q[0] - scn.start)),
+        speed_ok=seg_speed <= scn.v_max + opts.speed_tol, gain_ok=ratio_w >= 1 - opts.gain_rel_tol,
+        terminal_ok=True, controls_ok=True, waypoint_min_gain_margin_db=float(10 * np.log10(ratio_w)))
+    if not rep.feasible:
+        status = 3
+        msg = 'P0 plan violates its constraints: ' + '; '.join(rep.violations())
+    elif status == 0:
+        msg = f'converged after {nit} outer iterations'
+    elif status == 2:
+        msg = 'stopped: a step would lower R_ave, kept the better iterate'
+    else:
+        msg = f'outer-iteration cap {opts.max_outer_iterations} reached'
+    if rep.min_gain_margin_rel < 0:
+        msg += (f' (sensing (22a) holds at the waypoints only: {rep.min_gain_margin_db:.3g} dB between '
+                f'waypoints at t = {rep.worst_gain_time_s:.3f} s)')
+    timings['total_s'] = el()
+    out = PlanResult(status=status, success=rep.feasible, message=msg, nit=nit, scheme='P0', model='none',
+                     controls=np.zeros((P, 0)), slot_times=np.arange(P + 1) * Ts, initial_state=np.concatenate([scn.start, traj.velocity[0]]),
+                     trajectory=traj, beams=list(beams), avg_rate=float(rate), avg_rate_history=history,
+                     timings=timings, constraints=rep, waypoints=q, info=dict(log=log, steps_per_slot=K))
+    emit(on_progress, scheme='P0', phase='done', outer=nit, inner=0, avg_rate=out.avg_rate, penalty=0.0,
+         max_constraint_violation=0.0 if rep.feasible else 1.0, elapsed_s=el(), converged=converged, message=msg)
+    return out
