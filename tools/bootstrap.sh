@@ -6,15 +6,15 @@
 set -uo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-VENV="$ROOT/.venv"
-WS="$ROOT/ros2_ws"
+VENV="${ISAC_VENV:-$ROOT/.venv}"     # overridable for tests of the bootstrap itself
+WS="${ISAC_WS:-$ROOT/ros2_ws}"
 QUIET="${ISAC_BOOTSTRAP_QUIET:-0}"
 
 say() { [ "$QUIET" = 1 ] || echo "[setup] $*" >&2; }
 die() { echo "isac setup: error: $*" >&2; exit 1; }
 # One bootstrap at a time (tests start many ./isac processes at once).
 mkdir -p "$ROOT/.venv-lock" 2>/dev/null
-exec 9>"$ROOT/.venv-lock/setup.lock"
+exec 9>"$ROOT/.venv-lock/setup-$(echo "$VENV" | sha256sum | cut -c1-8).lock"
 flock 9
 
 hash_of() { sha256sum "$@" 2>/dev/null | sha256sum | cut -c1-16; }
@@ -82,7 +82,7 @@ SRC_HASH="$SRC_HASH-$REQ_HASH"
 if [ "$(cat "$WS/install/.isac-build" 2>/dev/null)" != "$SRC_HASH" ]; then
   say "colcon build (ros2_ws)"
   # shellcheck disable=SC1091
-  . "$ROOT/tools/env.sh"
+  ISAC_VENV="$VENV" . "$ROOT/tools/env.sh"
   if ! (cd "$WS" && "$VENV/bin/colcon" build --symlink-install --event-handlers console_direct- \
         --cmake-args -DBUILD_TESTING=OFF "-DPython3_EXECUTABLE=$VENV/bin/python" -Wno-dev \
         >"$WS/colcon-build.log" 2>&1); then

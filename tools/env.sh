@@ -1,7 +1,7 @@
 # Sourced (bash): the environment of the workspace, as sourcing a ROS install's setup.bash would
 # give it: the venv (ROS 2 Kilted wheels) as the underlay, ros2_ws/install as the overlay.
 _isac_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-_isac_venv="$_isac_root/.venv"
+_isac_venv="${ISAC_VENV:-$_isac_root/.venv}"
 export VIRTUAL_ENV="$_isac_venv"
 export PATH="$_isac_venv/bin:$PATH"
 export AMENT_PREFIX_PATH="$_isac_venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
