@@ -197,7 +197,7 @@ def _headline(m: dict[str, Any]) -> Iterable[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='isac analyze', description=__doc__.split('\n\n')[0])
+    parser = argparse.ArgumentParser(prog='isac analyze', description='metrics.json and figures (paper Figs. 5, 6, 8) from a recorded mission bag (rosbag2: mcap or sqlite3).')
     parser.add_argument('bag', type=Path, help='rosbag2 bag directory (mcap or sqlite3)')
     parser.add_argument('--out', type=Path, default=None,
                         help='output directory for metrics.json and figures/ (default: the bag\'s parent)')
