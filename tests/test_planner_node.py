@@ -1,0 +1,54 @@
+"""Graph tests of the planner node: progress on /isac/planner/status while it plans through
+the beamformer service, a latched plan a late subscriber still receives, the ~/plan trigger,
+and a clear failure status when the beamformer is absent."""
+import numpy as np
+import pytest
+
+from graph import latched_qos
+
+
+def test_planner_with_beamformer_latched_plan_for_late_subscriber(graph, test_node):
+    from isac_beamformer.scenario import load_scenario
+    from isac_msgs.msg import BeamformingSchedule, ControlProfile, PlannerStatus, Scenario, Waypoints
+    from nav_msgs.msg import Path
+    from std_srvs.srv import Trigger
+    scn = load_scenario('quick')
+    graph.run_node('beamformer', 'isac_beamformer', 'beamformer', node_name='isac_beamformer',
+                   params={'scenario': 'quick'}, ready_services=['/isac_beamformer/solve'], timeout=30.0)
+    status = test_node.collect(PlannerStatus, '/isac/planner/status', qos=500)
+    planner = graph.run_node('planner', 'isac_planner', 'planner', node_name='planner',
+                             params={'scenario': 'quick', 'scheme': 'P0', 'max_outer_iterations': 1},
+                             ready_nodes=['planner'], ready_services=['/planner/plan'], timeout=30.0)
+    first = test_node.next(status, 120.0, 'planner status')
+    assert first.scheme == 'P0'
+    busy = test_node.call(Trigger, '/planner/plan', Trigger.Request())
+    assert not busy.success and busy.message == 'already planning'
+    done = test_node.next(status, 600.0, 'done status', lambda m: m.phase in ('done', 'failed'))
+    assert done.phase == 'done', done.message
+    assert np.isfinite(done.avg_rate) and done.avg_rate > 0
+    planner.wait_for_output('plan P0 published', timeout=30.0)
+    # late-joining subscribers: the plan is latched (transient_local)
+    wp = test_node.wait_for_message(Waypoints, '/isac/plan/waypoints', 20.0, latched_qos())
+    prof = test_node.wait_for_message(ControlProfile, '/isac/plan/control_profile', 20.0, latched_qos())
+    path = test_node.wait_for_message(Path, '/isac/plan/path', 20.0, latched_qos())
+    sched = test_node.wait_for_message(BeamformingSchedule, '/isac/plan/beamforming', 20.0, latched_qos())
+    scen = test_node.wait_for_message(Scenario, '/isac/scenario', 20.0, latched_qos())
+    assert wp.scheme == 'P0' and prof.model == 'none' and wp.header.stamp == prof.header.stamp
+    assert (wp.position[0].x, wp.position[0].y) == pytest.approx(tuple(scn.start))
+    assert np.hypot(wp.position[-1].x - scn.goal[0], wp.position[-1].y - scn.goal[1]) < 0.5
+    assert wp.t[0] == 0.0 and wp.t[-1] == pytest.approx(scn.horizon_s)
+    assert len(path.poses) == len(wp.position)
+    assert len(sched.slots) == scn.num_slots and [s.slot for s in sched.slots] == list(range(scn.num_slots))
+    assert scen.num_slots == scn.num_slots and len(scen.targets) == scn.num_targets
+
+
+def test_planner_without_beamformer_fails_with_a_status(graph, test_node):
+    from isac_msgs.msg import PlannerStatus
+    status = test_node.collect(PlannerStatus, '/isac/planner/status', qos=100)
+    planner = graph.run_node('planner', 'isac_planner', 'planner', node_name='planner',
+                             params={'scenario': 'quick', 'scheme': 'P1', 'service_timeout_s': 2.0},
+                             ready_nodes=['planner'], timeout=30.0)
+    failed = test_node.next(status, 300.0, 'failed status', lambda m: m.phase == 'failed')
+    assert '/isac_beamformer/solve' in failed.message and 'not available' in failed.message
+    planner.wait_for_output('waiting up to 2 s for /isac_beamformer/solve', timeout=10.0)
+    assert planner.returncode is None   # the node keeps running after a failed plan
