@@ -209,6 +209,9 @@ def _plan_dynamic(scn: Scenario, scheme: str, opts: PlannerOptions, beamform: Be
         msg = 'stopped: a step would lower R_ave, kept the better iterate'
     else:
         msg = f'outer-iteration cap {opts.max_outer_iterations} reached'
+    if rep.rotor_speeds_real is False:
+        # (41) holds, but some xi_i^2 < 0: the plant model floors those rotor speeds (not a (P2) constraint)
+        msg += '; warning: rotor speeds not real (xi_i^2 < 0) at some grid points'
     timings['total_s'] = time.perf_counter() - t_start
     res = PlanResult(status=status, success=rep.feasible, message=msg, nit=nit, scheme=scheme,
                      model=model.name, controls=u.copy(), slot_times=ro.slot_times.copy(),
