@@ -669,7 +669,7 @@ def solve_schedule(scn: Scenario, positions: np.ndarray, warm_starts: Sequence[A
     Slots are cut into fixed contiguous chunks of ``chunk_size`` (independent of ``workers``, so the
     results do not depend on the worker count); inside a chunk each slot is warm-started from the
     previous slot's solution when ``chain_warm_starts`` and no explicit ``warm_starts[n]`` is given.
-    Chunks run in ``workers`` processes (fork where available); the output keeps the slot order.
+    Chunks run in ``workers`` processes (forkserver, else spawn); the output keeps the slot order.
     """
     pos = np.asarray(positions, dtype=float).reshape(-1, 2)
     P = len(pos)
@@ -684,14 +684,16 @@ def solve_schedule(scn: Scenario, positions: np.ndarray, warm_starts: Sequence[A
     if workers == 1:
         chunks = [_solve_chunk(j) for j in jobs]
     else:
-        method = 'fork' if 'fork' in mp.get_all_start_methods() else 'spawn'
-        # BLAS threads would oversubscribe the cores the worker processes already use
+        # not 'fork': a parent that already ran Clarabel/BLAS holds thread pools whose locks a forked
+        # child inherits (measured: the workers hung).  forkserver forks from a clean server.
+        method = 'forkserver' if 'forkserver' in mp.get_all_start_methods() else 'spawn'
         with mp.get_context(method).Pool(workers, initializer=_worker_init) as pool:
             chunks = pool.map(_solve_chunk, jobs, chunksize=1)
     return [r for c in chunks for r in c]
 
 
 def _worker_init() -> None:
+    # one BLAS thread per worker: the workers already use the cores
     for var in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
         os.environ.setdefault(var, '1')
     try:

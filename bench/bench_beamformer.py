@@ -1,0 +1,135 @@
+#!/usr/bin/env python3
+"""Benchmark of the slot beamformer (paper (P2.5)^(k), Section III-A) on the paper scenario.
+
+Prints, in one run on this machine:
+- the fast solver (isac_beamformer.slot_solver): median wall time per SDP and per converged slot;
+- the obvious implementation: the full complex SDP of (P2.5)^(k) (all M users + G_d, N x N
+  Hermitian blocks) rebuilt with cvxpy at every SCA iteration and solved by Clarabel, with the
+  same start, scaling, Proposition 1 reconstruction and stopping rule;
+- the objective comparison, and a 60-slot schedule on 2 workers.
+
+Run: PYTHONPATH=ros2_ws/src/uav_dynamics_sim:ros2_ws/src/isac_beamformer .venv/bin/python bench/bench_beamformer.py
+     [--obvious-positions K] [--positions K] [--no-schedule]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+for p in ('ros2_ws/src/isac_beamformer', 'ros2_ws/src/uav_dynamics_sim'):
+    sys.path.insert(0, str(ROOT / p))
+
+import cvxpy as cp  # noqa: E402
+
+from isac_beamformer import slot_solver as ss  # noqa: E402
+from isac_beamformer.scenario import load_scenario  # noqa: E402
+
+
+def obvious_slot(scn, pos, opts: ss.SolverOptions) -> tuple[float, int, list[float], float]:
+    """SCA over (P2.5)^(k) the obvious way: rebuild the full complex cvxpy problem every iteration."""
+    t0 = time.perf_counter()
+    sl = ss._slot(scn, pos)
+    M, N = sl.h.shape
+    pos_j = sl.c > 0
+    t_iso = float(np.min(1.0 / N / sl.c[pos_j]))
+    S0 = np.eye(N) / N if t_iso >= 1 else ss._max_min_ratio(sl, opts)[1]
+    pt = ss._initial_point(sl, S0, 1.0)
+    hh = [np.outer(h, h.conj()) for h in sl.h]
+    aa = [np.outer(a, a.conj()) for a in sl.a]
+    R_prev, _ = ss._true_rate(sl, pt.Xs, pt.G)
+    sdp_times = []
+    it = 0
+    for it in range(1, opts.max_iterations + 1):
+        E = ss._interference_point(sl, pt.Xs, pt.G)
+        W = [cp.Variable((N, N), hermitian=True) for _ in range(M)]
+        G = cp.Variable((N, N), hermitian=True)
+        S = sum(W) + G
+        obj = 0
+        for m in range(M):
+            T = cp.real(cp.trace(hh[m] @ S))
+            I = T - cp.real(cp.trace(hh[m] @ W[m]))
+            obj = obj + sl.rho[m] * (cp.log(T / E[m] + 1.0 / E[m]) - (I + 1.0) / E[m])   # (28)
+        cons = [w >> 0 for w in W] + [G >> 0, cp.real(cp.trace(S)) <= 1.0]
+        cons += [cp.real(cp.trace(aa[j] @ S)) >= sl.c[j] for j in range(len(aa))]
+        prob = cp.Problem(cp.Maximize(obj), cons)
+        ts = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            prob.solve(solver=cp.CLARABEL)
+        sdp_times.append(time.perf_counter() - ts)
+        if prob.status not in ('optimal', 'optimal_inaccurate'):
+            raise RuntimeError(f'obvious SDP failed: {prob.status}')
+        Xs = np.array([w.value for w in W])
+        V, Gt, _ = ss._reconstruct(sl, Xs, G.value, opts)
+        V, Gt, _ = ss._make_feasible(sl, V, ss._clip_psd(Gt), opts)
+        pt = ss._Point(V, Gt)
+        R, _ = ss._true_rate(sl, pt.Xs, pt.G)
+        if abs(R - R_prev) <= opts.rel_tol * abs(R):
+            break
+        R_prev = R
+    return R, it, sdp_times, time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--positions', type=int, default=12, help='positions for the fast solver')
+    ap.add_argument('--obvious-positions', type=int, default=3, help='positions for the obvious one')
+    ap.add_argument('--no-schedule', action='store_true')
+    args = ap.parse_args()
+    scn = load_scenario('paper')
+    opts = ss.SolverOptions()
+    rng = np.random.default_rng(0)
+    fixed = [np.array(p) for p in ((450.0, 525.0), (500.0, 420.0), (550.0, 525.0))]
+    extra = [np.array([450.0, 420.0]) + rng.uniform(0, 100, 2) * [1.0, 1.05] for _ in range(max(0, args.positions - 3))]
+    positions = fixed + extra
+
+    ss.solve_slot(scn, fixed[0])    # compile the cached cvxpy problems (once per process)
+    fast = []
+    for p in positions:
+        r = ss.solve_slot(scn, p, options=opts)
+        fast.append(r)
+    per_sdp = [r.sdp_time_s / max(r.sdp_solves, 1) for r in fast]
+    print(f'fast solver ({len(fast)} positions, cold start, single process)')
+    print(f'  per converged slot: median {np.median([r.solve_time_s for r in fast]):.3f} s '
+          f'(min {min(r.solve_time_s for r in fast):.3f}, max {max(r.solve_time_s for r in fast):.3f})')
+    print(f'  per SDP:            median {np.median(per_sdp) * 1e3:.1f} ms; SCA iterations median '
+          f'{np.median([r.sca_iterations for r in fast]):.0f}, SDPs per slot median {np.median([r.sdp_solves for r in fast]):.0f}')
+    print(f'  time in conic solves: {sum(r.sdp_time_s for r in fast) / sum(r.solve_time_s for r in fast) * 100:.0f} %')
+    bad = [r for r in fast if r.status != 'optimal']
+    print(f'  statuses: {len(fast) - len(bad)} optimal, {len(bad)} other')
+
+    print(f'obvious implementation ({args.obvious_positions} positions: full complex SDP rebuilt each iteration, Clarabel)')
+    rows = []
+    for p, r in zip(positions[:args.obvious_positions], fast):
+        R, it, sdp_t, tot = obvious_slot(scn, p, opts)
+        rows.append((R, it, sdp_t, tot))
+        print(f'  ({p[0]:.1f}, {p[1]:.1f}): obvious R = {R:.6f} in {it} it, {tot:.2f} s '
+              f'(median SDP incl. build {np.median(sdp_t):.2f} s) | fast R = {r.weighted_sum_rate:.6f} '
+              f'in {r.sca_iterations} it, {r.solve_time_s:.3f} s | rel diff {(r.weighted_sum_rate - R) / R:+.2e}')
+    if rows:
+        ob_slot = np.median([x[3] for x in rows])
+        ob_sdp = np.median([t for x in rows for t in x[2]])
+        fs = np.median([r.solve_time_s for r in fast[:len(rows)]])
+        print(f'  obvious per converged slot median {ob_slot:.2f} s, per SDP {ob_sdp:.2f} s; '
+              f'speed-up per slot on the same positions {ob_slot / fs:.1f}x')
+
+    if not args.no_schedule:
+        t = np.linspace(0.0, 1.0, scn.num_slots)
+        path = np.stack([450 + 100 * t, 525 - 110 * np.sin(np.pi * t)], axis=1)
+        t0 = time.perf_counter()
+        sched = ss.solve_schedule(scn, path, workers=2)
+        dt = time.perf_counter() - t0
+        print(f'schedule: {len(sched)} slots on 2 workers in {dt:.2f} s (warm starts chained in chunks); '
+              f'median slot {np.median([r.solve_time_s for r in sched]):.3f} s, '
+              f'mean SCA iterations {np.mean([r.sca_iterations for r in sched]):.1f}, '
+              f'{sum(r.ok for r in sched)} optimal')
+
+
+if __name__ == '__main__':
+    main()
