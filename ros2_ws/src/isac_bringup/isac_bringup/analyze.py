@@ -80,7 +80,10 @@ def load_mission(bag: Path) -> MissionData:
                     'targets': np.array([_xyz(p) for p in msg.targets]).reshape(-1, 3),
                     'gain_thresholds_w': np.asarray(msg.gain_thresholds_w, float),
                     'start': _xyz(msg.start), 'goal': _xyz(msg.goal),
-                    'horizon_s': float(msg.horizon_s), 'num_slots': int(msg.num_slots)}
+                    'horizon_s': float(msg.horizon_s), 'num_slots': int(msg.num_slots),
+                    'num_antennas': int(msg.num_antennas), 'p_max_w': float(msg.p_max_w),
+                    'beta0': float(msg.beta0), 'noise_power_w': float(msg.noise_power_w),
+                    'path_loss_exponent': float(msg.path_loss_exponent)}
             elif topic == '/isac/plan/waypoints':
                 data.waypoints = {'scheme': msg.scheme, 't': np.asarray(msg.t, float),
                                   'position': np.array([_xyz(p) for p in msg.position]).reshape(-1, 3)}
@@ -93,7 +96,11 @@ def load_mission(bag: Path) -> MissionData:
                     'wsr': np.array([s.weighted_sum_rate for s in slots], float),
                     'user_rates': _stack([s.user_rates for s in slots]),
                     'target_gains': _stack([s.target_gains_w for s in slots]),
-                    'position': np.array([_xyz(s.uav_position) for s in slots]).reshape(-1, 3)}
+                    'position': np.array([_xyz(s.uav_position) for s in slots]).reshape(-1, 3),
+                    'w': [(np.asarray(s.w_real) + 1j * np.asarray(s.w_imag)).reshape(s.num_users, s.num_antennas)
+                          for s in slots],
+                    'gd': [(np.asarray(s.gd_real) + 1j * np.asarray(s.gd_imag)).reshape(s.num_antennas, s.num_antennas)
+                           for s in slots]}
             elif topic == '/uav/odometry':
                 odo['stamp'].append(_s(msg.header.stamp))
                 odo['recv'].append(recv)

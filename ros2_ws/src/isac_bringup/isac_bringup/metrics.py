@@ -10,9 +10,11 @@ Time convention (one place: :func:`time_alignment`)
     default is used and a warning says so.
 
 Averages (paper's R_ave = (1/T) integral of the weighted sum rate over [0, T])
-    planned: time-weighted mean of the plan's per-slot weighted sum rate over the slot
-    durations; actual: trapezoid integral of ``/isac/comm/rates`` over mission time,
-    divided by the horizon T.
+    planned: the weighted sum rate (11) along the planned waypoints with each slot's
+    planned beams held over its slot, trapezoid-integrated over the plan's time grid and
+    divided by T (what the planner maximises); ``planned_slot_rate_avg`` is the cruder
+    time-weighted mean of the per-slot rates at the positions the beams were designed for.
+    actual: trapezoid integral of ``/isac/comm/rates`` over mission time, divided by T.
 """
 from __future__ import annotations
 
@@ -112,6 +114,30 @@ def interpolate_plan(t_plan: np.ndarray, pos_plan: np.ndarray, t: np.ndarray) ->
     return out
 
 
+def planned_rate_along_plan(scn: dict[str, Any], waypoints: dict[str, Any], sch: dict[str, Any],
+                            horizon: float) -> float:
+    """R_ave of the plan: rate (11) at every waypoint with the beams of the slot in force."""
+    from isac_beamformer import channel
+    from isac_beamformer.scenario import load_scenario
+    base = load_scenario('paper').to_dict()
+    base.update({k: scn[k] for k in ('altitude', 'num_antennas', 'p_max_w', 'beta0', 'noise_power_w',
+                                     'path_loss_exponent', 'horizon_s', 'num_slots')})
+    base.update({'name': scn['name'] or 'bag', 'users': scn['users'][:, :2].tolist(),
+                 'user_weights': scn['user_weights'].tolist(), 'targets': scn['targets'][:, :2].tolist(),
+                 'gain_thresholds_w': scn['gain_thresholds_w'].tolist()})
+    base.pop('gain_threshold_dbm', None)
+    from isac_beamformer.scenario import scenario_from_dict
+    s = scenario_from_dict(base, source='bag')
+    t = np.asarray(waypoints['t'], float)
+    pos = np.asarray(waypoints['position'], float)[:, :2]
+    start = np.asarray(sch['start'], float)
+    slot = np.clip(np.searchsorted(start, t + 1e-9, side='right') - 1, 0, len(start) - 1)
+    W = np.stack(sch['w'])[slot]
+    G = np.stack(sch['gd'])[slot]
+    wsr = channel.weighted_sum_rate(pos, W, G, s)
+    return trapezoid_average(t - t[0], wsr, horizon)
+
+
 def to_dbm(w: float | np.ndarray) -> Any:
     return 10.0 * np.log10(np.asarray(w, float) * 1e3)
 
@@ -176,6 +202,15 @@ def compute(data: MissionData) -> dict[str, Any]:
             warn.append(f'planned average rate: {exc}')
     else:
         warn.append('no /isac/plan/beamforming: planned average rate unknown')
+    m['planned_slot_rate_avg'] = m['planned_avg_rate']
+    m['planned_avg_rate_method'] = 'slot_mean'
+    has_beams = sch is not None and 'w' in sch and all(w.size for w in sch['w'])
+    if has_beams and data.waypoints is not None and scn is not None and 'num_antennas' in scn and horizon:
+        try:
+            m['planned_avg_rate'] = _f(planned_rate_along_plan(scn, data.waypoints, sch, horizon))
+            m['planned_avg_rate_method'] = 'along_plan'
+        except (ValueError, KeyError) as exc:
+            warn.append(f'planned average rate along the plan: {exc}; using the per-slot mean')
     m['actual_avg_rate'] = None
     m['actual_user_avg_rates'] = None
     rates = data.rates
