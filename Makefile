@@ -1,6 +1,6 @@
 # The two commands: `make mission` (plan, fly and record the paper's P2 mission) and
 # `make test` (the whole suite). Both bootstrap through `make setup` (idempotent).
-.PHONY: setup mission test bench clean
+.PHONY: setup mission test bench clean paper sweep
 
 setup:
 	@tools/bootstrap.sh
@@ -16,3 +16,13 @@ bench: setup
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log .venv .venv-lock
+
+# The paper's figures: P0, P1, P2 missions on the paper scenario, then Figs. 5, 6, 8 side by side.
+paper: setup
+	./isac mission --scheme P0 --out out/paper/P0 $(ARGS)
+	./isac mission --scheme P1 --out out/paper/P1 $(ARGS)
+	./isac mission --scheme P2 --out out/paper/P2 $(ARGS)
+	./isac compare out/paper/P0 out/paper/P1 out/paper/P2 --out out/paper
+
+sweep: setup
+	./isac sweep --out out/sweep $(ARGS)

@@ -11,6 +11,12 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'beamform': ('isac_beamformer.cli', 'solve the beamforming of one slot at one position'),
     'analyze': ('isac_bringup.analyze', 'metrics.json and figures from a recorded mission bag'),
     'sweep': ('isac_bringup.sweep', 'average rate vs sensing threshold over schemes (paper Fig. 9)'),
+    'compare': ('isac_bringup.compare', 'paper Figs. 5, 6, 8 from several mission runs'),
+    'topic': ('isac_bringup.ros2cli.topic', 'list, echo, hz, info topics (as ros2 topic)'),
+    'service': ('isac_bringup.ros2cli.service', 'list services, call one with a YAML request (as ros2 service)'),
+    'node': ('isac_bringup.ros2cli.node', 'list nodes, show their endpoints (as ros2 node)'),
+    'param': ('isac_bringup.ros2cli.param', 'get, set, list, dump node parameters (as ros2 param)'),
+    'bag': ('isac_bringup.ros2cli.bag', 'info and play of rosbag2 bags (as ros2 bag)'),
 }
 
 USAGE = """usage: isac <subcommand> [options]
