@@ -465,7 +465,7 @@ def _kkt_violations(sl: _Slot, E: np.ndarray, Xs: np.ndarray, G: np.ndarray, lam
     ZG = 0.5 * (ZG + ZG.conj().T)
     lamZ, Q = np.linalg.eigh(ZG)
     scale = max(abs(lam), float(np.max(sl.rho / E * np.sum(np.abs(sl.h) ** 2, axis=1))) * 1e-3, 1e-12)
-    basis_bad = lamZ[0] < -opts.kkt_tol * scale * 1e3
+    basis_bad = lamZ[0] < -opts.kkt_tol * scale * 10
     viol = []
     for m in range(sl.h.shape[0]):
         if m in active:
@@ -479,48 +479,58 @@ def _kkt_violations(sl: _Slot, E: np.ndarray, Xs: np.ndarray, G: np.ndarray, lam
     return [m for _, m in sorted(viol)], bool(basis_bad)
 
 
-def _sca_step(sl: _Slot, pt: _Point, U: np.ndarray, active: list[int], opts: SolverOptions,
-              basis_vectors: np.ndarray) -> tuple[_Point, list[int], np.ndarray, _StepInfo]:
-    """Solve (P2.5)^(k) at linearisation point ``pt``; Prop. 1 reconstruction; verification."""
+def _level_basis(sl: _Slot, level: int, opts: SolverOptions, seed: int) -> np.ndarray:
+    """Reduced basis of increasing size: 0 = user channels only, 1 = users + targets, 2 = full C^N.
+
+    With slack sensing (mu = 0) the KKT conditions put the range of every optimal W_m in the top
+    eigenspace of sum_m coef_m h_m h_m^H, i.e. in span{h_m}: level 0 is exact then, and smaller."""
+    if level >= 2 or opts.basis_tol <= 0:
+        return _basis(sl.h, 0.0, seed)
+    vecs = sl.h if level == 0 else np.concatenate([sl.h, sl.a], axis=0)
+    return _basis(vecs, opts.basis_tol, seed)
+
+
+def _sca_step(sl: _Slot, pt: _Point, level: int, active: list[int], opts: SolverOptions
+              ) -> tuple[_Point, list[int], int, _StepInfo]:
+    """Solve (P2.5)^(k) at linearisation point ``pt``; Prop. 1 reconstruction; verification.
+
+    The reduced problem is escalated (bigger basis) on solver failure or a full-space KKT
+    violation, and users are added while their KKT condition fails, so the accepted solution is
+    optimal for the full (P2.5)^(k) to the checks' tolerance."""
     E = _interference_point(sl, pt.Xs, pt.G)
     M = sl.h.shape[0]
     msgs: list[str] = []
     n_solves, t_sdp = 0, 0.0
-    full_basis = opts.basis_tol <= 0
-    basis_tol = opts.basis_tol
+    if opts.basis_tol <= 0:
+        level = 2
     while True:
         act = sorted(active) if opts.drop_users else list(range(M))
-        pr = _sca_problem(U.shape[1], len(act), sl.rho, len(sl.c))
-        Fh = _functionals(sl.h, U)
-        Fa = _functionals(sl.a, U)
-        pr.Hs.value = Fh / E[:, None]
-        pr.Ho.value = (Fh[act] * (sl.rho[act] / E[act])[:, None]) if act else np.zeros((1, Fh.shape[1]))
-        pr.lin.value = (sl.rho / E) @ Fh
-        pr.e.value = 1.0 / E
-        pr.B.value = Fa
-        pr.c.value = sl.c
         status = 'unsolved'
         for attempt in range(opts.max_retries):
+            # attempt 1 re-mixes the basis (same span, different conditioning)
+            U = _level_basis(sl, level, opts, opts.seed + (1 + n_solves if attempt else 0))
+            pr = _sca_problem(U.shape[1], len(act), sl.rho, len(sl.c))
+            Fh = _functionals(sl.h, U)
+            pr.Hs.value = Fh / E[:, None]
+            pr.Ho.value = (Fh[act] * (sl.rho[act] / E[act])[:, None]) if act else np.zeros((1, Fh.shape[1]))
+            pr.lin.value = (sl.rho / E) @ Fh
+            pr.e.value = 1.0 / E
+            pr.B.value = _functionals(sl.a, U)
+            pr.c.value = sl.c
             t0 = time.perf_counter()
             status = _solve_conic(pr.prob, opts, attempt)
             t_sdp += time.perf_counter() - t0
             n_solves += 1
             if status == 'optimal':
                 break
+            if level < 2 and status.startswith('infeasible'):
+                break                       # the reduced space cannot meet the thresholds
             msgs.append(f'{opts.solver} returned {status} (attempt {attempt + 1}), retrying')
-            if attempt == 0 and not full_basis:
-                # a differently mixed basis of the same span changes the conditioning
-                U = _basis(basis_vectors, basis_tol, opts.seed + 1 + n_solves)
-                pr = _sca_problem(U.shape[1], len(act), sl.rho, len(sl.c))
-                Fh = _functionals(sl.h, U)
-                Fa = _functionals(sl.a, U)
-                pr.Hs.value = Fh / E[:, None]
-                pr.Ho.value = (Fh[act] * (sl.rho[act] / E[act])[:, None]) if act else np.zeros((1, Fh.shape[1]))
-                pr.lin.value = (sl.rho / E) @ Fh
-                pr.e.value = 1.0 / E
-                pr.B.value = Fa
-                pr.c.value = sl.c
         if status != 'optimal':
+            if level < 2:
+                level += 1
+                msgs.append(f'{status} in reduced space: basis level {level}')
+                continue
             raise SolverError(f'(P2.5) solve failed after {opts.max_retries} attempts: {status}')
         Zv = [z.value for z in pr.Z]
         Xs = np.zeros((M,) + (sl.h.shape[1],) * 2, dtype=complex)
@@ -537,11 +547,9 @@ def _sca_step(sl: _Slot, pt: _Point, U: np.ndarray, active: list[int], opts: Sol
             active = sorted(set(active) | set(add))
             msgs.append(f'KKT: users {add} added')
             continue
-        if basis_bad and not full_basis:
-            basis_tol = basis_tol * 1e-2 if basis_tol > 1e-12 else 0.0
-            U = _basis(basis_vectors, basis_tol, opts.seed)
-            full_basis = basis_tol <= 0
-            msgs.append(f'KKT: reduced basis insufficient, basis tolerance {basis_tol:g} (r = {U.shape[1]})')
+        if basis_bad and level < 2:
+            level += 1
+            msgs.append(f'KKT: reduced basis insufficient, basis level {level}')
             continue
         break
     sur_sdp = _surrogate(sl, Xs, G, E)
@@ -555,7 +563,7 @@ def _sca_step(sl: _Slot, pt: _Point, U: np.ndarray, active: list[int], opts: Sol
         raise SolverError('reconstructed beams violate the power or sensing constraints')
     new_active = _active_users(sl, V, Gt, opts)
     info = _StepInfo(sur_sdp, sur_rec, lam_min, n_solves, t_sdp, msgs)
-    return _Point(V, Gt), new_active, U, info
+    return _Point(V, Gt), new_active, level, info
 
 
 # ----------------------------------------------------------------------------------------------
@@ -607,8 +615,7 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
         if warm_start is not None:
             msgs.append('warm start infeasible here; feasible default start used')
         pt = _initial_point(sl, S_sense, t_sense)
-    basis_vectors = np.concatenate([sl.h, sl.a], axis=0)
-    U = _basis(basis_vectors, opts.basis_tol, opts.seed)
+    level = 0
     active = _active_users(sl, pt.V, pt.G, opts) if opts.drop_users else list(range(M))
     R_prev, _ = _true_rate(sl, pt.Xs, pt.G)
     hist, shist = [R_prev], []
@@ -616,7 +623,7 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
     status, it = 'optimal', 0
     try:
         for it in range(1, opts.max_iterations + 1):
-            pt_new, active_new, U, info = _sca_step(sl, pt, U, active, opts, basis_vectors)
+            pt_new, active_new, level, info = _sca_step(sl, pt, level, active, opts)
             n_solves += info.sdp_solves
             t_sdp += info.sdp_time
             msgs.extend(info.messages)
