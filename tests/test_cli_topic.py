@@ -1,0 +1,231 @@
+"""Graph tests of the ros2cli-like verbs (`isac topic|service|node|param`) against running
+nodes: beamformer, sensing monitor and a plant flying a plan in real time
+(real_time_factor 1.0), with test-local publishers standing in for the planner.
+
+The tests of this module share one graph (module fixture) and run in file order:
+discovery and service call first, then the flight (echo, hz), then parameters and errors.
+"""
+from __future__ import annotations
+
+import re
+import subprocess
+import time
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from graph import ISAC, ROOT, Graph, Proc, isac_env, latched_qos, write_params
+
+# DESIGN.md topic table (the recorder's copy of the contract)
+from isac_bringup.recorder import MISSION_TOPICS
+
+STATE: dict[str, Any] = {}
+
+
+def isac(*args: str, timeout: float = 90.0) -> subprocess.CompletedProcess:
+    """Run `./isac ARGS` to completion, capturing its output."""
+    return subprocess.run([ISAC, *args], env=isac_env(), cwd=str(ROOT), capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def isac_many(*commands: tuple[str, ...]) -> list[subprocess.CompletedProcess]:
+    """Several `./isac` commands at once (each is a process; discovery dominates)."""
+    with ThreadPoolExecutor(len(commands)) as pool:
+        return list(pool.map(lambda c: isac(*c), commands))
+
+
+def ok(res: subprocess.CompletedProcess) -> str:
+    assert res.returncode == 0, f'{res.args[1:]} exited {res.returncode}:\n{res.stdout}\n{res.stderr}'
+    return res.stdout
+
+
+def _node_cmd(g: Graph, package: str, exe: str, node_name: str, params: dict) -> list[str]:
+    return [ISAC, 'run', package, exe, '--ros-args', '-r', f'__node:={node_name}',
+            '--params-file', str(write_params(g.tmpdir, node_name, params))]
+
+
+@pytest.fixture(scope='module')
+def live(test_node, tmp_path_factory):
+    """beamformer + sensing_monitor + plant (real time), started together; exit codes
+    checked after the module (clean stop on SIGINT)."""
+    from isac_msgs.msg import PlannerStatus, Scenario
+    from nav_msgs.msg import Path
+    g = Graph(test_node, tmp_path_factory.mktemp('cli_topic'))
+    specs = {
+        'beamformer': ('isac_beamformer', 'beamformer', 'isac_beamformer', {'scenario': 'quick', 'workers': 1},
+                       dict(services=['/isac_beamformer/solve'])),
+        'monitor': ('isac_beamformer', 'sensing_monitor', 'sensing_monitor', {'scenario': 'quick'},
+                    dict(nodes=['sensing_monitor'], topics=['/isac/sensing/beam_pattern_gain'])),
+        'plant': ('uav_dynamics_sim', 'plant', 'plant', {'scenario': 'quick', 'real_time_factor': 1.0},
+                  dict(nodes=['plant'], topics=['/uav/odometry', '/uav/flight_status'])),
+    }
+    for name, (pkg, exe, node_name, params, _) in specs.items():
+        g.procs[name] = Proc(name, _node_cmd(g, pkg, exe, node_name, params), isac_env(), ROOT)
+    # Test-local stand-ins for the planner's topics, so the whole DESIGN.md table is live.
+    pubs = [test_node.publisher(Scenario, '/isac/scenario', latched_qos()),
+            test_node.publisher(PlannerStatus, '/isac/planner/status', 10),
+            test_node.publisher(Path, '/isac/plan/path', latched_qos())]
+    try:
+        for name, (*_, ready) in specs.items():
+            g.wait_ready(g.procs[name], ready.get('nodes', ()), ready.get('topics', ()),
+                         ready.get('services', ()), timeout=60.0)
+        yield g
+    finally:
+        for p in pubs:
+            test_node.node.destroy_publisher(p)
+        codes = g.shutdown()
+    assert codes == {n: 0 for n in codes}, f'unclean exits: {codes}'
+
+
+def test_list_info_and_types_match_the_contract(live):
+    topics, nodes, services, info, typ = isac_many(
+        ('topic', 'list', '-t'), ('node', 'list'), ('service', 'list', '-t'),
+        ('topic', 'info', '-v', '/uav/flight_status'), ('topic', 'type', '/uav/odometry'))
+    listed = dict(re.fullmatch(r'(\S+) \[(.+)\]', line).groups() for line in ok(topics).splitlines())
+    for topic, (msgtype, _kind) in MISSION_TOPICS.items():
+        assert listed.get(topic) == msgtype, f'{topic}: listed as {listed.get(topic)}, DESIGN says {msgtype}'
+    assert {'/isac_beamformer', '/sensing_monitor', '/plant'} <= set(ok(nodes).split())
+    assert not any(n.startswith('/_') for n in ok(nodes).split())   # CLI nodes are hidden
+    assert '/isac_beamformer/solve [isac_msgs/srv/SolveBeamforming]' in ok(services).splitlines()
+    text = ok(info)
+    assert text.startswith('Type: isac_msgs/msg/FlightStatus\n\nPublisher count: 1\n\n')
+    assert 'Node name: plant' in text and 'Durability: TRANSIENT_LOCAL' in text
+    assert 'Reliability: RELIABLE' in text and 'Subscription count:' in text
+    assert ok(typ).strip() == 'nav_msgs/msg/Odometry'
+
+
+def test_service_call_matches_isac_beamform(live):
+    import json
+    from isac_bringup.ros2cli.msgyaml import set_message_fields
+    from isac_msgs.srv import SolveBeamforming
+    call, local = isac_many(
+        ('service', 'call', '/isac_beamformer/solve', 'isac_msgs/srv/SolveBeamforming',
+         '{positions: [{x: 450.0, y: 525.0, z: 100.0}]}'),
+        ('beamform', '--x', '450', '--y', '525', '--scenario', 'quick', '--json'))
+    out = ok(call)
+    assert out.count('requester: making request: isac_msgs.srv.SolveBeamforming_Request(') == 1
+    response = yaml.safe_load(out.split('\nresponse:\n', 1)[1])
+    assert response['success'] is True, response['message']
+    assert len(response['slots']) == 1 and response['slots'][0]['status'] == 'optimal'
+    expected = json.loads(ok(local))['weighted_sum_rate']
+    assert response['slots'][0]['weighted_sum_rate'] == pytest.approx(expected, rel=1e-3)
+    # The printed YAML fits the type again (full round trip through our parser).
+    msg = set_message_fields(SolveBeamforming.Response(), response)
+    assert msg.slots[0].num_antennas * msg.slots[0].num_users == len(msg.slots[0].w_real)
+    STATE['slot'] = msg.slots[0]
+
+
+def _plan(duration_s: float = 8.0):
+    """A model-free (P0) plan the plant flies without a control profile."""
+    from geometry_msgs.msg import Point
+    from isac_msgs.msg import Waypoints
+    t = np.linspace(0.0, duration_s, int(duration_s * 10) + 1)
+    wp = Waypoints(scheme='P0', t=t.tolist(),
+                   position=[Point(x=450.0 + 5.0 * s, y=525.0, z=100.0) for s in t])
+    wp.header.stamp.sec = 7
+    return wp
+
+
+def test_echo_and_hz_during_a_real_time_flight(live, test_node):
+    from isac_beamformer.scenario import load_scenario
+    from isac_bringup.ros2cli.msgyaml import set_message_fields
+    from isac_msgs.msg import BeamPatternGain, FlightStatus, SlotBeamforming, Waypoints
+    scn = load_scenario('quick')
+    assert 'slot' in STATE, 'needs the service-call test first'
+    rtf, rate_hz, decimation = (yaml.safe_load(ok(r).split(' is: ', 1)[1]) for r in isac_many(
+        ('param', 'get', '/plant', 'real_time_factor'), ('param', 'get', '/plant', 'control_rate_hz'),
+        ('param', 'get', '/plant', 'odometry_decimation')))
+    configured = rate_hz * rtf / decimation
+    assert configured == pytest.approx(100.0)
+
+    # Beams in force for every slot (the solved slot, re-indexed): the monitor publishes gains.
+    pub_beams = test_node.publisher(SlotBeamforming, '/isac/beamforming', 50)
+    test_node.wait_for_subscribers('/isac/beamforming', 2)   # monitor + plant
+    for n in range(scn.num_slots):
+        b = SlotBeamforming()
+        set_message_fields(b, yaml.safe_load(_yaml(STATE['slot'])))
+        b.slot = n
+        pub_beams.publish(b)
+
+    hz = live.start('hz', [ISAC, 'topic', 'hz', '/uav/odometry'], ros_args=False)
+    test_node.wait_for_subscribers('/uav/odometry', 2, timeout=30.0)   # monitor + hz
+    pub_plan = test_node.publisher(Waypoints, '/isac/plan/waypoints', latched_qos())
+    flying = test_node.collect(FlightStatus, '/uav/flight_status', latched_qos())
+    pub_plan.publish(_plan())
+    test_node.next(flying, 30.0, 'flying status', lambda m: m.state == 'flying')
+
+    gain, pos, status = isac_many(
+        ('topic', 'echo', '--once', '/isac/sensing/beam_pattern_gain', '--timeout', '30'),
+        ('topic', 'echo', '--once', '/uav/odometry', '--field', 'pose.pose.position', '--timeout', '30'),
+        ('topic', 'echo', '--once', '/uav/flight_status', '--timeout', '30'))
+    text = ok(gain)
+    assert text.endswith('\n---\n')
+    g = set_message_fields(BeamPatternGain(), yaml.safe_load(text.split('\n---\n')[0]))
+    assert len(g.gains_w) == scn.num_targets and list(g.thresholds_w) == list(scn.gain_thresholds_w)
+    assert 0 <= g.slot < scn.num_slots and g.header.frame_id == 'map'
+    margins = 10 * np.log10(np.asarray(g.gains_w) / np.asarray(g.thresholds_w))
+    assert g.min_margin_db == pytest.approx(float(margins.min()), rel=1e-9)
+    assert g.violated == bool(np.any(np.asarray(g.gains_w) < np.asarray(g.thresholds_w)))
+    p = yaml.safe_load(ok(pos).split('\n---\n')[0])
+    assert set(p) == {'x', 'y', 'z'} and 450.0 <= p['x'] <= 500.0 and p['z'] == 100.0
+    # Latched status, echoed late: the QoS adapted to the publisher (transient_local).
+    st = yaml.safe_load(ok(status).split('\n---\n')[0])
+    assert st['state'] in ('flying', 'complete') and st['header']['frame_id'] == 'map'
+
+    # hz: measured on the wall clock while the plant flies in real time (8 s of flight).
+    hz.wait_for_output('average rate:', timeout=20.0)
+    deadline = time.monotonic() + 15.0
+    while hz.output('stdout').count('average rate:') < 4 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert hz.stop() == 0
+    rates = [float(r) for r in re.findall(r'average rate: ([0-9.]+)', hz.output('stdout'))]
+    assert len(rates) >= 4, hz.output()
+    assert re.search(r'\tmin: [0-9.]+s max: [0-9.]+s std dev: [0-9.]+s window: \d+', hz.output('stdout'))
+    assert abs(rates[-1] - configured) <= 0.1 * configured, f'hz {rates} vs configured {configured} Hz'
+    test_node.next(flying, 30.0, 'complete status', lambda m: m.state == 'complete')
+    test_node.node.destroy_publisher(pub_plan)
+    test_node.node.destroy_publisher(pub_beams)
+
+
+def _yaml(msg: Any) -> str:
+    from isac_bringup.ros2cli.msgyaml import message_to_yaml
+    return message_to_yaml(msg)
+
+
+def test_param_set_get_dump(live):
+    ok(isac('param', 'set', '/sensing_monitor', 'max_pending', '1500'))
+    get, dump, hidden, read_only = isac_many(
+        ('param', 'get', '/sensing_monitor', 'max_pending'), ('param', 'dump', '/sensing_monitor'),
+        ('param', 'get', '--hide-type', '/plant', 'scenario'),
+        ('param', 'set', '/plant', 'scenario', 'paper'))
+    assert ok(get).strip() == 'Integer value is: 1500'
+    params = yaml.safe_load(ok(dump))['/sensing_monitor']['ros__parameters']
+    assert params['max_pending'] == 1500 and params['scenario'] == 'quick'
+    assert ok(hidden).strip() == 'quick'
+    assert read_only.returncode != 0 and 'Setting parameter failed' in read_only.stderr
+
+
+def test_errors_are_one_line_and_nonzero(live):
+    solve = ('service', 'call', '/isac_beamformer/solve')
+    cases = {
+        ('topic', 'echo', '/no/such/topic', '--spin-time', '1'): 'Could not determine the type',
+        ('topic', 'echo', '/uav/odometry', 'no_pkg/msg/Nope'): 'unknown msg type',
+        ('topic', 'echo', '/uav/flight_status', '--field', 'nope', '--timeout', '20'): "Invalid field 'nope'",
+        ('topic', 'hz', '/no/such/topic', '--spin-time', '1'): 'Could not determine the type',
+        ('topic', 'info', '/no/such/topic', '--spin-time', '1'): "Unknown topic '/no/such/topic'",
+        solve + ('isac_msgs/srv/Nope',): 'unknown srv type',
+        ('service', 'call', '/no/such/service', 'std_srvs/srv/Trigger', '--timeout', '1'): 'not available',
+        solve + ('isac_msgs/srv/SolveBeamforming', '{positions: [{x: 1.0, q: 2.0}]}'): "no field 'q'",
+        solve + ('isac_msgs/srv/SolveBeamforming', '{positions: 3}'): 'expected a list',
+        solve + ('isac_msgs/srv/SolveBeamforming', '{positions: [{x: one}]}'): 'expected a number',
+        ('param', 'get', '/no_such_node', 'x', '--spin-time', '1'): 'Node not found',
+        ('param', 'get', '/plant', 'no_such_param'): 'Parameter not set',
+        ('node', 'info', '/no_such_node', '--spin-time', '1'): 'Node not found',
+    }
+    for (cmd, expect), res in zip(cases.items(), isac_many(*cases)):
+        lines = res.stderr.strip().splitlines()
+        assert res.returncode != 0, f'{cmd} exited 0'
+        assert len(lines) == 1 and expect in lines[0], f'{cmd}: stderr {res.stderr!r}'
