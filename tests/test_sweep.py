@@ -24,8 +24,7 @@ def test_sweep_runs_cells_in_parallel_and_resumes(tmp_path):
     domains = r.stdout.split('ROS domains [')[1].split(']')[0].split(',')
     assert len(domains) == 2 and len(set(domains)) == 2   # each parallel mission in its own domain
     for x in rows:
-        m = json.loads((ROOT / x['dir'] / 'metrics.json').read_text() if not x['dir'].startswith('/')
-                       else open(x['dir'] + '/metrics.json').read())
+        m = json.loads(open(x['dir'] + '/metrics.json').read())
         assert m['theta_th_dbm'] == float(x['theta_th_dbm'])
         assert float(x['planned_avg_rate']) == m['planned_avg_rate']
     assert (out / 'sweep.png').stat().st_size > 1000

@@ -45,8 +45,10 @@ def run_cell(args: argparse.Namespace, scheme: str, theta: float, domain: int) -
     cell = Path(args.out) / 'cells' / cell_name(scheme, theta)
     metrics_file = cell / 'metrics.json'
     if metrics_file.exists():
-        return {'scheme': scheme, 'theta_th_dbm': theta, 'status': 'cached', 'dir': str(cell),
-                **_rates(json.loads(metrics_file.read_text()))}
+        row = {'scheme': scheme, 'theta_th_dbm': theta, 'status': 'cached', 'dir': str(cell), 'wall_s': 0.0,
+               **_rates(json.loads(metrics_file.read_text()))}
+        _report(row)
+        return row
     if cell.exists():
         shutil.rmtree(cell)   # a failed or interrupted cell: start it again
     cmd = [sys.executable, '-m', 'isac_bringup.cli', 'mission', '--scheme', scheme, '--scenario', args.scenario,
@@ -70,9 +72,13 @@ def run_cell(args: argparse.Namespace, scheme: str, theta: float, domain: int) -
             lines = [l for l in log.read_text().splitlines() if l.strip()]
             reason = lines[-1] if lines else f'exit {code}'
         row.update(status='failed', message=reason, planned_avg_rate=None, actual_avg_rate=None)
-    print(f'[sweep] {scheme} {theta:+.1f} dBm: {row["status"]} planned {row.get("planned_avg_rate")} '
-          f'actual {row.get("actual_avg_rate")} ({row["wall_s"]} s)', flush=True)
+    _report(row)
     return row
+
+
+def _report(row: dict) -> None:
+    print(f'[sweep] {row["scheme"]} {row["theta_th_dbm"]:+.1f} dBm: {row["status"]} planned '
+          f'{row.get("planned_avg_rate")} actual {row.get("actual_avg_rate")} ({row["wall_s"]} s)', flush=True)
 
 
 def _rates(m: dict) -> dict:
