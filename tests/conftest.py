@@ -17,21 +17,14 @@ _reservation: socket.socket | None = None
 
 
 def _reserve_domain() -> int:
-    """Reserve a ROS domain id for this session (as ament_cmake_ros's domain_coordinator
-    does: by binding TCP port 32768 + id), so parallel test runs never cross-talk."""
+    """A ROS domain id for this session (1..101, in an order seeded by the pid), held for the
+    whole session, so parallel test runs never cross-talk."""
     global _reservation
+    from isac_bringup.domains import reserve_domain
     ids = list(range(1, 102))
     random.Random(os.getpid()).shuffle(ids)
-    for domain in ids:
-        s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        try:
-            s.bind(('127.0.0.1', 32768 + domain))
-        except OSError:
-            s.close()
-            continue
-        _reservation = s
-        return domain
-    raise RuntimeError('no free ROS domain id in 1..101')
+    domain, _reservation = reserve_domain(ids)
+    return domain
 
 
 def pytest_configure(config: pytest.Config) -> None:

@@ -29,8 +29,7 @@ from isac_beamformer.conversions import beams_from_msg, scenario_from_msg, slot_
 from isac_beamformer.scenario import ScenarioError, load_scenario
 from isac_msgs.msg import BeamformingSchedule, SlotBeamforming
 from isac_msgs.srv import SolveBeamforming
-
-SIM_TIME_OFFSET_S = 1.0  # plan time 0 is sim time 1 s (0 reads as "unset" in rclpy)
+from uav_dynamics_sim.simtime import plan_time, slot_of
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -164,11 +163,12 @@ class BeamformerNode(Node):
     def on_odometry(self, msg: Odometry) -> None:
         if self.plan is None:
             return
-        t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec - SIM_TIME_OFFSET_S
         slots = self.plan.slots
         dur = self.scenario.horizon_s / len(slots)
-        slot = min(int(math.floor(t / dur + 1e-9)), len(slots) - 1)
-        if slot < 0 or slot <= self.last_slot_published:
+        if plan_time(msg.header.stamp) < -1e-9:
+            return
+        slot = slot_of(plan_time(msg.header.stamp), dur, len(slots))
+        if slot <= self.last_slot_published:
             return
         pos = np.array([msg.pose.pose.position.x, msg.pose.pose.position.y])
         if not np.all(np.isfinite(pos)):

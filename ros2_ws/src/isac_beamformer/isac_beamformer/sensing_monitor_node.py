@@ -19,10 +19,10 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from isac_beamformer import channel
-from isac_beamformer.beamformer_node import SIM_TIME_OFFSET_S
 from isac_beamformer.conversions import beams_from_msg, point
 from isac_beamformer.scenario import ScenarioError, load_scenario
 from isac_msgs.msg import BeamPatternGain, CommRates, SlotBeamforming
+from uav_dynamics_sim.simtime import plan_time, slot_of
 
 
 class SensingMonitor(Node):
@@ -47,8 +47,7 @@ class SensingMonitor(Node):
                                f'M={self.scn.num_users} users')
 
     def slot_of(self, msg: Odometry) -> int:
-        t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec - SIM_TIME_OFFSET_S
-        return max(0, min(int(math.floor(t / self.scn.slot_duration_s + 1e-9)), self.scn.num_slots - 1))
+        return slot_of(plan_time(msg.header.stamp), self.scn.slot_duration_s, self.scn.num_slots)
 
     def on_beams(self, msg: SlotBeamforming) -> None:
         try:

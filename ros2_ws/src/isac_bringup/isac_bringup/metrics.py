@@ -24,7 +24,9 @@ from typing import Any
 
 import numpy as np
 
-DEFAULT_T0_S = 1.0          # sim time of plan start unless the bag says otherwise
+from uav_dynamics_sim.simtime import SIM_TIME_OFFSET_S
+
+DEFAULT_T0_S = SIM_TIME_OFFSET_S   # sim time of plan start unless the bag says otherwise
 FIG8_POINT = (500.0, 600.0)  # the paper's Fig. 8 target: the one nearest this point
 
 

@@ -19,22 +19,9 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Optional
 
+from isac_bringup.domains import reserve_domain
+
 DEFAULT_THRESHOLDS_DBM = (-40.0, -30.0, -20.0, -15.0, -10.0)
-
-
-def reserve_domain(taken: set[int]) -> tuple[int, socket.socket]:
-    """A free ROS domain id, held by binding TCP port 32768 + id (as domain_coordinator does)."""
-    for domain in range(102, 232):
-        if domain in taken:
-            continue
-        s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        try:
-            s.bind(('127.0.0.1', 32768 + domain))
-        except OSError:
-            s.close()
-            continue
-        return domain, s
-    raise RuntimeError('no free ROS domain id')
 
 
 def cell_name(scheme: str, theta_dbm: float) -> str:
@@ -141,7 +128,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     held: list[socket.socket] = []
     domains: list[int] = []
     for _ in range(min(args.jobs, len(cells))):
-        d, s = reserve_domain(set(domains))
+        d, s = reserve_domain(range(102, 232), domains)
         domains.append(d)
         held.append(s)
     print(f'[sweep] {len(cells)} cells ({", ".join(args.schemes)} x {args.theta_th_dbm} dBm), '

@@ -4,8 +4,8 @@ the latched plan on sim time (paper Fig. 7, "the process of obtaining the actual
 It waits for ``/isac/plan/waypoints`` (and the matching ``/isac/plan/control_profile``: a
 6-DoF profile becomes the tracker's feed-forward), starts at the plan's initial state, and
 flies the horizon in a thread of its own, publishing ``/clock``, ``/uav/odometry``,
-``/uav/control`` and the latched ``/uav/flight_status``. Plan time 0 is sim time
-``SIM_TIME_OFFSET_S`` (1 s; 0 reads as "unset" in rclpy).
+``/uav/control`` and the latched ``/uav/flight_status``, stamped in sim time
+(``uav_dynamics_sim.simtime``: plan time 0 is sim time 1 s).
 
 Odometry: pose in ``map`` (ENU, z = altitude), orientation from (roll, pitch, yaw) ZYX;
 twist.linear is the ENU velocity and twist.angular the Euler-angle rates (the model's
@@ -36,16 +36,16 @@ from rosgraph_msgs.msg import Clock
 from isac_msgs.msg import ControlInput, ControlProfile, FlightStatus, SlotBeamforming, Waypoints
 from uav_dynamics_sim.tracker import (CascadedPidTracker, Disturbances, FeedForward, PlantSimulator,
                                       Reference, TrackerGains, plan_from_profile)
+from uav_dynamics_sim.simtime import slot_of, stamp_ns
 from uav_dynamics_sim.vehicle import VehicleParams
 
-SIM_TIME_OFFSET_S = 1.0
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def stamp(t_plan: float) -> Time:
-    ns = int(round((t_plan + SIM_TIME_OFFSET_S) * 1e9))
+    ns = stamp_ns(t_plan)
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
@@ -264,7 +264,7 @@ class PlantNode(Node):
             if self.stop_event.is_set():
                 return
             t_rel = sim.t - t0
-            slot = min(int(math.floor(t_rel / slot_dur + 1e-9)), self.scenario.num_slots - 1)
+            slot = slot_of(t_rel, slot_dur, self.scenario.num_slots)
             if lock:
                 self.wait_for_beams(slot, lock_timeout)
             sim.step()
