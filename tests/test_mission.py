@@ -48,9 +48,12 @@ def test_quick_mission_end_to_end(tmp_path):
                   '/isac/plan/beamforming', '/uav/odometry', '/uav/flight_status', '/isac/beamforming',
                   '/isac/sensing/beam_pattern_gain', '/isac/comm/rates', '/isac/planner/status', '/clock'):
             assert t in topics, t
-        odo = [c for c in reader.connections if c.topic == '/uav/odometry']
-        n_odom = sum(1 for _ in reader.messages(connections=odo))
-        assert n_odom >= 1001   # every 100 Hz sample of the 10 s flight (plus t = 0)
+        def count(topic):
+            return sum(1 for _ in reader.messages(connections=[c for c in reader.connections if c.topic == topic]))
+        # every 100 Hz sample of the 10 s flight (plus t = 0), and one gain/rate per sample: nothing lost
+        assert count('/uav/odometry') == 1001
+        assert count('/isac/sensing/beam_pattern_gain') == 1001 and count('/isac/comm/rates') == 1001
+        assert count('/uav/control') == 1000 and count('/isac/beamforming') == 10
     print(f'quick P2 mission wall time {wall:.1f} s')
 
 

@@ -39,8 +39,10 @@ class SensingMonitor(Node):
         self.beams: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.pending: collections.deque[Odometry] = collections.deque(
             maxlen=int(self.get_parameter('max_pending').value))
-        self.gain_pub = self.create_publisher(BeamPatternGain, '/isac/sensing/beam_pattern_gain', 50)
-        self.rate_pub = self.create_publisher(CommRates, '/isac/comm/rates', 50)
+        # one output per odometry sample: deep reliable queues so that a slow subscriber
+        # (the recorder) loses nothing in a burst
+        self.gain_pub = self.create_publisher(BeamPatternGain, '/isac/sensing/beam_pattern_gain', 1000)
+        self.rate_pub = self.create_publisher(CommRates, '/isac/comm/rates', 1000)
         self.create_subscription(SlotBeamforming, '/isac/beamforming', self.on_beams, 10)
         self.create_subscription(Odometry, "/uav/odometry", self.on_odometry, 1000)
         self.get_logger().info(f'sensing_monitor ready: J={self.scn.num_targets} targets, '

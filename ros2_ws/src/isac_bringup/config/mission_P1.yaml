@@ -19,7 +19,7 @@ isac_beamformer:
     max_sca_iterations: 60
 plant:
   ros__parameters:
-    real_time_factor: 10.0        # sim s per wall s (0: as fast as possible; bursts can outrun subscribers)
+    real_time_factor: 2.0         # sim s per wall s (0: as fast as possible, but a loaded machine then drops samples)
     odometry_decimation: 1        # odometry at the control rate (100 Hz)
     lock_step: true               # enter a slot only once its beams are published: reproducible
     lock_step_timeout_s: 120.0
