@@ -21,8 +21,54 @@ for _pkg in ('uav_dynamics_sim', 'isac_beamformer', 'isac_planner'):
     if _p not in sys.path:
         sys.path.insert(0, _p)
 
+import numpy as np  # noqa: E402
+
+from isac_beamformer import channel  # noqa: E402
 from isac_beamformer.scenario import load_scenario  # noqa: E402
 from isac_planner import PenaltyOptions, PlannerOptions, plan  # noqa: E402
+from isac_planner.fast_channel import SlotChannel  # noqa: E402
+from isac_planner.planner import steps_per_slot  # noqa: E402
+
+
+def channel_eval_timing(scn, repeats: int = 10) -> dict:
+    """Per-evaluation time of the trajectory problem's rates (11) / gains (12) with gradients on the
+    P x (K+1) slot grids: reference isac_beamformer.channel on repeated beams vs the compiled
+    per-slot SlotChannel (random power-normalised beams, random positions; best of ``repeats``)."""
+    rng = np.random.default_rng(0)
+    P, M, N, K = scn.num_slots, scn.num_users, scn.num_antennas, steps_per_slot(scn)
+    W = rng.standard_normal((P, M, N)) + 1j * rng.standard_normal((P, M, N))
+    B = rng.standard_normal((P, N, 3)) + 1j * rng.standard_normal((P, N, 3))
+    Gd = B @ B.conj().transpose(0, 2, 1)
+    scale = scn.p_max_w / (np.sum(np.abs(W) ** 2, axis=(1, 2)) + np.trace(Gd, axis1=1, axis2=2).real)
+    W *= np.sqrt(scale)[:, None, None]
+    Gd *= scale[:, None, None]
+    slot = np.repeat(np.arange(P), K + 1)
+    lo, hi = scn.users.min(axis=0) - 100.0, scn.users.max(axis=0) + 100.0
+    pos = rng.uniform(lo, hi, (slot.size, 2))
+    Wr, Gr = W[slot], Gd[slot]
+
+    def ref():
+        channel.weighted_sum_rate_and_gradient(pos, Wr, Gr, scn)
+        channel.beam_pattern_gains_and_gradients(pos, Wr, Gr, scn)
+
+    fc = SlotChannel(scn, W, Gd)
+
+    def fast():
+        fc.weighted_sum_rate_and_gradient(pos, slot)
+        fc.beam_pattern_gains_and_gradients(pos, slot)
+
+    def best(fn):
+        fn()
+        ts = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t0)
+        return min(ts)
+
+    t_ref, t_fast = best(ref), best(fast)
+    return dict(points=int(slot.size), ref_ms=1e3 * t_ref, fast_ms=1e3 * t_fast, speedup=t_ref / t_fast,
+                compiled=fc.compiled)
 
 
 def main() -> int:
@@ -39,6 +85,10 @@ def main() -> int:
     opts = PlannerOptions(max_outer_iterations=a.max_outer, sqp_maxiter=a.sqp_maxiter,
                           penalty=PenaltyOptions(max_penalty_rounds=a.penalty_rounds))
     print(f'scenario {scn.name}: {scn.num_slots} slots, {scn.horizon_s} s, cores {os.cpu_count()}', flush=True)
+    ct = channel_eval_timing(scn)
+    print(f'channel evaluation ({ct["points"]} slot-grid points, rates + gains + gradients): '
+          f'reference {ct["ref_ms"]:.2f} ms, SlotChannel {ct["fast_ms"]:.3f} ms '
+          f'(compiled {ct["compiled"]}), x{ct["speedup"]:.0f}', flush=True)
     rows = []
     for scheme in a.schemes:
         def cb(p, _s=scheme):

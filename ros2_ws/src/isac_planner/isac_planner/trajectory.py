@@ -23,11 +23,11 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from isac_beamformer import channel
 from isac_beamformer.scenario import Scenario
 from uav_dynamics_sim.integrate import Rollout, rollout, rollout_with_sensitivities
 
 from ._sens import adjoint_gradient, forward_sensitivities
+from .fast_channel import SlotChannel
 from .options import PenaltyOptions
 
 
@@ -94,6 +94,10 @@ class TrajectoryProblem:
         self.idx = (np.arange(self.P)[:, None] * self.K + np.arange(self.K + 1)[None, :]).ravel()
         self.Wr = np.repeat(W, self.K + 1, axis=0)
         self.Gr = np.repeat(Gd, self.K + 1, axis=0)
+        # rates (11) / gains (12) on the slot grids: the compiled per-slot evaluation (checked against
+        # isac_beamformer.channel on Wr, Gr in test_fast_channel); slot of each slot-grid point
+        self.slot_of_point = np.repeat(np.arange(self.P), self.K + 1)
+        self.channel = SlotChannel(scn, W, Gd)
         self.wq = np.tile(trapezoid_weights(self.K + 1, self.dt), self.P)        # slot grids
         self.wg = trapezoid_weights(self.P * self.K + 1, self.dt)                # global grid
         th = np.asarray(scn.gain_thresholds_w, dtype=float)
@@ -116,8 +120,8 @@ class TrajectoryProblem:
         fn = rollout_with_sensitivities if sensitivities else rollout
         ro = fn(self.model, self.x0, u, self.Ts, self.K)
         pos = ro.x[self.idx, :2]
-        wsr, dwsr = channel.weighted_sum_rate_and_gradient(pos, self.Wr, self.Gr, self.scn)
-        gains, dgains = channel.beam_pattern_gains_and_gradients(pos, self.Wr, self.Gr, self.scn)
+        wsr, dwsr = self.channel.weighted_sum_rate_and_gradient(pos, self.slot_of_point)
+        gains, dgains = self.channel.beam_pattern_gains_and_gradients(pos, self.slot_of_point)
         ev = Evaluation(u.copy(), ro, pos, wsr, dwsr, gains, dgains, float(self.wq @ wsr) / self.T)
         if len(self._cache) > 8:
             self._cache.clear()

@@ -1,0 +1,102 @@
+"""The compiled per-slot channel evaluation (:mod:`isac_planner.fast_channel`) against the reference
+model :mod:`isac_beamformer.channel`: rates (11), received gains (12) and their exact (x, y)
+gradients, at random positions and random per-slot beams, to 1e-10 relative."""
+import numpy as np
+import pytest
+
+from isac_beamformer import channel
+from isac_beamformer.scenario import load_scenario
+
+from isac_planner import fast_channel
+from isac_planner.fast_channel import SlotChannel, toeplitz_coefficients
+
+RTOL = 1e-10
+# R_m = log2(T + sigma^2) - log2(I + sigma^2) (the reference's form of (11)): each log2 of a power
+# ~1e-14 W carries ~5e-15 of rounding, so a rate near 0 (far from every user) is only defined to
+# ~1e-14 bit/s/Hz absolute in either implementation.
+RATE_ATOL = 1e-13
+
+
+def _beams(scn, P, rng, kind):
+    M, N = scn.num_users, scn.num_antennas
+    W = rng.standard_normal((P, M, N)) + 1j * rng.standard_normal((P, M, N))
+    B = rng.standard_normal((P, N, 3)) + 1j * rng.standard_normal((P, N, 3))
+    Gd = B @ B.conj().transpose(0, 2, 1)
+    if kind == 'zero_forcing':     # w_i orthogonal to g_m (m != i) at one position: tiny interference
+        G = channel.channels(scn.users.mean(axis=0), scn)                # (M, N)
+        for p in range(P):
+            Q = np.linalg.pinv(G.conj())                                 # G^* Q = I
+            W[p] = Q.T
+    if kind in ('no_sensing', 'zero_forcing'):
+        Gd[:] = 0.0
+    elif kind == 'isotropic':
+        Gd = np.tile(np.eye(N, dtype=complex), (P, 1, 1))
+    for p in range(P):     # power-normalise to P_max as the beamformer does
+        s = np.sum(np.abs(W[p]) ** 2) + np.trace(Gd[p]).real
+        W[p] *= np.sqrt(scn.p_max_w / s)
+        Gd[p] *= scn.p_max_w / s
+    return W, Gd
+
+
+def _close(fast, ref, what, atol=0.0):
+    """|fast - ref| < RTOL * |ref| + atol elementwise; gradients relative to the larger of the entry
+    and 1e-6 x the largest entry of the same quantity at that point (a component can pass through 0)."""
+    fast, ref = np.asarray(fast), np.asarray(ref)
+    assert fast.shape == ref.shape, what
+    floor = np.max(np.abs(ref), axis=tuple(range(1, ref.ndim)), keepdims=True) * 1e-6 if ref.ndim > 2 else 0.0
+    err = (np.abs(fast - ref) - atol) / np.maximum(np.abs(ref), np.maximum(floor, 1e-300))
+    assert np.max(err) < RTOL, (what, float(np.max(err)))
+
+
+@pytest.mark.parametrize('scenario', ['paper', 'quick'])
+@pytest.mark.parametrize('kind', ['low_rank', 'isotropic', 'no_sensing', 'zero_forcing'])
+def test_slot_channel_matches_reference(scenario, kind):
+    scn = load_scenario(scenario)
+    rng = np.random.default_rng([['paper', 'quick'].index(scenario), len(kind), 7])
+    P = 7
+    W, Gd = _beams(scn, P, rng, kind)
+    lo = np.minimum(scn.users.min(axis=0), scn.targets.min(axis=0)) - 200.0
+    hi = np.maximum(scn.users.max(axis=0), scn.targets.max(axis=0)) + 200.0
+    pos = rng.uniform(lo, hi, (400, 2))
+    pos[:scn.num_users] = scn.users + rng.normal(0.0, 1e-3, (scn.num_users, 2))    # right above a user
+    pos[scn.num_users:scn.num_users + scn.num_targets] = scn.targets                # right above a target
+    pos[-5:] = scn.users.mean(axis=0) + rng.normal(0.0, 1e-2, (5, 2))               # where ZF beams null
+    slot = rng.integers(0, P, pos.shape[0])
+    fc = SlotChannel(scn, W, Gd)
+    assert fc.compiled == fast_channel.AVAILABLE
+    r, dr = fc.user_rates_and_gradients(pos, slot)
+    r0, dr0 = channel.user_rates_and_gradients(pos, W[slot], Gd[slot], scn)
+    _close(r, r0, 'rates', RATE_ATOL)
+    _close(dr, dr0, 'rate gradients')
+    s, ds = fc.weighted_sum_rate_and_gradient(pos, slot)
+    s0, ds0 = channel.weighted_sum_rate_and_gradient(pos, W[slot], Gd[slot], scn)
+    _close(s, s0, 'weighted sum rate', RATE_ATOL)
+    _close(ds, ds0, 'weighted sum rate gradient')
+    g, dg = fc.beam_pattern_gains_and_gradients(pos, slot)
+    g0, dg0 = channel.beam_pattern_gains_and_gradients(pos, W[slot], Gd[slot], scn)
+    _close(g, g0, 'gains')
+    _close(dg, dg0, 'gain gradients')
+
+
+def test_toeplitz_coefficients_give_the_quadratic_form():
+    rng = np.random.default_rng(1)
+    N = 9
+    S = rng.standard_normal((N, N)) + 1j * rng.standard_normal((N, N))    # not Hermitian on purpose
+    h = toeplitz_coefficients(S)
+    for th in rng.uniform(0, np.pi, 5):
+        b = np.exp(1j * th * np.arange(N))
+        assert np.real(h @ b) == pytest.approx(np.real(b.conj() @ S @ b), rel=1e-12)
+
+
+def test_numpy_fallback_is_the_reference():
+    scn = load_scenario('quick')
+    rng = np.random.default_rng(2)
+    W, Gd = _beams(scn, 3, rng, 'low_rank')
+    pos = rng.uniform(0.0, 500.0, (20, 2))
+    slot = rng.integers(0, 3, 20)
+    fc = SlotChannel(scn, W, Gd, use_numba=False)
+    r, dr = fc.user_rates_and_gradients(pos, slot)
+    r0, dr0 = channel.user_rates_and_gradients(pos, W[slot], Gd[slot], scn)
+    assert np.array_equal(r, r0) and np.array_equal(dr, dr0)
+    with pytest.raises(ValueError):
+        fc.beam_pattern_gains_and_gradients(pos, np.full(20, 3))
