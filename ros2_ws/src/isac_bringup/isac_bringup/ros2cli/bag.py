@@ -10,7 +10,7 @@ topic is published with the QoS its recorder was offered (``offered_qos_profiles
 topics that were latched (all offers TRANSIENT_LOCAL) are played RELIABLE +
 TRANSIENT_LOCAL depth 1, so nodes that start late still get the last message.
 Before the first message it waits for discovery (``--spin-time``) so that subscribers
-already running are matched, and at the end it waits until reliable subscribers have
+already running are matched (``--wait-for-subscribers N`` makes that deterministic), and at the end it waits until reliable subscribers have
 acknowledged everything (``--wait-for-all-acked``), so a recorder gets every message.
 """
 from __future__ import annotations
@@ -45,6 +45,9 @@ def _parser() -> argparse.ArgumentParser:
     play.add_argument('--spin-time', type=float, default=1.0, metavar='S',
                       help='(isac extension) seconds of discovery before the first message, so running '
                            'subscribers are matched (default: %(default)s)')
+    play.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
+                      help='(isac extension) before playing, wait until every played topic has at '
+                           'least N matched subscribers (e.g. your recorder or nodes; Ctrl-C to give up)')
     play.add_argument('--wait-for-all-acked', type=int, default=5000, metavar='MS',
                       help='wait up to MS milliseconds at the end until reliable subscribers '
                            'acknowledged every message (default here: %(default)s; -1: forever; 0: no wait)')
@@ -179,7 +182,7 @@ def _play(args: argparse.Namespace, ros_args: list[str]) -> int:
                 pubs[c.id] = by_topic[c.topic] = node.create_publisher(cls, c.topic, playback_qos(offers))
             if not pubs:
                 raise CliError('no topic of the bag has a message type installed here')
-            _await_subscribers(node, by_topic, args.spin_time)
+            _await_subscribers(node, by_topic, args.spin_time, args.wait_for_subscribers)
             counts = {t: 0 for t in by_topic}
             wall0 = time.monotonic()
             while True:
@@ -203,9 +206,14 @@ def _play(args: argparse.Namespace, ros_args: list[str]) -> int:
     return 0
 
 
-def _await_subscribers(node: Any, pubs: dict[str, Any], spin_time: float) -> None:
+def _await_subscribers(node: Any, pubs: dict[str, Any], spin_time: float, at_least: int) -> None:
     """Discovery before the first message: let the graph settle, then wait (bounded) until
-    each publisher is matched with every subscriber the graph shows on its topic."""
+    each publisher is matched with every subscriber the graph shows on its topic; with
+    ``at_least`` > 0, wait (unbounded) until every topic has that many matched readers.
+
+    The graph wait is a heuristic (a participant that starts at the same moment may not
+    be in the graph yet); ``--wait-for-subscribers`` is the deterministic form.
+    """
     wait_for_graph(node, spin_time, settle=0.3)
     deadline = time.monotonic() + max(2.0, spin_time)
 
@@ -214,6 +222,13 @@ def _await_subscribers(node: Any, pubs: dict[str, Any], spin_time: float) -> Non
                    for topic, pub in pubs.items())
     while not matched() and time.monotonic() < deadline:
         spin_for(node, 0.05)
+    if at_least > 0:
+        def short() -> list[str]:
+            return [t for t, p in pubs.items() if p.get_subscription_count() < at_least]
+        if short():
+            print(f'waiting for {at_least} subscriber(s) on {len(short())} topic(s)...', flush=True)
+        while short() and node.context.ok():
+            spin_for(node, 0.05)
 
 
 def _play_once(reader: Any, conns: list[Any], pubs: dict[int, Any], counts: dict[str, int],

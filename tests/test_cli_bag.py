@@ -1,0 +1,180 @@
+"""Graph tests of `isac bag info|play`: record a small mission (plant flying a plan, with
+test-local publishers for the other DESIGN.md topics), check `bag info` against the bag,
+replay it at --rate 2 into a fresh recorder (same counts, identical payloads, latched
+topics offered transient_local, relative timing halved), and replay one topic with
+--topics into a test subscriber."""
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from graph import ISAC, ROOT, isac_env, latched_qos
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / 'helpers'))
+from bag_compare import differences, read_bag  # noqa: E402
+from bag_samples import LATCHED, samples  # noqa: E402
+
+# Topics the test publishes itself (the plant publishes /clock, /uav/*; the plan is real).
+SAMPLE_TOPICS = ['/isac/scenario', '/isac/planner/status', '/isac/plan/path', '/isac/plan/beamforming',
+                 '/isac/beamforming', '/isac/sensing/beam_pattern_gain', '/isac/comm/rates']
+
+
+def isac(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    return subprocess.run([ISAC, *args], env=isac_env(), cwd=str(ROOT), capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def start_recorder(graph, name: str, out: Path):
+    proc = graph.run_node(name, 'isac_bringup', 'recorder', node_name=name,
+                          params={'output': str(out), 'flush_period_s': 0.5}, ready_nodes=[name])
+    proc.wait_for_output('recorder ready', timeout=20.0)
+    return proc
+
+
+def plan():
+    from geometry_msgs.msg import Point
+    from isac_msgs.msg import Waypoints
+    t = np.linspace(0.0, 3.0, 31)
+    wp = Waypoints(scheme='P0', t=t.tolist(), position=[Point(x=450.0 + 5.0 * s, y=525.0, z=100.0) for s in t])
+    wp.header.stamp.sec = 3
+    return wp
+
+
+def record_mission(graph, test_node, out: Path) -> None:
+    """Recorder + plant (real_time_factor 5) flying a 3 s plan + sample publishers."""
+    from isac_msgs.msg import FlightStatus, Waypoints
+    rec = start_recorder(graph, 'recorder_a', out)
+    graph.run_node('plant', 'uav_dynamics_sim', 'plant', node_name='plant',
+                   params={'scenario': 'quick', 'real_time_factor': 5.0},
+                   ready_nodes=['plant'], ready_topics=['/uav/odometry'])
+    pubs = {}
+    for topic in SAMPLE_TOPICS:
+        msgtype, msg = samples(1)[topic]
+        pubs[topic] = test_node.publisher(type(msg), topic, latched_qos() if topic in LATCHED else 100)
+    test_node.wait_for_subscribers('/isac/comm/rates', 1)
+    for seed in range(3):   # three of each non-latched sample, one of each latched
+        for topic in SAMPLE_TOPICS:
+            if seed == 0 or topic not in LATCHED:
+                pubs[topic].publish(samples(seed)[topic][1])
+        time.sleep(0.2)
+    status = test_node.collect(FlightStatus, '/uav/flight_status', latched_qos())
+    pub_plan = test_node.publisher(Waypoints, '/isac/plan/waypoints', latched_qos())
+    pub_plan.publish(plan())
+    test_node.next(status, 60.0, 'complete status', lambda m: m.state == 'complete')
+    for topic in SAMPLE_TOPICS + ['/isac/plan/waypoints', '/uav/odometry', '/uav/flight_status']:
+        rec.wait_for_output(f'first message on {topic}', timeout=20.0)
+    time.sleep(1.0)   # the tail of the flight reaches the recorder
+    assert rec.stop() == 0
+    for p in list(pubs.values()) + [pub_plan]:
+        test_node.node.destroy_publisher(p)
+
+
+def test_bag_info_and_replay_into_a_fresh_recorder(graph, test_node, tmp_path):
+    from isac_msgs.msg import Scenario
+    from rclpy.qos import DurabilityPolicy
+    a, b = tmp_path / 'a', tmp_path / 'b'
+    record_mission(graph, test_node, a)
+    types, data, stamps = read_bag(a)
+    assert set(SAMPLE_TOPICS) <= set(types) and data['/uav/odometry'] and data['/clock']
+
+    # bag info: rosbag2's table, with the counts that are in the bag
+    res = isac('bag', 'info', str(a))
+    assert res.returncode == 0, res.stderr
+    info = res.stdout
+    assert info.startswith('\nFiles:             ') and 'Storage id:        mcap\n' in info
+    counts = {m[0]: (m[1], int(m[2])) for m in re.findall(
+        r'Topic: (\S+) \| Type: (\S+) \| Count: (\d+) \| Serialization Format: cdr', info)}
+    assert counts == {t: (types[t], len(data[t])) for t in types}
+    assert int(re.search(r'^Messages:          (\d+)$', info, re.M).group(1)) == sum(map(len, data.values()))
+    all_t = [t for ts in stamps.values() for t in ts]
+    span_a = (max(all_t) - min(all_t)) * 1e-9
+    duration = float(re.search(r'^Duration:          ([0-9.]+)s$', info, re.M).group(1))
+    assert duration == pytest.approx(span_a, abs=2e-3)
+
+    # bag play --rate 2 into a fresh recorder (the plant is stopped: its latched status
+    # would reach the new recorder too)
+    assert graph.procs['plant'].stop() == 0
+    rec_b = start_recorder(graph, 'recorder_b', b)
+    play = graph.start('play', [ISAC, 'bag', 'play', str(a), '--rate', '2', '--wait-for-subscribers', '1'],
+                       ros_args=False)
+    offered = {}
+    while play.returncode is None and len(offered) < 2:   # the player's offers, seen in the graph
+        for topic in ('/isac/scenario', '/uav/flight_status'):
+            for i in test_node.node.get_publishers_info_by_topic(topic):
+                if i.node_name.startswith('_isac_cli_player'):
+                    offered[topic] = i.qos_profile.durability
+        time.sleep(0.05)
+    assert play.wait_exit(120.0) == 0, play.output()
+    play.join_output()
+    assert re.search(rf'played {sum(map(len, data.values()))} messages on {len(types)} topics',
+                     play.output('stdout')), play.output()
+    assert offered == {t: DurabilityPolicy.TRANSIENT_LOCAL for t in ('/isac/scenario', '/uav/flight_status')}
+    time.sleep(0.5)
+    assert rec_b.stop() == 0
+    diffs = differences(a, b)
+    assert diffs == [], (diffs, play.output())
+    # Relative timing at --rate 2: receive times in B against A, message by message, lie
+    # on a line of slope 1/2 (least squares; a message delayed by the transport moves
+    # it little, unlike a first-to-last span).
+    _, _, stamps_b = read_bag(b)
+    t0a, t0b = min(all_t), min(t for ts in stamps_b.values() for t in ts)
+    xa = np.array([(t - t0a) * 1e-9 for tp in sorted(stamps) for t in stamps[tp]])
+    yb = np.array([(t - t0b) * 1e-9 for tp in sorted(stamps) for t in stamps_b[tp]])
+    slope, _ = np.polyfit(xa, yb, 1)
+    assert slope == pytest.approx(0.5, abs=0.05), (slope, span_a)
+
+    # A late joiner gets the replayed latched scenario (transient_local), while the
+    # player is still busy with the flight part of the bag.
+    late = graph.start('play_late', [ISAC, 'bag', 'play', str(a), '--topics', '/isac/scenario', '/uav/odometry'],
+                       ros_args=False)
+    deadline = time.monotonic() + 30.0
+    while not any(i.node_name.startswith('_isac_cli_player')
+                  for i in test_node.node.get_publishers_info_by_topic('/isac/scenario')):
+        assert time.monotonic() < deadline and late.returncode is None, late.output()
+        time.sleep(0.05)
+    time.sleep(1.5)   # discovery (1 s) is over: the scenario, first in the bag, is out
+    got = test_node.wait_for_message(Scenario, '/isac/scenario', timeout=10.0, qos=latched_qos())
+    assert got == samples(0)['/isac/scenario'][1]
+    assert late.wait_exit(60.0) == 0, late.output()
+
+    # --topics: one topic only, at rate 4, into a raw test subscriber: the recorded bytes
+    import queue
+    from nav_msgs.msg import Odometry
+    raw: queue.Queue = queue.Queue()
+    sub = test_node.node.create_subscription(Odometry, '/uav/odometry', raw.put, 5000, raw=True)
+    play2 = graph.start('play2', [ISAC, 'bag', 'play', str(a), '--topics', '/uav/odometry', '--rate', '4',
+                                  '--wait-for-subscribers', '1'], ros_args=False)
+    assert play2.wait_exit(120.0) == 0, play2.output()
+    play2.join_output()
+    n = len(data['/uav/odometry'])
+    assert f'played {n} messages on 1 topics' in play2.output('stdout')
+    got = [test_node.next(raw, 10.0, 'replayed odometry') for _ in range(n)]
+    assert got == data['/uav/odometry'] and raw.empty()
+    test_node.node.destroy_subscription(sub)
+    res = isac('bag', 'play', str(a), '--topics', '/no/such')
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode != 0 and len(lines) == 1 and 'none of the topics /no/such' in lines[0], res.stderr
+
+
+def test_bag_errors_are_one_line_and_nonzero(tmp_path):
+    broken = tmp_path / 'killed'
+    broken.mkdir()
+    (broken / 'killed_0.mcap').write_bytes(b'\x89MCAP0\r\n')
+    cases = {
+        ('bag', 'info', str(tmp_path / 'none')): 'does not exist',
+        ('bag', 'info', str(broken)): 'repair',
+        ('bag', 'play', str(tmp_path / 'none')): 'does not exist',
+        ('bag', 'play', str(broken), '--rate', '0'): '--rate must be positive',
+    }
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(len(cases)) as pool:
+        results = list(pool.map(lambda c: isac(*c), cases))
+    for (cmd, expect), res in zip(cases.items(), results):
+        lines = res.stderr.strip().splitlines()
+        assert res.returncode != 0 and len(lines) == 1 and expect in lines[0], (cmd, res.stderr)
