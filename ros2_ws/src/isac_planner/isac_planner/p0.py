@@ -8,7 +8,10 @@ inside slots and an impulse (Delta v / dt, reported on the grid point of the bou
 boundary - which the plant cannot fly (paper Fig. 6).  The objective is the same time-average
 weighted sum rate as for P1/P2 (trapezoid over the slot grid of the linear segments, slot beams
 held), so R_ave is comparable across schemes; solved by SLSQP with exact gradients.  Alternates
-with the same beamformer as Algorithm 1, from the straight line p_I -> p_F.
+with the same beamformer as Algorithm 1, from the same initial path as P1 (the cubic Hermite curve
+from p_I with the 3-DoF initial velocity to p_F, sampled at the slot boundaries), so that the
+schemes differ in the model only; from the straight line p_I -> p_F the alternation stays in a
+poor local optimum (R_ave 27.4 vs 33.3 for P1 on the paper scenario).
 """
 from __future__ import annotations
 
@@ -23,7 +26,7 @@ from isac_beamformer import channel
 from isac_beamformer.scenario import Scenario
 
 from .beams import Beamformer, select_per_slot
-from .initial import straight_line
+from .initial import hermite_reference
 from .options import PlannerOptions
 from .results import ConstraintReport, FineTrajectory, PlanResult, ProgressCallback, emit
 from .trajectory import stack_beams, trapezoid_weights
@@ -121,7 +124,7 @@ def plan_p0(scn: Scenario, opts: PlannerOptions, beamform: Beamformer,
     el = lambda: time.perf_counter() - t_start  # noqa: E731
     P, K = scn.num_slots, steps_per_slot(scn)
     Ts = scn.slot_duration_s
-    q = straight_line(scn, np.arange(P + 1) * Ts)
+    q = hermite_reference(scn, np.asarray(scn.initial_state_3dof[2:4], float), np.arange(P + 1) * Ts)[0]
     timings = dict(init_s=0.0, beamforming_s=0.0, trajectory_s=0.0)
     beams = None
     best = None
