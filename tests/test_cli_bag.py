@@ -53,26 +53,28 @@ def record_mission(graph, test_node, out: Path) -> None:
     graph.run_node('plant', 'uav_dynamics_sim', 'plant', node_name='plant',
                    params={'scenario': 'quick', 'real_time_factor': 5.0},
                    ready_nodes=['plant'], ready_topics=['/uav/odometry'])
-    pubs = {}
-    for topic in SAMPLE_TOPICS:
-        msgtype, msg = samples(1)[topic]
-        pubs[topic] = test_node.publisher(type(msg), topic, latched_qos() if topic in LATCHED else 100)
-    test_node.wait_for_subscribers('/isac/comm/rates', 1)
-    for seed in range(3):   # three of each non-latched sample, one of each latched
+    pubs: dict = {}
+    try:
         for topic in SAMPLE_TOPICS:
-            if seed == 0 or topic not in LATCHED:
-                pubs[topic].publish(samples(seed)[topic][1])
-        time.sleep(0.2)
-    status = test_node.collect(FlightStatus, '/uav/flight_status', latched_qos())
-    pub_plan = test_node.publisher(Waypoints, '/isac/plan/waypoints', latched_qos())
-    pub_plan.publish(plan())
-    test_node.next(status, 60.0, 'complete status', lambda m: m.state == 'complete')
-    for topic in SAMPLE_TOPICS + ['/isac/plan/waypoints', '/uav/odometry', '/uav/flight_status']:
-        rec.wait_for_output(f'first message on {topic}', timeout=20.0)
-    time.sleep(1.0)   # the tail of the flight reaches the recorder
-    assert rec.stop() == 0
-    for p in list(pubs.values()) + [pub_plan]:
-        test_node.node.destroy_publisher(p)
+            msgtype, msg = samples(1)[topic]
+            pubs[topic] = test_node.publisher(type(msg), topic, latched_qos() if topic in LATCHED else 100)
+        test_node.wait_for_subscribers('/isac/comm/rates', 1)
+        for seed in range(3):   # three of each non-latched sample, one of each latched
+            for topic in SAMPLE_TOPICS:
+                if seed == 0 or topic not in LATCHED:
+                    pubs[topic].publish(samples(seed)[topic][1])
+            time.sleep(0.2)
+        status = test_node.collect(FlightStatus, '/uav/flight_status', latched_qos())
+        pubs['/isac/plan/waypoints'] = test_node.publisher(Waypoints, '/isac/plan/waypoints', latched_qos())
+        pubs['/isac/plan/waypoints'].publish(plan())
+        test_node.next(status, 60.0, 'complete status', lambda m: m.state == 'complete')
+        for topic in SAMPLE_TOPICS + ['/isac/plan/waypoints', '/uav/odometry', '/uav/flight_status']:
+            rec.wait_for_output(f'first message on {topic}', timeout=20.0)
+        time.sleep(1.0)   # the tail of the flight reaches the recorder
+        assert rec.stop() == 0
+    finally:   # no latched sample may outlive the recording (it would reach recorder B)
+        for p in pubs.values():
+            test_node.node.destroy_publisher(p)
 
 
 def test_bag_info_and_replay_into_a_fresh_recorder(graph, test_node, tmp_path):

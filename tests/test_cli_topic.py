@@ -33,7 +33,9 @@ def isac(*args: str, timeout: float = 90.0) -> subprocess.CompletedProcess:
 
 def isac_many(*commands: tuple[str, ...]) -> list[subprocess.CompletedProcess]:
     """Several `./isac` commands at once (each is a process; discovery dominates)."""
-    with ThreadPoolExecutor(len(commands)) as pool:
+    # At most 4 at a time: on a loaded 2-core machine more concurrent participants slow
+    # discovery down for everyone.
+    with ThreadPoolExecutor(min(4, len(commands))) as pool:
         return list(pool.map(lambda c: isac(*c), commands))
 
 
@@ -82,7 +84,8 @@ def live(test_node, tmp_path_factory):
 
 def test_list_info_and_types_match_the_contract(live):
     topics, nodes, services, info, typ = isac_many(
-        ('topic', 'list', '-t'), ('node', 'list'), ('service', 'list', '-t'),
+        ('topic', 'list', '-t', '--spin-time', '4'), ('node', 'list', '--spin-time', '4'),
+        ('service', 'list', '-t', '--spin-time', '4'),
         ('topic', 'info', '-v', '/uav/flight_status'), ('topic', 'type', '/uav/odometry'))
     listed = dict(re.fullmatch(r'(\S+) \[(.+)\]', line).groups() for line in ok(topics).splitlines())
     for topic, (msgtype, _kind) in MISSION_TOPICS.items():
@@ -131,8 +134,7 @@ def _plan(duration_s: float = 8.0):
 
 def test_echo_and_hz_during_a_real_time_flight(live, test_node):
     from isac_beamformer.scenario import load_scenario
-    from isac_bringup.ros2cli.msgyaml import set_message_fields
-    from isac_msgs.msg import BeamPatternGain, FlightStatus, SlotBeamforming, Waypoints
+    from isac_msgs.msg import SlotBeamforming, Waypoints
     scn = load_scenario('quick')
     assert 'slot' in STATE, 'needs the service-call test first'
     rtf, rate_hz, decimation = (yaml.safe_load(ok(r).split(' is: ', 1)[1]) for r in isac_many(
@@ -143,6 +145,17 @@ def test_echo_and_hz_during_a_real_time_flight(live, test_node):
 
     # Beams in force for every slot (the solved slot, re-indexed): the monitor publishes gains.
     pub_beams = test_node.publisher(SlotBeamforming, '/isac/beamforming', 50)
+    pub_plan = test_node.publisher(Waypoints, '/isac/plan/waypoints', latched_qos())
+    try:
+        _fly_and_measure(live, test_node, scn, pub_beams, pub_plan, configured)
+    finally:   # a latched plan left behind would reach later tests' subscribers
+        test_node.node.destroy_publisher(pub_plan)
+        test_node.node.destroy_publisher(pub_beams)
+
+
+def _fly_and_measure(live, test_node, scn, pub_beams, pub_plan, configured: float) -> None:
+    from isac_bringup.ros2cli.msgyaml import set_message_fields
+    from isac_msgs.msg import BeamPatternGain, FlightStatus, SlotBeamforming
     test_node.wait_for_subscribers('/isac/beamforming', 2)   # monitor + plant
     for n in range(scn.num_slots):
         b = SlotBeamforming()
@@ -150,9 +163,9 @@ def test_echo_and_hz_during_a_real_time_flight(live, test_node):
         b.slot = n
         pub_beams.publish(b)
 
-    hz = live.start('hz', [ISAC, 'topic', 'hz', '/uav/odometry'], ros_args=False)
+    # hz over a 2 s window (200 messages at 100 Hz): the steady rate of the flight
+    hz = live.start('hz', [ISAC, 'topic', 'hz', '/uav/odometry', '--window', '200'], ros_args=False)
     test_node.wait_for_subscribers('/uav/odometry', 2, timeout=30.0)   # monitor + hz
-    pub_plan = test_node.publisher(Waypoints, '/isac/plan/waypoints', latched_qos())
     flying = test_node.collect(FlightStatus, '/uav/flight_status', latched_qos())
     pub_plan.publish(_plan())
     test_node.next(flying, 30.0, 'flying status', lambda m: m.state == 'flying')
@@ -178,16 +191,14 @@ def test_echo_and_hz_during_a_real_time_flight(live, test_node):
     # hz: measured on the wall clock while the plant flies in real time (8 s of flight).
     hz.wait_for_output('average rate:', timeout=20.0)
     deadline = time.monotonic() + 15.0
-    while hz.output('stdout').count('average rate:') < 4 and time.monotonic() < deadline:
+    while hz.output('stdout').count('average rate:') < 5 and time.monotonic() < deadline:
         time.sleep(0.2)
     assert hz.stop() == 0
     rates = [float(r) for r in re.findall(r'average rate: ([0-9.]+)', hz.output('stdout'))]
-    assert len(rates) >= 4, hz.output()
+    assert len(rates) >= 5, hz.output()
     assert re.search(r'\tmin: [0-9.]+s max: [0-9.]+s std dev: [0-9.]+s window: \d+', hz.output('stdout'))
     assert abs(rates[-1] - configured) <= 0.1 * configured, f'hz {rates} vs configured {configured} Hz'
     test_node.next(flying, 30.0, 'complete status', lambda m: m.state == 'complete')
-    test_node.node.destroy_publisher(pub_plan)
-    test_node.node.destroy_publisher(pub_beams)
 
 
 def _yaml(msg: Any) -> str:
@@ -213,7 +224,7 @@ def test_errors_are_one_line_and_nonzero(live):
     cases = {
         ('topic', 'echo', '/no/such/topic', '--spin-time', '1'): 'Could not determine the type',
         ('topic', 'echo', '/uav/odometry', 'no_pkg/msg/Nope'): 'unknown msg type',
-        ('topic', 'echo', '/uav/flight_status', '--field', 'nope', '--timeout', '20'): "Invalid field 'nope'",
+        ('topic', 'echo', '/uav/flight_status', '--field', 'nope', '--timeout', '40'): "Invalid field 'nope'",
         ('topic', 'hz', '/no/such/topic', '--spin-time', '1'): 'Could not determine the type',
         ('topic', 'info', '/no/such/topic', '--spin-time', '1'): "Unknown topic '/no/such/topic'",
         solve + ('isac_msgs/srv/Nope',): 'unknown srv type',

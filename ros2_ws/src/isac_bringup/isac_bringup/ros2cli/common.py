@@ -14,7 +14,7 @@ import time
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator, Sequence
 
-DEFAULT_SPIN_TIME = 1.0
+DEFAULT_SPIN_TIME = 2.0
 
 
 class CliError(Exception):
@@ -93,7 +93,7 @@ def graph_snapshot(node: Any) -> tuple:
 
 
 def wait_for_graph(node: Any, spin_time: float, until: Callable[[], bool] | None = None,
-                   settle: float = 0.4) -> bool:
+                   settle: float = 0.5) -> bool:
     """Wait for discovery.
 
     With ``until``: return True as soon as it holds, False after ``spin_time``.

@@ -66,6 +66,7 @@ def _parser() -> argparse.ArgumentParser:
                     help='calculate the rate with the wall clock (the default here unless use_sim_time)')
     hz.add_argument('--duration', type=float, default=None, metavar='S',
                     help='(isac extension) stop after S seconds of measuring')
+    add_qos_arguments(hz, 'subscription')
     add_spin_time(hz, 5.0)
 
     info = sub.add_parser('info', help='Print information about a topic')
@@ -207,7 +208,6 @@ def format_rate(stats: tuple[float, float, float, float, int]) -> str:
 def _hz(args: argparse.Namespace, ros_args: list[str]) -> int:
     import rclpy
     from rclpy.clock import Clock, ClockType
-    from rclpy.qos import qos_profile_sensor_data
     if args.window_size < 1:
         raise CliError('--window must be a positive integer')
     topic = normalize_name(args.topic_name)
@@ -215,11 +215,13 @@ def _hz(args: argparse.Namespace, ros_args: list[str]) -> int:
         cls = _message_class(node, topic, None, args.spin_time)
         meter = RateMeter(args.window_size)
         clock = Clock(clock_type=ClockType.SYSTEM_TIME) if args.wall_time else node.get_clock()
-        # Raw: no deserialisation cost in the measurement. Best effort matches any publisher.
+        # QoS adapted to the publishers (reliable ones are not thinned by a slow reader);
+        # raw: no deserialisation cost in the measurement.
         node.create_subscription(cls, topic, lambda _m: meter.tick(clock.now().nanoseconds),
-                                 qos_profile_sensor_data, raw=True)
+                                 choose_qos(node, topic, args, default_depth=100), raw=True)
         start = time.monotonic()
         next_print = None
+        printed_ns = None   # print only when messages came since the last line (as ros2cli)
         while node.context.ok():
             rclpy.spin_once(node, timeout_sec=0.05)
             now = time.monotonic()
@@ -227,8 +229,9 @@ def _hz(args: argparse.Namespace, ros_args: list[str]) -> int:
                 next_print = now + 1.0
             if next_print is not None and now >= next_print:
                 stats = meter.stats()
-                if stats:
+                if stats and meter.last_ns != printed_ns:
                     print(format_rate(stats), flush=True)
+                    printed_ns = meter.last_ns
                 next_print = now + 1.0
             if args.duration is not None and now - start >= args.duration:
                 stats = meter.stats()
