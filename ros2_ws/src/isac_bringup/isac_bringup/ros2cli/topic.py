@@ -132,9 +132,9 @@ def _echo(args: argparse.Namespace, ros_args: list[str]) -> int:
         raise CliError('--truncate-length must be non-negative')
     with cli_node('echo', ros_args) as node:
         cls = _message_class(node, topic, args.message_type, args.spin_time)
-        if args.message_type is not None:  # give discovery a moment so the QoS can adapt
-            wait_for_graph(node, min(args.spin_time, 1.0),
-                           until=lambda: bool(node.get_publishers_info_by_topic(topic)))
+        # The type may be known from a subscriber alone: wait for a publisher before the QoS
+        # adapts, or a latched topic would be read VOLATILE and show nothing.
+        wait_for_graph(node, args.spin_time, until=lambda: bool(node.get_publishers_info_by_topic(topic)))
         qos = choose_qos(node, topic, args)
         done = threading.Event()
         failure: list[str] = []
@@ -213,6 +213,7 @@ def _hz(args: argparse.Namespace, ros_args: list[str]) -> int:
     topic = normalize_name(args.topic_name)
     with cli_node('hz', ros_args) as node:
         cls = _message_class(node, topic, None, args.spin_time)
+        wait_for_graph(node, args.spin_time, until=lambda: bool(node.get_publishers_info_by_topic(topic)))
         meter = RateMeter(args.window_size)
         clock = Clock(clock_type=ClockType.SYSTEM_TIME) if args.wall_time else node.get_clock()
         # QoS adapted to the publishers (reliable ones are not thinned by a slow reader);
