@@ -6,8 +6,6 @@ field and byte by byte with what was published; SIGKILL leaves a repairable bag;
 node crashing does not disturb it; bad output and empty recordings fail loudly."""
 from __future__ import annotations
 
-import os
-import re
 import signal
 import subprocess
 import sys

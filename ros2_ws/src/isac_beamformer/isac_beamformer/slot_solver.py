@@ -28,7 +28,6 @@ Internals (all exact reformulations, documented where used):
 """
 from __future__ import annotations
 
-import dataclasses
 import multiprocessing as mp
 import os
 import time

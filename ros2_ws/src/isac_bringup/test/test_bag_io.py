@@ -4,7 +4,6 @@ QoS selection."""
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import textwrap

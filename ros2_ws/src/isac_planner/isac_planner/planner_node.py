@@ -10,7 +10,6 @@ then ``/isac/plan/waypoints`` (same header stamp: the plant pairs them),
 """
 from __future__ import annotations
 
-import math
 import sys
 import threading
 import time

@@ -18,7 +18,7 @@ weighted sum rate; the gradient w.r.t. vartheta is the discrete adjoint of :mod:
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, Optional, Sequence
 
 import numpy as np
@@ -26,7 +26,7 @@ import numpy as np
 from isac_beamformer.scenario import Scenario
 from uav_dynamics_sim.integrate import Rollout, rollout, rollout_with_sensitivities
 
-from ._sens import adjoint_gradient, forward_sensitivities
+from ._sens import adjoint_gradient
 from .fast_channel import SlotChannel
 from .options import PenaltyOptions
 

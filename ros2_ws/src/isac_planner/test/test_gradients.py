@@ -9,7 +9,6 @@ varsigma^epsilon O below the violations.
 import numpy as np
 import pytest
 
-from isac_beamformer import channel
 from isac_beamformer.scenario import load_scenario
 from uav_dynamics_sim.models import SixDofModel, ThreeDofModel
 

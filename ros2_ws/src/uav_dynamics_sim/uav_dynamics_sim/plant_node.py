@@ -21,7 +21,7 @@ import math
 import sys
 import threading
 import time
-from typing import Any, Optional
+from typing import Optional
 
 import numpy as np
 import rclpy
@@ -34,7 +34,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from isac_msgs.msg import ControlInput, ControlProfile, FlightStatus, SlotBeamforming, Waypoints
-from uav_dynamics_sim.tracker import (CascadedPidTracker, Disturbances, FeedForward, PlantSimulator,
+from uav_dynamics_sim.tracker import (CascadedPidTracker, Disturbances, PlantSimulator,
                                       Reference, TrackerGains, plan_from_profile)
 from uav_dynamics_sim.simtime import slot_of, stamp_ns
 from uav_dynamics_sim.vehicle import VehicleParams

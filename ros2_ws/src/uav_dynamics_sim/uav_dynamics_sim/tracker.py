@@ -24,14 +24,14 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from typing import Any, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
 from . import _equations as eq
 from . import _kernels
-from .integrate import resolve_backend, rk4_step, rollout
+from .integrate import resolve_backend, rollout
 from .models import SixDofModel
 from .vehicle import VehicleParams
 
