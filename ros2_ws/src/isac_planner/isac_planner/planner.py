@@ -95,6 +95,8 @@ def fine_trajectory(model: Any, x: np.ndarray, t: np.ndarray, u_of_point: np.nda
 
 def _better(cand: tuple, best: Optional[tuple]) -> bool:
     """(feasible, rate) ordering: feasible first, then higher R_ave."""
+    if not np.isfinite(cand[1]):
+        return False   # a diverged iterate is never an improvement
     if best is None:
         return True
     if cand[0] != best[0]:
@@ -173,10 +175,8 @@ def _plan_dynamic(scn: Scenario, scheme: str, opts: PlannerOptions, beamform: Be
         msgs.append(note)
         cand = dict(feasible=sol.feasible, rate=sol.avg_rate, u=sol.controls, beams=new, prob=prob)
         # the beamforming-only iterate (old trajectory, new beams) is a candidate too
-        cands = [cand]
-        if chk_bf.ok:
-            cands.append(dict(feasible=True, rate=r_bf, u=u, beams=new, prob=prob))
-        cand = max(cands, key=lambda c: (c['feasible'], c['rate']))
+        cands = [cand, dict(feasible=chk_bf.ok, rate=r_bf, u=u, beams=new, prob=prob)]
+        cand = max(cands, key=lambda c: (c['feasible'], np.nan_to_num(c['rate'], nan=-np.inf)))
         prev = best
         if best is None or _better((cand['feasible'], cand['rate']), (best['feasible'], best['rate'])):
             best = cand

@@ -93,9 +93,15 @@ def check_plan(prob: TrajectoryProblem, u: np.ndarray, opts: PlannerOptions,
                     f"at t = {s['worst_gain_t']:.3f} s")
     if not ctrl_ok:
         msgs.append('controls outside bounds (41)')
+    # A diverged rollout (an SLSQP trial far outside the flight envelope) has NaN states, and
+    # every comparison above is False for NaN: it must never pass as feasible.
+    finite = bool(np.all(np.isfinite(ev.x))) and all(
+        np.isfinite(s[k]) for k in ('terminal_error', 'max_speed', 'min_gain_ratio', 'max_violation'))
+    if not finite:
+        msgs.insert(0, 'trajectory diverged (non-finite states)')
     return FeasibilityCheck(ok=not msgs, terminal_error=s['terminal_error'], max_speed=s['max_speed'],
                             min_gain_ratio=s['min_gain_ratio'], worst_gain_t=s['worst_gain_t'],
-                            controls_ok=ctrl_ok, max_violation=s['max_violation'],
+                            controls_ok=ctrl_ok, max_violation=s['max_violation'] if finite else np.inf,
                             message='; '.join(msgs) or 'feasible')
 
 
@@ -246,7 +252,7 @@ def polish(prob: TrajectoryProblem, scaler: ControlScaler, u: np.ndarray, opts: 
         chk_new = check_plan(prob, u_new, opts, scaler)
         chk_old = check_plan(prob, u, opts, scaler)
         # accept the new point if it passes, or is no further from feasibility than the old one
-        if chk_new.ok or chk_new.max_violation <= chk_old.max_violation:
+        if chk_new.ok or (np.isfinite(chk_new.max_violation) and chk_new.max_violation <= chk_old.max_violation):
             u = u_new
             if chk_new.ok:
                 break   # the full-grid check passed: the working set was sufficient
@@ -319,7 +325,7 @@ def solve_trajectory(prob: TrajectoryProblem, u0: np.ndarray, opts: PlannerOptio
         rate_old = prob.evaluate(u, sensitivities=False).avg_rate
         if chk_pol.ok and (not chk.ok or rate_pol >= rate_old):
             u, chk, polished = u_pol, chk_pol, True
-        elif not chk.ok and chk_pol.max_violation < chk.max_violation:
+        elif not chk.ok and np.isfinite(chk_pol.max_violation) and chk_pol.max_violation < chk.max_violation:
             u, chk, polished = u_pol, chk_pol, True
         else:
             msgs.append('polished plan not better: kept the penalty solution')

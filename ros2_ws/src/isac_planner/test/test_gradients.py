@@ -95,3 +95,24 @@ def test_forward_sensitivities_match_adjoint():
     ga = adjoint_gradient(ev.ro.A_k, ev.ro.B_k, ev.ro.slot_of_step, gx, prob.P).ravel()
     gf = S[-1, 0] + 2.0 * S[123, 3]
     np.testing.assert_allclose(ga, gf, rtol=1e-10, atol=1e-12 * np.abs(gf).max())
+
+
+def test_a_diverged_rollout_never_passes_the_feasibility_check():
+    """SLSQP trial points can leave the flight envelope (pitch beyond pi/2: tan blows up and the
+    states become NaN). Every comparison with NaN is False, so such a plan once passed as
+    feasible and the planner asked the beamformer for NaN positions (a failed sweep cell)."""
+    from isac_planner.options import PlannerOptions
+    from isac_planner.planner import _better
+    from isac_planner.sqp import ControlScaler, check_plan
+    prob, u = _problem('P2', 5)
+    opts = PlannerOptions()
+    scaler = ControlScaler(prob.model, opts, prob.P)
+    ok = check_plan(prob, u, opts, scaler)
+    assert np.isfinite(ok.max_violation)
+    x0 = prob.x0.copy()
+    x0[5] = np.pi / 2          # pitch at the singularity of tan(eta): the rollout is not finite
+    bad = TrajectoryProblem(prob.scn, prob.model, x0, list(zip(prob.W, prob.Gd)), prob.K, prob.penalty)
+    assert not np.all(np.isfinite(bad.evaluate(u, sensitivities=False).x))
+    chk = check_plan(bad, u, opts, scaler)
+    assert not chk.ok and 'diverged' in chk.message and chk.max_violation == np.inf
+    assert not _better((True, float('nan')), (False, 1.0))
