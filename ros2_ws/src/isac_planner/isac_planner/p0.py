@@ -28,7 +28,7 @@ from isac_beamformer.scenario import Scenario
 from .beams import Beamformer, select_per_slot
 from .initial import hermite_reference
 from .options import PlannerOptions
-from .results import ConstraintReport, FineTrajectory, PlanResult, ProgressCallback, emit
+from .results import ConstraintReport, FineTrajectory, PlanResult, ProgressCallback, emit, status_and_message
 from .trajectory import stack_beams, trapezoid_weights
 
 
@@ -196,15 +196,7 @@ def plan_p0(scn: Scenario, opts: PlannerOptions, beamform: Beamformer,
         start_error_m=float(np.linalg.norm(q[0] - scn.start)),
         speed_ok=seg_speed <= scn.v_max + opts.speed_tol, gain_ok=ratio_w >= 1 - opts.gain_rel_tol,
         terminal_ok=True, controls_ok=True, waypoint_min_gain_margin_db=float(10 * np.log10(ratio_w)))
-    if not rep.feasible:
-        status = 3
-        msg = 'P0 plan violates its constraints: ' + '; '.join(rep.violations())
-    elif status == 0:
-        msg = f'converged after {nit} outer iterations'
-    elif status == 2:
-        msg = 'stopped: a step would lower R_ave, kept the better iterate'
-    else:
-        msg = f'outer-iteration cap {opts.max_outer_iterations} reached'
+    status, msg = status_and_message(status, rep, nit, opts.max_outer_iterations, scheme_note='P0 ')
     if rep.min_gain_margin_rel < 0:
         msg += (f' (sensing (22a) holds at the waypoints only: {rep.min_gain_margin_db:.3g} dB between '
                 f'waypoints at t = {rep.worst_gain_time_s:.3f} s)')

@@ -29,7 +29,7 @@ from uav_dynamics_sim.models import SixDofModel, ThreeDofModel
 from .beams import Beamformer, library_beamformer, select_per_slot
 from .initial import initial_controls
 from .options import PlannerOptions
-from .results import ConstraintReport, FineTrajectory, PlanResult, ProgressCallback, emit
+from .results import ConstraintReport, FineTrajectory, PlanResult, ProgressCallback, emit, status_and_message
 from .sqp import ControlScaler, check_plan, solve_trajectory
 from .trajectory import TrajectoryProblem, trapezoid_weights
 
@@ -200,15 +200,7 @@ def _plan_dynamic(scn: Scenario, scheme: str, opts: PlannerOptions, beamform: Be
     ro = rollout(model, x0, u, Ts, K)
     u_pt = np.vstack([u[ro.slot_of_step], u[-1:]])
     traj = fine_trajectory(model, ro.x, ro.t, u_pt)
-    if not rep.feasible:
-        status = 3
-        msg = 'plan violates constraints: ' + '; '.join(rep.violations())
-    elif status == 0:
-        msg = f'converged after {nit} outer iterations'
-    elif status == 2:
-        msg = 'stopped: a step would lower R_ave, kept the better iterate'
-    else:
-        msg = f'outer-iteration cap {opts.max_outer_iterations} reached'
+    status, msg = status_and_message(status, rep, nit, opts.max_outer_iterations)
     if rep.rotor_speeds_real is False:
         # (41) holds, but some xi_i^2 < 0: the plant model floors those rotor speeds (not a (P2) constraint)
         msg += '; warning: rotor speeds not real (xi_i^2 < 0) at some grid points'

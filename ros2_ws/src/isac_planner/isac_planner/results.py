@@ -122,3 +122,15 @@ def emit(cb: Optional[ProgressCallback], **kw: Any) -> None:
         cb(PlannerProgress(**kw))
     except Exception:  # noqa: BLE001 - user callback; progress is best effort
         pass
+
+
+def status_and_message(status: int, report: ConstraintReport, nit: int, max_outer: int,
+                       scheme_note: str = '') -> tuple[int, str]:
+    """Final (status, message) of a plan from the Algorithm 1 outcome and the constraint report."""
+    if not report.feasible:
+        return 3, f'{scheme_note}plan violates constraints: ' + '; '.join(report.violations())
+    if status == 0:
+        return 0, f'converged after {nit} outer iterations'
+    if status == 2:
+        return 2, 'stopped: a step would lower R_ave, kept the better iterate'
+    return status, f'outer-iteration cap {max_outer} reached'
