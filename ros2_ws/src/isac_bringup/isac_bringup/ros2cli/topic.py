@@ -251,7 +251,17 @@ def _info(args: argparse.Namespace, ros_args: list[str]) -> int:
         types = type_of_topic(node, topic)
         if not types:
             raise CliError(f'Unknown topic {topic!r}')
-        spin_for(node, 0.3)  # let the endpoint QoS of every participant arrive
+        # The first endpoint found gives the type; the other participants' endpoints (and
+        # their QoS) may still be on their way: wait until the counts hold still for 1 s.
+        deadline = time.monotonic() + max(args.spin_time, 2.0)
+        counts, since = None, time.monotonic()
+        while time.monotonic() < deadline:
+            now_counts = (node.count_publishers(topic), node.count_subscribers(topic))
+            if now_counts != counts:
+                counts, since = now_counts, time.monotonic()
+            elif time.monotonic() - since >= 1.0:
+                break
+            spin_for(node, 0.05)
         end = '\n\n' if args.verbose else '\n'
         pubs = node.get_publishers_info_by_topic(topic)
         subs = [s for s in node.get_subscriptions_info_by_topic(topic)
