@@ -139,7 +139,7 @@ class Graph:
 
     def start(self, name: str, cmd: list[str], *, params: dict[str, Any] | None = None,
               node_name: str | None = None, ready_nodes: Iterable[str] = (),
-              ready_topics: Iterable[str] = (), ready_services: Iterable[str] = (),
+              ready_topics: Iterable[str] = (), ready_services: Iterable[str] = (),  # published topics
               timeout: float = 20.0, ros_args: bool = True) -> Proc:
         cmd = list(cmd)
         if ros_args and (params or node_name):
@@ -220,9 +220,9 @@ class TestNode:
         if nodes:
             have = {(ns.rstrip('/') + '/' + n) for n, ns in self.node.get_node_names_and_namespaces()}
             out += [f'node {n}' for n in nodes if ('/' + n.lstrip('/')) not in have]
-        if topics:
-            have = {t for t, _ in self.node.get_topic_names_and_types()}
-            out += [f'topic {t}' for t in topics if t not in have]
+        # A topic is ready when somebody publishes it: the name alone can come from this
+        # test node's own subscriptions left by an earlier test.
+        out += [f'topic {t}' for t in topics if self.node.count_publishers(t) == 0]
         if services:
             have = {s for s, _ in self.node.get_service_names_and_types()}
             out += [f'service {s}' for s in services if s not in have]
