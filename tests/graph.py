@@ -282,9 +282,9 @@ class TestNode:
 
 
 def latched_qos() -> Any:
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    """The mission's latched QoS (RELIABLE + TRANSIENT_LOCAL, depth 1)."""
+    from uav_dynamics_sim.node_runtime import LATCHED_QOS
+    return LATCHED_QOS
 
 
 def python_cmd(script: Path | str, *args: str) -> list[str]:

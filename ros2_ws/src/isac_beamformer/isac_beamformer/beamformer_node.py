@@ -11,28 +11,23 @@ from __future__ import annotations
 
 import copy
 import math
-import sys
 import time
 from typing import Any
 
 import numpy as np
-import rclpy
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from isac_beamformer import slot_solver
 from isac_beamformer.conversions import beams_from_msg, scenario_from_msg, slot_to_msg
 from isac_beamformer.scenario import ScenarioError, load_scenario
 from isac_msgs.msg import BeamformingSchedule, SlotBeamforming
 from isac_msgs.srv import SolveBeamforming
+from uav_dynamics_sim.node_runtime import LATCHED_QOS, run_node
 from uav_dynamics_sim.simtime import plan_time, slot_of
 
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def validate_request(req: Any, num_antennas: int, num_users: int) -> str:
@@ -91,7 +86,7 @@ class BeamformerNode(Node):
         self.create_service(SolveBeamforming, '/isac_beamformer/solve', self.on_solve,
                             callback_group=self.service_group)
         self.in_force_pub = self.create_publisher(SlotBeamforming, '/isac/beamforming', 10)
-        self.create_subscription(BeamformingSchedule, '/isac/plan/beamforming', self.on_plan, LATCHED,
+        self.create_subscription(BeamformingSchedule, '/isac/plan/beamforming', self.on_plan, LATCHED_QOS,
                                  callback_group=self.flight_group)
         self.create_subscription(Odometry, '/uav/odometry', self.on_odometry, 50,
                                  callback_group=self.flight_group)
@@ -202,19 +197,7 @@ class BeamformerNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=sys.argv if args is None else args)
-    node = None
-    try:
-        node = BeamformerNode()
-        executor = MultiThreadedExecutor(num_threads=2)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(BeamformerNode, threads=2, args=args)
 
 
 if __name__ == '__main__':

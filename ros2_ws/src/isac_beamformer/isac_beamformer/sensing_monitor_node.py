@@ -9,19 +9,17 @@ from __future__ import annotations
 
 import collections
 import math
-import sys
 
 import numpy as np
-import rclpy
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from isac_beamformer import channel
 from isac_beamformer.conversions import beams_from_msg, point
 from isac_beamformer.scenario import ScenarioError, load_scenario
 from isac_msgs.msg import BeamPatternGain, CommRates, SlotBeamforming
+from uav_dynamics_sim.node_runtime import run_node
 from uav_dynamics_sim.simtime import plan_time, slot_of
 
 
@@ -94,17 +92,7 @@ class SensingMonitor(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=sys.argv if args is None else args)
-    node = None
-    try:
-        node = SensingMonitor()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(SensingMonitor, args=args)
 
 
 if __name__ == '__main__':

@@ -148,7 +148,8 @@ class Watcher:
     def __init__(self) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from uav_dynamics_sim.node_runtime import LATCHED_QOS
 
         from isac_msgs.msg import FlightStatus, PlannerStatus
         from rosgraph_msgs.msg import Clock
@@ -156,14 +157,12 @@ class Watcher:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, args=[], signal_handler_options=rclpy.SignalHandlerOptions.NO)
         self.node = rclpy.create_node('isac_mission', context=self.context)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.status: Any = None
         self.flight: Any = None
         self.sim_time = 0.0
         self.events: collections.deque = collections.deque()
         self.node.create_subscription(PlannerStatus, '/isac/planner/status', self._on_status, 50)
-        self.node.create_subscription(FlightStatus, '/uav/flight_status', self._on_flight, latched)
+        self.node.create_subscription(FlightStatus, '/uav/flight_status', self._on_flight, LATCHED_QOS)
         self.node.create_subscription(Clock, '/clock', self._on_clock,
                                       QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         self.executor = SingleThreadedExecutor(context=self.context)

@@ -10,20 +10,16 @@ then ``/isac/plan/waypoints`` (same header stamp: the plant pairs them),
 """
 from __future__ import annotations
 
-import sys
 import threading
 import time
 import traceback
 from typing import Any, Optional
 
 import numpy as np
-import rclpy
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
 from isac_beamformer.conversions import scenario_to_msg, slot_result_from_msg, slot_to_msg, point
@@ -31,11 +27,10 @@ from isac_beamformer.scenario import ScenarioError, load_scenario
 from isac_msgs.msg import (BeamformingSchedule, ControlProfile, PlannerStatus, Scenario as ScenarioMsg,
                            Waypoints)
 from isac_msgs.srv import SolveBeamforming
+from uav_dynamics_sim.node_runtime import LATCHED_QOS, run_node
 from isac_planner.conversions import (control_profile_msg, path_msg, schedule_msg, status_msg,
                                       waypoints_msg)
 
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class BeamformerUnavailable(RuntimeError):
@@ -70,11 +65,11 @@ class PlannerNode(Node):
             raise SystemExit(f"planner: scheme must be P0, P1 or P2, not {scheme!r}")
         self.group = ReentrantCallbackGroup()
         self.status_pub = self.create_publisher(PlannerStatus, '/isac/planner/status', 50)
-        self.scenario_pub = self.create_publisher(ScenarioMsg, '/isac/scenario', LATCHED)
-        self.profile_pub = self.create_publisher(ControlProfile, '/isac/plan/control_profile', LATCHED)
-        self.waypoints_pub = self.create_publisher(Waypoints, '/isac/plan/waypoints', LATCHED)
-        self.path_pub = self.create_publisher(Path, '/isac/plan/path', LATCHED)
-        self.schedule_pub = self.create_publisher(BeamformingSchedule, '/isac/plan/beamforming', LATCHED)
+        self.scenario_pub = self.create_publisher(ScenarioMsg, '/isac/scenario', LATCHED_QOS)
+        self.profile_pub = self.create_publisher(ControlProfile, '/isac/plan/control_profile', LATCHED_QOS)
+        self.waypoints_pub = self.create_publisher(Waypoints, '/isac/plan/waypoints', LATCHED_QOS)
+        self.path_pub = self.create_publisher(Path, '/isac/plan/path', LATCHED_QOS)
+        self.schedule_pub = self.create_publisher(BeamformingSchedule, '/isac/plan/beamforming', LATCHED_QOS)
         self.client = self.create_client(SolveBeamforming, '/isac_beamformer/solve', callback_group=self.group)
         self.create_service(Trigger, '~/plan', self.on_plan_request, callback_group=self.group)
         self.worker: Optional[threading.Thread] = None
@@ -86,6 +81,9 @@ class PlannerNode(Node):
         self.get_logger().info(f'planner ready: scenario {self.scenario.name}, scheme {scheme}')
         if self.get_parameter('autostart').value:
             self.start_planning()
+
+    def on_shutdown(self) -> None:
+        self.stop_event.set()   # a waiting beamformer call gives up
 
     # -- control ----------------------------------------------------------------------
     def on_plan_request(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
@@ -192,20 +190,7 @@ class PlannerNode(Node):
 
 
 def main(args: Optional[list[str]] = None) -> None:
-    rclpy.init(args=sys.argv if args is None else args)
-    node = None
-    try:
-        node = PlannerNode()
-        executor = MultiThreadedExecutor(num_threads=3)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.stop_event.set()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(PlannerNode, threads=3, args=args)
 
 
 if __name__ == '__main__':

@@ -18,29 +18,25 @@ machine's speed.
 from __future__ import annotations
 
 import math
-import sys
 import threading
 import time
 from typing import Optional
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from isac_msgs.msg import ControlInput, ControlProfile, FlightStatus, SlotBeamforming, Waypoints
 from uav_dynamics_sim.tracker import (CascadedPidTracker, Disturbances, PlantSimulator,
                                       Reference, TrackerGains, plan_from_profile)
+from uav_dynamics_sim.node_runtime import LATCHED_QOS, run_node
 from uav_dynamics_sim.simtime import slot_of, stamp_ns
 from uav_dynamics_sim.vehicle import VehicleParams
 
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
@@ -148,13 +144,18 @@ class PlantNode(Node):
         # monitor that falls behind must not lose samples.
         self.odom_pub = self.create_publisher(Odometry, '/uav/odometry', 1000)
         self.control_pub = self.create_publisher(ControlInput, '/uav/control', 1000)
-        self.status_pub = self.create_publisher(FlightStatus, '/uav/flight_status', LATCHED)
-        self.create_subscription(ControlProfile, '/isac/plan/control_profile', self.on_profile, LATCHED)
-        self.create_subscription(Waypoints, '/isac/plan/waypoints', self.on_waypoints, LATCHED)
+        self.status_pub = self.create_publisher(FlightStatus, '/uav/flight_status', LATCHED_QOS)
+        self.create_subscription(ControlProfile, '/isac/plan/control_profile', self.on_profile, LATCHED_QOS)
+        self.create_subscription(Waypoints, '/isac/plan/waypoints', self.on_waypoints, LATCHED_QOS)
         self.create_subscription(SlotBeamforming, '/isac/beamforming', self.on_beams, 10)
         self.pending_timer = None
         self.publish_status('waiting', 0.0, float('nan'), 'waiting for a plan on /isac/plan/waypoints')
         self.get_logger().info('plant ready: waiting for a plan')
+
+    def on_shutdown(self) -> None:
+        self.stop_event.set()
+        if self.flight_thread is not None:
+            self.flight_thread.join(2.0)
 
     # -- plan intake -------------------------------------------------------------------
     def on_profile(self, msg: ControlProfile) -> None:
@@ -336,20 +337,7 @@ class PlantNode(Node):
 
 
 def main(args: Optional[list[str]] = None) -> None:
-    rclpy.init(args=sys.argv if args is None else args)
-    node = None
-    try:
-        node = PlantNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.stop_event.set()
-            if node.flight_thread is not None:
-                node.flight_thread.join(2.0)
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(PlantNode, args=args)
 
 
 if __name__ == '__main__':

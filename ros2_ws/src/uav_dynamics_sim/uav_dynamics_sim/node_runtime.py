@@ -1,0 +1,37 @@
+"""What every mission node shares: the latched QoS of DESIGN.md and the ``main`` loop
+(rclpy.init with ``sys.argv`` so ``--ros-args`` works, spin, clean exit 0 on SIGINT/SIGTERM,
+teardown). It lives in the lowest package of the graph, which every node depends on."""
+from __future__ import annotations
+
+import sys
+from typing import Callable, Optional
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+# Latched topics (scenario, plan, flight status): RELIABLE + TRANSIENT_LOCAL, depth 1, both ends.
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def run_node(factory: Callable[[], Node], threads: int = 1, args: Optional[list[str]] = None) -> None:
+    """Create the node and spin it (a multi-threaded executor when ``threads`` > 1, for nodes
+    whose callbacks run long or wait on service calls); on exit call the node's
+    ``on_shutdown()`` if it has one, destroy it and shut rclpy down."""
+    rclpy.init(args=sys.argv if args is None else args)
+    node = None
+    try:
+        node = factory()
+        executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            if hasattr(node, 'on_shutdown'):
+                node.on_shutdown()
+            node.destroy_node()
+        rclpy.try_shutdown()
