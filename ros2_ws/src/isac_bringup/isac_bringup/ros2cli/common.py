@@ -198,3 +198,14 @@ def wait_for_topic_type(node: Any, topic: str, spin_time: float) -> str:
     if len(types) > 1:
         raise CliError(f'topic {topic!r} has more than one type: [{", ".join(types)}]; pass one')
     return types[0]
+
+
+def print_names_and_types(entries: list, count_only: bool, show_types: bool) -> int:
+    """The output of ``topic list`` / ``service list``: a count, or one name per line
+    (``name [type, ...]`` with ``-t``), as ros2cli prints them."""
+    if count_only:
+        print(len(entries))
+        return 0
+    for name, types in entries:
+        print(f'{name} [{", ".join(types)}]' if show_types else name)
+    return 0

@@ -16,7 +16,7 @@ import time
 from typing import Any
 
 from .common import (CliError, add_spin_time, cli_node, is_hidden_name, normalize_name, run_verb,
-                     split_ros_args, wait_for_graph)
+                     split_ros_args, wait_for_graph, print_names_and_types)
 from .msgyaml import TypeNotFound, YamlMismatch, get_interface, message_from_yaml, message_to_yaml
 
 PROG = 'isac service'
@@ -68,12 +68,7 @@ def _list(args: argparse.Namespace, ros_args: list[str]) -> int:
         services = sorted((n, t) for n, t in node.get_service_names_and_types()
                           if (args.include_hidden_services or not is_hidden_name(n))
                           and not n.startswith(f'/{node.get_name()}/'))
-    if args.count_services:
-        print(len(services))
-        return 0
-    for name, types in services:
-        print(f'{name} [{", ".join(types)}]' if args.show_types else name)
-    return 0
+    return print_names_and_types(services, args.count_services, args.show_types)
 
 
 def _type(args: argparse.Namespace, ros_args: list[str]) -> int:

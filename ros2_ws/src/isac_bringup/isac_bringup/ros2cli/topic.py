@@ -22,7 +22,7 @@ from typing import Any
 
 from .common import (CliError, add_qos_arguments, add_spin_time, choose_qos, cli_node, is_hidden_name,
                      normalize_name, run_verb, spin_for, split_ros_args, type_of_topic, wait_for_graph,
-                     wait_for_topic_type)
+                     wait_for_topic_type, print_names_and_types)
 from .msgyaml import TypeNotFound, YamlMismatch, get_field, get_interface, message_to_yaml, value_to_text
 
 PROG = 'isac topic'
@@ -95,12 +95,7 @@ def _list(args: argparse.Namespace, ros_args: list[str]) -> int:
         wait_for_graph(node, args.spin_time)
         topics = sorted((n, t) for n, t in node.get_topic_names_and_types()
                         if args.include_hidden_topics or not is_hidden_name(n))
-    if args.count_topics:
-        print(len(topics))
-        return 0
-    for name, types in topics:
-        print(f'{name} [{", ".join(types)}]' if args.show_types else name)
-    return 0
+    return print_names_and_types(topics, args.count_topics, args.show_types)
 
 
 def _type(args: argparse.Namespace, ros_args: list[str]) -> int:
