@@ -1,6 +1,6 @@
 # The two commands: `make mission` (plan, fly and record the paper's P2 mission) and
 # `make test` (the whole suite). Both bootstrap through `make setup` (idempotent).
-.PHONY: setup mission test bench clean paper sweep
+.PHONY: setup mission test bench clean paper sweep ci-fresh
 
 setup:
 	@tools/bootstrap.sh
@@ -10,6 +10,10 @@ mission: setup
 
 test: setup
 	./isac exec python -m pytest $(PYTEST_ARGS)
+
+# `make test` in a fresh clone of HEAD with a fresh venv (what a new machine sees); see tools/ci-fresh.sh.
+ci-fresh:
+	tools/ci-fresh.sh $(PYTEST_ARGS)
 
 bench: setup
 	./isac exec python bench/run_all.py
