@@ -8,7 +8,7 @@ Prints, in one run on this machine:
   same start, scaling, Proposition 1 reconstruction and stopping rule;
 - the objective comparison, and a 60-slot schedule on 2 workers.
 
-Run: PYTHONPATH=ros2_ws/src/uav_dynamics_sim:ros2_ws/src/isac_beamformer .venv/bin/python bench/bench_beamformer.py
+Run: PYTHONPATH=ros2_ws/src/isac_common:ros2_ws/src/uav_dynamics_sim:ros2_ws/src/isac_beamformer .venv/bin/python bench/bench_beamformer.py
      [--obvious-positions K] [--positions K] [--no-schedule]
 """
 from __future__ import annotations
@@ -22,13 +22,13 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-for p in ('ros2_ws/src/isac_beamformer', 'ros2_ws/src/uav_dynamics_sim'):
+for p in ('ros2_ws/src/isac_beamformer', 'ros2_ws/src/uav_dynamics_sim', 'ros2_ws/src/isac_common'):
     sys.path.insert(0, str(ROOT / p))
 
 import cvxpy as cp  # noqa: E402
 
 from isac_beamformer import slot_solver as ss  # noqa: E402
-from isac_beamformer.scenario import load_scenario  # noqa: E402
+from isac_common.scenario import load_scenario  # noqa: E402
 
 
 def obvious_slot(scn, pos, opts: ss.SolverOptions) -> tuple[float, int, list[float], float]:

@@ -2,7 +2,7 @@
 """Benchmark of uav_dynamics_sim: tracking speed and the planner's RK4 hot loop.
 
 Run from the repository root:
-    PYTHONPATH=ros2_ws/src/uav_dynamics_sim .venv/bin/python bench/bench_dynamics.py [--json]
+    PYTHONPATH=ros2_ws/src/isac_common:ros2_ws/src/uav_dynamics_sim .venv/bin/python bench/bench_dynamics.py [--json]
 
 Reports
 1. simulated seconds per wall second of the 30 s mission flown by the 6-DoF plant with the cascaded
@@ -21,14 +21,15 @@ import time
 import numpy as np
 
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-_PKG = os.path.join(_ROOT, 'ros2_ws', 'src', 'uav_dynamics_sim')
-if _PKG not in sys.path:
-    sys.path.insert(0, _PKG)
+for _pkg in ('isac_common', 'uav_dynamics_sim'):
+    _p = os.path.join(_ROOT, 'ros2_ws', 'src', _pkg)
+    if _p not in sys.path:
+        sys.path.insert(0, _p)
 
 from uav_dynamics_sim import integrate  # noqa: E402
 from uav_dynamics_sim.models import SixDofModel  # noqa: E402
 from uav_dynamics_sim.tracker import circle_reference, plan_from_profile, simulate_tracking  # noqa: E402
-from uav_dynamics_sim.vehicle import VehicleParams  # noqa: E402
+from isac_common.vehicle import VehicleParams  # noqa: E402
 
 P2_X0 = np.array([450.0, 525.0, -1.0, -15.0, 0.67638, -0.001, -0.26295, 0.0, 0.0, 0.0])
 

@@ -3,7 +3,7 @@
 planned R_ave, for P0, P1 and P2 on a scenario (default: the paper's, 60 slots, 30 s).
 
 Usage (repo root):
-  PYTHONPATH=ros2_ws/src/uav_dynamics_sim:ros2_ws/src/isac_beamformer:ros2_ws/src/isac_planner \
+  PYTHONPATH=ros2_ws/src/isac_common:ros2_ws/src/uav_dynamics_sim:ros2_ws/src/isac_beamformer:ros2_ws/src/isac_planner \
       .venv/bin/python bench/bench_planner.py [--scenario paper] [--schemes P0 P1 P2] [--max-outer 6]
 Prints figures; it is not a timed test.
 """
@@ -16,7 +16,7 @@ import sys
 import time
 
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-for _pkg in ('uav_dynamics_sim', 'isac_beamformer', 'isac_planner'):
+for _pkg in ('isac_common', 'uav_dynamics_sim', 'isac_beamformer', 'isac_planner'):
     _p = os.path.join(_ROOT, 'ros2_ws', 'src', _pkg)
     if _p not in sys.path:
         sys.path.insert(0, _p)
@@ -24,7 +24,7 @@ for _pkg in ('uav_dynamics_sim', 'isac_beamformer', 'isac_planner'):
 import numpy as np  # noqa: E402
 
 from isac_beamformer import channel  # noqa: E402
-from isac_beamformer.scenario import load_scenario  # noqa: E402
+from isac_common.scenario import load_scenario  # noqa: E402
 from isac_planner import PenaltyOptions, PlannerOptions, plan  # noqa: E402
 from isac_planner.fast_channel import SlotChannel  # noqa: E402
 from isac_planner.planner import steps_per_slot  # noqa: E402

@@ -283,7 +283,7 @@ class TestNode:
 
 def latched_qos() -> Any:
     """The mission's latched QoS (RELIABLE + TRANSIENT_LOCAL, depth 1)."""
-    from uav_dynamics_sim.node_runtime import LATCHED_QOS
+    from isac_common.node_runtime import LATCHED_QOS
     return LATCHED_QOS
 
 

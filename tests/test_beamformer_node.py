@@ -36,7 +36,7 @@ def odometry(t_plan, x, y):
 
 
 def test_service_answers_rejects_malformed_and_keeps_serving(graph, test_node):
-    from isac_beamformer.scenario import load_scenario
+    from isac_common.scenario import load_scenario
     from isac_beamformer import slot_solver
     from isac_msgs.msg import SlotBeamforming
     start_beamformer(graph)
@@ -76,7 +76,7 @@ def test_service_answers_rejects_malformed_and_keeps_serving(graph, test_node):
 def test_beams_in_force_and_sensing_monitor(graph, test_node, mode):
     from isac_beamformer import channel
     from isac_beamformer.conversions import beams_from_msg
-    from isac_beamformer.scenario import load_scenario
+    from isac_common.scenario import load_scenario
     from isac_msgs.msg import BeamformingSchedule, BeamPatternGain, CommRates, SlotBeamforming
     from nav_msgs.msg import Odometry
     scn = load_scenario('quick')

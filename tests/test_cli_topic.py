@@ -133,7 +133,7 @@ def _plan(duration_s: float = 8.0):
 
 
 def test_echo_and_hz_during_a_real_time_flight(live, test_node):
-    from isac_beamformer.scenario import load_scenario
+    from isac_common.scenario import load_scenario
     from isac_msgs.msg import SlotBeamforming, Waypoints
     scn = load_scenario('quick')
     assert 'slot' in STATE, 'needs the service-call test first'

@@ -8,7 +8,7 @@ from graph import latched_qos
 
 
 def test_planner_with_beamformer_latched_plan_for_late_subscriber(graph, test_node):
-    from isac_beamformer.scenario import load_scenario
+    from isac_common.scenario import load_scenario
     from isac_msgs.msg import BeamformingSchedule, ControlProfile, PlannerStatus, Scenario, Waypoints
     from nav_msgs.msg import Path
     from std_srvs.srv import Trigger

@@ -14,7 +14,7 @@ def make_plan(stamp_sec=5):
     """A quick-scenario P2-like plan: hover-trim controls from the paper's initial state,
     rolled out with the shared model code (what the planner would publish)."""
     from isac_msgs.msg import ControlProfile, Waypoints
-    from isac_beamformer.scenario import load_scenario
+    from isac_common.scenario import load_scenario
     from uav_dynamics_sim.tracker import plan_from_profile
     scn = load_scenario('quick')
     P = scn.num_slots

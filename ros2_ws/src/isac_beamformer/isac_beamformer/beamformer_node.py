@@ -22,11 +22,13 @@ from rclpy.node import Node
 
 from isac_beamformer import slot_solver
 from isac_beamformer.conversions import beams_from_msg, scenario_from_msg, slot_to_msg
-from isac_beamformer.scenario import ScenarioError, load_scenario
+from isac_common import topics
+from isac_common.qos import qos_for
+from isac_common.scenario import ScenarioError, load_scenario
 from isac_msgs.msg import BeamformingSchedule, SlotBeamforming
 from isac_msgs.srv import SolveBeamforming
-from uav_dynamics_sim.node_runtime import LATCHED_QOS, run_node
-from uav_dynamics_sim.simtime import plan_time, slot_of
+from isac_common.node_runtime import run_node
+from isac_common.simtime import plan_time, slot_of
 
 
 
@@ -83,12 +85,12 @@ class BeamformerNode(Node):
         self.last_slot_published = -1
         self.service_group = MutuallyExclusiveCallbackGroup()
         self.flight_group = MutuallyExclusiveCallbackGroup()
-        self.create_service(SolveBeamforming, '/isac_beamformer/solve', self.on_solve,
+        self.create_service(SolveBeamforming, topics.SOLVE_BEAMFORMING, self.on_solve,
                             callback_group=self.service_group)
-        self.in_force_pub = self.create_publisher(SlotBeamforming, '/isac/beamforming', 10)
-        self.create_subscription(BeamformingSchedule, '/isac/plan/beamforming', self.on_plan, LATCHED_QOS,
+        self.in_force_pub = self.create_publisher(SlotBeamforming, topics.BEAMFORMING, qos_for(topics.BEAMFORMING))
+        self.create_subscription(BeamformingSchedule, topics.PLAN_BEAMFORMING, self.on_plan, qos_for(topics.PLAN_BEAMFORMING),
                                  callback_group=self.flight_group)
-        self.create_subscription(Odometry, '/uav/odometry', self.on_odometry, 50,
+        self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, qos_for(topics.ODOMETRY),
                                  callback_group=self.flight_group)
         self.get_logger().info(f'isac_beamformer ready: scenario {self.scenario.name}, '
                                f'N={self.scenario.num_antennas}, M={self.scenario.num_users}, '

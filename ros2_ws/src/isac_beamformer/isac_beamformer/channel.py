@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .scenario import Scenario
+from isac_common.scenario import Scenario
 
 LN2 = np.log(2.0)
 

@@ -8,6 +8,8 @@ import sys
 
 import numpy as np
 
+from isac_common.units import dbm_to_w
+
 
 def result_to_json(res, scn, x: float, y: float) -> dict:
     """The slot as JSON, with SlotBeamforming's field names and layouts (watt units)."""
@@ -39,14 +41,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--json', action='store_true', help='print the slot as JSON')
     args = ap.parse_args(argv)
     from isac_beamformer import slot_solver
-    from isac_beamformer.scenario import ScenarioError, load_scenario
+    from isac_common.scenario import ScenarioError, load_scenario
     if not (math.isfinite(args.x) and math.isfinite(args.y)):
         print('isac beamform: --x and --y must be finite numbers', file=sys.stderr)
         return 2
     try:
         scn = load_scenario(args.scenario)
         if args.theta_th_dbm is not None:
-            scn = scn.with_threshold(10 ** (args.theta_th_dbm / 10) * 1e-3)
+            scn = scn.with_threshold(dbm_to_w(args.theta_th_dbm))
     except (ScenarioError, OSError) as exc:
         print(f'isac beamform: {exc}', file=sys.stderr)
         return 2

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from isac_beamformer.scenario import Scenario, scenario_from_dict
+from isac_common.scenario import Scenario, scenario_from_dict
 
 
 def point(x: float, y: float, z: float = 0.0) -> Any:

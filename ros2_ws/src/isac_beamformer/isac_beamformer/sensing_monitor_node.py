@@ -17,10 +17,13 @@ from rclpy.node import Node
 
 from isac_beamformer import channel
 from isac_beamformer.conversions import beams_from_msg, point
-from isac_beamformer.scenario import ScenarioError, load_scenario
+from isac_common import topics
+from isac_common.qos import qos_for
+from isac_common.units import ratio_db
+from isac_common.scenario import ScenarioError, load_scenario
 from isac_msgs.msg import BeamPatternGain, CommRates, SlotBeamforming
-from uav_dynamics_sim.node_runtime import run_node
-from uav_dynamics_sim.simtime import plan_time, slot_of
+from isac_common.node_runtime import run_node
+from isac_common.simtime import plan_time, slot_of
 
 
 class SensingMonitor(Node):
@@ -39,10 +42,10 @@ class SensingMonitor(Node):
             maxlen=int(self.get_parameter('max_pending').value))
         # one output per odometry sample: deep reliable queues so that a slow subscriber
         # (the recorder) loses nothing in a burst
-        self.gain_pub = self.create_publisher(BeamPatternGain, '/isac/sensing/beam_pattern_gain', 1000)
-        self.rate_pub = self.create_publisher(CommRates, '/isac/comm/rates', 1000)
-        self.create_subscription(SlotBeamforming, '/isac/beamforming', self.on_beams, 10)
-        self.create_subscription(Odometry, "/uav/odometry", self.on_odometry, 1000)
+        self.gain_pub = self.create_publisher(BeamPatternGain, topics.BEAM_PATTERN_GAIN, qos_for(topics.BEAM_PATTERN_GAIN))
+        self.rate_pub = self.create_publisher(CommRates, topics.COMM_RATES, qos_for(topics.COMM_RATES))
+        self.create_subscription(SlotBeamforming, topics.BEAMFORMING, self.on_beams, qos_for(topics.BEAMFORMING))
+        self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, qos_for(topics.ODOMETRY))
         self.get_logger().info(f'sensing_monitor ready: J={self.scn.num_targets} targets, '
                                f'M={self.scn.num_users} users')
 
@@ -79,7 +82,7 @@ class SensingMonitor(Node):
         rates = channel.user_rates(pos, w[None], gd[None], self.scn)[0]
         th = self.scn.gain_thresholds_w
         with np.errstate(divide='ignore'):
-            margins = 10.0 * np.log10(np.maximum(gains, 1e-300) / np.where(th > 0, th, 1e-300))
+            margins = ratio_db(gains, th)
         where = point(pos[0, 0], pos[0, 1], self.scn.altitude)
         g = BeamPatternGain(header=msg.header, uav_position=where, gains_w=gains.tolist(),
                             thresholds_w=th.tolist(), min_margin_db=float(np.min(margins)),

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from isac_beamformer import channel as ch
-from isac_beamformer.scenario import load_scenario
+from isac_common.scenario import load_scenario
 
 SCN = load_scenario('paper')
 

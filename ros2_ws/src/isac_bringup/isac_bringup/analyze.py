@@ -23,12 +23,14 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from isac_common import topics
+
 from .bag_io import BagError, check_bag, open_reader, repair, storage_file
 from .metrics import MissionData, Series, compute
 
-MISSION_INPUTS = ('/isac/scenario', '/isac/plan/waypoints', '/isac/plan/beamforming', '/uav/odometry',
-                  '/isac/comm/rates', '/isac/sensing/beam_pattern_gain', '/uav/flight_status',
-                  '/isac/planner/status')
+MISSION_INPUTS = (topics.SCENARIO, topics.PLAN_WAYPOINTS, topics.PLAN_BEAMFORMING, topics.ODOMETRY,
+                  topics.COMM_RATES, topics.BEAM_PATTERN_GAIN, topics.FLIGHT_STATUS,
+                  topics.PLANNER_STATUS)
 
 
 class AnalysisError(Exception):
@@ -72,7 +74,7 @@ def load_mission(bag: Path) -> MissionData:
                 data.warnings.append(f'{conn.topic}: undecodable message skipped ({exc})')
                 continue
             topic, recv = conn.topic, t_ns * 1e-9
-            if topic == '/isac/scenario':
+            if topic == topics.SCENARIO:
                 data.scenario = {
                     'name': msg.name, 'altitude': float(msg.altitude), 'v_max': float(msg.v_max),
                     'users': np.array([_xyz(p) for p in msg.users]).reshape(-1, 3),
@@ -84,10 +86,10 @@ def load_mission(bag: Path) -> MissionData:
                     'num_antennas': int(msg.num_antennas), 'p_max_w': float(msg.p_max_w),
                     'beta0': float(msg.beta0), 'noise_power_w': float(msg.noise_power_w),
                     'path_loss_exponent': float(msg.path_loss_exponent)}
-            elif topic == '/isac/plan/waypoints':
+            elif topic == topics.PLAN_WAYPOINTS:
                 data.waypoints = {'scheme': msg.scheme, 't': np.asarray(msg.t, float),
                                   'position': np.array([_xyz(p) for p in msg.position]).reshape(-1, 3)}
-            elif topic == '/isac/plan/beamforming':
+            elif topic == topics.PLAN_BEAMFORMING:
                 slots = list(msg.slots)
                 data.schedule = {
                     'scheme': msg.scheme,
@@ -101,27 +103,27 @@ def load_mission(bag: Path) -> MissionData:
                           for s in slots],
                     'gd': [(np.asarray(s.gd_real) + 1j * np.asarray(s.gd_imag)).reshape(s.num_antennas, s.num_antennas)
                            for s in slots]}
-            elif topic == '/uav/odometry':
+            elif topic == topics.ODOMETRY:
                 odo['stamp'].append(_s(msg.header.stamp))
                 odo['recv'].append(recv)
                 odo['pos'].append(_xyz(msg.pose.pose.position))
                 odo['vel'].append(_xyz(msg.twist.twist.linear))
-            elif topic == '/isac/comm/rates':
+            elif topic == topics.COMM_RATES:
                 rat['stamp'].append(_s(msg.header.stamp))
                 rat['recv'].append(recv)
                 rat['wsr'].append(float(msg.weighted_sum_rate))
                 rat['ur'].append(np.asarray(msg.user_rates, float))
-            elif topic == '/isac/sensing/beam_pattern_gain':
+            elif topic == topics.BEAM_PATTERN_GAIN:
                 gai['stamp'].append(_s(msg.header.stamp))
                 gai['recv'].append(recv)
                 gai['g'].append(np.asarray(msg.gains_w, float))
                 gai['th'].append(np.asarray(msg.thresholds_w, float))
-            elif topic == '/uav/flight_status':
+            elif topic == topics.FLIGHT_STATUS:
                 data.flight_status.append({
                     'stamp_s': _s(msg.header.stamp), 'recv_s': recv, 'state': msg.state, 't': float(msg.t),
                     'horizon_s': float(msg.horizon_s),
                     'final_position_error_m': float(msg.final_position_error_m), 'message': msg.message})
-            elif topic == '/isac/planner/status':
+            elif topic == topics.PLANNER_STATUS:
                 data.planner_status.append({'scheme': msg.scheme, 'phase': msg.phase,
                                             'elapsed_s': float(msg.elapsed_s), 'avg_rate': float(msg.avg_rate)})
     finally:

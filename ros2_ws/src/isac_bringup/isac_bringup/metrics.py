@@ -24,7 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from uav_dynamics_sim.simtime import SIM_TIME_OFFSET_S
+from isac_common.units import ratio_db, w_to_dbm
+
+from isac_common.simtime import SIM_TIME_OFFSET_S
 
 DEFAULT_T0_S = SIM_TIME_OFFSET_S   # sim time of plan start unless the bag says otherwise
 FIG8_POINT = (500.0, 600.0)  # the paper's Fig. 8 target: the one nearest this point
@@ -120,7 +122,7 @@ def planned_rate_along_plan(scn: dict[str, Any], waypoints: dict[str, Any], sch:
                             horizon: float) -> float:
     """R_ave of the plan: rate (11) at every waypoint with the beams of the slot in force."""
     from isac_beamformer import channel
-    from isac_beamformer.scenario import load_scenario
+    from isac_common.scenario import load_scenario
     base = load_scenario('paper').to_dict()
     base.update({k: scn[k] for k in ('altitude', 'num_antennas', 'p_max_w', 'beta0', 'noise_power_w',
                                      'path_loss_exponent', 'horizon_s', 'num_slots')})
@@ -128,7 +130,7 @@ def planned_rate_along_plan(scn: dict[str, Any], waypoints: dict[str, Any], sch:
                  'user_weights': scn['user_weights'].tolist(), 'targets': scn['targets'][:, :2].tolist(),
                  'gain_thresholds_w': scn['gain_thresholds_w'].tolist()})
     base.pop('gain_threshold_dbm', None)
-    from isac_beamformer.scenario import scenario_from_dict
+    from isac_common.scenario import scenario_from_dict
     s = scenario_from_dict(base, source='bag')
     t = np.asarray(waypoints['t'], float)
     pos = np.asarray(waypoints['position'], float)[:, :2]
@@ -141,7 +143,7 @@ def planned_rate_along_plan(scn: dict[str, Any], waypoints: dict[str, Any], sch:
 
 
 def to_dbm(w: float | np.ndarray) -> Any:
-    return 10.0 * np.log10(np.asarray(w, float) * 1e3)
+    return w_to_dbm(w)
 
 
 def _f(x: Any) -> float | None:
@@ -241,7 +243,7 @@ def compute(data: MissionData) -> dict[str, Any]:
         gains, ths = g.values['gains'], g.values['thresholds']
         targets = np.asarray(scn['targets'], float) if scn else None
         for j in range(gains.shape[1]):
-            margin = 10 * np.log10(np.maximum(gains[:, j], 1e-300) / ths[:, j])
+            margin = ratio_db(gains[:, j], ths[:, j])
             m['targets'].append({
                 'index': j,
                 'position': targets[j].tolist() if targets is not None and j < len(targets) else None,
@@ -250,7 +252,7 @@ def compute(data: MissionData) -> dict[str, Any]:
                 'min_margin_db': _f(margin.min()),
                 'time_below_threshold_s': time_below(tg, gains[:, j], ths[:, j]) if len(g) > 1 else 0.0,
             })
-        margins = 10 * np.log10(np.maximum(gains, 1e-300) / ths).min(axis=1)
+        margins = ratio_db(gains, ths).min(axis=1)
         m['min_gain_margin_db'] = _f(margins.min())
         # time when at least one target is below its threshold
         m['time_below_threshold_s'] = time_below(tg, margins, 0.0) if len(g) > 1 else 0.0

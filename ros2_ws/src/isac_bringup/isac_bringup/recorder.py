@@ -1,7 +1,7 @@
 """Recorder logic without rclpy: which topics to record, with which QoS, and the bag they
 go to. ``recorder_node.py`` wires this to raw rclpy subscriptions.
 
-QoS per topic (DESIGN.md contract)
+QoS per topic (the contract of isac_common.topics)
     - latched (``/isac/scenario``, ``/isac/plan/*``, ``/uav/flight_status``): RELIABLE +
       TRANSIENT_LOCAL, depth 1, so a recorder that starts late still receives the last
       message; the bag's ``offered_qos_profiles`` say so, so a player re-latches them.
@@ -17,26 +17,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
+from isac_common import topics
+from isac_common.topics import BEST_EFFORT, LATCHED, RELIABLE
+
 from .bag_io import BagWriter, make_qos
 
-LATCHED, RELIABLE, BEST_EFFORT = 'latched', 'reliable', 'best_effort'
-
-# The topic table of DESIGN.md: name -> (type, QoS kind).
-MISSION_TOPICS: dict[str, tuple[str, str]] = {
-    '/isac/scenario': ('isac_msgs/msg/Scenario', LATCHED),
-    '/isac/planner/status': ('isac_msgs/msg/PlannerStatus', RELIABLE),
-    '/isac/plan/control_profile': ('isac_msgs/msg/ControlProfile', LATCHED),
-    '/isac/plan/waypoints': ('isac_msgs/msg/Waypoints', LATCHED),
-    '/isac/plan/path': ('nav_msgs/msg/Path', LATCHED),
-    '/isac/plan/beamforming': ('isac_msgs/msg/BeamformingSchedule', LATCHED),
-    '/clock': ('rosgraph_msgs/msg/Clock', BEST_EFFORT),
-    '/uav/odometry': ('nav_msgs/msg/Odometry', RELIABLE),
-    '/uav/control': ('isac_msgs/msg/ControlInput', RELIABLE),
-    '/uav/flight_status': ('isac_msgs/msg/FlightStatus', LATCHED),
-    '/isac/beamforming': ('isac_msgs/msg/SlotBeamforming', RELIABLE),
-    '/isac/sensing/beam_pattern_gain': ('isac_msgs/msg/BeamPatternGain', RELIABLE),
-    '/isac/comm/rates': ('isac_msgs/msg/CommRates', RELIABLE),
-}
+# The topic table of the contract (isac_common.topics): name -> (type, QoS kind).
+MISSION_TOPICS: dict[str, tuple[str, str]] = {t.name: (t.msgtype, t.kind) for t in topics.MISSION_TOPICS}
 DEFAULT_INCLUDE_REGEX = r'^/(isac|uav)/'
 # Graph-internal topics never worth recording even if a regex matches them.
 _NEVER = {'/rosout', '/parameter_events'}

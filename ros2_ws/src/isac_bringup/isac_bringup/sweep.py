@@ -113,7 +113,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     if args.jobs < 1:
         print('isac sweep: --jobs must be >= 1', file=sys.stderr)
         return 2
-    from isac_beamformer.scenario import ScenarioError, load_scenario
+    from isac_common.scenario import ScenarioError, load_scenario
     try:
         load_scenario(args.scenario)
     except (ScenarioError, OSError) as exc:

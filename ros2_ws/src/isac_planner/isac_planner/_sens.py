@@ -14,15 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-try:
-    import numba
-    _jit = numba.njit(cache=True, nogil=True)
-    HAVE_NUMBA = True
-except Exception:  # pragma: no cover
-    HAVE_NUMBA = False
+from isac_common.accel import AVAILABLE as HAVE_NUMBA, njit
 
-    def _jit(fn):
-        return fn
+_jit = njit(cache=True, nogil=True)
 
 
 @_jit

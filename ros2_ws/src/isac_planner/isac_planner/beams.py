@@ -11,7 +11,7 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 
 from isac_beamformer import channel
-from isac_beamformer.scenario import Scenario
+from isac_common.scenario import Scenario
 
 Beamformer = Callable[[np.ndarray, Optional[Sequence[Any]]], list]
 

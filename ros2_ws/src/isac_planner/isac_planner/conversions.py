@@ -6,7 +6,7 @@ from typing import Any
 import numpy as np
 
 from isac_beamformer.conversions import point, slot_to_msg
-from isac_beamformer.scenario import Scenario
+from isac_common.scenario import Scenario
 
 
 def _stamped(msg: Any, stamp: Any) -> Any:

@@ -19,27 +19,19 @@ Everything depends on the UAV position only through the distances d(p, q), with
 d(d)/d(x, y) = (p - q) / d.  ``G_d`` is a covariance (Hermitian): the gradient formulas, like the
 reference's 2 Re(dg^H G_d g), are the exact derivatives for Hermitian G_d.
 
-If numba is not installed (or ``ISAC_PLANNER_DISABLE_NUMBA`` is set), :class:`SlotChannel` falls
+If numba is not installed (or ``ISAC_DISABLE_NUMBA`` is set), :class:`SlotChannel` falls
 back to :mod:`isac_beamformer.channel` on repeated beams; the numbers agree to rounding.
 """
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 
 from isac_beamformer import channel
-from isac_beamformer.scenario import Scenario
+from isac_common.scenario import Scenario
 
-try:  # numba is an accelerator, never a requirement
-    if os.environ.get('ISAC_PLANNER_DISABLE_NUMBA', '') not in ('', '0'):
-        raise ImportError('disabled by ISAC_PLANNER_DISABLE_NUMBA')
-    import numba
-    AVAILABLE = True
-except Exception:  # pragma: no cover - exercised only without numba
-    numba = None
-    AVAILABLE = False
+from isac_common.accel import AVAILABLE, numba
 
 __all__ = ['AVAILABLE', 'SlotChannel', 'toeplitz_coefficients']
 

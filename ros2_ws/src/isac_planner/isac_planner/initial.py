@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
-from isac_beamformer.scenario import Scenario
+from isac_common.scenario import Scenario
 from uav_dynamics_sim.integrate import rollout_with_sensitivities
 
 from ._sens import forward_sensitivities

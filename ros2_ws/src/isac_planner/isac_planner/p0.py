@@ -23,7 +23,8 @@ import numpy as np
 from scipy.optimize import minimize
 
 from isac_beamformer import channel
-from isac_beamformer.scenario import Scenario
+from isac_common.scenario import Scenario
+from isac_common.units import ratio_db
 
 from .beams import Beamformer, select_per_slot
 from .initial import hermite_reference
@@ -190,12 +191,12 @@ def plan_p0(scn: Scenario, opts: PlannerOptions, beamform: Beamformer,
     kk = int(np.argmin(ratio_g.min(axis=1)))
     seg_speed = float(np.max(np.linalg.norm(np.diff(q, axis=0), axis=1)) / Ts)
     rep = ConstraintReport(
-        max_speed=seg_speed, v_max=scn.v_max, min_gain_margin_db=float(10 * np.log10(ratio_g.min())),
+        max_speed=seg_speed, v_max=scn.v_max, min_gain_margin_db=float(ratio_db(ratio_g.min(), 1.0)),
         min_gain_margin_rel=float(ratio_g.min() - 1), worst_gain_time_s=float((kk // (K + 1)) * Ts + (kk % (K + 1)) * Ts / K),
         terminal_error_m=float(np.linalg.norm(q[-1] - scn.goal)), control_bound_ratio=0.0,
         start_error_m=float(np.linalg.norm(q[0] - scn.start)),
         speed_ok=seg_speed <= scn.v_max + opts.speed_tol, gain_ok=ratio_w >= 1 - opts.gain_rel_tol,
-        terminal_ok=True, controls_ok=True, waypoint_min_gain_margin_db=float(10 * np.log10(ratio_w)))
+        terminal_ok=True, controls_ok=True, waypoint_min_gain_margin_db=float(ratio_db(ratio_w, 1.0)))
     status, msg = status_and_message(status, rep, nit, opts.max_outer_iterations, scheme_note='P0 ')
     if rep.min_gain_margin_rel < 0:
         msg += (f' (sensing (22a) holds at the waypoints only: {rep.min_gain_margin_db:.3g} dB between '

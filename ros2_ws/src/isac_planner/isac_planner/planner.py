@@ -22,7 +22,8 @@ from typing import Any, Optional
 
 import numpy as np
 
-from isac_beamformer.scenario import Scenario, load_scenario
+from isac_common.scenario import Scenario, load_scenario
+from isac_common.units import ratio_db
 from uav_dynamics_sim.integrate import rollout
 from uav_dynamics_sim.models import SixDofModel, ThreeDofModel
 
@@ -75,7 +76,7 @@ def constraint_report(prob: TrajectoryProblem, u: np.ndarray, opts: PlannerOptio
         rotor_ok = None
     return ConstraintReport(
         max_speed=chk.max_speed, v_max=prob.vmax,
-        min_gain_margin_db=float(10 * np.log10(max(chk.min_gain_ratio, 1e-300))),
+        min_gain_margin_db=float(ratio_db(chk.min_gain_ratio, 1.0)),
         min_gain_margin_rel=chk.min_gain_ratio - 1.0, worst_gain_time_s=chk.worst_gain_t,
         terminal_error_m=chk.terminal_error, control_bound_ratio=ratio,
         start_error_m=float(np.linalg.norm(ev.x[0, :2] - prob.scn.start)),

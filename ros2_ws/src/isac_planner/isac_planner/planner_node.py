@@ -23,11 +23,13 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from isac_beamformer.conversions import scenario_to_msg, slot_result_from_msg, slot_to_msg, point
-from isac_beamformer.scenario import ScenarioError, load_scenario
+from isac_common import topics
+from isac_common.qos import qos_for
+from isac_common.scenario import ScenarioError, load_scenario
 from isac_msgs.msg import (BeamformingSchedule, ControlProfile, PlannerStatus, Scenario as ScenarioMsg,
                            Waypoints)
 from isac_msgs.srv import SolveBeamforming
-from uav_dynamics_sim.node_runtime import LATCHED_QOS, run_node
+from isac_common.node_runtime import run_node
 from isac_planner.conversions import (control_profile_msg, path_msg, schedule_msg, status_msg,
                                       waypoints_msg)
 
@@ -64,13 +66,13 @@ class PlannerNode(Node):
         if scheme not in ('P0', 'P1', 'P2'):
             raise SystemExit(f"planner: scheme must be P0, P1 or P2, not {scheme!r}")
         self.group = ReentrantCallbackGroup()
-        self.status_pub = self.create_publisher(PlannerStatus, '/isac/planner/status', 50)
-        self.scenario_pub = self.create_publisher(ScenarioMsg, '/isac/scenario', LATCHED_QOS)
-        self.profile_pub = self.create_publisher(ControlProfile, '/isac/plan/control_profile', LATCHED_QOS)
-        self.waypoints_pub = self.create_publisher(Waypoints, '/isac/plan/waypoints', LATCHED_QOS)
-        self.path_pub = self.create_publisher(Path, '/isac/plan/path', LATCHED_QOS)
-        self.schedule_pub = self.create_publisher(BeamformingSchedule, '/isac/plan/beamforming', LATCHED_QOS)
-        self.client = self.create_client(SolveBeamforming, '/isac_beamformer/solve', callback_group=self.group)
+        self.status_pub = self.create_publisher(PlannerStatus, topics.PLANNER_STATUS, qos_for(topics.PLANNER_STATUS))
+        self.scenario_pub = self.create_publisher(ScenarioMsg, topics.SCENARIO, qos_for(topics.SCENARIO))
+        self.profile_pub = self.create_publisher(ControlProfile, topics.PLAN_CONTROL_PROFILE, qos_for(topics.PLAN_CONTROL_PROFILE))
+        self.waypoints_pub = self.create_publisher(Waypoints, topics.PLAN_WAYPOINTS, qos_for(topics.PLAN_WAYPOINTS))
+        self.path_pub = self.create_publisher(Path, topics.PLAN_PATH, qos_for(topics.PLAN_PATH))
+        self.schedule_pub = self.create_publisher(BeamformingSchedule, topics.PLAN_BEAMFORMING, qos_for(topics.PLAN_BEAMFORMING))
+        self.client = self.create_client(SolveBeamforming, topics.SOLVE_BEAMFORMING, callback_group=self.group)
         self.create_service(Trigger, '~/plan', self.on_plan_request, callback_group=self.group)
         self.worker: Optional[threading.Thread] = None
         self.stop_event = threading.Event()

@@ -26,6 +26,8 @@ from typing import Any, Callable, Optional
 import numpy as np
 from scipy.optimize import minimize
 
+from isac_common.units import ratio_db
+
 from ._sens import forward_sensitivities
 from .options import PenaltyOptions, PlannerOptions
 from .trajectory import Evaluation, TrajectoryProblem
@@ -89,7 +91,7 @@ def check_plan(prob: TrajectoryProblem, u: np.ndarray, opts: PlannerOptions,
     if s['max_speed'] > prob.vmax + opts.speed_tol:
         msgs.append(f"speed {s['max_speed']:.6g} m/s > V_max {prob.vmax:g}")
     if s['min_gain_ratio'] < 1.0 - opts.gain_rel_tol:
-        msgs.append(f"gain {10 * np.log10(max(s['min_gain_ratio'], 1e-300)):.3g} dB below threshold "
+        msgs.append(f"gain {ratio_db(s['min_gain_ratio'], 1.0):.3g} dB below threshold "
                     f"at t = {s['worst_gain_t']:.3f} s")
     if not ctrl_ok:
         msgs.append('controls outside bounds (41)')

@@ -23,7 +23,7 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from isac_beamformer.scenario import Scenario
+from isac_common.scenario import Scenario
 from uav_dynamics_sim.integrate import Rollout, rollout, rollout_with_sensitivities
 
 from ._sens import adjoint_gradient

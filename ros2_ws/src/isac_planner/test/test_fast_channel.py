@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from isac_beamformer import channel
-from isac_beamformer.scenario import load_scenario
+from isac_common.scenario import load_scenario
 
 from isac_planner import fast_channel
 from isac_planner.fast_channel import SlotChannel, toeplitz_coefficients

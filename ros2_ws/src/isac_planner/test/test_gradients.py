@@ -9,7 +9,7 @@ varsigma^epsilon O below the violations.
 import numpy as np
 import pytest
 
-from isac_beamformer.scenario import load_scenario
+from isac_common.scenario import load_scenario
 from uav_dynamics_sim.models import SixDofModel, ThreeDofModel
 
 from isac_planner.options import PenaltyOptions

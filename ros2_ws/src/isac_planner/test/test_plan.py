@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from isac_beamformer import channel
-from isac_beamformer.scenario import load_scenario
+from isac_common.scenario import load_scenario
 from uav_dynamics_sim.integrate import rollout
 from uav_dynamics_sim.models import SixDofModel, ThreeDofModel
 

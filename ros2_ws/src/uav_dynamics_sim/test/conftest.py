@@ -5,7 +5,7 @@ import pytest
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from uav_dynamics_sim.vehicle import VehicleParams  # noqa: E402
+from isac_common.vehicle import VehicleParams  # noqa: E402
 from uds_test_helpers import P2_X0  # noqa: E402
 
 

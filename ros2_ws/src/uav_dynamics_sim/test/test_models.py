@@ -3,7 +3,7 @@ import pytest
 
 from uav_dynamics_sim import _equations as eq
 from uav_dynamics_sim.models import SixDofModel, ThreeDofModel, make_model
-from uav_dynamics_sim.vehicle import VehicleParams
+from isac_common.vehicle import VehicleParams
 
 from uds_test_helpers import random_6dof_states
 

@@ -8,7 +8,7 @@ from uav_dynamics_sim.models import SixDofModel
 from uav_dynamics_sim.tracker import (CascadedPidTracker, Disturbances, FeedForward, PlantSimulator, Reference,
                                       TrackerGains, circle_reference, corner_reference, plan_from_profile,
                                       simulate_tracking, trim_attitude)
-from uav_dynamics_sim.vehicle import VehicleParams
+from isac_common.vehicle import VehicleParams
 
 from uds_test_helpers import P2_X0, smooth_controls
 

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from uav_dynamics_sim.vehicle import VehicleParams
+from isac_common.vehicle import VehicleParams
 
 
 def test_table_ii_defaults():

@@ -10,16 +10,7 @@ import numpy as np
 
 from . import _equations as eq
 
-import os
-
-try:  # numba is an accelerator, never a requirement
-    if os.environ.get('UAV_DYNAMICS_SIM_DISABLE_NUMBA', '') not in ('', '0'):
-        raise ImportError('disabled by UAV_DYNAMICS_SIM_DISABLE_NUMBA')
-    import numba
-    AVAILABLE = True
-except Exception:  # pragma: no cover - exercised only without numba
-    numba = None
-    AVAILABLE = False
+from isac_common.accel import AVAILABLE, numba
 
 __all__ = ['AVAILABLE', 'rhs_into', 'jac_into', 'rk4_step', 'rk4_rollout', 'rk4_rollout_sens', 'f_batch',
            'jac_batch', 'lambda_scalar']

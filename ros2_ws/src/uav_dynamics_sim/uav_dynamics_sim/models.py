@@ -14,7 +14,7 @@ import numpy as np
 
 from . import _equations as eq
 from . import _kernels
-from .vehicle import VehicleParams
+from isac_common.vehicle import VehicleParams
 
 __all__ = ['ThreeDofModel', 'SixDofModel', 'Feasibility', 'make_model']
 

@@ -5,7 +5,7 @@ It waits for ``/isac/plan/waypoints`` (and the matching ``/isac/plan/control_pro
 6-DoF profile becomes the tracker's feed-forward), starts at the plan's initial state, and
 flies the horizon in a thread of its own, publishing ``/clock``, ``/uav/odometry``,
 ``/uav/control`` and the latched ``/uav/flight_status``, stamped in sim time
-(``uav_dynamics_sim.simtime``: plan time 0 is sim time 1 s).
+(``isac_common.simtime``: plan time 0 is sim time 1 s).
 
 Odometry: pose in ``map`` (ENU, z = altitude), orientation from (roll, pitch, yaw) ZYX;
 twist.linear is the ENU velocity and twist.angular the Euler-angle rates (the model's
@@ -27,17 +27,17 @@ from builtin_interfaces.msg import Time
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from isac_msgs.msg import ControlInput, ControlProfile, FlightStatus, SlotBeamforming, Waypoints
 from uav_dynamics_sim.tracker import (CascadedPidTracker, Disturbances, PlantSimulator,
                                       Reference, TrackerGains, plan_from_profile)
-from uav_dynamics_sim.node_runtime import LATCHED_QOS, run_node
-from uav_dynamics_sim.simtime import slot_of, stamp_ns
-from uav_dynamics_sim.vehicle import VehicleParams
+from isac_common import topics
+from isac_common.qos import qos_for
+from isac_common.node_runtime import run_node
+from isac_common.simtime import slot_of, stamp_ns
+from isac_common.vehicle import VehicleParams
 
-CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def stamp(t_plan: float) -> Time:
@@ -117,7 +117,7 @@ class PlantNode(Node):
         d('odom_vel_std_mps', 0.0, ParameterDescriptor(description='odometry velocity noise std [m/s]'))
         d('motor_tau_s', 0.0, ParameterDescriptor(description='first-order motor lag time constant [s]'))
         d('seed', 0, ParameterDescriptor(description='seed of the disturbances'))
-        from isac_beamformer.scenario import ScenarioError, load_scenario
+        from isac_common.scenario import ScenarioError, load_scenario
         try:
             self.scenario = load_scenario(self.get_parameter('scenario').value)
             self.params: VehicleParams = self.scenario.vehicle_params()
@@ -139,15 +139,15 @@ class PlantNode(Node):
         self.beams_cv = threading.Condition()
         self.flight_thread: Optional[threading.Thread] = None
         self.stop_event = threading.Event()
-        self.clock_pub = self.create_publisher(Clock, '/clock', CLOCK_QOS)
+        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, qos_for(topics.CLOCK))
         # Deep reliable queues: a fast sim-time flight publishes in bursts, and a recorder or
         # monitor that falls behind must not lose samples.
-        self.odom_pub = self.create_publisher(Odometry, '/uav/odometry', 1000)
-        self.control_pub = self.create_publisher(ControlInput, '/uav/control', 1000)
-        self.status_pub = self.create_publisher(FlightStatus, '/uav/flight_status', LATCHED_QOS)
-        self.create_subscription(ControlProfile, '/isac/plan/control_profile', self.on_profile, LATCHED_QOS)
-        self.create_subscription(Waypoints, '/isac/plan/waypoints', self.on_waypoints, LATCHED_QOS)
-        self.create_subscription(SlotBeamforming, '/isac/beamforming', self.on_beams, 10)
+        self.odom_pub = self.create_publisher(Odometry, topics.ODOMETRY, qos_for(topics.ODOMETRY))
+        self.control_pub = self.create_publisher(ControlInput, topics.CONTROL, qos_for(topics.CONTROL))
+        self.status_pub = self.create_publisher(FlightStatus, topics.FLIGHT_STATUS, qos_for(topics.FLIGHT_STATUS))
+        self.create_subscription(ControlProfile, topics.PLAN_CONTROL_PROFILE, self.on_profile, qos_for(topics.PLAN_CONTROL_PROFILE))
+        self.create_subscription(Waypoints, topics.PLAN_WAYPOINTS, self.on_waypoints, qos_for(topics.PLAN_WAYPOINTS))
+        self.create_subscription(SlotBeamforming, topics.BEAMFORMING, self.on_beams, qos_for(topics.BEAMFORMING))
         self.pending_timer = None
         self.publish_status('waiting', 0.0, float('nan'), 'waiting for a plan on /isac/plan/waypoints')
         self.get_logger().info('plant ready: waiting for a plan')

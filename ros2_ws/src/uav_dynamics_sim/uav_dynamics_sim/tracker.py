@@ -33,7 +33,7 @@ from . import _equations as eq
 from . import _kernels
 from .integrate import resolve_backend, rollout
 from .models import SixDofModel
-from .vehicle import VehicleParams
+from isac_common.vehicle import VehicleParams
 
 __all__ = ['TrackerGains', 'Disturbances', 'Reference', 'FeedForward', 'CascadedPidTracker', 'PlantSimulator',
            'TrackingLog', 'simulate_tracking', 'trim_attitude', 'circle_reference', 'corner_reference',

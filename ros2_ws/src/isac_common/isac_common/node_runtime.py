@@ -1,6 +1,6 @@
-"""What every mission node shares: the latched QoS of DESIGN.md and the ``main`` loop
-(rclpy.init with ``sys.argv`` so ``--ros-args`` works, spin, clean exit 0 on SIGINT/SIGTERM,
-teardown). It lives in the lowest package of the graph, which every node depends on."""
+"""What every mission node shares: the ``main`` loop (rclpy.init with ``sys.argv`` so
+``--ros-args`` works, spin, clean exit 0 on SIGINT/SIGTERM, teardown).  ``LATCHED_QOS`` is
+re-exported from :mod:`isac_common.qos` for the nodes' convenience."""
 from __future__ import annotations
 
 import sys
@@ -9,11 +9,10 @@ from typing import Callable, Optional
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-# Latched topics (scenario, plan, flight status): RELIABLE + TRANSIENT_LOCAL, depth 1, both ends.
-LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+from .qos import LATCHED_QOS
+
+__all__ = ['LATCHED_QOS', 'run_node']
 
 
 def run_node(factory: Callable[[], Node], threads: int = 1, args: Optional[list[str]] = None) -> None:

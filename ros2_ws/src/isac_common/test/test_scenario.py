@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import yaml
 
-from isac_beamformer.scenario import SCENARIO_DIR, ScenarioError, load_scenario, scenario_from_dict
+from isac_common.scenario import SCENARIO_DIR, ScenarioError, load_scenario, scenario_from_dict
 
 
 def _paper_dict() -> dict:

@@ -1,7 +1,7 @@
 """Scenario description of the UAV ISAC mission (paper Section IV, Table II).
 
 A scenario is a YAML file; ``load_scenario('paper')`` / ``load_scenario('quick')`` load the
-shipped ones in ``isac_beamformer/scenarios/``, any other argument is a path.  Every field is
+shipped ones in ``isac_common/scenarios/``, any other argument is a path.  Every field is
 validated on load; errors are :class:`ScenarioError` (a ``ValueError``) naming the field.
 
 YAML conventions (physical units, dB where the paper quotes dB):
@@ -9,7 +9,7 @@ YAML conventions (physical units, dB where the paper quotes dB):
 - ``noise_power_dbm`` (or ``noise_power_w``): sigma_m^2.
 - ``gain_threshold_dbm`` or ``gain_thresholds_w``: Theta_j^th, a scalar for all targets or a
   per-target list.
-- ``vehicle``: a mapping handed to ``uav_dynamics_sim.vehicle.VehicleParams.from_dict``.
+- ``vehicle``: a mapping handed to ``isac_common.vehicle.VehicleParams.from_dict``.
 """
 from __future__ import annotations
 
@@ -23,6 +23,9 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
+from .vehicle import VehicleParams
+from .units import db_to_linear, dbm_to_w
+
 SCENARIO_DIR = Path(__file__).resolve().parent / 'scenarios'
 
 
@@ -34,28 +37,18 @@ class ScenarioError(ValueError):
         self.field = field_name
 
 
-def _vehicle_from_dict(d: Mapping[str, Any]) -> Any:
-    """Convert the ``vehicle`` mapping to ``VehicleParams`` (Table II defaults for missing keys).
-
-    When ``uav_dynamics_sim`` is not importable (not on the path), the validated mapping itself is
-    kept; :meth:`Scenario.vehicle_params` converts it once the package is available.
-    """
-    for k, v in d.items():
+def _vehicle_from_dict(d: Mapping[str, Any]) -> VehicleParams:
+    """Convert the ``vehicle`` mapping to ``VehicleParams`` (Table II defaults for missing keys)."""
+    for k in d:
         if not isinstance(k, str):
             raise ScenarioError('vehicle', f'key {k!r} is not a string')
-    try:
-        from uav_dynamics_sim.vehicle import VehicleParams
-    except ImportError:
-        return dict(d)
     try:
         return VehicleParams.from_dict(dict(d))
     except ValueError as exc:
         raise ScenarioError('vehicle', str(exc)) from exc
 
 
-def _vehicle_to_dict(v: Any) -> dict:
-    if isinstance(v, Mapping):
-        return dict(v)
+def _vehicle_to_dict(v: VehicleParams) -> dict:
     return dict(v.to_dict())
 
 
@@ -84,7 +77,7 @@ class Scenario:
     goal: np.ndarray
     horizon_s: float
     num_slots: int
-    vehicle: Any
+    vehicle: VehicleParams
     initial_state_3dof: np.ndarray
     initial_state_6dof: np.ndarray
     source: str = field(default='', compare=False)
@@ -101,14 +94,8 @@ class Scenario:
     def slot_duration_s(self) -> float:
         return self.horizon_s / self.num_slots
 
-    def vehicle_params(self) -> Any:
-        """The ``vehicle`` field as ``uav_dynamics_sim.vehicle.VehicleParams``."""
-        if isinstance(self.vehicle, Mapping):
-            from uav_dynamics_sim.vehicle import VehicleParams
-            try:
-                return VehicleParams.from_dict(dict(self.vehicle))
-            except ValueError as exc:
-                raise ScenarioError('vehicle', str(exc)) from exc
+    def vehicle_params(self) -> VehicleParams:
+        """The vehicle's parameters (Table II unless the scenario overrides them)."""
         return self.vehicle
 
     def with_threshold(self, theta_w: float | np.ndarray) -> 'Scenario':
@@ -227,8 +214,8 @@ def scenario_from_dict(d: Mapping[str, Any], source: str = '') -> Scenario:
             return _float(d, lin, positive=True)
         return db_to_lin(_float(d, log))
 
-    beta0 = lin_or_db('beta0', 'beta0_db', lambda x: 10.0 ** (x / 10.0))
-    noise = lin_or_db('noise_power_w', 'noise_power_dbm', lambda x: 1e-3 * 10.0 ** (x / 10.0))
+    beta0 = lin_or_db('beta0', 'beta0_db', db_to_linear)
+    noise = lin_or_db('noise_power_w', 'noise_power_dbm', dbm_to_w)
 
     users = _array(d.get('users'), 'users', (None, 2)) if 'users' in d else None
     if users is None:
@@ -258,7 +245,7 @@ def scenario_from_dict(d: Mapping[str, Any], source: str = '') -> Scenario:
     if th.shape[0] != j:
         raise ScenarioError(key, f'{th.shape[0]} thresholds for {j} targets')
     if key == 'gain_threshold_dbm':
-        th = 1e-3 * 10.0 ** (th / 10.0)
+        th = dbm_to_w(th)
     elif np.any(th < 0):
         raise ScenarioError(key, 'must be >= 0')
     th = np.array(th, dtype=float)
@@ -300,7 +287,7 @@ def scenario_from_dict(d: Mapping[str, Any], source: str = '') -> Scenario:
 
 
 def shipped_scenarios() -> list[str]:
-    """Names of the scenarios shipped in ``isac_beamformer/scenarios``."""
+    """Names of the scenarios shipped in ``isac_common/scenarios``."""
     return sorted(p.stem for p in SCENARIO_DIR.glob('*.yaml'))
 
 

@@ -1,0 +1,24 @@
+"""rclpy QoS profiles of the kinds in :mod:`isac_common.topics` (the one place they are built)."""
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from .topics import BEST_EFFORT, BY_NAME, LATCHED, RELIABLE, STREAM_DEPTH
+
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+STREAM_QOS = QoSProfile(depth=STREAM_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+_BY_KIND = {LATCHED: LATCHED_QOS, RELIABLE: STREAM_QOS, BEST_EFFORT: CLOCK_QOS}
+
+
+def qos_of_kind(kind: str) -> QoSProfile:
+    """The profile of a QoS kind ('latched', 'reliable', 'best_effort')."""
+    return _BY_KIND[kind]
+
+
+def qos_for(topic: str) -> QoSProfile:
+    """The contract QoS of a mission topic (KeyError for a topic outside the contract)."""
+    return _BY_KIND[BY_NAME[topic].kind]
