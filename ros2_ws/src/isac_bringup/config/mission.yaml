@@ -1,9 +1,11 @@
-# Default ROS parameters of a mission with scheme P0 (used by `isac mission --scheme P0`).
-# Layout: node_name: ros__parameters: {...}. `isac mission --params FILE` merges a file of the
-# same layout over this one; unknown nodes or keys and wrong types are refused.
+# Default ROS parameters of every mission (`isac mission`): the one mission config.
+# Layout: node_name: ros__parameters: {...}. `isac mission --scheme S` sets planner.scheme;
+# `isac mission --params FILE` merges a file of the same layout over this one; unknown nodes or
+# keys and wrong types are refused. Each node's own declared defaults equal these values
+# (tests/test_config.py starts every node and compares).
 planner:
   ros__parameters:
-    scheme: P0                    # P0 (model-free [15]), P1 (3-DoF, eq. 13), P2 (6-DoF, eq. 36)
+    scheme: P2                    # P0 (model-free [15]), P1 (3-DoF, eq. 13), P2 (6-DoF, eq. 36); --scheme sets it
     use_beamformer_service: true  # per-slot beams from /isac_beamformer/solve
     service_timeout_s: 60.0
     call_timeout_s: 900.0
@@ -34,6 +36,11 @@ plant:
 sensing_monitor:
   ros__parameters:
     max_pending: 2000
+visualizer:
+  ros__parameters:
+    update_period_s: 0.5           # sim s between /isac/markers scenes within a slot (every slot and plan too)
+    grid_cell_m: 10.0             # beam-pattern ground grid cell [m]
+    grid_margin_m: 60.0           # grid margin around users, targets, start, goal [m]
 recorder:
   ros__parameters:
     storage: mcap                 # mcap or sqlite3
