@@ -81,6 +81,9 @@ SRC_HASH="$(cd "$WS" && find src -type f ! -path '*/__pycache__/*' ! -name '*.py
 SRC_HASH="$SRC_HASH-$REQ_HASH"
 if [ "$(cat "$WS/install/.isac-build" 2>/dev/null)" != "$SRC_HASH" ]; then
   say "colcon build (ros2_ws)"
+  # A file removed from a package leaves a dangling symlink in build/ (symlink install) that
+  # colcon then fails to copy: drop dangling links first.
+  [ -d "$WS/build" ] && find "$WS/build" -xtype l -delete 2>/dev/null
   # shellcheck disable=SC1091
   ISAC_VENV="$VENV" . "$ROOT/tools/env.sh"
   if ! (cd "$WS" && "$VENV/bin/colcon" build --symlink-install --event-handlers console_direct- \
