@@ -40,18 +40,19 @@ def main(argv: list[str] | None = None) -> int:
                     help='override the gain threshold of every target [dBm]')
     ap.add_argument('--json', action='store_true', help='print the slot as JSON')
     args = ap.parse_args(argv)
-    from isac_beamformer import slot_solver
-    from isac_common.scenario import ScenarioError, load_scenario
+    from isac_common.errors import InputError
+    from isac_common.scenario import load_scenario
     if not (math.isfinite(args.x) and math.isfinite(args.y)):
-        print('isac beamform: --x and --y must be finite numbers', file=sys.stderr)
+        print('isac beamform: error: --x and --y must be finite numbers', file=sys.stderr)
         return 2
-    try:
+    try:   # before the solver's heavy imports: a bad file is refused at once
         scn = load_scenario(args.scenario)
         if args.theta_th_dbm is not None:
             scn = scn.with_threshold(dbm_to_w(args.theta_th_dbm))
-    except (ScenarioError, OSError) as exc:
-        print(f'isac beamform: {exc}', file=sys.stderr)
+    except InputError as exc:
+        print(f'isac beamform: error: {exc}', file=sys.stderr)
         return 2
+    from isac_beamformer import slot_solver
     res = slot_solver.solve_slot(scn, np.array([args.x, args.y]))
     if args.json:
         print(json.dumps(result_to_json(res, scn, args.x, args.y), indent=2))

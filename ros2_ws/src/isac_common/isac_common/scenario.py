@@ -1,8 +1,12 @@
 """Scenario description of the UAV ISAC mission (paper Section IV, Table II).
 
 A scenario is a YAML file; ``load_scenario('paper')`` / ``load_scenario('quick')`` load the
-shipped ones in ``isac_common/scenarios/``, any other argument is a path.  Every field is
-validated on load; errors are :class:`ScenarioError` (a ``ValueError``) naming the field.
+shipped ones in ``isac_common/scenarios/``, any other argument is a path.  The file is read
+by the project's one defensive reader (:func:`isac_common.files.read_mapping`: UTF-8, a mapping,
+no duplicate keys, no NaN/inf, bounded size); every field is validated; the sizes (antennas,
+users, targets, slots, horizon, RK4 steps per slot) are checked against
+:class:`isac_common.limits.Limits` before any array is built.  Errors are :class:`ScenarioError`
+(an :class:`isac_common.errors.InputError`, a ``ValueError``), one line naming the file and the field.
 
 YAML conventions (physical units, dB where the paper quotes dB):
 - ``beta0_db`` (or linear ``beta0``): channel power gain at the reference distance 1 m, eq. (4).
@@ -21,20 +25,25 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-import yaml
 
+from .errors import InputError
+from .files import read_mapping
+from .limits import DEFAULT_LIMITS, LimitError, Limits
 from .vehicle import VehicleParams
 from .units import db_to_linear, dbm_to_w
 
 SCENARIO_DIR = Path(__file__).resolve().parent / 'scenarios'
 
 
-class ScenarioError(ValueError):
-    """Invalid scenario; ``field`` names the offending field."""
+class ScenarioError(InputError):
+    """Invalid scenario; ``field`` names the offending field, ``source`` the file (if any)."""
 
-    def __init__(self, field_name: str, message: str) -> None:
-        super().__init__(f'scenario field {field_name!r}: {message}')
-        self.field = field_name
+    def __init__(self, field_name: str, message: str, source: str = '') -> None:
+        super().__init__(message, source=source, field=field_name)
+
+    def _line(self) -> str:
+        where = f'{self.source}: ' if self.source else ''
+        return f'{where}scenario field {self.field!r}: {self.detail}'.replace('\n', ' ')
 
 
 def _vehicle_from_dict(d: Mapping[str, Any]) -> VehicleParams:
@@ -44,8 +53,8 @@ def _vehicle_from_dict(d: Mapping[str, Any]) -> VehicleParams:
             raise ScenarioError('vehicle', f'key {k!r} is not a string')
     try:
         return VehicleParams.from_dict(dict(d))
-    except ValueError as exc:
-        raise ScenarioError('vehicle', str(exc)) from exc
+    except (ValueError, TypeError, OverflowError) as exc:
+        raise ScenarioError('vehicle', str(exc)) from None
 
 
 def _vehicle_to_dict(v: VehicleParams) -> dict:
@@ -148,7 +157,10 @@ def _float(d: Mapping[str, Any], key: str, *, positive: bool = False, nonneg: bo
     v = d[key]
     if not _is_number(v):
         raise ScenarioError(key, f'expected a number, got {type(v).__name__}')
-    v = float(v)
+    try:
+        v = float(v)
+    except OverflowError:
+        raise ScenarioError(key, 'must be finite') from None
     if not math.isfinite(v):
         raise ScenarioError(key, 'must be finite')
     if positive and v <= 0:
@@ -182,7 +194,7 @@ def _array(v: Any, key: str, shape: tuple) -> np.ndarray:
         if flat.size and not all(_is_number(x) for x in flat.ravel()):
             raise ValueError
         a = np.asarray(v, dtype=float)
-    except (ValueError, TypeError):
+    except (ValueError, TypeError, OverflowError):
         raise ScenarioError(key, 'expected a numeric list of shape '
                             + 'x'.join('?' if s is None else str(s) for s in shape)) from None
     if a.ndim != len(shape) or any(s is not None and a.shape[i] != s for i, s in enumerate(shape)):
@@ -196,13 +208,46 @@ def _array(v: Any, key: str, shape: tuple) -> np.ndarray:
     return a
 
 
-def scenario_from_dict(d: Mapping[str, Any], source: str = '') -> Scenario:
-    """Validate a mapping (YAML content) and build a :class:`Scenario`."""
+def scenario_from_dict(d: Mapping[str, Any], source: str = '', limits: Limits | None = None) -> Scenario:
+    """Validate a mapping (YAML content) and build a :class:`Scenario`.
+
+    The sizes are checked against ``limits`` (default :data:`isac_common.limits.DEFAULT_LIMITS`)
+    first, so an absurd count costs nothing; a :class:`LimitError` is re-raised as a
+    :class:`ScenarioError` naming the field, the limit and its parameter."""
+    try:
+        return _scenario_from_dict(d, source, DEFAULT_LIMITS if limits is None else limits)
+    except ScenarioError as exc:
+        raise exc.with_source(source) if source and source != 'message' else exc
+    except RecursionError:
+        raise ScenarioError('<root>', 'nested too deeply', source) from None
+
+
+def _sizes_first(d: Mapping[str, Any], limits: Limits) -> None:
+    """Limits before allocation: only lengths and scalars are looked at here."""
+    def length(key: str) -> Any:
+        v = d.get(key)
+        return len(v) if isinstance(v, (list, tuple)) else None
+    vehicle = d.get('vehicle')
+    step = vehicle.get('integration_step_s', VehicleParams.integration_step_s) \
+        if isinstance(vehicle, Mapping) else getattr(vehicle, 'integration_step_s', None)
+    try:
+        limits.check_scenario_sizes(num_antennas=d.get('num_antennas'), num_users=length('users'),
+                                    num_targets=length('targets'), num_slots=d.get('num_slots'),
+                                    horizon_s=d.get('horizon_s'), integration_step_s=step)
+    except LimitError as exc:
+        raise ScenarioError(exc.field, exc.detail) from None
+
+
+def _scenario_from_dict(d: Mapping[str, Any], source: str, limits: Limits) -> Scenario:
     if not isinstance(d, Mapping):
         raise ScenarioError('<root>', f'expected a mapping, got {type(d).__name__}')
+    bad_keys = [k for k in d if not isinstance(k, str)]
+    if bad_keys:
+        raise ScenarioError('<root>', f'key {bad_keys[0]!r} is not a string')
     unknown = sorted(set(d) - _ALLOWED)
     if unknown:
         raise ScenarioError(str(unknown[0]), 'unknown key')
+    _sizes_first(d, limits)
     name = d.get('name', Path(source).stem if source else 'custom')
     if not isinstance(name, str) or not name:
         raise ScenarioError('name', 'expected a non-empty string')
@@ -239,6 +284,8 @@ def scenario_from_dict(d: Mapping[str, Any], source: str = '') -> Scenario:
         raise ScenarioError('gain_thresholds_w', "give exactly one of 'gain_thresholds_w' / 'gain_threshold_dbm'")
     key = 'gain_thresholds_w' if 'gain_thresholds_w' in d else 'gain_threshold_dbm'
     raw = d[key]
+    if isinstance(raw, (list, tuple)) and len(raw) > max(j, 1):
+        raise ScenarioError(key, f'{len(raw)} thresholds for {j} targets')
     th = _array([raw] if _is_number(raw) else raw, key, (None,))
     if th.shape[0] == 1:
         th = np.full(j, th[0])
@@ -291,17 +338,29 @@ def shipped_scenarios() -> list[str]:
     return sorted(p.stem for p in SCENARIO_DIR.glob('*.yaml'))
 
 
-def load_scenario(name_or_path: str | os.PathLike = 'paper') -> Scenario:
-    """Load a shipped scenario by name (``paper``, ``quick``) or a YAML file by path."""
+def load_scenario(name_or_path: str | os.PathLike = 'paper', limits: Limits | None = None) -> Scenario:
+    """Load a shipped scenario by name (``paper``, ``quick``) or a YAML file by path.
+
+    Raises :class:`ScenarioError` (one line naming the file and the field) for anything
+    wrong: unreadable, not UTF-8, not a mapping, duplicate keys, NaN/inf, wrong types,
+    non-positive physical quantities, sizes over ``limits``."""
+    if not isinstance(name_or_path, (str, os.PathLike)):
+        raise ScenarioError('<file>', f'expected a name or a path, got {type(name_or_path).__name__}')
     s = os.fspath(name_or_path)
+    if not s or '\0' in s:
+        raise ScenarioError('<file>', f'invalid scenario name or path {s!r}')
     path = Path(s)
     if not path.suffix and os.sep not in s and (SCENARIO_DIR / f'{s}.yaml').is_file():
         path = SCENARIO_DIR / f'{s}.yaml'
-    if not path.is_file():
+    try:
+        exists = path.exists()
+    except OSError:
+        exists = False
+    if not exists:
         raise ScenarioError('<file>', f'no such scenario file or shipped name: {s!r} '
                             f'(shipped: {", ".join(shipped_scenarios())})')
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ScenarioError('<file>', f'{path}: invalid YAML: {exc}') from exc
-    return scenario_from_dict(data, source=str(path))
+        data = read_mapping(path, what='scenario file')
+    except InputError as exc:
+        raise ScenarioError(exc.field or '<file>', exc.detail, str(path)) from None
+    return scenario_from_dict(data, source=str(path), limits=limits)
