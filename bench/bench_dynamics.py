@@ -28,7 +28,9 @@ for _pkg in ('isac_common', 'uav_dynamics_sim'):
 
 from uav_dynamics_sim import integrate  # noqa: E402
 from uav_dynamics_sim.models import SixDofModel  # noqa: E402
-from uav_dynamics_sim.tracker import circle_reference, plan_from_profile, simulate_tracking  # noqa: E402
+from uav_dynamics_sim.plant import simulate_tracking  # noqa: E402
+from uav_dynamics_sim.reference import plan_from_profile  # noqa: E402
+from uav_dynamics_sim.trajectories import circle_reference  # noqa: E402
 from isac_common.vehicle import VehicleParams  # noqa: E402
 
 P2_X0 = np.array([450.0, 525.0, -1.0, -15.0, 0.67638, -0.001, -0.26295, 0.0, 0.0, 0.0])
@@ -75,14 +77,20 @@ def main(argv=None) -> int:
     t_pid = best_of(lambda: simulate_tracking(x0, horizon, ref, params=params), args.repeat)
     ff, plan = plan_from_profile(np.arange(P + 1) * T_slot, U, P2_X0, params)
     t_ff = best_of(lambda: simulate_tracking(P2_X0, horizon, plan, params=params, feedforward=ff), args.repeat)
-    t_np = best_of(lambda: simulate_tracking(x0, horizon, ref, params=params, backend='numpy'), 1)
+    t_100 = best_of(lambda: simulate_tracking(x0, horizon, ref, params=params, physics_rate_hz=100.0), args.repeat)
+    # numpy reference plant: 3 s of the mission (its per-second cost is flat), scaled to 30 s
+    t_np = best_of(lambda: simulate_tracking(x0, 3.0, ref, params=params, backend='numpy'), 1) * horizon / 3.0
     res['tracking_realtime_factor_pid'] = horizon / t_pid
     res['tracking_realtime_factor_feedforward'] = horizon / t_ff
+    res['tracking_realtime_factor_pid_100hz_physics'] = horizon / t_100
     res['tracking_realtime_factor_pid_numpy_plant'] = horizon / t_np
-    print(f'tracking, 30 s mission, 100 Hz control, RK4 0.01 s (3000 periods):')
+    print(f'tracking, 30 s mission, 100 Hz control, saturated plant, RK4 physics at 1 kHz (30000 steps):')
     print(f'  PID only            {t_pid * 1e3:8.1f} ms  -> {horizon / t_pid:7.0f}x real time (target >= 200x)')
     print(f'  with feed-forward   {t_ff * 1e3:8.1f} ms  -> {horizon / t_ff:7.0f}x real time')
-    print(f'  numpy plant (ref.)  {t_np * 1e3:8.1f} ms  -> {horizon / t_np:7.0f}x real time')
+    print(f'  physics at 100 Hz   {t_100 * 1e3:8.1f} ms  -> {horizon / t_100:7.0f}x real time '
+          f'(1 kHz costs {t_pid / t_100:.2f}x)')
+    print(f'  numpy plant (ref.)  {t_np * 1e3:8.1f} ms  -> {horizon / t_np:7.0f}x real time '
+          f'(numba {t_np / t_pid:.0f}x faster)')
 
     # 2. rollout 60 slots x 50 steps
     t_nb = best_of(lambda: integrate.rollout(model, P2_X0, U, T_slot, K, backend='numba'), args.repeat)

@@ -12,12 +12,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Tuple, Union
 
-__all__ = ['VehicleParams']
+__all__ = ['VehicleParams', 'dataclass_from_mapping']
 
 # Fields that must be strictly positive (physical constants of Table II and the integrator step).
-_POSITIVE = ('mass', 'g', 'arm_length', 'k_p', 'k_m', 'i_xx', 'i_yy', 'i_zz', 'integration_step_s')
+_POSITIVE = ('mass', 'g', 'arm_length', 'k_p', 'k_m', 'i_xx', 'i_yy', 'i_zz', 'integration_step_s',
+             'max_thrust_to_weight')
 # Fields that may be zero (a drag-free or gyro-free vehicle is a valid idealisation) but not negative.
-_NON_NEGATIVE = ('k_d', 'k_dx', 'k_dy', 'k_dz', 'k_dmx', 'k_dmy', 'k_dmz', 'i_m')
+_NON_NEGATIVE = ('k_d', 'k_dx', 'k_dy', 'k_dz', 'k_dmx', 'k_dmy', 'k_dmz', 'i_m', 'min_rotor_speed_squared')
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,10 @@ class VehicleParams:
     u_max: Tuple[float, float, float] = (1e5, 1e5, 2e5)   # U_i^max [rad^2/s^2]
     chi_max: float = math.pi / 4                          # [rad]
     integration_step_s: float = 0.01                      # [s]
+    # Rotor envelope (not in Table II): xi_min^2 <= xi_i^2 <= xi_max^2 for each rotor with
+    # xi_max^2 = max_thrust_to_weight * m g / (4 K_p); motors cannot pull, so xi_min^2 >= 0.
+    max_thrust_to_weight: float = 2.0                     # total lift at xi_max over m g [-]
+    min_rotor_speed_squared: float = 0.0                  # xi_min^2 [rad^2/s^2]
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -65,6 +70,12 @@ class VehicleParams:
                 raise ValueError(f'vehicle field {name!r}: must be >= 0, got {value!r}')
         if not 0.0 < self.chi_max < math.pi / 2:
             raise ValueError(f'vehicle field \'chi_max\': must be in (0, pi/2), got {self.chi_max!r}')
+        if not self.max_thrust_to_weight > 1.0:
+            raise ValueError('vehicle field \'max_thrust_to_weight\': must be > 1 (the vehicle must lift '
+                             f'itself), got {self.max_thrust_to_weight!r}')
+        if not self.min_rotor_speed_squared < self.max_rotor_speed_squared:
+            raise ValueError('vehicle field \'min_rotor_speed_squared\': must be below xi_max^2 = '
+                             f'{self.max_rotor_speed_squared:.6g}, got {self.min_rotor_speed_squared!r}')
 
     # Short aliases matching the paper's symbols.
     @property
@@ -77,6 +88,16 @@ class VehicleParams:
         """sum_i xi_i^2 at level hover, m g / K_p (eq. 20 with zero roll and pitch) [rad^2/s^2]."""
         return self.mass * self.g / self.k_p
 
+    @property
+    def hover_rotor_speed_squared(self) -> float:
+        """xi_h^2 = m g / (4 K_p), each rotor's speed squared at level hover [rad^2/s^2]."""
+        return self.hover_lift_sum / 4.0
+
+    @property
+    def max_rotor_speed_squared(self) -> float:
+        """xi_max^2 = max_thrust_to_weight * m g / (4 K_p) [rad^2/s^2]."""
+        return self.max_thrust_to_weight * self.hover_rotor_speed_squared
+
     @classmethod
     def field_names(cls) -> Tuple[str, ...]:
         return tuple(f.name for f in dataclasses.fields(cls))
@@ -87,13 +108,7 @@ class VehicleParams:
 
         Raises ValueError (one line, naming the field) for an unknown key, a wrong type or a bad value.
         """
-        if not isinstance(d, Mapping):
-            raise ValueError(f'vehicle: expected a mapping, got {type(d).__name__}')
-        known = set(cls.field_names())
-        for k in d:
-            if k not in known:
-                raise ValueError(f'vehicle: unknown key {k!r} (known: {", ".join(sorted(known))})')
-        return cls(**dict(d))
+        return dataclass_from_mapping(cls, d, 'vehicle')
 
     def to_dict(self) -> dict:
         """Plain, YAML-friendly mapping; ``from_dict(to_dict())`` round-trips exactly."""
@@ -115,6 +130,18 @@ class VehicleParams:
                 raise ValueError(f'vehicle: key {key!r} not found in {path}')
             doc = doc[key] or {}
         return cls.from_dict(doc)
+
+
+def dataclass_from_mapping(cls: Any, d: Mapping[str, Any], what: str) -> Any:
+    """``cls(**d)`` for a dataclass ``cls``; a one-line ValueError starting with ``what`` for a
+    non-mapping or an unknown key (the field validation is the dataclass's own)."""
+    if not isinstance(d, Mapping):
+        raise ValueError(f'{what}: expected a mapping, got {type(d).__name__}')
+    known = {f.name for f in dataclasses.fields(cls)}
+    for k in d:
+        if k not in known:
+            raise ValueError(f'{what}: unknown key {k!r} (known: {", ".join(sorted(known))})')
+    return cls(**dict(d))
 
 
 def _as_float(name: str, value: Any) -> float:

@@ -24,7 +24,8 @@ except Exception:  # pragma: no cover - numba missing: plain Python/numpy only
 
 # Layout of the parameter vector (shared by numpy and numba back-ends).
 P_MASS, P_G, P_L, P_KP, P_KM, P_KD, P_KDX, P_KDY, P_KDMX, P_KDMY, P_KDMZ, P_IM, P_IXX, P_IYY, P_IZZ = range(15)
-N_PARAMS = 15
+P_XI_SQ_MAX = 15        # xi_max^2 of the rotors (the plant's saturation, eq6_accel_plant)
+N_PARAMS = 16
 
 # Floor of the sqrt argument when recovering rotor speeds xi_i = sqrt(xi_i^2): a control that asks
 # for a negative xi_i^2 is physically infeasible (reported by control_feasibility); the model keeps
@@ -51,6 +52,7 @@ def param_vector(params) -> np.ndarray:
     v[P_IXX] = params.i_xx
     v[P_IYY] = params.i_yy
     v[P_IZZ] = params.i_zz
+    v[P_XI_SQ_MAX] = params.max_rotor_speed_squared
     return v
 
 
@@ -104,12 +106,55 @@ def eq6_rotor_sq(roll, pitch, u1, u2, u3, p):
     return s1, s2, s3, s4, S
 
 
+# d xi_i^2 / d (u1, u2, u3) of :func:`eq6_rotor_sq` (constant: the mixing is linear in u).
+EQ6_ROTOR_SQ_DU = ((0.0, -0.5, 0.25), (0.5, 0.0, -0.25), (0.0, 0.5, 0.25), (-0.5, 0.0, -0.25))
+
+
+@_jitable
+def eq6_rotor_sq_partials(roll, pitch, p):
+    """d xi_i^2 / d roll and d xi_i^2 / d pitch of :func:`eq6_rotor_sq` (the same for every rotor i).
+
+    Only the lift S(zeta, eta) = m g / (K_p cos(zeta) cos(eta)) of (20) depends on the attitude, and
+    xi_i^2 = S/4 + (linear in u), so d xi_i^2/d zeta = S tan(zeta) / 4, d xi_i^2/d eta = S tan(eta) / 4.
+    """
+    S = p[P_MASS] * p[P_G] / (p[P_KP] * np.cos(roll) * np.cos(pitch))
+    return 0.25 * S * np.tan(roll), 0.25 * S * np.tan(pitch)
+
+
 @_jitable
 def eq6_lambda(roll, pitch, u1, u2, u3, p):
     """Lambda = -xi1 + xi2 - xi3 + xi4 of (18), xi_i = sqrt(max(xi_i^2, XI_SQ_FLOOR))."""
     s1, s2, s3, s4, S = eq6_rotor_sq(roll, pitch, u1, u2, u3, p)
     return (-np.sqrt(np.maximum(s1, XI_SQ_FLOOR)) + np.sqrt(np.maximum(s2, XI_SQ_FLOOR))
             - np.sqrt(np.maximum(s3, XI_SQ_FLOOR)) + np.sqrt(np.maximum(s4, XI_SQ_FLOOR)))
+
+
+@_jitable
+def _eq6_accel_core(vx, vy, roll, pitch, yaw, wr, wp, wy, u1, u2, u3, lam, lift_ratio, p):
+    """Rows of (36) for given controls, gyroscopic Lambda (18) and total lift relative to (20).
+
+    ``lift_ratio`` = (sum of the realised xi_i^2) / S of (20): 1 for the model (36) itself, whose
+    lift holds the altitude by construction; below 1 when the plant's rotors saturate, which scales
+    the horizontal projection of the lift (the thrust direction is that of (15)).
+    """
+    g = p[P_G]
+    m = p[P_MASS]
+    tz = np.tan(roll)
+    te = np.tan(pitch)
+    ce = np.cos(pitch)
+    cg = np.cos(yaw)
+    sg = np.sin(yaw)
+    ax = lift_ratio * g * (te * cg + tz * sg / ce) - p[P_KDX] * np.abs(vx) * vx / m
+    ay = lift_ratio * g * (te * sg - tz * cg / ce) - p[P_KDY] * np.abs(vy) * vy / m
+    ixx = p[P_IXX]
+    iyy = p[P_IYY]
+    izz = p[P_IZZ]
+    im = p[P_IM]
+    lkp = p[P_L] * p[P_KP]
+    dwr = (lkp * u1 + (iyy - izz) * wp * wy + im * lam * wp - p[P_KDMX] * np.abs(wr) * wr) / ixx
+    dwp = (lkp * u2 + (izz - ixx) * wr * wy - im * lam * wr - p[P_KDMY] * np.abs(wp) * wp) / iyy
+    dwy = (p[P_KM] * u3 + (ixx - iyy) * wr * wp - p[P_KDMZ] * np.abs(wy) * wy) / izz
+    return ax, ay, dwr, dwp, dwy
 
 
 @_jitable
@@ -125,25 +170,68 @@ def eq6_accel(vx, vy, roll, pitch, yaw, wr, wp, wy, u1, u2, u3, p):
     Coriolis terms, the gyroscopic term I_m Lambda (18) and friction torques (19) written as
     sign(w) K w^2 = K |w| w.
     """
+    lam = eq6_lambda(roll, pitch, u1, u2, u3, p)
+    return _eq6_accel_core(vx, vy, roll, pitch, yaw, wr, wp, wy, u1, u2, u3, lam, 1.0, p)
+
+
+@_jitable
+def eq6_rotor_saturate(roll, pitch, u1, u2, u3, p):
+    """The controls the rotors realise when each xi_i^2 is clamped to [0, xi_max^2].
+
+    Motors cannot pull (xi_i^2 >= 0) nor exceed xi_max^2 (``P_XI_SQ_MAX``).  With d_i = clamped
+    - demanded xi_i^2 (zero for a rotor inside its range), the realised controls of (34) are
+    u1 + d2 - d4, u2 + d3 - d1, u3 + d1 + d3 - d2 - d4 (bit-identical to u when no rotor
+    clamps) and the realised lift is S + sum d_i.  Returns (u1', u2', u3', Lambda', S'/S, n)
+    with Lambda' of (18) from the clamped speeds and n the number of clamped rotors.
+    """
+    s1, s2, s3, s4, S = eq6_rotor_sq(roll, pitch, u1, u2, u3, p)
+    hi = p[P_XI_SQ_MAX]
+    c1 = np.minimum(np.maximum(s1, 0.0), hi)
+    c2 = np.minimum(np.maximum(s2, 0.0), hi)
+    c3 = np.minimum(np.maximum(s3, 0.0), hi)
+    c4 = np.minimum(np.maximum(s4, 0.0), hi)
+    d1 = c1 - s1
+    d2 = c2 - s2
+    d3 = c3 - s3
+    d4 = c4 - s4
+    lam = (-np.sqrt(np.maximum(c1, XI_SQ_FLOOR)) + np.sqrt(np.maximum(c2, XI_SQ_FLOOR))
+           - np.sqrt(np.maximum(c3, XI_SQ_FLOOR)) + np.sqrt(np.maximum(c4, XI_SQ_FLOOR)))
+    n = 1.0 * (d1 != 0.0) + 1.0 * (d2 != 0.0) + 1.0 * (d3 != 0.0) + 1.0 * (d4 != 0.0)
+    return (u1 + d2 - d4, u2 + d3 - d1, u3 + d1 + d3 - d2 - d4, lam, 1.0 + (d1 + d2 + d3 + d4) / S, n)
+
+
+@_jitable
+def eq6_accel_plant(vx, vy, roll, pitch, yaw, wr, wp, wy, u1, u2, u3, p):
+    """The plant's rows of (36): :func:`eq6_accel` with every rotor saturated in [0, xi_max^2]
+    (:func:`eq6_rotor_saturate`); equal to :func:`eq6_accel` while no rotor clamps."""
+    v1, v2, v3, lam, ratio, _ = eq6_rotor_saturate(roll, pitch, u1, u2, u3, p)
+    return _eq6_accel_core(vx, vy, roll, pitch, yaw, wr, wp, wy, v1, v2, v3, lam, ratio, p)
+
+
+@_jitable
+def eq6_trim_attitude(ax, ay, vx, vy, yaw, bmax, p):
+    """Invert the translational rows of (36): roll zeta, pitch eta giving the horizontal
+    acceleration (ax, ay) at velocity (vx, vy) and yaw gamma.
+
+    b = a + K_d |v| v / m;  b_x cos(gamma) + b_y sin(gamma) = g tan(eta),
+    b_x sin(gamma) - b_y cos(gamma) = g tan(zeta) / cos(eta).  |b| = g tan(tilt) exactly, so the
+    total tilt is limited by scaling b back to |b| <= ``bmax`` (direction kept; ``np.inf`` for no
+    limit).  Returns (roll, pitch, limited).
+    """
     g = p[P_G]
     m = p[P_MASS]
-    tz = np.tan(roll)
-    te = np.tan(pitch)
-    ce = np.cos(pitch)
+    bx = ax + p[P_KDX] * np.abs(vx) * vx / m
+    by = ay + p[P_KDY] * np.abs(vy) * vy / m
+    nb = np.hypot(bx, by)
+    limited = nb > bmax
+    scale = np.minimum(1.0, bmax / np.maximum(nb, 1e-300))
+    bx = bx * scale
+    by = by * scale
     cg = np.cos(yaw)
     sg = np.sin(yaw)
-    ax = g * (te * cg + tz * sg / ce) - p[P_KDX] * np.abs(vx) * vx / m
-    ay = g * (te * sg - tz * cg / ce) - p[P_KDY] * np.abs(vy) * vy / m
-    lam = eq6_lambda(roll, pitch, u1, u2, u3, p)
-    ixx = p[P_IXX]
-    iyy = p[P_IYY]
-    izz = p[P_IZZ]
-    im = p[P_IM]
-    lkp = p[P_L] * p[P_KP]
-    dwr = (lkp * u1 + (iyy - izz) * wp * wy + im * lam * wp - p[P_KDMX] * np.abs(wr) * wr) / ixx
-    dwp = (lkp * u2 + (izz - ixx) * wr * wy - im * lam * wr - p[P_KDMY] * np.abs(wp) * wp) / iyy
-    dwy = (p[P_KM] * u3 + (ixx - iyy) * wr * wp - p[P_KDMZ] * np.abs(wy) * wy) / izz
-    return ax, ay, dwr, dwp, dwy
+    pitch = np.arctan((bx * cg + by * sg) / g)
+    roll = np.arctan(np.cos(pitch) * (bx * sg - by * cg) / g)
+    return roll, pitch, limited
 
 
 @_jitable

@@ -2,7 +2,8 @@
 
 ``numba.njit`` is applied to the very functions the numpy API uses, so there is one source of the
 model.  If numba is missing, ``AVAILABLE`` is False and callers fall back to the numpy reference.
-Model ids: 0 = 3-DoF (13), 1 = 6-DoF (36).
+Model ids: 0 = 3-DoF (13), 1 = 6-DoF (36), 2 = the plant: 6-DoF (36) with every rotor saturated in
+[0, xi_max^2] (``_equations.eq6_accel_plant``).
 """
 from __future__ import annotations
 
@@ -12,8 +13,8 @@ from . import _equations as eq
 
 from isac_common.accel import AVAILABLE, numba
 
-__all__ = ['AVAILABLE', 'rhs_into', 'jac_into', 'rk4_step', 'rk4_rollout', 'rk4_rollout_sens', 'f_batch',
-           'jac_batch', 'lambda_scalar']
+__all__ = ['AVAILABLE', 'rhs_into', 'jac_into', 'rk4_step', 'rk4_held', 'rk4_rollout', 'rk4_rollout_sens',
+           'f_batch', 'jac_batch', 'lambda_scalar', 'trim_scalar']
 
 if AVAILABLE:
     def _jit(fn):
@@ -31,12 +32,21 @@ if AVAILABLE:
     _eq6_accel = eq.eq6_accel
     _eq6_partials = eq.eq6_partials
     _eq6_lambda = eq.eq6_lambda
+    _eq6_accel_plant = eq.eq6_accel_plant
+    _eq6_trim_attitude = eq.eq6_trim_attitude
+    _eq6_rotor_sq = eq.eq6_rotor_sq
+    _P_XI_SQ_MAX = eq.P_XI_SQ_MAX
 
     @_jit
     def lambda_scalar(roll, pitch, u1, u2, u3, p):
         """Lambda of (18) for scalars (the tracker's gyroscopic compensation, ~20x faster than
         evaluating the numpy form on Python floats)."""
         return _eq6_lambda(roll, pitch, u1, u2, u3, p)
+
+    @_jit
+    def trim_scalar(ax, ay, vx, vy, yaw, bmax, p):
+        """The inversion ``_equations.eq6_trim_attitude`` for scalars (the controller's inner call)."""
+        return _eq6_trim_attitude(ax, ay, vx, vy, yaw, bmax, p)
 
     _EQ3_KIN = eq.EQ3_KIN
     _EQ3_ACC_ROWS = eq.EQ3_ACC_ROWS
@@ -47,7 +57,7 @@ if AVAILABLE:
 
     @_jit
     def rhs_into(mid, x, u, p, out):
-        """out = h(x, u) for one state (eq. 13 if mid == 0 else eq. 36)."""
+        """out = h(x, u) for one state (eq. 13 if mid == 0, eq. 36 if 1, the saturated plant if 2)."""
         if mid == 0:
             a = _eq3_accel(x[2], x[3], u[0], u[1], p)
             for k in range(len(_EQ3_KIN)):
@@ -55,7 +65,10 @@ if AVAILABLE:
             for k in range(len(_EQ3_ACC_ROWS)):
                 out[_EQ3_ACC_ROWS[k]] = a[k]
         else:
-            a = _eq6_accel(x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], u[0], u[1], u[2], p)
+            if mid == 1:
+                a = _eq6_accel(x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], u[0], u[1], u[2], p)
+            else:
+                a = _eq6_accel_plant(x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], u[0], u[1], u[2], p)
             for k in range(len(_EQ6_KIN)):
                 out[_EQ6_KIN[k][0]] = x[_EQ6_KIN[k][1]]
             for k in range(len(_EQ6_ACC_ROWS)):
@@ -118,6 +131,34 @@ if AVAILABLE:
         k4 = np.empty(n)
         xt = np.empty(n)
         _rk4_core(mid, x, u, h, p, dist, xn, k1, k2, k3, k4, xt)
+
+    @_jit
+    def rk4_held(mid, x, u, h, n, p, dist, clamped):
+        """n RK4 steps of h from x (updated in place) with u and the extra xdot ``dist`` held
+        (zero-order hold over a control period).  For 6-DoF models, clamped[i] += 1 (i < 4) for each
+        step at whose start rotor i's demanded xi_i^2 lies outside [0, xi_max^2], clamped[4] += 1 if
+        any rotor's does (time in saturation = count * h)."""
+        m = x.shape[0]
+        k1 = np.empty(m)
+        k2 = np.empty(m)
+        k3 = np.empty(m)
+        k4 = np.empty(m)
+        xt = np.empty(m)
+        xn = np.empty(m)
+        hi = p[_P_XI_SQ_MAX]
+        for _ in range(n):
+            if mid != 0:
+                s = _eq6_rotor_sq(x[4], x[5], u[0], u[1], u[2], p)
+                hit = False
+                for i in range(4):
+                    if s[i] < 0.0 or s[i] > hi:
+                        clamped[i] += 1
+                        hit = True
+                if hit:
+                    clamped[4] += 1
+            _rk4_core(mid, x, u, h, p, dist, xn, k1, k2, k3, k4, xt)
+            for i in range(m):
+                x[i] = xn[i]
 
     @_jit
     def rk4_rollout(mid, x0, controls, K, h, p, xs):
@@ -261,5 +302,5 @@ if AVAILABLE:
         for i in range(X.shape[0]):
             jac_into(mid, X[i], U[i], p, A[i], B[i])
 else:  # pragma: no cover
-    rhs_into = jac_into = rk4_step = rk4_rollout = rk4_rollout_sens = f_batch = jac_batch = None
-    lambda_scalar = None
+    rhs_into = jac_into = rk4_step = rk4_held = rk4_rollout = rk4_rollout_sens = f_batch = jac_batch = None
+    lambda_scalar = trim_scalar = None

@@ -21,7 +21,7 @@ import numpy as np
 from . import _kernels
 
 __all__ = ['Rollout', 'rollout', 'rollout_with_sensitivities', 'rk4_step', 'rk4_step_with_jacobians',
-           'resolve_backend', 'NUMBA_AVAILABLE']
+           'advance_held', 'resolve_backend', 'NUMBA_AVAILABLE']
 
 NUMBA_AVAILABLE = _kernels.AVAILABLE
 
@@ -78,7 +78,7 @@ def resolve_backend(model, backend: str = 'auto') -> str:
     """'numba' if requested/available and the model has a compiled kernel, else 'numpy'."""
     if backend not in ('auto', 'numba', 'numpy'):
         raise ValueError(f"backend: expected 'auto', 'numba' or 'numpy', got {backend!r}")
-    has_kernel = NUMBA_AVAILABLE and getattr(model, 'model_id', None) in (0, 1) and hasattr(model, 'p')
+    has_kernel = NUMBA_AVAILABLE and getattr(model, 'model_id', None) in (0, 1, 2) and hasattr(model, 'p')
     if backend == 'numba' and not has_kernel:
         raise ValueError('backend: numba requested but not available for this model')
     if backend == 'auto':
@@ -113,14 +113,43 @@ def _time_grid(P: int, K: int, T: float) -> np.ndarray:
     return (np.arange(P * K + 1) / K) * T
 
 
-def rk4_step(model, x, u, dt: float) -> np.ndarray:
-    """One classical RK4 step with u constant (numpy reference; vectorised over leading axes)."""
+def rk4_step(model, x, u, dt: float, extra=None) -> np.ndarray:
+    """One classical RK4 step with u constant (numpy reference; vectorised over leading axes).
+    ``extra`` (nx,) is a constant added to xdot (the plant's disturbance accelerations)."""
     x = np.asarray(x, dtype=np.float64)
-    k1 = model.f(x, u)
-    k2 = model.f(x + 0.5 * dt * k1, u)
-    k3 = model.f(x + 0.5 * dt * k2, u)
-    k4 = model.f(x + dt * k3, u)
+    e = 0.0 if extra is None else np.asarray(extra, dtype=np.float64)
+    k1 = model.f(x, u) + e
+    k2 = model.f(x + 0.5 * dt * k1, u) + e
+    k3 = model.f(x + 0.5 * dt * k2, u) + e
+    k4 = model.f(x + dt * k3, u) + e
     return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def advance_held(model, x, u, dt: float, n_steps: int, extra=None, clamped=None, backend: str = 'auto'
+                 ) -> np.ndarray:
+    """``n_steps`` RK4 steps of ``dt`` from x with the control u (and ``extra`` xdot) held: the
+    plant's zero-order hold over one control period.  Returns the new state.
+
+    ``clamped`` (5,) int64, 6-DoF models only: entry i < 4 incremented per step at whose start
+    rotor i's demanded xi_i^2 lies outside [0, xi_max^2], entry 4 if any rotor's does (time in
+    saturation = count * dt).
+    """
+    be = resolve_backend(model, backend)
+    x = np.array(x, dtype=np.float64).reshape(-1)
+    u = np.ascontiguousarray(u, dtype=np.float64).reshape(-1)
+    e = np.zeros(model.nx) if extra is None else np.ascontiguousarray(extra, dtype=np.float64)
+    cl = np.zeros(5, dtype=np.int64) if clamped is None else clamped
+    if be == 'numba':
+        _kernels.rk4_held(model.model_id, x, u, float(dt), int(n_steps), model.p, e, cl)
+        return x
+    hi = model.params.max_rotor_speed_squared if model.nx == 10 else None
+    for _ in range(int(n_steps)):
+        if hi is not None:
+            out = (model.rotor_speeds_squared(x, u) < 0.0) | (model.rotor_speeds_squared(x, u) > hi)
+            cl[:4] += out
+            cl[4] += bool(out.any())
+        x = rk4_step(model, x, u, dt, e)
+    return x
 
 
 def rk4_step_with_jacobians(model, x, u, dt: float):
@@ -179,6 +208,8 @@ def rollout_with_sensitivities(model, x0, controls, slot_duration: float, steps_
     """As :func:`rollout`, plus per-step exact discrete Jacobians ``A_k`` (P*K, nx, nx) and
     ``B_k`` (P*K, nx, nu) of the RK4 map x_{k+1} = Phi(x_k, u_slot(k))."""
     x0, controls, T, K = _check(model, x0, controls, slot_duration, steps_per_slot)
+    if getattr(model, 'model_id', None) == 2:
+        raise ValueError('rollout_with_sensitivities: the saturated plant model has no Jacobians')
     P = controls.shape[0]
     dt = T / K
     be = resolve_backend(model, backend)

@@ -16,7 +16,7 @@ from . import _equations as eq
 from . import _kernels
 from isac_common.vehicle import VehicleParams
 
-__all__ = ['ThreeDofModel', 'SixDofModel', 'Feasibility', 'make_model']
+__all__ = ['ThreeDofModel', 'SixDofModel', 'SaturatedSixDofModel', 'Feasibility', 'make_model']
 
 
 def _prep(x, u, nx: int, nu: int) -> Tuple[np.ndarray, np.ndarray, Tuple[int, ...]]:
@@ -180,6 +180,16 @@ class SixDofModel(_Model):
         s1, s2, s3, s4, _ = eq.eq6_rotor_sq(x[..., 4], x[..., 5], u[..., 0], u[..., 1], u[..., 2], self.p)
         return np.stack(np.broadcast_arrays(s1, s2, s3, s4), axis=-1)
 
+    def rotor_speeds_squared_gradients(self, x, u) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(xi^2 (..., 4), d xi^2/dx (..., 4, nx), d xi^2/du (4, nu)) of :meth:`rotor_speeds_squared`."""
+        x, u, batch = _prep(x, u, self.nx, self.nu)
+        s = self.rotor_speeds_squared(x, u)
+        d_roll, d_pitch = eq.eq6_rotor_sq_partials(x[..., 4], x[..., 5], self.p)
+        dx = np.zeros(batch + (4, self.nx))
+        dx[..., 4] = np.broadcast_to(d_roll, batch)[..., None]
+        dx[..., 5] = np.broadcast_to(d_pitch, batch)[..., None]
+        return s, dx, np.array(eq.EQ6_ROTOR_SQ_DU)
+
     def gyro_lambda(self, x, u) -> np.ndarray:
         """Lambda = -xi1 + xi2 - xi3 + xi4 of (18) (with the sqrt floor of _equations.XI_SQ_FLOOR)."""
         x, u, batch = _prep(x, u, self.nx, self.nu)
@@ -201,6 +211,35 @@ class SixDofModel(_Model):
     def hover_rotor_speed(self) -> float:
         """Rotor speed at level hover, sqrt(m g / (4 K_p)) [rad/s]."""
         return math.sqrt(self.params.hover_lift_sum / 4.0)
+
+
+class SaturatedSixDofModel(SixDofModel):
+    """The plant's vehicle: (36) with every rotor saturated in [0, xi_max^2] (motors cannot pull,
+    xi_max^2 = max_thrust_to_weight m g / (4 K_p)), ``_equations.eq6_accel_plant``.
+
+    The commanded (u1, u2, u3) and the lift S of (20) are mixed to xi_i^2, clamped, and mixed back;
+    the horizontal lift scales with the realised total lift.  Same state and controls as
+    :class:`SixDofModel`, identical to it while no rotor clamps.  No Jacobians: it is the ground
+    truth the planner never differentiates.
+    """
+
+    name = '6dof-plant'
+    model_id = 2
+
+    def _accel(self, x, u):
+        return eq.eq6_accel_plant(*self._args(x, u))
+
+    def _partials(self, x, u):
+        raise NotImplementedError('the saturated plant model has no Jacobians (it is not planned with)')
+
+    def saturation(self, x, u) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(realised controls (..., 3), realised lift over S of (20) (...,), number of clamped
+        rotors (...,)) for the commands u at the states x."""
+        x, u, batch = _prep(x, u, self.nx, self.nu)
+        v1, v2, v3, _, ratio, n = eq.eq6_rotor_saturate(x[..., 4], x[..., 5], u[..., 0], u[..., 1], u[..., 2],
+                                                        self.p)
+        return (np.stack(np.broadcast_arrays(v1, v2, v3), axis=-1), np.broadcast_to(ratio, batch).copy(),
+                np.broadcast_to(n, batch).astype(int))
 
 
 def make_model(name: str, params: Optional[VehicleParams] = None) -> _Model:

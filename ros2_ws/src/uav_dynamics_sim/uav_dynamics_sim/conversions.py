@@ -1,0 +1,168 @@
+"""The plant's messages: validation of the latched plan, the flight it defines, and the odometry /
+control / status messages of the flown state.  No rclpy (message classes only), so it is tested
+without a graph.
+
+The flight of a plan starts in the state its own plan starts from:
+
+* a 6-DoF control profile (P2): its initial state (33), eq. (38d), flown with the profile as
+  feed-forward against its planned trajectory;
+* otherwise (P0: model-free; P1: 3-DoF) the waypoint reference's first sample: position and
+  velocity of the plan (a 3-DoF profile's own x_hat_0 when present), attitude trimmed by the
+  inversion of (36) for the plan's initial acceleration at yaw 0, with the trim's rates: a 6-DoF
+  state consistent with the 3-DoF one.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Optional
+
+import numpy as np
+
+from .controller import CascadedPidTracker, TrackerGains
+from .reference import Reference, plan_from_profile
+from isac_common.simtime import stamp_ns
+from isac_common.vehicle import VehicleParams
+
+__all__ = ['validate_waypoints', 'validate_profile', 'profile_matches', 'Flight', 'flight_from_plan',
+           'euler_to_quaternion', 'stamp', 'odometry_msg', 'control_msg']
+
+
+def stamp(t_plan: float) -> Any:
+    """builtin_interfaces/Time of plan time ``t_plan`` (the sim-time convention of isac_common)."""
+    from builtin_interfaces.msg import Time
+    ns = stamp_ns(t_plan)
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def validate_waypoints(msg: Any) -> str:
+    """Empty string if the plan can be flown, else why not."""
+    n = len(msg.t)
+    if n < 2:
+        return f'plan has {n} points; at least 2 are needed'
+    for name in ('position', 'velocity', 'acceleration', 'attitude'):
+        k = len(getattr(msg, name))
+        if k not in (0, n) or (name == 'position' and k != n):
+            return f'plan field {name} has {k} entries for {n} times'
+    t = np.asarray(msg.t, dtype=float)
+    if not np.all(np.isfinite(t)):
+        return 'plan times contain NaN or inf'
+    if not np.all(np.diff(t) > 0):
+        i = int(np.argmin(np.diff(t)))
+        return f'plan times are not strictly increasing (t[{i}]={t[i]}, t[{i + 1}]={t[i + 1]})'
+    for name in ('position', 'velocity', 'acceleration', 'attitude'):
+        values = np.array([[v.x, v.y, v.z] for v in getattr(msg, name)], dtype=float).reshape(-1, 3)
+        if not np.all(np.isfinite(values)):
+            return f'plan field {name} contains NaN or inf'
+    return ''
+
+
+def validate_profile(msg: Any) -> str:
+    """Empty string if the control profile is usable, else why not."""
+    if msg.model not in ('3dof', '6dof', 'none'):
+        return f"control profile model {msg.model!r} is not '3dof', '6dof' or 'none'"
+    if msg.model == '6dof':
+        p = len(msg.slot_times) - 1
+        if p < 1 or len(msg.values) != 3 * p or msg.num_controls != 3:
+            return (f'6dof control profile: {len(msg.slot_times)} slot times, {len(msg.values)} values, '
+                    f'num_controls {msg.num_controls} (expected P+1, 3P, 3)')
+        if len(msg.initial_state) != 10:
+            return f'6dof control profile: initial_state has {len(msg.initial_state)} values, expected 10'
+    for name in ('slot_times', 'values', 'initial_state'):
+        if not all(math.isfinite(v) for v in getattr(msg, name)):
+            return f'control profile {name} contains NaN or inf'
+    if len(msg.slot_times) > 1 and not all(b > a for a, b in zip(msg.slot_times, msg.slot_times[1:])):
+        return 'control profile slot_times are not strictly increasing'
+    return ''
+
+
+def profile_matches(profile: Any, waypoints: Any) -> bool:
+    """The planner stamps the profile and the waypoints of one plan alike: that pairs them."""
+    return (profile is not None and waypoints is not None
+            and profile.header.stamp.sec == waypoints.header.stamp.sec
+            and profile.header.stamp.nanosec == waypoints.header.stamp.nanosec)
+
+
+@dataclass
+class Flight:
+    """What the plant flies: the controller (with its reference), the start state, the horizon."""
+
+    tracker: CascadedPidTracker
+    x0: np.ndarray
+    t0: float
+    horizon_s: float
+    feedforward: bool
+    description: str
+
+
+def _xy(vs: Any) -> Optional[np.ndarray]:
+    return np.array([[v.x, v.y] for v in vs], dtype=float) if len(vs) else None
+
+
+def flight_from_plan(wp: Any, profile: Optional[Any], params: VehicleParams, gains: TrackerGains,
+                     use_feedforward: bool = True) -> Flight:
+    """The flight of a validated plan (waypoints + its matching profile, or None); see the module
+    docstring for the start states.  Raises ValueError for a plan that cannot be flown."""
+    t = np.asarray(wp.t, dtype=float)
+    pos = np.array([[p.x, p.y] for p in wp.position], dtype=float)
+    vel, acc = _xy(wp.velocity), _xy(wp.acceleration)
+    att = np.array([[a.x, a.y, a.z] for a in wp.attitude], dtype=float) if len(wp.attitude) else None
+    model = profile.model if profile is not None else 'none'
+    if model == '6dof' and use_feedforward:
+        values = np.asarray(profile.values, dtype=float).reshape(-1, 3)
+        step = profile.integration_step_s or params.integration_step_s
+        ff, reference = plan_from_profile(profile.slot_times, values, profile.initial_state, params,
+                                          integration_step_s=step)
+        tracker = CascadedPidTracker(params, gains, reference, ff)
+        return Flight(tracker, np.asarray(profile.initial_state, dtype=float), float(t[0]), float(t[-1] - t[0]),
+                      True, f'with 6-DoF feed-forward ({len(values)} slots)')
+    has_att = att is not None and bool(np.any(att != 0.0))
+    reference = Reference(t, pos, vel, acc, att if has_att else None)
+    tracker = CascadedPidTracker(params, gains, reference, None, yaw_hold=None)
+    if model == '6dof':
+        x0 = np.asarray(profile.initial_state, dtype=float)
+    else:
+        x0 = tracker.reference_state(float(t[0]), yaw=0.0)
+        if profile is not None and len(profile.initial_state) == 4:
+            x0[:4] = profile.initial_state            # the plan's own start (P1: x_hat_0 of (38d))
+    return Flight(tracker, x0, float(t[0]), float(t[-1] - t[0]), False, 'with PID tracking only')
+
+
+def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of the ZYX Euler angles (yaw, pitch, roll)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
+
+
+def odometry_msg(x: np.ndarray, st: Any, altitude: float) -> Any:
+    """nav_msgs/Odometry of state (33): pose in ``map`` (ENU, z = altitude), orientation from
+    (roll, pitch, yaw) ZYX; twist.linear the ENU velocity, twist.angular the Euler-angle rates."""
+    from nav_msgs.msg import Odometry
+    odom = Odometry()
+    odom.header.stamp = st
+    odom.header.frame_id = 'map'
+    odom.child_frame_id = 'base_link'
+    odom.pose.pose.position.x = float(x[0])
+    odom.pose.pose.position.y = float(x[1])
+    odom.pose.pose.position.z = float(altitude)
+    o = odom.pose.pose.orientation
+    o.x, o.y, o.z, o.w = euler_to_quaternion(x[4], x[5], x[6])
+    odom.twist.twist.linear.x = float(x[2])
+    odom.twist.twist.linear.y = float(x[3])
+    odom.twist.twist.angular.x = float(x[7])
+    odom.twist.twist.angular.y = float(x[8])
+    odom.twist.twist.angular.z = float(x[9])
+    return odom
+
+
+def control_msg(u_applied: np.ndarray, rotor_sq: np.ndarray, saturated: bool, st: Any) -> Any:
+    """isac_msgs/ControlInput: the applied (u1, u2, u3) and the rotors' xi_i^2."""
+    from isac_msgs.msg import ControlInput
+    ctrl = ControlInput(model='6dof', values=[float(v) for v in u_applied],
+                        rotor_speeds_squared=[float(v) for v in rotor_sq], saturated=bool(saturated))
+    ctrl.header.stamp = st
+    ctrl.header.frame_id = 'base_link'
+    return ctrl
