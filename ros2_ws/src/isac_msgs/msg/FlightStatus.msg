@@ -5,3 +5,5 @@ float64 t                         # sim time since the plan started [s]
 float64 horizon_s                 # T of the plan being flown [s]
 float64 final_position_error_m    # |p(T) - p_F| [m] (valid in "complete"/"aborted")
 string message                    # reason for an abort or a rejected plan
+float64 saturation_time_s         # plant time with at least one rotor clamped to [0, xi_max^2] so far [s]
+float64[] rotor_saturation_time_s # the same per rotor i = 1..4 [s] (empty while waiting)
