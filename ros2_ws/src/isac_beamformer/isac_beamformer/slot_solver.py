@@ -667,16 +667,27 @@ def _solve_chunk(args: tuple) -> list[SlotResult]:
     return out
 
 
+class SolveCancelled(RuntimeError):
+    """``solve_schedule`` stopped because its ``should_stop`` said so (deadline, shutdown)."""
+
+
 def solve_schedule(scn: Scenario, positions: np.ndarray, warm_starts: Sequence[Any] | None = None,
                    workers: int = 2, options: SolverOptions | None = None, chain_warm_starts: bool = True,
-                   chunk_size: int = 6) -> list[SlotResult]:
+                   chunk_size: int = 6, should_stop: Any = None) -> list[SlotResult]:
     """Solve (P2.2n) for every slot position (P, 2) (the slots of (P2.2) decouple, Section III-A).
 
     Slots are cut into fixed contiguous chunks of ``chunk_size`` (independent of ``workers``, so the
     results do not depend on the worker count); inside a chunk each slot is warm-started from the
     previous slot's solution when ``chain_warm_starts`` and no explicit ``warm_starts[n]`` is given.
     Chunks run in ``workers`` processes (forkserver, else spawn); the output keeps the slot order.
+    ``should_stop()`` (optional) is polled between chunks and every 0.5 s while workers run; when
+    it returns true the workers are terminated and :class:`SolveCancelled` is raised, so the work
+    of one call is bounded by its caller (a service deadline, a shutdown).
     """
+    def check() -> None:
+        if should_stop is not None and should_stop():
+            raise SolveCancelled('solve cancelled')
+
     pos = np.asarray(positions, dtype=float).reshape(-1, 2)
     P = len(pos)
     opts = options or SolverOptions()
@@ -688,13 +699,26 @@ def solve_schedule(scn: Scenario, positions: np.ndarray, warm_starts: Sequence[A
             for i in range(0, P, chunk_size)]
     workers = max(1, min(int(workers), len(jobs)))
     if workers == 1:
-        chunks = [_solve_chunk(j) for j in jobs]
+        chunks = []
+        for j in jobs:
+            check()
+            chunks.append(_solve_chunk(j))
     else:
         # not 'fork': a parent that already ran Clarabel/BLAS holds thread pools whose locks a forked
         # child inherits (measured: the workers hung).  forkserver forks from a clean server.
         method = 'forkserver' if 'forkserver' in mp.get_all_start_methods() else 'spawn'
-        with mp.get_context(method).Pool(workers, initializer=_worker_init) as pool:
-            chunks = pool.map(_solve_chunk, jobs, chunksize=1)
+        with mp.get_context(method).Pool(workers, initializer=_worker_init) as pool:   # exit terminates
+            if should_stop is None:
+                chunks = pool.map(_solve_chunk, jobs, chunksize=1)
+            else:
+                it = pool.imap(_solve_chunk, jobs, chunksize=1)
+                chunks = []
+                while len(chunks) < len(jobs):
+                    check()
+                    try:
+                        chunks.append(it.next(timeout=0.5))
+                    except mp.TimeoutError:
+                        continue
     return [r for c in chunks for r in c]
 
 
