@@ -1,5 +1,5 @@
 """Graph tests of `isac bag info|play`: record a small mission (plant flying a plan, with
-test-local publishers for the other DESIGN.md topics), check `bag info` against the bag,
+test-local publishers for the other contract topics), check `bag info` against the bag,
 replay it at --rate 2 into a fresh recorder (same counts, identical payloads, latched
 topics offered transient_local, relative timing halved), and replay one topic with
 --topics into a test subscriber."""

@@ -19,7 +19,7 @@ import yaml
 
 from graph import ISAC, ROOT, Graph, Proc, isac_env, latched_qos, write_params
 
-# DESIGN.md topic table (the recorder's copy of the contract)
+# The contract topic table (isac_common.topics)
 from isac_bringup.recorder import MISSION_TOPICS
 
 STATE: dict[str, Any] = {}
@@ -66,7 +66,7 @@ def live(test_node, tmp_path_factory):
     }
     for name, (pkg, exe, node_name, params, _) in specs.items():
         g.procs[name] = Proc(name, _node_cmd(g, pkg, exe, node_name, params), isac_env(), ROOT)
-    # Test-local stand-ins for the planner's topics, so the whole DESIGN.md table is live.
+    # Test-local stand-ins for the planner's topics, so the whole contract table is live.
     pubs = [test_node.publisher(Scenario, '/isac/scenario', latched_qos()),
             test_node.publisher(PlannerStatus, '/isac/planner/status', 10),
             test_node.publisher(Path, '/isac/plan/path', latched_qos())]

@@ -10,7 +10,7 @@ from typing import Any
 
 from msg_tools import fill, msg_class
 
-# topic -> isac_msgs type name (DESIGN.md table)
+# topic -> isac_msgs type name (the contract table of isac_common.topics)
 ISAC_TOPICS: dict[str, str] = {
     '/isac/scenario': 'Scenario',
     '/isac/planner/status': 'PlannerStatus',

@@ -1,7 +1,7 @@
 """`isac mission`: plan, fly and record one mission as real ROS 2 processes (the launch
 replacement), then analyse the bag.
 
-Processes (own names, own logs in OUT/logs/): recorder, isac_beamformer, sensing_monitor,
+Processes (own names, own logs in OUT/logs/): recorder, isac_beamformer, sensing_monitor, visualizer,
 plant, planner. The entry script waits until all are discovered, shows progress (planner
 phase / iteration / R_ave; flight sim time / horizon), waits for `/uav/flight_status`
 complete, stops the graph in order (recorder last, so the bag holds everything), then
@@ -25,12 +25,21 @@ from typing import Any, Optional
 
 import yaml
 
+from isac_common import topics
+from isac_common.qos import qos_for
+from isac_common.simtime import plan_time
+from isac_common.cliargs import ArgumentParser
+from isac_common.units import dbm_to_w
+
+from .paths import config_dir
+
 SCHEMES = ('P0', 'P1', 'P2')
-NODES = ('recorder', 'isac_beamformer', 'sensing_monitor', 'plant', 'planner')
+NODES = ('recorder', 'isac_beamformer', 'sensing_monitor', 'visualizer', 'plant', 'planner')
 EXECUTABLES = {
     'recorder': ('isac_bringup', 'recorder'),
     'isac_beamformer': ('isac_beamformer', 'beamformer'),
     'sensing_monitor': ('isac_beamformer', 'sensing_monitor'),
+    'visualizer': ('isac_bringup', 'visualizer'),   # /isac/markers (RViz/Foxglove), recorded
     'plant': ('uav_dynamics_sim', 'plant'),
     'planner': ('isac_planner', 'planner'),
 }
@@ -44,14 +53,6 @@ class MissionError(Exception):
     def __init__(self, message: str, code: int = 2) -> None:
         super().__init__(message)
         self.code = code
-
-
-def config_dir() -> Path:
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        return Path(get_package_share_directory('isac_bringup')) / 'config'
-    except Exception:  # running from the source tree
-        return Path(__file__).resolve().parents[1] / 'config'
 
 
 def install_prefix() -> Path:
@@ -148,8 +149,6 @@ class Watcher:
     def __init__(self) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from uav_dynamics_sim.node_runtime import LATCHED_QOS
 
         from isac_msgs.msg import FlightStatus, PlannerStatus
         from rosgraph_msgs.msg import Clock
@@ -161,10 +160,9 @@ class Watcher:
         self.flight: Any = None
         self.sim_time = 0.0
         self.events: collections.deque = collections.deque()
-        self.node.create_subscription(PlannerStatus, '/isac/planner/status', self._on_status, 50)
-        self.node.create_subscription(FlightStatus, '/uav/flight_status', self._on_flight, LATCHED_QOS)
-        self.node.create_subscription(Clock, '/clock', self._on_clock,
-                                      QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self.node.create_subscription(PlannerStatus, topics.PLANNER_STATUS, self._on_status, qos_for(topics.PLANNER_STATUS))
+        self.node.create_subscription(FlightStatus, topics.FLIGHT_STATUS, self._on_flight, qos_for(topics.FLIGHT_STATUS))
+        self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, qos_for(topics.CLOCK))
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._stop = False
@@ -189,7 +187,7 @@ class Watcher:
         self.events.append(('flight', m))
 
     def _on_clock(self, m: Any) -> None:
-        self.sim_time = m.clock.sec + 1e-9 * m.clock.nanosec - 1.0
+        self.sim_time = plan_time(m.clock)
 
     def nodes(self) -> set[str]:
         return {n for n, _ in self.node.get_node_names_and_namespaces()}
@@ -214,7 +212,7 @@ class Mission:
 
     # -- set-up --------------------------------------------------------------------------
     def prepare(self) -> None:
-        from isac_beamformer.scenario import ScenarioError, load_scenario
+        from isac_common.scenario import ScenarioError, load_scenario
         a = self.args
         if a.scheme not in SCHEMES:
             raise MissionError(f'--scheme must be one of {", ".join(SCHEMES)}, not {a.scheme!r}')
@@ -223,17 +221,24 @@ class Mission:
             if a.theta_th_dbm is not None:
                 if not math.isfinite(a.theta_th_dbm):
                     raise MissionError('--theta-th-dbm must be a finite number')
-                scn = scn.with_threshold(10 ** (a.theta_th_dbm / 10.0) * 1e-3)
+                scn = scn.with_threshold(dbm_to_w(a.theta_th_dbm))
         except (ScenarioError, OSError) as exc:
             raise MissionError(f'scenario {a.scenario}: {exc}')
         self.scenario = scn
-        defaults = _load_yaml(config_dir() / f'mission_{a.scheme}.yaml', 'default params file')
+        defaults = _load_yaml(config_dir() / 'mission.yaml', 'default params file')
         override = _load_yaml(Path(a.params), 'params file') if a.params else {}
         params = merge_params(defaults, override, a.params or '')
         if a.beam_mode is not None:
             params['isac_beamformer']['ros__parameters']['beam_mode'] = a.beam_mode
         params['planner']['ros__parameters']['scheme'] = a.scheme
         params['plant']['ros__parameters']['seed'] = int(a.seed)
+        if getattr(a, 'disturbance', None):
+            # a named profile (config/disturbances.yaml) sets every plant disturbance parameter
+            from isac_bringup.disturbances import DisturbanceError, resolve
+            try:
+                params['plant']['ros__parameters'].update(resolve(a.disturbance).plant_params())
+            except DisturbanceError as exc:
+                raise MissionError(str(exc))
         if a.storage is not None:
             params['recorder']['ros__parameters']['storage'] = a.storage
         self.check_feasible_thresholds()
@@ -301,9 +306,9 @@ class Mission:
         timings: dict[str, float] = {}
         try:
             # the recorder first: everything after it is in the bag (latched topics anyway)
-            for name in ('recorder', 'isac_beamformer', 'sensing_monitor', 'plant'):
+            for name in ('recorder', 'isac_beamformer', 'sensing_monitor', 'visualizer', 'plant'):
                 self.start(name)
-            self.wait_discovered(watcher, ['recorder', 'isac_beamformer', 'sensing_monitor', 'plant'], 60.0)
+            self.wait_discovered(watcher, ['recorder', 'isac_beamformer', 'sensing_monitor', 'visualizer', 'plant'], 60.0)
             self.say(f'graph up ({time.monotonic() - t0:.1f} s): recorder, isac_beamformer, sensing_monitor, '
                      f'plant; starting the planner ({self.args.scheme}, beams {self.beam_mode})')
             t_plan = time.monotonic()
@@ -357,7 +362,7 @@ class Mission:
             return
         self.stopped = True
         # in order: the producers first, the recorder last so that the bag is complete
-        for name in ('planner', 'plant', 'sensing_monitor', 'isac_beamformer', 'recorder'):
+        for name in ('planner', 'plant', 'sensing_monitor', 'isac_beamformer', 'visualizer', 'recorder'):
             c = self.children.get(name)
             if c is not None:
                 code = c.stop(sigint_timeout=30.0 if name == 'recorder' else 10.0)
@@ -371,7 +376,7 @@ class Mission:
 
     def finish(self, watcher: Watcher, timings: dict[str, float]) -> int:
         self.shutdown()
-        (self.out / 'timings.yaml').write_text(yaml.safe_dump(timings))
+        # wall times have one source: metrics.json (planner clock and bag receive times)
         if self.args.no_analysis:
             self.say(f'bag: {self.out / "bag"} (analysis skipped)')
             return 0
@@ -384,15 +389,22 @@ class Mission:
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog='isac mission', description=__doc__.split('\n\n')[0])
-    ap.add_argument('--scheme', default='P2', help='P0 (model-free benchmark), P1 (3-DoF), P2 (6-DoF); default P2')
-    ap.add_argument('--scenario', default='paper', help='shipped name (paper, quick) or scenario YAML; default paper')
-    ap.add_argument('--params', default=None, help='ROS params YAML merged over the scheme defaults')
-    ap.add_argument('--theta-th-dbm', type=float, default=None, help='gain threshold of every target [dBm]')
+    ap = ArgumentParser(prog='isac mission', description=__doc__.split('\n\n')[0] + (
+        '\nExit codes: 0 done, 2 bad input (nothing started), 1 the run failed (OUT/FAILED says why).'))
+    ap.add_argument('--scheme', default='P2', choices=SCHEMES, help='P0 (model-free benchmark), P1 (3-DoF), P2 (6-DoF)')
+    ap.add_argument('--scenario', default='paper', help='shipped name (paper, quick) or scenario YAML')
+    ap.add_argument('--params', default=None,
+                    help='ROS params YAML merged over the scheme defaults (default: none, the defaults only)')
+    ap.add_argument('--theta-th-dbm', type=float, default=None,
+                    help='gain threshold of every target [dBm] (default: the scenario\'s)')
     ap.add_argument('--beam-mode', choices=('planned', 'online'), default=None,
                     help='beams in force in flight (default: planned, as in the paper)')
     ap.add_argument('--out', default=None, help='output directory (default out/mission-SCHEME-TIME)')
     ap.add_argument('--seed', type=int, default=0, help='seed of the plant disturbances (if enabled)')
+    ap.add_argument('--disturbance', default=None, metavar='NAME|FILE',
+                    help='disturbance profile of the plant (calm, breeze, gusty, gale: '
+                         'config/disturbances.yaml) or a YAML file of one profile; overrides --params '
+                         '(default: none, the params file\'s)')
     ap.add_argument('--storage', choices=('mcap', 'sqlite3'), default=None, help='bag storage (default mcap)')
     ap.add_argument('--timeout', type=float, default=3600.0, help='wall-time limit of the mission [s]')
     ap.add_argument('--no-analysis', action='store_true', help='record only; skip metrics and figures')

@@ -1,5 +1,5 @@
 # Paper scenario: Section IV and Table II of "A Control-based Design of Beamforming and
-# Trajectory for UAV-Enabled ISAC System". Values the paper leaves open follow DESIGN.md
+# Trajectory for UAV-Enabled ISAC System". Values the paper leaves open follow docs/ARCHITECTURE.md ("Defaults for what the paper leaves open")
 # (horizon 30 s, 60 slots, 6 x 3 target grid).
 name: paper
 altitude: 100.0            # z_u [m]

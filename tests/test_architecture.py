@@ -1,0 +1,218 @@
+"""The house rules of docs/ARCHITECTURE.md, checked on the source itself (no ROS graph):
+no import cycle between or inside packages, every cross-package import declared in package.xml,
+every package importable on its own, topic names and the sim-time offset written once, the
+documented topic table equal to isac_common.topics, node parameter defaults equal to the one
+mission config."""
+from __future__ import annotations
+
+import ast
+import re
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+import yaml
+
+from isac_common import topics
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / 'ros2_ws' / 'src'
+PACKAGES = ('isac_common', 'uav_dynamics_sim', 'isac_beamformer', 'isac_planner', 'isac_bringup')
+
+
+def _modules(pkg: str) -> dict[str, Path]:
+    base = SRC / pkg / pkg
+    out = {}
+    for f in base.rglob('*.py'):
+        rel = f.relative_to(SRC / pkg).with_suffix('')
+        parts = list(rel.parts)
+        if parts[-1] == '__init__':
+            parts = parts[:-1]
+        out['.'.join(parts)] = f
+    return out
+
+
+def _imports(path: Path, modname: str) -> set[str]:
+    """Absolute names of the modules imported by one file (relative imports resolved)."""
+    tree = ast.parse(path.read_text(), str(path))
+    pkg_parts = modname.split('.') if path.name == '__init__.py' else modname.split('.')[:-1]
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = pkg_parts[:len(pkg_parts) - node.level + 1]
+                mod = '.'.join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ''
+            found.add(mod)
+            for a in node.names:      # `from pkg import module`
+                found.add(f'{mod}.{a.name}')
+    return found
+
+
+def _declared_deps(pkg: str) -> set[str]:
+    root = ET.parse(SRC / pkg / 'package.xml').getroot()
+    return {e.text.strip() for tag in ('depend', 'exec_depend', 'build_depend') for e in root.iter(tag)}
+
+
+def _module_graph() -> dict[str, set[str]]:
+    mods = {}
+    for pkg in PACKAGES:
+        mods.update(_modules(pkg))
+    graph = {}
+    for name, path in mods.items():
+        # a submodule importing its own package's __init__ (`from . import x`) is not a cycle
+        graph[name] = {m for m in _imports(path, name)
+                       if m in mods and m != name and not name.startswith(m + '.')}
+    return graph
+
+
+def _find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(n: str) -> list[str] | None:
+        state[n] = 1
+        stack.append(n)
+        for m in sorted(graph.get(n, ())):
+            if state.get(m) == 1:
+                return stack[stack.index(m):] + [m]
+            if m not in state:
+                cyc = visit(m)
+                if cyc:
+                    return cyc
+        stack.pop()
+        state[n] = 2
+        return None
+
+    for n in sorted(graph):
+        if n not in state:
+            cyc = visit(n)
+            if cyc:
+                return cyc
+    return None
+
+
+def test_no_import_cycle_between_or_inside_packages() -> None:
+    graph = _module_graph()
+    assert _find_cycle(graph) is None, f'import cycle: {" -> ".join(_find_cycle(graph))}'
+    pkg_graph = {p: {m.split('.')[0] for n in graph if n.split('.')[0] == p for m in graph[n]} - {p}
+                 for p in PACKAGES}
+    assert _find_cycle(pkg_graph) is None, pkg_graph
+    assert pkg_graph['isac_common'] == set()
+
+
+def test_cross_package_imports_are_declared() -> None:
+    for pkg in PACKAGES:
+        used = set()
+        for name, path in _modules(pkg).items():
+            used |= {m.split('.')[0] for m in _imports(path, name)}
+        ours = (used & (set(PACKAGES) | {'isac_msgs'})) - {pkg}
+        ros = {m for m in used if m.endswith('_msgs') or m.endswith('_interfaces') or m in
+               ('rclpy', 'ament_index_python', 'std_srvs')} - {pkg}
+        missing = (ours | ros) - _declared_deps(pkg)
+        assert not missing, f'{pkg} imports {sorted(missing)} without declaring them in package.xml'
+
+
+@pytest.mark.parametrize('pkg', PACKAGES)
+def test_package_imports_in_isolation(pkg: str) -> None:
+    """Each package imports in a fresh interpreter, and importing it drags in no package it
+    does not declare."""
+    code = ('import sys, importlib; importlib.import_module(%r); '
+            'print(" ".join(sorted({m.split(".")[0] for m in sys.modules})))' % pkg)
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    loaded = set(out.stdout.split()) & set(PACKAGES)
+    assert loaded - {pkg} <= _declared_deps(pkg)
+
+
+_TOPIC_NAME = re.compile(r'/(?:isac|uav)/[a-z_/]+|/clock|/isac_beamformer/solve')
+
+
+def _docstrings(tree: ast.AST) -> set[int]:
+    ids = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            body = getattr(node, 'body', [])
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+                ids.add(id(body[0].value))
+    return ids
+
+
+def test_topic_names_written_once() -> None:
+    """No string in the package code is a topic or service name, except in isac_common/topics.py
+    (examples inside help texts and docstrings are prose, not names the code uses)."""
+    offenders = []
+    for pkg in PACKAGES:
+        for path in (SRC / pkg / pkg).rglob('*.py'):
+            if path.name == 'topics.py' and pkg == 'isac_common':
+                continue
+            tree = ast.parse(path.read_text())
+            docs = _docstrings(tree)
+            for node in ast.walk(tree):
+                if (isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docs
+                        and _TOPIC_NAME.fullmatch(node.value)):
+                    offenders.append(f'{path.relative_to(ROOT)}:{node.lineno}: {node.value}')
+    assert not offenders, 'topic names outside isac_common/topics.py:\n' + '\n'.join(offenders)
+
+
+def test_sim_time_offset_written_once() -> None:
+    pat = re.compile(r'nanosec\s*-\s*1\.0|-\s*1\.0\s*\)\s*\*\s*1e9|\+\s*1\.0\)\s*\*\s*1e9')
+    offenders = [f'{p.relative_to(ROOT)}:{i}' for pkg in PACKAGES for p in (SRC / pkg / pkg).rglob('*.py')
+                 for i, line in enumerate(p.read_text().splitlines(), 1) if pat.search(line)]
+    assert not offenders, offenders
+
+
+def test_dbm_conversion_written_once() -> None:
+    pat = re.compile(r'1e-3\s*\*\s*10(\.0)?\s*\*\*|10(\.0)?\s*\*\*\s*\([^)]*/\s*10(\.0)?\)\s*\*\s*1e-3|\*\s*1e3\)')
+    offenders = [f'{p.relative_to(ROOT)}:{i}' for pkg in PACKAGES for p in (SRC / pkg / pkg).rglob('*.py')
+                 if not (pkg == 'isac_common' and p.name == 'units.py')
+                 for i, line in enumerate(p.read_text().splitlines(), 1) if pat.search(line)]
+    assert not offenders, offenders
+
+
+def test_documented_topic_table_matches_contract() -> None:
+    doc = (ROOT / 'docs' / 'ARCHITECTURE.md').read_text()
+    rows = re.findall(r'^\| `(/[^`]+)` \| ([\w/]+) \| (\w+) \|$', doc, flags=re.M)
+    assert {(t.name, t.msgtype, t.kind) for t in topics.MISSION_TOPICS} == set(rows)
+
+
+# node name in the mission config -> the module that declares its parameters
+NODE_MODULES = {
+    'planner': SRC / 'isac_planner' / 'isac_planner' / 'planner_node.py',
+    'isac_beamformer': SRC / 'isac_beamformer' / 'isac_beamformer' / 'beamformer_node.py',
+    'plant': SRC / 'uav_dynamics_sim' / 'uav_dynamics_sim' / 'plant_node.py',
+    'sensing_monitor': SRC / 'isac_beamformer' / 'isac_beamformer' / 'sensing_monitor_node.py',
+    'recorder': SRC / 'isac_bringup' / 'isac_bringup' / 'recorder_node.py',
+    'visualizer': SRC / 'isac_bringup' / 'isac_bringup' / 'visualizer_node.py',
+}
+
+
+def _declared_defaults(path: Path) -> dict:
+    """Literal defaults of ``declare_parameter('name', default, ...)`` calls in one module."""
+    out = {}
+    for node in ast.walk(ast.parse(path.read_text())):
+        if (isinstance(node, ast.Call) and getattr(node.func, 'attr', getattr(node.func, 'id', None))
+                == 'declare_parameter' and len(node.args) >= 2 and isinstance(node.args[0], ast.Constant)):
+            try:
+                out[node.args[0].value] = ast.literal_eval(node.args[1])
+            except ValueError:
+                pass            # a computed default: not comparable statically
+    return out
+
+
+def test_node_defaults_equal_the_mission_config() -> None:
+    config = yaml.safe_load((SRC / 'isac_bringup' / 'config' / 'mission.yaml').read_text())
+    diffs = []
+    for node, body in config.items():
+        if node not in NODE_MODULES or not NODE_MODULES[node].exists():
+            continue
+        declared = _declared_defaults(NODE_MODULES[node])
+        for key, value in body['ros__parameters'].items():
+            if key in declared and declared[key] != value:
+                diffs.append(f'{node}.{key}: node declares {declared[key]!r}, mission.yaml has {value!r}')
+    assert not diffs, '\n'.join(diffs)
