@@ -23,6 +23,7 @@ setup(
     entry_points={
         'console_scripts': [
             'recorder = isac_bringup.recorder_node:main',
+            'visualizer = isac_bringup.visualizer_node:main',
         ],
     },
 )

@@ -16,7 +16,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'service': ('isac_bringup.ros2cli.service', 'list services, call one with a YAML request (as ros2 service)'),
     'node': ('isac_bringup.ros2cli.node', 'list nodes, show their endpoints (as ros2 node)'),
     'param': ('isac_bringup.ros2cli.param', 'get, set, list, dump node parameters (as ros2 param)'),
-    'bag': ('isac_bringup.ros2cli.bag', 'info and play of rosbag2 bags (as ros2 bag)'),
+    'bag': ('isac_bringup.ros2cli.bag', 'info, play and record of rosbag2 bags (as ros2 bag)'),
+    'interface': ('isac_bringup.ros2cli.interface', 'list interface types, show a definition (as ros2 interface)'),
 }
 
 USAGE = """usage: isac <subcommand> [options]

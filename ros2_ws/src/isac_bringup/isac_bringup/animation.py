@@ -1,0 +1,284 @@
+"""Beam-pattern maps and flight animations of recorded missions (matplotlib, Agg).
+
+- ``beam_map.png`` (``isac analyze``): the received beam-pattern gain (eq. 12) over the ground
+  at a few chosen times (start, a third and two thirds of the horizon, and the sample of the
+  worst gain margin), each with the threshold contour, users, targets (green at or above
+  Theta_th, red below: the recorded gains of that instant), the planned path, the flown path
+  so far and the UAV.
+- ``flight.gif`` (``isac analyze``): the same map as an animation, at least one frame per slot
+  (frames every min(slot, 0.5 s) of mission time, drawn at the middle of each step), the
+  beam pattern following the UAV.
+- ``flight_compare.gif`` (``isac compare``): the runs' animations side by side, frame by frame
+  at the same mission times.
+Colour scales are fixed (:mod:`isac_bringup.beam_map`): the same in every frame, run and in
+the RViz/Foxglove markers. The maps are computed from the bag alone: the scenario, the beams
+in force (``/isac/beamforming``, else the plan's) and the odometry.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import matplotlib
+
+matplotlib.use('Agg')  # headless: set before pyplot is imported
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.animation import PillowWriter  # noqa: E402
+from matplotlib.colors import Normalize  # noqa: E402
+
+from isac_common.scenario import Scenario  # noqa: E402
+from isac_common.simtime import slot_of  # noqa: E402
+from isac_common.units import w_to_dbm  # noqa: E402
+
+from . import beam_map as bm  # noqa: E402
+from .metrics import MissionData, mission_time  # noqa: E402
+
+MAX_FRAME_STEP_S = 0.5
+GIF_FPS = 4
+GIF_DPI = 80
+
+
+@dataclass
+class FlightView:
+    """One recorded flight as arrays on mission time (s from plan start)."""
+
+    label: str
+    scn: Scenario
+    grid: bm.GroundGrid
+    beams: dict[int, tuple[np.ndarray, np.ndarray]]
+    t_odo: np.ndarray
+    pos_odo: np.ndarray                     # (L, 3)
+    t_gain: np.ndarray | None = None
+    gains: np.ndarray | None = None         # (L, J) [W]
+    thresholds: np.ndarray | None = None    # (L, J) [W]
+    t_rate: np.ndarray | None = None
+    user_rates: np.ndarray | None = None    # (L, M)
+    plan_xy: np.ndarray | None = None       # (K, 2)
+
+    @property
+    def horizon_s(self) -> float:
+        return float(self.scn.horizon_s)
+
+    def slot_at(self, t: float) -> int:
+        return slot_of(t, self.scn.slot_duration_s, self.scn.num_slots)
+
+    def uav_at(self, t: float) -> np.ndarray:
+        """Flown (x, y) at ``t``, linear between odometry samples (held at the ends)."""
+        return np.array([np.interp(t, self.t_odo, self.pos_odo[:, k]) for k in (0, 1)])
+
+    def gain_map_dbm(self, t: float) -> np.ndarray | None:
+        """Gain over the grid [dBm] with the UAV at ``t`` and the beams of its slot."""
+        beams = self.beams.get(self.slot_at(t))
+        if beams is None:
+            return None
+        return bm.grid_gains_dbm(self.scn, self.grid, self.uav_at(t), *beams)
+
+    @staticmethod
+    def _last(ts: np.ndarray | None, t: float) -> int | None:
+        if ts is None or not len(ts):
+            return None
+        return int(max(0, np.searchsorted(ts, t, side='right') - 1))
+
+    def target_state(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """(gains, thresholds) [W] of the last recorded sample at or before ``t``."""
+        i = self._last(self.t_gain, t)
+        return None if i is None else (self.gains[i], self.thresholds[i])
+
+    def rates_at(self, t: float) -> np.ndarray | None:
+        i = self._last(self.t_rate, t)
+        return None if i is None else self.user_rates[i]
+
+    def worst_margin_time(self) -> float | None:
+        if self.gains is None or not len(self.gains):
+            return None
+        margin = np.min(10.0 * np.log10(np.maximum(self.gains, 1e-300) / np.maximum(self.thresholds, 1e-300)), axis=1)
+        return float(self.t_gain[int(np.argmin(margin))])
+
+
+def view_of_mission(data: MissionData, metrics: dict[str, Any],
+                    beams_in_force: dict[int, tuple[np.ndarray, np.ndarray]] | None = None,
+                    label: str | None = None) -> FlightView | None:
+    """The flight of an analysed bag, or None without scenario, odometry or beams."""
+    if data.scenario is None or data.odometry is None or len(data.odometry) < 2:
+        return None
+    beams = bm.beams_of_mission(data, beams_in_force)
+    if not beams:
+        return None
+    scn = bm.scenario_from_mission(data.scenario)
+    t0 = float(metrics['time_alignment']['plan_start_sim_time_s'])
+
+    def sort(series: Any, *keys: str) -> tuple:
+        t = mission_time(series.stamp_s, t0)
+        order = np.argsort(t, kind='stable')
+        return (t[order],) + tuple(np.asarray(series.values[k])[order] for k in keys)
+
+    t_odo, pos = sort(data.odometry, 'position')
+    view = FlightView(label=label or str(metrics.get('scheme') or ''), scn=scn, grid=bm.scenario_grid(scn),
+                      beams=beams, t_odo=t_odo, pos_odo=pos)
+    if data.gains is not None and len(data.gains):
+        view.t_gain, view.gains, view.thresholds = sort(data.gains, 'gains', 'thresholds')
+    if data.rates is not None and len(data.rates):
+        view.t_rate, view.user_rates = sort(data.rates, 'user_rates')
+    if data.waypoints is not None and len(data.waypoints['position']):
+        view.plan_xy = np.asarray(data.waypoints['position'])[:, :2]
+    return view
+
+
+def frame_times(horizon_s: float, slot_s: float, max_step_s: float = MAX_FRAME_STEP_S) -> np.ndarray:
+    """Mission times of the frames: steps of min(slot, max_step) over [0, T], each frame in the
+    middle of its step, so every slot holds at least one frame."""
+    step = min(slot_s, max_step_s)
+    n = max(1, int(math.ceil(horizon_s / step - 1e-9)))
+    return (np.arange(n) + 0.5) * step
+
+
+def chosen_times(view: FlightView) -> list[float]:
+    """The beam-map figure's instants: early in slot 0, T/3, 2T/3 and the worst gain margin."""
+    T, first = view.horizon_s, 0.5 * min(view.scn.slot_duration_s, MAX_FRAME_STEP_S)
+    times = [first, T / 3.0, 2.0 * T / 3.0]
+    worst = view.worst_margin_time()
+    apart = worst is not None and 0.0 <= worst <= T and min(abs(worst - t) for t in times) > first
+    times.append(worst if apart else T - first)
+    return times
+
+
+class _Panel:
+    """One map axis whose artists are updated in place from frame to frame."""
+
+    def __init__(self, ax: Any, view: FlightView, gain_range: tuple[float, float]) -> None:
+        self.ax, self.view = ax, view
+        g, scn = view.grid, view.scn
+        self.th_dbm = bm.threshold_dbm(scn)
+        self.norm = Normalize(*gain_range, clip=True)
+        self.mesh = ax.pcolormesh(*_edges(g), np.full(g.shape, np.nan), cmap=bm.GAIN_CMAP, norm=self.norm,
+                                  shading='flat')
+        self.contour: Any = None
+        if view.plan_xy is not None:
+            ax.plot(view.plan_xy[:, 0], view.plan_xy[:, 1], '--', color='white', lw=1.2, label='planned')
+        self.flown, = ax.plot([], [], '-', color='tab:orange', lw=1.6, label='flown')
+        self.users = ax.scatter(scn.users[:, 0], scn.users[:, 1], c=np.zeros(scn.num_users), cmap=bm.RATE_CMAP,
+                                norm=Normalize(*bm.RATE_RANGE), marker='^', s=70, edgecolors='k', zorder=4,
+                                label='users (rate)')
+        self.targets = ax.scatter(scn.targets[:, 0], scn.targets[:, 1], marker='s', s=22, edgecolors='k',
+                                  linewidths=0.4, facecolors=[bm.GREEN] * scn.num_targets, zorder=4,
+                                  label='targets')
+        ax.scatter(*scn.start, marker='o', s=50, color='white', edgecolors='k', zorder=4)
+        ax.scatter(*scn.goal, marker='*', s=120, color='white', edgecolors='k', zorder=4)
+        self.uav, = ax.plot([], [], 'o', ms=9, mfc='tab:red', mec='white', zorder=5, label='UAV')
+        x0, x1, y0, y1 = g.extent
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+        ax.set_aspect('equal')
+        ax.set_xlabel('x [m]')
+        ax.set_ylabel('y [m]')
+
+    def draw(self, t: float) -> None:
+        v = self.view
+        t = min(max(t, 0.0), v.horizon_s)
+        dbm = v.gain_map_dbm(t)
+        if self.contour is not None:
+            self.contour.remove()
+            self.contour = None
+        if dbm is not None:
+            self.mesh.set_array(dbm.ravel())
+            if np.nanmin(dbm) < self.th_dbm < np.nanmax(dbm):
+                self.contour = self.ax.contour(v.grid.xs, v.grid.ys, dbm, levels=[self.th_dbm], colors='white',
+                                               linewidths=1.0)
+        p = v.uav_at(t)
+        self.uav.set_data([p[0]], [p[1]])
+        k = int(np.searchsorted(v.t_odo, t, side='right'))
+        self.flown.set_data(np.r_[v.pos_odo[:k, 0], p[0]], np.r_[v.pos_odo[:k, 1], p[1]])
+        rates = v.rates_at(t)
+        if rates is not None and len(rates) == v.scn.num_users:
+            self.users.set_array(np.asarray(rates, float))
+        state = v.target_state(t)
+        margin = ''
+        if state is not None and len(state[0]) == v.scn.num_targets:
+            gains, th = state
+            self.targets.set_facecolors(bm.margin_colours(gains, th))
+            margin = f', min margin {np.min(10 * np.log10(np.maximum(gains, 1e-300) / th)):+.1f} dB'
+        self.ax.set_title(f'{v.label + ": " if v.label else ""}t = {t:5.2f} s, slot {v.slot_at(t)}{margin}',
+                          fontsize=9)
+
+
+def _edges(g: bm.GroundGrid) -> tuple[np.ndarray, np.ndarray]:
+    h = 0.5 * g.cell_m
+    return np.r_[g.xs - h, g.xs[-1] + h], np.r_[g.ys - h, g.ys[-1] + h]
+
+
+def _colourbar(fig: Any, panels: Sequence[_Panel], axes: Any) -> None:
+    cb = fig.colorbar(panels[0].mesh, ax=axes, shrink=0.85, label='received beam-pattern gain [dBm] (eq. 12)')
+    th = panels[0].th_dbm
+    cb.ax.axhline(th, color='red', lw=2)
+    cb.ax.text(-0.15, panels[0].norm(th), f'$\\Theta_{{th}}$ {th:.0f} dBm', color='red', fontsize=8,
+               transform=cb.ax.transAxes, va='center', ha='right')
+
+
+def beam_map_figure(view: FlightView, path: Path, times: Sequence[float] | None = None,
+                    gain_range: tuple[float, float] = bm.GAIN_RANGE_DBM) -> Path:
+    """The beam-pattern map at ``times`` (default :func:`chosen_times`), one panel each."""
+    times = list(times if times is not None else chosen_times(view))
+    cols = 2 if len(times) > 1 else 1
+    rows = int(math.ceil(len(times) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(5.4 * cols + 1.2, 4.8 * rows), squeeze=False)
+    panels = []
+    for ax, t in zip(axes.ravel(), times):
+        panel = _Panel(ax, view, gain_range)
+        panel.draw(float(t))
+        panels.append(panel)
+    for ax in axes.ravel()[len(times):]:
+        ax.set_visible(False)
+    axes.ravel()[0].legend(fontsize=7, loc='lower left', framealpha=0.7)
+    _colourbar(fig, panels, axes.ravel().tolist())
+    fig.suptitle(f'Beam pattern on the ground{" (" + view.label + ")" if view.label else ""}: '
+                 f'gain at each point with the beams in force, threshold contour white')
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def flight_animation(views: Sequence[FlightView], path: Path, times: Sequence[float] | None = None,
+                     gain_range: tuple[float, float] = bm.GAIN_RANGE_DBM, fps: int = GIF_FPS,
+                     dpi: int = GIF_DPI) -> Path:
+    """A GIF of the flights side by side (one panel per view) at the same mission times
+    (default :func:`frame_times` of the longest horizon and shortest slot)."""
+    if not views:
+        raise ValueError('no flight to animate')
+    if times is None:
+        times = frame_times(max(v.horizon_s for v in views), min(v.scn.slot_duration_s for v in views))
+    fig, axes = plt.subplots(1, len(views), figsize=(5.2 * len(views) + 1.4, 5.0), squeeze=False)
+    panels = [_Panel(ax, v, gain_range) for ax, v in zip(axes[0], views)]
+    axes[0][0].legend(fontsize=7, loc='lower left', framealpha=0.7)
+    _colourbar(fig, panels, axes[0].tolist())
+    path.parent.mkdir(parents=True, exist_ok=True)
+    writer = PillowWriter(fps=fps)
+    with writer.saving(fig, str(path), dpi):
+        for t in times:
+            for panel in panels:
+                panel.draw(float(t))
+            writer.grab_frame()
+    plt.close(fig)
+    return path
+
+
+# --------------------------------------------------------------------------- hooks
+def mission_figures(beams_in_force: dict[int, tuple[np.ndarray, np.ndarray]], data: MissionData,
+                    metrics: dict[str, Any], outdir: Path) -> list[Path]:
+    """``isac analyze``: beam_map.png and flight.gif of one bag (``beams_in_force`` from
+    :func:`isac_bringup.beam_map.read_beams_in_force`); nothing if the bag lacks the scenario,
+    odometry or beams."""
+    view = view_of_mission(data, metrics, beams_in_force)
+    if view is None:
+        return []
+    return [beam_map_figure(view, outdir / 'beam_map.png'), flight_animation([view], outdir / 'flight.gif')]
+
+
+def compare_figures(runs: Sequence[tuple[Path, MissionData, dict[str, Any]]], outdir: Path) -> list[Path]:
+    """``isac compare``: flight_compare.gif, the runs (bag, data, metrics) side by side (those
+    that can be drawn), at the same mission times."""
+    views = [v for v in (view_of_mission(d, m, bm.read_beams_in_force(b)) for b, d, m in runs) if v is not None]
+    return [flight_animation(views, outdir / 'flight_compare.gif')] if views else []
