@@ -2,6 +2,7 @@
 
     isac bag info BAG
     isac bag play BAG [--rate R] [--topics T ...] [--exclude-topics T ...] [--loop] [--delay S]
+    isac bag record [-o DIR] [-s mcap|sqlite3] (TOPIC ... | -a | -e REGEX)   (module record)
 
 ``info`` prints rosbag2's table (``Files:``, ``Bag size:``, ... ``Topic information:``)
 from the bag's ``metadata.yaml``. ``play`` republishes the recorded serialized messages
@@ -25,6 +26,7 @@ from typing import Any
 import yaml
 
 from .common import CliError, cli_node, run_verb, spin_for, split_ros_args, wait_for_graph
+from . import record
 from .msgyaml import TypeNotFound, get_interface
 
 PROG = 'isac bag'
@@ -51,13 +53,14 @@ def _parser() -> argparse.ArgumentParser:
     play.add_argument('--wait-for-all-acked', type=int, default=5000, metavar='MS',
                       help='wait up to MS milliseconds at the end until reliable subscribers '
                            'acknowledged every message (default here: %(default)s; -1: forever; 0: no wait)')
+    record.add_parser(sub)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(own)
-    verbs = {'info': _info, 'play': _play}
+    verbs = {'info': _info, 'play': _play, 'record': record.run}
     return run_verb(f'{PROG} {args.verb}', lambda: verbs[args.verb](args, ros_args))
 
 

@@ -5,6 +5,7 @@
     isac topic hz TOPIC [--window N] [--wall-time]
     isac topic info TOPIC [-v]
     isac topic type TOPIC
+    isac topic pub TOPIC TYPE [YAML] [--once | -r HZ] [--qos-durability transient_local]   (module pub)
 
 Output as ros2cli prints it (YAML messages separated by ``---``; ``average rate: ...``
 lines every second; ``Type:`` / ``Publisher count:`` ...). ``hz`` times arrivals with the
@@ -23,6 +24,7 @@ from typing import Any
 from .common import (CliError, add_qos_arguments, add_spin_time, choose_qos, cli_node, is_hidden_name,
                      normalize_name, run_verb, spin_for, split_ros_args, type_of_topic, wait_for_graph,
                      wait_for_topic_type, print_names_and_types)
+from . import pub
 from .msgyaml import TypeNotFound, YamlMismatch, get_field, get_interface, message_to_yaml, value_to_text
 
 PROG = 'isac topic'
@@ -79,13 +81,14 @@ def _parser() -> argparse.ArgumentParser:
     typ = sub.add_parser('type', help='Print a topic\'s type')
     typ.add_argument('topic_name')
     add_spin_time(typ, 5.0)
+    pub.add_parser(sub)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(own)
-    verbs = {'list': _list, 'echo': _echo, 'hz': _hz, 'info': _info, 'type': _type}
+    verbs = {'list': _list, 'echo': _echo, 'hz': _hz, 'info': _info, 'type': _type, 'pub': pub.run}
     return run_verb(f'{PROG} {args.verb}', lambda: verbs[args.verb](args, ros_args))
 
 
