@@ -62,12 +62,13 @@ def install_prefix() -> Path:
 
 # -- parameters ----------------------------------------------------------------------------
 def _load_yaml(path: Path, what: str) -> Any:
-    if not path.is_file():
-        raise MissionError(f'{what} {path} not found')
+    """A params file through the project's one defensive reader (isac_common.files)."""
+    from isac_common.errors import InputError
+    from isac_common.files import read_mapping
     try:
-        return yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise MissionError(f'{what} {path} is not valid YAML: {str(exc).splitlines()[0]}')
+        return read_mapping(path, what=what, allow_empty=True)
+    except InputError as exc:
+        raise MissionError(f'{what} {exc}') from None
 
 
 def _same_type(default: Any, value: Any) -> bool:
@@ -222,8 +223,8 @@ class Mission:
                 if not math.isfinite(a.theta_th_dbm):
                     raise MissionError('--theta-th-dbm must be a finite number')
                 scn = scn.with_threshold(dbm_to_w(a.theta_th_dbm))
-        except (ScenarioError, OSError) as exc:
-            raise MissionError(f'scenario {a.scenario}: {exc}')
+        except ScenarioError as exc:   # one line naming the file and the field
+            raise MissionError(str(exc) if exc.source else f'scenario {a.scenario}: {exc}')
         self.scenario = scn
         defaults = _load_yaml(config_dir() / 'mission.yaml', 'default params file')
         override = _load_yaml(Path(a.params), 'params file') if a.params else {}
