@@ -15,6 +15,11 @@ Parameters
     discovery_period_s: how often the graph is polled for new topics.
     flush_period_s: how often the bag is made durable on disk.
     queue_depth: history depth of the non-latched subscriptions.
+    max_message_bytes: larger messages are dropped (limit; logged once per topic).
+    max_topics: at most this many topics are recorded (limit: a graph that creates topics
+        without end cannot make the recorder subscribe without end).
+    check_messages: drop messages whose bytes do not deserialize as the topic's type
+        (default true: a hostile publisher's garbage would make the bag unreadable).
 
 Messages are recorded as the serialized bytes DDS delivered (raw subscriptions; no
 deserialise/serialise round trip), with the full definitions of their types in the bag.
@@ -55,6 +60,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 
 from .bag_io import STORAGES, BagError, BagWriter, ensure_type
@@ -89,6 +95,12 @@ class RecorderNode(Node):
         self.declare_parameter('discovery_period_s', 0.5, d(description='graph poll period [s]'))
         self.declare_parameter('flush_period_s', 1.0, d(description='bag flush period [s]'))
         self.declare_parameter('queue_depth', 1000, d(description='depth of non-latched subscriptions'))
+        self.declare_parameter('max_message_bytes', 64 * 1024 * 1024, d(
+            description='limit: larger messages are dropped (logged once per topic)', read_only=True))
+        self.declare_parameter('max_topics', 256, d(
+            description='limit: topics recorded at most (further topics are not subscribed)', read_only=True))
+        self.declare_parameter('check_messages', True, d(
+            description='drop messages whose bytes do not deserialize as the topic type', read_only=True))
         p = self.get_parameter
         self.output = Path(p('output').value) if p('output').value else None
         self.storage = str(p('storage').value)
@@ -98,8 +110,13 @@ class RecorderNode(Node):
         self.flush_period = float(p('flush_period_s').value)
         self.discovery_period = float(p('discovery_period_s').value)
         self.use_sim_time = bool(p('use_sim_time').value)
+        self.max_bytes = int(p('max_message_bytes').value)
+        self.max_topics = int(p('max_topics').value)
+        self.check_messages = bool(p('check_messages').value)
         self.recorder: Recorder | None = None
         self._subs: dict[str, Any] = {}
+        from isac_common.validation import DropLog
+        self.drops = DropLog(self.get_logger())
 
     def validate(self) -> None:
         """Raise BagError (a one-line message) for parameters we cannot record with."""
@@ -109,6 +126,8 @@ class RecorderNode(Node):
             raise BagError(f'parameter storage is {self.storage!r}; use one of {", ".join(STORAGES)}')
         if self.flush_period <= 0 or self.discovery_period <= 0 or self.depth < 1:
             raise BagError('flush_period_s, discovery_period_s and queue_depth must be positive')
+        if self.max_bytes < 1 or self.max_topics < 1:
+            raise BagError('max_message_bytes and max_topics must be positive')
 
     def start(self, writer: BagWriter) -> None:
         """Subscribe the table topics now, the rest on discovery; start the timers."""
@@ -121,6 +140,11 @@ class RecorderNode(Node):
         self.create_timer(min(self.flush_period, 0.5), self.recorder.maybe_flush)
 
     def _subscribe(self, plan: TopicPlan) -> None:
+        if sum(1 for s in self._subs.values() if s is not None) >= self.max_topics:
+            self.drops.drop('(topics)', f'not recording {plan.topic}: {self.max_topics} topics already '
+                                        '(limit max_topics)')
+            self._subs[plan.topic] = None
+            return
         try:
             cls = _msg_class(plan.msgtype)
             if not ensure_type(self.recorder.writer.typestore, plan.msgtype):
@@ -133,6 +157,15 @@ class RecorderNode(Node):
         topic = plan.topic
 
         def on_message(data: bytes, info: Any) -> None:
+            if len(data) > self.max_bytes:
+                self.drops.drop(topic, f'{len(data)} bytes, over the limit max_message_bytes = {self.max_bytes}')
+                return
+            if self.check_messages:
+                try:
+                    deserialize_message(data, cls)
+                except Exception as exc:  # noqa: BLE001 - rmw raises RMWError (or TypeError) on bad CDR
+                    self.drops.drop(topic, f'bytes do not deserialize as {plan.msgtype} ({type(exc).__name__})')
+                    return
             if self.recorder.record(topic, self._stamp(info), data):
                 self.get_logger().info(f'first message on {topic}')
 
