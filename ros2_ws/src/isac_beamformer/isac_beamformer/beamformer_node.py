@@ -6,25 +6,35 @@ beam_mode ``online`` (beyond the paper): re-solved at the measured position from
 ``/uav/odometry`` at each slot start, warm-started from the planned slot.
 A slot's beams are published once, when the first odometry sample inside it arrives; the
 plant's lock-step mode waits for them, which makes online runs machine-independent.
+
+What one request may cost is bounded (the node's limit parameters, isac_common.limits): the
+position count and a scenario override's sizes are checked before anything is built; a
+request runs at most ``max_request_s`` (checked between slot chunks, the pool is terminated);
+at most ``max_concurrent_requests`` run at once (the service is in a reentrant callback group
+of its own, so a second client is served while a long request runs; one more gets a "busy"
+error at once). Every message taken from the graph is validated (isac_common.validation):
+a bad one is logged once per topic and dropped.
 """
 from __future__ import annotations
 
 import copy
-import math
+import threading
 import time
 from typing import Any
 
 import numpy as np
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 
 from isac_beamformer import slot_solver
 from isac_beamformer.conversions import beams_from_msg, scenario_from_msg, slot_to_msg
-from isac_common import topics
+from isac_common import topics, validation
+from isac_common.errors import InputError
+from isac_common.limits import DEFAULT_LIMITS, Limits, declare_limits
 from isac_common.qos import qos_for
-from isac_common.scenario import ScenarioError, load_scenario
+from isac_common.scenario import load_scenario
 from isac_msgs.msg import BeamformingSchedule, SlotBeamforming
 from isac_msgs.srv import SolveBeamforming
 from isac_common.node_runtime import run_node
@@ -32,32 +42,16 @@ from isac_common.simtime import plan_time, slot_of
 
 
 
-def validate_request(req: Any, num_antennas: int, num_users: int) -> str:
-    """Empty string if the request is well formed, else the reason."""
-    n = len(req.positions)
-    if n == 0:
-        return 'no positions given'
-    for i, p in enumerate(req.positions):
-        if not (math.isfinite(p.x) and math.isfinite(p.y) and math.isfinite(p.z)):
-            return f'position {i} is not finite ({p.x}, {p.y}, {p.z})'
-    if req.warm_start and len(req.warm_start) != n:
-        return f'warm_start has {len(req.warm_start)} entries for {n} positions (give none or one each)'
-    for i, ws in enumerate(req.warm_start):
-        if ws.num_antennas == 0 and not ws.w_real:
-            continue  # an empty entry: no warm start for this position
-        if ws.num_antennas != num_antennas or ws.num_users != num_users:
-            return f'warm_start {i} is for N={ws.num_antennas}, M={ws.num_users}; scenario has N={num_antennas}, M={num_users}'
-        try:
-            beams_from_msg(ws)
-        except ValueError as exc:
-            return f'warm_start {i}: {exc}'
-    for name in ('slot_start_s', 'slot_end_s'):
-        values = getattr(req, name)
-        if len(values) not in (0, n):
-            return f'{name} has {len(values)} entries for {n} positions'
-        if not all(math.isfinite(v) for v in values):
-            return f'{name} is not finite'
+def validate_request(req: Any, num_antennas: int, num_users: int, limits: Limits = DEFAULT_LIMITS) -> str:
+    """Empty string if the request is well formed and within ``limits``, else the reason."""
+    try:
+        validation.solve_request(req, num_antennas, num_users, limits)
+    except InputError as exc:
+        return str(exc)
     return ''
+
+
+MAX_CONCURRENT = 3   # executor threads for the service (max_concurrent_requests is at most this)
 
 
 class BeamformerNode(Node):
@@ -74,16 +68,34 @@ class BeamformerNode(Node):
             description='SCA stop: relative change of the true weighted sum rate'))
         self.declare_parameter('max_sca_iterations', 60, ParameterDescriptor(
             description='cap on SCA iterations per slot'))
+        self.declare_parameter('max_request_s', 900.0, ParameterDescriptor(
+            description='limit: wall seconds one service request may run; checked between slot chunks, '
+                        'then the request gets an error response and its workers are stopped', read_only=True))
+        self.declare_parameter('max_concurrent_requests', 2, ParameterDescriptor(
+            description=f'limit: service requests solved at once (1..{MAX_CONCURRENT}); one more is '
+                        'answered "busy" at once', read_only=True))
+        self.declare_parameter('allow_scenario_override', True, ParameterDescriptor(
+            description='accept a scenario inside a service request (within the limits)', read_only=True))
         try:
-            self.scenario = load_scenario(self.get_parameter('scenario').value)
-        except (ScenarioError, OSError) as exc:
+            self.limits = declare_limits(self)
+            self.scenario = load_scenario(self.get_parameter('scenario').value, limits=self.limits)
+            self.max_request_s = float(self.get_parameter('max_request_s').value)
+            concurrent = int(self.get_parameter('max_concurrent_requests').value)
+            if not 1 <= concurrent <= MAX_CONCURRENT or not self.max_request_s > 0:
+                raise InputError(f'max_concurrent_requests must be in 1..{MAX_CONCURRENT} and '
+                                 'max_request_s > 0')
+        except InputError as exc:
             raise SystemExit(f'isac_beamformer: {exc}')
+        self.requests = threading.BoundedSemaphore(concurrent)
+        self.stopping = threading.Event()
+        self.drops = validation.DropLog(self.get_logger())
         mode = self.get_parameter('beam_mode').value
         if mode not in ('planned', 'online'):
             raise SystemExit(f"isac_beamformer: beam_mode must be 'planned' or 'online', not {mode!r}")
         self.plan: BeamformingSchedule | None = None
         self.last_slot_published = -1
-        self.service_group = MutuallyExclusiveCallbackGroup()
+        # reentrant: a second client is served while a long request runs (bounded by the semaphore)
+        self.service_group = ReentrantCallbackGroup()
         self.flight_group = MutuallyExclusiveCallbackGroup()
         self.create_service(SolveBeamforming, topics.SOLVE_BEAMFORMING, self.on_solve,
                             callback_group=self.service_group)
@@ -100,29 +112,63 @@ class BeamformerNode(Node):
         return slot_solver.SolverOptions(rel_tol=float(self.get_parameter('sca_tolerance').value),
                                          max_iterations=int(self.get_parameter('max_sca_iterations').value))
 
+    def on_shutdown(self) -> None:
+        self.stopping.set()   # a running request stops at its next check
+
     # -- service -------------------------------------------------------------------------
     def on_solve(self, req: SolveBeamforming.Request, resp: SolveBeamforming.Response):
+        if not self.requests.acquire(blocking=False):
+            resp.success = False
+            resp.message = (f'busy: {self.get_parameter("max_concurrent_requests").value} requests are '
+                            'being solved (limit max_concurrent_requests); try again later')
+            self.drops.drop(topics.SOLVE_BEAMFORMING + ' (busy)', resp.message)
+            return resp
+        try:
+            return self.solve(req, resp)
+        finally:
+            self.requests.release()
+
+    def solve(self, req: SolveBeamforming.Request, resp: SolveBeamforming.Response):
         t0 = time.monotonic()
         scn = self.scenario
+        reason = ''
         try:
+            # sizes first: nothing is built from a request over the limits
+            self.limits.check('max_positions_per_request', 'positions', len(req.positions))
             if req.scenario.num_antennas > 0:
-                scn = scenario_from_msg(req.scenario, self.scenario)
-            reason = validate_request(req, scn.num_antennas, scn.num_users)
-        except (ScenarioError, ValueError) as exc:
-            reason = f'invalid scenario override: {exc}'
+                if not self.get_parameter('allow_scenario_override').value:
+                    raise InputError('scenario overrides are refused (parameter allow_scenario_override)')
+                validation.scenario_sizes(req.scenario, self.limits)
+                try:
+                    scn = scenario_from_msg(req.scenario, self.scenario, limits=self.limits)
+                except InputError as exc:
+                    raise InputError(f'invalid scenario override: {exc}') from None
+            validation.solve_request(req, scn.num_antennas, scn.num_users, self.limits)
+        except InputError as exc:
+            reason = str(exc)
         if reason:
             resp.success = False
             resp.message = reason
             self.get_logger().warning(f'solve request rejected: {reason}')
             return resp
         positions = np.array([[p.x, p.y] for p in req.positions])
+        self.get_logger().info(f'solving {len(positions)} positions')
         warm = None
         if req.warm_start:
             warm = [beams_from_msg(ws) if ws.w_real else None for ws in req.warm_start]
+        deadline = t0 + self.max_request_s
         try:
-            results = slot_solver.solve_schedule(scn, positions, warm_starts=warm,
-                                                 workers=int(self.get_parameter('workers').value),
-                                                 options=self.solver_options())
+            results = slot_solver.solve_schedule(
+                scn, positions, warm_starts=warm, workers=int(self.get_parameter('workers').value),
+                options=self.solver_options(),
+                should_stop=lambda: self.stopping.is_set() or time.monotonic() > deadline)
+        except slot_solver.SolveCancelled:
+            resp.success = False
+            resp.message = ('shutting down' if self.stopping.is_set() else
+                            f'request stopped after {time.monotonic() - t0:.1f} s: over the limit '
+                            f'max_request_s = {self.max_request_s:g} ({len(positions)} positions)')
+            self.get_logger().warning(f'solve: {resp.message}')
+            return resp
         except Exception as exc:  # the service must answer, whatever the solver did
             resp.success = False
             resp.message = f'solver error: {type(exc).__name__}: {exc}'
@@ -144,20 +190,22 @@ class BeamformerNode(Node):
 
     # -- beams in force ------------------------------------------------------------------
     def on_plan(self, msg: BeamformingSchedule) -> None:
-        if not msg.slots:
-            self.get_logger().warning('ignoring an empty beamforming plan')
-            return
+        scn = self.scenario
         try:
-            for s in msg.slots:
-                beams_from_msg(s)
-        except ValueError as exc:
-            self.get_logger().error(f'ignoring a malformed beamforming plan: {exc}')
+            validation.beamforming_schedule(msg, scn.num_antennas, scn.num_users, scn.num_slots, self.limits)
+        except InputError as exc:
+            self.drops.drop(topics.PLAN_BEAMFORMING, exc)
             return
         self.plan = msg
         self.last_slot_published = -1
         self.get_logger().info(f'beamforming plan received: {len(msg.slots)} slots ({msg.scheme})')
 
     def on_odometry(self, msg: Odometry) -> None:
+        try:
+            pos = np.array(validation.odometry_position(msg))
+        except InputError as exc:
+            self.drops.drop(topics.ODOMETRY, exc)
+            return
         if self.plan is None:
             return
         slots = self.plan.slots
@@ -166,10 +214,6 @@ class BeamformerNode(Node):
             return
         slot = slot_of(plan_time(msg.header.stamp), dur, len(slots))
         if slot <= self.last_slot_published:
-            return
-        pos = np.array([msg.pose.pose.position.x, msg.pose.pose.position.y])
-        if not np.all(np.isfinite(pos)):
-            self.get_logger().warning('ignoring odometry with a non-finite position')
             return
         planned = slots[slot]
         if self.get_parameter('beam_mode').value == 'online':
@@ -199,7 +243,8 @@ class BeamformerNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    run_node(BeamformerNode, threads=2, args=args)
+    # one thread for the flight group, the rest for concurrent service requests
+    run_node(BeamformerNode, threads=MAX_CONCURRENT + 1, args=args)
 
 
 if __name__ == '__main__':

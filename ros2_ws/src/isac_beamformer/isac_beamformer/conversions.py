@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from isac_common.limits import Limits
 from isac_common.scenario import Scenario, scenario_from_dict
 
 
@@ -41,9 +42,9 @@ def scenario_to_msg(scn: Scenario) -> Any:
     return m
 
 
-def scenario_from_msg(m: Any, base: Scenario) -> Scenario:
+def scenario_from_msg(m: Any, base: Scenario, limits: Limits | None = None) -> Scenario:
     """Scenario from an isac_msgs/Scenario; fields the message lacks (vehicle, initial
-    states) come from ``base``. Raises ScenarioError on invalid content."""
+    states) come from ``base``. Raises ScenarioError on invalid content or sizes over ``limits``."""
     d = base.to_dict()
     d.update({
         'name': m.name or base.name, 'altitude': m.altitude, 'num_antennas': int(m.num_antennas),
@@ -54,7 +55,7 @@ def scenario_from_msg(m: Any, base: Scenario) -> Scenario:
         'start': [m.start.x, m.start.y], 'goal': [m.goal.x, m.goal.y],
         'horizon_s': m.horizon_s, 'num_slots': int(m.num_slots),
     })
-    return scenario_from_dict(d, source='message')
+    return scenario_from_dict(d, source='message', limits=limits)
 
 
 def slot_to_msg(res: Any, slot: int, position: np.ndarray, scn: Scenario,

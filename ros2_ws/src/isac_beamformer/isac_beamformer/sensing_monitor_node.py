@@ -4,11 +4,14 @@ gain (12) at every target and the user rates (11), at every odometry sample.
 Odometry and beams arrive on different topics; a sample whose slot has no beams yet is
 held (bounded queue) until they arrive, so under the plant's lock-step every sample is
 evaluated with the beams actually in force for its slot.
+
+Every message is validated (isac_common.validation): beams must be finite, sized for the
+scenario's M x N and N x N and name a slot of the scenario; odometry must have a valid stamp
+and a finite position. A bad message is logged once per topic and dropped.
 """
 from __future__ import annotations
 
 import collections
-import math
 
 import numpy as np
 from nav_msgs.msg import Odometry
@@ -16,11 +19,13 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from isac_beamformer import channel
-from isac_beamformer.conversions import beams_from_msg, point
-from isac_common import topics
+from isac_beamformer.conversions import point
+from isac_common import topics, validation
+from isac_common.errors import InputError
+from isac_common.limits import declare_limits
 from isac_common.qos import qos_for
 from isac_common.units import ratio_db
-from isac_common.scenario import ScenarioError, load_scenario
+from isac_common.scenario import load_scenario
 from isac_msgs.msg import BeamPatternGain, CommRates, SlotBeamforming
 from isac_common.node_runtime import run_node
 from isac_common.simtime import plan_time, slot_of
@@ -34,9 +39,13 @@ class SensingMonitor(Node):
         self.declare_parameter('max_pending', 2000, ParameterDescriptor(
             description='odometry samples held while their slot has no beams yet'))
         try:
-            self.scn = load_scenario(self.get_parameter('scenario').value)
-        except (ScenarioError, OSError) as exc:
+            self.limits = declare_limits(self)
+            self.scn = load_scenario(self.get_parameter('scenario').value, limits=self.limits)
+            if int(self.get_parameter('max_pending').value) < 1:
+                raise InputError('max_pending must be >= 1')
+        except InputError as exc:
             raise SystemExit(f'sensing_monitor: {exc}')
+        self.drops = validation.DropLog(self.get_logger())
         self.beams: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.pending: collections.deque[Odometry] = collections.deque(
             maxlen=int(self.get_parameter('max_pending').value))
@@ -54,20 +63,20 @@ class SensingMonitor(Node):
 
     def on_beams(self, msg: SlotBeamforming) -> None:
         try:
-            w, gd = beams_from_msg(msg)
-            if w.shape != (self.scn.num_users, self.scn.num_antennas):
-                raise ValueError(f'beams for M={w.shape[0]}, N={w.shape[1]}')
-        except ValueError as exc:
-            self.get_logger().warning(f'ignoring malformed beams for slot {msg.slot}: {exc}')
+            w, gd = validation.slot_beams(msg, self.scn.num_antennas, self.scn.num_users,
+                                          self.scn.num_slots, self.limits)
+        except InputError as exc:
+            self.drops.drop(topics.BEAMFORMING, exc)
             return
         self.beams[int(msg.slot)] = (w, gd)
         while self.pending and self.slot_of(self.pending[0]) in self.beams:
             self.evaluate(self.pending.popleft())
 
     def on_odometry(self, msg: Odometry) -> None:
-        p = msg.pose.pose.position
-        if not (math.isfinite(p.x) and math.isfinite(p.y)):
-            self.get_logger().warning('ignoring odometry with a non-finite position')
+        try:
+            validation.odometry_position(msg)
+        except InputError as exc:
+            self.drops.drop(topics.ODOMETRY, exc)
             return
         if self.slot_of(msg) in self.beams and not self.pending:
             self.evaluate(msg)

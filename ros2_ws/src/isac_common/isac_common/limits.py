@@ -26,6 +26,7 @@ class LimitError(InputError):
     def __init__(self, what: str, value: Any, limit_name: str, limit: Any, *, source: str = '') -> None:
         self.limit_name = limit_name
         self.limit = limit
+        self.value = value
         super().__init__(f'{what} = {value} is over the limit {limit_name} = {limit} '
                          f'(raise it with the parameter {limit_name})', source=source, field=what)
 

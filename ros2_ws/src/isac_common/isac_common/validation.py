@@ -1,0 +1,294 @@
+"""Validators of every message a node takes from the graph (subscriptions, service requests
+and responses), shared by the nodes so that each check has one home.
+
+Every validator takes the message (any object with the fields of the isac_msgs / nav_msgs
+type; no rclpy import here), checks sizes against :class:`~isac_common.limits.Limits`
+*before* building arrays from them, and either returns what the caller needs (e.g. the beam
+arrays) or raises :class:`MessageError` (an :class:`~isac_common.errors.InputError`) with one
+line naming the field. Nothing else escapes: a node wraps its callback in
+``except InputError`` and drops the message (:class:`DropLog` logs the first drop per topic
+and counts the rest, so a flood of bad messages cannot flood the log either).
+
+Checks: NaN/inf anywhere the node computes with; array lengths that match the declared
+sizes (``w`` is M x N, ``G_d`` N x N, eq. (3)); slot indices and slot counts consistent
+with the scenario (P slots of (39)); known control models (``3dof`` (13), ``6dof`` (34),
+``none``); strictly increasing times.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Sequence
+
+import numpy as np
+
+from .errors import InputError
+from .limits import DEFAULT_LIMITS, LimitError, Limits
+
+__all__ = ['MessageError', 'DropLog', 'finite', 'odometry_position', 'slot_beams',
+           'beamforming_schedule', 'solve_request', 'solve_response', 'scenario_sizes',
+           'waypoints', 'control_profile', 'CONTROL_MODELS']
+
+CONTROL_MODELS = {'3dof': 2, '6dof': 3, 'none': 0}   # model -> controls per slot (13), (34), P0
+_STATE_SIZE = {'3dof': 4, '6dof': 10}                # initial states (38d)
+
+
+class MessageError(InputError):
+    """A message a node refuses; ``field`` names the offending field."""
+
+
+def _num(v: Any) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+
+
+def finite(name: str, values: Any) -> None:
+    """Raise MessageError unless ``values`` (a number or a sequence of numbers) is all finite."""
+    if _num(values):
+        if not math.isfinite(float(values)):
+            raise MessageError(f'{values} is not finite', field=name)
+        return
+    for i, v in enumerate(values):
+        if not _num(v):
+            raise MessageError(f'entry {i} is not a number ({type(v).__name__})', field=name)
+        if not math.isfinite(float(v)):
+            raise MessageError(f'entry {i} is {v} (not finite)', field=name)
+
+
+def _point(name: str, p: Any, z: bool = True) -> tuple[float, float, float]:
+    try:
+        xyz = (p.x, p.y, p.z) if z else (p.x, p.y, 0.0)
+    except AttributeError:
+        raise MessageError(f'not a point ({type(p).__name__})', field=name) from None
+    finite(name, xyz)
+    return float(xyz[0]), float(xyz[1]), float(xyz[2])
+
+
+def _count(name: str, v: Any) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+        raise MessageError(f'expected a count, got {v!r}', field=name)
+    return int(v)
+
+
+def _stamp_ok(name: str, stamp: Any) -> None:
+    try:
+        sec, nsec = stamp.sec, stamp.nanosec
+    except AttributeError:
+        raise MessageError('no stamp', field=name) from None
+    if not (isinstance(sec, (int, np.integer)) and isinstance(nsec, (int, np.integer))) or not 0 <= nsec < 10**9:
+        raise MessageError(f'invalid stamp ({sec!r} s, {nsec!r} ns)', field=name)
+
+
+def odometry_position(msg: Any) -> tuple[float, float]:
+    """(x, y) of a nav_msgs/Odometry whose stamp and position are valid."""
+    try:
+        header, pose = msg.header, msg.pose.pose
+    except AttributeError:
+        raise MessageError('not an odometry message', field='pose') from None
+    _stamp_ok('header.stamp', header.stamp)
+    x, y, _ = _point('pose.pose.position', pose.position)
+    return x, y
+
+
+def slot_beams(msg: Any, num_antennas: int | None = None, num_users: int | None = None,
+               num_slots: int | None = None, limits: Limits = DEFAULT_LIMITS,
+               field: str = '') -> tuple[np.ndarray, np.ndarray]:
+    """(w (M, N), G_d (N, N)) complex arrays of an isac_msgs/SlotBeamforming.
+
+    The declared N, M must match ``num_antennas``/``num_users`` when given, and be within
+    ``limits`` before any array is sized from them; ``slot`` must be below ``num_slots``."""
+    pre = f'{field}.' if field else ''
+    try:
+        n, k, slot = _count(pre + 'num_antennas', msg.num_antennas), _count(pre + 'num_users', msg.num_users), msg.slot
+        arrays = {name: getattr(msg, name) for name in ('w_real', 'w_imag', 'gd_real', 'gd_imag')}
+    except AttributeError as exc:
+        raise MessageError(f'not a SlotBeamforming ({exc})', field=field) from None
+    if n < 1:
+        raise MessageError('must be positive', field=pre + 'num_antennas')
+    if num_antennas is not None and n != num_antennas:
+        raise MessageError(f'{n} antennas; the scenario has N = {num_antennas}', field=pre + 'num_antennas')
+    if num_users is not None and k != num_users:
+        raise MessageError(f'{k} users; the scenario has M = {num_users}', field=pre + 'num_users')
+    try:
+        limits.check('max_antennas', pre + 'num_antennas', n)
+        limits.check('max_users', pre + 'num_users', k)
+    except LimitError as exc:
+        raise MessageError(exc.detail, field=exc.field) from None
+    slot = _count(pre + 'slot', slot)
+    if num_slots is not None and slot >= num_slots:
+        raise MessageError(f'slot {slot} of a {num_slots}-slot scenario', field=pre + 'slot')
+    for name, size in (('w_real', k * n), ('w_imag', k * n), ('gd_real', n * n), ('gd_imag', n * n)):
+        if len(arrays[name]) != size:
+            raise MessageError(f'{len(arrays[name])} values, expected {size}', field=pre + name)
+    try:
+        w = (np.asarray(arrays['w_real'], float) + 1j * np.asarray(arrays['w_imag'], float)).reshape(k, n)
+        gd = (np.asarray(arrays['gd_real'], float) + 1j * np.asarray(arrays['gd_imag'], float)).reshape(n, n)
+    except (TypeError, ValueError, OverflowError):
+        raise MessageError('beam values are not numbers', field=pre + 'w_real') from None
+    if not (np.all(np.isfinite(w)) and np.all(np.isfinite(gd))):
+        raise MessageError('beams contain NaN or inf', field=pre + ('w_real' if not np.all(np.isfinite(w)) else 'gd_real'))
+    return w, gd
+
+
+def beamforming_schedule(msg: Any, num_antennas: int, num_users: int, num_slots: int,
+                         limits: Limits = DEFAULT_LIMITS) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The (w, G_d) of every slot of an isac_msgs/BeamformingSchedule: exactly ``num_slots``
+    slots, in order (slot i has index i), each valid for the scenario's N, M."""
+    try:
+        slots = msg.slots
+    except AttributeError:
+        raise MessageError('not a BeamformingSchedule', field='slots') from None
+    if len(slots) > limits.max_slots:
+        raise MessageError(LimitError('slots', len(slots), 'max_slots', limits.max_slots).detail, field='slots')
+    if len(slots) != num_slots:
+        raise MessageError(f'{len(slots)} slots; the scenario has P = {num_slots}', field='slots')
+    out = []
+    for i, s in enumerate(slots):
+        out.append(slot_beams(s, num_antennas, num_users, num_slots, limits, field=f'slots[{i}]'))
+        if int(s.slot) != i:
+            raise MessageError(f'index {s.slot} at position {i} (slots must be in order)', field=f'slots[{i}].slot')
+    return out
+
+
+def scenario_sizes(m: Any, limits: Limits = DEFAULT_LIMITS, field: str = 'scenario') -> None:
+    """Sizes of an isac_msgs/Scenario (e.g. a service's override) against ``limits``, before
+    anything is built from it."""
+    try:
+        limits.check_scenario_sizes(num_antennas=m.num_antennas, num_users=len(m.users),
+                                    num_targets=len(m.targets), num_slots=m.num_slots,
+                                    horizon_s=m.horizon_s if _num(m.horizon_s) else None)
+    except LimitError as exc:
+        raise LimitError(f'{field}.{exc.field}', exc.value, exc.limit_name, exc.limit) from None
+    except AttributeError:
+        raise MessageError('not a Scenario message', field=field) from None
+
+
+def solve_request(req: Any, num_antennas: int, num_users: int, limits: Limits = DEFAULT_LIMITS) -> None:
+    """An isac_msgs/srv/SolveBeamforming request: position count within
+    ``max_positions_per_request`` (first: nothing is looked at before), finite positions,
+    optional per-position lists of the right lengths, warm starts for the scenario's N, M."""
+    n = len(req.positions)
+    limits.check('max_positions_per_request', 'positions', n)
+    if n == 0:
+        raise MessageError('no positions given', field='positions')
+    for i, p in enumerate(req.positions):
+        try:
+            _point(f'positions[{i}]', p)
+        except MessageError as exc:
+            raise MessageError(f'position {i} is not finite ({exc.detail})', field='positions') from None
+    if req.warm_start and len(req.warm_start) != n:
+        raise MessageError(f'{len(req.warm_start)} entries for {n} positions (give none or one each)',
+                           field='warm_start')
+    for i, ws in enumerate(req.warm_start):
+        if ws.num_antennas == 0 and not ws.w_real:
+            continue  # an empty entry: no warm start for this position
+        try:
+            slot_beams(ws, num_antennas, num_users, limits=limits)
+        except MessageError as exc:
+            raise MessageError(f'warm_start {i}: {exc}', field='warm_start') from None
+    for name in ('slot_start_s', 'slot_end_s'):
+        values = getattr(req, name)
+        if len(values) not in (0, n):
+            raise MessageError(f'{len(values)} entries for {n} positions', field=name)
+        finite(name, values)
+
+
+def solve_response(resp: Any, num_positions: int, num_antennas: int, num_users: int,
+                   num_targets: int, limits: Limits = DEFAULT_LIMITS) -> None:
+    """A SolveBeamforming response as a client uses it: one slot per position, beams for the
+    scenario's N, M, M rates and J gains, all finite."""
+    slots = resp.slots
+    if len(slots) != num_positions:
+        raise MessageError(f'{len(slots)} slots for {num_positions} positions: {resp.message}', field='slots')
+    for i, s in enumerate(slots):
+        slot_beams(s, num_antennas, num_users, limits=limits, field=f'slots[{i}]')
+        for name, size in (('user_rates', num_users), ('target_gains_w', num_targets)):
+            values = getattr(s, name)
+            if len(values) != size:
+                raise MessageError(f'{len(values)} values, expected {size}', field=f'slots[{i}].{name}')
+            finite(f'slots[{i}].{name}', values)
+        finite(f'slots[{i}].weighted_sum_rate', s.weighted_sum_rate)
+        finite(f'slots[{i}].power_w', s.power_w)
+
+
+def _increasing(name: str, t: Sequence[float]) -> None:
+    for i in range(1, len(t)):
+        if not t[i] > t[i - 1]:
+            raise MessageError(f'not strictly increasing (t[{i - 1}] = {t[i - 1]}, t[{i}] = {t[i]})', field=name)
+
+
+def waypoints(msg: Any, limits: Limits = DEFAULT_LIMITS, max_samples: int = 10_000_000) -> None:
+    """An isac_msgs/Waypoints that can be flown: >= 2 finite, strictly increasing times over
+    at most ``max_horizon_s``; one position per time; velocity/acceleration/attitude empty or
+    one per time; all finite."""
+    t = msg.t
+    n = len(t)
+    if n > max_samples:
+        raise MessageError(f'{n} samples, more than {max_samples}', field='t')
+    if n < 2:
+        raise MessageError(f'{n} points; at least 2 are needed', field='t')
+    for name in ('position', 'velocity', 'acceleration', 'attitude'):
+        k = len(getattr(msg, name))
+        if k not in (0, n) or (name == 'position' and k != n):
+            raise MessageError(f'{k} entries for {n} times', field=name)
+    finite('t', t)
+    _increasing('t', t)
+    if t[-1] - t[0] > limits.max_horizon_s:
+        raise LimitError('t[-1] - t[0]', t[-1] - t[0], 'max_horizon_s', limits.max_horizon_s)
+    for name in ('position', 'velocity', 'acceleration', 'attitude'):
+        for i, v in enumerate(getattr(msg, name)):
+            _point(f'{name}[{i}]', v)
+
+
+def control_profile(msg: Any, limits: Limits = DEFAULT_LIMITS) -> None:
+    """An isac_msgs/ControlProfile (39): a known model, P = len(slot_times) - 1 slots within
+    ``max_slots``, ``values`` P x num_controls, the model's initial state size, finite,
+    strictly increasing slot times."""
+    model = msg.model
+    if model not in CONTROL_MODELS:
+        raise MessageError(f"unknown model {model!r} (known: {', '.join(sorted(CONTROL_MODELS))})", field='model')
+    p = len(msg.slot_times) - 1
+    if p > limits.max_slots:
+        raise LimitError('slots (len(slot_times) - 1)', p, 'max_slots', limits.max_slots)
+    nu = CONTROL_MODELS[model]
+    if model != 'none':
+        if p < 1:
+            raise MessageError(f'{len(msg.slot_times)} slot times; at least 2 are needed', field='slot_times')
+        if msg.num_controls != nu:
+            raise MessageError(f'{msg.num_controls} for model {model} (expected {nu})', field='num_controls')
+        if len(msg.values) != nu * p:
+            raise MessageError(f'{len(msg.values)} values for {p} slots x {nu} controls', field='values')
+        if len(msg.initial_state) != _STATE_SIZE[model]:
+            raise MessageError(f'{len(msg.initial_state)} values, expected {_STATE_SIZE[model]} for {model}',
+                               field='initial_state')
+    for name in ('slot_times', 'values', 'initial_state'):
+        finite(name, getattr(msg, name))
+    finite('integration_step_s', msg.integration_step_s)
+    if msg.integration_step_s < 0:
+        raise MessageError('must be >= 0 (0: the vehicle default)', field='integration_step_s')
+    _increasing('slot_times', msg.slot_times)
+    if p >= 1 and msg.integration_step_s > 0:
+        steps = (msg.slot_times[-1] - msg.slot_times[0]) / p / msg.integration_step_s
+        if steps > limits.max_rk4_steps_per_slot:
+            raise LimitError('RK4 steps per slot', f'{steps:.0f}', 'max_rk4_steps_per_slot',
+                             limits.max_rk4_steps_per_slot)
+
+
+class DropLog:
+    """Drops bad messages with one log line per topic (the first), counting the rest.
+
+    ``drop(topic, exc)`` logs ``dropped a message on TOPIC: REASON (...)`` once per topic
+    through ``logger.warning`` and counts every drop; ``counts`` is {topic: drops}."""
+
+    def __init__(self, logger: Any) -> None:
+        self.logger = logger
+        self.counts: dict[str, int] = {}
+
+    def drop(self, topic: str, exc: BaseException | str) -> None:
+        n = self.counts.get(topic, 0)
+        self.counts[topic] = n + 1
+        if n == 0:
+            self.logger.warning(f'dropped a message on {topic}: {exc} '
+                                f'(further bad messages on {topic} are dropped without a log line)')
+
+    def summary(self) -> str:
+        return ', '.join(f'{t}: {n}' for t, n in sorted(self.counts.items()))
+
