@@ -1,66 +1,32 @@
 """`isac sweep`: average rate vs the gain threshold Theta_th for each scheme (paper Fig. 9),
-planned and actual, each cell a whole `isac mission` in its own process and ROS domain.
+planned and actual, each cell a whole `isac mission` run as a Dask task in its worker's own
+ROS domain (embedded LocalCluster by default, any cluster with --scheduler).
 
-Resumable: a cell whose directory holds metrics.json is not recomputed; a failed cell
-(FAILED marker) is retried. Writes OUT/sweep.csv, OUT/sweep.json and OUT/sweep.png.
+Resumable: a cell whose directory holds metrics.json and the same key (full configuration,
+commit and seed) is not recomputed; a failed cell is retried once on another worker, then
+reported. Writes OUT/sweep.csv, OUT/sweep.json and OUT/sweep.png.
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import json
-import os
-import shutil
-import socket
-import subprocess
+import math
 import sys
-import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Optional
 
-from isac_bringup.domains import reserve_domain
+from isac_bringup.cells import CellConfig
+from isac_common.cliargs import ArgumentParser
+from isac_bringup.cluster import CellRunner, InputError, add_cluster_args, client_commit, load_inputs
 
 DEFAULT_THRESHOLDS_DBM = (-40.0, -30.0, -20.0, -15.0, -10.0)
+FIELDS = ['scheme', 'theta_th_dbm', 'status', 'planned_avg_rate', 'actual_avg_rate', 'min_gain_margin_db',
+          'time_below_threshold_s', 'tracking_rms_error_m', 'wall_s', 'dir', 'message', 'disturbance', 'seed',
+          'attempts', 'worker', 'key']
 
 
 def cell_name(scheme: str, theta_dbm: float) -> str:
     return f'{scheme}_{theta_dbm:+.1f}dBm'.replace('+', 'p').replace('-', 'm')
-
-
-def run_cell(args: argparse.Namespace, scheme: str, theta: float, domain: int) -> dict[str, Any]:
-    cell = Path(args.out) / 'cells' / cell_name(scheme, theta)
-    metrics_file = cell / 'metrics.json'
-    if metrics_file.exists():
-        row = {'scheme': scheme, 'theta_th_dbm': theta, 'status': 'cached', 'dir': str(cell), 'wall_s': 0.0,
-               **_rates(json.loads(metrics_file.read_text()))}
-        _report(row)
-        return row
-    if cell.exists():
-        shutil.rmtree(cell)   # a failed or interrupted cell: start it again
-    cmd = [sys.executable, '-m', 'isac_bringup.cli', 'mission', '--scheme', scheme, '--scenario', args.scenario,
-           '--theta-th-dbm', str(theta), '--out', str(cell), '--seed', str(args.seed)]
-    if args.params:
-        cmd += ['--params', args.params]
-    if args.beam_mode:
-        cmd += ['--beam-mode', args.beam_mode]
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    t0 = time.monotonic()
-    cell.parent.mkdir(parents=True, exist_ok=True)
-    log = cell.parent / f'{cell.name}.log'
-    with open(log, 'w') as fh:
-        code = subprocess.call(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
-    row = {'scheme': scheme, 'theta_th_dbm': theta, 'dir': str(cell), 'wall_s': round(time.monotonic() - t0, 1)}
-    if code == 0 and metrics_file.exists():
-        row.update(status='ok', **_rates(json.loads(metrics_file.read_text())))
-    else:
-        reason = (cell / 'FAILED').read_text().strip().splitlines()[0] if (cell / 'FAILED').exists() else ''
-        if not reason:
-            lines = [l for l in log.read_text().splitlines() if l.strip()]
-            reason = lines[-1] if lines else f'exit {code}'
-        row.update(status='failed', message=reason, planned_avg_rate=None, actual_avg_rate=None)
-    _report(row)
-    return row
 
 
 def _report(row: dict) -> None:
@@ -68,11 +34,20 @@ def _report(row: dict) -> None:
           f'{row.get("planned_avg_rate")} actual {row.get("actual_avg_rate")} ({row["wall_s"]} s)', flush=True)
 
 
-def _rates(m: dict) -> dict:
+def _rates(m: Optional[dict]) -> dict:
+    m = m or {}
     return {'planned_avg_rate': m.get('planned_avg_rate'), 'actual_avg_rate': m.get('actual_avg_rate'),
             'min_gain_margin_db': m.get('min_gain_margin_db'),
             'time_below_threshold_s': m.get('time_below_threshold_s'),
             'tracking_rms_error_m': m.get('tracking_rms_error_m')}
+
+
+def table_row(r: dict) -> dict:
+    lab = r['labels']
+    return {'scheme': lab['scheme'], 'theta_th_dbm': lab['theta_th_dbm'], 'status': r['status'],
+            **_rates(r['metrics']), 'wall_s': r['wall_s'], 'dir': r['dir'], 'message': r['message'],
+            'disturbance': lab['disturbance'], 'seed': lab['seed'], 'attempts': r['attempts'],
+            'worker': r['worker'], 'key': r['key']}
 
 
 def plot(rows: list[dict], path: Path) -> None:
@@ -99,66 +74,80 @@ def plot(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def main(argv: Optional[list[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog='isac sweep', description=__doc__.split('\n\n')[0])
-    ap.add_argument('--schemes', nargs='+', default=['P0', 'P1', 'P2'], choices=['P0', 'P1', 'P2'])
-    ap.add_argument('--theta-th-dbm', nargs='+', type=float, default=list(DEFAULT_THRESHOLDS_DBM))
-    ap.add_argument('--scenario', default='paper')
-    ap.add_argument('--params', default=None, help='ROS params YAML passed to every mission')
-    ap.add_argument('--beam-mode', choices=('planned', 'online'), default=None)
-    ap.add_argument('--jobs', type=int, default=2, help='missions run in parallel (default 2)')
-    ap.add_argument('--seed', type=int, default=0)
-    ap.add_argument('--out', default='out/sweep')
-    args = ap.parse_args(argv)
-    if args.jobs < 1:
-        print('isac sweep: --jobs must be >= 1', file=sys.stderr)
-        return 2
-    from isac_common.scenario import ScenarioError, load_scenario
+def check_mission_inputs(params: Optional[dict], source: str) -> None:
+    """Refuse, before any cell runs, a params override `isac mission` would refuse."""
+    from isac_bringup.mission import MissionError, _load_yaml, merge_params
+    from isac_bringup.paths import config_dir
     try:
-        load_scenario(args.scenario)
-    except (ScenarioError, OSError) as exc:
-        print(f'isac sweep: {exc}', file=sys.stderr)
-        return 2
-    if args.params and not Path(args.params).is_file():
-        print(f'isac sweep: params file {args.params} not found', file=sys.stderr)
+        merge_params(_load_yaml(config_dir() / 'mission.yaml', 'default params file'), params or {}, source)
+    except MissionError as exc:
+        raise InputError(str(exc))
+
+
+def resolve_disturbance(spec: Optional[str]) -> Optional[dict]:
+    if spec is None:
+        return None
+    from isac_bringup.disturbances import DisturbanceError, resolve
+    try:
+        return resolve(spec).to_dict()
+    except DisturbanceError as exc:
+        raise InputError(str(exc))
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    ap = ArgumentParser(prog='isac sweep', description=__doc__.split('\n\n')[0] + (
+        '\nExit codes: 0 every cell ok, 2 bad input (nothing started), 1 a cell or the cluster failed.'))
+    ap.add_argument('--schemes', nargs='+', default=['P0', 'P1', 'P2'], choices=['P0', 'P1', 'P2'],
+                    help='schemes to run')
+    ap.add_argument('--theta-th-dbm', nargs='+', type=float, default=list(DEFAULT_THRESHOLDS_DBM),
+                    help='gain thresholds Theta_th to sweep [dBm]')
+    ap.add_argument('--scenario', default='paper', help='shipped name (paper, quick) or scenario YAML')
+    ap.add_argument('--params', default=None,
+                    help='ROS params YAML passed to every mission (default: none, the scheme defaults)')
+    ap.add_argument('--beam-mode', choices=('planned', 'online'), default=None,
+                    help='beams in force in flight (default: planned, as in the paper)')
+    ap.add_argument('--disturbance', default=None, metavar='NAME|FILE',
+                    help='disturbance profile of every mission (config/disturbances.yaml); default none')
+    ap.add_argument('--seed', type=int, default=0, help='seed of the plant disturbances')
+    ap.add_argument('--out', default='out/sweep', help='output directory (cells/, sweep.csv, sweep.json, sweep.png)')
+    add_cluster_args(ap)
+    args = ap.parse_args(argv)
+    try:
+        if not all(math.isfinite(t) for t in args.theta_th_dbm):
+            raise InputError('--theta-th-dbm must be finite numbers')
+        scenario, params = load_inputs(args)
+        check_mission_inputs(params, args.params or '')
+        disturbance = resolve_disturbance(args.disturbance)
+    except InputError as exc:
+        print(f'isac sweep: error: {exc}', file=sys.stderr)
         return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    cells = [(s, t) for s in args.schemes for t in args.theta_th_dbm]
-    held: list[socket.socket] = []
-    domains: list[int] = []
-    for _ in range(min(args.jobs, len(cells))):
-        d, s = reserve_domain(range(102, 232), domains)
-        domains.append(d)
-        held.append(s)
-    print(f'[sweep] {len(cells)} cells ({", ".join(args.schemes)} x {args.theta_th_dbm} dBm), '
-          f'{len(domains)} in parallel, ROS domains {domains}', flush=True)
-    free = list(domains)
-
-    def job(cell: tuple[str, float]) -> dict:
-        d = free.pop()
-        try:
-            return run_cell(args, cell[0], cell[1], d)
-        finally:
-            free.append(d)
-
+    say = lambda text: print(f'[sweep] {text}', flush=True)   # noqa: E731
+    commit = client_commit(say)
+    configs = [CellConfig(name=cell_name(s, t), scheme=s, scenario=scenario, theta_th_dbm=t, beam_mode=args.beam_mode,
+                          params=params, disturbance=disturbance, seed=args.seed, commit=commit,
+                          timeout_s=args.timeout,
+                          labels={'scheme': s, 'theta_th_dbm': t, 'seed': args.seed,
+                                  'disturbance': disturbance['name'] if disturbance else None})
+               for s in args.schemes for t in args.theta_th_dbm]
+    say(f'{len(configs)} cells ({", ".join(args.schemes)} x {args.theta_th_dbm} dBm)')
+    runner = CellRunner('sweep', out, scheduler=args.scheduler, jobs=args.jobs, say=say)
     try:
-        with ThreadPoolExecutor(max_workers=len(domains)) as pool:
-            rows = list(pool.map(job, cells))   # order-preserving
-    finally:
-        for s in held:
-            s.close()
-    fields = ['scheme', 'theta_th_dbm', 'status', 'planned_avg_rate', 'actual_avg_rate', 'min_gain_margin_db',
-              'time_below_threshold_s', 'tracking_rms_error_m', 'wall_s', 'dir', 'message']
+        results = runner.run(configs, on_row=lambda r: _report(table_row(r)))
+    except OSError as exc:   # scheduler unreachable, output not writable
+        print(f'isac sweep: error: {exc}', file=sys.stderr)
+        return 1
+    rows = [table_row(r) for r in results]
     with open(out / 'sweep.csv', 'w', newline='') as fh:
-        w = csv.DictWriter(fh, fieldnames=fields, extrasaction='ignore')
+        w = csv.DictWriter(fh, fieldnames=FIELDS, extrasaction='ignore')
         w.writeheader()
         w.writerows(rows)
     (out / 'sweep.json').write_text(json.dumps(rows, indent=2))
     plot(rows, out / 'sweep.png')
     failed = [r for r in rows if r['status'] == 'failed']
-    print(f'[sweep] wrote {out / "sweep.csv"}, {out / "sweep.json"}, {out / "sweep.png"}; '
-          f'{len(rows) - len(failed)} of {len(rows)} cells ok', flush=True)
+    say(f'wrote {out / "sweep.csv"}, {out / "sweep.json"}, {out / "sweep.png"}; '
+        f'{len(rows) - len(failed)} of {len(rows)} cells ok')
     return 1 if failed else 0
 
 

@@ -1,0 +1,261 @@
+"""One cell of a sweep or study: a whole `isac mission` described by plain data, run on a Dask
+worker in the worker's own ROS domain, its output directory shipped back as bytes.
+
+Worker side only (no client logic here): ``run_cell`` is the Dask task, ``RosDomainPlugin``
+reserves one ROS domain per worker process (``isac_bringup.domains``; the domain id is held by
+a bound localhost port, so workers of one host never share a domain, and a mission process
+inherits the socket so the id stays taken until its graph is down). A worker runs one cell at
+a time (start workers with ``--nthreads 1``; more threads only queue behind the lock).
+
+A cell's configuration (``CellConfig.to_key_dict``) holds everything that determines its
+result: scheme, the resolved scenario, threshold, beam mode, the params override, the
+disturbance profile's values, the seed and the source commit; its hash is the cell's key.
+The worker refuses a cell built at another commit than its own source tree.
+"""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tarfile
+import tempfile
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Optional
+
+import yaml
+from distributed import WorkerPlugin, get_worker
+
+from isac_bringup.domains import reserve_domain
+
+DOMAIN_IDS = range(102, 232)     # graph tests use 1..101
+CELL_EVENT_TOPIC = 'isac-cell'   # worker -> client: a cell started (progress)
+REPO_ROOT = Path(__file__).resolve().parents[4]
+
+
+def source_commit() -> str:
+    """The commit this source tree is at: ``ISAC_SOURCE_COMMIT`` if set (a tree without .git,
+    e.g. a container image built from a commit), else ``git rev-parse HEAD``; 'unknown' if
+    neither is available."""
+    env = os.environ.get('ISAC_SOURCE_COMMIT')
+    if env:
+        return env
+    try:
+        r = subprocess.run(['git', '-C', str(REPO_ROOT), 'rev-parse', 'HEAD'], capture_output=True, text=True,
+                           timeout=30)
+    except (OSError, subprocess.TimeoutExpired):
+        return 'unknown'
+    return r.stdout.strip() if r.returncode == 0 and r.stdout.strip() else 'unknown'
+
+
+def tree_dirty() -> Optional[bool]:
+    """Whether tracked files differ from the commit (None: not a git tree). Not part of the
+    cell key: uncommitted edits are the user's responsibility, and the client warns."""
+    if os.environ.get('ISAC_SOURCE_COMMIT'):
+        return None
+    try:
+        r = subprocess.run(['git', '-C', str(REPO_ROOT), 'status', '--porcelain', '--untracked-files=no'],
+                           capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return bool(r.stdout.strip()) if r.returncode == 0 else None
+
+
+@dataclass(frozen=True)
+class CellConfig:
+    """Everything a mission cell depends on, as plain JSON-able data."""
+
+    name: str                              # directory under OUT/cells (not part of the key)
+    scheme: str
+    scenario: dict                         # the resolved scenario (Scenario.to_dict())
+    theta_th_dbm: Optional[float]
+    beam_mode: Optional[str]
+    params: Optional[dict]                 # ROS params override (merged by `isac mission`)
+    disturbance: Optional[dict]            # DisturbanceProfile.to_dict() or None (plant defaults)
+    seed: int
+    commit: str
+    timeout_s: float = 3600.0              # not part of the key
+    labels: dict = field(default_factory=dict)   # table columns (not part of the key)
+
+    def to_key_dict(self) -> dict:
+        d = asdict(self)
+        for k in ('name', 'timeout_s', 'labels'):
+            d.pop(k)
+        return d
+
+    @property
+    def key(self) -> str:
+        blob = json.dumps(self.to_key_dict(), sort_keys=True, separators=(',', ':'), allow_nan=True)
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+    def mission_args(self, workdir: Path) -> list[str]:
+        """`isac mission` options for this cell; input files are written into ``workdir``
+        (the worker may be another host: nothing is read from the client's file system)."""
+        scn = workdir / 'scenario_in.yaml'
+        scn.write_text(yaml.safe_dump(self.scenario, sort_keys=False))
+        args = ['--scheme', self.scheme, '--scenario', str(scn), '--seed', str(self.seed),
+                '--timeout', str(self.timeout_s)]
+        if self.theta_th_dbm is not None:
+            args += ['--theta-th-dbm', repr(float(self.theta_th_dbm))]
+        if self.beam_mode:
+            args += ['--beam-mode', self.beam_mode]
+        if self.params:
+            p = workdir / 'params_in.yaml'
+            p.write_text(yaml.safe_dump(self.params, sort_keys=False))
+            args += ['--params', str(p)]
+        if self.disturbance is not None:
+            p = workdir / 'disturbance_in.yaml'
+            p.write_text(yaml.safe_dump(self.disturbance, sort_keys=False))
+            args += ['--disturbance', str(p)]
+        return args
+
+
+# -- worker side ---------------------------------------------------------------------------
+_domain_lock = threading.Lock()     # one cell at a time per worker process (one domain)
+_domain: Optional[tuple[int, socket.socket]] = None
+
+
+def worker_domain() -> int:
+    """This process's ROS domain id, reserved on first use and held until the process exits."""
+    global _domain
+    if _domain is None:
+        _domain = reserve_domain(DOMAIN_IDS)
+    return _domain[0]
+
+
+class RosDomainPlugin(WorkerPlugin):
+    """Reserves the worker process's ROS domain when it joins (also when it joins later or is
+    restarted by its nanny), so that the client can print them."""
+
+    idempotent = True
+
+    def setup(self, worker: Any) -> None:
+        worker_domain()
+
+    def teardown(self, worker: Any) -> None:
+        global _domain
+        if _domain is not None:
+            _domain[1].close()
+            _domain = None
+
+
+def _pdeathsig() -> Any:
+    """preexec_fn: the mission gets SIGTERM (and stops its graph, closing the bag) if the worker
+    thread that started it dies (a killed worker must not leave a mission flying)."""
+    try:
+        import ctypes
+        prctl = ctypes.CDLL('libc.so.6', use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+
+    def fn() -> None:
+        prctl(1, int(signal.SIGTERM))   # PR_SET_PDEATHSIG
+    return fn
+
+
+def _clean_stale_workdirs(base: Path) -> None:
+    """Remove work directories left by worker processes that died mid-cell."""
+    for d in base.glob('isac-cell-*'):
+        try:
+            pid = int(d.name.split('-')[2])
+        except (IndexError, ValueError):
+            continue
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            shutil.rmtree(d, ignore_errors=True)
+        except PermissionError:
+            pass
+
+
+def pack(directory: Path) -> bytes:
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode='w:gz', compresslevel=1) as tar:
+        for p in sorted(directory.iterdir()):
+            tar.add(p, arcname=p.name)
+    return buf.getvalue()
+
+
+def unpack(archive: bytes, directory: Path) -> None:
+    directory.mkdir(parents=True, exist_ok=True)
+    with tarfile.open(fileobj=io.BytesIO(archive), mode='r:gz') as tar:
+        tar.extractall(directory, filter='data')
+
+
+def _event(kind: str, **data: Any) -> None:
+    try:
+        get_worker().log_event(CELL_EVENT_TOPIC, {'kind': kind, **data})
+    except ValueError:   # not on a Dask worker (called directly)
+        pass
+
+
+def _worker_address() -> str:
+    try:
+        return get_worker().address
+    except ValueError:
+        return f'local:{os.getpid()}'
+
+
+def run_cell(config: CellConfig) -> dict[str, Any]:
+    """The Dask task: run the cell's mission in this worker's ROS domain; return its status,
+    timings and its whole output directory (metrics.json, FAILED, logs, bag, figures) packed."""
+    worker = _worker_address()
+    host = socket.gethostname()
+    base = {'name': config.name, 'key': config.key, 'worker': worker, 'host': host, 'pid': os.getpid()}
+    commit = source_commit()
+    if commit != config.commit:
+        return {**base, 'status': 'failed', 'exit_code': None, 'domain': None, 'mission_wall_s': 0.0,
+                'message': f'worker {worker} on {host} has source commit {commit[:12]}, the client '
+                           f'{config.commit[:12]}: deploy the same commit on every worker',
+                'archive': None}
+    with _domain_lock:
+        domain = worker_domain()
+        sock = _domain[1]
+        tmp_base = Path(os.environ.get('ISAC_CELL_TMPDIR') or tempfile.gettempdir())
+        _clean_stale_workdirs(tmp_base)
+        work = Path(tempfile.mkdtemp(prefix=f'isac-cell-{os.getpid()}-', dir=tmp_base))
+        try:
+            _event('start', name=config.name, key=config.key, worker=worker, host=host, pid=os.getpid(),
+                   domain=domain, time=time.time())
+            out = work / 'out'
+            cmd = [sys.executable, '-m', 'isac_bringup.cli', 'mission', *config.mission_args(work),
+                   '--out', str(out)]
+            env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                       PYTHONUNBUFFERED='1')
+            t0 = time.monotonic()
+            log = work / 'mission.log'
+            with open(log, 'w') as fh:
+                proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env,
+                                        pass_fds=(sock.fileno(),), preexec_fn=_pdeathsig())
+                try:
+                    code = proc.wait()
+                except BaseException:
+                    proc.terminate()
+                    proc.wait(60)
+                    raise
+            wall = time.monotonic() - t0
+            out.mkdir(exist_ok=True)
+            shutil.copy(log, out / 'mission.log')
+            if code == 0 and (out / 'metrics.json').is_file():
+                status, message = 'ok', ''
+            else:
+                status = 'failed'
+                message = ''
+                if (out / 'FAILED').is_file():
+                    lines = (out / 'FAILED').read_text().strip().splitlines()
+                    message = lines[0] if lines else ''
+                if not message:
+                    lines = [ln for ln in log.read_text(errors='replace').splitlines() if ln.strip()]
+                    message = lines[-1] if lines else f'exit {code}'
+            return {**base, 'status': status, 'exit_code': code, 'message': message, 'domain': domain,
+                    'mission_wall_s': wall, 'archive': pack(out)}
+        finally:
+            shutil.rmtree(work, ignore_errors=True)

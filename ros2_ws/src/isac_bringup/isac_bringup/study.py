@@ -1,0 +1,200 @@
+"""`isac study`: Monte-Carlo over the plant's disturbance seeds for chosen schemes and beam
+modes, each cell a whole `isac mission` run as a Dask task (embedded LocalCluster by default,
+any cluster with --scheduler).
+
+Cells: scheme x beam mode x disturbance profile x seed; one profile and one seed fix the
+wind, gusts, odometry noise and motor lag of a flight (config/disturbances.yaml), so every
+cell is reproducible. Per cell: the flown (actual) R_ave, the time any target is below its
+threshold, the minimum gain margin, the final and the maximum tracking error. Writes
+OUT/study.csv (one row per cell), OUT/study.json (cells + per-group summary),
+OUT/study_box.png (box plots per scheme and beam mode) and OUT/study_scatter.png (rate vs
+time below threshold). Finished cells are reused, failed ones retried once, then reported.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+
+from isac_bringup.cells import CellConfig
+from isac_bringup.cluster import CellRunner, InputError, add_cluster_args, client_commit, load_inputs
+from isac_bringup.sweep import check_mission_inputs, resolve_disturbance
+
+METRICS = ('planned_avg_rate', 'actual_avg_rate', 'time_below_threshold_s', 'min_gain_margin_db',
+           'final_position_error_m', 'tracking_max_error_m', 'tracking_rms_error_m')
+FIELDS = ['scheme', 'beam_mode', 'disturbance', 'seed', 'theta_th_dbm', 'status', *METRICS, 'wall_s',
+          'attempts', 'worker', 'dir', 'key', 'message']
+# what the figures show: (metric, axis label)
+PANELS = (('actual_avg_rate', 'actual R_ave [bits/s/Hz]'), ('time_below_threshold_s', 'time below threshold [s]'),
+          ('final_position_error_m', 'final position error [m]'), ('tracking_max_error_m', 'max tracking error [m]'))
+
+
+def cell_name(scheme: str, beam_mode: str, profile: str, seed: int) -> str:
+    return f'{scheme}_{beam_mode}_{profile}_s{seed:03d}'
+
+
+def table_row(r: dict) -> dict:
+    m = r['metrics'] or {}
+    lab = r['labels']
+    return {**lab, 'theta_th_dbm': m.get('theta_th_dbm', lab.get('theta_th_dbm')), 'status': r['status'],
+            **{k: m.get(k) for k in METRICS}, 'wall_s': r['wall_s'], 'attempts': r['attempts'],
+            'worker': r['worker'], 'dir': r['dir'], 'key': r['key'], 'message': r['message']}
+
+
+def group_label(row: dict, profiles: int) -> str:
+    base = f'{row["scheme"]} {row["beam_mode"]}'
+    return f'{base} {row["disturbance"]}' if profiles > 1 else base
+
+
+def summary(rows: list[dict]) -> list[dict]:
+    """Per (scheme, beam mode, profile): cells ok, and median / mean / min / max of each metric."""
+    out = []
+    keys = sorted({(r['scheme'], r['beam_mode'], r['disturbance']) for r in rows})
+    for scheme, beam, prof in keys:
+        rs = [r for r in rows if (r['scheme'], r['beam_mode'], r['disturbance']) == (scheme, beam, prof)]
+        ok = [r for r in rs if r['status'] in ('ok', 'cached')]
+        s: dict[str, Any] = {'scheme': scheme, 'beam_mode': beam, 'disturbance': prof, 'cells': len(rs),
+                             'ok': len(ok)}
+        for k in METRICS:
+            v = np.array([r[k] for r in ok if r[k] is not None], float)
+            s[k] = ({'median': float(np.median(v)), 'mean': float(v.mean()), 'min': float(v.min()),
+                     'max': float(v.max())} if v.size else None)
+        out.append(s)
+    return out
+
+
+def plot_box(rows: list[dict], path: Path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    ok = [r for r in rows if r['status'] in ('ok', 'cached')]
+    n_prof = len({r['disturbance'] for r in rows})
+    groups = sorted({group_label(r, n_prof) for r in ok})
+    fig, axes = plt.subplots(1, len(PANELS), figsize=(4.2 * len(PANELS), 4.2))
+    for ax, (key, label) in zip(axes, PANELS):
+        data = [[r[key] for r in ok if group_label(r, n_prof) == g and r[key] is not None] for g in groups]
+        keep = [(g, d) for g, d in zip(groups, data) if d]
+        if keep:
+            ax.boxplot([d for _, d in keep], showmeans=True)
+            ax.set_xticks(range(1, len(keep) + 1), [g for g, _ in keep], rotation=30, ha='right', fontsize=8)
+        ax.set_title(label, fontsize=9)
+        ax.grid(alpha=0.3)
+    seeds = len({r['seed'] for r in rows})
+    fig.suptitle(f'Monte-Carlo over {seeds} disturbance seeds ({", ".join(sorted({r["disturbance"] for r in rows}))})')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_scatter(rows: list[dict], path: Path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    ok = [r for r in rows if r['status'] in ('ok', 'cached') and r['actual_avg_rate'] is not None
+          and r['time_below_threshold_s'] is not None]
+    n_prof = len({r['disturbance'] for r in rows})
+    fig, ax = plt.subplots(figsize=(7, 4.8))
+    for g in sorted({group_label(r, n_prof) for r in ok}):
+        rs = [r for r in ok if group_label(r, n_prof) == g]
+        ax.scatter([r['time_below_threshold_s'] for r in rs], [r['actual_avg_rate'] for r in rs], label=g,
+                   alpha=0.75, s=28)
+    ax.set_xlabel('time below the sensing threshold [s]')
+    ax.set_ylabel('actual average weighted sum rate [bits/s/Hz]')
+    ax.set_title('Rate vs time below threshold, one point per seed')
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _fmt(s: Optional[dict]) -> str:
+    return 'n/a' if s is None else f'{s["median"]:.3g} [{s["min"]:.3g}, {s["max"]:.3g}]'
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    ap = argparse.ArgumentParser(prog='isac study', description=__doc__.split('\n\n')[0])
+    ap.add_argument('--schemes', nargs='+', default=['P1', 'P2'], choices=['P0', 'P1', 'P2'])
+    ap.add_argument('--beam-modes', nargs='+', default=['planned'], choices=['planned', 'online'])
+    ap.add_argument('--disturbance', nargs='+', default=['gale'], metavar='NAME|FILE',
+                    help='disturbance profiles (config/disturbances.yaml: calm, breeze, gusty, gale) or '
+                         'YAML files of one profile; default gale')
+    seeds = ap.add_mutually_exclusive_group()
+    seeds.add_argument('--seeds', nargs='+', type=int, default=None, help='disturbance seeds (default 0..N-1)')
+    seeds.add_argument('--num-seeds', type=int, default=10, help='seeds 0..N-1 (default 10)')
+    ap.add_argument('--theta-th-dbm', type=float, default=None, help='gain threshold of every target [dBm] '
+                    "(default: the scenario's)")
+    ap.add_argument('--scenario', default='paper')
+    ap.add_argument('--params', default=None, help='ROS params YAML passed to every mission')
+    ap.add_argument('--out', default='out/study')
+    add_cluster_args(ap)
+    args = ap.parse_args(argv)
+    try:
+        seed_list = list(args.seeds) if args.seeds is not None else list(range(args.num_seeds))
+        if not seed_list:
+            raise InputError('no seeds (--num-seeds must be >= 1)')
+        if len(set(seed_list)) != len(seed_list):
+            raise InputError('--seeds must be distinct')
+        if any(s < 0 for s in seed_list):
+            raise InputError('--seeds must be >= 0')
+        if args.theta_th_dbm is not None and not math.isfinite(args.theta_th_dbm):
+            raise InputError('--theta-th-dbm must be a finite number')
+        scenario, params = load_inputs(args)
+        check_mission_inputs(params, args.params or '')
+        profiles = [resolve_disturbance(d) for d in args.disturbance]
+        if len({p['name'] for p in profiles}) != len(profiles):
+            raise InputError('--disturbance: profile names must be distinct')
+    except InputError as exc:
+        print(f'isac study: error: {exc}', file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    say = lambda text: print(f'[study] {text}', flush=True)   # noqa: E731
+    commit = client_commit(say)
+    configs = []
+    for scheme in args.schemes:
+        for beam in args.beam_modes:
+            for prof in profiles:
+                for seed in seed_list:
+                    configs.append(CellConfig(
+                        name=cell_name(scheme, beam, prof['name'], seed), scheme=scheme, scenario=scenario,
+                        theta_th_dbm=args.theta_th_dbm, beam_mode=beam, params=params, disturbance=prof,
+                        seed=seed, commit=commit, timeout_s=args.timeout,
+                        labels={'scheme': scheme, 'beam_mode': beam, 'disturbance': prof['name'], 'seed': seed,
+                                'theta_th_dbm': args.theta_th_dbm}))
+    say(f'{len(configs)} cells: {", ".join(args.schemes)} x beams {", ".join(args.beam_modes)} x '
+        f'{", ".join(p["name"] for p in profiles)} x {len(seed_list)} seeds')
+    runner = CellRunner('study', out, scheduler=args.scheduler, jobs=args.jobs, say=say)
+    try:
+        results = runner.run(configs)
+    except OSError as exc:
+        print(f'isac study: error: {exc}', file=sys.stderr)
+        return 1
+    rows = [table_row(r) for r in results]
+    with open(out / 'study.csv', 'w', newline='') as fh:
+        w = csv.DictWriter(fh, fieldnames=FIELDS, extrasaction='ignore')
+        w.writeheader()
+        w.writerows(rows)
+    summ = summary(rows)
+    (out / 'study.json').write_text(json.dumps({'cells': rows, 'summary': summ}, indent=2))
+    plot_box(rows, out / 'study_box.png')
+    plot_scatter(rows, out / 'study_scatter.png')
+    for s in summ:
+        say(f'{s["scheme"]} {s["beam_mode"]} {s["disturbance"]}: {s["ok"]}/{s["cells"]} ok; median [min, max] '
+            f'R_ave {_fmt(s["actual_avg_rate"])}, below threshold {_fmt(s["time_below_threshold_s"])} s, '
+            f'final error {_fmt(s["final_position_error_m"])} m, max tracking error '
+            f'{_fmt(s["tracking_max_error_m"])} m')
+    failed = [r for r in rows if r['status'] == 'failed']
+    say(f'wrote {out / "study.csv"}, {out / "study.json"}, {out / "study_box.png"}, {out / "study_scatter.png"}; '
+        f'{len(rows) - len(failed)} of {len(rows)} cells ok')
+    return 1 if failed else 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
