@@ -11,6 +11,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'beamform': ('isac_beamformer.cli', 'solve the beamforming of one slot at one position'),
     'analyze': ('isac_bringup.analyze', 'metrics.json and figures from a recorded mission bag'),
     'sweep': ('isac_bringup.sweep', 'average rate vs sensing threshold over schemes (paper Fig. 9)'),
+    'study': ('isac_bringup.study', 'Monte-Carlo over disturbance seeds: schemes x beam modes, table + figures'),
     'compare': ('isac_bringup.compare', 'paper Figs. 5, 6, 8 from several mission runs'),
     'topic': ('isac_bringup.ros2cli.topic', 'list, echo, hz, info topics (as ros2 topic)'),
     'service': ('isac_bringup.ros2cli.service', 'list services, call one with a YAML request (as ros2 service)'),
