@@ -1,0 +1,52 @@
+"""The one command-line voice of every ``isac`` subcommand.
+
+- ``--help`` shows every option's choices (argparse's ``{a,b}``) and default: the
+  formatter appends ``(default: X)`` unless the help text already says what the default is.
+- Errors are one line on stderr, ``isac <sub>: error: <what>``.
+- Exit codes: 0 success, :data:`USAGE_ERROR` (2) for bad input (options, paths, files the
+  user named), :data:`RUNTIME_ERROR` (1) for a run that failed (a process died, a solver
+  gave up, a graph did not answer).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any, NoReturn
+
+USAGE_ERROR = 2
+RUNTIME_ERROR = 1
+
+
+def _show(default: Any) -> str:
+    if isinstance(default, (list, tuple)):
+        return ' '.join(str(d) for d in default)
+    return str(default)
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Descriptions kept as written; ``(default: X)`` after every option that has one."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ''
+        if (action.nargs == 0 or action.default is None or action.default is argparse.SUPPRESS
+                or action.required or not action.option_strings or 'default' in text.lower()):
+            return text
+        return f'{text} (default: {_show(action.default).replace("%", "%%")})'.strip()
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse with :class:`HelpFormatter` and one-line usage errors (exit 2)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault('formatter_class', HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str) -> NoReturn:
+        print(f'{self.prog}: error: {message} (see {self.prog} --help)', file=sys.stderr)
+        sys.exit(USAGE_ERROR)
+
+
+def fail(prog: str, message: str, code: int = RUNTIME_ERROR) -> int:
+    """Print ``prog: error: message`` on stderr; returns ``code`` for ``return fail(...)``."""
+    print(f'{prog}: error: {message}', file=sys.stderr, flush=True)
+    return code
