@@ -66,7 +66,7 @@ class PlannerOptions:
     max_outer_iterations: int = 6
     rel_gain_tol: Optional[float] = 1e-3     # stop when (R^(v) - R^(v-1)) / R^(v-1) < rel_gain_tol
     abs_gain_tol: Optional[float] = None     # the paper's Gamma^th = 0.5 (absolute) when set
-    beam_position: str = 'start'             # beams of slot n designed at p(tau_{n-1}) ('start') or mid-slot
+    beam_position: str = 'slot'              # 'slot': over the slot's RK4 grid; 'start' (p(tau_{n-1})), 'mid', 'end'
     # --- trajectory subproblem (P2.7)_{vartheta, varsigma} with SLSQP (Algorithm 3)
     sqp_maxiter: int = 50                    # SLSQP iterations per Algorithm 3 call
     sqp_ftol: float = 1e-9
@@ -75,14 +75,22 @@ class PlannerOptions:
     polish_maxiter: int = 150
     polish_rounds: int = 4                   # working-set refinement rounds of the polishing step
     polish_terminal_m: float = 0.05          # polishing enforces |p(T) - p_F| <= this radius
-    polish_gain_margin: float = 1e-6         # polishing enforces Theta_r / Theta^th - 1 >= this
     polish_speed_margin: float = 1e-6        # polishing enforces 1 - |v|^2 / V_max^2 >= this
+    polish_stall_iterations: int = 15        # an SLSQP polish run stops when its violation did not fall for this long
     working_set_gain: float = 0.05           # (slot, target) enters the working set below this rel. margin
     working_set_speed: float = 0.05          # a grid point enters below this rel. speed margin
-    # --- acceptance of a plan (the "feasible" test of Algorithm 2 step 6 and the final report)
+    working_set_rotor: float = 0.1           # (slot, rotor, side) enters within this many hover xi_h^2 of its bound
+    # --- planning margins: the optimiser keeps this far inside the bounds, so that the acceptance
+    # test's finer integration (between the planning grid points) stays inside too
+    gain_margin: float = 2e-3                # penalty and polish ask Theta_r >= (1 + gain_margin) Theta^th
+    rotor_margin: float = 2e-3               # ... and xi_i^2 within [xi_min^2, xi_max^2] shrunk by this many xi_h^2
+    # --- acceptance of a plan (isac_planner.acceptance: Algorithm 2 step 6 and the final report)
+    acceptance_refine: int = 10              # re-integrate with a step this many times finer than the plan's
+    max_deviation_m: float = 0.05            # fine vs published positions at every planning grid point
     terminal_tol_m: float = 0.5
-    speed_tol: float = 1e-3                  # m/s above V_max still accepted (rounding)
+    speed_rel_tol: float = 1e-4              # |v| <= V_max (1 + speed_rel_tol) accepted (rounding)
     gain_rel_tol: float = 1e-9               # Theta_r >= Theta^th (1 - gain_rel_tol) accepted
+    max_tilt_deg: float = 75.0               # tilt (6-DoF) / attack angle (3-DoF) must stay below this
     # --- control scaling of the NLP variables (SLSQP's identity start Hessian needs O(1) variables)
     six_dof_control_scale: tuple = (2e3, 2e3, 4e3)  # rad^2/s^2 per unit; useful torques are ~1 % of U_max
     three_dof_delta_box: float = 8.0 * 3.141592653589793   # heading delta in [-8 pi, 8 pi] ("wide box")
@@ -93,12 +101,14 @@ class PlannerOptions:
     beamform_workers: int = 2
 
     def __post_init__(self) -> None:
-        if self.beam_position not in ('start', 'mid'):
-            raise ValueError("beam_position must be 'start' or 'mid'")
+        if self.beam_position not in ('start', 'mid', 'end', 'slot'):
+            raise ValueError("beam_position must be 'start', 'mid', 'end' or 'slot'")
         if self.polish not in ('auto', 'always', 'never'):
             raise ValueError("polish must be 'auto', 'always' or 'never'")
         if self.max_outer_iterations < 1:
             raise ValueError('max_outer_iterations must be >= 1')
+        if self.acceptance_refine < 2:
+            raise ValueError('acceptance_refine must be >= 2 (a finer step than the plan\'s)')
         if self.rel_gain_tol is None and self.abs_gain_tol is None:
             raise ValueError('give rel_gain_tol or abs_gain_tol')
 

@@ -8,16 +8,15 @@ inside slots and an impulse (Delta v / dt, reported on the grid point of the bou
 boundary - which the plant cannot fly (paper Fig. 6).  The objective is the same time-average
 weighted sum rate as for P1/P2 (trapezoid over the slot grid of the linear segments, slot beams
 held), so R_ave is comparable across schemes; solved by SLSQP with exact gradients.  Alternates
-with the same beamformer as Algorithm 1, from the same initial path as P1 (the cubic Hermite curve
+with the same beamformer in the same Algorithm 1 loop (:mod:`isac_planner.algorithm1`), from the same initial path as P1 (the cubic Hermite curve
 from p_I with the 3-DoF initial velocity to p_F, sampled at the slot boundaries), so that the
 schemes differ in the model only; from the straight line p_I -> p_F the alternation stays in a
 poor local optimum (R_ave 27.4 vs 33.3 for P1 on the paper scenario).
 """
 from __future__ import annotations
 
-import time
 import warnings
-from typing import Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 from scipy.optimize import minimize
@@ -26,10 +25,10 @@ from isac_beamformer import channel
 from isac_common.scenario import Scenario
 from isac_common.units import ratio_db
 
-from .beams import Beamformer, select_per_slot
+from .algorithm1 import steps_per_slot
 from .initial import hermite_reference
 from .options import PlannerOptions
-from .results import ConstraintReport, FineTrajectory, PlanResult, ProgressCallback, emit, status_and_message
+from .results import ConstraintReport, FineTrajectory, PlanResult, ProgressCallback, status_and_message
 from .trajectory import stack_beams, trapezoid_weights
 
 
@@ -117,95 +116,80 @@ def _fine(q: np.ndarray, P: int, K: int, Ts: float) -> FineTrajectory:
     return FineTrajectory(t=t, position=pos, velocity=vel, acceleration=acc, attitude=np.zeros((len(t), 3)))
 
 
-def plan_p0(scn: Scenario, opts: PlannerOptions, beamform: Beamformer,
-            on_progress: Optional[ProgressCallback] = None) -> PlanResult:
-    """Alternate beamforming and the waypoint problem (Algorithm 1 structure) for P0."""
-    from .planner import steps_per_slot, _gain_small
-    t_start = time.perf_counter()
-    el = lambda: time.perf_counter() - t_start  # noqa: E731
-    P, K = scn.num_slots, steps_per_slot(scn)
-    Ts = scn.slot_duration_s
-    q = hermite_reference(scn, np.asarray(scn.initial_state_3dof[2:4], float), np.arange(P + 1) * Ts)[0]
-    timings = dict(init_s=0.0, beamforming_s=0.0, trajectory_s=0.0)
-    beams = None
-    best = None
-    history: list[float] = []
-    log: list[str] = ['initial waypoints: straight line p_I -> p_F']
-    status, nit, converged = 1, 0, False
-    w_slot = trapezoid_weights(K + 1, Ts / K)
-    for v in range(1, opts.max_outer_iterations + 1):
-        nit = v
-        t0 = time.perf_counter()
-        new = beamform(np.ascontiguousarray(q[:-1]), beams)
-        prob_old = P0Problem(scn, new, K)
-        new, kept = select_per_slot(scn, prob_old.grid(q).reshape(P, K + 1, 2), w_slot, new, beams,
-                                    opts.gain_rel_tol, gain_check=[0])
-        timings['beamforming_s'] += time.perf_counter() - t0
-        prob = P0Problem(scn, new, K)
-        z0 = q[1:-1].ravel()
-        r_bf = prob.rate(z0)[0]
-        emit(on_progress, scheme='P0', phase='beamforming', outer=v, inner=0, avg_rate=r_bf, penalty=0.0,
-             max_constraint_violation=float(max(0.0, -prob.cons(z0).min())), elapsed_s=el(),
-             message=f'outer {v}: beamforming R_ave {r_bf:.6g}')
-        t0 = time.perf_counter()
+class P0Scheme:
+    """P0 for :func:`isac_planner.algorithm1.run`: the waypoints q_0 .. q_P as variables, the
+    waypoint problem (SLSQP with exact gradients) as the trajectory step."""
+
+    name = 'P0'
+    gain_check = [0]        # (22a) holds at the waypoints: the slot's first grid point
+
+    def __init__(self, scn: Scenario, opts: PlannerOptions) -> None:
+        self.scn, self.opts = scn, opts
+        self.P, self.K = scn.num_slots, steps_per_slot(scn)
+        self.Ts = scn.slot_duration_s
+        self.s = np.arange(self.K + 1) / self.K
+
+    def initial(self) -> tuple[np.ndarray, str]:
+        q = hermite_reference(self.scn, np.asarray(self.scn.initial_state_3dof[2:4], float),
+                              np.arange(self.P + 1) * self.Ts)[0]
+        return q, 'initial waypoints: the cubic Hermite curve from p_I (3-DoF initial velocity) to p_F'
+
+    def beam_positions(self, q: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(q[:-1])
+
+    def slot_grids(self, q: np.ndarray) -> np.ndarray:
+        a, b = q[:-1, None, :], q[1:, None, :]
+        return (1 - self.s)[None, :, None] * a + self.s[None, :, None] * b
+
+    def problem(self, beams: list) -> P0Problem:
+        return P0Problem(self.scn, beams, self.K)
+
+    def evaluate(self, prob: P0Problem, q: np.ndarray) -> tuple[bool, float, float]:
+        z = q[1:-1].ravel()
+        c = prob.cons(z)
+        return bool(c.min() >= -1e-9), prob.rate(z)[0], float(max(0.0, -c.min()))
+
+    def step(self, prob: P0Problem, q: np.ndarray, progress: Callable[..., None], beams: list) -> tuple[np.ndarray, str]:
         it = [0]
 
-        def cb(zk, _v=v):
+        def cb(zk):
             it[0] += 1
-            emit(on_progress, scheme='P0', phase='trajectory', outer=_v, inner=it[0],
-                 avg_rate=prob.rate(zk)[0], penalty=0.0,
-                 max_constraint_violation=float(max(0.0, -prob.cons(zk).min())), elapsed_s=el())
+            progress('trajectory', it[0], prob.rate(zk)[0], 0.0, float(max(0.0, -prob.cons(zk).min())))
 
         with warnings.catch_warnings():
             warnings.simplefilter('ignore')
-            res = minimize(lambda z: tuple(-a for a in prob.rate(z)), z0, jac=True, method='SLSQP',
+            res = minimize(lambda z: tuple(-a for a in prob.rate(z)), q[1:-1].ravel(), jac=True, method='SLSQP',
                            constraints=[dict(type='ineq', fun=prob.cons, jac=prob.cons_jac)],
-                           options=dict(maxiter=opts.p0_maxiter, ftol=1e-10), callback=cb)
-        timings['trajectory_s'] += time.perf_counter() - t0
-        feas_new = bool(prob.cons(res.x).min() >= -1e-9)
-        feas_old = bool(prob.cons(z0).min() >= -1e-9)
-        cands = [(feas_new, prob.rate(res.x)[0], res.x), (feas_old, r_bf, z0)]
-        cand = max(cands, key=lambda c: (c[0], c[1]))
-        log.append(f'outer {v}: beamforming R_ave {r_bf:.6g}, waypoints R_ave {cands[0][1]:.6g} ({res.message})')
-        prev = best
-        if best is None or (cand[0], cand[1]) >= (best[0], best[1]):
-            best = (cand[0], cand[1], cand[2], new, prob)
-            history.append(cand[1])
-        else:
-            status = 2
-            log.append(f'outer {v}: R_ave would drop to {cand[1]:.6g}; kept the better iterate')
-            break
-        q, beams = best[4].full(best[2]), best[3]
-        if prev is not None and prev[0] == best[0] and _gain_small(best[1], prev[1], opts):
-            status, converged = 0, True
-            break
-    feasible, rate, z, beams, prob = best
-    q = prob.full(z)
-    traj = _fine(q, P, K, Ts)
-    # report: its own constraints (waypoints) and, for information, the gains on the whole flown grid
-    gq = channel.beam_pattern_gains(q, prob.Wq, prob.Gq, scn)
-    pos = prob.grid(q)
-    gg = channel.beam_pattern_gains(pos, prob.Wr, prob.Gr, scn)
-    ratio_w = float(np.min((gq / prob.th)[:, prob.tmask])) if np.any(prob.tmask) else np.inf
-    ratio_g = (gg / prob.th)[:, prob.tmask]
-    kk = int(np.argmin(ratio_g.min(axis=1)))
-    seg_speed = float(np.max(np.linalg.norm(np.diff(q, axis=0), axis=1)) / Ts)
-    rep = ConstraintReport(
-        max_speed=seg_speed, v_max=scn.v_max, min_gain_margin_db=float(ratio_db(ratio_g.min(), 1.0)),
-        min_gain_margin_rel=float(ratio_g.min() - 1), worst_gain_time_s=float((kk // (K + 1)) * Ts + (kk % (K + 1)) * Ts / K),
-        terminal_error_m=float(np.linalg.norm(q[-1] - scn.goal)), control_bound_ratio=0.0,
-        start_error_m=float(np.linalg.norm(q[0] - scn.start)),
-        speed_ok=seg_speed <= scn.v_max + opts.speed_tol, gain_ok=ratio_w >= 1 - opts.gain_rel_tol,
-        terminal_ok=True, controls_ok=True, waypoint_min_gain_margin_db=float(ratio_db(ratio_w, 1.0)))
-    status, msg = status_and_message(status, rep, nit, opts.max_outer_iterations, scheme_note='P0 ')
-    if rep.min_gain_margin_rel < 0:
-        msg += (f' (sensing (22a) holds at the waypoints only: {rep.min_gain_margin_db:.3g} dB between '
-                f'waypoints at t = {rep.worst_gain_time_s:.3f} s)')
-    timings['total_s'] = el()
-    out = PlanResult(status=status, success=rep.feasible, message=msg, nit=nit, scheme='P0', model='none',
-                     controls=np.zeros((P, 0)), slot_times=np.arange(P + 1) * Ts, initial_state=np.concatenate([scn.start, traj.velocity[0]]),
-                     trajectory=traj, beams=list(beams), avg_rate=float(rate), avg_rate_history=history,
-                     timings=timings, constraints=rep, waypoints=q, info=dict(log=log, steps_per_slot=K))
-    emit(on_progress, scheme='P0', phase='done', outer=nit, inner=0, avg_rate=out.avg_rate, penalty=0.0,
-         max_constraint_violation=0.0 if rep.feasible else 1.0, elapsed_s=el(), converged=converged, message=msg)
-    return out
+                           options=dict(maxiter=self.opts.p0_maxiter, ftol=1e-10), callback=cb)
+        return prob.full(res.x), str(res.message)
+
+    def result(self, out: Any, on_progress: Optional[ProgressCallback] = None) -> PlanResult:
+        scn, opts, P, K, Ts = self.scn, self.opts, self.P, self.K, self.Ts
+        best = out.best
+        prob, q = best.prob, np.asarray(best.data)
+        traj = _fine(q, P, K, Ts)
+        # report: its own constraints (waypoints) and, for information, the gains on the whole flown grid
+        gq = channel.beam_pattern_gains(q, prob.Wq, prob.Gq, scn)
+        pos = prob.grid(q)
+        gg = channel.beam_pattern_gains(pos, prob.Wr, prob.Gr, scn)
+        ratio_w = float(np.min((gq / prob.th)[:, prob.tmask])) if np.any(prob.tmask) else np.inf
+        ratio_g = (gg / prob.th)[:, prob.tmask]
+        kk = int(np.argmin(ratio_g.min(axis=1)))
+        seg_speed = float(np.max(np.linalg.norm(np.diff(q, axis=0), axis=1)) / Ts)
+        rep = ConstraintReport(
+            max_speed=seg_speed, v_max=scn.v_max, min_gain_margin_db=float(ratio_db(ratio_g.min(), 1.0)),
+            min_gain_margin_rel=float(ratio_g.min() - 1),
+            worst_gain_time_s=float((kk // (K + 1)) * Ts + (kk % (K + 1)) * Ts / K),
+            terminal_error_m=float(np.linalg.norm(q[-1] - scn.goal)), control_bound_ratio=0.0,
+            start_error_m=float(np.linalg.norm(q[0] - scn.start)),
+            speed_ok=seg_speed <= scn.v_max * (1 + opts.speed_rel_tol), gain_ok=ratio_w >= 1 - opts.gain_rel_tol,
+            terminal_ok=True, controls_ok=True, waypoint_min_gain_margin_db=float(ratio_db(ratio_w, 1.0)))
+        status, msg = status_and_message(out.status, rep, out.nit, opts.max_outer_iterations, scheme_note='P0 ')
+        if rep.min_gain_margin_rel < 0:
+            msg += (f' (sensing (22a) holds at the waypoints only: {rep.min_gain_margin_db:.3g} dB between '
+                    f'waypoints at t = {rep.worst_gain_time_s:.3f} s)')
+        return PlanResult(status=status, success=rep.feasible, message=msg, nit=out.nit, scheme='P0', model='none',
+                          controls=np.zeros((P, 0)), slot_times=np.arange(P + 1) * Ts,
+                          initial_state=np.concatenate([scn.start, traj.velocity[0]]), trajectory=traj,
+                          beams=list(best.beams), avg_rate=float(best.rate), avg_rate_history=out.history,
+                          timings=out.timings, constraints=rep, waypoints=q, info=dict(log=out.log, steps_per_slot=K))

@@ -1,24 +1,25 @@
-"""Algorithm 1 (alternating beamforming (P2.2) / trajectory (P2.7)) and the ``plan`` entry point.
+"""The ``plan`` entry point and the dynamic schemes (P1, P2) of Algorithm 1.
 
 Schemes: 'P2' (6-DoF model (36), controls (34)), 'P1' (3-DoF model (13), controls (chi, delta)),
-'P0' (model-free benchmark of [15], :mod:`isac_planner.p0`).
+'P0' (model-free benchmark of [15], :mod:`isac_planner.p0`).  The loop itself (beamforming, the
+scheme's trajectory step, acceptance of the iterate, stop test, NaN guard) is
+:func:`isac_planner.algorithm1.run`; a dynamic scheme's pieces are:
 
-Algorithm 1 as implemented:
-0. initial trajectory: :func:`isac_planner.initial.initial_controls` (documented there);
-1. loop v = 1, 2, ...: beamforming at the slot positions (``beam_position``: p(tau_{n-1}) or mid-slot)
-   with the previous beams as warm start, per-slot kept only where they do not lower the slot's
-   integrated rate (:func:`isac_planner.beams.select_per_slot`); then the trajectory subproblem
-   (Algorithm 2, :func:`isac_planner.sqp.solve_trajectory`) from the previous controls;
-2. stop when the relative gain (R^(v) - R^(v-1)) / R^(v-1) < ``rel_gain_tol`` (or the absolute gain
-   < ``abs_gain_tol``, the paper's Gamma^th), or at ``max_outer_iterations``.
-R_ave is the planned time-average weighted sum rate on the RK4 grid with the slot's beams held.  An
-iterate is accepted only if it is at least as good as the best so far (feasible beats infeasible,
-then higher R_ave); otherwise the better iterate is kept, the loop stops and the status says so.
+- variables: the controls (P, nu) of (39); initial controls from :func:`isac_planner.initial.initial_controls`;
+- beam positions (``beam_position``): the slot's whole RK4 grid ('slot', default: slot-integrated
+  beams), or one point p(tau_{n-1}) ('start', the paper), mid-slot ('mid') or p(tau_n) ('end');
+- trajectory step: Algorithm 2 (+ polishing) of :func:`isac_planner.exact_penalty.solve_trajectory`
+  for (P2.7) with the vehicle envelope, from the previous controls;
+- evaluation: R_ave on the RK4 grid with the slot's beams held, feasibility = the acceptance test of
+  :mod:`isac_planner.acceptance` (finer re-integration, every constraint at every fine point).
+
+A plan that fails the acceptance test is returned with ``success=False``, status 3 and a message
+naming each failed constraint, where and by how much; the planner node then publishes it with phase
+``failed``.
 """
 from __future__ import annotations
 
-import time
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 
@@ -27,23 +28,20 @@ from isac_common.units import ratio_db
 from uav_dynamics_sim.integrate import rollout
 from uav_dynamics_sim.models import SixDofModel, ThreeDofModel
 
-from .beams import Beamformer, library_beamformer, select_per_slot
+from . import algorithm1
+from .acceptance import Acceptance
+from .algorithm1 import steps_per_slot
+from .beams import Beamformer, library_beamformer
+from .exact_penalty import ControlScaler, check_plan, solve_trajectory
 from .initial import initial_controls
 from .options import PlannerOptions
+from .p0 import P0Scheme
 from .results import ConstraintReport, FineTrajectory, PlanResult, ProgressCallback, emit, status_and_message
-from .sqp import ControlScaler, check_plan, solve_trajectory
-from .trajectory import TrajectoryProblem, trapezoid_weights
+from .trajectory import TrajectoryProblem
 
 SCHEMES = ('P0', 'P1', 'P2')
 
-
-def steps_per_slot(scn: Scenario) -> int:
-    """RK4 steps per slot: slot duration / the vehicle's integration step (0.01 s), exactly."""
-    h = float(scn.vehicle_params().integration_step_s)
-    k = int(round(scn.slot_duration_s / h))
-    if k < 1 or abs(k * h - scn.slot_duration_s) > 1e-9 * scn.slot_duration_s:
-        raise ValueError(f'slot duration {scn.slot_duration_s} s is not a multiple of the RK4 step {h} s')
-    return k
+__all__ = ['plan', 'SCHEMES', 'steps_per_slot', 'make_model', 'beam_positions', 'DynamicScheme']
 
 
 def make_model(scn: Scenario, scheme: str) -> tuple[Any, np.ndarray]:
@@ -56,34 +54,32 @@ def make_model(scn: Scenario, scheme: str) -> tuple[Any, np.ndarray]:
 
 
 def beam_positions(x: np.ndarray, P: int, K: int, where: str) -> np.ndarray:
-    """Slot positions for the beamformer: p(tau_{n-1}) ('start') or the slot's mid point."""
-    off = 0 if where == 'start' else K // 2
+    """Slot positions for the beamformer: p(tau_{n-1}) ('start'), the slot's mid point ('mid'),
+    p(tau_n) ('end') -- (P, 2), the paper's single-point design -- or the slot's whole RK4 grid
+    ('slot', (P, K + 1, 2)): slot-integrated beams, (12) at every grid point of the slot."""
+    if where == 'slot':
+        idx = np.arange(P)[:, None] * K + np.arange(K + 1)[None, :]
+        return np.ascontiguousarray(x[idx, :2])
+    off = {'start': 0, 'mid': K // 2, 'end': K}[where]
     return np.ascontiguousarray(x[np.arange(P) * K + off, :2])
 
 
-def constraint_report(prob: TrajectoryProblem, u: np.ndarray, opts: PlannerOptions,
-                      scaler: ControlScaler) -> ConstraintReport:
-    """Constraint report of a dynamic plan over every grid point with the planned beams."""
-    ev = prob.evaluate(u, sensitivities=False)
-    chk = check_plan(prob, u, opts, scaler)
-    model = prob.model
-    if model.name == '6dof':
-        ratio = float(np.max(np.abs(u) / np.asarray(model.control_upper)))
-        feas = model.control_feasibility(ev.x[:-1], u[ev.ro.slot_of_step])
-        rotor_ok = bool(np.all(feas.rotor_speeds_squared >= 0))
-    else:
-        ratio = float(np.max(u[:, 0]) / model.control_upper[0])
-        rotor_ok = None
+def constraint_report(prob: TrajectoryProblem, u: np.ndarray, chk: Acceptance) -> ConstraintReport:
+    """The acceptance test's outcome as the plan's constraint report."""
+    kinds = {v.constraint for v in chk.violations}
     return ConstraintReport(
         max_speed=chk.max_speed, v_max=prob.vmax,
-        min_gain_margin_db=float(ratio_db(chk.min_gain_ratio, 1.0)),
+        min_gain_margin_db=float(ratio_db(chk.min_gain_ratio, 1.0)) if np.isfinite(chk.min_gain_ratio) else float('inf'),
         min_gain_margin_rel=chk.min_gain_ratio - 1.0, worst_gain_time_s=chk.worst_gain_t,
-        terminal_error_m=chk.terminal_error, control_bound_ratio=ratio,
-        start_error_m=float(np.linalg.norm(ev.x[0, :2] - prob.scn.start)),
-        speed_ok=chk.max_speed <= prob.vmax + opts.speed_tol,
-        gain_ok=chk.min_gain_ratio >= 1.0 - opts.gain_rel_tol,
-        terminal_ok=chk.terminal_error <= opts.terminal_tol_m, controls_ok=chk.controls_ok,
-        rotor_speeds_real=rotor_ok)
+        terminal_error_m=chk.terminal_error, control_bound_ratio=chk.control_bound_ratio,
+        start_error_m=float(np.linalg.norm(prob.x0[:2] - prob.scn.start)),
+        speed_ok='speed' not in kinds and 'diverged' not in kinds, gain_ok='sensing' not in kinds and 'diverged' not in kinds,
+        terminal_ok='terminal' not in kinds and 'diverged' not in kinds, controls_ok='controls' not in kinds,
+        rotor_ok=('rotor' not in kinds and 'diverged' not in kinds) if prob.rotor else None,
+        tilt_ok='tilt' not in kinds, discretisation_ok='discretisation' not in kinds,
+        max_rotor_sq_hover=chk.max_rotor_sq_hover, min_rotor_sq_hover=chk.min_rotor_sq_hover,
+        max_tilt_deg=chk.max_tilt_deg, max_deviation_m=chk.max_deviation_m, acceptance_step_s=chk.step_s,
+        violation_texts=[v.text() for v in chk.violations])
 
 
 def fine_trajectory(model: Any, x: np.ndarray, t: np.ndarray, u_of_point: np.ndarray) -> FineTrajectory:
@@ -94,128 +90,69 @@ def fine_trajectory(model: Any, x: np.ndarray, t: np.ndarray, u_of_point: np.nda
                           acceleration=xdot[:, 2:4].copy(), attitude=att, state=x.copy())
 
 
-def _better(cand: tuple, best: Optional[tuple]) -> bool:
-    """(feasible, rate) ordering: feasible first, then higher R_ave."""
-    if not np.isfinite(cand[1]):
-        return False   # a diverged iterate is never an improvement
-    if best is None:
-        return True
-    if cand[0] != best[0]:
-        return bool(cand[0])
-    return cand[1] >= best[1]
+class DynamicScheme:
+    """P1 / P2 for :func:`isac_planner.algorithm1.run`: controls as variables, Algorithm 2 as the step."""
 
+    gain_check = None
 
-def _gain_small(r_new: float, r_old: float, opts: PlannerOptions) -> bool:
-    d = r_new - r_old
-    if opts.abs_gain_tol is not None and d < opts.abs_gain_tol:
-        return True
-    if opts.rel_gain_tol is not None and d < opts.rel_gain_tol * max(abs(r_old), 1e-12):
-        return True
-    return False
+    def __init__(self, scn: Scenario, scheme: str, opts: PlannerOptions) -> None:
+        self.scn, self.name, self.opts = scn, scheme, opts
+        self.model, self.x0 = make_model(scn, scheme)
+        self.P, self.K = scn.num_slots, steps_per_slot(scn)
+        self.Ts = scn.slot_duration_s
+        self.scaler = ControlScaler(self.model, opts, self.P)
+        self._x_cache: dict = {}
 
+    def _x(self, u: np.ndarray) -> np.ndarray:
+        key = np.ascontiguousarray(u).tobytes()
+        if key not in self._x_cache:
+            self._x_cache.clear()
+            self._x_cache[key] = rollout(self.model, self.x0, u, self.Ts, self.K).x
+        return self._x_cache[key]
 
-def _plan_dynamic(scn: Scenario, scheme: str, opts: PlannerOptions, beamform: Beamformer,
-                  on_progress: Optional[ProgressCallback]) -> PlanResult:
-    t_start = time.perf_counter()
-    model, x0 = make_model(scn, scheme)
-    P, K = scn.num_slots, steps_per_slot(scn)
-    Ts = scn.slot_duration_s
-    scaler = ControlScaler(model, opts, P)
-    timings = dict(init_s=0.0, beamforming_s=0.0, trajectory_s=0.0)
-    el = lambda: time.perf_counter() - t_start  # noqa: E731
+    def initial(self) -> tuple[np.ndarray, str]:
+        return initial_controls(self.scn, self.model, self.x0, self.K, self.opts)
 
-    t0 = time.perf_counter()
-    u, init_msg = initial_controls(scn, model, x0, K, opts)
-    timings['init_s'] = time.perf_counter() - t0
-    x = rollout(model, x0, u, Ts, K).x
-    emit(on_progress, scheme=scheme, phase='init', outer=0, inner=0, avg_rate=0.0, penalty=0.0,
-         max_constraint_violation=float(np.linalg.norm(x[-1, :2] - scn.goal)), elapsed_s=el(),
-         message=init_msg)
+    def beam_positions(self, u: np.ndarray) -> np.ndarray:
+        return beam_positions(self._x(u), self.P, self.K, self.opts.beam_position)
 
-    w_slot = trapezoid_weights(K + 1, Ts / K)
-    beams: Optional[list] = None
-    best: Optional[dict] = None
-    history: list[float] = []
-    msgs: list[str] = [init_msg]
-    status, converged, nit = 1, False, 0
-    for v in range(1, opts.max_outer_iterations + 1):
-        nit = v
-        # --- step 2: beamforming (P2.2) at the current trajectory
-        t0 = time.perf_counter()
-        pos = beam_positions(x, P, K, opts.beam_position)
-        new = beamform(pos, beams)
-        if len(new) != P:
-            raise RuntimeError(f'beamformer returned {len(new)} slots for {P}')
-        bad = [i for i, b in enumerate(new) if getattr(b, 'status', 'optimal') not in ('optimal',)]
-        grid = x[(np.arange(P)[:, None] * K + np.arange(K + 1)[None, :]), :2]
-        new, kept = select_per_slot(scn, grid, w_slot, new, beams, opts.gain_rel_tol)
-        timings['beamforming_s'] += time.perf_counter() - t0
-        prob = TrajectoryProblem(scn, model, x0, new, K, opts.penalty)
-        chk_bf = check_plan(prob, u, opts, scaler)
-        r_bf = prob.evaluate(u, sensitivities=False).avg_rate
-        note = f'outer {v}: beamforming R_ave {r_bf:.6g}'
-        if kept:
-            note += f' ({kept} slots kept their previous beams: higher slot rate)'
-        if bad:
-            note += f'; beamformer status not optimal at slots {bad[:10]}'
-        emit(on_progress, scheme=scheme, phase='beamforming', outer=v, inner=0, avg_rate=r_bf, penalty=0.0,
-             max_constraint_violation=chk_bf.max_violation, elapsed_s=el(), message=note)
+    def slot_grids(self, u: np.ndarray) -> np.ndarray:
+        x = self._x(u)
+        return x[(np.arange(self.P)[:, None] * self.K + np.arange(self.K + 1)[None, :]), :2]
 
-        # --- step 3: trajectory subproblem (Algorithm 2)
-        t0 = time.perf_counter()
+    def problem(self, beams: list) -> TrajectoryProblem:
+        return TrajectoryProblem(self.scn, self.model, self.x0, beams, self.K, self.opts.penalty,
+                                 rotor_margin=self.opts.rotor_margin, gain_margin=self.opts.gain_margin)
 
-        def progress(phase, inner, uu, mu, _chk, _v=v, _prob=prob):
-            ev = _prob.evaluate(uu, sensitivities=False)
-            s = _prob.violation_summary(ev)
-            emit(on_progress, scheme=scheme, phase=phase, outer=_v, inner=inner, avg_rate=ev.avg_rate,
-                 penalty=float(mu), max_constraint_violation=s['max_violation'], elapsed_s=el())
+    def evaluate(self, prob: TrajectoryProblem, u: np.ndarray) -> tuple[bool, float, float]:
+        chk = check_plan(prob, u, self.opts, self.scaler, prob.beams)
+        return chk.ok, prob.evaluate(u, sensitivities=False).avg_rate, chk.max_violation
 
-        sol = solve_trajectory(prob, u, opts, progress)
-        timings['trajectory_s'] += time.perf_counter() - t0
-        note += f'; trajectory R_ave {sol.avg_rate:.6g} ({sol.message})'
-        msgs.append(note)
-        cand = dict(feasible=sol.feasible, rate=sol.avg_rate, u=sol.controls, beams=new, prob=prob)
-        # the beamforming-only iterate (old trajectory, new beams) is a candidate too
-        cands = [cand, dict(feasible=chk_bf.ok, rate=r_bf, u=u, beams=new, prob=prob)]
-        cand = max(cands, key=lambda c: (c['feasible'], np.nan_to_num(c['rate'], nan=-np.inf)))
-        prev = best
-        if best is None or _better((cand['feasible'], cand['rate']), (best['feasible'], best['rate'])):
-            best = cand
-            history.append(cand['rate'])
-        else:
-            status = 2
-            msgs.append(f'outer {v}: R_ave would drop from {best["rate"]:.6g} to {cand["rate"]:.6g}; '
-                        'kept the better iterate')
-            emit(on_progress, scheme=scheme, phase='trajectory', outer=v, inner=0, avg_rate=best['rate'],
-                 penalty=0.0, max_constraint_violation=0.0, elapsed_s=el(),
-                 message='step would lower R_ave: kept the better iterate')
-            break
-        u, beams = best['u'], best['beams']
-        x = rollout(model, x0, u, Ts, K).x
-        if prev is not None and prev['feasible'] == best['feasible'] and _gain_small(best['rate'], prev['rate'], opts):
-            converged, status = True, 0
-            break
-    prob = best['prob']
-    u = best['u']
-    rep = constraint_report(prob, u, opts, scaler)
-    ro = rollout(model, x0, u, Ts, K)
-    u_pt = np.vstack([u[ro.slot_of_step], u[-1:]])
-    traj = fine_trajectory(model, ro.x, ro.t, u_pt)
-    status, msg = status_and_message(status, rep, nit, opts.max_outer_iterations)
-    if rep.rotor_speeds_real is False:
-        # (41) holds, but some xi_i^2 < 0: the plant model floors those rotor speeds (not a (P2) constraint)
-        msg += '; warning: rotor speeds not real (xi_i^2 < 0) at some grid points'
-    timings['total_s'] = time.perf_counter() - t_start
-    res = PlanResult(status=status, success=rep.feasible, message=msg, nit=nit, scheme=scheme,
-                     model=model.name, controls=u.copy(), slot_times=ro.slot_times.copy(),
-                     initial_state=x0.copy(), trajectory=traj, beams=list(best['beams']),
-                     avg_rate=float(best['rate']), avg_rate_history=history, timings=timings,
-                     constraints=rep, waypoints=ro.x_slot_boundaries[:, :2].copy(),
-                     info=dict(log=msgs, steps_per_slot=K))
-    emit(on_progress, scheme=scheme, phase='done', outer=nit, inner=0, avg_rate=res.avg_rate, penalty=0.0,
-         max_constraint_violation=0.0 if rep.feasible else 1.0, elapsed_s=el(), converged=converged,
-         message=msg)
-    return res
+    def step(self, prob: TrajectoryProblem, u: np.ndarray, progress: Callable[..., None],
+             beams: list) -> tuple[np.ndarray, str]:
+        def on_iter(phase, inner, uu, mu, _chk):
+            ev = prob.evaluate(uu, sensitivities=False)
+            progress(phase, inner, ev.avg_rate, mu, prob.violation_summary(ev)['max_violation'])
+
+        sol = solve_trajectory(prob, u, self.opts, on_iter, beams)
+        return sol.controls, sol.message
+
+    def result(self, out: algorithm1.Outcome, on_progress: Optional[ProgressCallback]) -> PlanResult:
+        best = out.best
+        prob, u = best.prob, np.asarray(best.data)
+        chk = check_plan(prob, u, self.opts, self.scaler, best.beams)
+        rep = constraint_report(prob, u, chk)
+        ro = rollout(self.model, self.x0, u, self.Ts, self.K)
+        u_pt = np.vstack([u[ro.slot_of_step], u[-1:]])
+        traj = fine_trajectory(self.model, ro.x, ro.t, u_pt)
+        status, msg = status_and_message(out.status, rep, out.nit, self.opts.max_outer_iterations)
+        return PlanResult(status=status, success=rep.feasible, message=msg, nit=out.nit, scheme=self.name,
+                          model=self.model.name, controls=u.copy(), slot_times=ro.slot_times.copy(),
+                          initial_state=self.x0.copy(), trajectory=traj, beams=list(best.beams),
+                          avg_rate=float(best.rate), avg_rate_history=out.history, timings=out.timings,
+                          constraints=rep, waypoints=ro.x_slot_boundaries[:, :2].copy(),
+                          info=dict(log=out.log, steps_per_slot=self.K,
+                                    violations=[v for v in chk.violations]))
 
 
 def plan(scenario: Scenario | str, scheme: str = 'P2', options: Optional[PlannerOptions] = None,
@@ -224,15 +161,17 @@ def plan(scenario: Scenario | str, scheme: str = 'P2', options: Optional[Planner
 
     ``beamform(positions (P, 2), warm_starts) -> list of slot results`` (default: the
     ``isac_beamformer.slot_solver`` library); ``on_progress(PlannerProgress)`` is called at every
-    outer and inner iteration.  Deterministic for a given input (no randomness; SLSQP and the
-    beamformer are deterministic).
+    outer and inner iteration.  Deterministic: the same inputs give the same plan, bit for bit.
     """
     scn = load_scenario(scenario) if isinstance(scenario, str) else scenario
     if scheme not in SCHEMES:
         raise ValueError(f'scheme must be one of {SCHEMES}, got {scheme!r}')
     opts = options or PlannerOptions()
     bf = beamform or library_beamformer(scn, opts.beamform_workers)
-    if scheme == 'P0':
-        from .p0 import plan_p0
-        return plan_p0(scn, opts, bf, on_progress)
-    return _plan_dynamic(scn, scheme, opts, bf, on_progress)
+    sch = P0Scheme(scn, opts) if scheme == 'P0' else DynamicScheme(scn, scheme, opts)
+    out = algorithm1.run(sch, scn, opts, bf, on_progress)
+    res = sch.result(out, on_progress)
+    emit(on_progress, scheme=scheme, phase='done', outer=res.nit, inner=0, avg_rate=res.avg_rate, penalty=0.0,
+         max_constraint_violation=0.0 if res.success else 1.0, elapsed_s=out.timings['total_s'],
+         converged=out.converged, message=res.message)
+    return res

@@ -35,6 +35,7 @@ from isac_msgs.srv import SolveBeamforming
 from isac_common.node_runtime import run_node
 from isac_planner.conversions import (control_profile_msg, path_msg, schedule_msg, status_msg,
                                       waypoints_msg)
+from isac_planner.options import PlannerOptions
 
 
 
@@ -54,13 +55,15 @@ class PlannerNode(Node):
         d('service_timeout_s', 60.0, ParameterDescriptor(
             description='wait this long for the beamformer service before failing'))
         d('call_timeout_s', 900.0, ParameterDescriptor(description='timeout of one solve call'))
-        d('max_outer_iterations', 6, ParameterDescriptor(description='cap on Algorithm 1 iterations'))
-        d('rel_gain_tol', 1e-3, ParameterDescriptor(
+        o = PlannerOptions()      # node defaults = the library's defaults (one home)
+        d('max_outer_iterations', o.max_outer_iterations, ParameterDescriptor(description='cap on Algorithm 1 iterations'))
+        d('rel_gain_tol', float(o.rel_gain_tol), ParameterDescriptor(
             description='Algorithm 1 stop: relative R_ave gain below this'))
         d('abs_gain_tol', 0.0, ParameterDescriptor(
             description="Algorithm 1 stop on the absolute gain (the paper's 0.5); 0 = off"))
-        d('sqp_maxiter', 60, ParameterDescriptor(description='SLSQP iterations per Algorithm 3 call'))
-        d('workers', 2, ParameterDescriptor(description='beamforming processes (in-process mode)'))
+        d('sqp_maxiter', o.sqp_maxiter, ParameterDescriptor(description='SLSQP iterations per Algorithm 3 call'))
+        d('workers', o.beamform_workers, ParameterDescriptor(
+            description='beamforming processes (in-process mode, use_beamformer_service false)'))
         try:
             self.limits = declare_limits(self)
             self.scenario = load_scenario(self.get_parameter('scenario').value, limits=self.limits)
@@ -105,12 +108,12 @@ class PlannerNode(Node):
         self.worker.start()
 
     def options(self) -> Any:
-        from isac_planner.options import PlannerOptions
         abs_tol = float(self.get_parameter('abs_gain_tol').value)
         return PlannerOptions(max_outer_iterations=int(self.get_parameter('max_outer_iterations').value),
                               rel_gain_tol=float(self.get_parameter('rel_gain_tol').value),
                               abs_gain_tol=abs_tol if abs_tol > 0 else None,
-                              sqp_maxiter=int(self.get_parameter('sqp_maxiter').value))
+                              sqp_maxiter=int(self.get_parameter('sqp_maxiter').value),
+                              beamform_workers=int(self.get_parameter('workers').value))
 
     def publish_progress(self, p: Any) -> None:
         if p.phase == 'done' and not p.message.startswith('plan published'):
@@ -137,11 +140,15 @@ class PlannerNode(Node):
             if not self.client.wait_for_service(timeout_sec=timeout):
                 raise BeamformerUnavailable(
                     f'beamformer service /isac_beamformer/solve not available within {timeout:.0f} s')
-        req = SolveBeamforming.Request(positions=[point(x, y, self.scenario.altitude) for x, y in positions])
+        positions = np.asarray(positions, dtype=float)
+        pps = positions.shape[1] if positions.ndim == 3 else 1    # slot paths (P, K, 2) or points (P, 2)
+        req = SolveBeamforming.Request(positions=[point(x, y, self.scenario.altitude)
+                                                  for x, y in positions.reshape(-1, 2)],
+                                       positions_per_slot=pps)
         if warm_starts is not None and any(w is not None for w in warm_starts):
             from isac_msgs.msg import SlotBeamforming
-            req.warm_start = [slot_to_msg(w, i, positions[i], self.scenario) if w is not None else SlotBeamforming()
-                              for i, w in enumerate(warm_starts)]
+            req.warm_start = [slot_to_msg(w, i, positions[i].reshape(-1, 2)[0], self.scenario) if w is not None
+                              else SlotBeamforming() for i, w in enumerate(warm_starts)]
         done = threading.Event()
         future = self.client.call_async(req)
         future.add_done_callback(lambda _f: done.set())
@@ -187,9 +194,17 @@ class PlannerNode(Node):
         self.waypoints_pub.publish(waypoints_msg(res, self.scenario, stamp))
         self.path_pub.publish(path_msg(res, self.scenario, stamp))
         self.schedule_pub.publish(schedule_msg(res, self.scenario, stamp))
-        from isac_planner.results import PlannerProgress
+        from isac_planner.results import INFEASIBLE_PLAN_PREFIX, PlannerProgress
         c = res.constraints
         viol = max(0.0, -c.min_gain_margin_rel, c.max_speed / c.v_max - 1.0, c.terminal_error_m) if c else float('nan')
+        if not res.success:
+            # published for inspection (and for `isac mission --fly-infeasible`), never called done
+            self.get_logger().error(f'plan {scheme} fails its acceptance test: {res.message}')
+            self.publish_progress(PlannerProgress(
+                scheme=scheme, phase='failed', outer=res.nit, inner=0, avg_rate=res.avg_rate, penalty=0.0,
+                max_constraint_violation=viol, elapsed_s=time.monotonic() - t0, converged=False,
+                message=INFEASIBLE_PLAN_PREFIX + res.message))
+            return
         self.publish_progress(PlannerProgress(
             scheme=scheme, phase='done', outer=res.nit, inner=0, avg_rate=res.avg_rate, penalty=0.0,
             max_constraint_violation=viol, elapsed_s=time.monotonic() - t0, converged=res.status == 0,

@@ -46,11 +46,16 @@ class FineTrajectory:
 
 @dataclass
 class ConstraintReport:
-    """Constraint check of a plan over every integration grid point, with the planned beams."""
+    """Constraint check of a plan with the planned beams.
+
+    P1/P2: the acceptance test of :mod:`isac_planner.acceptance` (controls re-integrated with a
+    ``acceptance_step_s`` step, every constraint at every fine point); P0: its own problem's
+    constraints (22) at the waypoints, gains between waypoints for information.
+    """
 
     max_speed: float
     v_max: float
-    min_gain_margin_db: float            # min over grid points and targets of 10 log10(Theta_r / Theta^th)
+    min_gain_margin_db: float            # min over points and targets of 10 log10(Theta_r / Theta^th)
     min_gain_margin_rel: float           # same as Theta_r / Theta^th - 1
     worst_gain_time_s: float
     terminal_error_m: float
@@ -60,14 +65,25 @@ class ConstraintReport:
     gain_ok: bool
     terminal_ok: bool
     controls_ok: bool
-    rotor_speeds_real: Optional[bool] = None   # 6-DoF: every xi_i^2 >= 0 along the plan
+    rotor_ok: Optional[bool] = None      # 6-DoF: xi_min^2 <= xi_i^2 <= xi_max^2 at every fine point
+    tilt_ok: bool = True
+    discretisation_ok: bool = True       # fine re-integration within max_deviation_m of the plan
+    max_rotor_sq_hover: float = float('nan')   # max_i xi_i^2 / xi_h^2 (6-DoF)
+    min_rotor_sq_hover: float = float('nan')
+    max_tilt_deg: float = float('nan')
+    max_deviation_m: float = float('nan')
+    acceptance_step_s: float = float('nan')
+    violation_texts: list = field(default_factory=list)   # one line per failed check (which, where, how much)
     waypoint_min_gain_margin_db: Optional[float] = None   # P0: at its waypoints only (22a)
 
     @property
     def feasible(self) -> bool:
-        return self.speed_ok and self.gain_ok and self.terminal_ok and self.controls_ok
+        return bool(self.speed_ok and self.gain_ok and self.terminal_ok and self.controls_ok
+                    and self.rotor_ok is not False and self.tilt_ok and self.discretisation_ok)
 
     def violations(self) -> list[str]:
+        if self.violation_texts:
+            return list(self.violation_texts)
         out = []
         if not self.terminal_ok:
             out.append(f'terminal error {self.terminal_error_m:.3g} m')
@@ -79,6 +95,11 @@ class ConstraintReport:
         if not self.controls_ok:
             out.append(f'controls outside bounds (ratio {self.control_bound_ratio:.4g})')
         return out
+
+
+# Start of the status message of a plan that is published although it fails its acceptance test
+# (phase 'failed'): a client may still fly it on purpose (``isac mission --fly-infeasible``).
+INFEASIBLE_PLAN_PREFIX = 'plan published but infeasible: '
 
 
 @dataclass

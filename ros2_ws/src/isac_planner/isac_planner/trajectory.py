@@ -1,6 +1,14 @@
 """Trajectory subproblem (P2.7) / (P1) for a fixed beam schedule: control parametrisation (39)-(41),
 exact penalty (43)-(49) and its exact discrete gradient (Appendix C, (56)-(67)).
 
+Vehicle envelope (our addition to (38), 6-DoF only): xi_min^2 <= xi_i^2 <= xi_max^2 for each rotor
+at every slot-grid point with the slot's own control (both ends of each slot), xi_i^2 from (34)
+and the lift (20) (``uav_dynamics_sim._equations.eq6_rotor_sq``).  It enters Gamma (44) as the
+relative violations (xi_i^2 - xi_max^2 + m xi_h^2) / xi_h^2 and (xi_min^2 + m xi_h^2 - xi_i^2) / xi_h^2
+(xi_h^2 the hover value per rotor, m = ``rotor_margin``: the planner keeps this far inside the
+envelope so that the finer acceptance integration, between the grid points, stays inside too; the
+sensing part likewise asks Theta_r >= (1 + ``gain_margin``) Theta^th).
+
 Discretisation (the "discretised system" whose gradient is exact):
 - controls vartheta^n piecewise constant on the P slots (39); RK4 with ``steps_per_slot`` = K steps per
   slot from ``uav_dynamics_sim.integrate`` (the plant's model code), x_0 = x^(38d);
@@ -57,6 +65,8 @@ class Evaluation:
     controls: np.ndarray
     ro: Rollout
     pos: np.ndarray           # (P*(K+1), 2) slot-grid positions
+    rotor_sq: Optional[np.ndarray]   # (P*(K+1), 4) xi_i^2 on the slot grids with the slot's control (6-DoF)
+    rotor_dx: Optional[np.ndarray]   # (P*(K+1), 2) d xi_i^2 / d (roll, pitch) (the same for every rotor)
     wsr: np.ndarray           # (P*(K+1),) weighted sum rate with the slot's beams
     dwsr: np.ndarray          # (P*(K+1), 2)
     gains: np.ndarray         # (P*(K+1), J) received beam-pattern gains (12)
@@ -76,7 +86,8 @@ class TrajectoryProblem:
     """
 
     def __init__(self, scn: Scenario, model: Any, x0: np.ndarray, beams: Sequence[Any],
-                 steps_per_slot: int, penalty: Optional[PenaltyOptions] = None) -> None:
+                 steps_per_slot: int, penalty: Optional[PenaltyOptions] = None,
+                 rotor_margin: float = 0.0, gain_margin: float = 0.0) -> None:
         self.scn = scn
         self.model = model
         self.x0 = np.asarray(x0, dtype=float).copy()
@@ -86,6 +97,7 @@ class TrajectoryProblem:
         self.Ts = self.T / self.P
         self.dt = self.Ts / self.K
         self.penalty = penalty or PenaltyOptions()
+        self.beams = list(beams)     # the per-slot results (their .status says where (38c) is unreachable)
         W, Gd = stack_beams(beams)
         if W.shape[0] != self.P:
             raise ValueError(f'beams: expected {self.P} slots, got {W.shape[0]}')
@@ -103,8 +115,16 @@ class TrajectoryProblem:
         th = np.asarray(scn.gain_thresholds_w, dtype=float)
         self.tmask = th > 0
         self.th = np.where(self.tmask, th, 1.0)
+        self.gain_margin = float(gain_margin)     # Gamma's sensing part asks Theta_r >= (1 + margin) Theta^th
         self.goal = np.asarray(scn.goal, dtype=float)
         self.vmax = float(scn.v_max)
+        # rotor envelope (6-DoF): bounds on xi_i^2, tightened by rotor_margin hover units
+        self.rotor = model.name == '6dof'
+        vp = model.params
+        self.s_h = float(vp.hover_rotor_speed_squared)
+        self.s_lo = float(vp.min_rotor_speed_squared) + rotor_margin * self.s_h
+        self.s_hi = float(vp.max_rotor_speed_squared) - rotor_margin * self.s_h
+        self.rotor_du: Optional[np.ndarray] = None    # d xi^2 / du (4, nu), set by evaluate
         self._cache: dict = {}
 
     # ------------------------------------------------------------------ evaluation
@@ -122,7 +142,12 @@ class TrajectoryProblem:
         pos = ro.x[self.idx, :2]
         wsr, dwsr = self.channel.weighted_sum_rate_and_gradient(pos, self.slot_of_point)
         gains, dgains = self.channel.beam_pattern_gains_and_gradients(pos, self.slot_of_point)
-        ev = Evaluation(u.copy(), ro, pos, wsr, dwsr, gains, dgains, float(self.wq @ wsr) / self.T)
+        rsq = rdx = None
+        if self.rotor:
+            xs, us = ro.x[self.idx], u[self.slot_of_point]
+            rsq, dx, self.rotor_du = self.model.rotor_speeds_squared_gradients(xs, us)
+            rdx = dx[:, 0, 4:6].copy()
+        ev = Evaluation(u.copy(), ro, pos, rsq, rdx, wsr, dwsr, gains, dgains, float(self.wq @ wsr) / self.T)
         if len(self._cache) > 8:
             self._cache.clear()
         self._cache[key] = ev
@@ -144,7 +169,7 @@ class TrajectoryProblem:
         # Q: negative time-average weighted sum rate
         Q = -ev.avg_rate
         # Gamma, gain part: relative violation per (grid point, target)
-        r = (self.th - ev.gains) / self.th
+        r = (self.th * (1.0 + self.gain_margin) - ev.gains) / self.th
         hg = np.where(self.tmask[None, :], np.maximum(0.0, r - c), 0.0)
         Gam_g = float(self.wq @ np.sum(hg * hg, axis=1))
         # Gamma, speed part on the global grid
@@ -152,11 +177,20 @@ class TrajectoryProblem:
         s = np.sqrt(np.sum(v * v, axis=1))
         hv = np.maximum(0.0, (s - self.vmax) / self.vmax - c)
         Gam_v = float(self.wg @ (hv * hv))
+        # Gamma, rotor envelope part on the slot grids (6-DoF)
+        Gam_r, hr_sum, hr_diff = 0.0, 0.0, None
+        if self.rotor:
+            h_hi = np.maximum(0.0, (ev.rotor_sq - self.s_hi) / self.s_h - c)
+            h_lo = np.maximum(0.0, (self.s_lo - ev.rotor_sq) / self.s_h - c)
+            Gam_r = float(self.wq @ np.sum(h_hi * h_hi + h_lo * h_lo, axis=1))
+            hr_sum = float(self.wq @ np.sum(h_hi + h_lo, axis=1))
+            hr_diff = h_hi - h_lo
         e = ev.x[-1, :2] - self.goal
         L2 = pen.terminal_scale_m ** 2
         Om = float(e @ e) / L2
-        out = dict(Q=Q, Gamma=Gam_g + Gam_v, Gamma_gain=Gam_g, Gamma_speed=Gam_v, Omega=Om,
-                   dGamma_dvs=float(-2.0 * dc * (self.wq @ np.sum(hg, axis=1) + self.wg @ hv)))
+        out = dict(Q=Q, Gamma=Gam_g + Gam_v + Gam_r, Gamma_gain=Gam_g, Gamma_speed=Gam_v, Gamma_rotor=Gam_r,
+                   Omega=Om,
+                   dGamma_dvs=float(-2.0 * dc * (self.wq @ np.sum(hg, axis=1) + self.wg @ hv + hr_sum)))
         if want_grad:
             gx_Q = self._scatter_pos(-(self.wq / self.T)[:, None] * ev.dwsr)
             gpos = np.einsum('kj,kjd->kd', -2.0 * self.wq[:, None] * hg / self.th, ev.dgains)
@@ -164,9 +198,17 @@ class TrajectoryProblem:
             with np.errstate(invalid='ignore', divide='ignore'):
                 fac = np.where(hv > 0, 2.0 * self.wg * hv / (self.vmax * np.maximum(s, 1e-300)), 0.0)
             gx_G[:, 2:4] += fac[:, None] * v
+            # rotor part: explicit dependence on the state (roll, pitch) and on the slot's control
+            gu_G = np.zeros((self.P, self.model.nu))
+            if self.rotor:
+                dG_ds = 2.0 * self.wq[:, None] * hr_diff / self.s_h                 # (pts, 4)
+                dsum = np.sum(dG_ds, axis=1)
+                np.add.at(gx_G[:, 4], self.idx, dsum * ev.rotor_dx[:, 0])
+                np.add.at(gx_G[:, 5], self.idx, dsum * ev.rotor_dx[:, 1])
+                np.add.at(gu_G, self.slot_of_point, dG_ds @ self.rotor_du)
             gx_O = np.zeros_like(gx_G)
             gx_O[-1, :2] = 2.0 * e / L2
-            out.update(gx_Q=gx_Q, gx_Gamma=gx_G, gx_Omega=gx_O)
+            out.update(gx_Q=gx_Q, gx_Gamma=gx_G, gu_Gamma=gu_G, gx_Omega=gx_O)
         return out
 
     def penalized(self, controls: np.ndarray, varsigma: float, mu: float,
@@ -178,7 +220,7 @@ class TrajectoryProblem:
         w = varsigma ** (-pen.kappa)
         val = t['Q'] + w * (t['Gamma'] + t['Omega']) + mu * varsigma ** pen.theta
         gx = t['gx_Q'] + w * (t['gx_Gamma'] + t['gx_Omega'])
-        gu = adjoint_gradient(ev.ro.A_k, ev.ro.B_k, ev.ro.slot_of_step, gx, self.P)
+        gu = adjoint_gradient(ev.ro.A_k, ev.ro.B_k, ev.ro.slot_of_step, gx, self.P) + w * t['gu_Gamma']
         gvs = (-pen.kappa * varsigma ** (-pen.kappa - 1.0) * (t['Gamma'] + t['Omega'])
                + w * t['dGamma_dvs'] + mu * pen.theta * varsigma ** (pen.theta - 1.0))
         return float(val), gu, float(gvs), t
@@ -191,13 +233,19 @@ class TrajectoryProblem:
 
     # ------------------------------------------------------------------ constraint checks
     def violation_summary(self, ev: Evaluation) -> dict:
-        """Worst relative gain shortfall, speed excess, terminal error over the whole grid."""
+        """Worst relative gain shortfall, speed excess, rotor-envelope excess (hover units, against
+        the untightened bounds), terminal error over the whole grid."""
         ratio = np.where(self.tmask[None, :], ev.gains / self.th, np.inf)
         k, j = np.unravel_index(int(np.argmin(ratio)), ratio.shape)
         s = np.sqrt(np.sum(ev.x[:, 2:4] ** 2, axis=1))
         term = float(np.linalg.norm(ev.x[-1, :2] - self.goal))
         min_ratio = float(ratio[k, j]) if np.isfinite(ratio[k, j]) else np.inf
         t_slot = (self.idx[k] * self.dt)
+        rotor = 0.0
+        if self.rotor:
+            vp = self.model.params
+            rotor = max(0.0, float(np.max(ev.rotor_sq) - vp.max_rotor_speed_squared) / self.s_h,
+                        float(vp.min_rotor_speed_squared - np.min(ev.rotor_sq)) / self.s_h)
         return dict(min_gain_ratio=min_ratio, worst_gain_t=float(t_slot), max_speed=float(s.max()),
-                    terminal_error=term,
-                    max_violation=max(0.0, 1.0 - min_ratio, (s.max() - self.vmax) / self.vmax, term))
+                    terminal_error=term, rotor_excess=rotor,
+                    max_violation=max(0.0, 1.0 - min_ratio, (s.max() - self.vmax) / self.vmax, term, rotor))

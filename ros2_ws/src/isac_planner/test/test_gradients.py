@@ -3,9 +3,12 @@
 The beams are a fixed, simple but physical schedule (random communication beams plus an isotropic
 sensing covariance, power-normalised to P_max); the gain thresholds are set to the 60 % quantile
 of the gains along the rolled-out trajectory so that the sensing part of Gamma (44) is active, the
-speed bound is lowered so that the speed part is active, and varsigma = 0.05 keeps the relaxation
-varsigma^epsilon O below the violations.
+speed bound is lowered so that the speed part is active, the rotor envelope (6-DoF) is narrowed to
+the 30-70 % quantiles of xi_i^2 so that both of its sides are active, and varsigma = 0.05 keeps the
+relaxation varsigma^epsilon O below the violations.
 """
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -44,7 +47,14 @@ def _problem(scheme, seed):
     th = np.quantile(ev.gains, 0.6)
     vmax = 0.8 * np.max(np.linalg.norm(ev.x[:, 2:4], axis=1))
     scn2 = scn.with_threshold(th).replace(v_max=float(vmax))
-    return TrajectoryProblem(scn2, model, x0, beams, K, pen), u
+    if scheme == 'P2':
+        # rotor envelope active on both sides: bounds at the 30 % / 70 % quantiles of xi_i^2
+        vp = model.params
+        s = ev.rotor_sq
+        model = SixDofModel(dataclasses.replace(
+            vp, max_thrust_to_weight=max(1.01, float(np.quantile(s, 0.7) / vp.hover_rotor_speed_squared)),
+            min_rotor_speed_squared=max(0.0, float(np.quantile(s, 0.3)))))
+    return TrajectoryProblem(scn2, model, x0, beams, K, pen, rotor_margin=1e-3), u
 
 
 @pytest.mark.parametrize('scheme,seed', [('P1', 3), ('P1', 4), ('P2', 5), ('P2', 6)])
@@ -52,8 +62,12 @@ def test_penalised_gradient_matches_central_fd(scheme, seed):
     prob, u = _problem(scheme, seed)
     vs, mu = 0.05, 100.0
     f, gu, gvs, t = prob.penalized(u, vs, mu)
-    # every penalty term active
+    # every penalty term active (the rotor envelope too, for the 6-DoF model)
     assert t['Gamma_gain'] > 0 and t['Gamma_speed'] > 0 and t['Omega'] > 0
+    if scheme == 'P2':
+        assert t['Gamma_rotor'] > 0
+        s = prob.evaluate(u).rotor_sq
+        assert np.any(s > prob.s_hi) and np.any(s < prob.s_lo)
     w = vs ** -prob.penalty.kappa
     assert w * t['Gamma'] > 1e-3 * abs(t['Q'])
     rng = np.random.default_rng(seed + 100)
@@ -101,9 +115,9 @@ def test_a_diverged_rollout_never_passes_the_feasibility_check():
     """SLSQP trial points can leave the flight envelope (pitch beyond pi/2: tan blows up and the
     states become NaN). Every comparison with NaN is False, so such a plan once passed as
     feasible and the planner asked the beamformer for NaN positions (a failed sweep cell)."""
+    from isac_planner.algorithm1 import Iterate, better
     from isac_planner.options import PlannerOptions
-    from isac_planner.planner import _better
-    from isac_planner.sqp import ControlScaler, check_plan
+    from isac_planner.exact_penalty import ControlScaler, check_plan
     prob, u = _problem('P2', 5)
     opts = PlannerOptions()
     scaler = ControlScaler(prob.model, opts, prob.P)
@@ -115,4 +129,6 @@ def test_a_diverged_rollout_never_passes_the_feasibility_check():
     assert not np.all(np.isfinite(bad.evaluate(u, sensitivities=False).x))
     chk = check_plan(bad, u, opts, scaler)
     assert not chk.ok and 'diverged' in chk.message and chk.max_violation == np.inf
-    assert not _better((True, float('nan')), (False, 1.0))
+    # the one NaN guard of Algorithm 1: a non-finite iterate is infeasible and never the best
+    it = Iterate.make((True, float('nan'), 0.0), None, [], None)
+    assert not it.feasible and not better(it, Iterate.make((False, 1.0, 1.0), None, [], None))

@@ -8,13 +8,15 @@ handles both in one dense SQP with a BFGS Hessian at a cost that is negligible n
 function evaluations in our trials and has no warm start of its multipliers either.
 
 Polishing (documented deviation from the paper): when Algorithm 2 ends with a plan that fails the
-acceptance test (terminal error <= ``terminal_tol_m``, speed <= V_max, gains >= threshold at every
-grid point, controls in bounds) - or always, with ``polish='always'`` - the rate objective Q is
+acceptance test (:mod:`isac_planner.acceptance`: the controls re-integrated with a finer step, every
+constraint at every fine point) - or always, with ``polish='always'`` - the rate objective Q is
 minimised by SLSQP with the terminal condition (38e) as |p(T) - p_F| <= ``polish_terminal_m`` and
-the path constraints (38b)/(38c) as explicit inequalities on a working set of grid points (per slot
-and target the worst grid point below ``working_set_gain`` relative margin, per slot the fastest grid
-point above (1 - ``working_set_speed``) V_max), refined until the whole grid passes.  Its Jacobians
-come from the forward sensitivities (61).  A plan that still fails says so in its message.
+the path constraints (38b)/(38c) and the rotor envelope as explicit inequalities on a working set of
+grid points (per slot and target the worst grid point below ``working_set_gain`` relative margin,
+per slot the fastest grid point above (1 - ``working_set_speed``) V_max, per slot, rotor and side
+the extreme xi_i^2 within ``working_set_rotor`` hover units of its bound), refined until the
+acceptance test passes or a round stops lowering the violation.  Its Jacobians come from the
+forward sensitivities (61).  A plan that still fails says so in its message.
 """
 from __future__ import annotations
 
@@ -26,9 +28,8 @@ from typing import Any, Callable, Optional
 import numpy as np
 from scipy.optimize import minimize
 
-from isac_common.units import ratio_db
-
 from ._sens import forward_sensitivities
+from .acceptance import Acceptance, accept
 from .options import PenaltyOptions, PlannerOptions
 from .trajectory import Evaluation, TrajectoryProblem
 
@@ -66,45 +67,11 @@ class ControlScaler:
         return b
 
 
-@dataclass
-class FeasibilityCheck:
-    ok: bool
-    terminal_error: float
-    max_speed: float
-    min_gain_ratio: float
-    worst_gain_t: float
-    controls_ok: bool
-    max_violation: float
-    message: str
-
-
-def check_plan(prob: TrajectoryProblem, u: np.ndarray, opts: PlannerOptions,
-               scaler: ControlScaler) -> FeasibilityCheck:
-    """The acceptance test of a plan (Algorithm 2 step 6) over every integration grid point."""
-    ev = prob.evaluate(u, sensitivities=False)
-    s = prob.violation_summary(ev)
-    ctrl_ok = bool(np.all(u >= scaler.u_lo - 1e-9 * np.abs(scaler.u_lo))
-                   and np.all(u <= scaler.u_hi + 1e-9 * np.abs(scaler.u_hi)))
-    msgs = []
-    if s['terminal_error'] > opts.terminal_tol_m:
-        msgs.append(f"terminal error {s['terminal_error']:.3g} m > {opts.terminal_tol_m} m")
-    if s['max_speed'] > prob.vmax + opts.speed_tol:
-        msgs.append(f"speed {s['max_speed']:.6g} m/s > V_max {prob.vmax:g}")
-    if s['min_gain_ratio'] < 1.0 - opts.gain_rel_tol:
-        msgs.append(f"gain {ratio_db(s['min_gain_ratio'], 1.0):.3g} dB below threshold "
-                    f"at t = {s['worst_gain_t']:.3f} s")
-    if not ctrl_ok:
-        msgs.append('controls outside bounds (41)')
-    # A diverged rollout (an SLSQP trial far outside the flight envelope) has NaN states, and
-    # every comparison above is False for NaN: it must never pass as feasible.
-    finite = bool(np.all(np.isfinite(ev.x))) and all(
-        np.isfinite(s[k]) for k in ('terminal_error', 'max_speed', 'min_gain_ratio', 'max_violation'))
-    if not finite:
-        msgs.insert(0, 'trajectory diverged (non-finite states)')
-    return FeasibilityCheck(ok=not msgs, terminal_error=s['terminal_error'], max_speed=s['max_speed'],
-                            min_gain_ratio=s['min_gain_ratio'], worst_gain_t=s['worst_gain_t'],
-                            controls_ok=ctrl_ok, max_violation=s['max_violation'] if finite else np.inf,
-                            message='; '.join(msgs) or 'feasible')
+def check_plan(prob: TrajectoryProblem, u: np.ndarray, opts: PlannerOptions, scaler: ControlScaler,
+               slot_info: Optional[list] = None) -> Acceptance:
+    """The acceptance test of a plan (Algorithm 2 step 6): :func:`isac_planner.acceptance.accept`
+    on the finer re-integration, with the box (41) of ``scaler``."""
+    return accept(prob, u, opts, scaler.u_lo, scaler.u_hi, slot_info)
 
 
 @dataclass
@@ -114,7 +81,7 @@ class TrajectorySolution:
     controls: np.ndarray
     avg_rate: float
     feasible: bool
-    check: FeasibilityCheck
+    check: Acceptance
     mu: float
     varsigma: float
     penalty_rounds: int
@@ -166,8 +133,9 @@ def algorithm3(prob: TrajectoryProblem, scaler: ControlScaler, u: np.ndarray, va
 
 
 def _working_set(prob: TrajectoryProblem, ev: Evaluation, opts: PlannerOptions,
-                 gain_set: set, speed_set: set) -> None:
-    """Add the worst grid point per (slot, target) / per slot that is near or beyond its bound."""
+                 gain_set: set, speed_set: set, rotor_set: set) -> None:
+    """Add the worst grid point per (slot, target) / per slot / per (slot, rotor, side) that is near
+    or beyond its bound."""
     P, K1 = prob.P, prob.K + 1
     ratio = np.where(prob.tmask[None, :], ev.gains / prob.th, np.inf).reshape(P, K1, -1)
     kmin = np.argmin(ratio, axis=1)                        # (P, J)
@@ -184,34 +152,64 @@ def _working_set(prob: TrajectoryProblem, ev: Evaluation, opts: PlannerOptions,
         k = int(np.argmax(seg))
         if seg[k] > (1.0 - opts.working_set_speed) * prob.vmax:
             speed_set.add(n * K + 1 + k)
+    if prob.rotor:
+        band = opts.working_set_rotor * prob.s_h
+        r = ev.rotor_sq.reshape(P, K1, 4)
+        khi, klo = np.argmax(r, axis=1), np.argmin(r, axis=1)          # (P, 4)
+        for n in range(P):
+            for i in range(4):
+                if r[n, khi[n, i], i] > prob.s_hi - band:
+                    rotor_set.add((n * K1 + int(khi[n, i]), i, 1))
+                if r[n, klo[n, i], i] < prob.s_lo + band:
+                    rotor_set.add((n * K1 + int(klo[n, i]), i, -1))
+
+
+class _Stalled(Exception):
+    """Raised from the SLSQP callback when the working-set violation stopped falling."""
 
 
 def polish(prob: TrajectoryProblem, scaler: ControlScaler, u: np.ndarray, opts: PlannerOptions,
-           on_iter: Optional[Callable[[np.ndarray, int], None]] = None) -> tuple[np.ndarray, int, str]:
-    """Minimise Q with (38b), (38c), (38e) as explicit SLSQP constraints on a refined working set."""
+           on_iter: Optional[Callable[[np.ndarray, int], None]] = None,
+           slot_info: Optional[list] = None) -> tuple[np.ndarray, int, str]:
+    """Minimise Q with (38b), (38c), (38e) and the rotor envelope as explicit SLSQP constraints on a
+    refined working set.
+
+    Stops (documented, to not spin on a hopeless iterate): an SLSQP run ends when the working set's
+    largest violation has not fallen below its best value for ``polish_stall_iterations`` iterations
+    (the best iterate so far is kept); the rounds end when a round did not lower the acceptance
+    test's ``max_violation`` (or the plan passes it).
+    """
     gain_set: set = set()
     speed_set: set = set()
+    rotor_set: set = set()
     u = scaler.clip_u(u)
+    chk_u = check_plan(prob, u, opts, scaler, slot_info)
     n_it = 0
-    msg = ''
+    msgs: list[str] = []
     r2 = opts.polish_terminal_m ** 2
     sens_cache: dict = {}
+    nrows = 6 if prob.rotor else 4
 
     def sens(ev: Evaluation) -> np.ndarray:
         key = ev.controls.tobytes()
         if key not in sens_cache:
             sens_cache.clear()
-            sens_cache[key] = forward_sensitivities(ev.ro.A_k, ev.ro.B_k, ev.ro.slot_of_step, prob.P, 4)
+            sens_cache[key] = forward_sensitivities(ev.ro.A_k, ev.ro.B_k, ev.ro.slot_of_step, prob.P, nrows)
         return sens_cache[key]
 
     zscale = np.tile(scaler.scale, prob.P)
+    nu = prob.model.nu
     for rnd in range(opts.polish_rounds):
         ev = prob.evaluate(u)
-        _working_set(prob, ev, opts, gain_set, speed_set)
+        _working_set(prob, ev, opts, gain_set, speed_set, rotor_set)
         gl = sorted(gain_set)
         gk = np.array([g[0] for g in gl], dtype=int)
         gj = np.array([g[1] for g in gl], dtype=int)
         sk = np.array(sorted(speed_set), dtype=int)
+        rl = sorted(rotor_set)
+        rk = np.array([q[0] for q in rl], dtype=int)
+        ri = np.array([q[1] for q in rl], dtype=int)
+        rs = np.array([q[2] for q in rl], dtype=float)
 
         def fun(z):
             f, g = prob.objective(scaler.to_u(z))
@@ -223,12 +221,15 @@ def polish(prob: TrajectoryProblem, scaler: ControlScaler, u: np.ndarray, opts: 
             if len(sk):
                 out.append(1.0 - np.sum(e.x[sk, 2:4] ** 2, axis=1) / prob.vmax ** 2 - opts.polish_speed_margin)
             if len(gk):
-                out.append(e.gains[gk, gj] / prob.th[gj] - 1.0 - opts.polish_gain_margin)
+                out.append(e.gains[gk, gj] / prob.th[gj] - 1.0 - prob.gain_margin)
+            if len(rk):
+                sv = e.rotor_sq[rk, ri]
+                out.append(np.where(rs > 0, prob.s_hi - sv, sv - prob.s_lo) / prob.s_h)
             return np.concatenate(out)
 
         def cons_jac(z):
             e = prob.evaluate(scaler.to_u(z))
-            S = sens(e)                                    # (N+1, 4, P nu)
+            S = sens(e)                                    # (N+1, nrows, P nu)
             rows = [(-2.0 / r2 * (e.x[-1, :2] - prob.goal) @ S[-1, 0:2])[None, :]]
             if len(sk):
                 v = e.x[sk, 2:4]
@@ -237,32 +238,59 @@ def polish(prob: TrajectoryProblem, scaler: ControlScaler, u: np.ndarray, opts: 
                 gidx = prob.idx[gk]
                 dg = e.dgains[gk, gj] / prob.th[gj][:, None]          # (m, 2)
                 rows.append(np.einsum('kd,kdc->kc', dg, S[gidx, 0:2]))
+            if len(rk):
+                gidx = prob.idx[rk]
+                J = np.einsum('kd,kdc->kc', e.rotor_dx[rk], S[gidx, 4:6])
+                slot = prob.slot_of_point[rk]
+                for q in range(len(rk)):       # direct dependence on the slot's own control
+                    J[q, slot[q] * nu:(slot[q] + 1) * nu] += prob.rotor_du[ri[q]]
+                rows.append(rs[:, None] * -J / prob.s_h)
             return np.vstack(rows) * zscale[None, :]
 
-        cb = None
-        if on_iter is not None:
-            def cb(zk):
+        track = dict(best=np.inf, best_z=None, since=0, it=0)
+
+        def cb(zk):
+            track['it'] += 1
+            v = float(max(0.0, -np.min(cons(zk))))
+            if v < track['best'] * (1.0 - 1e-3) or track['best_z'] is None:
+                track.update(best=v, best_z=zk.copy(), since=0)
+            else:
+                track['since'] += 1
+            if on_iter is not None:
                 on_iter(scaler.to_u(zk), rnd)
+            if track['since'] >= opts.polish_stall_iterations and track['best'] > 0:
+                raise _Stalled
+
+        z_start = scaler.to_z(u)
         with warnings.catch_warnings():
             warnings.simplefilter('ignore')
-            res = minimize(fun, scaler.to_z(u), jac=True, method='SLSQP', bounds=scaler.bounds(),
-                           constraints=[dict(type='ineq', fun=cons, jac=cons_jac)],
-                           options=dict(maxiter=opts.polish_maxiter, ftol=1e-10), callback=cb)
-        n_it += int(res.nit)
-        msg = str(res.message)
-        u_new = scaler.clip_u(scaler.to_u(res.x))
-        chk_new = check_plan(prob, u_new, opts, scaler)
-        chk_old = check_plan(prob, u, opts, scaler)
+            try:
+                res = minimize(fun, z_start, jac=True, method='SLSQP', bounds=scaler.bounds(),
+                               constraints=[dict(type='ineq', fun=cons, jac=cons_jac)],
+                               options=dict(maxiter=opts.polish_maxiter, ftol=1e-10), callback=cb)
+                z_end, m = res.x, str(res.message)
+            except _Stalled:
+                z_end, m = track['best_z'], (f'stopped after {track["it"]} iterations: working-set violation '
+                                             f'{track["best"]:.3g} stopped falling')
+        n_it += track['it']
+        msgs.append(f'polish round {rnd + 1}: {m}')
+        u_new = scaler.clip_u(scaler.to_u(z_end))
+        chk_new = check_plan(prob, u_new, opts, scaler, slot_info)
+        improved = np.isfinite(chk_new.max_violation) and chk_new.max_violation < chk_u.max_violation
         # accept the new point if it passes, or is no further from feasibility than the old one
-        if chk_new.ok or (np.isfinite(chk_new.max_violation) and chk_new.max_violation <= chk_old.max_violation):
-            u = u_new
-            if chk_new.ok:
-                break   # the full-grid check passed: the working set was sufficient
-    return u, n_it, msg
+        if chk_new.ok or (np.isfinite(chk_new.max_violation) and chk_new.max_violation <= chk_u.max_violation):
+            u, chk_u = u_new, chk_new
+        if chk_u.ok:
+            break   # the full acceptance test passed: the working set was sufficient
+        if not improved:
+            msgs.append(f'polish stopped: round {rnd + 1} did not lower the violation '
+                        f'({chk_u.max_violation:.3g})')
+            break
+    return u, n_it, '; '.join(msgs)
 
 
 def solve_trajectory(prob: TrajectoryProblem, u0: np.ndarray, opts: PlannerOptions,
-                     progress: Optional[Progress] = None) -> TrajectorySolution:
+                     progress: Optional[Progress] = None, slot_info: Optional[list] = None) -> TrajectorySolution:
     """Algorithm 2: exact penalty loop mu <- 10 mu over Algorithm 3, feasibility check, parameter
     adjustment (step 9), then polishing when needed.  ``progress(phase, inner, u, mu, check_or_None)``."""
     t0 = time.perf_counter()
@@ -291,13 +319,13 @@ def solve_trajectory(prob: TrajectoryProblem, u0: np.ndarray, opts: PlannerOptio
         # Early exit from the mu loop (our addition): the plan already passes the acceptance test and
         # the round changed R_ave by less than penalty_rate_tol (relative): more rounds only shrink varsigma.
         settled = (rounds >= 2 and abs(r_after - r_before) <= opts.penalty_rate_tol * max(abs(r_after), 1e-12)
-                   and check_plan(prob, u, opts, scaler).ok)
+                   and check_plan(prob, u, opts, scaler, slot_info).ok)
         if (not settled and vs > pen.varsigma_min and mu < pen.mu_max
                 and rounds < pen.max_penalty_rounds):                                       # step 2
             mu *= pen.mu_growth                                                            # step 3
             continue
         vs = max(vs, pen.varsigma_min) if vs > pen.varsigma_min else pen.varsigma_min      # step 5
-        chk = check_plan(prob, u, opts, scaler)                                           # step 6
+        chk = check_plan(prob, u, opts, scaler, slot_info)                                           # step 6
         if chk.ok or adjustments >= pen.max_adjustments:
             break
         # step 9: adjust kappa, epsilon (stronger penalty, tighter relaxation), mu <- 10 mu, varsigma <- 0.1 varsigma
@@ -320,9 +348,10 @@ def solve_trajectory(prob: TrajectoryProblem, u0: np.ndarray, opts: PlannerOptio
             inner += 1
             if progress is not None:
                 progress('polish', inner, uu, mu, None)
-        u_pol, nit, m = polish(prob, scaler, u, opts, on_pol)
+        u_pol, nit, m = polish(prob, scaler, u, opts, on_pol, slot_info)
+        msgs.append(m)
         total_it += nit
-        chk_pol = check_plan(prob, u_pol, opts, scaler)
+        chk_pol = check_plan(prob, u_pol, opts, scaler, slot_info)
         rate_pol = prob.evaluate(u_pol, sensitivities=False).avg_rate
         rate_old = prob.evaluate(u, sensitivities=False).avg_rate
         if chk_pol.ok and (not chk.ok or rate_pol >= rate_old):
