@@ -323,7 +323,16 @@ class Mission:
                     kind, m = watcher.events.popleft()
                     if kind == 'status':
                         if m.phase == 'failed':
-                            raise MissionError(f'planner failed: {m.message}', code=1)
+                            from isac_planner.results import INFEASIBLE_PLAN_PREFIX
+                            if not (self.args.fly_infeasible and m.message.startswith(INFEASIBLE_PLAN_PREFIX)):
+                                raise MissionError(f'planner failed: {m.message}', code=1)
+                            # the plan is on the latched topics; the user asked to fly it anyway
+                            self.say(f'warning: --fly-infeasible: flying a plan that fails its acceptance test '
+                                     f'({m.message[len(INFEASIBLE_PLAN_PREFIX):]})')
+                            planned = True
+                            timings['planning_wall_s'] = time.monotonic() - t_plan
+                            t_fly = time.monotonic()
+                            continue
                         now = time.monotonic()
                         if m.phase in ('done', 'beamforming') or now - last_print > 2.0:
                             last_print = now
@@ -409,6 +418,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument('--storage', choices=('mcap', 'sqlite3'), default=None, help='bag storage (default mcap)')
     ap.add_argument('--timeout', type=float, default=3600.0, help='wall-time limit of the mission [s]')
     ap.add_argument('--no-analysis', action='store_true', help='record only; skip metrics and figures')
+    ap.add_argument('--fly-infeasible', action='store_true',
+                    help='fly a plan that fails the planner\'s acceptance test (default: stop with FAILED)')
     args = ap.parse_args(argv)
     if args.out is None:
         args.out = f'out/mission-{args.scheme}-{time.strftime("%Y%m%d-%H%M%S")}'
