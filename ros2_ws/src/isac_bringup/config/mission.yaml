@@ -22,6 +22,10 @@ isac_beamformer:
 plant:
   ros__parameters:
     real_time_factor: 2.0         # sim s per wall s (0: as fast as possible, but a loaded machine then drops samples)
+    control_rate_hz: 100.0        # controller rate; the command is held in between (zero-order hold)
+    physics_rate_hz: 1000.0       # RK4 rate of the vehicle physics (never the planner's 10 ms grid)
+    rotor_saturation: true        # every rotor clamped to [0, xi_max^2] (max_thrust_to_weight of the vehicle)
+    profile_wait_s: 10.0          # wall s to wait for the control profile matching the waypoints' stamp
     odometry_decimation: 1        # odometry at the control rate (100 Hz)
     lock_step: true               # enter a slot only once its beams are published: reproducible
     lock_step_timeout_s: 120.0
