@@ -167,14 +167,57 @@ def analyze(bag: Path, out: Path) -> dict[str, Any]:
             notes.append(f'bag {bag} was not closed (recorder killed?): analysed its flushed part '
                          f'(repaired copy; original untouched)')
         data = load_mission(source)
+        from .beam_map import read_beams_in_force
+        in_force = read_beams_in_force(source)   # the beams flown, for the beam map and the animation
     data.warnings[:0] = notes
     metrics = compute(data)
     metrics['bag'] = str(bag.resolve())
+    add_provenance(metrics, bag)
     from .plots import make_figures  # matplotlib only once the input is known to be good
     figures = make_figures(data, metrics, out / 'figures')
-    metrics['figures'] = [str(p.relative_to(out)) for p in figures]
+    from .animation import mission_figures
+    figures += mission_figures(in_force, data, metrics, out / 'figures')   # beam_map.png, flight.gif
+    metrics['figures'] = [str(p.relative_to(out)) for p in figures if p.suffix == '.png']
+    metrics['data_files'] = [str(p.relative_to(out)) for p in sorted((out / 'figures').glob('*.csv'))]
+    metrics['units'] = units_map()
     _write_json_atomic(out / 'metrics.json', metrics)
     return metrics
+
+
+def add_provenance(metrics: dict[str, Any], bag: Path) -> None:
+    """Commit, params digest, seed and beam mode (from the run's params.yaml next to the
+    bag, as ``isac mission`` writes it) into ``metrics['provenance']``."""
+    import datetime
+    import hashlib
+    prov = metrics.setdefault('provenance', {})
+    try:
+        from .cells import source_commit, tree_dirty
+        prov['git_commit'], prov['git_dirty'] = source_commit(), tree_dirty()
+    except ImportError:
+        prov['git_commit'], prov['git_dirty'] = 'unknown', None
+    params_file = Path(bag).resolve().parent / 'params.yaml'
+    prov.update({'params_file': None, 'params_sha256': None, 'seed': None, 'beam_mode': None})
+    if params_file.is_file():
+        from isac_common.errors import InputError
+        from isac_common.files import read_mapping
+        raw = params_file.read_bytes()
+        prov['params_file'] = str(params_file)
+        prov['params_sha256'] = hashlib.sha256(raw).hexdigest()
+        try:   # the project's one defensive reader: any defect is one warning line
+            params = read_mapping(params_file, allow_empty=True, what='params file')
+
+            def node(name: str) -> dict:
+                body = params.get(name)
+                body = body.get('ros__parameters') if isinstance(body, dict) else None
+                return body if isinstance(body, dict) else {}
+            prov['seed'] = node('plant').get('seed')
+            prov['beam_mode'] = node('isac_beamformer').get('beam_mode')
+        except InputError as exc:
+            metrics['warnings'].append(f'not readable params: {exc}')
+    else:
+        metrics['warnings'].append(f'no params.yaml next to the bag ({params_file}): seed, beam mode and '
+                                   'params digest unknown')
+    prov['analysed_at_utc'] = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')
 
 
 def _write_json_atomic(path: Path, obj: Any) -> None:
