@@ -19,7 +19,9 @@ Parameters
     max_topics: at most this many topics are recorded (limit: a graph that creates topics
         without end cannot make the recorder subscribe without end).
     check_messages: drop messages whose bytes do not deserialize as the topic's type
-        (default true: a hostile publisher's garbage would make the bag unreadable).
+        (default true: a hostile publisher's garbage would make the bag unreadable), and
+        mission messages that fail their validator (isac_common.validation: NaN odometry,
+        beams of the wrong size or with NaN, unflyable plans), so the bag stays analysable.
 
 Messages are recorded as the serialized bytes DDS delivered (raw subscriptions; no
 deserialise/serialise round trip), with the full definitions of their types in the bag.
@@ -66,6 +68,21 @@ from rclpy.signals import SignalHandlerOptions
 from .bag_io import STORAGES, BagError, BagWriter, ensure_type
 from .recorder import (BEST_EFFORT, DEFAULT_INCLUDE_REGEX, LATCHED, MISSION_TOPICS, Recorder,
                        TopicPlan, discovered_plans, initial_plans, summary_line)
+
+
+def _beams_schedule(msg: Any) -> None:
+    for i, s in enumerate(msg.slots):
+        validation.slot_beams(s, field=f'slots[{i}]')
+
+
+# Mission topics whose validators need no scenario: refused content is not recorded.
+_CONTENT_CHECKS = {
+    topics.ODOMETRY: validation.odometry_position,
+    topics.BEAMFORMING: validation.slot_beams,
+    topics.PLAN_BEAMFORMING: _beams_schedule,
+    topics.PLAN_WAYPOINTS: validation.waypoints,
+    topics.PLAN_CONTROL_PROFILE: validation.control_profile,
+}
 
 
 def _msg_class(msgtype: str) -> Any:
@@ -162,10 +179,17 @@ class RecorderNode(Node):
                 return
             if self.check_messages:
                 try:
-                    deserialize_message(data, cls)
+                    msg = deserialize_message(data, cls)
                 except Exception as exc:  # noqa: BLE001 - rmw raises RMWError (or TypeError) on bad CDR
                     self.drops.drop(topic, f'bytes do not deserialize as {plan.msgtype} ({type(exc).__name__})')
                     return
+                check = _CONTENT_CHECKS.get(topic)
+                if check is not None:
+                    try:
+                        check(msg)
+                    except InputError as exc:
+                        self.drops.drop(topic, exc)
+                        return
             if self.recorder.record(topic, self._stamp(info), data):
                 self.get_logger().info(f'first message on {topic}')
 
