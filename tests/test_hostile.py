@@ -343,7 +343,8 @@ def test_recorder_drops_undecodable_bytes_and_keeps_the_bag_readable(graph, test
     from rclpy.serialization import serialize_message
     bag = tmp_path / 'bag'
     rec = graph.run_node('recorder', 'isac_bringup', 'recorder', node_name='recorder',
-                         params={'output': str(bag), 'topics': ['/isac/planner/status'], 'include_regex': ''},
+                         params={'output': str(bag), 'topics': ['/isac/planner/status', '/uav/odometry'],
+                                 'include_regex': ''},
                          ready_nodes=['recorder'], timeout=60.0)
     rec.wait_for_output('recorder ready', timeout=30.0)
     pub = test_node.publisher(PlannerStatus, '/isac/planner/status', 50)
@@ -353,16 +354,27 @@ def test_recorder_drops_undecodable_bytes_and_keeps_the_bag_readable(graph, test
         pub.publish(rng.bytes(200))                     # garbage bytes typed as PlannerStatus
     good = PlannerStatus(scheme='P2', phase='done', message='after the garbage')
     pub.publish(serialize_message(good))
+    from nav_msgs.msg import Odometry
+    odom = test_node.publisher(Odometry, '/uav/odometry', 50)
+    test_node.wait_for_subscribers('/uav/odometry', 1)
+    odom.publish(_odometry(0.0, float('nan'), 525.0))   # deserializes, but fails its validator
+    odom.publish(_odometry(0.5, 451.0, 525.0))
     rec.wait_for_output('first message on /isac/planner/status', timeout=30.0)
     rec.wait_for_output('dropped a message on /isac/planner/status', timeout=30.0)
+    rec.wait_for_output('first message on /uav/odometry', timeout=30.0)
+    rec.wait_for_output('dropped a message on /uav/odometry', timeout=30.0)
+    test_node.node.destroy_publisher(odom)
     assert _get_parameter(test_node, 'recorder', 'max_message_bytes').integer_value > 0   # still answers
     test_node.node.destroy_publisher(pub)
     assert rec.stop() == 0
     assert _once(rec, 'dropped a message on /isac/planner/status')
     from rosbags.highlevel import AnyReader
     with AnyReader([bag]) as reader:
-        msgs = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()]
-    assert [m.message for m in msgs] == ['after the garbage']
+        msgs = {c.topic: [] for c in reader.connections}
+        for c, _, raw in reader.messages():
+            msgs[c.topic].append(reader.deserialize(raw, c.msgtype))
+    assert [m.message for m in msgs['/isac/planner/status']] == ['after the garbage']
+    assert [m.pose.pose.position.x for m in msgs['/uav/odometry']] == [451.0]
 
 
 def test_planner_survives_a_hostile_beamformer_answer(graph, test_node):
