@@ -63,6 +63,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+
+from isac_common import topics, validation
+from isac_common.errors import InputError
 from rclpy.signals import SignalHandlerOptions
 
 from .bag_io import STORAGES, BagError, BagWriter, ensure_type
