@@ -4,15 +4,24 @@ planned R_ave, for P0, P1 and P2 on a scenario (default: the paper's, 60 slots, 
 
 Usage (repo root):
   PYTHONPATH=ros2_ws/src/isac_common:ros2_ws/src/uav_dynamics_sim:ros2_ws/src/isac_beamformer:ros2_ws/src/isac_planner \
-      .venv/bin/python bench/bench_planner.py [--scenario paper] [--schemes P0 P1 P2] [--max-outer 6]
-Prints figures; it is not a timed test.
+      .venv/bin/python bench/bench_planner.py [--scenario paper] [--schemes P0 P1 P2] [--max-outer 6] \
+      [--compare-ref COMMIT]
+``--compare-ref COMMIT`` also plans each scheme with the isac_planner package of an older commit
+(extracted with ``git archive`` and imported as ``isac_planner_ref``) in the same process, right
+after the current one, and prints the wall-time ratio: on a loaded machine only the ratio means
+something.  Prints figures; it is not a timed test.
 """
 from __future__ import annotations
 
 import argparse
+import importlib
+import io
 import json
 import os
+import subprocess
 import sys
+import tarfile
+import tempfile
 import time
 
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -71,6 +80,18 @@ def channel_eval_timing(scn, repeats: int = 10) -> dict:
                 compiled=fc.compiled)
 
 
+def reference_planner(commit: str):
+    """The isac_planner package of ``commit`` as module ``isac_planner_ref`` (relative imports only)."""
+    data = subprocess.run(['git', '-C', _ROOT, 'archive', commit, 'ros2_ws/src/isac_planner/isac_planner'],
+                          check=True, capture_output=True).stdout
+    tmp = tempfile.mkdtemp(prefix='planner_ref_')
+    with tarfile.open(fileobj=io.BytesIO(data)) as tf:
+        tf.extractall(tmp)
+    os.rename(os.path.join(tmp, 'ros2_ws/src/isac_planner/isac_planner'), os.path.join(tmp, 'isac_planner_ref'))
+    sys.path.insert(0, tmp)
+    return importlib.import_module('isac_planner_ref')
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--scenario', default='paper')
@@ -80,6 +101,8 @@ def main() -> int:
     ap.add_argument('--penalty-rounds', type=int, default=PenaltyOptions().max_penalty_rounds)
     ap.add_argument('--json', default='', help='also write the figures to this JSON file')
     ap.add_argument('--verbose', action='store_true', help='print every outer-iteration progress report')
+    ap.add_argument('--compare-ref', default='', metavar='COMMIT',
+                    help='also run the planner of this commit, same process, and print the time ratio')
     a = ap.parse_args()
     scn = load_scenario(a.scenario)
     opts = PlannerOptions(max_outer_iterations=a.max_outer, sqp_maxiter=a.sqp_maxiter,
@@ -104,6 +127,23 @@ def main() -> int:
                    init_s=res.timings.get('init_s', 0.0), beamforming_s=res.timings['beamforming_s'],
                    trajectory_s=res.timings['trajectory_s'], terminal_error_m=c.terminal_error_m,
                    max_speed=c.max_speed, min_gain_margin_db=c.min_gain_margin_db)
+        if c.max_deviation_m == c.max_deviation_m:      # dynamic schemes: the acceptance figures
+            row.update(max_rotor_sq_hover=c.max_rotor_sq_hover, min_rotor_sq_hover=c.min_rotor_sq_hover,
+                       max_tilt_deg=c.max_tilt_deg, max_deviation_m=c.max_deviation_m)
+            print(f'    acceptance ({c.acceptance_step_s * 1e3:g} ms re-integration): xi^2 in '
+                  f'[{c.min_rotor_sq_hover:.4g}, {c.max_rotor_sq_hover:.4g}] x hover, tilt {c.max_tilt_deg:.2f} deg, '
+                  f'{c.max_deviation_m:.3g} m from the plan', flush=True)
+        if a.compare_ref:
+            ref = reference_planner(a.compare_ref)
+            ropts = ref.PlannerOptions(max_outer_iterations=a.max_outer, sqp_maxiter=a.sqp_maxiter,
+                                       penalty=ref.PenaltyOptions(max_penalty_rounds=a.penalty_rounds))
+            t0 = time.perf_counter()
+            rres = ref.plan(scn, scheme, ropts)
+            rwall = time.perf_counter() - t0
+            row.update(ref_commit=a.compare_ref, ref_wall_s=rwall, ref_avg_rate=rres.avg_rate,
+                       ref_message=rres.message, ratio=wall / rwall)
+            print(f'    reference {a.compare_ref}: total {rwall:.1f} s (R_ave {rres.avg_rate:.5f}, {rres.message[:160]}); '
+                  f'this / reference = {wall / rwall:.2f}', flush=True)
         rows.append(row)
         print(f'{scheme}: R_ave {res.avg_rate:.5f} bit/s/Hz  outer {res.nit}  status {res.status} '
               f'success {res.success}\n    time: init {row["init_s"]:.1f} s, beamforming {row["beamforming_s"]:.1f} s, '
