@@ -47,14 +47,6 @@ class Rollout:
     B_k: Optional[np.ndarray] = None
 
     @property
-    def A(self) -> Optional[np.ndarray]:
-        return self.A_k
-
-    @property
-    def B(self) -> Optional[np.ndarray]:
-        return self.B_k
-
-    @property
     def slot_times(self) -> np.ndarray:
         """tau_0 .. tau_P (P+1,)."""
         return self.t[::self.steps_per_slot]
@@ -68,10 +60,6 @@ class Rollout:
     def u_of_step(self) -> np.ndarray:
         """Control applied during each step (P*K, nu)."""
         return self.controls[self.slot_of_step]
-
-    @property
-    def final_state(self) -> np.ndarray:
-        return self.x[-1]
 
 
 def resolve_backend(model, backend: str = 'auto') -> str:
