@@ -82,6 +82,7 @@ class CellConfig:
     disturbance: Optional[dict]            # DisturbanceProfile.to_dict() or None (plant defaults)
     seed: int
     commit: str
+    fly_infeasible: bool = False           # `isac mission --fly-infeasible`
     timeout_s: float = 3600.0              # not part of the key
     labels: dict = field(default_factory=dict)   # table columns (not part of the key)
 
@@ -107,6 +108,8 @@ class CellConfig:
             args += ['--theta-th-dbm', repr(float(self.theta_th_dbm))]
         if self.beam_mode:
             args += ['--beam-mode', self.beam_mode]
+        if self.fly_infeasible:
+            args += ['--fly-infeasible']
         if self.params:
             p = workdir / 'params_in.yaml'
             p.write_text(yaml.safe_dump(self.params, sort_keys=False))

@@ -267,6 +267,9 @@ def add_cluster_args(ap: Any) -> None:
     ap.add_argument('--jobs', type=int, default=None,
                     help='worker processes of the embedded cluster (default: one per core)')
     ap.add_argument('--timeout', type=float, default=3600.0, help='wall-time limit of one mission [s]')
+    ap.add_argument('--fly-infeasible', action='store_true',
+                    help='fly plans that fail the planner\'s acceptance test (isac mission --fly-infeasible); '
+                         'without it such a cell fails')
 
 
 class InputError(Exception):

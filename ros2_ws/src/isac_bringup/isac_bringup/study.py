@@ -12,7 +12,6 @@ time below threshold). Finished cells are reused, failed ones retried once, then
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -23,6 +22,7 @@ from typing import Any, Optional
 import numpy as np
 
 from isac_bringup.cells import CellConfig
+from isac_common.cliargs import ArgumentParser
 from isac_bringup.cluster import CellRunner, InputError, add_cluster_args, client_commit, load_inputs
 from isac_bringup.sweep import check_mission_inputs, resolve_disturbance
 
@@ -119,9 +119,10 @@ def _fmt(s: Optional[dict]) -> str:
 
 
 def main(argv: Optional[list[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog='isac study', description=__doc__.split('\n\n')[0])
-    ap.add_argument('--schemes', nargs='+', default=['P1', 'P2'], choices=['P0', 'P1', 'P2'])
-    ap.add_argument('--beam-modes', nargs='+', default=['planned'], choices=['planned', 'online'])
+    ap = ArgumentParser(prog='isac study', description=__doc__.split('\n\n')[0])
+    ap.add_argument('--schemes', nargs='+', default=['P1', 'P2'], choices=['P0', 'P1', 'P2'], help='schemes to run')
+    ap.add_argument('--beam-modes', nargs='+', default=['planned'], choices=['planned', 'online'],
+                    help='beams in force in flight')
     ap.add_argument('--disturbance', nargs='+', default=['gale'], metavar='NAME|FILE',
                     help='disturbance profiles (config/disturbances.yaml: calm, breeze, gusty, gale) or '
                          'YAML files of one profile; default gale')
@@ -130,9 +131,10 @@ def main(argv: Optional[list[str]] = None) -> int:
     seeds.add_argument('--num-seeds', type=int, default=10, help='seeds 0..N-1 (default 10)')
     ap.add_argument('--theta-th-dbm', type=float, default=None, help='gain threshold of every target [dBm] '
                     "(default: the scenario's)")
-    ap.add_argument('--scenario', default='paper')
-    ap.add_argument('--params', default=None, help='ROS params YAML passed to every mission')
-    ap.add_argument('--out', default='out/study')
+    ap.add_argument('--scenario', default='paper', help='shipped name (paper, quick) or scenario YAML')
+    ap.add_argument('--params', default=None,
+                    help='ROS params YAML passed to every mission (default: none, the scheme defaults)')
+    ap.add_argument('--out', default='out/study', help='output directory')
     add_cluster_args(ap)
     args = ap.parse_args(argv)
     try:
@@ -165,7 +167,7 @@ def main(argv: Optional[list[str]] = None) -> int:
                     configs.append(CellConfig(
                         name=cell_name(scheme, beam, prof['name'], seed), scheme=scheme, scenario=scenario,
                         theta_th_dbm=args.theta_th_dbm, beam_mode=beam, params=params, disturbance=prof,
-                        seed=seed, commit=commit, timeout_s=args.timeout,
+                        seed=seed, commit=commit, timeout_s=args.timeout, fly_infeasible=args.fly_infeasible,
                         labels={'scheme': scheme, 'beam_mode': beam, 'disturbance': prof['name'], 'seed': seed,
                                 'theta_th_dbm': args.theta_th_dbm}))
     say(f'{len(configs)} cells: {", ".join(args.schemes)} x beams {", ".join(args.beam_modes)} x '

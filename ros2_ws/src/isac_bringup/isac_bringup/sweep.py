@@ -126,7 +126,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     say = lambda text: print(f'[sweep] {text}', flush=True)   # noqa: E731
     commit = client_commit(say)
     configs = [CellConfig(name=cell_name(s, t), scheme=s, scenario=scenario, theta_th_dbm=t, beam_mode=args.beam_mode,
-                          params=params, disturbance=disturbance, seed=args.seed, commit=commit,
+                          params=params, disturbance=disturbance, seed=args.seed, commit=commit, fly_infeasible=args.fly_infeasible,
                           timeout_s=args.timeout,
                           labels={'scheme': s, 'theta_th_dbm': t, 'seed': args.seed,
                                   'disturbance': disturbance['name'] if disturbance else None})

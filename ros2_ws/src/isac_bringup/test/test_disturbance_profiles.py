@@ -106,7 +106,7 @@ def test_cell_key_covers_the_configuration_commit_and_seed():
     assert _config(name='other', timeout_s=5.0, labels={'x': 1}).key == ref
     # everything that does, does
     changed = [_config(seed=4), _config(commit='abd'), _config(scheme='P2'), _config(theta_th_dbm=-24.0),
-               _config(beam_mode='online'), _config(disturbance=dp.resolve('breeze').to_dict()),
+               _config(beam_mode='online'), _config(fly_infeasible=True), _config(disturbance=dp.resolve('breeze').to_dict()),
                _config(params={'planner': {'ros__parameters': {'sqp_maxiter': 5}}}),
                _config(scenario={'name': 'quick', 'v_max': 29.0})]
     keys = [c.key for c in changed]
