@@ -6,10 +6,14 @@ Prints, in one run on this machine:
 - the obvious implementation: the full complex SDP of (P2.5)^(k) (all M users + G_d, N x N
   Hermitian blocks) rebuilt with cvxpy at every SCA iteration and solved by Clarabel, with the
   same start, scaling, Proposition 1 reconstruction and stopping rule;
-- the objective comparison, and a 60-slot schedule on 2 workers.
+- the objective comparison, and a 60-slot schedule on 2 workers;
+- slot-integrated solves (beams held over a 51-point slot path of 15 m, (12) at every point,
+  slot-average objective) against the old single-point solve (cvxpy-built (P2.5)^(k), the code
+  before the direct Clarabel backend) at the slot's first point, in the same run: median, p95 and
+  the ratio (the machine is shared, so only ratios of the same run mean anything).
 
 Run: PYTHONPATH=ros2_ws/src/isac_common:ros2_ws/src/uav_dynamics_sim:ros2_ws/src/isac_beamformer .venv/bin/python bench/bench_beamformer.py
-     [--obvious-positions K] [--positions K] [--no-schedule]
+     [--obvious-positions K] [--positions K] [--no-schedule] [--slots K] [--theta-th W]
 """
 from __future__ import annotations
 
@@ -76,12 +80,69 @@ def obvious_slot(scn, pos, opts: ss.SolverOptions) -> tuple[float, int, list[flo
     return R, it, sdp_times, time.perf_counter() - t0
 
 
+def _pct(v, q) -> float:
+    return float(np.percentile(np.asarray(v, float), q))
+
+
+def slot_comparison(scn, n_slots: int, thresholds) -> None:
+    """Cold slot-integrated solves vs the old single-point solve, same positions, same run."""
+    rng = np.random.default_rng(1)
+    K = 51
+    t = np.linspace(0.0, 1.0, K)[:, None]
+    starts = [np.array([450.0, 420.0]) + rng.uniform(0, 100, 2) * [1.0, 1.05] for _ in range(n_slots)]
+    heads = [rng.uniform(0, 2 * np.pi) for _ in range(n_slots)]
+    paths = [p0 + t * 15.0 * np.array([np.cos(a), np.sin(a)]) for p0, a in zip(starts, heads)]
+    old = ss.SolverOptions(backend='cvxpy')
+    new = ss.SolverOptions()
+    ss.solve_slot(scn, paths[0][0], options=old)        # compile the cvxpy problems once
+    ss.solve_slot(scn, paths[0], options=new)
+    for th in thresholds:
+        s2 = scn.with_threshold(th)
+        base, slot, single_new, gain_old = [], [], [], []
+        for p in paths:
+            r0 = ss.solve_slot(s2, p[0], options=old)
+            base.append(r0.solve_time_s)
+            r1 = ss.solve_slot(s2, p, options=new)
+            slot.append((r1.solve_time_s, r1.sca_iterations, r1.sdp_solves, r1.weighted_sum_rate, r1.min_gain_ratio,
+                         r1.status, r1.prop1_max_rel_error))
+            r2 = ss.solve_slot(s2, p[0], options=new)
+            single_new.append(r2.solve_time_s)
+            # the old beams held over the same slot path: slot rate and worst gain ratio
+            W = np.broadcast_to(r0.w, (K,) + r0.w.shape)
+            G = np.broadcast_to(r0.gd, (K,) + r0.gd.shape)
+            from isac_beamformer import channel
+            rr = channel.weighted_sum_rate(p, W, G, s2)
+            wt = np.ones(K)
+            wt[0] = wt[-1] = 0.5
+            gr = channel.beam_pattern_gains(p, W, G, s2) / s2.gain_thresholds_w[None, :]
+            gain_old.append((float(rr @ wt / wt.sum()), float(gr.min())))
+        ts = [x[0] for x in slot]
+        print(f'slot-integrated vs old single-point, Theta_th = {th:g} W, {n_slots} cold slots (K = {K} points, 15 m)')
+        print(f'  old single-point (cvxpy):  median {np.median(base):.3f} s, p95 {_pct(base, 95):.3f} s')
+        print(f'  single-point (direct):     median {np.median(single_new):.3f} s, p95 {_pct(single_new, 95):.3f} s '
+              f'(ratio to old {np.median(single_new) / np.median(base):.2f})')
+        print(f'  slot-integrated (direct):  median {np.median(ts):.3f} s, p95 {_pct(ts, 95):.3f} s '
+              f'(ratio to old: median {np.median(ts) / np.median(base):.2f}, p95 {_pct(ts, 95) / _pct(base, 95):.2f}); '
+              f'SCA iterations median {np.median([x[1] for x in slot]):.0f}, SDPs median {np.median([x[2] for x in slot]):.0f}')
+        print(f'  slot rate: slot-integrated median {np.median([x[3] for x in slot]):.3f} vs old beams held '
+              f'{np.median([g[0] for g in gain_old]):.3f} bit/s/Hz; worst gain ratio: slot-integrated '
+              f'{min(x[4] for x in slot):.4f}, old beams {min(g[1] for g in gain_old):.4f}; '
+              f'statuses {sorted(set(x[5] for x in slot))}; rank-one loss max {max(x[6] for x in slot):.2e}')
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--positions', type=int, default=12, help='positions for the fast solver')
     ap.add_argument('--obvious-positions', type=int, default=3, help='positions for the obvious one')
     ap.add_argument('--no-schedule', action='store_true')
+    ap.add_argument('--slots', type=int, default=8, help='slot paths for the slot-integrated comparison (0: skip)')
+    ap.add_argument('--theta-th', type=float, nargs='+', default=[1e-7, 1e-5], help='thresholds [W] for it')
+    ap.add_argument('--only-slots', action='store_true', help='run the slot-integrated comparison only')
     args = ap.parse_args()
+    if args.slots > 0:
+        slot_comparison(load_scenario('paper'), args.slots, args.theta_th)
+    if args.only_slots:
+        return
     scn = load_scenario('paper')
     opts = ss.SolverOptions()
     rng = np.random.default_rng(0)

@@ -10,6 +10,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>isac_common</exec_depend>
   <exec_depend>isac_msgs</exec_depend>
+  <exec_depend>uav_dynamics_sim</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>

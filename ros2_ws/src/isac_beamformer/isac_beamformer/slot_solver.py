@@ -8,6 +8,26 @@ E_m^(k) of (29); dropping the rank constraint gives the convex SDP (P2.5)^(k).  
 eqs. (30)-(32), turns its solution into rank-one beams with the same objective; every solve is
 checked numerically (rank one, G_d PSD, objective equal, feasibility re-verified).
 
+Slot-integrated problem (``solve_slot`` with a path (K, 2) of the slot's predicted positions, e.g.
+the RK4 grid points of the slot; the beams are held over the slot):
+- the objective is the slot average of the weighted sum rate, sum_q omega_q sum_m rho_m R_m(p_q),
+  over ``objective_points`` quadrature points q of the path (trapezoid weights omega_q): every
+  (q, m) pair is a "virtual user" with channel h_m(p_q) and weight omega_q rho_m that shares the
+  covariance W_m of user m, so the SCA linearisation (28)-(29) is unchanged (one E_qm per pair);
+- the gain constraints (12) are imposed at grid points in a working set of (point, target) pairs:
+  after every conic solve the gains of S = sum W_m + G_d are checked at every point of the path and
+  the most violated point of each violated target is added, then the step is re-solved, so the
+  accepted step meets (12) at every grid point (linear in S: the problem stays convex);
+- Proposition 1 with several points: the own-signal term of user m is tr(A_m W_m) with
+  A_m = sum_q omega_q rho_m h_qm h_qm^H / E_qm (rank <= Q), and the other terms depend on S only.
+  w~_m = W_m^(1/2) y_m with y_m the top unit eigenvector of W_m^(1/2) A_m W_m^(1/2) (for one point
+  this is exactly (30)); G~_d = sum W_m + G_d - sum w~_m w~_m^H is PSD, S is unchanged (power and
+  every gain constraint keep their values), and the objective changes by
+  sum_m tr(A_m W_m) - lambda_max(W_m^(1/2) A_m W_m^(1/2)) >= 0: zero for one point (the paper's
+  exactness, checked on every solve) and, for a slot, the measured rank-one loss reported in
+  ``prop1_max_rel_error``.
+- a single position (2,) is the paper's per-slot design (P2.2n) exactly (Q = K = 1).
+
 Internals (all exact reformulations, documented where used):
 - Scaling: powers by P_max and channel gains by the noise, X = W / P_max, h_m = g_m sqrt(P_max)/sigma,
   a_j = b_j / sqrt(N), c_j = Theta_j d_j^alpha / (P_max N).  Then tr(sum X + G) <= 1 and
@@ -39,7 +59,7 @@ import cvxpy as cp
 import numpy as np
 
 from . import channel
-from .scenario import Scenario
+from isac_common.scenario import Scenario
 
 LN2 = float(np.log(2.0))
 
@@ -55,6 +75,7 @@ class SolverOptions:
     rel_tol: float = 1e-4             # stop when |R_k - R_{k-1}| <= rel_tol * |R_k| (true sum rate)
     max_iterations: int = 60          # SCA iterations cap
     solver: str = 'CLARABEL'          # 'CLARABEL' or 'SCS' (cross-check)
+    backend: str = 'direct'           # Clarabel: 'direct' (its own API) or 'cvxpy' (same problem)
     scs_eps: float = 1e-9
     basis_tol: float = 1e-6           # relative SVD tolerance of the reduced space (0: full space)
     drop_users: bool = True           # PSD blocks only for users that get power (KKT-checked)
@@ -67,6 +88,10 @@ class SolverOptions:
     seed: int = 20240601              # seed of the basis-mixing unitary
     max_retries: int = 3
     record_history: bool = True
+    objective_points: int = 5         # slot mode: quadrature points of the slot-average rate
+    ws_max_rounds: int = 25           # slot mode: working-set refinements per conic step
+    ws_tol: float = 1e-8              # slot mode: a grid gain below (1 - ws_tol) Theta_th is added
+    repair_max: float = 1e-4          # slot mode: relative gain shortfall repaired by mixing in S*
 
 
 @dataclass
@@ -75,7 +100,11 @@ class SlotResult:
 
     ``w`` (M, N): row m is w_m; ``gd`` (N, N): G_d.  ``status``: 'optimal', 'infeasible' (thresholds
     unreachable with P_max: ``min_gain_ratio`` is then the largest achievable min_j Theta_r,j /
-    Theta_j^th, and the beams are the max-min sensing covariance) or 'error'.
+    Theta_j^th, attained at ``binding_target`` / ``binding_point``, and the beams are the max-min
+    sensing covariance) or 'error'.  For a slot path (K positions): ``user_rates`` and
+    ``weighted_sum_rate`` are the slot averages (trapezoid over the K points, uniform time grid),
+    ``target_gains_w`` the smallest gain of each target over the path, ``min_gain_ratio`` the
+    smallest Theta_r,j(p_k) / Theta_j^th over every point and target.
     """
 
     position: np.ndarray
@@ -98,6 +127,12 @@ class SlotResult:
     prop1_max_rel_error: float = 0.0   # max over solves of |obj(30)-(32) - obj(SDP)| / |obj|
     prop1_min_eig_gd: float = 0.0      # min over solves of lambda_min(G_d~) / P_max before clipping
     active_users: tuple = ()
+    # slot mode (several positions): ``position`` is the first one, rates and gains are over the path
+    num_points: int = 1                # K positions of the slot the beams were designed for
+    binding_point: int = -1            # index k of the point where min_gain_ratio is attained
+    binding_target: int = -1           # index j of the target where min_gain_ratio is attained
+    working_set_size: int = 0          # (point, target) gain constraints in the final conic problem
+    working_set: tuple = ()            # those (k, j) pairs
 
     @property
     def ok(self) -> bool:
@@ -109,25 +144,120 @@ class SlotResult:
 # ----------------------------------------------------------------------------------------------
 @dataclass
 class _Slot:
+    """Scaled slot geometry.  One position: Q = K = 1.  A path: Q objective points, K grid points.
+
+    Objective rows are "virtual users" v = q * M + m (channel h_m(p_q), weight omega_q rho_m);
+    ``h`` (Q*M, N), ``mv`` (Q*M,) = m of each row.  Gain constraints: (K, J) pairs; ``ws`` is the
+    working set of (k, j) pairs imposed in the conic problems (all J targets for one point)."""
+
     scn: Scenario
-    pos: np.ndarray
-    h: np.ndarray        # (M, N) scaled user channels
-    a: np.ndarray        # (J, N) unit-norm target steering vectors
-    c: np.ndarray        # (J,) scaled thresholds
-    gain_scale: np.ndarray  # (J,) Theta_r,j = gain_scale_j * a_j^H S_scaled a_j
-    rho: np.ndarray
+    pos: np.ndarray          # (2,) first position
+    path: np.ndarray         # (K, 2)
+    h: np.ndarray            # (Q*M, N) scaled user channels at the objective points
+    mv: np.ndarray           # (Q*M,) user index of each row of h
+    rhov: np.ndarray         # (Q*M,) omega_q rho_m
+    a_all: np.ndarray        # (K, J, N) unit-norm target steering vectors
+    c_all: np.ndarray        # (K, J) scaled thresholds
+    grid_w: np.ndarray       # (K,) weights of the slot average over the grid (sum 1)
+    rho: np.ndarray          # (M,)
+    ws: list = field(default_factory=list)
+    sense: Any = None        # (t*, S*) of the max-min sensing problem once computed
+
+    @property
+    def num_users(self) -> int:
+        return len(self.rho)
+
+    @property
+    def a(self) -> np.ndarray:
+        """(L, N) steering vectors of the working set."""
+        k, j = self._ws_idx()
+        return self.a_all[k, j]
+
+    @property
+    def c(self) -> np.ndarray:
+        """(L,) scaled thresholds of the working set."""
+        k, j = self._ws_idx()
+        return self.c_all[k, j]
+
+    def _ws_idx(self) -> tuple[np.ndarray, np.ndarray]:
+        if not self.ws:
+            return np.zeros(0, int), np.zeros(0, int)
+        arr = np.asarray(self.ws, dtype=int)
+        return arr[:, 0], arr[:, 1]
 
 
-def _slot(scn: Scenario, pos: np.ndarray) -> _Slot:
-    pos = np.asarray(pos, dtype=float).reshape(2)
-    g = channel.channels(pos, scn)
-    h = g * np.sqrt(scn.p_max_w / scn.noise_power_w)
-    d, _ = channel.distances(pos, scn.targets, scn.altitude)
-    d = d[0]
-    a = channel.steering_vectors(pos, scn.targets, scn) / np.sqrt(scn.num_antennas)
-    gain_scale = scn.p_max_w * scn.num_antennas * d ** (-scn.path_loss_exponent)
-    c = scn.gain_thresholds_w / gain_scale
-    return _Slot(scn, pos, h, a, c, gain_scale, np.asarray(scn.user_weights, dtype=float))
+def _trapezoid(t: np.ndarray) -> np.ndarray:
+    """Normalised trapezoid weights on the (increasing) abscissae t; [1] for one point."""
+    if len(t) == 1:
+        return np.ones(1)
+    dt = np.diff(t)
+    w = np.zeros(len(t))
+    w[:-1] += 0.5 * dt
+    w[1:] += 0.5 * dt
+    return w / w.sum()
+
+
+def _slot(scn: Scenario, pos: np.ndarray, objective_points: int = 5) -> _Slot:
+    """Scaled geometry of one position (2,) or of a slot path (K, 2) (uniform time grid)."""
+    path = np.asarray(pos, dtype=float)
+    path = path.reshape(1, 2) if path.ndim == 1 else path.reshape(-1, 2)
+    K = len(path)
+    if K == 0 or not np.all(np.isfinite(path)):
+        raise ValueError('positions must be finite and at least one')
+    grid_w = _trapezoid(np.arange(K, dtype=float))
+    qi = np.unique(np.round(np.linspace(0, K - 1, max(1, min(K, int(objective_points))))).astype(int))
+    wq = _trapezoid(qi.astype(float))
+    g = channel.channels(path[qi], scn)                           # (Q, M, N)
+    Q, M, N = g.shape
+    h = (g * np.sqrt(scn.p_max_w / scn.noise_power_w)).reshape(Q * M, N)
+    rho = np.asarray(scn.user_weights, dtype=float)
+    d, _ = channel.distances(path, scn.targets, scn.altitude)     # (K, J)
+    a_all = channel.steering_vectors(path, scn.targets, scn) / np.sqrt(N)
+    a_all = a_all.reshape(K, len(scn.targets), N)
+    gain_scale = scn.p_max_w * N * d ** (-scn.path_loss_exponent)
+    c_all = np.asarray(scn.gain_thresholds_w, float)[None, :] / gain_scale
+    sl = _Slot(scn, path[0].copy(), path, h, np.tile(np.arange(M), Q), np.kron(wq, rho), a_all, c_all,
+               grid_w, rho)
+    if K == 1:
+        sl.ws = [(0, j) for j in range(c_all.shape[1])]
+    else:
+        # seeds: each target at the path ends and where its threshold is the highest (farthest)
+        seeds = set()
+        for j in range(c_all.shape[1]):
+            if c_all[0, j] > 0:
+                seeds.update({(0, j), (K - 1, j), (int(np.argmax(c_all[:, j])), j)})
+        sl.ws = sorted(seeds)
+    return sl
+
+
+def _grid_ratios(sl: _Slot, S: np.ndarray) -> np.ndarray:
+    """(K, J) a_kj^H S a_kj / c_kj at every grid point (inf where the threshold is 0)."""
+    K, J, N = sl.a_all.shape
+    g = _qf(sl.a_all.reshape(K * J, N), S).reshape(K, J)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        return np.where(sl.c_all > 0, g / np.where(sl.c_all > 0, sl.c_all, 1.0), np.inf)
+
+
+def _refine_working_set(sl: _Slot, S: np.ndarray, tol: float, level: float = 1.0) -> list:
+    """Add, for every target whose gain falls below (1 - tol) level on the path, its most violated
+    grid point (if not yet in the working set).  Returns the added pairs."""
+    r = _grid_ratios(sl, S)
+    have = set(sl.ws)
+    added = []
+    for j in range(r.shape[1]):
+        k = int(np.argmin(r[:, j]))
+        if r[k, j] < (1.0 - tol) * level and (k, j) not in have:
+            added.append((k, j))
+    sl.ws = sorted(have | set(added))
+    return added
+
+
+def _bucket(n: int) -> int:
+    """Padded working-set size (a few problem shapes, each compiled once by cvxpy)."""
+    b = 8
+    while b < n:
+        b *= 2
+    return b
 
 
 def _qf(v: np.ndarray, X: np.ndarray) -> np.ndarray:
@@ -138,23 +268,24 @@ def _qf(v: np.ndarray, X: np.ndarray) -> np.ndarray:
 
 
 def _forms(sl: _Slot, Xs: np.ndarray, G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """own_m = h_m^H X_m h_m and total_m = h_m^H (sum X + G) h_m (noise units)."""
+    """own_v = h_v^H X_m(v) h_v and total_v = h_v^H (sum X + G) h_v (noise units), per objective row."""
     S = Xs.sum(axis=0) + G
-    return _qf(sl.h, Xs), _qf(sl.h, S)
+    return _qf(sl.h, Xs[sl.mv]), _qf(sl.h, S)
 
 
 def _true_rate(sl: _Slot, Xs: np.ndarray, G: np.ndarray) -> tuple[float, np.ndarray]:
-    """Weighted sum rate (11) and per-user rates at covariances (scaled)."""
+    """Weighted sum rate (11) (averaged over the objective points) and per-user rates (scaled)."""
     own, tot = _forms(sl, Xs, G)
     r = (np.log1p(tot) - np.log1p(tot - own)) / LN2
-    return float(r @ sl.rho), r
+    per_user = np.bincount(sl.mv, weights=r * sl.rhov / sl.rho[sl.mv], minlength=sl.num_users)
+    return float(r @ sl.rhov), per_user
 
 
 def _surrogate(sl: _Slot, Xs: np.ndarray, G: np.ndarray, E: np.ndarray) -> float:
-    """sum_m rho_m R~_m^(k) of eq. (28) with E_m^(k) of (29), in bit/s/Hz."""
+    """sum_q omega_q sum_m rho_m R~_qm^(k) of eq. (28) with E^(k) of (29), in bit/s/Hz."""
     own, tot = _forms(sl, Xs, G)
     interf = tot - own + 1.0
-    return float(sl.rho @ (np.log(tot + 1.0) - np.log(E) - (interf - E) / E) / LN2)
+    return float(sl.rhov @ (np.log(tot + 1.0) - np.log(E) - (interf - E) / E) / LN2)
 
 
 def _interference_point(sl: _Slot, Xs: np.ndarray, G: np.ndarray) -> np.ndarray:
@@ -253,6 +384,89 @@ class _MaxMinProblem:
         self.prob = cp.Problem(cp.Maximize(self.t), [cp.trace(self.Z) <= 2.0, self.B @ vs >= self.t])
 
 
+class _DirectSCA:
+    """(P2.5)^(k) in the same reduced, scaled, real-embedded form handed to Clarabel's own API
+    (no modelling layer: cvxpy's per-shape compilation cost more than the solves on a slot path).
+
+    Variables x = [svec Z_1, ..., svec Z_nb, t_1, ..., t_V] (svec: upper triangle by columns,
+    off-diagonals times sqrt 2, Clarabel's PSD triangle convention); maximise
+    sum_v rho_v t_v - lin . vec(sum Z) + sum_i Ho_i . vec(Z_i) s.t. tr(sum Z) <= 2,
+    B_l . vec(sum Z) >= c_l, (t_v, 1, Hs_v . vec(sum Z) + e_v) in K_exp (t_v <= log(...)), Z_i PSD.
+    """
+
+    _maps: dict = {}
+
+    @classmethod
+    def svec_map(cls, n2: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(flat index i*n2+j of each svec entry, scale sqrt2 or 1, diagonal mask)."""
+        if n2 not in cls._maps:
+            ii, jj = [], []
+            for j in range(n2):
+                for i in range(j + 1):
+                    ii.append(i)
+                    jj.append(j)
+            ii, jj = np.array(ii), np.array(jj)
+            sc = np.where(ii == jj, 1.0, np.sqrt(2.0))
+            cls._maps[n2] = (ii * n2 + jj, sc, ii == jj)
+        return cls._maps[n2]
+
+    @classmethod
+    def solve(cls, n2: int, nb: int, rhov: np.ndarray, Hs: np.ndarray, Ho: np.ndarray, lin: np.ndarray,
+              e: np.ndarray, B: np.ndarray, c: np.ndarray, attempt: int
+              ) -> tuple[str, list, float, np.ndarray, float]:
+        """Returns (status, [Z_i], power multiplier, sensing multipliers, optimal value).
+
+        The dense rows (rates, gains, power) act on one auxiliary y = svec(sum Z_i) (zero-cone
+        equality), not on every block: otherwise they couple all blocks and the KKT factor fills in."""
+        import clarabel
+        import scipy.sparse as sp
+        flat, sc, diag = cls.svec_map(n2)
+        ns = len(flat)
+        V, L = len(rhov), len(c)
+        to_s = lambda F: F[..., flat] * sc            # noqa: E731  functional -> svec coefficients
+        Hs_s, B_s, lin_s, Ho_s = to_s(Hs), to_s(B), to_s(lin), to_s(Ho)
+        # x = [svec Z_1 .. svec Z_nb, y, t]
+        ny0 = nb * ns
+        nt0 = ny0 + ns
+        nx = nt0 + V
+        q = np.concatenate([-Ho_s[:nb].ravel(), lin_s, -rhov])
+        eq = sp.hstack([sp.hstack([sp.identity(ns)] * nb), -sp.identity(ns), sp.csc_matrix((ns, V))])
+        dense = np.zeros((1 + L + 3 * V, ns))
+        dense[0] = diag
+        dense[1:1 + L] = -B_s
+        dense[1 + L + 2::3][:V] = -Hs_s
+        tcol = np.zeros((1 + L + 3 * V, V))
+        tcol[1 + L + 3 * np.arange(V), np.arange(V)] = -1.0
+        mid = sp.hstack([sp.csc_matrix((1 + L + 3 * V, ny0)), sp.csc_matrix(dense), sp.csc_matrix(tcol)])
+        psd = sp.hstack([-sp.identity(ny0), sp.csc_matrix((ny0, ns + V))])
+        A = sp.vstack([eq, mid, psd]).tocsc()
+        bx = np.zeros(3 * V)
+        bx[1::3] = 1.0
+        bx[2::3] = e
+        b = np.concatenate([np.zeros(ns), [2.0], -c, bx, np.zeros(ny0)])
+        cones = ([clarabel.ZeroConeT(ns), clarabel.NonnegativeConeT(1 + L)] + [clarabel.ExponentialConeT()] * V
+                 + [clarabel.PSDTriangleConeT(n2)] * nb)
+        st = clarabel.DefaultSettings()
+        st.verbose = False
+        st.max_threads = 1
+        if attempt == 1:
+            st.max_iter, st.static_regularization_constant = 400, 1e-7
+        elif attempt >= 2:
+            st.max_iter, st.equilibrate_enable = 400, False
+        sol = clarabel.DefaultSolver(sp.csc_matrix((nx, nx)), q, A, b, cones, st).solve()
+        status = str(sol.status)
+        if status not in ('Solved', 'AlmostSolved'):
+            return ('infeasible' if 'Infeasible' in status else status), [], 0.0, np.zeros(L), float('nan')
+        x, z = np.asarray(sol.x), np.asarray(sol.z)
+        Zs = []
+        for i in range(nb):
+            Z = np.zeros(n2 * n2)
+            Z[flat] = x[i * ns:(i + 1) * ns] / sc
+            Z = Z.reshape(n2, n2)
+            Zs.append(Z + np.triu(Z, 1).T)
+        return 'optimal', Zs, float(z[ns]), z[ns + 1:ns + 1 + L].copy(), -float(sol.obj_val)
+
+
 _CACHE: dict = {}
 
 
@@ -308,16 +522,17 @@ class _Point:
 
 
 def _active_users(sl: _Slot, V: np.ndarray, G: np.ndarray, opts: SolverOptions) -> list[int]:
-    """Users whose SINR exceeds ``active_sinr_tol``: they keep a PSD block in the next SDP.
-    Interior-point solutions leave every user a little power; a wrongly dropped user is put back
-    by the KKT check, so this only decides the problem size, not the answer."""
+    """Users whose SINR exceeds ``active_sinr_tol`` (at some objective point): they keep a PSD
+    block in the next SDP.  Interior-point solutions leave every user a little power; a wrongly
+    dropped user is put back by the KKT check, so this only decides the problem size, not the answer."""
     own, tot = _forms(sl, _rank_one(V), G)
     sinr = own / (tot - own + 1.0)
-    return [m for m in range(sl.h.shape[0]) if sinr[m] > opts.active_sinr_tol]
+    on = set(int(m) for m in sl.mv[sinr > opts.active_sinr_tol])
+    return [m for m in range(sl.num_users) if m in on]
 
 
-def _reconstruct(sl: _Slot, Xs: np.ndarray, G: np.ndarray, opts: SolverOptions
-                 ) -> tuple[np.ndarray, np.ndarray, float]:
+def _reconstruct(sl: _Slot, Xs: np.ndarray, G: np.ndarray, opts: SolverOptions,
+                 E: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
     """Proposition 1, eqs. (30)-(32).  Returns beams V (M, N), G~ (before clipping), lambda_min(G~).
 
     Switched-off users (h_m^H W_m h_m <= user_off_tol, the division in (30) is undefined): w~_m = 0
@@ -326,11 +541,26 @@ def _reconstruct(sl: _Slot, Xs: np.ndarray, G: np.ndarray, opts: SolverOptions
     """
     M, N = Xs.shape[0], Xs.shape[1]
     V = np.zeros((M, N), dtype=complex)
+    single = len(sl.h) == M
+    A = None if single else _own_matrices(sl, np.ones(len(sl.h)) if E is None else E)
     for m in range(M):
-        Xh = Xs[m] @ sl.h[m]
-        q = float(np.real(sl.h[m].conj() @ Xh))
-        if q > opts.user_off_tol:
-            V[m] = Xh / np.sqrt(q)                                  # (30)
+        if single:
+            Xh = Xs[m] @ sl.h[m]
+            q = float(np.real(sl.h[m].conj() @ Xh))
+            if q > opts.user_off_tol:
+                V[m] = Xh / np.sqrt(q)                              # (30)
+            continue
+        # several points: w~ = W^(1/2) y, y the top eigenvector of W^(1/2) A_m W^(1/2), W = L L^H:
+        # the rank-one part of W_m that keeps most of the own term tr(A_m W_m) of (28)
+        lamw, Qw = np.linalg.eigh(Xs[m])
+        keep = lamw > 1e-14 * max(float(lamw[-1]), 1e-300)
+        if not np.any(keep) or float(np.real(np.einsum('mn,nl,ml->', sl.h[sl.mv == m].conj(), Xs[m],
+                                                          sl.h[sl.mv == m]))) <= opts.user_off_tol:
+            continue
+        Lw = Qw[:, keep] * np.sqrt(lamw[keep])
+        T = Lw.conj().T @ A[m] @ Lw
+        _, Y = np.linalg.eigh(0.5 * (T + T.conj().T))
+        V[m] = Lw @ Y[:, -1]
     Gt = Xs.sum(axis=0) + G - V.T @ V.conj()                       # (32) with (31)
     Gt = 0.5 * (Gt + Gt.conj().T)
     lam_min = float(np.linalg.eigvalsh(Gt)[0])
@@ -352,10 +582,7 @@ def _feasibility(sl: _Slot, Xs: np.ndarray, G: np.ndarray) -> tuple[float, np.nd
     """Relative slack of the power constraint (25a) and of every sensing constraint (25b)."""
     S = Xs.sum(axis=0) + G
     p_slack = 1.0 - float(np.trace(S).real)
-    gains = _qf(sl.a, S)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        s_slack = np.where(sl.c > 0, gains / np.where(sl.c > 0, sl.c, 1.0) - 1.0, np.inf)
-    return p_slack, s_slack
+    return p_slack, (_grid_ratios(sl, S) - 1.0).ravel()     # (12) at every grid point of the slot
 
 
 def _make_feasible(sl: _Slot, V: np.ndarray, G: np.ndarray, opts: SolverOptions
@@ -369,6 +596,21 @@ def _make_feasible(sl: _Slot, V: np.ndarray, G: np.ndarray, opts: SolverOptions
         Xs = _rank_one(V)
         p_slack, s_slack = _feasibility(sl, Xs, G)
     ok = p_slack >= -opts.feas_tol and bool(np.all(s_slack >= -opts.feas_tol))
+    if not ok and p_slack >= -opts.feas_tol and len(sl.path) > 1 and float(np.min(s_slack)) > -opts.repair_max:
+        # a slot path: interior-point tolerance can leave a grid gain a hair below its threshold.
+        # Mix in the max-min sensing covariance S* (ratio t* >= 1 everywhere, tr 1): gains are
+        # linear in S, so (1 - theta) S + theta S* meets (12) at every point for the theta below;
+        # beams stay rank one (scaled by sqrt(1 - theta)), G_d stays PSD, power stays <= 1.
+        if sl.sense is None:
+            sl.sense = _max_min_ratio(sl, opts)
+        t_s, S_s = sl.sense
+        r = s_slack + 1.0
+        if t_s > 1.0:
+            theta = float(np.max(np.clip((1.0 - r) / (t_s - r), 0.0, None))) * (1.0 + 1e-6)
+            if theta <= opts.repair_max * 10:
+                V, G = V * np.sqrt(1.0 - theta), (1.0 - theta) * G + theta * np.asarray(S_s, complex)
+                p_slack, s_slack = _feasibility(sl, _rank_one(V), G)
+                ok = p_slack >= -opts.feas_tol and bool(np.all(s_slack >= -opts.feas_tol))
     return V, G, ok
 
 
@@ -377,28 +619,42 @@ def _make_feasible(sl: _Slot, V: np.ndarray, G: np.ndarray, opts: SolverOptions
 # ----------------------------------------------------------------------------------------------
 def _max_min_ratio(sl: _Slot, opts: SolverOptions) -> tuple[float, np.ndarray]:
     """Largest t with a_j^H S a_j >= t c_j for all j under tr S <= 1 (scaled), and its S."""
-    pos_j = sl.c > 0
-    if not np.any(pos_j):
-        return np.inf, np.eye(sl.h.shape[1]) / sl.h.shape[1]
     N = sl.h.shape[1]
+    pos_all = sl.c_all > 0
+    if not np.any(pos_all):
+        return np.inf, np.eye(N) / N
     iso = np.eye(N) / N
-    # isotropic covariance: a_j^H (I/N) a_j = 1/N for unit a_j
-    t_iso = float(np.min(1.0 / N / sl.c[pos_j]))
-    U = _basis(sl.a[pos_j], 1e-9, opts.seed)
-    pr = _maxmin_problem(U.shape[1], int(pos_j.sum()))
-    pr.B.value = _functionals(sl.a[pos_j], U) / sl.c[pos_j, None]
-    for attempt in range(opts.max_retries):
-        st = _solve_conic(pr.prob, opts, attempt)
-        if st == 'optimal':
+    # isotropic covariance: a^H (I/N) a = 1/N for unit a, at every grid point
+    t_iso = float(np.min(1.0 / N / sl.c_all[pos_all]))
+    # the span of every steering vector of the path (tiny: they depend on the distance only)
+    U = _basis(sl.a_all[pos_all], 1e-9, opts.seed)
+    best_t, best_S = t_iso, iso
+    for _round in range(opts.ws_max_rounds + 1):
+        pos_j = sl.c > 0
+        a, c = sl.a[pos_j], sl.c[pos_j]
+        L = len(c)
+        Lp = L if len(sl.path) == 1 else _bucket(L)
+        pr = _maxmin_problem(U.shape[1], Lp)
+        B = _functionals(a, U) / c[:, None]
+        pr.B.value = B[np.arange(Lp) % L]          # padding repeats rows: the same constraints
+        for attempt in range(opts.max_retries):
+            st = _solve_conic(pr.prob, opts, attempt)
+            if st == 'optimal':
+                break
+        else:
+            return best_t, best_S   # the best certificate found (isotropic at worst)
+        S = _clip_psd(_unembed(pr.Z.value, U))
+        S = S / max(float(np.trace(S).real), 1e-300)
+        r = _grid_ratios(sl, S)
+        t = float(np.min(r))        # achieved on the whole grid: a valid certificate
+        if t > best_t:
+            best_t, best_S = t, S
+        t_ws = float(pr.t.value) if pr.t.value is not None else t
+        # the working-set optimum bounds the grid optimum from above: stop when they meet
+        if len(sl.path) == 1 or t >= t_ws * (1.0 - opts.ws_tol) or not _refine_working_set(
+                sl, S, opts.ws_tol, level=t_ws):
             break
-    else:
-        return t_iso, iso      # isotropic is a valid (lower-bound) certificate
-    S = _clip_psd(_unembed(pr.Z.value, U))
-    S = S / max(float(np.trace(S).real), 1e-300)
-    t = float(np.min(_qf(sl.a[pos_j], S) / sl.c[pos_j]))
-    if t_iso >= t:
-        return t_iso, iso
-    return t, S
+    return best_t, best_S
 
 
 def _initial_point(sl: _Slot, S_sense: np.ndarray, t_sense: float) -> _Point:
@@ -409,7 +665,7 @@ def _initial_point(sl: _Slot, S_sense: np.ndarray, t_sense: float) -> _Point:
     reached the better stationary points seen on the paper scenario (32.84 / 22.27), whereas a start
     with power on maximum-ratio beams to all users stalled in a worse one at (500, 420).
     """
-    M, N = sl.h.shape
+    M, N = sl.num_users, sl.h.shape[1]
     return _Point(np.zeros((M, N), complex), np.asarray(S_sense, dtype=complex))
 
 
@@ -422,7 +678,7 @@ def _point_from_warm(sl: _Slot, warm: Any, opts: SolverOptions) -> _Point | None
     P = sl.scn.p_max_w
     V = np.asarray(w, dtype=complex) / np.sqrt(P)
     G = np.asarray(gd, dtype=complex) / P
-    if V.shape != sl.h.shape or G.shape != (sl.h.shape[1],) * 2 or not np.all(np.isfinite(V)):
+    if V.shape != (sl.num_users, sl.h.shape[1]) or G.shape != (sl.h.shape[1],) * 2 or not np.all(np.isfinite(V)):
         return None
     G = _clip_psd(0.5 * (G + G.conj().T))
     V, G, ok = _make_feasible(sl, V, G, opts)
@@ -442,6 +698,10 @@ class _StepInfo:
     sdp_solves: int
     sdp_time: float
     messages: list
+    # the accepted (P2.5)^(k) solution before Proposition 1 (scaled units) and the solver's optimum
+    Xs: np.ndarray | None = None
+    G: np.ndarray | None = None
+    solver_value: float = float('nan')   # conic optimum converted to (28), bit/s/Hz
 
 
 def _kkt_violations(sl: _Slot, E: np.ndarray, Xs: np.ndarray, G: np.ndarray, lam: float,
@@ -455,7 +715,7 @@ def _kkt_violations(sl: _Slot, E: np.ndarray, Xs: np.ndarray, G: np.ndarray, lam
     """
     own, tot = _forms(sl, Xs, G)
     s = tot / E
-    coef = sl.rho / E * (1.0 / (s + 1.0 / E) - 1.0)      # d f / d(h_m^H S h_m)
+    coef = sl.rhov / E * (1.0 / (s + 1.0 / E) - 1.0)     # d f / d(h_v^H S h_v)
     hh = sl.h[:, :, None] * sl.h[:, None, :].conj()
     grad_G = np.einsum('m,mnl->nl', coef, hh)
     aa = sl.a[:, :, None] * sl.a[:, None, :].conj()
@@ -463,19 +723,30 @@ def _kkt_violations(sl: _Slot, E: np.ndarray, Xs: np.ndarray, G: np.ndarray, lam
     ZG = lam * np.eye(N) - np.einsum('j,jnl->nl', mu, aa) - grad_G
     ZG = 0.5 * (ZG + ZG.conj().T)
     lamZ, Q = np.linalg.eigh(ZG)
-    scale = max(abs(lam), float(np.max(sl.rho / E * np.sum(np.abs(sl.h) ** 2, axis=1))) * 1e-3, 1e-12)
+    A = _own_matrices(sl, E)                              # (M, N, N): tr(A_m W_m) is m's own term
+    trA = np.einsum('mnn->m', A).real
+    scale = max(abs(lam), float(np.max(trA)) * 1e-3, 1e-12)
     basis_bad = lamZ[0] < -opts.kkt_tol * scale * 10
     viol = []
-    for m in range(sl.h.shape[0]):
+    for m in range(sl.num_users):
         if m in active:
             continue
-        cm = sl.rho[m] / E[m]
-        Zm = ZG - cm * hh[m]
+        Zm = ZG - A[m]
         lm = float(np.linalg.eigvalsh(0.5 * (Zm + Zm.conj().T))[0])
-        ref = max(scale, cm * float(np.sum(np.abs(sl.h[m]) ** 2)))
+        ref = max(scale, float(trA[m]))
         if lm < -opts.kkt_tol * ref:
             viol.append((lm / ref, m))
     return [m for _, m in sorted(viol)], bool(basis_bad)
+
+
+def _own_matrices(sl: _Slot, E: np.ndarray) -> np.ndarray:
+    """A_m = sum_q omega_q rho_m h_qm h_qm^H / E_qm (M, N, N): (P2.5)^(k) sees W_m only through
+    tr(A_m W_m) and through S (rank one rho_m h_m h_m^H / E_m for one point)."""
+    coef = sl.rhov / E
+    M, N = sl.num_users, sl.h.shape[1]
+    A = np.zeros((M, N, N), dtype=complex)
+    np.add.at(A, sl.mv, coef[:, None, None] * sl.h[:, :, None] * sl.h[:, None, :].conj())
+    return A
 
 
 def _level_basis(sl: _Slot, level: int, opts: SolverOptions, seed: int) -> np.ndarray:
@@ -497,9 +768,9 @@ def _sca_step(sl: _Slot, pt: _Point, level: int, active: list[int], opts: Solver
     violation, and users are added while their KKT condition fails, so the accepted solution is
     optimal for the full (P2.5)^(k) to the checks' tolerance."""
     E = _interference_point(sl, pt.Xs, pt.G)
-    M = sl.h.shape[0]
+    M = sl.num_users
     msgs: list[str] = []
-    n_solves, t_sdp = 0, 0.0
+    n_solves, t_sdp, n_ws = 0, 0.0, 0
     if opts.basis_tol <= 0:
         level = 2
     while True:
@@ -508,16 +779,30 @@ def _sca_step(sl: _Slot, pt: _Point, level: int, active: list[int], opts: Solver
         for attempt in range(opts.max_retries):
             # attempt 1 re-mixes the basis (same span, different conditioning)
             U = _level_basis(sl, level, opts, opts.seed + (1 + n_solves if attempt else 0))
-            pr = _sca_problem(U.shape[1], len(act), sl.rho, len(sl.c))
+            L = len(sl.ws)
+            Lp = L if len(sl.path) == 1 else _bucket(L)
             Fh = _functionals(sl.h, U)
-            pr.Hs.value = Fh / E[:, None]
-            pr.Ho.value = (Fh[act] * (sl.rho[act] / E[act])[:, None]) if act else np.zeros((1, Fh.shape[1]))
-            pr.lin.value = (sl.rho / E) @ Fh
-            pr.e.value = 1.0 / E
-            pr.B.value = _functionals(sl.a, U)
-            pr.c.value = sl.c
+            Fo = Fh * (sl.rhov / E)[:, None]
+            # own term of user m: sum over its objective rows (tr(A_m W_m) in the embedding)
+            Ho = (np.stack([Fo[sl.mv == m].sum(axis=0) for m in act]) if act else np.zeros((1, Fh.shape[1])))
+            direct = opts.solver.upper() == 'CLARABEL' and opts.backend == 'direct'
             t0 = time.perf_counter()
-            status = _solve_conic(pr.prob, opts, attempt)
+            if direct:
+                status, Zd, lam_d, mu_d, val_d = _DirectSCA.solve(
+                    2 * U.shape[1], max(len(act), 1), sl.rhov, Fh / E[:, None], Ho, Fo.sum(axis=0),
+                    1.0 / E, _functionals(sl.a, U), sl.c, attempt)
+            else:
+                pr = _sca_problem(U.shape[1], len(act), sl.rhov, Lp)
+                pr.Hs.value = Fh / E[:, None]
+                pr.Ho.value = Ho
+                pr.lin.value = Fo.sum(axis=0)
+                pr.e.value = 1.0 / E
+                B = np.zeros((Lp, Fh.shape[1]))
+                c = -np.ones(Lp)            # padding rows 0 >= -1: always slack, zero multiplier
+                B[:L], c[:L] = _functionals(sl.a, U), sl.c
+                pr.B.value = B
+                pr.c.value = c
+                status = _solve_conic(pr.prob, opts, attempt)
             t_sdp += time.perf_counter() - t0
             n_solves += 1
             if status == 'optimal':
@@ -531,15 +816,19 @@ def _sca_step(sl: _Slot, pt: _Point, level: int, active: list[int], opts: Solver
                 msgs.append(f'{status} in reduced space: basis level {level}')
                 continue
             raise SolverError(f'(P2.5) solve failed after {opts.max_retries} attempts: {status}')
-        Zv = [z.value for z in pr.Z]
+        if direct:
+            Zv, lam, mu, conic_value = Zd, 2.0 * lam_d, mu_d, val_d
+        else:
+            Zv = [z.value for z in pr.Z]
+            lam = 2.0 * float(pr.cons[0].dual_value)
+            mu = np.asarray(pr.cons[1].dual_value, dtype=float).reshape(-1)[:len(sl.ws)]
+            conic_value = float(pr.prob.value)
         Xs = np.zeros((M,) + (sl.h.shape[1],) * 2, dtype=complex)
         G = np.zeros(Xs.shape[1:], dtype=complex)
         for i, m in enumerate(act):
             Xs[m] = _unembed(Zv[i], U)
         if not act:
             G = _unembed(Zv[0], U)
-        lam = 2.0 * float(pr.cons[0].dual_value)
-        mu = np.asarray(pr.cons[1].dual_value, dtype=float).reshape(-1)
         add, basis_bad = _kkt_violations(sl, E, Xs, G, lam, mu, act, opts)
         if add and opts.drop_users:
             add = add[:opts.max_add_users]
@@ -550,9 +839,16 @@ def _sca_step(sl: _Slot, pt: _Point, level: int, active: list[int], opts: Solver
             level += 1
             msgs.append(f'KKT: reduced basis insufficient, basis level {level}')
             continue
+        if len(sl.path) > 1:
+            # (12) at every grid point of the slot: add the violated points, re-solve
+            if n_ws < opts.ws_max_rounds and _refine_working_set(sl, Xs.sum(axis=0) + G, opts.ws_tol):
+                n_ws += 1
+                continue
         break
     sur_sdp = _surrogate(sl, Xs, G, E)
-    V, Gt, lam_min = _reconstruct(sl, Xs, G, opts)
+    # the conic objective is (28) in nats without the constant sum_q,m omega_q rho_m (1 - 1/E_qm)
+    solver_value = (conic_value + float(sl.rhov @ (1.0 - 1.0 / E))) / LN2
+    V, Gt, lam_min = _reconstruct(sl, Xs, G, opts, E)
     sur_rec = _surrogate(sl, _rank_one(V), Gt, E)
     if lam_min < -opts.psd_tol:
         raise SolverError(f'Proposition 1: G_d~ has eigenvalue {lam_min:.3e} P_max < -{opts.psd_tol:g} P_max')
@@ -561,7 +857,7 @@ def _sca_step(sl: _Slot, pt: _Point, level: int, active: list[int], opts: Solver
     if not ok:
         raise SolverError('reconstructed beams violate the power or sensing constraints')
     new_active = _active_users(sl, V, Gt, opts)
-    info = _StepInfo(sur_sdp, sur_rec, lam_min, n_solves, t_sdp, msgs)
+    info = _StepInfo(sur_sdp, sur_rec, lam_min, n_solves, t_sdp, msgs, Xs, G, solver_value)
     return _Point(V, Gt), new_active, level, info
 
 
@@ -569,45 +865,69 @@ def _sca_step(sl: _Slot, pt: _Point, level: int, active: list[int], opts: Solver
 # Public API
 # ----------------------------------------------------------------------------------------------
 def _result(sl: _Slot, V: np.ndarray, G: np.ndarray, **kw: Any) -> SlotResult:
+    """Rates (11) and gains (12) recomputed in watts at every point of the slot's path."""
     scn = sl.scn
     P = scn.p_max_w
     w, gd = V * np.sqrt(P), G * P
-    rates = channel.user_rates(sl.pos, w, gd, scn)
-    gains = channel.beam_pattern_gains(sl.pos, w, gd, scn)
-    th = scn.gain_thresholds_w
-    with np.errstate(divide='ignore', invalid='ignore'):
-        ratio = float(np.min(gains[th > 0] / th[th > 0])) if np.any(th > 0) else float('inf')
+    K = len(sl.path)
+    Wb = np.broadcast_to(w, (K,) + w.shape)
+    Gb = np.broadcast_to(gd, (K,) + gd.shape)
+    rates = sl.grid_w @ channel.user_rates(sl.path, Wb, Gb, scn)          # (M,) slot averages
+    gains = channel.beam_pattern_gains(sl.path, Wb, Gb, scn)              # (K, J)
+    th = np.asarray(scn.gain_thresholds_w, float)
+    ratio, kb, jb = float('inf'), -1, -1
+    if np.any(th > 0):
+        r = np.where(th[None, :] > 0, gains / np.where(th > 0, th, 1.0)[None, :], np.inf)
+        kb, jb = (int(i) for i in np.unravel_index(int(np.argmin(r)), r.shape))
+        ratio = float(r[kb, jb])
     kw.setdefault('min_gain_ratio', ratio)
+    kw.setdefault('binding_point', kb)
+    kw.setdefault('binding_target', jb)
     return SlotResult(position=sl.pos.copy(), w=w, gd=gd, user_rates=rates,
-                      weighted_sum_rate=float(rates @ scn.user_weights), target_gains_w=gains,
+                      weighted_sum_rate=float(rates @ scn.user_weights), target_gains_w=gains.min(axis=0),
                       gain_thresholds_w=np.array(th), power_w=float(np.sum(np.abs(w) ** 2) + np.trace(gd).real),
-                      **kw)
+                      num_points=K, working_set_size=len(sl.ws), working_set=tuple(sl.ws), **kw)
+
+
+def unreachable_message(res: SlotResult) -> str:
+    """One line naming the binding target, the point of the slot and by how much the sensing
+    threshold is missed (from an 'infeasible' :class:`SlotResult`)."""
+    from isac_common.units import ratio_db
+    where = f' at point {res.binding_point} of {res.num_points}' if res.num_points > 1 else ''
+    return (f'sensing threshold unreachable with P_max: target {res.binding_target}{where}, best '
+            f'min gain ratio {res.min_gain_ratio:.6g} ({float(ratio_db(res.min_gain_ratio, 1.0)):+.2f} dB)')
 
 
 def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
                options: SolverOptions | None = None) -> SlotResult:
-    """Solve (P2.2n) at one UAV position by SCA over (P2.5)^(k) (eqs. (25)-(32)).
+    """Solve (P2.2n) by SCA over (P2.5)^(k) (eqs. (25)-(32)) at one UAV position (2,), or for a
+    whole slot over its predicted path (K, 2) (uniform time grid, e.g. the RK4 grid points of the
+    slot): slot-average rate objective and the gain constraints (12) at every point (see the
+    module docstring).
 
     ``warm_start``: a :class:`SlotResult` or ``(w, gd)`` in watts (e.g. the neighbouring slot); used
-    when feasible at this position, else the documented feasible start of :func:`_initial_point`.
-    Never raises on infeasible thresholds or solver trouble: see ``status`` / ``message``.
+    when feasible on the whole path, else the documented feasible start of :func:`_initial_point`.
+    Never raises on infeasible thresholds or solver trouble: see ``status`` / ``message``
+    (ValueError only for non-finite positions).
     """
     opts = options or SolverOptions()
     t_start = time.perf_counter()
-    sl = _slot(scn, position)
-    M, N = sl.h.shape
+    sl = _slot(scn, position, opts.objective_points)
+    M, N = sl.num_users, sl.h.shape[1]
     # sensing feasibility first: max-min gain ratio (only when isotropic sensing does not suffice)
-    pos_j = sl.c > 0
-    t_iso = float(np.min(1.0 / N / sl.c[pos_j])) if np.any(pos_j) else np.inf
+    pos_all = sl.c_all > 0
+    t_iso = float(np.min(1.0 / N / sl.c_all[pos_all])) if np.any(pos_all) else np.inf
     if t_iso >= 1.0:
         t_sense, S_sense = t_iso, np.eye(N) / N
     else:
         t_sense, S_sense = _max_min_ratio(sl, opts)
+    sl.sense = (t_sense, S_sense)
     if t_sense < 1.0:
-        return _result(sl, np.zeros((M, N), complex), S_sense.astype(complex), status='infeasible',
-                       message=f'sensing thresholds unreachable with P_max: best min gain ratio {t_sense:.6g}',
-                       sca_iterations=0, solve_time_s=time.perf_counter() - t_start,
-                       min_gain_ratio=t_sense)
+        res = _result(sl, np.zeros((M, N), complex), S_sense.astype(complex), status='infeasible',
+                      message='', sca_iterations=0, solve_time_s=0.0)
+        res.message = unreachable_message(res)
+        res.solve_time_s = time.perf_counter() - t_start
+        return res
     pt = _point_from_warm(sl, warm_start, opts) if warm_start is not None else None
     msgs: list[str] = []
     if pt is None:
@@ -620,6 +940,7 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
     hist, shist = [R_prev], []
     n_solves, t_sdp, e_prop, lam_min_all = 0, 0.0, 0.0, np.inf
     status, it = 'optimal', 0
+    multi = len(sl.path) > 1
     try:
         for it in range(1, opts.max_iterations + 1):
             pt_new, active_new, level, info = _sca_step(sl, pt, level, active, opts)
@@ -630,6 +951,10 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
             lam_min_all = min(lam_min_all, info.lam_min)
             R, _ = _true_rate(sl, pt_new.Xs, pt_new.G)
             shist.append(info.surrogate_sdp)
+            if multi and R < R_prev:
+                # the rank-one step of a slot is not exact (see Proposition 1 above): never go down
+                msgs.append(f'SCA stopped: rank-one step would lower the slot rate ({R:.6g} < {R_prev:.6g})')
+                break
             hist.append(R)
             pt, active = pt_new, active_new
             if abs(R - R_prev) <= opts.rel_tol * max(abs(R), 1e-12):
@@ -648,6 +973,55 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
                    active_users=tuple(active))
 
 
+@dataclass
+class StepResult:
+    """One convex step (P2.5)^(k) at a given linearisation point, in the paper's units (W, bit/s/Hz).
+
+    ``W_sdp`` (M, N, N), ``gd_sdp`` (N, N): the solver's optimum of (P2.5)^(k) (full space);
+    ``solver_value``: the conic solver's optimal value converted to sum_m rho_m R~_m^(k) of (28);
+    ``w`` (M, N), ``gd``: the Proposition 1 beams (30)-(32) after PSD clipping and the feasibility
+    scaling that :func:`solve_slot` applies; ``surrogate_sdp`` / ``surrogate_rec``: (28) at the SDP
+    solution / at the rank-one reconstruction; ``prop1_min_eig_gd``: lambda_min(G_d~) / P_max.
+    """
+
+    position: np.ndarray
+    W_sdp: np.ndarray
+    gd_sdp: np.ndarray
+    w: np.ndarray
+    gd: np.ndarray
+    solver_value: float
+    surrogate_sdp: float
+    surrogate_rec: float
+    prop1_min_eig_gd: float
+    sdp_solves: int
+    messages: list
+
+
+def solve_sca_step(scn: Scenario, position: np.ndarray, w: np.ndarray, gd: np.ndarray,
+                   options: SolverOptions | None = None) -> StepResult:
+    """Solve the convex (P2.5)^(k) once, linearised (28)-(29) at the beams ``w`` (M, N) and sensing
+    covariance ``gd`` (N, N) in watts, then apply Proposition 1 (30)-(32): the very step of every SCA
+    iteration of :func:`solve_slot`.  ``position`` may be a slot path (K, 2): the slot-integrated
+    step (working set refined until (12) holds at every point; rank-one extraction of the module
+    docstring).  Raises :class:`SolverError` if the conic solve or the
+    Proposition 1 verification fails, ValueError if the point has the wrong shape."""
+    opts = options or SolverOptions()
+    sl = _slot(scn, position, opts.objective_points)
+    P = scn.p_max_w
+    V = np.asarray(w, dtype=complex) / np.sqrt(P)
+    G0 = np.asarray(gd, dtype=complex) / P
+    MN = (sl.num_users, sl.h.shape[1])
+    if V.shape != MN or G0.shape != (MN[1],) * 2:
+        raise ValueError(f'point has shapes {V.shape}, {G0.shape}; expected {MN} and {(MN[1],) * 2}')
+    pt = _Point(V, G0)
+    active = _active_users(sl, pt.V, pt.G, opts) if opts.drop_users else list(range(sl.num_users))
+    new, _, _, info = _sca_step(sl, pt, 0, active, opts)
+    return StepResult(position=sl.pos.copy(), W_sdp=info.Xs * P, gd_sdp=info.G * P,
+                      w=new.V * np.sqrt(P), gd=new.G * P, solver_value=info.solver_value,
+                      surrogate_sdp=info.surrogate_sdp, surrogate_rec=info.surrogate_rec,
+                      prop1_min_eig_gd=info.lam_min, sdp_solves=info.sdp_solves, messages=info.messages)
+
+
 def _solve_chunk(args: tuple) -> list[SlotResult]:
     """Worker: solve a contiguous chunk of slots, chaining warm starts inside the chunk."""
     scn, positions, warms, opts, chain = args
@@ -658,8 +1032,8 @@ def _solve_chunk(args: tuple) -> list[SlotResult]:
         try:
             res = solve_slot(scn, p, warm_start=ws, options=opts)
         except Exception as exc:  # keep the schedule going; the slot reports the error
-            sl = _slot(scn, p)
-            M, N = sl.h.shape
+            sl = _slot(scn, p, opts.objective_points)
+            M, N = sl.num_users, sl.h.shape[1]
             res = _result(sl, np.zeros((M, N), complex), np.zeros((N, N), complex), status='error',
                           message=f'{type(exc).__name__}: {exc}', sca_iterations=0, solve_time_s=0.0)
         out.append(res)
@@ -674,7 +1048,8 @@ class SolveCancelled(RuntimeError):
 def solve_schedule(scn: Scenario, positions: np.ndarray, warm_starts: Sequence[Any] | None = None,
                    workers: int = 2, options: SolverOptions | None = None, chain_warm_starts: bool = True,
                    chunk_size: int = 6, should_stop: Any = None) -> list[SlotResult]:
-    """Solve (P2.2n) for every slot position (P, 2) (the slots of (P2.2) decouple, Section III-A).
+    """Solve (P2.2n) for every slot: one position per slot (P, 2), or a path per slot (P, K, 2)
+    (slot-integrated, see :func:`solve_slot`); the slots of (P2.2) decouple (Section III-A).
 
     Slots are cut into fixed contiguous chunks of ``chunk_size`` (independent of ``workers``, so the
     results do not depend on the worker count); inside a chunk each slot is warm-started from the
@@ -688,7 +1063,8 @@ def solve_schedule(scn: Scenario, positions: np.ndarray, warm_starts: Sequence[A
         if should_stop is not None and should_stop():
             raise SolveCancelled('solve cancelled')
 
-    pos = np.asarray(positions, dtype=float).reshape(-1, 2)
+    pos = np.asarray(positions, dtype=float)
+    pos = pos.reshape(-1, 2) if pos.ndim <= 2 else pos.reshape(pos.shape[0], -1, 2)
     P = len(pos)
     opts = options or SolverOptions()
     warms = list(warm_starts) if warm_starts is not None else [None] * P

@@ -40,7 +40,7 @@ class Limits:
     max_users: int = 64
     max_targets: int = 256
     max_slots: int = 600
-    max_positions_per_request: int = 600
+    max_positions_per_request: int = 4096   # slot-integrated requests: P slots x (K + 1) grid points
     max_rk4_steps_per_slot: int = 10_000
     max_horizon_s: float = 3600.0
 

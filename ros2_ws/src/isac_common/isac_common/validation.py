@@ -174,8 +174,12 @@ def solve_request(req: Any, num_antennas: int, num_users: int, limits: Limits = 
             _point(f'positions[{i}]', p)
         except MessageError as exc:
             raise MessageError(f'position {i} is not finite ({exc.detail})', field='positions') from None
+    pps = max(1, int(getattr(req, 'positions_per_slot', 0)))
+    if n % pps:
+        raise MessageError(f'{n} positions are not a whole number of slots of {pps}', field='positions_per_slot')
+    n = n // pps    # slots: warm starts and slot times are one per slot
     if req.warm_start and len(req.warm_start) != n:
-        raise MessageError(f'{len(req.warm_start)} entries for {n} positions (give none or one each)',
+        raise MessageError(f'{len(req.warm_start)} entries for {n} slots (give none or one each)',
                            field='warm_start')
     for i, ws in enumerate(req.warm_start):
         if ws.num_antennas == 0 and not ws.w_real:
@@ -187,7 +191,7 @@ def solve_request(req: Any, num_antennas: int, num_users: int, limits: Limits = 
     for name in ('slot_start_s', 'slot_end_s'):
         values = getattr(req, name)
         if len(values) not in (0, n):
-            raise MessageError(f'{len(values)} entries for {n} positions', field=name)
+            raise MessageError(f'{len(values)} entries for {n} slots', field=name)
         finite(name, values)
 
 
