@@ -35,7 +35,7 @@ from isac_common.errors import InputError
 from isac_common.limits import DEFAULT_LIMITS, Limits, declare_limits
 from isac_common.qos import qos_for
 from isac_common.scenario import load_scenario
-from isac_msgs.msg import BeamformingSchedule, SlotBeamforming
+from isac_msgs.msg import BeamformingSchedule, ControlProfile, SlotBeamforming
 from isac_msgs.srv import SolveBeamforming
 from isac_common.node_runtime import run_node
 from isac_common.simtime import plan_time, slot_of
@@ -61,7 +61,10 @@ class BeamformerNode(Node):
             description='shipped scenario name (paper, quick) or path to a scenario YAML', read_only=True))
         self.declare_parameter('beam_mode', 'planned', ParameterDescriptor(
             description='beams in force in flight: planned (the plan, as in the paper) or online '
-                        '(re-solved at the measured position)'))
+                        '(re-solved at each slot start for the predicted slot path)'))
+        self.declare_parameter('online_beam_position', 'slot', ParameterDescriptor(
+            description='online mode: slot (beams over the slot path predicted from the measured state '
+                        'and the plan\'s control, gains (12) at every point) or start (the measured point only)'))
         self.declare_parameter('workers', 2, ParameterDescriptor(
             description='processes used for a multi-position service request'))
         self.declare_parameter('sca_tolerance', 1e-4, ParameterDescriptor(
@@ -93,6 +96,7 @@ class BeamformerNode(Node):
         if mode not in ('planned', 'online'):
             raise SystemExit(f"isac_beamformer: beam_mode must be 'planned' or 'online', not {mode!r}")
         self.plan: BeamformingSchedule | None = None
+        self.profile: ControlProfile | None = None
         self.last_slot_published = -1
         # reentrant: a second client is served while a long request runs (bounded by the semaphore)
         self.service_group = ReentrantCallbackGroup()
@@ -104,6 +108,8 @@ class BeamformerNode(Node):
                                  callback_group=self.flight_group)
         self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, qos_for(topics.ODOMETRY),
                                  callback_group=self.flight_group)
+        self.create_subscription(ControlProfile, topics.PLAN_CONTROL_PROFILE, self.on_profile,
+                                 qos_for(topics.PLAN_CONTROL_PROFILE), callback_group=self.flight_group)
         self.get_logger().info(f'isac_beamformer ready: scenario {self.scenario.name}, '
                                f'N={self.scenario.num_antennas}, M={self.scenario.num_users}, '
                                f'J={self.scenario.num_targets}, beam_mode {mode}')
@@ -152,7 +158,10 @@ class BeamformerNode(Node):
             self.get_logger().warning(f'solve request rejected: {reason}')
             return resp
         positions = np.array([[p.x, p.y] for p in req.positions])
-        self.get_logger().info(f'solving {len(positions)} positions')
+        pps = max(1, int(req.positions_per_slot))
+        if pps > 1:   # slot paths (P, K, 2): slot-integrated beams
+            positions = positions.reshape(-1, pps, 2)
+        self.get_logger().info(f'solving {len(req.positions)} positions ({len(positions)} slots)')
         warm = None
         if req.warm_start:
             warm = [beams_from_msg(ws) if ws.w_real else None for ws in req.warm_start]
@@ -177,7 +186,7 @@ class BeamformerNode(Node):
         starts = list(req.slot_start_s) or [0.0] * len(results)
         ends = list(req.slot_end_s) or [0.0] * len(results)
         for i, (res, pos) in enumerate(zip(results, positions)):
-            m = slot_to_msg(res, i, pos, scn, starts[i], ends[i])
+            m = slot_to_msg(res, i, pos.reshape(-1, 2)[0], scn, starts[i], ends[i])
             m.header.stamp = self.get_clock().now().to_msg()
             resp.slots.append(m)
         bad = [i for i, r in enumerate(results) if r.status != 'optimal']
@@ -217,7 +226,7 @@ class BeamformerNode(Node):
             return
         planned = slots[slot]
         if self.get_parameter('beam_mode').value == 'online':
-            out = self.solve_online(slot, pos, planned)
+            out = self.solve_online(slot, pos, planned, msg, (slot + 1) * dur - plan_time(msg.header.stamp))
         else:
             out = copy.deepcopy(planned)
             out.status = 'planned'
@@ -229,9 +238,47 @@ class BeamformerNode(Node):
         self.in_force_pub.publish(out)
         self.last_slot_published = slot
 
-    def solve_online(self, slot: int, pos: np.ndarray, planned: SlotBeamforming) -> SlotBeamforming:
+    def on_profile(self, msg: ControlProfile) -> None:
+        try:
+            validation.control_profile(msg, self.limits)
+        except InputError as exc:
+            self.drops.drop(topics.PLAN_CONTROL_PROFILE, exc)
+            return
+        self.profile = msg
+
+    def predicted_path(self, slot: int, pos: np.ndarray, odom: Odometry | None, remaining_s: float) -> np.ndarray:
+        """The rest of the slot's path: the model rolled out from the measured state with the plan's
+        control of the slot held (feed-forward prediction, uav_dynamics_sim.predict); the measured
+        point alone without a dynamic plan (P0) or in online_beam_position 'start'."""
+        prof = self.profile
+        if (odom is None or prof is None or prof.model not in ('3dof', '6dof') or prof.num_controls == 0
+                or self.get_parameter('online_beam_position').value != 'slot'):
+            return pos
+        from uav_dynamics_sim.models import make_model
+        from uav_dynamics_sim.predict import predict_positions, quaternion_to_euler, state_from_measurement
+        model = make_model(prof.model, self.scenario.vehicle_params())
+        nu = int(prof.num_controls)
+        n = min(slot, len(prof.values) // nu - 1)
+        u = np.asarray(prof.values[n * nu:(n + 1) * nu], float)
+        o, tw = odom.pose.pose.orientation, odom.twist.twist
+        x0 = state_from_measurement(model.nx, pos, [tw.linear.x, tw.linear.y],
+                                    quaternion_to_euler(o.x, o.y, o.z, o.w),
+                                    [tw.angular.x, tw.angular.y, tw.angular.z])
+        dt = float(prof.integration_step_s) or float(self.scenario.vehicle_params().integration_step_s)
+        steps = int(round(max(remaining_s, 0.0) / dt))
+        if steps < 1:
+            return pos
+        return predict_positions(model, x0, u, dt, steps)
+
+    def solve_online(self, slot: int, pos: np.ndarray, planned: SlotBeamforming, odom: Odometry | None = None,
+                     remaining_s: float = 0.0) -> SlotBeamforming:
         warm = beams_from_msg(planned)  # (w, G_d) of the planned slot
-        res = slot_solver.solve_slot(self.scenario, pos, warm_start=warm, options=self.solver_options())
+        try:
+            path = self.predicted_path(slot, pos, odom, remaining_s)
+        except ValueError as exc:      # a diverged prediction: the measured point only
+            self.get_logger().warning(f'online slot {slot}: {exc}; beams for the measured point')
+            path = pos
+        res = slot_solver.solve_slot(self.scenario, path, warm_start=warm, options=self.solver_options())
         if res.status != 'optimal':
             self.get_logger().warning(f'online slot {slot}: {res.status} ({res.message}); '
                                       'keeping the planned beams')
