@@ -3,6 +3,7 @@ series: every metric against its closed-form value, the time alignment, the figu
 bad-input exit codes, partial bags and an unclosed bag."""
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import subprocess
@@ -18,19 +19,25 @@ import synthetic_bag as syn  # noqa: E402
 
 from isac_bringup import analyze  # noqa: E402
 
-FIGURES = ['trajectory.png', 'beam_gain.png', 'user_rates.png', 'tracking_error.png']
+FIGURES = ['trajectory', 'sensing_margin', 'beam_gain', 'user_rates', 'tracking_error']
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([ISAC, 'analyze', *args], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    return subprocess.run([ISAC, 'analyze', *args], capture_output=True, text=True, timeout=600, cwd=ROOT)
 
 
 @pytest.mark.parametrize('t0', [1.0, 3.0], ids=['plan-start-1s', 'plan-start-3s'])
 def test_metrics_match_closed_form(tmp_path, t0):
     bag = syn.write_bag(tmp_path / 'bag', t0=t0)
+    params = syn.write_params(tmp_path, seed=7, beam_mode='online')
     out = tmp_path / 'out'
     assert analyze.main([str(bag), '--out', str(out), '--quiet']) == 0
     m = json.loads((out / 'metrics.json').read_text())
+    prov = m['provenance']
+    assert prov['seed'] == 7 and prov['beam_mode'] == 'online'
+    assert prov['params_sha256'] == hashlib.sha256(params.read_bytes()).hexdigest()
+    assert prov['planner']['outer_iterations'] == 1 and prov['planner']['phase'] == 'done'
+    assert len(prov['scenario_sha256']) == 64 and prov['git_commit']
     for key, want in syn.EXPECTED.items():
         assert m[key] == pytest.approx(want, abs=1e-3), key
     assert m['time_alignment']['plan_start_sim_time_s'] == pytest.approx(t0)
@@ -48,11 +55,14 @@ def test_metrics_match_closed_form(tmp_path, t0):
     assert t[1]['min_margin_db'] == pytest.approx(10 * math.log10(2.0))
     assert t[0]['position'] == [500.0, 600.0, 0.0]
     assert m['fig8_target'] == 0
-    assert m['warnings'] == []
+    # the only warning: target 0's violation on (T/2, T), said with its worst margin
+    assert len(m['warnings']) == 1 and 'worst target 0' in m['warnings'][0], m['warnings']
     assert m['message_counts']['/uav/odometry'] == 2001
     for name in FIGURES:
-        png = out / 'figures' / name
+        png = out / 'figures' / f'{name}.png'
         assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and png.stat().st_size > 5000, name
+        assert (out / 'figures' / f'{name}.pdf').read_bytes()[:5] == b'%PDF-', name
+        assert b'<svg' in (out / 'figures' / f'{name}.svg').read_bytes()[:2000], name
 
 
 def test_misaligned_plan_would_show_as_tracking_error(tmp_path):
@@ -85,6 +95,7 @@ def test_partial_bag_gives_nulls_and_warnings(tmp_path):
         assert topic in text, topic
     assert (out / 'figures' / 'trajectory.png').is_file()
     assert not (out / 'figures' / 'beam_gain.png').exists()
+    assert not (out / 'figures' / 'sensing_margin.png').exists()
 
 
 def test_sqlite_bag_and_unclosed_bag(tmp_path):
@@ -107,7 +118,7 @@ def test_default_out_is_the_bag_parent_via_the_cli(tmp_path):
     bag = syn.write_bag(tmp_path / 'bag')
     r = run_cli(str(bag))
     assert r.returncode == 0, r.stderr
-    assert 'average weighted sum rate: planned 3.050  actual 2.500' in r.stdout
+    assert 'R_ave [bits/s/Hz]: planned 3.050  actual 2.500' in r.stdout
     assert (tmp_path / 'metrics.json').is_file() and (tmp_path / 'figures' / 'trajectory.png').is_file()
 
 

@@ -8,6 +8,9 @@ trajectories and series whose metrics are known in closed form.
 - comm rates: weighted sum 2 + t/T (linear: trapezoid exact) -> actual average 2.5.
 - beam-pattern gain at target 0: th (1 + 0.5 sin(2 pi t / T)): below threshold on
   (T/2, T) -> 10 s for T = 20, min margin 10 log10(0.5); other targets at 2 th.
+- optional ``dip=(j, c, h, depth)``: target j's gain th (2 - depth tri(t)), tri the unit
+  triangle of half-width h at c: below threshold on |t - c| < h (1 - 1/depth), lowest
+  margin 10 log10(2 - depth) at t = c (:func:`dip_interval`).
 - header stamps are sim time, plan start at sim time ``t0`` (FlightStatus says so);
   bag receive times run at half speed (real-time factor 2) -> flight wall time T / 2.
 """
@@ -76,8 +79,16 @@ def max_speed() -> float:
     return float(np.hypot(*actual(t)[1].T).max())
 
 
+def dip_interval(dip: tuple[int, float, float, float]) -> tuple[float, float]:
+    """The closed-form interval below threshold of a ``dip`` (see the module docstring)."""
+    _j, c, h, depth = dip
+    w = h * (1 - 1 / depth)
+    return c - w, c + w
+
+
 def write_bag(path: Path, t0: float = 1.0, topics: set[str] | None = None,
-              storage: StoragePlugin = StoragePlugin.MCAP) -> Path:
+              storage: StoragePlugin = StoragePlugin.MCAP,
+              dip: tuple[int, float, float, float] | None = None) -> Path:
     """The synthetic mission bag at ``path``; ``topics`` limits what is written."""
     ts = typestore()
     M = ts.types
@@ -131,8 +142,11 @@ def write_bag(path: Path, t0: float = 1.0, topics: set[str] | None = None,
     out.append((wall(-0.5), '/isac/plan/beamforming', 'isac_msgs/msg/BeamformingSchedule', sched))
 
     def status(state: str, t: float, err: float) -> object:
+        extra = {}
+        if 'saturation_time_s' in getattr(M['isac_msgs/msg/FlightStatus'], '__dataclass_fields__', {}):
+            extra = {'saturation_time_s': 0.0, 'rotor_saturation_time_s': f64([0.0] * 4)}
         return M['isac_msgs/msg/FlightStatus'](header=hdr(t), state=state, t=t, horizon_s=T,
-                                               final_position_error_m=err, message=state)
+                                               final_position_error_m=err, message=state, **extra)
     out.append((wall(0.0), '/uav/flight_status', 'isac_msgs/msg/FlightStatus', status('flying', 0.0, float('nan'))))
     to = np.round(np.arange(0, 2001) * 0.01, 10)
     pa, va = actual(to)
@@ -152,12 +166,15 @@ def write_bag(path: Path, t0: float = 1.0, topics: set[str] | None = None,
     tr = np.round(np.arange(0, 401) * 0.05, 10)
     for t in tr:
         wsr = 2.0 + t / T
-        g0 = TH * (1 + 0.5 * math.sin(2 * math.pi * t / T))
+        g = [TH * (1 + 0.5 * math.sin(2 * math.pi * t / T)), 2 * TH, 2 * TH]
+        if dip is not None:
+            j, c, h, depth = dip
+            g[j] = TH * (2 - depth * max(0.0, 1 - abs(t - c) / h))
         rates = M['isac_msgs/msg/CommRates'](header=hdr(t), uav_position=pt(0, 0), user_rates=f64([wsr, wsr]),
                                              weighted_sum_rate=wsr, slot=0)
         gains = M['isac_msgs/msg/BeamPatternGain'](
-            header=hdr(t), uav_position=pt(0, 0), gains_w=f64([g0, 2 * TH, 2 * TH]), thresholds_w=f64([TH] * 3),
-            min_margin_db=10 * math.log10(min(g0, 2 * TH) / TH), violated=g0 < TH, slot=0)
+            header=hdr(t), uav_position=pt(0, 0), gains_w=f64(g), thresholds_w=f64([TH] * 3),
+            min_margin_db=10 * math.log10(min(g) / TH), violated=min(g) < TH, slot=0)
         out.append((wall(t) + 1, '/isac/comm/rates', 'isac_msgs/msg/CommRates', rates))
         out.append((wall(t) + 2, '/isac/sensing/beam_pattern_gain', 'isac_msgs/msg/BeamPatternGain', gains))
     out.append((wall(T) + 3, '/uav/flight_status', 'isac_msgs/msg/FlightStatus', status('complete', T, D0)))
@@ -172,3 +189,13 @@ def write_bag(path: Path, t0: float = 1.0, topics: set[str] | None = None,
         for t_ns, topic, typ, msg in sorted(out, key=lambda o: o[0]):
             writer.write(conns[topic], t_ns, ts.serialize_cdr(msg, typ))
     return path
+
+
+def write_params(out_dir: Path, seed: int = 7, beam_mode: str = 'online') -> Path:
+    """A params.yaml next to the bag, as ``isac mission`` writes it (only the keys the
+    analysis reads for provenance)."""
+    import yaml
+    p = Path(out_dir) / 'params.yaml'
+    p.write_text(yaml.safe_dump({'plant': {'ros__parameters': {'seed': seed}},
+                                 'isac_beamformer': {'ros__parameters': {'beam_mode': beam_mode}}}))
+    return p

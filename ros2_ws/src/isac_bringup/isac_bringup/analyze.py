@@ -1,4 +1,4 @@
-"""``isac analyze BAG [--out DIR]``: metrics.json and figures from a recorded mission bag.
+"""``isac analyze BAG [--out DIR] [--force]``: metrics.json and figures from a recorded mission bag.
 
 The bag is read with rosbags' AnyReader using only the message definitions stored in it,
 so bags from other machines or versions open without this project's types. DIR defaults
@@ -8,12 +8,12 @@ only for a finished analysis). A bag left unclosed by a killed recorder is analy
 its flushed part (repaired into a temporary copy; the original is not modified).
 
 Exit codes: 0 done (possibly with ``warnings`` in metrics.json and nulls for what the bag
-lacks), 2 bad input (missing path, not a bag, unreadable bag, no mission topics).
+lacks), 2 bad input (missing path, not a bag, unreadable bag, no mission topics, an
+existing metrics.json without ``--force``), 1 the output could not be written.
 Metric definitions and the time convention: :mod:`isac_bringup.metrics`.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -24,9 +24,10 @@ from typing import Any, Iterable
 import numpy as np
 
 from isac_common import topics
+from isac_common.cliargs import RUNTIME_ERROR, USAGE_ERROR, ArgumentParser, fail
 
-from .bag_io import BagError, check_bag, open_reader, repair, storage_file
-from .metrics import MissionData, Series, compute
+from .bag_io import BagError, bag_directory, check_bag, open_reader, repair, storage_file
+from .metrics import MissionData, Series, compute, units_map
 
 MISSION_INPUTS = (topics.SCENARIO, topics.PLAN_WAYPOINTS, topics.PLAN_BEAMFORMING, topics.ODOMETRY,
                   topics.COMM_RATES, topics.BEAM_PATTERN_GAIN, topics.FLIGHT_STATUS,
@@ -122,10 +123,15 @@ def load_mission(bag: Path) -> MissionData:
                 data.flight_status.append({
                     'stamp_s': _s(msg.header.stamp), 'recv_s': recv, 'state': msg.state, 't': float(msg.t),
                     'horizon_s': float(msg.horizon_s),
-                    'final_position_error_m': float(msg.final_position_error_m), 'message': msg.message})
+                    'final_position_error_m': float(msg.final_position_error_m), 'message': msg.message,
+                    'saturation_time_s': float(msg.saturation_time_s),
+                    'rotor_saturation_time_s': [float(v) for v in msg.rotor_saturation_time_s]})
             elif topic == topics.PLANNER_STATUS:
                 data.planner_status.append({'scheme': msg.scheme, 'phase': msg.phase,
-                                            'elapsed_s': float(msg.elapsed_s), 'avg_rate': float(msg.avg_rate)})
+                                            'elapsed_s': float(msg.elapsed_s), 'avg_rate': float(msg.avg_rate),
+                                            'outer_iteration': int(msg.outer_iteration),
+                                            'converged': bool(msg.converged), 'message': str(msg.message),
+                                            'max_constraint_violation': float(msg.max_constraint_violation)})
     finally:
         reader.close()
     if odo['stamp']:
@@ -150,11 +156,16 @@ def load_mission(bag: Path) -> MissionData:
     return data
 
 
-def analyze(bag: Path, out: Path) -> dict[str, Any]:
-    """Metrics and figures of ``bag`` into ``out``; returns the metrics."""
+def analyze(bag: Path, out: Path, force: bool = False) -> dict[str, Any]:
+    """Metrics and figures of ``bag`` into ``out``; returns the metrics. Refuses to replace
+    an existing ``out/metrics.json`` unless ``force``."""
     bag = Path(bag)
     if not bag.exists():
         raise AnalysisError(f'bag {bag} does not exist')
+    bag = bag_directory(bag)
+    if (out / 'metrics.json').exists() and not force:
+        raise AnalysisError(f'{out / "metrics.json"} exists already; use --force to replace it '
+                            f'or --out for another directory')
     notes: list[str] = []
     with tempfile.TemporaryDirectory(prefix='isac-analyze-') as tmp:
         try:
@@ -238,35 +249,48 @@ def _json_default(o: Any) -> Any:
 def _headline(m: dict[str, Any]) -> Iterable[str]:
     def f(x: Any, fmt: str = '.3f') -> str:
         return 'n/a' if x is None else format(x, fmt)
-    yield (f"scheme {m['scheme'] or 'n/a'}  theta_th {f(m['theta_th_dbm'], '.1f') if not isinstance(m['theta_th_dbm'], list) else 'per target'} dBm"
-           f"  horizon {f(m['horizon_s'], '.1f')} s")
-    yield f"average weighted sum rate: planned {f(m['planned_avg_rate'])}  actual {f(m['actual_avg_rate'])} bits/s/Hz"
-    yield (f"min gain margin {f(m['min_gain_margin_db'], '.2f')} dB  time below threshold "
-           f"{f(m['time_below_threshold_s'], '.2f')} s")
+    th = m['theta_th_dbm']
+    yield (f"scheme {m['scheme'] or 'n/a'}  beams {m['provenance'].get('beam_mode') or 'n/a'}  "
+           f"Theta_th {'per target' if isinstance(th, list) else f(th, '.1f') + ' dBm'}  "
+           f"horizon {f(m['horizon_s'], '.1f')} s")
+    yield (f"R_ave [bits/s/Hz]: planned {f(m['planned_avg_rate'])}  actual {f(m['actual_avg_rate'])}  "
+           f"(planner reported {f(m['planner_avg_rate'])})")
+    w = m.get('worst_target') or {}
+    yield (f"min gain margin: planned {f(m['planned_min_margin_db'], '+.2f')} dB  actual "
+           f"{f(m['min_gain_margin_db'], '+.2f')} dB (target {w.get('index', 'n/a')} at t = "
+           f"{f(w.get('time_s'), '.2f')} s)  below threshold {f(m['time_below_threshold_s'], '.2f')} s")
     yield (f"tracking error RMS {f(m['tracking_rms_error_m'])} m  max {f(m['tracking_max_error_m'])} m  "
            f"final position error {f(m['final_position_error_m'])} m  max speed {f(m['max_speed_mps'], '.2f')} m/s")
-    yield f"planning wall {f(m['planning_wall_time_s'], '.1f')} s  flight wall {f(m['flight_wall_time_s'], '.1f')} s"
+    p = m['provenance'].get('planner') or {}
+    yield (f"planning wall {f(m['planning_wall_time_s'], '.1f')} s ({p.get('outer_iterations', 'n/a')} outer "
+           f"iterations, {p.get('phase') or 'n/a'})  flight wall {f(m['flight_wall_time_s'], '.1f')} s")
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='isac analyze', description='metrics.json and figures (paper Figs. 5, 6, 8) from a recorded mission bag (rosbag2: mcap or sqlite3).')
-    parser.add_argument('bag', type=Path, help='rosbag2 bag directory (mcap or sqlite3)')
+    parser = ArgumentParser(prog='isac analyze', description=(
+        'metrics.json, figures (paper Figs. 5, 6, 8) and their CSV data from a recorded mission bag\n'
+        '(rosbag2 mcap or sqlite3). Exit codes: 0 done, 2 bad input, 1 analysis failed.'))
+    parser.add_argument('bag', type=Path,
+                        help='bag directory, its .mcap/.db3 file, or a mission output directory (holding bag/)')
     parser.add_argument('--out', type=Path, default=None,
                         help='output directory for metrics.json and figures/ (default: the bag\'s parent)')
+    parser.add_argument('--force', action='store_true', help='replace an existing OUT/metrics.json')
     parser.add_argument('--quiet', action='store_true', help='do not print the headline numbers')
     args = parser.parse_args(argv)
-    out = args.out if args.out is not None else args.bag.resolve().parent
+    out = args.out if args.out is not None else bag_directory(args.bag).resolve().parent
     try:
-        metrics = analyze(args.bag, out)
+        metrics = analyze(args.bag, out, force=args.force)
     except (AnalysisError, BagError) as exc:
-        print(f'isac analyze: error: {exc}', file=sys.stderr)
-        return 2
+        return fail('isac analyze', str(exc), USAGE_ERROR)
+    except OSError as exc:   # output not writable, disk full
+        return fail('isac analyze', str(exc), RUNTIME_ERROR)
     if not args.quiet:
         for line in _headline(metrics):
             print(line)
         for w in metrics['warnings']:
             print(f'warning: {w}', file=sys.stderr)
-        print(f'wrote {out / "metrics.json"} and {len(metrics["figures"])} figures in {out / "figures"}')
+        print(f'wrote {out / "metrics.json"} and {len(metrics["figures"])} figures (PNG, PDF, SVG; data CSV) '
+              f'in {out / "figures"}')
     return 0
 
 

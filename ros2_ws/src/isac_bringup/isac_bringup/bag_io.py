@@ -35,6 +35,7 @@ from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
+ROS_DISTRO = 'kilted'   # the distribution of the message definitions (rosbags' Kilted store)
 STORAGES: dict[str, StoragePlugin] = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 _MCAP_MAGIC = b'\x89MCAP0\r\n'
 
@@ -156,7 +157,10 @@ class BagWriter:
         return self
 
     def __exit__(self, *exc: object) -> bool:
-        return self._writer.__exit__(*exc)  # type: ignore[arg-type]
+        result = self._writer.__exit__(*exc)  # type: ignore[arg-type]
+        if exc[0] is None:
+            _set_ros_distro(self.path / 'metadata.yaml')
+        return result
 
     def add_topic(self, topic: str, msgtype: str, qos: Sequence[Qos] = ()) -> None:
         """Add the connection of ``topic`` (idempotent). Raises BagError for unknown types."""
@@ -204,7 +208,31 @@ class BagWriter:
             storage.conn.commit()
 
 
+def _set_ros_distro(metadata: Path) -> None:
+    """rosbags writes ``ros_distro: rosbags``; the messages are ROS 2 Kilted's (the
+    typestore and the wheels), so the bag says so, as rosbag2 would."""
+    if not metadata.is_file():
+        return
+    text = metadata.read_text()
+    fixed = text.replace('ros_distro: rosbags', f'ros_distro: {ROS_DISTRO}')
+    if fixed != text:
+        tmp = metadata.with_suffix('.yaml.tmp')
+        tmp.write_text(fixed)
+        os.replace(tmp, metadata)
+
+
 # --------------------------------------------------------------------------- reading
+def bag_directory(path: Path) -> Path:
+    """The bag directory named by a bag directory, its .mcap/.db3 file, or a mission output
+    directory holding ``bag/``."""
+    path = Path(path)
+    if path.is_file() and path.suffix in ('.mcap', '.db3'):
+        return path.parent
+    if path.is_dir() and not (path / 'metadata.yaml').exists() and (path / 'bag').is_dir():
+        return path / 'bag'
+    return path
+
+
 def storage_file(bag: Path) -> Path | None:
     """The single storage file (.mcap or .db3) of a bag directory (or the file itself)."""
     bag = Path(bag)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import importlib
 import sys
 
+from isac_common.cliargs import RUNTIME_ERROR, USAGE_ERROR, fail
+
 # name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'mission': ('isac_bringup.mission', 'plan, fly and record a mission; write metrics and figures'),
@@ -13,7 +15,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'sweep': ('isac_bringup.sweep', 'average rate vs sensing threshold over schemes (paper Fig. 9)'),
     'study': ('isac_bringup.study', 'Monte-Carlo over disturbance seeds: schemes x beam modes, table + figures'),
     'compare': ('isac_bringup.compare', 'paper Figs. 5, 6, 8 from several mission runs'),
-    'topic': ('isac_bringup.ros2cli.topic', 'list, echo, hz, info topics (as ros2 topic)'),
+    'table': ('isac_bringup.results_table', 'markdown results table (mean and spread) from runs\' metrics.json'),
+    'topic': ('isac_bringup.ros2cli.topic', 'list, echo, hz, info topics, pub messages (as ros2 topic)'),
     'service': ('isac_bringup.ros2cli.service', 'list services, call one with a YAML request (as ros2 service)'),
     'node': ('isac_bringup.ros2cli.node', 'list nodes, show their endpoints (as ros2 node)'),
     'param': ('isac_bringup.ros2cli.param', 'get, set, list, dump node parameters (as ros2 param)'),
@@ -30,7 +33,10 @@ subcommands:
   exec CMD [ARGS...]             run any command in the workspace environment
 {table}
 
-`isac <subcommand> --help` shows the options of each.
+`isac <subcommand> --help` shows the options of each, with their defaults.
+Errors are one line `isac <subcommand>: error: ...`; exit codes: 0 success,
+2 bad input (options, paths, files), 1 a run that failed. Users and targets are
+numbered from 0 everywhere.
 """
 
 
@@ -43,20 +49,18 @@ def _usage() -> str:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ('-h', '--help', 'help'):
-        print(_usage())
-        return 0 if argv else 2
+        print(_usage(), file=sys.stdout if argv else sys.stderr)
+        return 0 if argv else USAGE_ERROR
     name, rest = argv[0], argv[1:]
     if name not in SUBCOMMANDS:
-        print(f'isac: unknown subcommand {name!r} (try: isac --help)', file=sys.stderr)
-        return 2
+        return fail('isac', f'unknown subcommand {name!r} (see isac --help)', USAGE_ERROR)
     module_name = SUBCOMMANDS[name][0]
     try:
         module = importlib.import_module(module_name)
     except ModuleNotFoundError as exc:
         if exc.name == module_name:
-            print(f'isac {name}: not available yet in this version ({module_name} is not built)',
-                  file=sys.stderr)
-            return 3
+            return fail(f'isac {name}', f'not available in this build ({module_name} is not installed)',
+                        RUNTIME_ERROR)
         raise
     return int(module.main(rest) or 0)
 

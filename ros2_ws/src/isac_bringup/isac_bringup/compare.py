@@ -1,15 +1,19 @@
 """`isac compare RUN [RUN ...] [--out DIR]`: the paper's comparison figures from several
-mission runs (each RUN a mission output directory or a bag):
+mission runs (each RUN a mission output directory, a bag directory or its .mcap file):
 
-- Fig. 5: planned trajectories of every scheme;
+- Fig. 5: planned trajectories of every run;
 - Fig. 6: planned vs actual trajectories;
-- Fig. 8: received beam-pattern gain over time at the target nearest (500, 600), actual
-  (solid) per scheme, with the threshold;
-and OUT/comparison.json with the headline metrics of each run side by side.
+- Fig. 8: received beam-pattern gain [dBm] over mission time at the target nearest the
+  Fig. 8 point (500, 600) m, actual per run, with Theta_th;
+- worst-target margin [dB] over mission time per run, violation intervals shaded;
+each as PNG, PDF and SVG with the plotted series as CSV (OUT/figures/), plus
+OUT/comparison.json (the headline metrics side by side) and OUT/results.md (the
+results table of :mod:`isac_bringup.results_table` when the runs have metrics.json).
+Every run has its own colour, marker and line style (Okabe-Ito palette), and the schemes
+are drawn P2, P1, P0 from the bottom up, so no run hides another.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -17,111 +21,187 @@ from typing import Any, Optional
 
 import numpy as np
 
-COLORS = {'P0': 'tab:red', 'P1': 'tab:blue', 'P2': 'tab:green'}
-HEADLINE = ('scheme', 'theta_th_dbm', 'planned_avg_rate', 'actual_avg_rate', 'min_gain_margin_db',
-            'time_below_threshold_s', 'tracking_rms_error_m', 'tracking_max_error_m', 'final_position_error_m',
-            'max_speed_mps', 'planning_wall_time_s', 'flight_wall_time_s')
+from isac_common.cliargs import RUNTIME_ERROR, USAGE_ERROR, ArgumentParser, fail
+
+HEADLINE = ('scheme', 'theta_th_dbm', 'planned_avg_rate', 'actual_avg_rate', 'planned_min_margin_db',
+            'min_gain_margin_db', 'time_below_threshold_s', 'tracking_rms_error_m', 'tracking_max_error_m',
+            'final_position_error_m', 'max_speed_mps', 'planning_wall_time_s', 'flight_wall_time_s')
+DRAW_ORDER = {'P2': 0, 'P1': 1, 'P0': 2}   # bottom to top
 
 
-def _bag_of(run: Path) -> Path:
-    return run / 'bag' if (run / 'bag').is_dir() else run
+def _label(m: dict, run: str, beam_mode: Optional[str]) -> str:
+    from isac_bringup.bag_io import bag_directory
+    name = bag_directory(Path(run)).resolve().parent.name   # the mission folder's name
+    base = m.get('scheme') or name
+    return (f'{base} ({name})' if name != base else base) + (', online beams' if beam_mode == 'online' else '')
 
 
 def main(argv: Optional[list[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog='isac compare', description=__doc__.split('\n\n')[0])
-    ap.add_argument('runs', nargs='+', help='mission output directories (or bags)')
-    ap.add_argument('--out', default='out/compare')
+    ap = ArgumentParser(prog='isac compare', description=__doc__.split('\n\n')[0] + (
+        '\nExit codes: 0 done, 2 bad input (a RUN missing or not a mission bag), 1 output not written.'))
+    ap.add_argument('runs', nargs='+', metavar='RUN',
+                    help='mission output directories, bag directories or .mcap/.db3 files')
+    ap.add_argument('--out', default='out/compare', help='output directory (figures/, comparison.json, results.md)')
     args = ap.parse_args(argv)
     from isac_bringup.analyze import AnalysisError, load_mission
-    from isac_bringup.metrics import FIG8_POINT, compute, mission_time, time_alignment
-    runs: list[tuple[Any, dict]] = []
+    from isac_bringup.bag_io import BagError, bag_directory
+    from isac_bringup.metrics import compute
+    runs: list[tuple[Any, dict, str, Optional[str]]] = []
     for r in args.runs:
-        bag = _bag_of(Path(r))
+        bag = bag_directory(Path(r))
         if not bag.exists():
-            print(f'isac compare: {bag} not found', file=sys.stderr)
-            return 2
+            return fail('isac compare', f'run {r}: {bag} not found', USAGE_ERROR)
         try:
             data = load_mission(bag)
-        except AnalysisError as exc:
-            print(f'isac compare: {exc}', file=sys.stderr)
-            return 2
-        runs.append((data, compute(data)))
+        except (AnalysisError, BagError) as exc:
+            return fail('isac compare', f'run {r}: {exc}', USAGE_ERROR)
+        beam_mode = None
+        params = bag.resolve().parent / 'params.yaml'
+        if params.is_file():
+            import yaml
+            try:
+                beam_mode = (yaml.safe_load(params.read_text()) or {}).get('isac_beamformer', {}) \
+                    .get('ros__parameters', {}).get('beam_mode')
+            except (yaml.YAMLError, AttributeError):
+                beam_mode = None
+        runs.append((data, compute(data), r, beam_mode))
     out = Path(args.out)
-    (out / 'figures').mkdir(parents=True, exist_ok=True)
-    import matplotlib
-    matplotlib.use('Agg')
+    try:
+        (out / 'figures').mkdir(parents=True, exist_ok=True)
+        files = draw(runs, out / 'figures')
+        table = [{k: m.get(k) for k in HEADLINE} | {'run': r, 'beam_mode': bm} for _, m, r, bm in runs]
+        (out / 'comparison.json').write_text(json.dumps(table, indent=2, default=float) + '\n')
+        from isac_bringup.results_table import collect, render
+        rows = collect([Path(r) for r in args.runs])
+        if rows:
+            (out / 'results.md').write_text(render(rows))
+    except OSError as exc:
+        return fail('isac compare', str(exc), RUNTIME_ERROR)
+    for row in table:
+        print('  '.join(f'{k}={row[k]:.4g}' if isinstance(row[k], float) else f'{k}={row[k]}' for k in HEADLINE))
+    pngs = [f for f in files if f.suffix == '.png']
+    print(f'wrote {out / "comparison.json"} and {len(pngs)} figures (PNG, PDF, SVG; data CSV) in {out / "figures"}')
+    return 0
+
+
+def draw(runs: list[tuple[Any, dict, str, Optional[str]]], outdir: Path) -> list[Path]:
+    """The comparison figures of ``runs`` (data, metrics, name, beam mode) into ``outdir``."""
     import matplotlib.pyplot as plt
 
-    def scene(ax: Any, scn: dict) -> None:
-        ax.scatter(scn['users'][:, 0], scn['users'][:, 1], marker='^', c='k', s=40, label='users')
-        ax.scatter(scn['targets'][:, 0], scn['targets'][:, 1], marker='x', c='gray', s=20, label='targets')
-        ax.plot(*scn['start'][:2], 'ks', ms=8, label='start')
-        ax.plot(*scn['goal'][:2], 'k*', ms=12, label='goal')
+    from isac_bringup.metrics import FIG8_POINT, actual_margins, fig8_targets, mission_time, time_alignment, to_dbm
+    from isac_bringup.plots import COLUMN_W, PALETTE, SCHEME_STYLE, save, style, write_csv
+    extra = [PALETTE['purple'], PALETTE['sky'], PALETTE['orange'], PALETTE['black']]
+    order = sorted(range(len(runs)), key=lambda i: (DRAW_ORDER.get(runs[i][1].get('scheme'), 3), i))
+    styles = {}
+    seen: set = set()
+    for n, i in enumerate(order):
+        scheme = runs[i][1].get('scheme')
+        c, mk, ls = SCHEME_STYLE.get(scheme, (extra[n % len(extra)], 'D', ':'))
+        if runs[i][3] == 'online' or (scheme, runs[i][3]) in seen:   # a second run of a scheme: its own look
+            c, mk, ls = extra[n % len(extra)], 'vDPX'[n % 4], ':'
+        seen.add((scheme, runs[i][3]))
+        styles[i] = dict(color=c, marker=mk, ls=ls, zorder=2 + n, lw=1.4 - 0.25 * min(n, 3))
+    scn = next((d.scenario for d, *_ in runs if d.scenario is not None), None)
+    made: list[Path] = []
+
+    def scene(ax: Any) -> None:
+        if scn is None:
+            return
+        ax.scatter(scn['users'][:, 0], scn['users'][:, 1], marker='^', c=PALETTE['green'], s=18, label='users',
+                   zorder=10)
+        for k, (x, y) in enumerate(scn['users'][:, :2]):
+            ax.annotate(f'u{k}', (x, y), xytext=(2, 2), textcoords='offset points', fontsize=6)
+        ax.scatter(scn['targets'][:, 0], scn['targets'][:, 1], marker='+', c=PALETTE['black'], s=10, lw=0.6,
+                   label='targets', zorder=10)
+        ax.scatter(*scn['start'][:2], marker='s', c=PALETTE['black'], s=18, label='start', zorder=10)
+        ax.scatter(*scn['goal'][:2], marker='*', c=PALETTE['black'], s=40, label='goal', zorder=10)
         ax.set_xlabel('x [m]')
         ax.set_ylabel('y [m]')
         ax.set_aspect('equal', adjustable='datalim')
-        ax.grid(alpha=0.3)
 
-    scn = next((d.scenario for d, _ in runs if d.scenario is not None), None)
-    # Fig. 5: planned trajectories
-    fig, ax = plt.subplots(figsize=(7, 6))
-    for d, m in runs:
-        if d.waypoints is not None:
-            p = d.waypoints['position']
-            ax.plot(p[:, 0], p[:, 1], '-', color=COLORS.get(m['scheme']), label=f"{m['scheme']} planned")
-    if scn is not None:
-        scene(ax, scn)
-    ax.set_title('Planned trajectories (paper Fig. 5)')
-    ax.legend(fontsize=8, loc='upper left', bbox_to_anchor=(1.02, 1.0))
-    fig.tight_layout()
-    fig.savefig(out / 'figures' / 'fig5_planned_trajectories.png', dpi=120)
-    plt.close(fig)
-    # Fig. 6: planned vs actual
-    fig, ax = plt.subplots(figsize=(7, 6))
-    for d, m in runs:
-        c = COLORS.get(m['scheme'])
-        if d.waypoints is not None:
-            p = d.waypoints['position']
-            ax.plot(p[:, 0], p[:, 1], '--', color=c, alpha=0.7, label=f"{m['scheme']} planned")
-        if d.odometry is not None:
-            q = d.odometry.values['position']
-            ax.plot(q[:, 0], q[:, 1], '-', color=c, label=f"{m['scheme']} actual")
-    if scn is not None:
-        scene(ax, scn)
-    ax.set_title('Planned vs actual trajectories (paper Fig. 6)')
-    ax.legend(fontsize=8, loc='upper left', bbox_to_anchor=(1.02, 1.0))
-    fig.tight_layout()
-    fig.savefig(out / 'figures' / 'fig6_planned_vs_actual.png', dpi=120)
-    plt.close(fig)
-    # Fig. 8: gain at the target nearest (500, 600)
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    th_line = None
-    for d, m in runs:
-        if d.gains is None or d.scenario is None:
-            continue
-        j = int(np.argmin(np.hypot(d.scenario['targets'][:, 0] - FIG8_POINT[0],
-                                   d.scenario['targets'][:, 1] - FIG8_POINT[1])))
-        t0, _ = time_alignment(d)
-        t = mission_time(d.gains.stamp_s, t0)
-        ax.semilogy(t, d.gains.values['gains'][:, j], '-', color=COLORS.get(m['scheme']),
-                    label=f"{m['scheme']} actual")
-        th_line = float(d.scenario['gain_thresholds_w'][j])
-    if th_line is not None:
-        ax.axhline(th_line, color='k', ls=':', label='threshold')
-    ax.set_xlabel('time [s]')
-    ax.set_ylabel('received beam-pattern gain [W]')
-    ax.set_title('Received beam-pattern gain at the target nearest (500, 600) (paper Fig. 8)')
-    ax.grid(alpha=0.3, which='both')
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / 'figures' / 'fig8_beam_pattern_gain.png', dpi=120)
-    plt.close(fig)
-    table = [{k: m.get(k) for k in HEADLINE} | {'run': str(r)} for (_, m), r in zip(runs, args.runs)]
-    (out / 'comparison.json').write_text(json.dumps(table, indent=2, default=float))
-    for row in table:
-        print('  '.join(f'{k}={row[k]:.4g}' if isinstance(row[k], float) else f'{k}={row[k]}' for k in HEADLINE))
-    print(f'wrote {out / "comparison.json"} and 3 figures in {out / "figures"}')
-    return 0
+    def every(n: int) -> int:
+        return max(1, n // 10)
+
+    with style():
+        # Fig. 5: planned trajectories
+        fig, ax = plt.subplots(figsize=(COLUMN_W, 3.4))
+        cols: dict[str, Any] = {}
+        for i in order:
+            d, m, r, bm = runs[i]
+            if d.waypoints is not None:
+                p = d.waypoints['position']
+                ax.plot(p[:, 0], p[:, 1], markevery=every(len(p)), label=f'{_label(m, r, bm)} planned', **styles[i])
+                cols.update({f'run{i}_t_s': d.waypoints['t'], f'run{i}_x_m': p[:, 0], f'run{i}_y_m': p[:, 1]})
+        scene(ax)
+        ax.set_title('Planned trajectories (paper Fig. 5)')
+        fig.legend(loc='outside lower center', ncol=3, frameon=False)
+        write_csv(outdir / 'fig5_planned_trajectories.csv', cols)
+        made += save(fig, outdir / 'fig5_planned_trajectories.png')
+        # Fig. 6: planned vs actual
+        fig, ax = plt.subplots(figsize=(COLUMN_W, 3.4))
+        cols = {}
+        for i in order:
+            d, m, r, bm = runs[i]
+            st = dict(styles[i])
+            if d.waypoints is not None:
+                p = d.waypoints['position']
+                ax.plot(p[:, 0], p[:, 1], color=st['color'], ls=':', lw=0.8, zorder=st['zorder'],
+                        label=f'{_label(m, r, bm)} planned')
+            if d.odometry is not None:
+                q = d.odometry.values['position']
+                ax.plot(q[:, 0], q[:, 1], markevery=every(len(q)), label=f'{_label(m, r, bm)} actual', **st)
+                cols.update({f'run{i}_x_m': q[:, 0], f'run{i}_y_m': q[:, 1]})
+        scene(ax)
+        ax.set_title('Planned (dotted) vs actual trajectories (paper Fig. 6)')
+        fig.legend(loc='outside lower center', ncol=3, frameon=False)
+        write_csv(outdir / 'fig6_actual_trajectories.csv', cols)
+        made += save(fig, outdir / 'fig6_planned_vs_actual.png')
+        # Fig. 8: gain at the target nearest the Fig. 8 point, in dBm
+        fig, ax = plt.subplots(figsize=(COLUMN_W, 2.5))
+        cols = {}
+        th_dbm, target = None, None
+        for i in order:
+            d, m, r, bm = runs[i]
+            if d.gains is None or d.scenario is None:
+                continue
+            j, _tied = fig8_targets(d.scenario['targets'])
+            t = mission_time(d.gains.stamp_s, time_alignment(d)[0])
+            g = to_dbm(d.gains.values['gains'][:, j])
+            ax.plot(t, g, markevery=every(len(t)), label=f'{_label(m, r, bm)} actual', **styles[i])
+            cols.update({f'run{i}_t_s': t, f'run{i}_gain_dbm': g})
+            th_dbm, target = float(to_dbm(d.scenario['gain_thresholds_w'][j])), (j, d.scenario['targets'][j])
+        if th_dbm is not None:
+            ax.axhline(th_dbm, color=PALETTE['black'], lw=0.8, label='$\\Theta_{th}$')
+        ax.set_xlabel('mission time [s]')
+        ax.set_ylabel('received beam-pattern gain [dBm]')
+        where = (f'target {target[0]} at ({target[1][0]:g}, {target[1][1]:g}) m' if target is not None else 'target')
+        ax.set_title(f'Gain at {where},\nnearest the Fig. 8 point ({FIG8_POINT[0]:g}, {FIG8_POINT[1]:g}) m '
+                     '(paper Fig. 8)')
+        ax.legend(loc='best', frameon=True, framealpha=0.8)
+        write_csv(outdir / 'fig8_beam_pattern_gain.csv', cols)
+        made += save(fig, outdir / 'fig8_beam_pattern_gain.png')
+        # worst-target margin, every run
+        fig, ax = plt.subplots(figsize=(COLUMN_W, 2.5))
+        cols = {}
+        for i in order:
+            d, m, r, bm = runs[i]
+            am = actual_margins(d, time_alignment(d)[0])
+            if am is None:
+                continue
+            t, mar = am
+            w = mar.min(axis=1)
+            ax.plot(t, w, markevery=every(len(t)), label=_label(m, r, bm), **styles[i])
+            for iv in m.get('violation_intervals') or []:
+                ax.axvspan(iv['start_s'], iv['end_s'], color=styles[i]['color'], alpha=0.15, lw=0)
+            cols.update({f'run{i}_t_s': t, f'run{i}_worst_margin_db': w, f'run{i}_worst_target': mar.argmin(axis=1)})
+        ax.axhline(0.0, color=PALETTE['black'], lw=0.8, label='$\\Theta_{th}$ (0 dB)')
+        ax.set_xlabel('mission time [s]')
+        ax.set_ylabel('worst-target margin [dB]')
+        ax.set_title('Worst-target sensing margin (shaded: below $\\Theta_{th}$)')
+        ax.legend(loc='best', frameon=True, framealpha=0.8)
+        write_csv(outdir / 'worst_margin.csv', cols)
+        made += save(fig, outdir / 'worst_margin.png')
+    return made
 
 
 if __name__ == '__main__':

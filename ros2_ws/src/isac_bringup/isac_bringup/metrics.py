@@ -9,27 +9,142 @@ Time convention (one place: :func:`time_alignment`)
     carries both its stamp and its plan time ``t``, so ``T0 = stamp - t``; otherwise the
     default is used and a warning says so.
 
-Averages (paper's R_ave = (1/T) integral of the weighted sum rate over [0, T])
-    planned: the weighted sum rate (11) along the planned waypoints with each slot's
-    planned beams held over its slot, trapezoid-integrated over the plan's time grid and
-    divided by T (what the planner maximises); ``planned_slot_rate_avg`` is the cruder
-    time-weighted mean of the per-slot rates at the positions the beams were designed for.
-    actual: trapezoid integral of ``/isac/comm/rates`` over mission time, divided by T.
+Index base: users and targets are numbered from 0 everywhere (metrics, figures, CSV).
+
+Rates (each has exactly one definition; paper's R_ave = (1/T) integral over [0, T] of the
+weighted sum rate (11))
+    ``planned_avg_rate``: R_ave of the plan: rate (11) at every planned waypoint with the
+    beams of the slot in force, trapezoid-integrated over the waypoint grid, divided by T.
+    This is the series drawn as "planned" in ``user_rates`` (its mean is this number).
+    Without beams in the bag: the duration-weighted mean of the per-slot rates (method
+    ``slot_mean``).
+    ``planned_slot_design_rate_avg``: duration-weighted mean of each slot's rate at the
+    single position its beams were designed for (an optimistic design value).
+    ``planner_avg_rate``: the R_ave the planner reported last on /isac/planner/status
+    (its own integration grid; the console's number).
+    ``actual_avg_rate``: trapezoid integral of ``/isac/comm/rates`` over mission time,
+    divided by T (what the users received in flight).
+
+Sensing: margin of target j = 10 log10(Theta_r,j / Theta_j^th) [dB], eq. (12) vs (22a);
+the worst margin at time t is min_j of it. Planned margins are the gains (12) along the
+planned waypoints with the slot's planned beams; a violation is "in the plan" when the
+plan itself is below threshold at that time, a "flight" violation when the plan holds and
+the flight does not.
+
+Every field of the metrics dictionary is declared in :data:`FIELDS` with its unit (or as
+dimensionless / text / index); README "Outputs" lists them.
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from isac_common.simtime import SIM_TIME_OFFSET_S
 from isac_common.units import ratio_db, w_to_dbm
 
-from isac_common.simtime import SIM_TIME_OFFSET_S
-
 DEFAULT_T0_S = SIM_TIME_OFFSET_S   # sim time of plan start unless the bag says otherwise
-FIG8_POINT = (500.0, 600.0)  # the paper's Fig. 8 target: the one nearest this point
+FIG8_POINT = (500.0, 600.0)  # the paper's Fig. 8 target: the one nearest this point [m]
+SCHEMA_VERSION = 2
+ZERO_RATE = 1e-6  # bits/s/Hz: a user below this average rate is reported as a zero-rate user
+
+# --------------------------------------------------------------------------- field catalogue
+# dotted path -> (unit, meaning). Units: a physical unit, 'dB', 'dBm', '1' (dimensionless),
+# 'count', 'index' (0-based), 'text', 'bool', 'path', 'sha256'. ``a[]`` is every element of
+# list ``a``, ``a.*`` every key of mapping ``a``.
+FIELDS: dict[str, tuple[str, str]] = {
+    'schema_version': ('1', 'layout version of this file'),
+    'index_base': ('1', 'first index of users and targets (0)'),
+    'scheme': ('text', 'planning scheme (P0, P1, P2)'),
+    'scenario': ('text', 'scenario name'),
+    'horizon_s': ('s', 'mission horizon T'),
+    'theta_th_w': ('W', 'gain threshold Theta_th of every target (a list if they differ)'),
+    'theta_th_dbm': ('dBm', 'the same in dBm'),
+    'gain_thresholds_w': ('W', 'per-target thresholds Theta_j^th'),
+    'time_alignment.plan_start_sim_time_s': ('s', 'sim time of plan start T0'),
+    'time_alignment.source': ('text', 'how T0 was found'),
+    'time_alignment.note': ('text', 'mission time = header stamp - T0'),
+    'planned_avg_rate': ('bits/s/Hz', 'R_ave of the plan along the planned waypoints (the planned rate)'),
+    'planned_avg_rate_method': ('text', 'along_plan, or slot_mean without beams in the bag'),
+    'planned_slot_design_rate_avg': ('bits/s/Hz', 'duration-weighted mean of the slots\' design-point rates'),
+    'planner_avg_rate': ('bits/s/Hz', 'last R_ave reported by the planner (its own grid)'),
+    'actual_avg_rate': ('bits/s/Hz', 'R_ave received in flight (/isac/comm/rates)'),
+    'actual_user_avg_rates': ('bits/s/Hz', 'per-user time-average rate in flight, user 0 first'),
+    'planned_user_avg_rates': ('bits/s/Hz', 'per-user time-average rate along the plan, user 0 first'),
+    'zero_rate_users': ('index', f'users whose actual average rate is below {ZERO_RATE:g} bits/s/Hz'),
+    'targets[].index': ('index', 'target index'),
+    'targets[].position': ('m', 'target position (x, y, z)'),
+    'targets[].threshold_w': ('W', 'threshold of this target'),
+    'targets[].min_gain_w': ('W', 'lowest received gain in flight'),
+    'targets[].min_margin_db': ('dB', 'lowest margin in flight'),
+    'targets[].min_margin_time_s': ('s', 'mission time of that lowest margin'),
+    'targets[].time_below_threshold_s': ('s', 'time this target is below threshold in flight'),
+    'targets[].planned_min_margin_db': ('dB', 'lowest margin along the plan'),
+    'min_gain_margin_db': ('dB', 'lowest margin over all targets and the flight (= worst_target.margin_db)'),
+    'worst_target.index': ('index', 'target with the lowest margin in flight'),
+    'worst_target.time_s': ('s', 'mission time of that margin'),
+    'worst_target.margin_db': ('dB', 'the lowest margin in flight'),
+    'worst_target.position': ('m', 'its position'),
+    'time_below_threshold_s': ('s', 'time at least one target is below threshold (union over targets)'),
+    'time_below_threshold_target_sum_s': ('s', 'sum over targets of their times below threshold (>= the union)'),
+    'violation_intervals[].start_s': ('s', 'start of a flight interval with a target below threshold'),
+    'violation_intervals[].end_s': ('s', 'its end'),
+    'violation_intervals[].targets': ('index', 'targets below threshold in it'),
+    'violation_intervals[].min_margin_db': ('dB', 'lowest margin in it'),
+    'violation_intervals[].in_plan': ('bool', 'the plan itself is below threshold somewhere in it'),
+    'planned_min_margin_db': ('dB', 'lowest margin along the plan'),
+    'planned_margin_method': ('text', 'along_plan, or slot_design without beams in the bag'),
+    'planned_worst_target.index': ('index', 'target with the lowest planned margin'),
+    'planned_worst_target.time_s': ('s', 'plan time of that margin'),
+    'planned_worst_target.margin_db': ('dB', 'the lowest planned margin'),
+    'planned_time_below_threshold_s': ('s', 'time the plan itself has a target below threshold'),
+    'violation_split.in_plan_s': ('s', 'flight time below threshold where the plan is below too (plan violation)'),
+    'violation_split.flight_only_s': ('s', 'flight time below threshold where the plan holds (flight violation)'),
+    'fig8_point_m': ('m', 'the paper\'s Fig. 8 point (500, 600)'),
+    'fig8_target': ('index', 'target nearest the Fig. 8 point (lowest index on a tie)'),
+    'fig8_tied_targets': ('index', 'every target at that same distance'),
+    'flight_state': ('text', 'last /uav/flight_status state'),
+    'final_position_error_m': ('m', 'distance to the goal reported by the plant at completion'),
+    'final_position_error_odometry_m': ('m', 'distance of the last odometry sample to the goal'),
+    'saturation_time_s': ('s', 'flight time with at least one rotor clamped to [0, xi_max^2] (plant, 1 kHz)'),
+    'rotor_saturation_time_s': ('s', 'the same per rotor 1..4'),
+    'tracking_rms_error_m': ('m', 'RMS horizontal distance actual - planned'),
+    'tracking_max_error_m': ('m', 'largest horizontal distance actual - planned'),
+    'tracking_samples': ('count', 'odometry samples inside the plan\'s time span'),
+    'max_speed_mps': ('m/s', 'largest horizontal speed in flight'),
+    'v_max_mps': ('m/s', 'speed bound V_max of the scenario'),
+    'planning_wall_time_s': ('s', 'planner wall time until the plan was published (PlannerStatus.elapsed_s)'),
+    'flight_wall_time_s': ('s', 'wall time from first to last odometry sample (bag receive times)'),
+    'wall_time_sources.*': ('text', 'where each wall time comes from'),
+    'provenance.git_commit': ('text', 'source commit of the analysing tree (isac mission analyses right after flying)'),
+    'provenance.git_dirty': ('bool', 'tracked files differed from that commit'),
+    'provenance.scenario_sha256': ('sha256', 'digest of the recorded /isac/scenario message content'),
+    'provenance.params_sha256': ('sha256', 'digest of the run\'s params.yaml (all node parameters)'),
+    'provenance.params_file': ('path', 'that params.yaml'),
+    'provenance.seed': ('1', 'seed of the plant disturbances'),
+    'provenance.beam_mode': ('text', 'beams in force in flight: planned or online'),
+    'provenance.planner.phase': ('text', 'last planner phase (done, failed, ...)'),
+    'provenance.planner.converged': ('bool', 'the planner reported convergence'),
+    'provenance.planner.message': ('text', 'the planner\'s last status message (warnings included)'),
+    'provenance.planner.outer_iterations': ('count', 'outer iterations of Algorithm 1'),
+    'provenance.planner.max_constraint_violation': ('1', 'planner\'s worst scaled constraint violation'),
+    'provenance.analysed_at_utc': ('text', 'ISO 8601 time of the analysis'),
+    'message_counts.*': ('count', 'messages per recorded topic'),
+    'bag': ('path', 'the analysed bag'),
+    'figures': ('path', 'PNG figures (each with .pdf and .svg next to it)'),
+    'data_files': ('path', 'CSV files of every plotted series'),
+    'warnings': ('text', 'what the bag lacks or what to look at'),
+    'units': ('text', 'this catalogue: field path -> unit'),
+}
+
+
+def units_map() -> dict[str, str]:
+    """Field path -> unit, as written into metrics.json."""
+    return {k: u for k, (u, _) in FIELDS.items()}
 
 
 @dataclass
@@ -92,21 +207,34 @@ def trapezoid_average(t: np.ndarray, y: np.ndarray, horizon: float) -> float:
     return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)) / horizon)
 
 
-def time_below(t: np.ndarray, g: np.ndarray, th: np.ndarray | float) -> float:
-    """Total time g(t) < th(t), with g - th linear between samples (crossings located
-    exactly on each interval)."""
+def intervals_below(t: np.ndarray, g: np.ndarray, th: np.ndarray | float = 0.0) -> list[tuple[float, float]]:
+    """Maximal intervals where g(t) < th(t), with g - th linear between samples (crossings
+    located exactly on each sample interval)."""
     order = np.argsort(t, kind='stable')
     t = np.asarray(t, float)[order]
     d = (np.asarray(g, float) - np.broadcast_to(np.asarray(th, float), np.shape(g)))[order]
-    total = 0.0
+    out: list[tuple[float, float]] = []
+    start = t[0] if len(t) and d[0] < 0 else None
     for i in range(len(t) - 1):
         a, b, dt = d[i], d[i + 1], t[i + 1] - t[i]
-        if a < 0 and b < 0:
-            total += dt
-        elif a < 0 <= b or b < 0 <= a:
-            below = a if a < 0 else b
-            total += dt * (-below) / (abs(a) + abs(b)) if (abs(a) + abs(b)) > 0 else 0.0
-    return float(total)
+        if (a < 0) == (b < 0):
+            continue
+        cross = t[i] + dt * abs(a) / (abs(a) + abs(b)) if (abs(a) + abs(b)) > 0 else t[i]
+        if a < 0:            # leaving the violation
+            out.append((float(start), float(cross)))
+            start = None
+        else:                # entering it
+            start = cross
+    if start is not None:
+        out.append((float(start), float(t[-1])))
+    return out
+
+
+def time_below(t: np.ndarray, g: np.ndarray, th: np.ndarray | float) -> float:
+    """Total time g(t) < th(t) (see :func:`intervals_below`)."""
+    if len(t) < 2:
+        return 0.0
+    return float(sum(b - a for a, b in intervals_below(t, g, th)))
 
 
 def interpolate_plan(t_plan: np.ndarray, pos_plan: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -118,11 +246,9 @@ def interpolate_plan(t_plan: np.ndarray, pos_plan: np.ndarray, t: np.ndarray) ->
     return out
 
 
-def planned_rate_along_plan(scn: dict[str, Any], waypoints: dict[str, Any], sch: dict[str, Any],
-                            horizon: float) -> float:
-    """R_ave of the plan: rate (11) at every waypoint with the beams of the slot in force."""
-    from isac_beamformer import channel
-    from isac_common.scenario import load_scenario
+def _scenario_object(scn: dict[str, Any]) -> Any:
+    """An isac_common Scenario of the recorded /isac/scenario (channel model inputs)."""
+    from isac_common.scenario import load_scenario, scenario_from_dict
     base = load_scenario('paper').to_dict()
     base.update({k: scn[k] for k in ('altitude', 'num_antennas', 'p_max_w', 'beta0', 'noise_power_w',
                                      'path_loss_exponent', 'horizon_s', 'num_slots')})
@@ -130,16 +256,104 @@ def planned_rate_along_plan(scn: dict[str, Any], waypoints: dict[str, Any], sch:
                  'user_weights': scn['user_weights'].tolist(), 'targets': scn['targets'][:, :2].tolist(),
                  'gain_thresholds_w': scn['gain_thresholds_w'].tolist()})
     base.pop('gain_threshold_dbm', None)
-    from isac_common.scenario import scenario_from_dict
-    s = scenario_from_dict(base, source='bag')
-    t = np.asarray(waypoints['t'], float)
-    pos = np.asarray(waypoints['position'], float)[:, :2]
-    start = np.asarray(sch['start'], float)
-    slot = np.clip(np.searchsorted(start, t + 1e-9, side='right') - 1, 0, len(start) - 1)
-    W = np.stack(sch['w'])[slot]
-    G = np.stack(sch['gd'])[slot]
-    wsr = channel.weighted_sum_rate(pos, W, G, s)
-    return trapezoid_average(t - t[0], wsr, horizon)
+    return scenario_from_dict(base, source='bag')
+
+
+def _has_beams(data: MissionData) -> bool:
+    sch, scn = data.schedule, data.scenario
+    return (sch is not None and 'w' in sch and len(sch['w']) > 0 and all(w.size for w in sch['w'])
+            and data.waypoints is not None and len(data.waypoints['t']) > 1 and scn is not None
+            and 'num_antennas' in scn)
+
+
+def _slot_of(start: np.ndarray, t: np.ndarray) -> np.ndarray:
+    return np.clip(np.searchsorted(start, t + 1e-9, side='right') - 1, 0, len(start) - 1)
+
+
+def _step(start: np.ndarray, end: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A per-slot constant as samples (s0, v0), (e0, v0), (s1, v1), ...: its trapezoid
+    integral is exactly sum (e - s) v."""
+    t = np.ravel(np.c_[start, end])
+    v = np.repeat(np.asarray(values, float), 2, axis=0)
+    return t, v
+
+
+def planned_rate_series(data: MissionData) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, str] | None:
+    """The plan's weighted sum rate (11) over plan time: (t, wsr, user rates (K, M) or None,
+    method). ``planned_avg_rate`` is its trapezoid mean over T, the figure draws it."""
+    sch = data.schedule
+    if sch is None or not len(sch['wsr']):
+        return None
+    if _has_beams(data):
+        from isac_beamformer import channel
+        s = _scenario_object(data.scenario)
+        t = np.asarray(data.waypoints['t'], float)
+        pos = np.asarray(data.waypoints['position'], float)[:, :2]
+        slot = _slot_of(np.asarray(sch['start'], float), t)
+        W, G = np.stack(sch['w'])[slot], np.stack(sch['gd'])[slot]
+        ur = channel.user_rates(pos, W, G, s)
+        wsr = channel.weighted_sum_rate(pos, W, G, s)
+        return t - t[0], np.asarray(wsr, float), np.asarray(ur, float), 'along_plan'
+    t, wsr = _step(sch['start'], sch['end'], sch['wsr'])
+    ur = sch.get('user_rates')
+    ur_s = _step(sch['start'], sch['end'], ur)[1] if ur is not None and ur.size else None
+    return t, wsr, ur_s, 'slot_mean'
+
+
+def planned_gain_series(data: MissionData) -> tuple[np.ndarray, np.ndarray, str] | None:
+    """Received gains (12) of the plan at every target over plan time: (t, gains (K, J) [W],
+    method): along the planned waypoints with the slot's beams, or without beams in the
+    bag each slot's design-point gains held over the slot."""
+    sch = data.schedule
+    if sch is None or not len(sch['start']):
+        return None
+    if _has_beams(data):
+        from isac_beamformer import channel
+        s = _scenario_object(data.scenario)
+        t = np.asarray(data.waypoints['t'], float)
+        pos = np.asarray(data.waypoints['position'], float)[:, :2]
+        slot = _slot_of(np.asarray(sch['start'], float), t)
+        W, G = np.stack(sch['w'])[slot], np.stack(sch['gd'])[slot]
+        return t - t[0], np.asarray(channel.beam_pattern_gains(pos, W, G, s), float), 'along_plan'
+    tg = sch.get('target_gains')
+    if tg is None or not tg.size or np.isnan(tg).all():
+        return None
+    t, g = _step(sch['start'], sch['end'], tg)
+    return t, g, 'slot_design'
+
+
+def actual_margins(data: MissionData, t0: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """(mission time, margin [dB] of every target (L, J)) in flight."""
+    g = data.gains
+    if g is None or not len(g):
+        return None
+    return mission_time(g.stamp_s, t0), ratio_db(g.values['gains'], g.values['thresholds'])
+
+
+def planned_margins(data: MissionData) -> tuple[np.ndarray, np.ndarray, str] | None:
+    """(plan time, planned margin [dB] of every target (K, J), method)."""
+    pg = planned_gain_series(data)
+    if pg is None or data.scenario is None:
+        return None
+    t, g, method = pg
+    th = np.asarray(data.scenario['gain_thresholds_w'], float)
+    if g.shape[1] != th.size:
+        return None
+    return t, ratio_db(g, th[None, :]), method
+
+
+def violation_intervals(t: np.ndarray, margins: np.ndarray) -> list[dict[str, Any]]:
+    """Intervals with the worst margin below 0 dB, the targets below in each and its lowest margin."""
+    worst = margins.min(axis=1)
+    out = []
+    for a, b in intervals_below(t, worst, 0.0):
+        inside = (t >= a - 1e-9) & (t <= b + 1e-9) & (worst < 0)
+        if not inside.any():   # a crossing between two samples only
+            inside = np.argmin(np.abs(t - 0.5 * (a + b))) == np.arange(len(t))
+        below = np.where((margins[inside] < 0).any(axis=0))[0]
+        out.append({'start_s': a, 'end_s': b, 'targets': [int(j) for j in below],
+                    'min_margin_db': float(margins[inside].min())})
+    return out
 
 
 def to_dbm(w: float | np.ndarray) -> Any:
@@ -154,9 +368,25 @@ def _f(x: Any) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def scenario_digest(scn: dict[str, Any] | None) -> str | None:
+    """sha256 of the recorded scenario's content (arrays as lists, keys sorted)."""
+    if scn is None:
+        return None
+    plain = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in scn.items()}
+    return hashlib.sha256(json.dumps(plain, sort_keys=True).encode()).hexdigest()
+
+
+def fig8_targets(targets: np.ndarray) -> tuple[int, list[int]]:
+    """The target nearest :data:`FIG8_POINT` (lowest index on a tie) and every tied target."""
+    d = np.hypot(targets[:, 0] - FIG8_POINT[0], targets[:, 1] - FIG8_POINT[1])
+    tied = np.where(np.isclose(d, d.min(), rtol=0, atol=1e-6))[0]
+    return int(tied[0]), [int(j) for j in tied]
+
+
 # --------------------------------------------------------------------------- metrics
 def compute(data: MissionData) -> dict[str, Any]:
-    """All metrics of one run; missing inputs give None and a warning."""
+    """All metrics of one run; missing inputs give None and a warning. Provenance that is
+    not in the bag (commit, params) is added by :mod:`isac_bringup.analyze`."""
     warn = list(data.warnings)
     scn = data.scenario
     t0, t0_source = time_alignment(data)
@@ -164,6 +394,7 @@ def compute(data: MissionData) -> dict[str, Any]:
         warn.append('no FlightStatus with plan time: assumed plan start at sim time '
                     f'{DEFAULT_T0_S:g} s')
     m: dict[str, Any] = {
+        'schema_version': SCHEMA_VERSION, 'index_base': 0,
         'scheme': None, 'scenario': scn['name'] if scn else None,
         'theta_th_w': None, 'theta_th_dbm': None, 'gain_thresholds_w': None, 'horizon_s': None,
         'time_alignment': {'plan_start_sim_time_s': t0, 'source': t0_source,
@@ -196,27 +427,59 @@ def compute(data: MissionData) -> dict[str, Any]:
         horizon = float(data.waypoints['t'][-1] - data.waypoints['t'][0])
     m['horizon_s'] = horizon
 
-    # ---- rates
-    m['planned_avg_rate'] = None
+    _rates(data, m, t0, horizon, warn)
+    _sensing(data, m, t0, warn)
+    _flight(data, m, t0, warn)
+
+    done = [s for s in data.planner_status if s.get('phase') == 'done']
+    last = done[-1] if done else (data.planner_status[-1] if data.planner_status else None)
+    m['planning_wall_time_s'] = _f(last['elapsed_s']) if last else None
+    m['planner_avg_rate'] = _f(last['avg_rate']) if last else None
+    if last is None:
+        warn.append('no /isac/planner/status: planning wall time and planner status unknown')
+    m['wall_time_sources'] = {
+        'planning_wall_time_s': 'the planner\'s own clock (PlannerStatus.elapsed_s of its last status)',
+        'flight_wall_time_s': 'bag receive times of the first and last /uav/odometry sample'}
+    m['provenance'] = {
+        'scenario_sha256': scenario_digest(scn),
+        'planner': {'phase': last['phase'] if last else None,
+                    'converged': bool(last.get('converged')) if last else None,
+                    'message': last.get('message') if last else None,
+                    'outer_iterations': int(last.get('outer_iteration', 0)) if last else None,
+                    'max_constraint_violation': _f(last.get('max_constraint_violation')) if last else None},
+    }
+    if last is not None and 'warning' in (last.get('message') or '').lower():
+        warn.append(f"planner: {last['message']}")
+    m['message_counts'] = dict(sorted(data.counts.items()))
+    m['warnings'] = warn
+    return m
+
+
+def _rates(data: MissionData, m: dict[str, Any], t0: float, horizon: float | None, warn: list[str]) -> None:
+    m['planned_avg_rate'] = m['planned_slot_design_rate_avg'] = None
+    m['planned_avg_rate_method'] = None
+    m['planned_user_avg_rates'] = None
     sch = data.schedule
     if sch is not None and len(sch['wsr']):
         try:
-            m['planned_avg_rate'] = _f(slot_weighted_mean(sch['start'], sch['end'], sch['wsr']))
+            m['planned_slot_design_rate_avg'] = _f(slot_weighted_mean(sch['start'], sch['end'], sch['wsr']))
         except ValueError as exc:
-            warn.append(f'planned average rate: {exc}')
+            warn.append(f'planned slot rates: {exc}')
+        if horizon:
+            try:
+                t, wsr, ur, method = planned_rate_series(data)
+                m['planned_avg_rate'] = _f(trapezoid_average(t, wsr, horizon))
+                m['planned_avg_rate_method'] = method
+                if ur is not None and ur.ndim == 2:
+                    m['planned_user_avg_rates'] = [_f(trapezoid_average(t, ur[:, k], horizon))
+                                                   for k in range(ur.shape[1])]
+            except (ValueError, KeyError) as exc:
+                warn.append(f'planned average rate: {exc}')
     else:
         warn.append('no /isac/plan/beamforming: planned average rate unknown')
-    m['planned_slot_rate_avg'] = m['planned_avg_rate']
-    m['planned_avg_rate_method'] = 'slot_mean'
-    has_beams = sch is not None and 'w' in sch and all(w.size for w in sch['w'])
-    if has_beams and data.waypoints is not None and scn is not None and 'num_antennas' in scn and horizon:
-        try:
-            m['planned_avg_rate'] = _f(planned_rate_along_plan(scn, data.waypoints, sch, horizon))
-            m['planned_avg_rate_method'] = 'along_plan'
-        except (ValueError, KeyError) as exc:
-            warn.append(f'planned average rate along the plan: {exc}; using the per-slot mean')
     m['actual_avg_rate'] = None
     m['actual_user_avg_rates'] = None
+    m['zero_rate_users'] = None
     rates = data.rates
     if rates is not None and len(rates) >= 2 and horizon:
         tr = mission_time(rates.stamp_s, t0)
@@ -225,6 +488,10 @@ def compute(data: MissionData) -> dict[str, Any]:
         if ur is not None and ur.ndim == 2 and ur.shape[1]:
             m['actual_user_avg_rates'] = [_f(trapezoid_average(tr, ur[:, k], horizon))
                                           for k in range(ur.shape[1])]
+            m['zero_rate_users'] = [k for k, r in enumerate(m['actual_user_avg_rates'])
+                                    if r is not None and r < ZERO_RATE]
+            if m['zero_rate_users']:
+                warn.append(f"users {m['zero_rate_users']} (0-based) get zero rate for the whole flight")
         span = float(tr.max() - tr.min())
         if span < 0.95 * horizon:
             warn.append(f'/isac/comm/rates covers {span:.2f} s of the {horizon:.2f} s horizon: '
@@ -232,81 +499,115 @@ def compute(data: MissionData) -> dict[str, Any]:
     else:
         warn.append('fewer than two /isac/comm/rates samples (or no horizon): actual average rate unknown')
 
-    # ---- sensing
-    m['targets'] = []
-    m['min_gain_margin_db'] = None
-    m['time_below_threshold_s'] = None
-    m['fig8_target'] = None
-    g = data.gains
-    if g is not None and len(g) >= 1:
-        tg = mission_time(g.stamp_s, t0)
-        gains, ths = g.values['gains'], g.values['thresholds']
-        targets = np.asarray(scn['targets'], float) if scn else None
-        for j in range(gains.shape[1]):
-            margin = ratio_db(gains[:, j], ths[:, j])
-            m['targets'].append({
-                'index': j,
-                'position': targets[j].tolist() if targets is not None and j < len(targets) else None,
-                'threshold_w': _f(ths[-1, j]),
-                'min_gain_w': _f(gains[:, j].min()),
-                'min_margin_db': _f(margin.min()),
-                'time_below_threshold_s': time_below(tg, gains[:, j], ths[:, j]) if len(g) > 1 else 0.0,
-            })
-        margins = ratio_db(gains, ths).min(axis=1)
-        m['min_gain_margin_db'] = _f(margins.min())
-        # time when at least one target is below its threshold
-        m['time_below_threshold_s'] = time_below(tg, margins, 0.0) if len(g) > 1 else 0.0
-        if targets is not None and len(targets):
-            m['fig8_target'] = int(np.argmin(np.hypot(targets[:, 0] - FIG8_POINT[0],
-                                                       targets[:, 1] - FIG8_POINT[1])))
-    else:
-        warn.append('no /isac/sensing/beam_pattern_gain: gain margins unknown')
 
-    # ---- flight
+def _sensing(data: MissionData, m: dict[str, Any], t0: float, warn: list[str]) -> None:
+    scn = data.scenario
+    m.update({'targets': [], 'min_gain_margin_db': None, 'worst_target': None, 'time_below_threshold_s': None,
+              'time_below_threshold_target_sum_s': None, 'violation_intervals': None,
+              'planned_min_margin_db': None, 'planned_margin_method': None, 'planned_worst_target': None,
+              'planned_time_below_threshold_s': None, 'violation_split': None,
+              'fig8_point_m': list(FIG8_POINT), 'fig8_target': None, 'fig8_tied_targets': None})
+    targets = np.asarray(scn['targets'], float) if scn else None
+    if targets is not None and len(targets):
+        m['fig8_target'], m['fig8_tied_targets'] = fig8_targets(targets)
+    pm = planned_margins(data)
+    if pm is not None:
+        tp, mp, method = pm
+        worst_p = mp.min(axis=1)
+        k = int(np.argmin(worst_p))
+        m['planned_min_margin_db'] = _f(worst_p[k])
+        m['planned_margin_method'] = method
+        m['planned_worst_target'] = {'index': int(np.argmin(mp[k])), 'time_s': float(tp[k]),
+                                     'margin_db': _f(worst_p[k])}
+        m['planned_time_below_threshold_s'] = time_below(tp, worst_p, 0.0)
+    am = actual_margins(data, t0)
+    if am is None:
+        warn.append('no /isac/sensing/beam_pattern_gain: gain margins unknown')
+        return
+    tg, margins = am
+    gains, ths = data.gains.values['gains'], data.gains.values['thresholds']
+    for j in range(gains.shape[1]):
+        i = int(np.argmin(margins[:, j]))
+        m['targets'].append({
+            'index': j,
+            'position': targets[j].tolist() if targets is not None and j < len(targets) else None,
+            'threshold_w': _f(ths[-1, j]),
+            'min_gain_w': _f(gains[:, j].min()),
+            'min_margin_db': _f(margins[i, j]),
+            'min_margin_time_s': float(tg[i]),
+            'time_below_threshold_s': time_below(tg, gains[:, j], ths[:, j]),
+            'planned_min_margin_db': _f(pm[1][:, j].min()) if pm is not None and j < pm[1].shape[1] else None,
+        })
+    worst = margins.min(axis=1)
+    i = int(np.argmin(worst))
+    jw = int(np.argmin(margins[i]))
+    m['min_gain_margin_db'] = _f(worst[i])
+    m['worst_target'] = {'index': jw, 'time_s': float(tg[i]), 'margin_db': _f(worst[i]),
+                         'position': targets[jw].tolist() if targets is not None and jw < len(targets) else None}
+    m['time_below_threshold_s'] = time_below(tg, worst, 0.0)
+    m['time_below_threshold_target_sum_s'] = float(sum(t['time_below_threshold_s'] for t in m['targets']))
+    intervals = violation_intervals(tg, margins)
+    if pm is not None:
+        # the plan's worst margin at the flight's sample times (plan time = mission time)
+        tp, mp, _ = pm
+        plan_at = np.interp(tg, tp, mp.min(axis=1))
+        for iv in intervals:
+            inside = (tg >= iv['start_s'] - 1e-9) & (tg <= iv['end_s'] + 1e-9)
+            iv['in_plan'] = bool((plan_at[inside] < 0).any())
+        m['violation_split'] = {
+            'in_plan_s': time_below(tg, np.maximum(worst, plan_at), 0.0),
+            'flight_only_s': time_below(tg, np.maximum(worst, -plan_at), 0.0)}
+    else:
+        for iv in intervals:
+            iv['in_plan'] = None
+    m['violation_intervals'] = intervals
+    if m['time_below_threshold_s'] > 0:
+        warn.append(f"sensing threshold violated for {m['time_below_threshold_s']:.3f} s; worst target "
+                    f"{jw} at t = {tg[i]:.2f} s: {worst[i]:+.2f} dB")
+
+
+def _flight(data: MissionData, m: dict[str, Any], t0: float, warn: list[str]) -> None:
+    scn = data.scenario
     done = [s for s in data.flight_status if s['state'] == 'complete']
     m['flight_state'] = data.flight_status[-1]['state'] if data.flight_status else None
     m['final_position_error_m'] = _f(done[-1]['final_position_error_m']) if done else None
+    last = data.flight_status[-1] if data.flight_status else {}
+    m['saturation_time_s'] = _f(last['saturation_time_s']) if 'saturation_time_s' in last else None
+    m['rotor_saturation_time_s'] = ([_f(v) for v in last['rotor_saturation_time_s']]
+                                    if last.get('rotor_saturation_time_s') else None)
     if not done:
         warn.append('no FlightStatus "complete": flight did not finish (or was not recorded)')
     m['final_position_error_odometry_m'] = None
-    m['tracking_rms_error_m'] = m['tracking_max_error_m'] = None
+    m['tracking_rms_error_m'] = m['tracking_max_error_m'] = m['tracking_samples'] = None
     m['max_speed_mps'] = None
     m['v_max_mps'] = _f(scn['v_max']) if scn else None
     m['flight_wall_time_s'] = None
     od = data.odometry
-    if od is not None and len(od):
-        pos = od.values['position']
-        if scn:
-            m['final_position_error_odometry_m'] = _f(np.hypot(*(pos[-1, :2] - np.asarray(scn['goal'][:2]))))
-        vel = od.values.get('velocity')
-        if vel is not None and np.any(vel[:, :2]):
-            m['max_speed_mps'] = _f(np.hypot(vel[:, 0], vel[:, 1]).max())
-        elif len(od) > 1:
-            # no velocity in the odometry: finite differences of the positions
-            to = mission_time(od.stamp_s, t0)
-            dt = np.diff(to)
-            ok = dt > 0
-            sp = np.hypot(*np.diff(pos[:, :2], axis=0).T)[ok] / dt[ok]
-            m['max_speed_mps'] = _f(sp.max()) if sp.size else None
-        m['flight_wall_time_s'] = _f(od.recv_s.max() - od.recv_s.min())
-        err = tracking_error(data, t0)
-        if err is not None:
-            e = err[1]
-            m['tracking_rms_error_m'] = _f(np.sqrt(np.mean(e ** 2)))
-            m['tracking_max_error_m'] = _f(e.max())
-            m['tracking_samples'] = int(e.size)
-        else:
-            warn.append('no /isac/plan/waypoints overlapping the odometry: tracking error unknown')
-    else:
+    if od is None or not len(od):
         warn.append('no /uav/odometry: tracking error, speed and flight wall time unknown')
-
-    elapsed = [s['elapsed_s'] for s in data.planner_status]
-    m['planning_wall_time_s'] = _f(elapsed[-1]) if elapsed else None
-    if not elapsed:
-        warn.append('no /isac/planner/status: planning wall time unknown')
-    m['message_counts'] = dict(sorted(data.counts.items()))
-    m['warnings'] = warn
-    return m
+        return
+    pos = od.values['position']
+    if scn:
+        m['final_position_error_odometry_m'] = _f(np.hypot(*(pos[-1, :2] - np.asarray(scn['goal'][:2]))))
+    vel = od.values.get('velocity')
+    if vel is not None and np.any(vel[:, :2]):
+        m['max_speed_mps'] = _f(np.hypot(vel[:, 0], vel[:, 1]).max())
+    elif len(od) > 1:
+        # no velocity in the odometry: finite differences of the positions
+        to = mission_time(od.stamp_s, t0)
+        dt = np.diff(to)
+        ok = dt > 0
+        sp = np.hypot(*np.diff(pos[:, :2], axis=0).T)[ok] / dt[ok]
+        m['max_speed_mps'] = _f(sp.max()) if sp.size else None
+    m['flight_wall_time_s'] = _f(od.recv_s.max() - od.recv_s.min())
+    err = tracking_error(data, t0)
+    if err is not None:
+        e = err[1]
+        m['tracking_rms_error_m'] = _f(np.sqrt(np.mean(e ** 2)))
+        m['tracking_max_error_m'] = _f(e.max())
+        m['tracking_samples'] = int(e.size)
+    else:
+        warn.append('no /isac/plan/waypoints overlapping the odometry: tracking error unknown')
 
 
 def tracking_error(data: MissionData, t0: float) -> tuple[np.ndarray, np.ndarray] | None:

@@ -1,6 +1,6 @@
 """``isac bag info|play``: ``ros2 bag`` verbs on rosbag2 bags, with the rosbags library.
 
-    isac bag info BAG
+    isac bag info BAG          (BAG: bag directory, its .mcap/.db3 file, or a mission folder)
     isac bag play BAG [--rate R] [--topics T ...] [--exclude-topics T ...] [--loop] [--delay S]
     isac bag record [-o DIR] [-s mcap|sqlite3] (TOPIC ... | -a | -e REGEX)   (module record)
 
@@ -25,6 +25,8 @@ from typing import Any
 
 import yaml
 
+from isac_common.cliargs import USAGE_ERROR, ArgumentParser
+
 from .common import CliError, cli_node, run_verb, spin_for, split_ros_args, wait_for_graph
 from . import record
 from .msgyaml import TypeNotFound, get_interface
@@ -33,15 +35,18 @@ PROG = 'isac bag'
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description='Various rosbag related sub-commands (ros2 bag)')
+    p = ArgumentParser(prog=PROG, description='Various rosbag related sub-commands (ros2 bag)')
     sub = p.add_subparsers(dest='verb', metavar='VERB', required=True)
     info = sub.add_parser('info', help='Print information about a bag to the screen')
-    info.add_argument('bag_path', type=Path, help='Bag to open (directory with metadata.yaml)')
+    info.add_argument('bag_path', type=Path,
+                      help='Bag to open: its directory, its .mcap/.db3 file, or a mission output directory')
     play = sub.add_parser('play', help='Play back ROS data from a bag')
-    play.add_argument('bag_path', type=Path, help='Bag to open (directory with metadata.yaml)')
+    play.add_argument('bag_path', type=Path,
+                      help='Bag to open: its directory, its .mcap/.db3 file, or a mission output directory')
     play.add_argument('-r', '--rate', type=float, default=1.0, help='Rate at which to play back messages')
     play.add_argument('--topics', nargs='+', default=None, metavar='TOPIC', help='Topics to replay (default: all)')
-    play.add_argument('--exclude-topics', nargs='+', default=(), metavar='TOPIC', help='Topics not to replay')
+    play.add_argument('--exclude-topics', nargs='+', default=(), metavar='TOPIC',
+                      help='Topics not to replay (default: none)')
     play.add_argument('-l', '--loop', action='store_true', help='Enable loop playback')
     play.add_argument('-d', '--delay', type=float, default=0.0, help='Sleep S seconds before play (each loop)')
     play.add_argument('--spin-time', type=float, default=1.0, metavar='S',
@@ -70,11 +75,11 @@ def _check(bag: Path) -> dict[str, Any]:
     try:
         check_bag(bag)
     except BagError as exc:
-        raise CliError(str(exc)) from None
+        raise CliError(str(exc), USAGE_ERROR) from None
     try:
         meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
-        raise CliError(f'{bag}/metadata.yaml is not rosbag2 metadata: {exc}') from None
+        raise CliError(f'{bag}/metadata.yaml is not rosbag2 metadata: {exc}', USAGE_ERROR) from None
     return meta
 
 
@@ -125,7 +130,9 @@ def format_info(bag: Path, meta: dict[str, Any]) -> str:
 
 
 def _info(args: argparse.Namespace, _ros_args: list[str]) -> int:
-    print(format_info(args.bag_path, _check(args.bag_path)))
+    from ..bag_io import bag_directory
+    bag = bag_directory(args.bag_path)
+    print(format_info(bag, _check(bag)))
     return 0
 
 
@@ -150,7 +157,9 @@ def _play(args: argparse.Namespace, ros_args: list[str]) -> int:
 
     from ..bag_io import BagError, open_reader
     if not args.rate > 0:
-        raise CliError(f'--rate must be positive, not {args.rate:g}')
+        raise CliError(f'--rate must be positive, not {args.rate:g}', USAGE_ERROR)
+    from ..bag_io import bag_directory
+    args.bag_path = bag_directory(args.bag_path)
     _check(args.bag_path)
     try:
         reader = open_reader(args.bag_path)

@@ -19,6 +19,8 @@ import sys
 from pathlib import Path
 from typing import Iterator
 
+from isac_common.cliargs import ArgumentParser
+
 from .common import CliError, run_verb
 from .msgyaml import interface_packages
 
@@ -27,7 +29,7 @@ KINDS = (('msg', 'Messages'), ('srv', 'Services'), ('action', 'Actions'))
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description='Show information about ROS interfaces (ros2 interface)')
+    p = ArgumentParser(prog=PROG, description='Show information about ROS interfaces (ros2 interface)')
     sub = p.add_subparsers(dest='verb', metavar='VERB', required=True)
     for name, text in (('list', 'List all interface types available'),
                        ('packages', 'Output a list of packages that provide interfaces')):

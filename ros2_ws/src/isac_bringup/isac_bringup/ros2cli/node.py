@@ -9,6 +9,8 @@ import argparse
 import sys
 from typing import Any
 
+from isac_common.cliargs import ArgumentParser
+
 from .common import (CliError, add_spin_time, cli_node, full_node_names, is_hidden_name, run_verb,
                      split_ros_args, wait_for_graph)
 
@@ -16,7 +18,7 @@ PROG = 'isac node'
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description='Various node related sub-commands (ros2 node)')
+    p = ArgumentParser(prog=PROG, description='Various node related sub-commands (ros2 node)')
     sub = p.add_subparsers(dest='verb', metavar='VERB', required=True)
     ls = sub.add_parser('list', help='Output a list of available nodes')
     ls.add_argument('-a', '--all', action='store_true', help='Display all nodes even hidden ones')

@@ -15,6 +15,8 @@ from typing import Any
 
 import yaml
 
+from isac_common.cliargs import ArgumentParser
+
 from .common import CliError, add_spin_time, cli_node, run_verb, split_ros_args
 from .node import find_node
 
@@ -23,7 +25,7 @@ SERVICE_TIMEOUT = 5.0
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description='Various param related sub-commands (ros2 param)')
+    p = ArgumentParser(prog=PROG, description='Various param related sub-commands (ros2 param)')
     sub = p.add_subparsers(dest='verb', metavar='VERB', required=True)
     ls = sub.add_parser('list', help='Output a list of available parameters')
     ls.add_argument('node_name')

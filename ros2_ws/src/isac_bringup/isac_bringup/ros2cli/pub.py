@@ -58,13 +58,13 @@ def add_parser(sub: Any) -> None:
     group = p.add_mutually_exclusive_group()
     group.add_argument('-1', '--once', action='store_true', help='Publish one message and exit')
     group.add_argument('-t', '--times', type=_non_negative_int, default=0,
-                       help='Publish this number of times and then exit')
+                       help='Publish this number of times and then exit (default: 0, until Ctrl-C)')
     p.add_argument('-w', '--wait-matching-subscriptions', type=_non_negative_int, default=None, metavar='N',
                    help='Wait until finding the specified number of matching subscriptions. '
                         'Defaults to 1 when using "-1"/"--once"/"--times", otherwise defaults to 0.')
     p.add_argument('--keep-alive', metavar='S', type=float, default=0.1,
                    help='Keep publishing node alive for S seconds after the last msg (default: 0.1)')
-    p.add_argument('-n', '--node-name', help='Name of the created publishing node')
+    p.add_argument('-n', '--node-name', help='Name of the created publishing node (default: a hidden _isac_cli_pub_PID)')
     p.add_argument('--qos-reliability', choices=_RELIABILITY, default='reliable',
                    help='Quality of service reliability setting to publish with (default: reliable)')
     p.add_argument('--qos-durability', choices=_DURABILITY, default='volatile',

@@ -32,7 +32,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument('topics', nargs='*', default=[], metavar='TOPIC', help='List of topics to record')
     p.add_argument('-a', '--all', action='store_true', help='Record all topics')
     p.add_argument('-e', '--regex', default=None, metavar='REGEX',
-                   help='Record only topics matching the provided regular expression')
+                   help='Record only topics matching the provided regular expression (default: no filter)')
     p.add_argument('-o', '--output', type=Path, default=None,
                    help='Destination of the bagfile to create (default: rosbag2_<date>-<time>)')
     p.add_argument('-s', '--storage', choices=('mcap', 'sqlite3'), default='mcap',

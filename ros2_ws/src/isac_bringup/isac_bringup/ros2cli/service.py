@@ -15,6 +15,8 @@ import sys
 import time
 from typing import Any
 
+from isac_common.cliargs import ArgumentParser
+
 from .common import (CliError, add_spin_time, cli_node, is_hidden_name, normalize_name, run_verb,
                      split_ros_args, wait_for_graph, print_names_and_types)
 from .msgyaml import TypeNotFound, YamlMismatch, get_interface, message_from_yaml, message_to_yaml
@@ -23,7 +25,7 @@ PROG = 'isac service'
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description='Various service related sub-commands (ros2 service)')
+    p = ArgumentParser(prog=PROG, description='Various service related sub-commands (ros2 service)')
     sub = p.add_subparsers(dest='verb', metavar='VERB', required=True)
     ls = sub.add_parser('list', help='Output a list of available services')
     ls.add_argument('-t', '--show-types', action='store_true', help='Additionally show the service type')

@@ -21,6 +21,8 @@ import threading
 import time
 from typing import Any
 
+from isac_common.cliargs import ArgumentParser
+
 from .common import (CliError, add_qos_arguments, add_spin_time, choose_qos, cli_node, is_hidden_name,
                      normalize_name, run_verb, spin_for, split_ros_args, type_of_topic, wait_for_graph,
                      wait_for_topic_type, print_names_and_types)
@@ -33,7 +35,7 @@ DEFAULT_WINDOW_SIZE = 10000
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description='Various topic related sub-commands '
+    p = ArgumentParser(prog=PROG, description='Various topic related sub-commands '
                                 '(ros2 topic); append --ros-args ... for rclpy.')
     sub = p.add_subparsers(dest='verb', metavar='VERB', required=True)
 
@@ -47,7 +49,7 @@ def _parser() -> argparse.ArgumentParser:
     echo.add_argument('topic_name', help="Name of the ROS topic to listen to (e.g. '/uav/odometry')")
     echo.add_argument('message_type', nargs='?', help="Type of the ROS message (e.g. 'nav_msgs/msg/Odometry')")
     echo.add_argument('--once', action='store_true', help='Print the first message received and then exit')
-    echo.add_argument('--field', default=None, help="Echo a selected field of a message; '.' selects sub-fields")
+    echo.add_argument('--field', default=None, help="Echo a selected field of a message; '.' selects sub-fields (default: the whole message)")
     echo.add_argument('--full-length', '-f', action='store_true',
                       help="Output all elements of arrays, bytes and strings longer than --truncate-length")
     echo.add_argument('--truncate-length', '-l', type=int, default=DEFAULT_TRUNCATE_LENGTH,
@@ -56,7 +58,8 @@ def _parser() -> argparse.ArgumentParser:
     echo.add_argument('--no-str', action='store_true', help="Don't print string fields of messages")
     echo.add_argument('--flow-style', action='store_true', help='Print collections in flow style')
     echo.add_argument('--timeout', type=float, default=None, metavar='S',
-                      help='(isac extension) give up after S seconds without the requested message(s)')
+                      help='(isac extension) give up after S seconds without the requested message(s) '
+                           '(default: wait until Ctrl-C)')
     add_qos_arguments(echo, 'subscription')
     add_spin_time(echo, 5.0)
 
@@ -67,7 +70,7 @@ def _parser() -> argparse.ArgumentParser:
     hz.add_argument('--wall-time', action='store_true',
                     help='calculate the rate with the wall clock (the default here unless use_sim_time)')
     hz.add_argument('--duration', type=float, default=None, metavar='S',
-                    help='(isac extension) stop after S seconds of measuring')
+                    help='(isac extension) stop after S seconds of measuring (default: until Ctrl-C)')
     add_qos_arguments(hz, 'subscription')
     add_spin_time(hz, 5.0)
 
