@@ -4,7 +4,7 @@ ROS domain (embedded LocalCluster by default, any cluster with --scheduler).
 
 Resumable: a cell whose directory holds metrics.json and the same key (full configuration,
 commit and seed) is not recomputed; a failed cell is retried once on another worker, then
-reported. Writes OUT/sweep.csv, OUT/sweep.json and OUT/sweep.png.
+reported. Writes OUT/sweep.csv, OUT/sweep.json and OUT/sweep.png (+ .pdf, .svg).
 """
 from __future__ import annotations
 
@@ -51,27 +51,27 @@ def table_row(r: dict) -> dict:
 
 
 def plot(rows: list[dict], path: Path) -> None:
-    import matplotlib
-    matplotlib.use('Agg')
+    """Fig. 9 in the figures' conventions (isac_bringup.plots): PNG + PDF + SVG, one column wide."""
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    colors = {'P0': 'tab:red', 'P1': 'tab:blue', 'P2': 'tab:green'}
-    for scheme in sorted({r['scheme'] for r in rows}):
-        rs = sorted((r for r in rows if r['scheme'] == scheme and r.get('planned_avg_rate') is not None),
-                    key=lambda r: r['theta_th_dbm'])
-        if not rs:
-            continue
-        th = [r['theta_th_dbm'] for r in rs]
-        ax.plot(th, [r['planned_avg_rate'] for r in rs], '-o', color=colors.get(scheme), label=f'{scheme} planned')
-        ax.plot(th, [r['actual_avg_rate'] for r in rs], '--s', color=colors.get(scheme), label=f'{scheme} actual')
-    ax.set_xlabel('beam-pattern gain threshold $\\Theta^{th}$ [dBm]')
-    ax.set_ylabel('average weighted sum rate [bits/s/Hz]')
-    ax.set_title('Average rate vs sensing threshold (paper Fig. 9)')
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+
+    from isac_bringup.plots import COLUMN_W, SCHEME_STYLE, save, style
+    with style():
+        fig, ax = plt.subplots(figsize=(COLUMN_W, 2.8))
+        for scheme in sorted({r['scheme'] for r in rows}):
+            rs = sorted((r for r in rows if r['scheme'] == scheme and r.get('planned_avg_rate') is not None),
+                        key=lambda r: r['theta_th_dbm'])
+            if not rs:
+                continue
+            color, marker, _ls = SCHEME_STYLE.get(scheme, ('k', 'D', ':'))
+            th = [r['theta_th_dbm'] for r in rs]
+            ax.plot(th, [r['planned_avg_rate'] for r in rs], '-', marker=marker, color=color, label=f'{scheme} planned')
+            ax.plot(th, [r['actual_avg_rate'] for r in rs], '--', marker=marker, mfc='none', color=color,
+                    label=f'{scheme} actual')
+        ax.set_xlabel('gain threshold $\\Theta_{th}$ [dBm]')
+        ax.set_ylabel('$R_{ave}$ [bits/s/Hz]')
+        ax.set_title('Average rate vs sensing threshold (paper Fig. 9)')
+        ax.legend(loc='best', frameon=True, framealpha=0.8)
+        save(fig, path)
 
 
 def check_mission_inputs(params: Optional[dict], source: str) -> None:
