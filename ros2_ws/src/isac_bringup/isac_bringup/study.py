@@ -88,8 +88,8 @@ def plot_box(rows: list[dict], path: Path) -> None:
     seeds = len({r['seed'] for r in rows})
     fig.suptitle(f'Monte-Carlo over {seeds} disturbance seeds ({", ".join(sorted({r["disturbance"] for r in rows}))})')
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    from isac_bringup.plots import save
+    save(fig, path)   # PNG + PDF + SVG
 
 
 def plot_scatter(rows: list[dict], path: Path) -> None:
@@ -100,18 +100,20 @@ def plot_scatter(rows: list[dict], path: Path) -> None:
           and r['time_below_threshold_s'] is not None]
     n_prof = len({r['disturbance'] for r in rows})
     fig, ax = plt.subplots(figsize=(7, 4.8))
-    for g in sorted({group_label(r, n_prof) for r in ok}):
+    from isac_bringup.plots import PALETTE
+    colours, markers = list(PALETTE.values())[1:], 'osD^vPX*'   # colour-blind safe, and a marker each
+    for n, g in enumerate(sorted({group_label(r, n_prof) for r in ok})):
         rs = [r for r in ok if group_label(r, n_prof) == g]
         ax.scatter([r['time_below_threshold_s'] for r in rs], [r['actual_avg_rate'] for r in rs], label=g,
-                   alpha=0.75, s=28)
+                   alpha=0.75, s=28, color=colours[n % len(colours)], marker=markers[n % len(markers)])
     ax.set_xlabel('time below the sensing threshold [s]')
     ax.set_ylabel('actual average weighted sum rate [bits/s/Hz]')
     ax.set_title('Rate vs time below threshold, one point per seed')
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    from isac_bringup.plots import save
+    save(fig, path)   # PNG + PDF + SVG
 
 
 def _fmt(s: Optional[dict]) -> str:
