@@ -88,13 +88,14 @@ def _cell(values: list[Optional[float]], fmt: str) -> str:
     return f'{format(float(v.mean()), fmt)} ({format(float(v.min()), fmt)} to {format(float(v.max()), fmt)})'
 
 
-def render(metrics: list[dict], command: Optional[str] = None) -> str:
-    """The markdown table of ``metrics`` (one row per configuration)."""
+def render(metrics: list[dict], command: Optional[str] = None, title: Optional[str] = None) -> str:
+    """The markdown table of ``metrics`` (one row per configuration), under ``# title`` if given."""
     groups: dict[tuple, list[dict]] = {}
     for m in metrics:
         groups.setdefault(_key(m), []).append(m)
     head = ['scenario', 'scheme', 'beams', 'Θth [dBm]', 'n'] + [c[0] for c in COLUMNS]
-    lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
+    lines = [f'# {title}', ''] if title else []
+    lines += ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
     for (scenario, scheme, beams, th), ms in sorted(groups.items(), key=lambda kv: tuple(map(str, kv[0]))):
         th_s = format(th, '.1f') if isinstance(th, float) else str(th)
         cells = [str(scenario), str(scheme), str(beams or 'planned'), th_s, str(len(ms))]
@@ -117,6 +118,7 @@ def main(argv: Optional[list[str]] = None) -> int:
         '\nExit codes: 0 written, 2 bad input (a RUN without metrics.json), 1 output not written.'))
     ap.add_argument('runs', nargs='+', type=Path, metavar='RUN', help='mission output directories or metrics.json files')
     ap.add_argument('--out', type=Path, default=None, help='markdown file to write (default: print to stdout)')
+    ap.add_argument('--title', default='Results', help='heading above the table')
     args = ap.parse_args(argv)
     missing = [str(r) for r in args.runs if not _metrics_file(r).is_file()]
     if missing:
@@ -125,7 +127,8 @@ def main(argv: Optional[list[str]] = None) -> int:
         metrics = collect(args.runs)
     except (OSError, json.JSONDecodeError) as exc:
         return fail('isac table', f'cannot read metrics: {exc}', USAGE_ERROR)
-    text = render(metrics, command='isac table ' + ' '.join(shlex.quote(a) for a in (argv or sys.argv[1:])))
+    text = render(metrics, command='isac table ' + ' '.join(shlex.quote(a) for a in (argv or sys.argv[1:])),
+                  title=args.title)
     if args.out is None:
         print(text)
         return 0
