@@ -149,3 +149,40 @@ def test_existing_metrics_need_force_and_the_mcap_path_is_accepted(run, tmp_path
     assert analyze.main([str(mcap), '--out', str(out), '--force', '--quiet']) == 0
     again = json.loads((out / 'metrics.json').read_text())
     assert again['worst_target']['index'] == 2 and again['bag'] == str((d / 'bag').resolve())
+
+
+def test_planned_rate_and_margins_along_the_plan_with_beams(tmp_path):
+    """With beams in the bag the planned rate and margins are eq. (11) and (12) along the
+    planned waypoints with the beams of the slot in force, here recomputed from the
+    closed-form plan and the slot table of the synthetic bag."""
+    from isac_beamformer import channel
+    from isac_common.scenario import load_scenario
+    bag = syn.write_bag(tmp_path / 'bag', beams=True, topics={
+        '/isac/scenario', '/isac/plan/waypoints', '/isac/plan/beamforming', '/isac/comm/rates', '/uav/flight_status'})
+    out = tmp_path / 'out'
+    assert analyze.main([str(bag), '--out', str(out), '--quiet']) == 0
+    m = json.loads((out / 'metrics.json').read_text())
+    assert m['planned_avg_rate_method'] == 'along_plan' and m['planned_margin_method'] == 'along_plan'
+    scn = load_scenario('paper').replace(
+        altitude=syn.ALTITUDE, num_antennas=syn.N_ANT, p_max_w=1.0, beta0=1e-4, noise_power_w=1e-12,
+        path_loss_exponent=2.0, users=np.array([[400.0, 500.0], [600.0, 700.0]]), user_weights=np.array([0.5, 0.5]),
+        targets=np.array([[500.0, 600.0], [540.0, 610.0], [460.0, 590.0]]), gain_thresholds_w=np.full(3, syn.TH))
+    t = np.linspace(0, syn.T, 2001)
+    pos = syn.planned(t)
+    wsr = np.empty_like(t)
+    gains = np.empty((len(t), 3))
+    for n, (a, b, _w) in enumerate(syn.SLOTS):
+        k = (t >= a) & ((t < b) | (n == len(syn.SLOTS) - 1))
+        W, G = syn.synthetic_beams(n)
+        Wk, Gk = np.repeat(W[None], k.sum(), 0), np.repeat(G[None], k.sum(), 0)
+        wsr[k] = channel.weighted_sum_rate(pos[k], Wk, Gk, scn)
+        gains[k] = channel.beam_pattern_gains(pos[k], Wk, Gk, scn)
+    want = float(np.sum(0.5 * (wsr[1:] + wsr[:-1]) * np.diff(t)) / syn.T)
+    assert m['planned_avg_rate'] == pytest.approx(want, rel=1e-9)
+    r = rows(out / 'figures' / 'user_rates_planned.csv')
+    tc = np.array([float(x['t_s']) for x in r])
+    yc = np.array([float(x['planned_weighted_sum_rate_bps_hz']) for x in r])
+    assert float(np.sum(0.5 * (yc[1:] + yc[:-1]) * np.diff(tc)) / syn.T) == pytest.approx(want, rel=1e-9)
+    margin = 10 * np.log10(gains / syn.TH)
+    assert m['planned_min_margin_db'] == pytest.approx(margin.min(), abs=1e-9)
+    assert m['planned_worst_target']['index'] == int(np.argmin(margin.min(axis=0)))

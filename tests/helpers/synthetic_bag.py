@@ -4,7 +4,8 @@ trajectories and series whose metrics are known in closed form.
 - plan: circle of radius R about C, one turn over the horizon T; actual: the same angle
   at radius R + d(t), d(t) = D0 + D1 sin(4 pi t / T)  ->  tracking error d(t):
   RMS sqrt(D0^2 + D1^2 / 2), max D0 + D1; final position error d(T) = D0.
-- plan beams: 4 slots of unequal lengths -> planned average = duration-weighted mean.
+- plan beams: 4 slots of unequal lengths -> planned average = duration-weighted mean
+  (``beams=True``: real beams :func:`synthetic_beams` in the slots, the rate along the plan).
 - comm rates: weighted sum 2 + t/T (linear: trapezoid exact) -> actual average 2.5.
 - beam-pattern gain at target 0: th (1 + 0.5 sin(2 pi t / T)): below threshold on
   (T/2, T) -> 10 s for T = 20, min margin 10 log10(0.5); other targets at 2 th.
@@ -86,9 +87,22 @@ def dip_interval(dip: tuple[int, float, float, float]) -> tuple[float, float]:
     return c - w, c + w
 
 
+N_ANT = 8
+
+
+def synthetic_beams(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Beams of slot n (``beams=True``): W (2 users, N) of 0.4 W, Gd (N, N) PSD of 0.1 W."""
+    rng = np.random.default_rng(100 + n)
+    W = rng.normal(size=(2, N_ANT)) + 1j * rng.normal(size=(2, N_ANT))
+    W *= np.sqrt(0.4 / np.sum(np.abs(W) ** 2))
+    v = rng.normal(size=N_ANT) + 1j * rng.normal(size=N_ANT)
+    G = np.outer(v, v.conj())
+    return W, G * (0.1 / np.trace(G).real)
+
+
 def write_bag(path: Path, t0: float = 1.0, topics: set[str] | None = None,
               storage: StoragePlugin = StoragePlugin.MCAP,
-              dip: tuple[int, float, float, float] | None = None) -> Path:
+              dip: tuple[int, float, float, float] | None = None, beams: bool = False) -> Path:
     """The synthetic mission bag at ``path``; ``topics`` limits what is written."""
     ts = typestore()
     M = ts.types
@@ -133,9 +147,11 @@ def write_bag(path: Path, t0: float = 1.0, topics: set[str] | None = None,
     out.append((wall(-0.5), '/isac/plan/waypoints', 'isac_msgs/msg/Waypoints', wp))
     slots = []
     for n, (a, b, wsr) in enumerate(SLOTS):
+        W, G = synthetic_beams(n) if beams else (np.zeros((2, 0)), np.zeros((0, 0)))
         slots.append(M['isac_msgs/msg/SlotBeamforming'](
             header=hdr(-0.5), slot=n, slot_start_s=a, slot_end_s=b, uav_position=pt(*planned(np.array([b]))[0]),
-            num_antennas=0, num_users=2, w_real=f64([]), w_imag=f64([]), gd_real=f64([]), gd_imag=f64([]),
+            num_antennas=N_ANT if beams else 0, num_users=2, w_real=f64(W.real.ravel()), w_imag=f64(W.imag.ravel()),
+            gd_real=f64(G.real.ravel()), gd_imag=f64(G.imag.ravel()),
             user_rates=f64([wsr, wsr]), weighted_sum_rate=wsr, target_gains_w=f64([1.2 * TH, 2 * TH, 2 * TH]),
             power_w=1.0, sca_iterations=3, solve_time_s=0.1, status='planned', message=''))
     sched = M['isac_msgs/msg/BeamformingSchedule'](header=hdr(-0.5), scheme='P2', slots=slots)
