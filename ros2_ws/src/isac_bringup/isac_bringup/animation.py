@@ -104,10 +104,12 @@ def view_of_mission(data: MissionData, metrics: dict[str, Any],
     """The flight of an analysed bag, or None without scenario, odometry or beams."""
     if data.scenario is None or data.odometry is None or len(data.odometry) < 2:
         return None
-    beams = bm.beams_of_mission(data, beams_in_force)
+    scn = bm.scenario_from_mission(data.scenario)
+    shape = (scn.num_users, scn.num_antennas)
+    beams = {k: (w, gd) for k, (w, gd) in bm.beams_of_mission(data, beams_in_force).items()
+             if np.shape(w) == shape and np.shape(gd) == (shape[1], shape[1])}   # others: not these beams
     if not beams:
         return None
-    scn = bm.scenario_from_mission(data.scenario)
     t0 = float(metrics['time_alignment']['plan_start_sim_time_s'])
 
     def sort(series: Any, *keys: str) -> tuple:
@@ -148,16 +150,18 @@ def chosen_times(view: FlightView) -> list[float]:
 class _Panel:
     """One map axis whose artists are updated in place from frame to frame."""
 
-    def __init__(self, ax: Any, view: FlightView, gain_range: tuple[float, float]) -> None:
-        self.ax, self.view = ax, view
+    def __init__(self, ax: Any, view: FlightView, gain_range: tuple[float, float], animated: bool = False) -> None:
+        self.ax, self.view, self.animated = ax, view, animated
         g, scn = view.grid, view.scn
         self.th_dbm = bm.threshold_dbm(scn)
         self.norm = Normalize(*gain_range, clip=True)
         self.mesh = ax.pcolormesh(*_edges(g), np.full(g.shape, np.nan), cmap=bm.GAIN_CMAP, norm=self.norm,
                                   shading='flat')
         self.contour: Any = None
+        self.overlay: list[Any] = []    # static artists above the map (redrawn over it when blitting)
         if view.plan_xy is not None:
-            ax.plot(view.plan_xy[:, 0], view.plan_xy[:, 1], '--', color='white', lw=1.2, label='planned')
+            self.overlay += ax.plot(view.plan_xy[:, 0], view.plan_xy[:, 1], '--', color='white', lw=1.2,
+                                    label='planned')
         self.flown, = ax.plot([], [], '-', color='tab:orange', lw=1.6, label='flown')
         self.users = ax.scatter(scn.users[:, 0], scn.users[:, 1], c=np.zeros(scn.num_users), cmap=bm.RATE_CMAP,
                                 norm=Normalize(*bm.RATE_RANGE), marker='^', s=70, edgecolors='k', zorder=4,
@@ -165,8 +169,9 @@ class _Panel:
         self.targets = ax.scatter(scn.targets[:, 0], scn.targets[:, 1], marker='s', s=22, edgecolors='k',
                                   linewidths=0.4, facecolors=[bm.GREEN] * scn.num_targets, zorder=4,
                                   label='targets')
-        ax.scatter(*scn.start, marker='o', s=50, color='white', edgecolors='k', zorder=4)
-        ax.scatter(*scn.goal, marker='*', s=120, color='white', edgecolors='k', zorder=4)
+        self.overlay.append(ax.scatter(*scn.start, marker='o', s=50, color='white', edgecolors='k', zorder=4))
+        self.overlay.append(ax.scatter(*scn.goal, marker='*', s=120, color='white', edgecolors='k', zorder=4))
+        self.legend: Any = None
         self.uav, = ax.plot([], [], 'o', ms=9, mfc='tab:red', mec='white', zorder=5, label='UAV')
         x0, x1, y0, y1 = g.extent
         ax.set_xlim(x0, x1)
@@ -174,6 +179,22 @@ class _Panel:
         ax.set_aspect('equal')
         ax.set_xlabel('x [m]')
         ax.set_ylabel('y [m]')
+        for a in self._moving():
+            a.set_animated(animated)
+
+    def _moving(self) -> list[Any]:
+        """The artists that change from frame to frame (drawn over a cached background)."""
+        return [self.mesh] + ([self.contour] if self.contour is not None else []) + self.overlay + \
+            [self.flown, self.users, self.targets, self.uav, self.ax.title] + \
+            ([self.legend] if self.legend is not None else [])
+
+    def add_legend(self) -> None:
+        self.legend = self.ax.legend(fontsize=7, loc='lower left', framealpha=0.7)
+        self.legend.set_animated(self.animated)
+
+    def blit(self) -> None:
+        for a in self._moving():
+            self.ax.draw_artist(a)
 
     def draw(self, t: float) -> None:
         v = self.view
@@ -187,6 +208,7 @@ class _Panel:
             if np.nanmin(dbm) < self.th_dbm < np.nanmax(dbm):
                 self.contour = self.ax.contour(v.grid.xs, v.grid.ys, dbm, levels=[self.th_dbm], colors='white',
                                                linewidths=1.0)
+                self.contour.set_animated(self.animated)
         p = v.uav_at(t)
         self.uav.set_data([p[0]], [p[1]])
         k = int(np.searchsorted(v.t_odo, t, side='right'))
@@ -210,11 +232,10 @@ def _edges(g: bm.GroundGrid) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _colourbar(fig: Any, panels: Sequence[_Panel], axes: Any) -> None:
-    cb = fig.colorbar(panels[0].mesh, ax=axes, shrink=0.85, label='received beam-pattern gain [dBm] (eq. 12)')
     th = panels[0].th_dbm
+    cb = fig.colorbar(panels[0].mesh, ax=axes, shrink=0.85,
+                      label=f'received beam-pattern gain [dBm] (eq. 12); red: threshold {th:.0f} dBm')
     cb.ax.axhline(th, color='red', lw=2)
-    cb.ax.text(-0.15, panels[0].norm(th), f'$\\Theta_{{th}}$ {th:.0f} dBm', color='red', fontsize=8,
-               transform=cb.ax.transAxes, va='center', ha='right')
 
 
 def beam_map_figure(view: FlightView, path: Path, times: Sequence[float] | None = None,
@@ -231,14 +252,27 @@ def beam_map_figure(view: FlightView, path: Path, times: Sequence[float] | None 
         panels.append(panel)
     for ax in axes.ravel()[len(times):]:
         ax.set_visible(False)
-    axes.ravel()[0].legend(fontsize=7, loc='lower left', framealpha=0.7)
+    panels[0].add_legend()
     _colourbar(fig, panels, axes.ravel().tolist())
     fig.suptitle(f'Beam pattern on the ground{" (" + view.label + ")" if view.label else ""}: '
-                 f'gain at each point with the beams in force, threshold contour white')
+                 f'gain at each point with the beams in force (white: threshold contour)')
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+class _BlitPillowWriter(PillowWriter):
+    """matplotlib's GIF writer, grabbing the canvas as the caller blitted it: only the moving
+    artists are redrawn per frame over a cached background (a full redraw of the axes, ticks and
+    colour bar costs ~10x more and the frames are the same)."""
+
+    def grab_frame(self, **savefig_kwargs: Any) -> None:
+        from PIL import Image
+        w, h = self.fig.canvas.get_width_height()
+        im = Image.frombuffer('RGBA', (w, h), bytes(self.fig.canvas.buffer_rgba()), 'raw', 'RGBA', 0, 1)
+        # a fast octree palette per frame (Pillow's default median cut at save is ~10x slower)
+        self._frames.append(im.convert('RGB').quantize(colors=256, method=Image.Quantize.FASTOCTREE))
 
 
 def flight_animation(views: Sequence[FlightView], path: Path, times: Sequence[float] | None = None,
@@ -250,16 +284,21 @@ def flight_animation(views: Sequence[FlightView], path: Path, times: Sequence[fl
         raise ValueError('no flight to animate')
     if times is None:
         times = frame_times(max(v.horizon_s for v in views), min(v.scn.slot_duration_s for v in views))
-    fig, axes = plt.subplots(1, len(views), figsize=(5.2 * len(views) + 1.4, 5.0), squeeze=False)
-    panels = [_Panel(ax, v, gain_range) for ax, v in zip(axes[0], views)]
-    axes[0][0].legend(fontsize=7, loc='lower left', framealpha=0.7)
+    fig, axes = plt.subplots(1, len(views), figsize=(5.2 * len(views) + 1.4, 5.0), squeeze=False, dpi=dpi)
+    panels = [_Panel(ax, v, gain_range, animated=True) for ax, v in zip(axes[0], views)]
+    panels[0].add_legend()
     _colourbar(fig, panels, axes[0].tolist())
     path.parent.mkdir(parents=True, exist_ok=True)
-    writer = PillowWriter(fps=fps)
+    canvas = fig.canvas
+    canvas.draw()                       # everything that does not move, once
+    background = canvas.copy_from_bbox(fig.bbox)
+    writer = _BlitPillowWriter(fps=fps)
     with writer.saving(fig, str(path), dpi):
         for t in times:
+            canvas.restore_region(background)
             for panel in panels:
                 panel.draw(float(t))
+                panel.blit()
             writer.grab_frame()
     plt.close(fig)
     return path
@@ -271,10 +310,14 @@ def mission_figures(beams_in_force: dict[int, tuple[np.ndarray, np.ndarray]], da
     """``isac analyze``: beam_map.png and flight.gif of one bag (``beams_in_force`` from
     :func:`isac_bringup.beam_map.read_beams_in_force`); nothing if the bag lacks the scenario,
     odometry or beams."""
-    view = view_of_mission(data, metrics, beams_in_force)
-    if view is None:
+    try:
+        view = view_of_mission(data, metrics, beams_in_force)
+        if view is None:
+            return []
+        return [beam_map_figure(view, outdir / 'beam_map.png'), flight_animation([view], outdir / 'flight.gif')]
+    except (ValueError, KeyError, IndexError) as exc:   # inconsistent bag content: the other outputs stand
+        metrics.setdefault('warnings', []).append(f'beam map / animation not drawn: {type(exc).__name__}: {exc}')
         return []
-    return [beam_map_figure(view, outdir / 'beam_map.png'), flight_animation([view], outdir / 'flight.gif')]
 
 
 def compare_figures(runs: Sequence[tuple[Path, MissionData, dict[str, Any]]], outdir: Path) -> list[Path]:
