@@ -19,9 +19,10 @@ Parameters
     max_topics: at most this many topics are recorded (limit: a graph that creates topics
         without end cannot make the recorder subscribe without end).
     check_messages: drop messages whose bytes do not deserialize as the topic's type
-        (default true: a hostile publisher's garbage would make the bag unreadable), and
-        mission messages that fail their validator (isac_common.validation: NaN odometry,
-        beams of the wrong size or with NaN, unflyable plans), so the bag stays analysable.
+        (default true: a hostile publisher's garbage would make the bag unreadable).
+    check_content: also drop mission messages that fail their validator
+        (isac_common.validation: NaN odometry, beams of the wrong size or with NaN,
+        unflyable plans), so the bag stays analysable (default true).
 
 Messages are recorded as the serialized bytes DDS delivered (raw subscriptions; no
 deserialise/serialise round trip), with the full definitions of their types in the bag.
@@ -121,6 +122,9 @@ class RecorderNode(Node):
             description='limit: topics recorded at most (further topics are not subscribed)', read_only=True))
         self.declare_parameter('check_messages', True, d(
             description='drop messages whose bytes do not deserialize as the topic type', read_only=True))
+        self.declare_parameter('check_content', True, d(
+            description='drop mission messages that fail their validator (NaN, wrong sizes, unflyable plans)',
+            read_only=True))
         p = self.get_parameter
         self.output = Path(p('output').value) if p('output').value else None
         self.storage = str(p('storage').value)
@@ -133,6 +137,7 @@ class RecorderNode(Node):
         self.max_bytes = int(p('max_message_bytes').value)
         self.max_topics = int(p('max_topics').value)
         self.check_messages = bool(p('check_messages').value)
+        self.check_content = bool(p('check_content').value)
         self.recorder: Recorder | None = None
         self._subs: dict[str, Any] = {}
         from isac_common.validation import DropLog
@@ -186,7 +191,7 @@ class RecorderNode(Node):
                 except Exception as exc:  # noqa: BLE001 - rmw raises RMWError (or TypeError) on bad CDR
                     self.drops.drop(topic, f'bytes do not deserialize as {plan.msgtype} ({type(exc).__name__})')
                     return
-                check = _CONTENT_CHECKS.get(topic)
+                check = _CONTENT_CHECKS.get(topic) if self.check_content else None
                 if check is not None:
                     try:
                         check(msg)
