@@ -34,7 +34,8 @@ def qos_for(topic: str):
 
 def start_recorder(graph, out: Path, **params):
     proc = graph.run_node('recorder', 'isac_bringup', 'recorder',
-                          params={'output': str(out), **params}, ready_nodes=['recorder'])
+                          # random field values: byte-faithful recording is under test, not content checks
+                          params={'output': str(out), 'check_content': False, **params}, ready_nodes=['recorder'])
     proc.wait_for_output('recorder ready', stream='stderr', timeout=20)
     return proc
 
