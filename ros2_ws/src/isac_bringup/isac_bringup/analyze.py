@@ -180,16 +180,12 @@ def analyze(bag: Path, out: Path, force: bool = False) -> dict[str, Any]:
         data = load_mission(source)
         from .beam_map import read_beams_in_force
         in_force = read_beams_in_force(source)   # the beams flown, for the beam map and the animation
-        from .beam_map import read_beams_in_force
-        in_force = read_beams_in_force(source)   # the beams flown, for the beam map and the animation
     data.warnings[:0] = notes
     metrics = compute(data)
     metrics['bag'] = str(bag.resolve())
     add_provenance(metrics, bag)
     from .plots import make_figures  # matplotlib only once the input is known to be good
     figures = make_figures(data, metrics, out / 'figures')
-    from .animation import mission_figures
-    figures += mission_figures(in_force, data, metrics, out / 'figures')   # beam_map.png, flight.gif
     from .animation import mission_figures
     figures += mission_figures(in_force, data, metrics, out / 'figures')   # beam_map.png, flight.gif
     metrics['figures'] = [str(p.relative_to(out)) for p in figures if p.suffix == '.png']

@@ -69,6 +69,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     try:
         (out / 'figures').mkdir(parents=True, exist_ok=True)
         files = draw(runs, out / 'figures')
+        from isac_bringup.animation import compare_figures   # the runs' flights side by side (GIF)
+        files += compare_figures([(bag_directory(Path(r)), d, m) for d, m, r, _ in runs], out / 'figures')
         table = [{k: m.get(k) for k in HEADLINE} | {'run': r, 'beam_mode': bm} for _, m, r, bm in runs]
         (out / 'comparison.json').write_text(json.dumps(table, indent=2, default=float) + '\n')
         from isac_bringup.results_table import collect, render
