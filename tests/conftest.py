@@ -51,8 +51,10 @@ def graph(test_node, tmp_path):
     recorded the codes it expects in ``graph.expected_exit``."""
     g = Graph(test_node, tmp_path)
     g.expected_exit = {}
+    before = test_node.endpoints()
     yield g
     codes = g.shutdown()
+    test_node.destroy_endpoints_since(before)
     bad = {name: code for name, code in codes.items()
            if code not in g.expected_exit.get(name, (0,))}
     if bad:

@@ -258,12 +258,48 @@ class TestNode:
     def publisher(self, msg_type: Any, topic: str, qos: Any = 10) -> Any:
         return self.node.create_publisher(msg_type, topic, qos)
 
+    def _own_readers(self, topic: str) -> int:
+        return sum(1 for s in self.node.subscriptions if s.topic_name == topic)
+
     def wait_for_subscribers(self, topic: str, count: int = 1, timeout: float = 10.0) -> None:
+        """Until ``count`` readers of other nodes are matched on ``topic``: by every publisher this
+        node has on it (the writer's own matching, ``get_subscription_count``), else by the graph
+        cache.  The graph cache can know a reader before the writer has matched it, and a volatile
+        message published in between is lost; this node's own readers are not counted."""
         deadline = time.monotonic() + timeout
-        while self.node.count_subscribers(topic) < count:
+
+        def matched() -> bool:
+            own = self._own_readers(topic)
+            pubs = [p for p in self.node.publishers if p.topic_name == topic]
+            if pubs:
+                return all(p.get_subscription_count() >= count + own for p in pubs)
+            return self.node.count_subscribers(topic) >= count + own
+        while not matched():
             if time.monotonic() > deadline:
-                raise GraphError(f'no subscriber on {topic} within {timeout:.0f} s')
+                raise GraphError(f'fewer than {count} subscriber(s) matched on {topic} within {timeout:.0f} s')
             time.sleep(0.05)
+
+    def wait_matched(self, pub: Any, count: int = 1, timeout: float = 15.0) -> None:
+        """Until the publisher ``pub`` itself has matched ``count`` readers of other nodes."""
+        deadline = time.monotonic() + timeout
+        while pub.get_subscription_count() < count + self._own_readers(pub.topic_name):
+            if time.monotonic() > deadline:
+                raise GraphError(f'fewer than {count} reader(s) matched {pub.topic_name} within {timeout:.0f} s')
+            time.sleep(0.05)
+
+    def endpoints(self) -> set:
+        """The publishers and subscriptions this node holds now (see ``destroy_endpoints_since``)."""
+        return set(self.node.publishers) | set(self.node.subscriptions)
+
+    def destroy_endpoints_since(self, before: set) -> None:
+        """Destroy what a test created: a subscription left behind would count as a reader (and
+        fill a queue) in later tests, a latched publisher would reach their subscribers."""
+        for p in list(self.node.publishers):
+            if p not in before:
+                self.node.destroy_publisher(p)
+        for s in list(self.node.subscriptions):
+            if s not in before:
+                self.node.destroy_subscription(s)
 
     # -- services ---------------------------------------------------------------------
     def call(self, srv_type: Any, name: str, request: Any, timeout: float = 30.0) -> Any:

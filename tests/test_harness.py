@@ -5,6 +5,7 @@ user's plain rclpy script works after sourcing the workspace; exit codes are che
 import random
 import signal
 import subprocess
+import zlib
 from pathlib import Path
 
 import pytest
@@ -19,6 +20,11 @@ from msg_tools import ISAC_MSG_TYPES, fill, msg_class  # noqa: E402
 ECHO_TOPICS = [f'/harness/out/{n}' for n in ISAC_MSG_TYPES]
 
 
+def _echo_qos():
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
 def start_echo(graph, greeting='hello'):
     return graph.start('msg_echo', python_cmd(HELPERS / 'msg_echo.py'), node_name='msg_echo',
                        params={'greeting': greeting}, ready_nodes=['msg_echo'],
@@ -29,10 +35,11 @@ def start_echo(graph, greeting='hello'):
 def test_every_type_round_trips_through_another_process(graph, test_node, type_name):
     start_echo(graph)
     cls = msg_class(type_name)
-    sent = fill(cls(), random.Random(hash(type_name) & 0xffff))
-    q = test_node.collect(cls, f'/harness/out/{type_name}')
+    # a fixed seed per type (hash() of a str changes with every process: a failure could not be replayed)
+    sent = fill(cls(), random.Random(zlib.crc32(type_name.encode())))
+    q = test_node.collect(cls, f'/harness/out/{type_name}', _echo_qos())
     pub = test_node.publisher(cls, f'/harness/in/{type_name}')
-    test_node.wait_for_subscribers(f'/harness/in/{type_name}')
+    test_node.wait_matched(pub)       # the writer has matched the echo's reader (volatile topic)
     pub.publish(sent)
     got = test_node.next(q, 10.0, f'/harness/out/{type_name}')
     for field in cls.get_fields_and_field_types():
@@ -61,6 +68,9 @@ def test_readiness_timeout_names_the_process(graph):
     with pytest.raises(GraphError, match="process 'never_ready'.*topic /not/there"):
         graph.start('never_ready', python_cmd(HELPERS / 'msg_echo.py'), node_name='never_ready',
                     ready_topics=['/not/there'], timeout=3.0)
+    # Let it finish starting (a loaded machine may still be importing rclpy after 3 s): the
+    # teardown's SIGINT must then find a running node that exits cleanly.
+    graph.procs['never_ready'].wait_for_output('msg_echo ready', timeout=60.0, stream='stderr')
 
 
 def test_early_exit_is_reported_with_output(graph):
@@ -71,6 +81,7 @@ def test_early_exit_is_reported_with_output(graph):
 
 def test_sigint_exit_code_is_zero_for_a_clean_node(graph):
     proc = start_echo(graph)
+    proc.wait_for_output('msg_echo ready', stream='stderr', timeout=60.0)
     proc.signal(signal.SIGINT)
     assert proc.wait_exit(10.0) == 0
 

@@ -19,9 +19,13 @@ class Echo(Node):
         super().__init__('msg_echo')
         self.declare_parameter('greeting', 'hello')
         self._pubs = {}
+        # The echo is offered transient_local: a reader that the writer matches only after the
+        # echo was sent (discovery is not instantaneous) still receives it.
+        kept = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
         for name in ISAC_MSG_TYPES:
             cls = msg_class(name)
-            pub = self.create_publisher(cls, f'/harness/out/{name}', 10)
+            pub = self.create_publisher(cls, f'/harness/out/{name}', kept)
             self._pubs[name] = pub
             self.create_subscription(cls, f'/harness/in/{name}', pub.publish, 10)
         self.create_service(SolveBeamforming, '/harness/solve', self.solve)
@@ -46,13 +50,15 @@ class Echo(Node):
 
 def main() -> None:
     rclpy.init(args=sys.argv)
-    node = Echo()
-    try:
+    node = None
+    try:   # a SIGINT while the node is still being built is a clean stop too
+        node = Echo()
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.destroy_node()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
 
 
