@@ -19,7 +19,7 @@ from isac_bringup.cells import CellConfig
 from isac_common.cliargs import ArgumentParser
 from isac_bringup.cluster import CellRunner, InputError, add_cluster_args, client_commit, load_inputs
 
-DEFAULT_THRESHOLDS_DBM = (-40.0, -30.0, -20.0, -15.0, -10.0)
+DEFAULT_THRESHOLDS_DBM = (-40.0, -30.0, -25.0, -20.0, -15.0, -10.0)   # Fig. 9 up to where plans fail
 FIELDS = ['scheme', 'theta_th_dbm', 'status', 'planned_avg_rate', 'actual_avg_rate', 'min_gain_margin_db',
           'time_below_threshold_s', 'tracking_rms_error_m', 'wall_s', 'dir', 'message', 'disturbance', 'seed',
           'attempts', 'worker', 'key']
@@ -67,6 +67,13 @@ def plot(rows: list[dict], path: Path) -> None:
             ax.plot(th, [r['planned_avg_rate'] for r in rs], '-', marker=marker, color=color, label=f'{scheme} planned')
             ax.plot(th, [r['actual_avg_rate'] for r in rs], '--', marker=marker, mfc='none', color=color,
                     label=f'{scheme} actual')
+        # infeasible cells are marked, not dropped: the plan misses the threshold somewhere (margin < 0)
+        # or the cell has no plan at all (drawn on the axis)
+        bad = [r for r in rows if r.get('planned_avg_rate') is None
+               or (r.get('min_gain_margin_db') is not None and r['min_gain_margin_db'] < 0)]
+        if bad:
+            ax.plot([r['theta_th_dbm'] for r in bad], [r.get('planned_avg_rate') or 0.0 for r in bad], 'x',
+                    color='k', ms=8, mew=1.5, linestyle='none', label='threshold not met (infeasible)')
         ax.set_xlabel('gain threshold $\\Theta_{th}$ [dBm]')
         ax.set_ylabel('$R_{ave}$ [bits/s/Hz]')
         ax.set_title('Average rate vs sensing threshold (paper Fig. 9)')
