@@ -264,6 +264,8 @@ def _headline(m: dict[str, Any]) -> Iterable[str]:
     p = m['provenance'].get('planner') or {}
     yield (f"planning wall {f(m['planning_wall_time_s'], '.1f')} s ({p.get('outer_iterations', 'n/a')} outer "
            f"iterations, {p.get('phase') or 'n/a'})  flight wall {f(m['flight_wall_time_s'], '.1f')} s")
+    if p.get('message'):
+        yield f"planner: {p['message']}"   # its warnings (e.g. sensing only at the waypoints) belong here
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -448,7 +448,7 @@ def compute(data: MissionData) -> dict[str, Any]:
                     'outer_iterations': int(last.get('outer_iteration', 0)) if last else None,
                     'max_constraint_violation': _f(last.get('max_constraint_violation')) if last else None},
     }
-    if last is not None and 'warning' in (last.get('message') or '').lower():
+    if last is not None and any(w in (last.get('message') or '').lower() for w in ('warning', 'violat', ' only')):
         warn.append(f"planner: {last['message']}")
     m['message_counts'] = dict(sorted(data.counts.items()))
     m['warnings'] = warn
