@@ -1,0 +1,154 @@
+"""`isac study` through a real Dask cluster: a `dask scheduler` and two `dask worker`
+processes on 127.0.0.1, a four-cell Monte-Carlo study (P0, breeze, seeds 0..3, quick
+scenario) through --scheduler; one worker is SIGKILLed while its mission runs. The study
+completes, every cell's result is present exactly once (the killed cell's from the other
+worker), the killed worker's mission does not outlive it, and a rerun reuses every cell."""
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import psutil
+import pytest
+
+from graph import ROOT, isac_env
+from helpers.cheap_cells import metrics, plant_params, write_cheap_params
+
+DASK = str(Path(sys.executable).parent / 'dask')
+
+
+def _wait(predicate, timeout: float, what: str):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v = predicate()
+        if v:
+            return v
+        time.sleep(0.2)
+    raise AssertionError(f'timed out waiting for {what}')
+
+
+@pytest.fixture
+def dask_cluster(tmp_path):
+    """A scheduler and two no-nanny workers (so that a SIGKILL removes a worker for good)."""
+    env = dict(isac_env(), ISAC_SOURCE_COMMIT=f'test-{uuid.uuid4().hex[:8]}')
+    sched_file = tmp_path / 'scheduler.json'
+    logs = tmp_path / 'dask-logs'
+    logs.mkdir()
+    procs = [subprocess.Popen([DASK, 'scheduler', '--host', '127.0.0.1', '--port', '0', '--dashboard-address',
+                               '127.0.0.1:0', '--scheduler-file', str(sched_file)],
+                              stdout=open(logs / 'scheduler.log', 'w'), stderr=subprocess.STDOUT, env=env)]
+    try:
+        _wait(lambda: sched_file.is_file() and sched_file.stat().st_size > 0, 120, 'the scheduler file')
+        address = json.loads(sched_file.read_text())['address']
+        assert address.startswith('tcp://127.0.0.1:')
+        for i in range(2):
+            procs.append(subprocess.Popen(
+                [DASK, 'worker', address, '--nthreads', '1', '--no-nanny', '--host', '127.0.0.1',
+                 '--no-dashboard', '--name', f'w{i}', '--death-timeout', '120'],
+                stdout=open(logs / f'worker{i}.log', 'w'), stderr=subprocess.STDOUT, env=env))
+        from distributed import Client
+        with Client(address, timeout='60s') as c:
+            c.wait_for_workers(2, timeout=300)
+            pids = c.run(os.getpid)
+            workers = {w['name']: (a, pids[a]) for a, w in c.scheduler_info(n_workers=-1)['workers'].items()}
+        yield address, env, workers
+    finally:
+        for p in reversed(procs):
+            if p.poll() is None:
+                p.terminate()
+        for p in procs:
+            try:
+                p.wait(30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+def test_study_through_a_scheduler_survives_a_killed_worker_and_resumes(tmp_path, dask_cluster):
+    address, env, workers = dask_cluster
+    assert len(workers) == 2
+    params = write_cheap_params(tmp_path)
+    out = tmp_path / 'study'
+    cmd = [str(ROOT / 'isac'), 'study', '--scenario', 'quick', '--schemes', 'P0', '--beam-modes', 'planned',
+           '--disturbance', 'breeze', '--seeds', '0', '1', '2', '3', '--params', str(params), '--fly-infeasible',
+           '--out', str(out),
+           '--scheduler', address]
+    study = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    lines: list[str] = []
+    started = threading.Event()
+
+    def pump():
+        for line in study.stdout:
+            lines.append(line.rstrip('\n'))
+            if ': started on ' in line:
+                started.set()
+    reader = threading.Thread(target=pump, daemon=True)
+    reader.start()
+    try:
+        assert started.wait(3000), '\n'.join(lines)
+        first = next(ln for ln in lines if ': started on ' in ln)
+        victim_cell = first.split('] ')[1].split(':')[0]
+        victim_addr = first.split('started on ')[1].split(' ')[0]
+        victim_pid = int(first.split('pid ')[1].split(',')[0])
+        assert victim_addr in {a for a, _ in workers.values()}
+        assert victim_pid in {p for _, p in workers.values()}
+        # mid-cell: the worker's mission process is running
+        worker = psutil.Process(victim_pid)
+        missions = _wait(lambda: [c for c in worker.children() if 'mission' in ' '.join(c.cmdline())], 300,
+                         'the mission process of the first cell')
+        assert not any(ln.startswith(f'[study] {victim_cell}: ok') for ln in lines)
+        os.kill(victim_pid, signal.SIGKILL)
+        # the killed worker's mission stops its graph and exits (PR_SET_PDEATHSIG), it is not orphaned
+        gone, alive = psutil.wait_procs(missions, timeout=300)
+        assert not alive, [p.pid for p in alive]
+        study.wait(timeout=5400)
+    finally:
+        if study.poll() is None:
+            study.kill()
+            study.wait()
+    reader.join(10)
+    log = '\n'.join(lines)
+    assert study.returncode == 0, log[-5000:]
+
+    # the killed cell ran again, on the other worker
+    starts = [ln for ln in lines if ln.startswith(f'[study] {victim_cell}: started on ')]
+    assert len(starts) == 2 and victim_addr not in starts[1] and 'was lost' in starts[1], starts
+    rows = list(csv.DictReader(open(out / 'study.csv')))
+    assert sorted(int(r['seed']) for r in rows) == [0, 1, 2, 3]
+    assert all(r['status'] == 'ok' for r in rows), rows
+    assert len({r['key'] for r in rows}) == 4 and len({r['dir'] for r in rows}) == 4
+    # every cell's result present once: four cell directories, nothing partial left behind
+    assert sorted(p.name for p in (out / 'cells').iterdir()) == sorted(Path(r['dir']).name for r in rows)
+    for r in rows:
+        cell = Path(r['dir'])
+        m = metrics(cell)
+        assert float(r['actual_avg_rate']) == m['actual_avg_rate']
+        assert float(r['time_below_threshold_s']) == m['time_below_threshold_s']
+        assert float(r['final_position_error_m']) == m['final_position_error_m']
+        assert float(r['tracking_max_error_m']) == m['tracking_max_error_m']
+        plant = plant_params(cell)   # each cell flew its own seed with the breeze profile
+        assert plant['seed'] == int(r['seed']) and plant['wind_force_n'] == [3.0, 2.0]
+        info = json.loads((cell / 'cell.json').read_text())
+        assert info['status'] == 'ok' and info['key'] == r['key']
+        if cell.name == victim_cell:
+            assert info['worker'] != victim_addr
+        assert log.count(f'[study] {cell.name}: ok') == 1
+    # seeds matter: the four flights are not all the same
+    assert len({float(r['actual_avg_rate']) for r in rows} | {float(r['tracking_max_error_m']) for r in rows}) > 1
+    for fig in ('study_box.png', 'study_scatter.png'):
+        assert (out / fig).stat().st_size > 1000
+    summary = json.loads((out / 'study.json').read_text())['summary']
+    assert len(summary) == 1 and summary[0]['ok'] == 4
+    assert summary[0]['actual_avg_rate']['max'] == max(float(r['actual_avg_rate']) for r in rows)
+
+    # a rerun reuses all cells
+    r2 = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    assert r2.returncode == 0, r2.stdout + r2.stderr
+    assert 'all 4 cells reused' in r2.stdout
+    assert [r['status'] for r in csv.DictReader(open(out / 'study.csv'))] == ['cached'] * 4
