@@ -9,6 +9,7 @@ from isac_common.scenario import load_scenario
 
 from isac_planner import fast_channel
 from isac_planner.fast_channel import SlotChannel, toeplitz_coefficients
+from isac_common.accel import is_compiled
 
 RTOL = 1e-10
 # R_m = log2(T + sigma^2) - log2(I + sigma^2) (the reference's form of (11)): each log2 of a power
@@ -48,6 +49,12 @@ def _close(fast, ref, what, atol=0.0):
     assert np.max(err) < RTOL, (what, float(np.max(err)))
 
 
+# Without numba SlotChannel *is* the reference (numpy fallback): comparing would prove nothing.
+needs_numba = pytest.mark.skipif(not fast_channel.AVAILABLE,
+                                 reason='numba not installed (or ISAC_DISABLE_NUMBA set): no compiled kernel to check')
+
+
+@needs_numba
 @pytest.mark.parametrize('scenario', ['paper', 'quick'])
 @pytest.mark.parametrize('kind', ['low_rank', 'isotropic', 'no_sensing', 'zero_forcing'])
 def test_slot_channel_matches_reference(scenario, kind):
@@ -63,7 +70,7 @@ def test_slot_channel_matches_reference(scenario, kind):
     pos[-5:] = scn.users.mean(axis=0) + rng.normal(0.0, 1e-2, (5, 2))               # where ZF beams null
     slot = rng.integers(0, P, pos.shape[0])
     fc = SlotChannel(scn, W, Gd)
-    assert fc.compiled == fast_channel.AVAILABLE
+    assert fc.compiled and is_compiled(fast_channel._rates_jit) and is_compiled(fast_channel._gains_jit)
     r, dr = fc.user_rates_and_gradients(pos, slot)
     r0, dr0 = channel.user_rates_and_gradients(pos, W[slot], Gd[slot], scn)
     _close(r, r0, 'rates', RATE_ATOL)
@@ -76,6 +83,8 @@ def test_slot_channel_matches_reference(scenario, kind):
     g0, dg0 = channel.beam_pattern_gains_and_gradients(pos, W[slot], Gd[slot], scn)
     _close(g, g0, 'gains')
     _close(dg, dg0, 'gain gradients')
+    # the numbers above came from machine code: both kernels have a compiled signature now
+    assert fast_channel._rates_jit.signatures and fast_channel._gains_jit.signatures
 
 
 def test_toeplitz_coefficients_give_the_quadratic_form():
@@ -88,15 +97,17 @@ def test_toeplitz_coefficients_give_the_quadratic_form():
         assert np.real(h @ b) == pytest.approx(np.real(b.conj() @ S @ b), rel=1e-12)
 
 
-def test_numpy_fallback_is_the_reference():
+def test_fallback_dispatch_and_bad_indices():
+    """use_numba=False (or no numba) evaluates the reference module itself; bad slot indices and
+    mismatched lengths are refused before any kernel runs."""
     scn = load_scenario('quick')
     rng = np.random.default_rng(2)
     W, Gd = _beams(scn, 3, rng, 'low_rank')
     pos = rng.uniform(0.0, 500.0, (20, 2))
-    slot = rng.integers(0, 3, 20)
-    fc = SlotChannel(scn, W, Gd, use_numba=False)
-    r, dr = fc.user_rates_and_gradients(pos, slot)
-    r0, dr0 = channel.user_rates_and_gradients(pos, W[slot], Gd[slot], scn)
-    assert np.array_equal(r, r0) and np.array_equal(dr, dr0)
-    with pytest.raises(ValueError):
-        fc.beam_pattern_gains_and_gradients(pos, np.full(20, 3))
+    for use_numba in (False, True):
+        fc = SlotChannel(scn, W, Gd, use_numba=use_numba)
+        assert fc.compiled == (use_numba and fast_channel.AVAILABLE)
+        with pytest.raises(ValueError, match='slot index out of range'):
+            fc.beam_pattern_gains_and_gradients(pos, np.full(20, 3))
+        with pytest.raises(ValueError, match='pos and slot lengths differ'):
+            fc.user_rates_and_gradients(pos, np.zeros(19, dtype=int))
