@@ -269,8 +269,8 @@ def user_rates(data: MissionData, m: dict[str, Any], t0: float, path: Path) -> l
             ax.plot(tp, wp, color=PLANNED, ls='--', marker='s', markevery=_every(len(tp)),
                     label='planned along the plan' + (f', $R_{{ave}}$ = {rp:.2f}' if rp is not None else ''))
         ax.set_ylabel('weighted sum rate\n[bits/s/Hz]')
-        ax.legend(loc='lower center', frameon=True, framealpha=0.8)
-        ax.set_title(_title(m, 'Rates'))
+        ax.legend(loc='lower center', bbox_to_anchor=(0.5, 1.0), ncol=1, frameon=False)   # above: no data hidden
+        fig.suptitle(_title(m, 'Rates'), fontsize=8)
         edges = np.r_[t[0], 0.5 * (t[1:] + t[:-1]), t[-1]] if len(t) > 1 else np.array([t[0], t[0] + 1])
         im = hm.pcolormesh(edges, np.arange(ur.shape[1] + 1) - 0.5, ur.T, cmap='viridis', shading='flat',
                            vmin=0.0)
