@@ -71,6 +71,8 @@ class BeamformerNode(Node):
             description='SCA stop: relative change of the true weighted sum rate'))
         self.declare_parameter('max_sca_iterations', 60, ParameterDescriptor(
             description='cap on SCA iterations per slot'))
+        self.declare_parameter('max_slot_sca_iterations', 12, ParameterDescriptor(
+            description='cap on SCA iterations of a slot path (slot-integrated beams); a warm start resumes'))
         self.declare_parameter('max_request_s', 900.0, ParameterDescriptor(
             description='limit: wall seconds one service request may run; checked between slot chunks, '
                         'then the request gets an error response and its workers are stopped', read_only=True))
@@ -116,7 +118,8 @@ class BeamformerNode(Node):
 
     def solver_options(self) -> slot_solver.SolverOptions:
         return slot_solver.SolverOptions(rel_tol=float(self.get_parameter('sca_tolerance').value),
-                                         max_iterations=int(self.get_parameter('max_sca_iterations').value))
+                                         max_iterations=int(self.get_parameter('max_sca_iterations').value),
+                                         max_slot_iterations=int(self.get_parameter('max_slot_sca_iterations').value))
 
     def on_shutdown(self) -> None:
         self.stopping.set()   # a running request stops at its next check

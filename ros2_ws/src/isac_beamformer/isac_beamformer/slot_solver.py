@@ -89,6 +89,8 @@ class SolverOptions:
     max_retries: int = 3
     record_history: bool = True
     objective_points: int = 5         # slot mode: quadrature points of the slot-average rate
+    max_slot_iterations: int = 60     # slot mode: SCA iterations per call (the ascent is slow there;
+                                      # a warm start, e.g. Algorithm 1's next outer iteration, resumes it)
     ws_max_rounds: int = 25           # slot mode: working-set refinements per conic step
     ws_tol: float = 1e-8              # slot mode: a grid gain below (1 - ws_tol) Theta_th is added
     repair_max: float = 1e-4          # slot mode: relative gain shortfall repaired by mixing in S*
@@ -941,8 +943,9 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
     n_solves, t_sdp, e_prop, lam_min_all = 0, 0.0, 0.0, np.inf
     status, it = 'optimal', 0
     multi = len(sl.path) > 1
+    cap = min(opts.max_iterations, opts.max_slot_iterations) if multi else opts.max_iterations
     try:
-        for it in range(1, opts.max_iterations + 1):
+        for it in range(1, cap + 1):
             pt_new, active_new, level, info = _sca_step(sl, pt, level, active, opts)
             n_solves += info.sdp_solves
             t_sdp += info.sdp_time
@@ -961,7 +964,7 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
                 break
             R_prev = R
         else:
-            msgs.append(f'SCA iteration cap {opts.max_iterations} reached')
+            msgs.append(f'SCA iteration cap {cap} reached')
     except SolverError as exc:
         status = 'error'
         msgs.append(str(exc))

@@ -16,17 +16,23 @@ from isac_common.scenario import Scenario
 Beamformer = Callable[[np.ndarray, Optional[Sequence[Any]]], list]
 
 
-def library_beamformer(scn: Scenario, workers: int = 2) -> Beamformer:
-    """Beamformer backed by ``isac_beamformer.slot_solver`` (``solve_schedule`` when it exists,
-    else ``solve_slot`` per slot)."""
+SLOT_SCA_ITERATIONS = 12   # per Algorithm 1 outer iteration; the next one resumes from these beams
+
+
+def library_beamformer(scn: Scenario, workers: int = 2, options: Any = None) -> Beamformer:
+    """Beamformer backed by ``isac_beamformer.slot_solver.solve_schedule``.
+
+    ``positions`` (P, 2): one design point per slot; (P, K + 1, 2): the slot's grid, slot-integrated
+    beams (gains (12) at every grid point).  Slot paths get at most ``SLOT_SCA_ITERATIONS`` SCA
+    iterations per call (``options`` overrides): Algorithm 1 warm-starts the next outer iteration
+    from these beams, so the slow slot ascent continues there instead of in one long call."""
     from isac_beamformer import slot_solver
+    opts = options or slot_solver.SolverOptions(max_slot_iterations=SLOT_SCA_ITERATIONS)
 
     def beamform(positions: np.ndarray, warm_starts: Optional[Sequence[Any]] = None) -> list:
         positions = np.asarray(positions, dtype=float)
-        if hasattr(slot_solver, 'solve_schedule'):
-            return list(slot_solver.solve_schedule(scn, positions, warm_starts=warm_starts, workers=workers))
-        ws = list(warm_starts) if warm_starts is not None else [None] * len(positions)
-        return [slot_solver.solve_slot(scn, p, warm_start=w) for p, w in zip(positions, ws)]
+        return list(slot_solver.solve_schedule(scn, positions, warm_starts=warm_starts, workers=workers,
+                                               options=opts))
 
     return beamform
 
