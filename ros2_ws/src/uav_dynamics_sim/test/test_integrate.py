@@ -6,7 +6,8 @@ from uav_dynamics_sim.models import SixDofModel, ThreeDofModel
 
 from uds_test_helpers import P2_X0, smooth_controls
 
-needs_numba = pytest.mark.skipif(not I.NUMBA_AVAILABLE, reason='numba not installed')
+needs_numba = pytest.mark.skipif(not I.NUMBA_AVAILABLE, reason='numba not installed (or ISAC_DISABLE_NUMBA set): '
+                                 'only the numpy reference exists to compare')
 
 
 def test_rollout_shapes_and_time_grid(params):
@@ -135,6 +136,8 @@ def test_numba_matches_numpy(params, model_cls):
     a = I.rollout_with_sensitivities(m, x0, U, 0.5, 50, backend='numba')
     b = I.rollout_with_sensitivities(m, x0, U, 0.5, 50, backend='numpy')
     assert a.backend == 'numba' and b.backend == 'numpy'
+    from uav_dynamics_sim import _kernels
+    assert len(_kernels.rk4_rollout_sens.signatures) >= 1     # the compiled kernel ran, not a fallback
     scale = np.abs(b.x).max(axis=0)
     assert (np.abs(a.x - b.x) / scale).max() < 1e-12
     assert np.abs(a.A_k - b.A_k).max() < 1e-12 * max(1.0, np.abs(b.A_k).max())

@@ -216,7 +216,7 @@ def test_jacobian_on_clamped_rotor_branch():
 def test_numba_batch_api_matches_numpy(params, model_cls):
     from uav_dynamics_sim import _kernels
     if not _kernels.AVAILABLE:
-        pytest.skip('numba not installed')
+        pytest.skip('numba not installed (or ISAC_DISABLE_NUMBA set): no compiled kernel to compare')
     m = model_cls(params)
     rng = np.random.default_rng(8)
     x, u = random_6dof_states(rng, 24)
@@ -224,6 +224,7 @@ def test_numba_batch_api_matches_numpy(params, model_cls):
         x, u = x[:, :4], np.column_stack([rng.uniform(0, 0.7, 24), rng.uniform(-3, 3, 24)])
     X, U = x.reshape(2, 12, -1), u.reshape(2, 12, -1)
     np.testing.assert_allclose(m.f(X, U, backend='numba'), m.f(X, U), rtol=1e-14, atol=1e-12)
+    assert len(_kernels.f_batch.signatures) >= 1              # the compiled kernel ran, not a fallback
     A1, B1 = m.jacobians(X, U, backend='numba')
     A0, B0 = m.jacobians(X, U)
     np.testing.assert_allclose(A1, A0, rtol=1e-14, atol=1e-15)

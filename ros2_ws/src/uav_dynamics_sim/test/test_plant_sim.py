@@ -111,7 +111,13 @@ def test_corner_at_20mps_saturates_and_overshoots(params):
     before = log.t < 100.0 / 20.0
     assert log.position_error[before].max() < 0.01           # straight leg at trim: exact
     overshoot = log.x[:, 0].max() - 100.0                    # beyond the second leg's line x = 100
-    assert 2.0 < overshoot < 60.0
+    # Physics bound: braking from 20 m/s at the largest tilt (lift limit) with the quadratic drag,
+    # dv/dt = -(g tan(tilt) + k v^2 / m), stops in d = m / (2 k) ln(1 + k v^2 / (m g tan(tilt))):
+    # no controller overshoots less; a sound cascade stays within 2.5 d (it tilts in a few 0.1 s).
+    tilt = math.acos(1.0 / (0.9 * params.max_thrust_to_weight))
+    k, a = params.k_dx / params.mass, params.g * math.tan(tilt)
+    d_min = math.log(1.0 + k * 20.0 ** 2 / a) / (2.0 * k)
+    assert d_min < overshoot < 2.5 * d_min, (overshoot, d_min)
     assert np.abs(log.x[-100:, 0] - 100.0).max() < 2.5       # settles back onto the second leg
     # the controller's tilt limit is the rotors' lift limit: cos(tilt) >= 1 / (0.9 * 2)
     assert np.abs(log.x[:, 4:6]).max() <= math.acos(1.0 / (0.9 * params.max_thrust_to_weight)) + 0.05
