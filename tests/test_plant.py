@@ -15,7 +15,7 @@ def make_plan(stamp_sec=5):
     rolled out with the shared model code (what the planner would publish)."""
     from isac_msgs.msg import ControlProfile, Waypoints
     from isac_common.scenario import load_scenario
-    from uav_dynamics_sim.tracker import plan_from_profile
+    from uav_dynamics_sim.reference import plan_from_profile
     scn = load_scenario('quick')
     P = scn.num_slots
     slot_times = np.linspace(0.0, scn.horizon_s, P + 1)
@@ -40,7 +40,8 @@ def make_plan(stamp_sec=5):
 def start_plant(graph, **params):
     base = {'scenario': 'quick', 'real_time_factor': 10.0}
     base.update(params)
-    return graph.run_node('plant', 'uav_dynamics_sim', 'plant', node_name='plant', params=base,
+    # the plant imports numba and loads its compiled kernels: slow to come up on a loaded machine
+    return graph.run_node('plant', 'uav_dynamics_sim', 'plant', node_name='plant', params=base, timeout=90.0,
                           ready_nodes=['plant'], ready_topics=['/uav/odometry', '/uav/flight_status'])
 
 
@@ -59,9 +60,7 @@ def test_plant_flies_a_plan_with_feedforward(graph, test_node):
     assert abs(done.t - scn.horizon_s) < 1e-6
     final = ref.data[-1, :2]
     assert done.final_position_error_m == pytest.approx(float(np.hypot(*(final - scn.goal))), abs=0.01)
-    samples = []
-    while not odom.empty():
-        samples.append(odom.get())
+    samples = _drain(odom, t_end=scn.horizon_s)
     assert len(samples) >= 0.9 * scn.horizon_s * 100
     # Feed-forward replay of the planner's own rollout: the flown path is the plan (< 1 cm).
     errs = []
@@ -95,3 +94,175 @@ def test_malformed_plans_leave_the_node_alive(graph, test_node):
     done = test_node.next(status, 60.0, 'complete status', lambda m: m.state == 'complete')
     assert done.t == pytest.approx(2.0)
     test_node.node.destroy_publisher(pub_w)
+
+
+# ---------------------------------------------------------------------------------------------
+# Delivery order of the latched plan topics, and each scheme's start state
+# ---------------------------------------------------------------------------------------------
+def _stamp_t(m):
+    from isac_common.simtime import plan_time
+    return plan_time(m.header.stamp)
+
+
+def _drain(q, t_end=None, timeout=30.0):
+    """Everything in the queue; with ``t_end``, wait until a sample stamped at or after it is in
+    (the status can overtake the last odometry in the subscriber's queue on a loaded machine)."""
+    import queue
+    import time
+    out, deadline = [], time.monotonic() + timeout
+    while True:
+        try:
+            out.append(q.get(timeout=0.2 if t_end is not None else 0.0))
+        except queue.Empty:
+            if t_end is None or time.monotonic() > deadline or (out and _stamp_t(out[-1]) >= t_end - 1e-6):
+                return out
+
+
+def _euler(q):
+    """ZYX (roll, pitch, yaw) of an odometry quaternion (written here, not the plant's code)."""
+    x, y, z, w = q.x, q.y, q.z, q.w
+    return (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)), math.asin(2 * (w * y - z * x)),
+            math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def _odom_state(m):
+    r, p, y = _euler(m.pose.pose.orientation)
+    tw = m.twist.twist
+    return np.array([m.pose.pose.position.x, m.pose.pose.position.y, tw.linear.x, tw.linear.y, r, p, y,
+                     tw.angular.x, tw.angular.y, tw.angular.z])
+
+
+def _profile_solve_ivp(prof, t_eval):
+    """The profile's own flight, integrated independently of planner and plant: scipy solve_ivp
+    (DOP853, tight tolerance) of (36) slot by slot with its controls held."""
+    from scipy.integrate import solve_ivp
+    from isac_common.vehicle import VehicleParams
+    from uav_dynamics_sim.models import SixDofModel
+    model = SixDofModel(VehicleParams())
+    st = np.asarray(prof.slot_times)
+    U = np.asarray(prof.values).reshape(-1, 3)
+    x, out = np.asarray(prof.initial_state, dtype=float), []
+    for n in range(len(U)):
+        last = n + 1 == len(U)
+        ts = t_eval[(t_eval >= st[n]) & ((t_eval <= st[n + 1]) if last else (t_eval < st[n + 1]))]
+        sol = solve_ivp(lambda _t, xx: model.f(xx, U[n]), (st[n], st[n + 1]), x, method='DOP853',
+                        rtol=1e-10, atol=1e-10, dense_output=True)
+        if len(ts):
+            out.extend(sol.sol(ts).T)
+        x = sol.y[:, -1]
+    return np.array(out)
+
+
+@pytest.mark.parametrize('profile_first', [True, False], ids=['profile-first', 'waypoints-first'])
+def test_feedforward_flight_in_either_delivery_order(graph, test_node, profile_first):
+    """Latched topics have no order across topics: waypoints 0.3 s before their profile must
+    still give the feed-forward flight (log line, and odometry on the profile's own trajectory)."""
+    import time
+    from isac_common import topics
+    from isac_msgs.msg import ControlProfile, FlightStatus, Waypoints
+    from nav_msgs.msg import Odometry
+    scn, prof, wp, _ = make_plan(stamp_sec=7)
+    proc = start_plant(graph)
+    odom = test_node.collect(Odometry, topics.ODOMETRY, qos=1000)
+    status = test_node.collect(FlightStatus, topics.FLIGHT_STATUS, qos=latched_qos())
+    pub_p = test_node.publisher(ControlProfile, topics.PLAN_CONTROL_PROFILE, latched_qos())
+    pub_w = test_node.publisher(Waypoints, topics.PLAN_WAYPOINTS, latched_qos())   # destroyed by the fixture
+    first, second = ((pub_p, prof), (pub_w, wp)) if profile_first else ((pub_w, wp), (pub_p, prof))
+    first[0].publish(first[1])
+    time.sleep(0.3)
+    second[0].publish(second[1])
+    proc.wait_for_output('with 6-DoF feed-forward', timeout=60.0)
+    done = test_node.next(status, 120.0, 'complete status', lambda m: m.state == 'complete')
+    assert 'PID tracking only' not in proc.output()
+    assert done.saturation_time_s == 0.0 and len(done.rotor_saturation_time_s) == 4
+    samples = [m for m in _drain(odom, t_end=scn.horizon_s) if _stamp_t(m) >= 0.0]
+    t = np.array([_stamp_t(m) for m in samples])
+    xs = np.array([_odom_state(m) for m in samples])
+    truth = _profile_solve_ivp(prof, t)
+    assert len(t) >= 0.9 * scn.horizon_s * 100
+    assert np.hypot(*(xs[:, :2] - truth[:, :2]).T).max() < 0.01
+
+
+def _synthetic_plan(scheme, stamp_sec):
+    """A cheap plan of each scheme as the planner would publish it (no planning): P0 a straight
+    line (model 'none'), P1 an accelerating arc with a 3-DoF profile, P2 a 6-DoF profile rollout."""
+    from isac_msgs.msg import ControlProfile, Waypoints
+    if scheme == 'P2':
+        _, prof, wp, _ = make_plan(stamp_sec)
+        return prof, wp
+    t = np.linspace(0.0, 4.0, 401)
+    p0, v0 = np.array([450.0, 525.0]), np.array([-6.0, -12.0])
+    if scheme == 'P0':
+        pos, vel, acc = p0 + t[:, None] * v0, np.repeat(v0[None], len(t), 0), np.zeros((len(t), 2))
+        prof = ControlProfile(model='none', slot_times=[0.0, 2.0, 4.0], num_controls=0, values=[],
+                              initial_state=[*p0, *v0], integration_step_s=0.01)
+    else:
+        a0 = np.array([2.0, 3.5])           # constant acceleration from the initial velocity
+        pos = p0 + t[:, None] * v0 + 0.5 * t[:, None] ** 2 * a0
+        vel, acc = v0 + t[:, None] * a0, np.repeat(a0[None], len(t), 0)
+        prof = ControlProfile(model='3dof', slot_times=[0.0, 2.0, 4.0], num_controls=2,
+                              values=[0.3, 1.0, 0.3, 1.0], initial_state=[*p0, *v0], integration_step_s=0.01)
+    wp = Waypoints(scheme=scheme, t=t.tolist(), position=[Point(x=a, y=b, z=100.0) for a, b in pos],
+                   velocity=[Vector3(x=a, y=b) for a, b in vel], acceleration=[Vector3(x=a, y=b) for a, b in acc],
+                   attitude=[Vector3() for _ in t])
+    prof.header.stamp.sec = wp.header.stamp.sec = stamp_sec
+    return prof, wp
+
+
+@pytest.mark.parametrize('scheme', ['P0', 'P1', 'P2'])
+def test_each_flight_starts_in_its_plans_initial_state(graph, test_node, scheme):
+    from isac_common import topics
+    from isac_common.vehicle import VehicleParams
+    from isac_msgs.msg import ControlProfile, FlightStatus, Waypoints
+    from nav_msgs.msg import Odometry
+    from uav_dynamics_sim.models import SixDofModel
+    prof, wp = _synthetic_plan(scheme, stamp_sec=11 + ['P0', 'P1', 'P2'].index(scheme))   # one plan id each
+    proc = start_plant(graph, real_time_factor=4.0)
+    odom = test_node.collect(Odometry, topics.ODOMETRY, qos=1000)
+    status = test_node.collect(FlightStatus, topics.FLIGHT_STATUS, qos=latched_qos())
+    pub_p = test_node.publisher(ControlProfile, topics.PLAN_CONTROL_PROFILE, latched_qos())
+    pub_w = test_node.publisher(Waypoints, topics.PLAN_WAYPOINTS, latched_qos())   # destroyed by the fixture
+    pub_w.publish(wp)
+    pub_p.publish(prof)
+    test_node.next(status, 120.0, 'complete status', lambda m: m.state == 'complete')
+    assert ('with 6-DoF feed-forward' in proc.output()) == (scheme == 'P2')
+    first = min(_drain(odom), key=_stamp_t)
+    assert _stamp_t(first) == pytest.approx(0.0, abs=1e-9)
+    x0 = _odom_state(first)
+    if scheme == 'P2':                                # the 6-DoF plan's own state (33)
+        np.testing.assert_allclose(x0, prof.initial_state, rtol=0, atol=1e-9)
+    else:                                             # position, velocity of the plan ...
+        np.testing.assert_allclose(x0[:4], prof.initial_state, rtol=0, atol=1e-9)
+        # ... and an attitude whose (36) acceleration is the plan's initial acceleration
+        a = SixDofModel(VehicleParams()).f(x0, np.zeros(3))[2:4]
+        np.testing.assert_allclose(a, [wp.acceleration[0].x, wp.acceleration[0].y], atol=1e-6)
+        assert abs(x0[4]) + abs(x0[5]) > 0.05         # not level: drag and acceleration need tilt
+
+
+def test_real_time_factor_applies_to_a_running_flight(graph, test_node):
+    """At 0.02x real time the 10 s plan would take 500 wall s; set to 0 (as fast as possible)
+    mid-flight it completes well within the test's timeout.  Read-only parameters are refused."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from isac_common import topics
+    from isac_msgs.msg import ControlProfile, FlightStatus, Waypoints
+
+    def set_param(name, value):
+        v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+        res = test_node.call(SetParameters, '/plant/set_parameters',
+                             SetParameters.Request(parameters=[Parameter(name=name, value=v)]))
+        return res.results[0]
+
+    scn, prof, wp, _ = make_plan(stamp_sec=21)
+    start_plant(graph, real_time_factor=0.02)
+    status = test_node.collect(FlightStatus, topics.FLIGHT_STATUS, qos=latched_qos())
+    pub_p = test_node.publisher(ControlProfile, topics.PLAN_CONTROL_PROFILE, latched_qos())
+    pub_w = test_node.publisher(Waypoints, topics.PLAN_WAYPOINTS, latched_qos())   # destroyed by the fixture
+    pub_p.publish(prof)
+    pub_w.publish(wp)
+    test_node.next(status, 60.0, 'flying status', lambda m: m.state == 'flying')
+    assert not set_param('real_time_factor', -1.0).successful
+    assert not set_param('physics_rate_hz', 100.0).successful          # read-only
+    assert set_param('real_time_factor', 0.0).successful
+    done = test_node.next(status, 240.0, 'complete status', lambda m: m.state == 'complete')
+    assert done.t == pytest.approx(scn.horizon_s)
