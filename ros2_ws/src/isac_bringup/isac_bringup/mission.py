@@ -350,7 +350,8 @@ class Mission:
                         if m.state == 'complete':
                             timings['flight_wall_s'] = time.monotonic() - (t_fly if planned else t_plan)
                             self.say(f'flight complete: t = {m.t:.2f} s, final position error '
-                                     f'{m.final_position_error_m:.3f} m')
+                                     f'{m.final_position_error_m:.3f} m, rotors saturated '
+                                     f'{m.saturation_time_s:.2f} s')
                             return self.finish(watcher, timings)
                         if m.state == 'waiting' and m.message.startswith('rejected'):
                             raise MissionError(f'plant {m.message}', code=1)
