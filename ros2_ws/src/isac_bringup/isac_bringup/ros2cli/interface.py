@@ -21,6 +21,8 @@ from typing import Iterator
 
 from isac_common.cliargs import ArgumentParser
 
+from isac_common.cliargs import USAGE_ERROR
+
 from .common import CliError, run_verb
 from .msgyaml import interface_packages
 
@@ -93,7 +95,7 @@ def _packages(args: argparse.Namespace) -> int:
 def _package(args: argparse.Namespace) -> int:
     files = interface_packages().get(args.package_name)
     if files is None:
-        raise CliError(f"Unknown package '{args.package_name}'")
+        raise CliError(f"Unknown package '{args.package_name}'", USAGE_ERROR)
     names = sorted({f'{args.package_name}/{f.rsplit(".", 1)[0]}' for f in files
                     if f.split('/', 1)[0] in ('msg', 'srv', 'action')})
     for name in names:
@@ -106,17 +108,17 @@ def interface_path(identifier: str) -> Path:
     """The installed definition file of ``pkg/kind/Name`` (``share/pkg/kind/Name.kind``)."""
     parts = identifier.split('/')
     if len(parts) != 3 or not all(parts):
-        raise CliError(f"Invalid name '{identifier}'. Expected three parts separated by '/'")
+        raise CliError(f"Invalid name '{identifier}'. Expected three parts separated by '/'", USAGE_ERROR)
     pkg, kind, name = parts
     if kind not in ('msg', 'srv', 'action'):
-        raise CliError(f"Invalid name '{identifier}': the middle part must be msg, srv or action")
+        raise CliError(f"Invalid name '{identifier}': the middle part must be msg, srv or action", USAGE_ERROR)
     files = interface_packages().get(pkg)
     if files is None:
-        raise CliError(f"Unknown package '{pkg}' (no interface package of that name in the ament index)")
+        raise CliError(f"Unknown package '{pkg}' (no interface package of that name in the ament index)", USAGE_ERROR)
     if f'{kind}/{name}.{kind}' not in files:
         have = sorted({f.split('/', 1)[1].rsplit('.', 1)[0] for f in files if f.startswith(kind + '/')})
         raise CliError(f"Could not find the interface '{identifier}' (package {pkg} has {kind}: "
-                       f"{', '.join(have) or 'none'})")
+                       f"{', '.join(have) or 'none'})", USAGE_ERROR)
     from ament_index_python.packages import get_package_share_directory
     path = Path(get_package_share_directory(pkg)) / kind / f'{name}.{kind}'
     if not path.is_file():
@@ -173,8 +175,9 @@ class _Line:
 def definition_lines(identifier: str, show_comments: bool = True, show_nested_comments: bool = False,
                      level: int = 0) -> Iterator[str]:
     """The lines ``interface show`` prints for ``identifier`` (see the module docstring)."""
+    path = interface_path(identifier)   # validates the name first
     pkg, _kind, name = identifier.split('/')
-    for raw in interface_path(identifier).read_text().splitlines():
+    for raw in path.read_text().splitlines():
         line = _Line(pkg, name, raw.rstrip())
         text = line.text
         keep = True
@@ -194,7 +197,7 @@ def _show(args: argparse.Namespace) -> int:
     if ident == '-':
         ident = sys.stdin.readline().strip()
         if not ident:
-            raise CliError('expected an interface type on stdin')
+            raise CliError('expected an interface type on stdin', USAGE_ERROR)
     show_top = args.all_comments or not args.no_comments
     for text in definition_lines(ident, show_top, args.all_comments):
         print(text)

@@ -20,6 +20,8 @@ import argparse
 import time
 from typing import Any
 
+from isac_common.cliargs import USAGE_ERROR
+
 from .common import CliError, normalize_name
 from .msgyaml import TypeNotFound, YamlMismatch, get_interface, parse_yaml, set_message_fields
 
@@ -79,7 +81,7 @@ def add_parser(sub: Any) -> None:
 def _qos(args: argparse.Namespace) -> Any:
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     if args.qos_depth < 1:
-        raise CliError(f'--qos-depth must be at least 1, not {args.qos_depth}')
+        raise CliError(f'--qos-depth must be at least 1, not {args.qos_depth}', USAGE_ERROR)
     return QoSProfile(history=HistoryPolicy[args.qos_history.upper()], depth=args.qos_depth,
                       reliability=ReliabilityPolicy[args.qos_reliability.upper()],
                       durability=DurabilityPolicy[args.qos_durability.upper()])
@@ -128,7 +130,7 @@ def run(args: argparse.Namespace, ros_args: list[str]) -> int:
     try:
         cls = get_interface(args.message_type, 'msg')
     except TypeNotFound as exc:
-        raise CliError(str(exc)) from None
+        raise CliError(str(exc), USAGE_ERROR) from None
     values = parse_yaml_values(args.values)
     qos = _qos(args)
     times = 1 if args.once else args.times
@@ -143,7 +145,7 @@ def run(args: argparse.Namespace, ros_args: list[str]) -> int:
         try:
             set_message_fields(msg, expand_auto(values, cls, node.get_clock().now()))
         except YamlMismatch as exc:
-            raise CliError(f'Failed to populate field: {exc}') from None
+            raise CliError(f'Failed to populate field: {exc}', USAGE_ERROR) from None
         pub = node.create_publisher(cls, topic, qos)
         if wait_subs > 0:
             print(f'Waiting for at least {wait_subs} matching subscription(s)...', flush=True)
@@ -175,7 +177,7 @@ def parse_yaml_values(text: str) -> dict:
     try:
         values = parse_yaml(text)
     except YamlMismatch as exc:
-        raise CliError(str(exc)) from None
+        raise CliError(str(exc), USAGE_ERROR) from None
     if not isinstance(values, dict):
-        raise CliError('The passed value needs to be a dictionary in YAML format')
+        raise CliError('The passed value needs to be a dictionary in YAML format', USAGE_ERROR)
     return values

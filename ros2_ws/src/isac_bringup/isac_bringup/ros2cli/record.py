@@ -21,6 +21,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from isac_common.cliargs import USAGE_ERROR
+
 from .common import CliError, normalize_name
 
 NODE_NAME = 'rosbag2_recorder'
@@ -50,19 +52,19 @@ def recorder_arguments(args: argparse.Namespace, ros_args: list[str]) -> tuple[P
     """The bag directory and the recorder's argv for ``args`` (raises CliError on bad input)."""
     topics = [normalize_name(t) for t in args.topics]
     if args.all and (topics or args.regex):
-        raise CliError('give either topics, --all or --regex (with topics), not --all with others')
+        raise CliError('give either topics, --all or --regex (with topics), not --all with others', USAGE_ERROR)
     if not (topics or args.all or args.regex):
-        raise CliError('no topics to record: give TOPIC ..., -a/--all or -e/--regex REGEX')
+        raise CliError('no topics to record: give TOPIC ..., -a/--all or -e/--regex REGEX', USAGE_ERROR)
     regex = '.*' if args.all else (args.regex or '')
     try:
         re.compile(regex)
     except re.error as exc:
-        raise CliError(f'--regex {args.regex!r} is not a regular expression: {exc}') from None
+        raise CliError(f'--regex {args.regex!r} is not a regular expression: {exc}', USAGE_ERROR) from None
     out = args.output or Path(time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S'))
     if out.exists():
-        raise CliError(f"Output folder '{out}' already exists.")
+        raise CliError(f"Output folder '{out}' already exists.", USAGE_ERROR)
     if not out.resolve().parent.is_dir():
-        raise CliError(f"the parent directory of '{out}' does not exist")
+        raise CliError(f"the parent directory of '{out}' does not exist", USAGE_ERROR)
     # An empty list cannot be a parameter override: [''] names no topic.
     listed = '[' + ', '.join(_quoted(t) for t in (topics or [''])) + ']'
     argv = ['isac_bag_record', '--ros-args', '-r', f'__node:={NODE_NAME}',
