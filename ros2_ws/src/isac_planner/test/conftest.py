@@ -6,3 +6,7 @@ for pkg in ('uav_dynamics_sim', 'isac_beamformer', 'isac_planner'):
     p = os.path.join(_SRC, pkg)
     if p not in sys.path:
         sys.path.insert(0, p)
+# the shared independent checks (flyable.py) of this directory, under --import-mode=importlib
+_HERE = os.path.dirname(os.path.abspath(__file__))
+if _HERE not in sys.path:
+    sys.path.insert(0, _HERE)

@@ -8,6 +8,7 @@ from isac_common.scenario import load_scenario
 from uav_dynamics_sim.integrate import rollout
 from uav_dynamics_sim.models import SixDofModel, ThreeDofModel
 
+from flyable import assert_flyable
 from isac_planner import PenaltyOptions, PlannerOptions, plan
 from isac_planner.trajectory import stack_beams
 
@@ -122,3 +123,24 @@ def test_plan_is_deterministic_for_p1_trajectory_step(scn):
     b = plan(scn, 'P1', o, beamform=bf)
     np.testing.assert_array_equal(a.controls, b.controls)
     assert a.avg_rate == b.avg_rate
+
+
+def test_p2_plan_with_the_real_beamformer_is_flyable(scn, plans):
+    """DOP853 at 1 ms, rotor speeds and gains recomputed independently (see flyable.py)."""
+    res, _ = plans['P2']
+    assert_flyable(scn, res)
+    c = res.constraints
+    assert c.rotor_ok and c.discretisation_ok and c.max_deviation_m <= 0.05 and c.max_tilt_deg < 75
+
+
+def test_same_inputs_same_plan_bit_for_bit(scn, plans):
+    """P1 planned again with the real beamformer (process pool, warm starts in the second outer
+    iteration): the same controls, beams, rate and message, bit for bit."""
+    a, _ = plans['P1']
+    b = plan(scn, 'P1', OPTS)
+    np.testing.assert_array_equal(a.controls, b.controls)
+    Wa, Ga = stack_beams(a.beams)
+    Wb, Gb = stack_beams(b.beams)
+    np.testing.assert_array_equal(Wa, Wb)
+    np.testing.assert_array_equal(Ga, Gb)
+    assert a.avg_rate == b.avg_rate and a.message == b.message and a.nit == b.nit
