@@ -68,7 +68,7 @@ class PlannerOptions:
     abs_gain_tol: Optional[float] = None     # the paper's Gamma^th = 0.5 (absolute) when set
     beam_position: str = 'start'             # 'slot': over the slot's RK4 grid; 'start' (p(tau_{n-1})), 'mid', 'end'
     # --- trajectory subproblem (P2.7)_{vartheta, varsigma} with SLSQP (Algorithm 3)
-    sqp_maxiter: int = 50                    # SLSQP iterations per Algorithm 3 call
+    sqp_maxiter: int = 60                    # SLSQP iterations per Algorithm 3 call (= the mission config)
     sqp_ftol: float = 1e-9
     penalty_rate_tol: float = 1e-4           # leave the mu loop early once feasible and R_ave moved less
     polish: str = 'auto'                     # 'auto' (only if Algorithm 2 ends infeasible), 'always', 'never'
