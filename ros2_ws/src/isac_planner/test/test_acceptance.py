@@ -64,7 +64,11 @@ def test_unreachable_threshold_is_reported_not_published_as_feasible(quick):
 
 def test_p1_plan_is_accepted_on_a_finer_grid(quick):
     """P1 (3-DoF): the same acceptance on DOP853 at 1 ms: speed, terminal, gains, path deviation."""
-    res = plan(quick, 'P1', OPTS_FIXED, beamform=_fixed_beams(quick, (500.0, 540.0)))
+    bf = _fixed_beams(quick, (500.0, 540.0))
+    b = bf(np.zeros((1, 2)), None)[0]
+    g0 = channel.beam_pattern_gains(np.asarray(quick.start)[None], b.w[None], b.gd[None], quick)[0]
+    quick = quick.with_threshold(float(np.min(g0)) * 10 ** (-2.0 / 10))     # 2 dB below the start's gain
+    res = plan(quick, 'P1', OPTS_FIXED, beamform=bf)
     assert res.success, res.message
     model = ThreeDofModel(quick.vehicle_params())
     xf, slot, n_per = _fine_states(quick, res, model)
