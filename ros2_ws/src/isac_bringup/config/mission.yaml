@@ -13,12 +13,15 @@ planner:
     rel_gain_tol: 0.001           # Algorithm 1 stop: relative R_ave gain
     abs_gain_tol: 0.0             # the paper's absolute Gamma^th = 0.5 when > 0
     sqp_maxiter: 60               # SLSQP iterations per Algorithm 3 call
+    beam_position: start          # slot beams at: start (the paper), mid, end, or slot (whole slot grid)
 isac_beamformer:
   ros__parameters:
     beam_mode: planned            # planned (the paper) or online (re-solved at the measured position)
     workers: 2                    # processes per multi-slot request
     sca_tolerance: 0.0001         # relative change of the true sum rate
     max_sca_iterations: 60
+    max_slot_sca_iterations: 12   # SCA iterations of one slot-path solve (a warm start resumes)
+    online_beam_position: slot    # online: beams over the predicted slot path (slot) or the measured point (start)
 plant:
   ros__parameters:
     real_time_factor: 2.0         # sim s per wall s (0: as fast as possible, but a loaded machine then drops samples)

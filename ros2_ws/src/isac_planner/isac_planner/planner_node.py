@@ -62,6 +62,9 @@ class PlannerNode(Node):
         d('abs_gain_tol', 0.0, ParameterDescriptor(
             description="Algorithm 1 stop on the absolute gain (the paper's 0.5); 0 = off"))
         d('sqp_maxiter', o.sqp_maxiter, ParameterDescriptor(description='SLSQP iterations per Algorithm 3 call'))
+        d('beam_position', o.beam_position, ParameterDescriptor(
+            description="slot beams designed at: slot (the slot's whole RK4 grid, gains at every point), "
+                        "start (p(tau_n-1), the paper), mid or end"))
         d('workers', o.beamform_workers, ParameterDescriptor(
             description='beamforming processes (in-process mode, use_beamformer_service false)'))
         try:
@@ -113,6 +116,7 @@ class PlannerNode(Node):
                               rel_gain_tol=float(self.get_parameter('rel_gain_tol').value),
                               abs_gain_tol=abs_tol if abs_tol > 0 else None,
                               sqp_maxiter=int(self.get_parameter('sqp_maxiter').value),
+                              beam_position=str(self.get_parameter('beam_position').value),
                               beamform_workers=int(self.get_parameter('workers').value))
 
     def publish_progress(self, p: Any) -> None:
