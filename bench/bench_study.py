@@ -9,11 +9,11 @@ Run from the repository root (inside the workspace environment):
 Cells are the tests' cheap cells (tests/helpers/cheap_cells.py: quick scenario, P0, one
 Algorithm 1 iteration, breeze disturbances, one seed per cell), each a whole `isac mission`
 (six node processes, bag, analysis). Measured in this one process, in this order:
-1. one mission run directly (`python -m isac_bringup.cli mission` in a reserved ROS domain),
-   the baseline;
-2. K cells on a LocalCluster of 1 worker, then 2K cells on a LocalCluster of 2 workers (fresh
-   output directories: nothing reused), wall time from the client's start (cluster start-up
-   included) to the last result written;
+1. K cells on a LocalCluster of 1 worker and, at the same time (so that both see the same
+   load on a shared machine), one mission run directly (`python -m isac_bringup.cli mission`
+   in a reserved ROS domain), the baseline;
+2. then 2K cells on a LocalCluster of 2 workers (fresh output directories: nothing reused);
+   walls from the client's start (cluster start-up included) to the last result written;
 3. overhead per cell = (wall of the 1-worker run) / K - (direct mission wall), and the Dask
    bookkeeping alone = (1-worker wall - sum of the missions' own wall times on the worker) / K.
 The machine's load average is printed: on a shared machine every number moves with it.
@@ -27,6 +27,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -95,9 +96,12 @@ def main() -> int:
           f'(1/5/15 min) at start', flush=True)
     with tempfile.TemporaryDirectory(prefix='bench-study-') as d:
         tmp = Path(d)
-        direct = direct_mission(tmp, seed=0)
+        # the baseline runs beside the 1-worker run: on a shared machine both then see the same load
+        with ThreadPoolExecutor(1) as pool:
+            fut = pool.submit(direct_mission, tmp, 0)
+            one = dask_run(tmp, 1, list(range(1, 1 + k)), commit)
+            direct = fut.result()
         print(f'direct mission: {direct:.1f} s', flush=True)
-        one = dask_run(tmp, 1, list(range(1, 1 + k)), commit)
         two = dask_run(tmp, 2, list(range(1 + k, 1 + 3 * k)), commit)
     load1 = os.getloadavg()
     overhead = one['wall_s'] / one['cells'] - direct

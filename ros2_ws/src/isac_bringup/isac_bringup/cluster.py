@@ -72,7 +72,7 @@ class CellRunner:
         self.total = 0
 
     # -- cluster -------------------------------------------------------------------------------
-    def connect(self, n_cells: int) -> None:
+    def connect(self, n_cells: int, commit: Optional[str] = None) -> None:
         from distributed import Client, LocalCluster
         if self.scheduler:
             self.client = Client(self.scheduler, timeout='60s')
@@ -81,9 +81,12 @@ class CellRunner:
             n = self.jobs or os.cpu_count() or 1
             n = max(1, min(n, n_cells))
             # processes: each worker its own process and ROS domain; one thread: one cell at a time
+            # the embedded workers run this very tree: they take the client's commit (read once, at
+            # start), so a commit made while the study runs does not make them refuse its cells
+            env = {'ISAC_SOURCE_COMMIT': commit} if commit and commit != 'unknown' else {}
             self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host='127.0.0.1',
                                         dashboard_address='127.0.0.1:0', memory_limit=0,
-                                        silence_logs=logging.ERROR)
+                                        silence_logs=logging.ERROR, env=env)
             self.client = Client(self.cluster)
             where = f'embedded LocalCluster ({n} worker processes)'
         self.say(f'Dask: {where}; dashboard {self.client.dashboard_link}')
@@ -197,7 +200,7 @@ class CellRunner:
         if not todo:
             self.say(f'all {len(configs)} cells reused from {self.cells_dir}; no cluster needed')
             return [rows[n] for n in names]
-        self.connect(len(todo))
+        self.connect(len(todo), commit=todo[0].commit)
         try:
             self._run(todo, rows, on_row)
         finally:
