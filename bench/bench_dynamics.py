@@ -5,10 +5,16 @@ Run from the repository root:
     PYTHONPATH=ros2_ws/src/isac_common:ros2_ws/src/uav_dynamics_sim .venv/bin/python bench/bench_dynamics.py [--json]
 
 Reports
-1. simulated seconds per wall second of the 30 s mission flown by the 6-DoF plant with the cascaded
-   PID at 100 Hz and the 0.01 s RK4 step (target >= 200x real time), PID-only and with feed-forward;
+1. simulated seconds per wall second of the 30 s mission flown by the plant (saturated rotors, RK4
+   physics at 1 kHz, cascaded PID at 100 Hz), PID-only and with feed-forward, against physics at
+   the planner's 100 Hz and the numpy plant;
 2. RK4 rollout of the 6-DoF model over 60 slots x 50 steps: numba vs pure numpy, same process;
 3. rollout_with_sensitivities (per-step exact A_k, B_k) for the same horizon.
+
+``--plan SCENARIO`` (needs the whole workspace; minutes of planning) instead plans P2 with
+``isac_planner.planner.plan`` and flies it on the plant offline: actual-vs-planned error, time in
+rotor saturation, maximum tilt, and the plan's controls integrated open loop at 1 ms against the
+plan's own states.
 """
 from __future__ import annotations
 
@@ -50,11 +56,48 @@ def doublets(rng, n_slots, amp=(1500.0, 1500.0, 1.5e4)):
     return np.stack([a, -a, -a, a], axis=1).reshape(-1, 3)
 
 
+def plant_fidelity(scenario: str) -> dict:
+    """Plan P2 on ``scenario`` and fly it on the plant (see the module docstring)."""
+    for pkg in ('isac_beamformer', 'isac_planner'):
+        p = os.path.join(_ROOT, 'ros2_ws', 'src', pkg)
+        if p not in sys.path:
+            sys.path.insert(0, p)
+    from isac_common.scenario import load_scenario
+    from isac_planner.planner import plan
+    scn = load_scenario(scenario)
+    params = scn.vehicle_params()
+    t0 = time.perf_counter()
+    res = plan(scn, 'P2')
+    out = {'scenario': scenario, 'planning_s': time.perf_counter() - t0, 'plan_success': bool(res.success),
+           'plan_message': res.message}
+    U = np.asarray(res.controls).reshape(-1, 3)
+    st = np.asarray(res.slot_times)
+    x0 = np.asarray(res.initial_state)
+    ff, ref = plan_from_profile(st, U, x0, params, integration_step_s=params.integration_step_s)
+    log = simulate_tracking(x0, float(st[-1] - st[0]), ref, params=params, feedforward=ff)
+    Ts = float(st[1] - st[0])
+    fine = integrate.rollout(SixDofModel(params), x0, U, Ts, int(round(Ts / 0.001)))
+    k = int(round(params.integration_step_s / 0.001))
+    out.update(actual_vs_planned_max_m=float(log.position_error.max()),
+               actual_vs_planned_rms_m=log.rms_position_error, saturation_time_s=log.saturation_time_s,
+               max_tilt_deg=float(np.degrees(np.abs(log.x[:, 4:6]).max())),
+               open_loop_1ms_vs_plan_max_m=float(np.hypot(*(fine.x[::k, :2] - ref.data[:, :2]).T).max()))
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--repeat', type=int, default=5, help='timing repetitions (best is reported)')
     ap.add_argument('--json', action='store_true', help='also print the figures as one JSON line')
+    ap.add_argument('--plan', metavar='SCENARIO', help='plan P2 on SCENARIO and fly it on the plant')
     args = ap.parse_args(argv)
+    if args.plan:
+        res = plant_fidelity(args.plan)
+        for k, v in res.items():
+            print(f'{k:32s} {v}')
+        if args.json:
+            print(json.dumps(res))
+        return 0
 
     params = VehicleParams()
     model = SixDofModel(params)
