@@ -27,7 +27,7 @@ paper: setup
 	./isac mission --scheme P1 --out out/paper/P1 $(ARGS)
 	./isac mission --scheme P2 --out out/paper/P2 $(ARGS)
 	./isac compare out/paper/P0 out/paper/P1 out/paper/P2 --out out/paper
-	./isac table out/paper/P0 out/paper/P1 out/paper/P2 --out docs/results.md
+	./isac table out/paper/P0 out/paper/P1 out/paper/P2 --out docs/results.md --title "Results (paper scenario, make paper)"
 
 sweep: setup
 	./isac sweep --out out/sweep $(ARGS)
