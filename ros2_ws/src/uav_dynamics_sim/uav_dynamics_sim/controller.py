@@ -162,8 +162,6 @@ class CascadedPidTracker:
         self._ipos = [0.0, 0.0]
         self._iatt = [0.0, 0.0]
         self._lam = 0.0
-        self._tilt_limited_prev = False
-        self._sat_prev = (False, False, False)
 
     def set_reference(self, reference: Reference, feedforward: Optional[FeedForward] = None) -> None:
         if feedforward is not None and not reference.has_attitude:

@@ -190,12 +190,6 @@ class SixDofModel(_Model):
         dx[..., 5] = np.broadcast_to(d_pitch, batch)[..., None]
         return s, dx, np.array(eq.EQ6_ROTOR_SQ_DU)
 
-    def gyro_lambda(self, x, u) -> np.ndarray:
-        """Lambda = -xi1 + xi2 - xi3 + xi4 of (18) (with the sqrt floor of _equations.XI_SQ_FLOOR)."""
-        x, u, batch = _prep(x, u, self.nx, self.nu)
-        lam = eq.eq6_lambda(x[..., 4], x[..., 5], u[..., 0], u[..., 1], u[..., 2], self.p)
-        return np.broadcast_to(lam, batch).copy()
-
     def control_feasibility(self, x, u) -> Feasibility:
         """Check that the rotor speeds are real (xi_i^2 >= 0) and |u_i| <= U_i^max (38a)."""
         x, u, batch = _prep(x, u, self.nx, self.nu)
