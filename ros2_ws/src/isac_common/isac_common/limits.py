@@ -47,7 +47,8 @@ class Limits:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0 \
+                    or (f.type in ('int', int) and not isinstance(v, int)):
                 raise InputError(f'must be a positive finite number, got {v!r}', field=f.name)
 
     def check(self, name: str, what: str, value: Any, *, source: str = '') -> None:
@@ -100,7 +101,8 @@ def declare_limits(node: Any) -> Limits:
     for f in dataclasses.fields(Limits):
         default = getattr(DEFAULT_LIMITS, f.name)
         node.declare_parameter(f.name, default, ParameterDescriptor(
-            description=f'{DESCRIPTIONS[f.name]} (default {default})', read_only=True))
+            description=f'{DESCRIPTIONS[f.name]} (default {default})', read_only=True,
+            dynamic_typing=True))   # -p max_horizon_s:=7200 (an int) is fine; a string is refused below
     return limits_from_node(node)
 
 
@@ -109,5 +111,5 @@ def limits_from_node(node: Any) -> Limits:
     values = {}
     for f in dataclasses.fields(Limits):
         v = node.get_parameter(f.name).value
-        values[f.name] = float(v) if f.type in ('float', float) and isinstance(v, int) else v
+        values[f.name] = float(v) if f.type in ('float', float) and isinstance(v, int) and not isinstance(v, bool) else v
     return Limits(**values)

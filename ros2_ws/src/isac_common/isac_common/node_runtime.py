@@ -8,6 +8,7 @@ from typing import Callable, Optional
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
 from .qos import LATCHED_QOS
@@ -28,6 +29,9 @@ def run_node(factory: Callable[[], Node], threads: int = 1, args: Optional[list[
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except ParameterException as exc:   # e.g. -p workers:=abc: one line, not a traceback
+        name = getattr(node, 'get_name', lambda: 'node')() if node is not None else 'node'
+        raise SystemExit(f'{name}: error: bad parameter: {exc}') from None
     finally:
         if node is not None:
             if hasattr(node, 'on_shutdown'):
