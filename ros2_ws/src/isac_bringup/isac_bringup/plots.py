@@ -286,29 +286,29 @@ def user_rates(data: MissionData, m: dict[str, Any], t0: float, path: Path) -> l
         return save(fig, path)
 
 
-TRACKING_FLOOR_MM = 1e-3
-
-
 def tracking(data: MissionData, m: dict[str, Any], t0: float, path: Path) -> list[Path]:
     err = tracking_error(data, t0)
     if err is None:
         return []
     mm = err[1] * 1e3
     write_csv(path.with_name('tracking_error.csv'), {'t_s': err[0], 'error_mm': mm})
+    positive = mm[mm > 0]
+    # exact zeros cannot sit on a log axis: they are drawn at a floor a decade below the
+    # smallest non-zero error (or 1e-6 mm), and the legend says so
+    floor = float(positive.min()) / 10 if positive.size else 1e-6
     with style():
-        fig, ax = plt.subplots(figsize=(COLUMN_W, 2.2))
+        fig, ax = plt.subplots(figsize=(COLUMN_W, 2.3))
         slot_lines(ax, data)
-        ax.semilogy(err[0], np.maximum(mm, TRACKING_FLOOR_MM), color=ACTUAL, marker='o',
+        ax.semilogy(err[0], np.maximum(mm, floor), color=ACTUAL, marker='o',
                     markevery=_every(len(mm)), label='|actual - planned|')
-        if (mm < TRACKING_FLOOR_MM).any():   # an exact tracker: zeros drawn at the floor, and said
-            ax.axhline(TRACKING_FLOOR_MM, color='0.5', lw=0.6, ls=':',
-                       label=f'values below {TRACKING_FLOOR_MM:g} mm drawn here')
+        if (mm <= 0).any():
+            ax.axhline(floor, color='0.5', lw=0.6, ls=':', label=f'exact zeros drawn at {floor:.2g} mm')
         ax.set_xlabel('mission time [s]')
         ax.set_ylabel('tracking error [mm]')
         ax.legend(loc='best', frameon=True, framealpha=0.8)
         rms, mx = m.get('tracking_rms_error_m'), m.get('tracking_max_error_m')
-        stats = f', RMS {rms * 1e3:.4g} mm, max {mx * 1e3:.4g} mm' if rms is not None and mx is not None else ''
-        ax.set_title(_title(m, 'Tracking error' + stats))
+        stats = f'\nRMS {rms * 1e3:.3g} mm, max {mx * 1e3:.3g} mm' if rms is not None and mx is not None else ''
+        ax.set_title(_title(m, 'Tracking error') + stats)
         return save(fig, path)
 
 
