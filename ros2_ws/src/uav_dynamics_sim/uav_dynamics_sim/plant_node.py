@@ -60,10 +60,12 @@ class PlantNode(Node):
         self.declare_parameter('odom_vel_std_mps', 0.0, _ro('odometry velocity noise std [m/s]'))
         self.declare_parameter('motor_tau_s', 0.0, _ro('first-order motor lag time constant [s]'))
         self.declare_parameter('seed', 0, _ro('seed of the disturbances'))
+        from isac_common.limits import declare_limits
         from isac_common.scenario import ScenarioError, load_scenario
         pv = lambda name: self.get_parameter(name).value  # noqa: E731
         try:
-            self.scenario = load_scenario(pv('scenario'))
+            self.limits = declare_limits(self)
+            self.scenario = load_scenario(pv('scenario'), limits=self.limits)
             self.params = self.scenario.vehicle_params()
             self.disturbances = Disturbances(
                 wind_force_n=tuple(pv('wind_force_n')), gust_std_n=float(pv('gust_std_n')),
@@ -157,6 +159,16 @@ class PlantNode(Node):
         self.flight_thread.start()
 
     def on_beams(self, msg: SlotBeamforming) -> None:
+        from isac_common import validation
+        from isac_common.errors import InputError
+        scn = self.scenario
+        try:   # a hostile slot index (say 4e9) must not release the lock-step of every slot
+            validation.slot_beams(msg, scn.num_antennas, scn.num_users, scn.num_slots, self.limits)
+        except InputError as exc:
+            if not hasattr(self, 'drops'):
+                self.drops = validation.DropLog(self.get_logger())
+            self.drops.drop(topics.BEAMFORMING, exc)
+            return
         with self.beams_cv:
             self.beams_slot = max(self.beams_slot, int(msg.slot))
             self.beams_cv.notify_all()
