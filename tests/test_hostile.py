@@ -323,6 +323,7 @@ def test_plant_survives_hostile_messages(graph, test_node):
     for msg in hostile_beams(scn):
         beams_pub.publish(msg)
     plant.wait_for_output('rejected', timeout=30.0)
+    plant.wait_for_output('dropped a message on /isac/beamforming', timeout=30.0)   # lock-step not fooled
     # still answers (its parameter service) and still waits for a plan: nothing was flown
     value = _get_parameter(test_node, 'plant', 'real_time_factor')
     assert value.type == 3  # double
@@ -333,6 +334,7 @@ def test_plant_survives_hostile_messages(graph, test_node):
         except Exception:
             break
     assert last is not None and last.state == 'waiting'
+    assert _once(plant, 'dropped a message on /isac/beamforming')
     assert 'Traceback' not in plant.output()
     for pub in (wp_pub, prof_pub, beams_pub):
         test_node.node.destroy_publisher(pub)
@@ -411,6 +413,23 @@ def test_planner_survives_a_hostile_beamformer_answer(graph, test_node):
         test_node.node.destroy_service(srv)
 
 
+def wait_matched(test_node, pub, topic, nodes, timeout=600.0, proc=None):
+    """Wait until each of ``nodes`` subscribes ``topic`` and ``pub`` has matched them all."""
+    import time
+    deadline = time.monotonic() + timeout
+    while True:
+        if proc is not None and proc.poll() is not None:
+            out, err = proc.communicate()
+            raise AssertionError(f'mission exited with {proc.returncode} before {topic} was matched:\n'
+                                 f'{out[-2000:]}{err[-2000:]}')
+        infos = test_node.node.get_subscriptions_info_by_topic(topic)
+        have = {i.node_name for i in infos}
+        if nodes <= have and pub.get_subscription_count() >= len(infos):
+            return
+        assert time.monotonic() < deadline, f'{topic}: subscribers {sorted(have)}, expected {sorted(nodes)}'
+        time.sleep(0.1)
+
+
 def test_mission_with_hostile_messages_injected_completes(test_node, tmp_path):
     """Hostile messages on the mission's topics while it plans and flies: every node drops
     them (one log line each) and the mission completes with a readable, analysed bag."""
@@ -436,10 +455,11 @@ def test_mission_with_hostile_messages_injected_completes(test_node, tmp_path):
         status = pub(PlannerStatus, '/isac/planner/status')
         plan = pub(BeamformingSchedule, '/isac/plan/beamforming', latched_qos())
         profile = pub(ControlProfile, '/isac/plan/control_profile', latched_qos())
-        # the beamformer, the monitor and the recorder take odometry and beams
-        test_node.wait_for_subscribers('/uav/odometry', 3, timeout=300.0)
-        test_node.wait_for_subscribers('/isac/beamforming', 3, timeout=60.0)
-        test_node.wait_for_subscribers('/isac/plan/control_profile', 2, timeout=60.0)
+        # the beamformer, the monitor and the recorder take odometry and beams: matched before sending
+        wait_matched(test_node, odom, '/uav/odometry', {'isac_beamformer', 'sensing_monitor', 'recorder'}, proc=proc)
+        wait_matched(test_node, beams, '/isac/beamforming', {'sensing_monitor', 'recorder', 'plant'}, proc=proc)
+        wait_matched(test_node, profile, '/isac/plan/control_profile', {'plant', 'recorder'}, proc=proc)
+        wait_matched(test_node, status, '/isac/planner/status', {'recorder'}, proc=proc)
         rng = np.random.default_rng(5)
         for _ in range(3):
             odom.publish(_odometry(0.0, float('nan'), 525.0))
