@@ -1,0 +1,370 @@
+"""/isac/markers: the scene markers (pure builder), the visualiser node in a graph fed with
+synthetic inputs (a target below threshold is red in the same sample), and a real quick
+mission's bag decoded with the independent ``mcap_ros2`` decoder: one scene per slot at
+least, marker positions = the scenario, target colours = the recorded BeamPatternGain, the
+ground grid = eq. (12) recomputed here from the recorded beams; the Foxglove layout names only
+topics of that bag; the mission's beam map and animation.
+
+The gain over the ground is recomputed in this file from the paper's formula (its own numpy,
+not isac_beamformer.channel), and colours from matplotlib's colormap over the documented
+fixed range."""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from graph import ISAC, ROOT, isac_env
+
+MAP_TOL = 0.02          # colour channels: one step of a 256-entry colormap is ~0.005-0.01
+FAST = {'planner': {'ros__parameters': {'max_outer_iterations': 1}}}
+
+
+# --------------------------------------------------------------------------- independent maths
+def gain_eq12(uav_xyz, w, gd, points, alpha=2.0):
+    """Received beam-pattern gain (paper eq. 12) at ground points (K, 2) [W], written here from
+    the formula: b_n = exp(i pi n z/d) (vertical half-wavelength ULA), S = sum_m w_m w_m^H + G_d,
+    Theta = b^H S b / d^alpha."""
+    x, y, z = uav_xyz
+    pts = np.asarray(points, float).reshape(-1, 2)
+    d = np.sqrt((pts[:, 0] - x) ** 2 + (pts[:, 1] - y) ** 2 + z * z)
+    n = np.arange(w.shape[1])
+    b = np.exp(1j * np.pi * np.outer(z / d, n))                  # (K, N)
+    s = sum(np.outer(w[m], w[m].conj()) for m in range(w.shape[0])) + gd
+    return np.real(np.einsum('kn,nl,kl->k', b.conj(), s, b)) / d ** alpha
+
+
+def viridis(dbm, lo, hi):
+    import matplotlib
+    return matplotlib.colormaps['viridis'](np.clip((np.asarray(dbm) - lo) / (hi - lo), 0, 1))
+
+
+def random_beams(rng, m, n, power=0.5):
+    w = rng.normal(size=(m, n)) + 1j * rng.normal(size=(m, n))
+    a = rng.normal(size=(n, n)) + 1j * rng.normal(size=(n, n))
+    gd = a @ a.conj().T
+    scale = power / (np.sum(np.abs(w) ** 2) + np.trace(gd).real)
+    return w * math.sqrt(scale), gd * scale
+
+
+def by_ns(array):
+    out = {}
+    for m in array.markers:
+        out.setdefault(m.ns, {})[m.id] = m
+    return out
+
+
+def rgba(c):
+    return np.array([c.r, c.g, c.b, c.a])
+
+
+# --------------------------------------------------------------------------- pure builder
+@pytest.fixture(scope='module')
+def quick():
+    from isac_common.scenario import load_scenario
+    return load_scenario('quick')
+
+
+def test_scene_positions_colours_and_grid_follow_the_state(quick):
+    from isac_bringup import beam_map as bm
+    from isac_bringup import markers as mk
+    rng = np.random.default_rng(3)
+    w, gd = random_beams(rng, quick.num_users, quick.num_antennas)
+    grid = bm.scenario_grid(quick)
+    th = quick.gain_thresholds_w
+    gains = np.full(quick.num_targets, 2.0) * th
+    gains[[4, 11]] = 0.5 * th[[4, 11]]                                  # two targets below
+    roll = math.radians(12.0)
+    q = np.array([math.sin(roll / 2), 0.0, 0.0, math.cos(roll / 2)])
+    path = np.column_stack([np.linspace(450, 550, 1200), np.full(1200, 525.0), np.full(1200, 100.0)])
+    state = mk.SceneState(stamp_ns=4_250_000_000, path_xyz=path, uav_xyz=np.array([470.0, 560.0, 100.0]),
+                          uav_quat_xyzw=q, t_plan=3.25, slot=3, target_gains_w=gains, thresholds_w=th,
+                          user_rates=np.linspace(0.0, 8.0, quick.num_users), beams=(w, gd))
+    arr = mk.scene_markers(quick, grid, state)
+    ns = by_ns(arr)
+    assert all(m.header.frame_id == 'map' and m.header.stamp.sec == 4 and m.header.stamp.nanosec == 250_000_000
+               for m in arr.markers)
+    users = ns['users'][0]
+    assert np.array_equal([[p.x, p.y] for p in users.points], quick.users)
+    # rate 0 and 8 are the ends of the fixed plasma scale
+    import matplotlib
+    assert np.allclose(rgba(users.colors[0]), matplotlib.colormaps['plasma'](0.0), atol=1e-6)
+    assert np.allclose(rgba(users.colors[-1]), matplotlib.colormaps['plasma'](1.0), atol=1e-6)
+    tg = ns['targets'][0]
+    assert np.array_equal([[p.x, p.y] for p in tg.points], quick.targets)
+    red = [j for j, c in enumerate(tg.colors) if c.r > 0.5 and c.g < 0.5]
+    green = [j for j, c in enumerate(tg.colors) if c.g > 0.5 and c.r < 0.5]
+    assert red == [4, 11] and len(green) == quick.num_targets - 2
+    assert ns['sensing_area'][0].color.r > 0.5 and 'BELOW' in ns['sensing_label'][0].text
+    box = np.array([[p.x, p.y] for p in ns['sensing_area'][0].points])
+    assert np.all(box.min(axis=0) < quick.targets.min(axis=0)) and np.all(box.max(axis=0) > quick.targets.max(axis=0))
+    sg = ns['start_goal']
+    assert (sg[0].pose.position.x, sg[0].pose.position.y) == tuple(quick.start)
+    assert (sg[1].pose.position.x, sg[1].pose.position.y) == tuple(quick.goal)
+    plan = np.array([[p.x, p.y, p.z] for p in ns['plan'][0].points])
+    assert len(plan) <= mk.MAX_PATH_POINTS and np.array_equal(plan[0], path[0]) and np.array_equal(plan[-1], path[-1])
+    uav = ns['uav'][0]
+    o = uav.pose.orientation
+    assert np.allclose([o.x, o.y, o.z, o.w], q) and 'tilt 12.0 deg' in ns['uav_label'][0].text
+    # the ground grid: eq. (12) recomputed here, on the fixed colour scale
+    cells = ns['beam_grid'][0]
+    pts = np.array([[p.x, p.y] for p in cells.points])
+    lo, hi = bm.GAIN_RANGE_DBM
+    want = viridis(10 * np.log10(gain_eq12((470.0, 560.0, 100.0), w, gd, pts) * 1e3), lo, hi)
+    got = np.array([rgba(c) for c in cells.colors])
+    assert len(pts) == grid.shape[0] * grid.shape[1]
+    assert np.allclose(got[:, :3], want[:, :3], atol=MAP_TOL)
+    # the threshold contour lies where the recomputed gain crosses Theta_th
+    th_dbm = 10 * math.log10(th.max() * 1e3)
+    if 'beam_threshold' in ns:
+        seg = np.array([[p.x, p.y] for p in ns['beam_threshold'][0].points])
+        near = 10 * np.log10(gain_eq12((470.0, 560.0, 100.0), w, gd, seg) * 1e3)
+        assert np.median(np.abs(near - th_dbm)) < 1.0
+    labels = [m.text for m in ns['legend_labels'].values()]
+    assert f'{lo:.0f} dBm' in labels and f'{hi:.0f} dBm' in labels and any('-40 dBm' in t for t in labels)
+
+
+def test_scene_without_flight_data_is_grey_and_has_no_grid(quick):
+    from isac_bringup import beam_map as bm
+    from isac_bringup import markers as mk
+    arr = mk.scene_markers(quick, bm.scenario_grid(quick), mk.SceneState())
+    ns = by_ns(arr)
+    assert 'beam_grid' not in ns and 'uav' not in ns and 'plan' not in ns
+    assert all(abs(c.r - c.g) < 1e-6 for c in ns['targets'][0].colors)   # grey: no gain yet
+    # a gain message of the wrong length (a bad sample) leaves the targets grey instead of failing
+    bad = mk.SceneState(target_gains_w=np.ones(3), thresholds_w=np.ones(3))
+    assert all(abs(c.r - c.g) < 1e-6 for c in by_ns(mk.scene_markers(quick, bm.scenario_grid(quick), bad))['targets'][0].colors)
+
+
+# --------------------------------------------------------------------------- visualiser node
+def _stamp(t_plan):
+    from builtin_interfaces.msg import Time
+    from isac_common.simtime import stamp_ns
+    ns = stamp_ns(t_plan)
+    return Time(sec=ns // 10**9, nanosec=ns % 10**9)
+
+
+def test_visualizer_node_draws_each_sample_with_its_gains(graph, test_node, quick):
+    """Synthetic beams, odometry and gain samples into a running visualiser: the scene of each
+    sample has that sample's stamp, its red/green targets and its eq. (12) grid; malformed beams
+    are ignored and the node keeps running (clean exit checked by the fixture)."""
+    from isac_bringup import beam_map as bm
+    from isac_common import topics
+    from isac_common.qos import LATCHED_QOS, STREAM_QOS
+    from isac_msgs.msg import BeamPatternGain, SlotBeamforming
+    from nav_msgs.msg import Odometry, Path
+    from geometry_msgs.msg import PoseStamped
+    from visualization_msgs.msg import MarkerArray
+    graph.run_node('visualizer', 'isac_bringup', 'visualizer', params={'scenario': 'quick'},
+                   node_name='visualizer', ready_nodes=['visualizer'], ready_topics=[topics.MARKERS], timeout=60.0)
+    arrays = test_node.collect(MarkerArray, topics.MARKERS, LATCHED_QOS)
+    first = test_node.next(arrays, 30.0, 'the latched initial scene')
+    assert 'users' in by_ns(first) and 'beam_grid' not in by_ns(first)
+    pubs = {
+        'path': test_node.publisher(Path, topics.PLAN_PATH, LATCHED_QOS),
+        'odom': test_node.publisher(Odometry, topics.ODOMETRY, STREAM_QOS),
+        'beams': test_node.publisher(SlotBeamforming, topics.BEAMFORMING, STREAM_QOS),
+        'gain': test_node.publisher(BeamPatternGain, topics.BEAM_PATTERN_GAIN, STREAM_QOS),
+    }
+    try:
+        for name, pub in pubs.items():
+            test_node.wait_for_subscribers(pub.topic_name, 1, timeout=30.0)
+        path = Path()
+        path.header.frame_id = 'map'
+        for x in np.linspace(450.0, 550.0, 50):
+            ps = PoseStamped()
+            ps.pose.position.x, ps.pose.position.y, ps.pose.position.z = float(x), 525.0, 100.0
+            path.poses.append(ps)
+        pubs['path'].publish(path)
+        planned = test_node.next(arrays, 30.0, 'the scene with the plan', lambda a: 'plan' in by_ns(a))
+        assert [p.x for p in by_ns(planned)['plan'][0].points] == pytest.approx(np.linspace(450.0, 550.0, 50))
+
+        rng = np.random.default_rng(7)
+        th = quick.gain_thresholds_w
+
+        def beams_msg(slot, w, gd):
+            m = SlotBeamforming(slot=slot, num_antennas=quick.num_antennas, num_users=quick.num_users)
+            m.w_real, m.w_imag = w.real.ravel().tolist(), w.imag.ravel().tolist()
+            m.gd_real, m.gd_imag = gd.real.ravel().tolist(), gd.imag.ravel().tolist()
+            return m
+
+        def sample(slot, t, xy, gains):
+            odo = Odometry()
+            odo.header.stamp = _stamp(t)
+            odo.header.frame_id = 'map'
+            odo.pose.pose.position.x, odo.pose.pose.position.y, odo.pose.pose.position.z = xy[0], xy[1], 100.0
+            odo.pose.pose.orientation.w = 1.0
+            pubs['odom'].publish(odo)
+            g = BeamPatternGain(slot=slot, gains_w=gains.tolist(), thresholds_w=th.tolist())
+            g.header.stamp = _stamp(t)
+            g.uav_position.x, g.uav_position.y, g.uav_position.z = xy[0], xy[1], 100.0
+            pubs['gain'].publish(g)
+            return g
+
+        def scene_of(g):
+            want = (g.header.stamp.sec, g.header.stamp.nanosec)
+            return test_node.next(arrays, 30.0, f'the scene of slot {g.slot}', lambda a: a.markers and (
+                a.markers[0].header.stamp.sec, a.markers[0].header.stamp.nanosec) == want and 'beam_grid' in by_ns(a))
+
+        def check(arr, g, w, gd, below):
+            ns = by_ns(arr)
+            cols = ns['targets'][0].colors
+            assert [j for j, c in enumerate(cols) if c.r > 0.5 and c.g < 0.5] == below
+            assert ns['uav'][0].pose.position.x == g.uav_position.x and ns['uav'][0].pose.position.y == g.uav_position.y
+            cells = ns['beam_grid'][0]
+            pts = np.array([[p.x, p.y] for p in cells.points])
+            dbm = 10 * np.log10(gain_eq12((g.uav_position.x, g.uav_position.y, 100.0), w, gd, pts) * 1e3)
+            want = viridis(dbm, *bm.GAIN_RANGE_DBM)
+            assert np.allclose(np.array([rgba(c) for c in cells.colors])[:, :3], want[:, :3], atol=MAP_TOL)
+
+        w2, gd2 = random_beams(rng, quick.num_users, quick.num_antennas)
+        pubs['beams'].publish(beams_msg(2, w2, gd2))
+        gains = 2.0 * th
+        gains[5] = 0.4 * th[5]
+        g = sample(2, 2.3, (480.0, 540.0), gains)
+        arr = scene_of(g)
+        check(arr, g, w2, gd2, below=[5])
+        assert by_ns(arr)['sensing_area'][0].color.r > 0.5
+
+        bad = beams_msg(3, w2, gd2)
+        bad.w_real = bad.w_real[:-1]                              # malformed: the node must survive
+        pubs['beams'].publish(bad)
+        w3, gd3 = random_beams(rng, quick.num_users, quick.num_antennas)
+        pubs['beams'].publish(beams_msg(3, w3, gd3))
+        g = sample(3, 3.1, (500.0, 530.0), 3.0 * th)
+        arr = scene_of(g)
+        check(arr, g, w3, gd3, below=[])
+        assert by_ns(arr)['sensing_area'][0].color.g > 0.5
+    finally:
+        for pub in pubs.values():
+            test_node.node.destroy_publisher(pub)
+
+
+# --------------------------------------------------------------------------- a real mission
+@pytest.fixture(scope='module')
+def mission(tmp_path_factory):
+    """One quick P0 mission (one outer iteration: the cheapest real plan), analysed."""
+    tmp = tmp_path_factory.mktemp('markers_mission')
+    params = tmp / 'fast.yaml'
+    params.write_text(yaml.safe_dump(FAST))
+    out = tmp / 'run'
+    print(f'mission output: {out}')
+    r = subprocess.run([ISAC, 'mission', '--scenario', 'quick', '--scheme', 'P0', '--params', str(params),
+                        '--out', str(out)], capture_output=True, text=True, timeout=1800, env=isac_env())
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return out
+
+
+def _decode(bag: Path, topics_wanted):
+    from mcap_ros2.reader import read_ros2_messages
+    (mcap,) = list(bag.glob('*.mcap'))
+    out = {}
+    for m in read_ros2_messages(str(mcap), topics=list(topics_wanted)):
+        out.setdefault(m.channel.topic, []).append(m.ros_msg)
+    return out
+
+
+def test_mission_bag_markers_follow_the_recorded_gains(mission):
+    check_mission_scenes(mission)
+
+
+def check_mission_scenes(mission: Path) -> None:
+    """The bag's /isac/markers against the bag's own scenario, gains and beams (mcap_ros2)."""
+    from isac_bringup import beam_map as bm
+    from isac_common import topics
+    from isac_common.simtime import plan_time, slot_of
+    msgs = _decode(mission / 'bag', [topics.MARKERS, topics.SCENARIO, topics.BEAM_PATTERN_GAIN, topics.BEAMFORMING])
+    scn = msgs[topics.SCENARIO][-1]
+    users = np.array([[p.x, p.y] for p in scn.users])
+    targets = np.array([[p.x, p.y] for p in scn.targets])
+    gains = {(g.header.stamp.sec, g.header.stamp.nanosec): g for g in msgs[topics.BEAM_PATTERN_GAIN]}
+    beams = {}
+    for b in msgs[topics.BEAMFORMING]:
+        n, m = b.num_antennas, b.num_users
+        beams[b.slot] = ((np.array(b.w_real) + 1j * np.array(b.w_imag)).reshape(m, n),
+                         (np.array(b.gd_real) + 1j * np.array(b.gd_imag)).reshape(n, n))
+    scenes = [a for a in msgs[topics.MARKERS] if any(mk.ns == 'beam_grid' for mk in a.markers)]
+    slot_s = scn.horizon_s / scn.num_slots
+    # one scene per slot at least (the scene's stamp is the sim time of the sample it shows)
+    slots = {slot_of(plan_time(a.markers[0].header.stamp), slot_s, scn.num_slots) for a in scenes}
+    assert slots == set(range(scn.num_slots)), f'scenes for slots {sorted(slots)} of {scn.num_slots}'
+    # A loaded machine can leave the recorder behind on the 100 Hz streams at shutdown (their
+    # tail is then missing from the bag, latched /isac/markers is not): check the scenes whose
+    # gain sample was recorded, and that these are most of them.
+    matched = [a for a in scenes if (a.markers[0].header.stamp.sec, a.markers[0].header.stamp.nanosec) in gains]
+    assert len(matched) >= max(1, len(scenes) // 2), (
+        f'{len(matched)} of {len(scenes)} scenes have their gain sample in the bag ({len(gains)} samples)')
+    below_seen = 0
+    for arr in matched:
+        ns = by_ns(arr)
+        stamp = arr.markers[0].header.stamp
+        assert all(mk.header.frame_id == 'map' for mk in arr.markers)
+        g = gains[(stamp.sec, stamp.nanosec)]
+        assert g.slot == slot_of(plan_time(stamp), slot_s, scn.num_slots)
+        assert np.array_equal([[p.x, p.y] for p in ns['users'][0].points], users)
+        assert np.array_equal([[p.x, p.y] for p in ns['targets'][0].points], targets)
+        below = [j for j, (a, t) in enumerate(zip(g.gains_w, g.thresholds_w)) if a < t]
+        assert [j for j, c in enumerate(ns['targets'][0].colors) if c.r > 0.5 and c.g < 0.5] == below
+        below_seen += bool(below)
+        w, gd = beams[g.slot]
+        u = (g.uav_position.x, g.uav_position.y, g.uav_position.z)
+        # the beams of the slot reproduce the recorded target gains (eq. 12, here) ...
+        assert gain_eq12(u, w, gd, targets, scn.path_loss_exponent) == pytest.approx(np.array(g.gains_w), rel=1e-9)
+        # ... and the grid colours are those gains over the ground
+        cells = ns['beam_grid'][0]
+        pts = np.array([[p.x, p.y] for p in cells.points])
+        dbm = 10 * np.log10(gain_eq12(u, w, gd, pts, scn.path_loss_exponent) * 1e3)
+        assert np.allclose(np.array([rgba(c) for c in cells.colors])[:, :3],
+                           viridis(dbm, *bm.GAIN_RANGE_DBM)[:, :3], atol=MAP_TOL)
+    print(f'{len(scenes)} scenes over {scn.num_slots} slots, {len(matched)} checked against their gain '
+          f'sample, {below_seen} with a target below threshold')
+
+
+def _layout_topics(node, found):
+    """Topic names a Foxglove layout refers to (3D panel topics, message paths)."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            if k == 'topics' and isinstance(v, dict):
+                found.update(v)
+            elif k in ('value', 'topicPath', 'path') and isinstance(v, str) and v.startswith('/'):
+                found.add(v.split('.', 1)[0])
+            else:
+                _layout_topics(v, found)
+    elif isinstance(node, list):
+        for v in node:
+            _layout_topics(v, found)
+    return found
+
+
+def test_foxglove_layout_and_rviz_config_name_bag_topics(mission):
+    import yaml as _yaml
+    meta = _yaml.safe_load((mission / 'bag' / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    in_bag = {t['topic_metadata']['name'] for t in meta['topics_with_message_count'] if t['message_count'] > 0}
+    layout = json.loads((ROOT / 'docs' / 'foxglove' / 'isac-mission.json').read_text())
+    named = _layout_topics(layout, set())
+    assert {'/isac/markers', '/uav/odometry', '/isac/plan/path', '/isac/planner/status',
+            '/isac/sensing/beam_pattern_gain', '/isac/comm/rates'} <= named
+    assert named <= in_bag, f'layout names topics the bag lacks: {sorted(named - in_bag)}'
+    rviz = _yaml.safe_load((ROOT / 'docs' / 'rviz' / 'isac-mission.rviz').read_text())
+    displays = rviz['Visualization Manager']['Displays']
+    rviz_topics = {d['Topic']['Value'] for d in displays if isinstance(d.get('Topic'), dict)}
+    assert {'/isac/markers', '/uav/odometry', '/isac/plan/path'} <= rviz_topics <= in_bag
+    assert rviz['Visualization Manager']['Global Options']['Fixed Frame'] == 'map'
+
+
+def test_mission_beam_map_and_animation(mission):
+    from PIL import Image, ImageSequence
+    scn = yaml.safe_load((mission / 'scenario.yaml').read_text())
+    gif = Image.open(mission / 'figures' / 'flight.gif')
+    frames = [np.asarray(f.convert('RGB'), dtype=int) for f in ImageSequence.Iterator(gif)]
+    assert len(frames) >= scn['num_slots']
+    diffs = [np.abs(a - b).sum() for a, b in zip(frames, frames[1:])]
+    assert min(diffs) > 0, 'two consecutive frames are identical'
+    png = np.asarray(Image.open(mission / 'figures' / 'beam_map.png').convert('RGB'), dtype=int)
+    assert png.std() > 20 and len(np.unique(png.reshape(-1, 3), axis=0)) > 200   # not blank
