@@ -93,20 +93,28 @@ def slot_comparison(scn, n_slots: int, thresholds) -> None:
     heads = [rng.uniform(0, 2 * np.pi) for _ in range(n_slots)]
     paths = [p0 + t * 15.0 * np.array([np.cos(a), np.sin(a)]) for p0, a in zip(starts, heads)]
     old = ss.SolverOptions(backend='cvxpy')
-    new = ss.SolverOptions()
+    new = ss.SolverOptions(backend='direct')
     ss.solve_slot(scn, paths[0][0], options=old)        # compile the cvxpy problems once
     ss.solve_slot(scn, paths[0], options=new)
     for th in thresholds:
         s2 = scn.with_threshold(th)
         base, slot, single_new, gain_old = [], [], [], []
+        cpu = {'old': [], 'slot': [], 'single': []}
         for p in paths:
+            c0 = time.process_time()
             r0 = ss.solve_slot(s2, p[0], options=old)
+            c1 = time.process_time()
             base.append(r0.solve_time_s)
             r1 = ss.solve_slot(s2, p, options=new)
+            c2 = time.process_time()
             slot.append((r1.solve_time_s, r1.sca_iterations, r1.sdp_solves, r1.weighted_sum_rate, r1.min_gain_ratio,
                          r1.status, r1.prop1_max_rel_error))
             r2 = ss.solve_slot(s2, p[0], options=new)
+            c3 = time.process_time()
             single_new.append(r2.solve_time_s)
+            cpu['old'].append(c1 - c0)
+            cpu['slot'].append(c2 - c1)
+            cpu['single'].append(c3 - c2)
             # the old beams held over the same slot path: slot rate and worst gain ratio
             W = np.broadcast_to(r0.w, (K,) + r0.w.shape)
             G = np.broadcast_to(r0.gd, (K,) + r0.gd.shape)
@@ -124,6 +132,10 @@ def slot_comparison(scn, n_slots: int, thresholds) -> None:
         print(f'  slot-integrated (direct):  median {np.median(ts):.3f} s, p95 {_pct(ts, 95):.3f} s '
               f'(ratio to old: median {np.median(ts) / np.median(base):.2f}, p95 {_pct(ts, 95) / _pct(base, 95):.2f}); '
               f'SCA iterations median {np.median([x[1] for x in slot]):.0f}, SDPs median {np.median([x[2] for x in slot]):.0f}')
+        print(f'  CPU seconds of this process (the machine is shared; wall time includes waiting): old median '
+              f'{np.median(cpu["old"]):.3f}, single-point direct {np.median(cpu["single"]):.3f}, slot-integrated '
+              f'{np.median(cpu["slot"]):.3f} (p95 {_pct(cpu["slot"], 95):.3f}; ratio to old '
+              f'{np.median(cpu["slot"]) / np.median(cpu["old"]):.2f})')
         print(f'  slot rate: slot-integrated median {np.median([x[3] for x in slot]):.3f} vs old beams held '
               f'{np.median([g[0] for g in gain_old]):.3f} bit/s/Hz; worst gain ratio: slot-integrated '
               f'{min(x[4] for x in slot):.4f}, old beams {min(g[1] for g in gain_old):.4f}; '

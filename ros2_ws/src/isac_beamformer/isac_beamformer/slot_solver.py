@@ -75,7 +75,9 @@ class SolverOptions:
     rel_tol: float = 1e-4             # stop when |R_k - R_{k-1}| <= rel_tol * |R_k| (true sum rate)
     max_iterations: int = 60          # SCA iterations cap
     solver: str = 'CLARABEL'          # 'CLARABEL' or 'SCS' (cross-check)
-    backend: str = 'direct'           # Clarabel: 'direct' (its own API) or 'cvxpy' (same problem)
+    backend: str = 'auto'             # Clarabel: 'direct' (its own API), 'cvxpy' (same problem, built once
+                                      # per shape) or 'auto': cvxpy for one point (measured 5-25 % less CPU
+                                      # once compiled), direct for slot paths (3x less: shapes vary there)
     scs_eps: float = 1e-9
     basis_tol: float = 1e-6           # relative SVD tolerance of the reduced space (0: full space)
     drop_users: bool = True           # PSD blocks only for users that get power (KKT-checked)
@@ -787,7 +789,8 @@ def _sca_step(sl: _Slot, pt: _Point, level: int, active: list[int], opts: Solver
             Fo = Fh * (sl.rhov / E)[:, None]
             # own term of user m: sum over its objective rows (tr(A_m W_m) in the embedding)
             Ho = (np.stack([Fo[sl.mv == m].sum(axis=0) for m in act]) if act else np.zeros((1, Fh.shape[1])))
-            direct = opts.solver.upper() == 'CLARABEL' and opts.backend == 'direct'
+            direct = opts.solver.upper() == 'CLARABEL' and (
+                opts.backend == 'direct' or (opts.backend == 'auto' and len(sl.path) > 1))
             t0 = time.perf_counter()
             if direct:
                 status, Zd, lam_d, mu_d, val_d = _DirectSCA.solve(
