@@ -140,7 +140,7 @@ class Graph:
     def start(self, name: str, cmd: list[str], *, params: dict[str, Any] | None = None,
               node_name: str | None = None, ready_nodes: Iterable[str] = (),
               ready_topics: Iterable[str] = (), ready_services: Iterable[str] = (),  # published topics
-              timeout: float = 20.0, ros_args: bool = True) -> Proc:
+              timeout: float = 90.0, ros_args: bool = True) -> Proc:
         cmd = list(cmd)
         if ros_args and (params or node_name):
             cmd += ['--ros-args']

@@ -1,11 +1,9 @@
-"""The harness itself, proven with test-local helper processes: every isac_msgs type is
-published, received by another process, echoed back and compared field by field; the
+"""The harness itself, proven with test-local helper processes (the round trip of every
+isac_msgs type through another process is in test_harness_roundtrip.py): the
 SolveBeamforming service answers from another process; params files reach the node; a
 user's plain rclpy script works after sourcing the workspace; exit codes are checked."""
-import random
 import signal
 import subprocess
-import zlib
 from pathlib import Path
 
 import pytest
@@ -15,37 +13,15 @@ from graph import ROOT, GraphError, latched_qos, python_cmd
 HELPERS = Path(__file__).parent / 'helpers'
 import sys
 sys.path.insert(0, str(HELPERS))
-from msg_tools import ISAC_MSG_TYPES, fill, msg_class  # noqa: E402
+from msg_tools import ISAC_MSG_TYPES  # noqa: E402
 
 ECHO_TOPICS = [f'/harness/out/{n}' for n in ISAC_MSG_TYPES]
-
-
-def _echo_qos():
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def start_echo(graph, greeting='hello'):
     return graph.start('msg_echo', python_cmd(HELPERS / 'msg_echo.py'), node_name='msg_echo',
                        params={'greeting': greeting}, ready_nodes=['msg_echo'],
                        ready_topics=ECHO_TOPICS, ready_services=['/harness/solve'])
-
-
-@pytest.mark.parametrize('type_name', ISAC_MSG_TYPES)
-def test_every_type_round_trips_through_another_process(graph, test_node, type_name):
-    start_echo(graph)
-    cls = msg_class(type_name)
-    # a fixed seed per type (hash() of a str changes with every process: a failure could not be replayed)
-    sent = fill(cls(), random.Random(zlib.crc32(type_name.encode())))
-    q = test_node.collect(cls, f'/harness/out/{type_name}', _echo_qos())
-    pub = test_node.publisher(cls, f'/harness/in/{type_name}')
-    test_node.wait_matched(pub)       # the writer has matched the echo's reader (volatile topic)
-    pub.publish(sent)
-    got = test_node.next(q, 10.0, f'/harness/out/{type_name}')
-    for field in cls.get_fields_and_field_types():
-        assert getattr(got, field) == getattr(sent, field), field
-    assert got == sent
-    test_node.node.destroy_publisher(pub)
 
 
 def test_service_params_and_output(graph, test_node):
