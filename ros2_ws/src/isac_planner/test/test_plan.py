@@ -5,7 +5,6 @@ import pytest
 
 from isac_beamformer import channel
 from isac_common.scenario import load_scenario
-from uav_dynamics_sim.integrate import rollout
 from uav_dynamics_sim.models import SixDofModel, ThreeDofModel
 
 from flyable import assert_flyable
@@ -59,12 +58,26 @@ def test_dynamic_plan_meets_every_constraint(scn, plans, scheme):
 
 
 def test_p2_open_loop_replay_reproduces_waypoints(scn, plans):
+    """The planned path is the flight of its controls: (36) integrated independently of the
+    planner's RK4 (scipy DOP853 at tight tolerance, slot by slot with the control held) passes
+    through every planned grid point and waypoint within 1 cm."""
+    from scipy.integrate import solve_ivp
     res, _ = plans['P2']
     model = SixDofModel(scn.vehicle_params())
     K = res.info['steps_per_slot']
-    ro = rollout(model, res.initial_state, res.controls, scn.slot_duration_s, K)
-    assert np.max(np.abs(ro.x[:, :2] - res.trajectory.position)) < 1e-3
-    assert np.max(np.abs(ro.x_slot_boundaries[:, :2] - res.waypoints)) < 1e-3
+    Ts = scn.slot_duration_s
+    x = np.asarray(res.initial_state, dtype=float)
+    grid, bounds = [x[:2]], [x[:2]]
+    for n, u in enumerate(res.controls):
+        t_eval = n * Ts + Ts * np.arange(1, K + 1) / K
+        sol = solve_ivp(lambda _t, xx: model.f(xx, u), (n * Ts, (n + 1) * Ts), x, method='DOP853',
+                        t_eval=t_eval, rtol=1e-11, atol=1e-9)
+        assert sol.success, sol.message
+        grid.extend(sol.y[:2].T)
+        x = sol.y[:, -1]
+        bounds.append(x[:2])
+    assert np.max(np.abs(np.array(grid) - res.trajectory.position)) < 1e-2
+    assert np.max(np.abs(np.array(bounds) - res.waypoints)) < 1e-2
 
 
 @pytest.mark.parametrize('scheme', ['P0', 'P1', 'P2'])
