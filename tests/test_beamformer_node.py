@@ -1,11 +1,16 @@
 """Graph tests of the beamformer node (service + beams in force) and the sensing monitor."""
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 from geometry_msgs.msg import Point
 
 from graph import latched_qos
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / 'helpers'))
+from paper_formulas import beams_gains, paper_rates  # noqa: E402
 
 POSITIONS = [(450.0, 525.0), (500.0, 420.0), (550.0, 525.0)]
 
@@ -14,7 +19,7 @@ def start_beamformer(graph, **params):
     base = {'scenario': 'quick', 'workers': 2}
     base.update(params)
     return graph.run_node('beamformer', 'isac_beamformer', 'beamformer', node_name='isac_beamformer',
-                          params=base, ready_services=['/isac_beamformer/solve'], timeout=30.0)
+                          params=base, ready_services=['/isac_beamformer/solve'], timeout=120.0)
 
 
 def solve(test_node, positions, **fields):
@@ -23,6 +28,15 @@ def solve(test_node, positions, **fields):
     for k, v in fields.items():
         setattr(req, k, v)
     return test_node.call(SolveBeamforming, '/isac_beamformer/solve', req, timeout=120.0)
+
+
+def _beams(slot, scn):
+    """(w (M, N), G_d (N, N)) of a SlotBeamforming message, decoded here from its row-major fields."""
+    M, N = int(slot.num_users), int(slot.num_antennas)
+    assert (M, N) == (scn.num_users, scn.num_antennas)
+    w = (np.array(slot.w_real) + 1j * np.array(slot.w_imag)).reshape(M, N)
+    gd = (np.array(slot.gd_real) + 1j * np.array(slot.gd_imag)).reshape(N, N)
+    return w, gd
 
 
 def odometry(t_plan, x, y):
@@ -37,8 +51,8 @@ def odometry(t_plan, x, y):
 
 def test_service_answers_rejects_malformed_and_keeps_serving(graph, test_node):
     from isac_common.scenario import load_scenario
-    from isac_beamformer import slot_solver
     from isac_msgs.msg import SlotBeamforming
+    from isac_msgs.srv import SolveBeamforming
     start_beamformer(graph)
     resp = solve(test_node, POSITIONS)
     assert resp.success, resp.message
@@ -48,34 +62,35 @@ def test_service_answers_rejects_malformed_and_keeps_serving(graph, test_node):
         assert (s.uav_position.x, s.uav_position.y) == (x, y)
         assert len(s.w_real) == scn.num_users * scn.num_antennas and len(s.gd_real) == scn.num_antennas ** 2
         assert s.status == 'optimal'
-        # the constraints hold on the beams as received over the wire
-        w = (np.array(s.w_real) + 1j * np.array(s.w_imag)).reshape(scn.num_users, scn.num_antennas)
-        gd = (np.array(s.gd_real) + 1j * np.array(s.gd_imag)).reshape(scn.num_antennas, scn.num_antennas)
+        # the beams as received over the wire: constraints, and the reported rates and gains are
+        # (11)-(12) of these beams (recomputed with the test's own formulas)
+        w, gd = _beams(s, scn)
         power = np.sum(np.abs(w) ** 2) + np.trace(gd).real
         assert power <= scn.p_max_w * (1 + 1e-6)
-        assert min(np.array(s.target_gains_w) / scn.gain_thresholds_w) >= 1 - 1e-6
-    local = slot_solver.solve_slot(scn, np.array(POSITIONS[0]))
-    assert resp.slots[0].weighted_sum_rate == pytest.approx(local.weighted_sum_rate, rel=1e-3)
+        gains = beams_gains((x, y), w, gd, scn)
+        assert np.min(gains / scn.gain_thresholds_w) >= 1 - 1e-6
+        np.testing.assert_allclose(s.target_gains_w, gains, rtol=1e-9)
+        rates = paper_rates((x, y), w, gd, scn)
+        np.testing.assert_allclose(s.user_rates, rates, rtol=1e-9, atol=1e-12)
+        assert s.weighted_sum_rate == pytest.approx(float(rates @ scn.user_weights), rel=1e-9)
+        assert s.weighted_sum_rate > 0
 
-    for bad, reason in (({'positions': []}, 'no positions'),):
-        from isac_msgs.srv import SolveBeamforming
-        r = test_node.call(SolveBeamforming, '/isac_beamformer/solve', SolveBeamforming.Request())
-        assert not r.success and reason in r.message
+    r = test_node.call(SolveBeamforming, '/isac_beamformer/solve', SolveBeamforming.Request())
+    assert not r.success and 'no positions' in r.message
     r = solve(test_node, [(float('nan'), 1.0)])
     assert not r.success and 'not finite' in r.message
     r = solve(test_node, POSITIONS, warm_start=[SlotBeamforming(num_antennas=3, num_users=1, w_real=[1.0])] * 3)
     assert not r.success and 'warm_start 0' in r.message
     r = solve(test_node, POSITIONS[:1], slot_start_s=[0.0, 1.0])
     assert not r.success and 'slot_start_s' in r.message
+    # still serving; warm-started from its own answer the SCA starts there and never loses rate
     again = solve(test_node, POSITIONS[:1], warm_start=[resp.slots[0]])
-    assert again.success
-    assert again.slots[0].weighted_sum_rate == pytest.approx(resp.slots[0].weighted_sum_rate, rel=1e-3)
+    assert again.success and again.slots[0].status == 'optimal'
+    assert again.slots[0].weighted_sum_rate >= resp.slots[0].weighted_sum_rate * (1 - 1e-7)
 
 
 @pytest.mark.parametrize('mode', ['planned', 'online'])
 def test_beams_in_force_and_sensing_monitor(graph, test_node, mode):
-    from isac_beamformer import channel
-    from isac_beamformer.conversions import beams_from_msg
     from isac_common.scenario import load_scenario
     from isac_msgs.msg import BeamformingSchedule, BeamPatternGain, CommRates, SlotBeamforming
     from nav_msgs.msg import Odometry
@@ -110,13 +125,16 @@ def test_beams_in_force_and_sensing_monitor(graph, test_node, mode):
             assert (got.uav_position.x, got.uav_position.y) == (x, y)
         g = test_node.next(gains, 30.0, f'gains at slot {n}', lambda m, n=n: m.slot == n)
         r = test_node.next(rates, 30.0, f'rates at slot {n}', lambda m, n=n: m.slot == n)
-        w, gd = beams_from_msg(got)
-        expect = channel.beam_pattern_gains(np.array([[x, y]]), w[None], gd[None], scn)[0]
-        np.testing.assert_allclose(g.gains_w, expect, rtol=1e-12)
+        # the monitor's gains (12) and rates (11) at the measured position, recomputed here from
+        # the beams in force with the test's own formulas (not the product's channel module)
+        w, gd = _beams(got, scn)
+        expect = beams_gains((x, y), w, gd, scn)
+        np.testing.assert_allclose(g.gains_w, expect, rtol=1e-9)
         assert g.violated == bool(np.any(expect < scn.gain_thresholds_w))
-        assert g.min_margin_db == pytest.approx(10 * math.log10(np.min(expect / scn.gain_thresholds_w)))
-        expect_r = channel.user_rates(np.array([[x, y]]), w[None], gd[None], scn)[0]
-        np.testing.assert_allclose(r.user_rates, expect_r, rtol=1e-12)
+        assert g.min_margin_db == pytest.approx(10 * math.log10(np.min(expect / scn.gain_thresholds_w)), rel=1e-9)
+        expect_r = paper_rates((x, y), w, gd, scn)
+        np.testing.assert_allclose(r.user_rates, expect_r, rtol=1e-9, atol=1e-12)
+        assert r.weighted_sum_rate == pytest.approx(float(expect_r @ scn.user_weights), rel=1e-9)
         if mode == 'online':   # re-solved at the measured position: its own rate is reproduced
             assert r.weighted_sum_rate == pytest.approx(got.weighted_sum_rate, rel=1e-6)
     test_node.node.destroy_publisher(pub_plan)

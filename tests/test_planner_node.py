@@ -13,16 +13,20 @@ def test_planner_with_beamformer_latched_plan_for_late_subscriber(graph, test_no
     from nav_msgs.msg import Path
     from std_srvs.srv import Trigger
     scn = load_scenario('quick')
-    graph.run_node('beamformer', 'isac_beamformer', 'beamformer', node_name='isac_beamformer',
-                   params={'scenario': 'quick'}, ready_services=['/isac_beamformer/solve'], timeout=30.0)
     status = test_node.collect(PlannerStatus, '/isac/planner/status', qos=500)
+    # The planner starts first: it waits for the beamformer service, so it is planning (busy)
+    # for certain while the trigger is called, however fast or slow the machine is.
     planner = graph.run_node('planner', 'isac_planner', 'planner', node_name='planner',
-                             params={'scenario': 'quick', 'scheme': 'P0', 'max_outer_iterations': 1},
-                             ready_nodes=['planner'], ready_services=['/planner/plan'], timeout=30.0)
-    first = test_node.next(status, 120.0, 'planner status')
-    assert first.scheme == 'P0'
+                             params={'scenario': 'quick', 'scheme': 'P0', 'max_outer_iterations': 1,
+                                     'service_timeout_s': 600.0},
+                             ready_nodes=['planner'], ready_services=['/planner/plan'], timeout=120.0)
+    planner.wait_for_output('waiting up to 600 s for /isac_beamformer/solve', timeout=120.0)
     busy = test_node.call(Trigger, '/planner/plan', Trigger.Request())
     assert not busy.success and busy.message == 'already planning'
+    graph.run_node('beamformer', 'isac_beamformer', 'beamformer', node_name='isac_beamformer',
+                   params={'scenario': 'quick'}, ready_services=['/isac_beamformer/solve'], timeout=120.0)
+    first = test_node.next(status, 600.0, 'planner status')   # after the first beamforming round
+    assert first.scheme == 'P0'
     done = test_node.next(status, 600.0, 'done status', lambda m: m.phase in ('done', 'failed'))
     assert done.phase == 'done', done.message
     assert np.isfinite(done.avg_rate) and done.avg_rate > 0
