@@ -7,7 +7,7 @@
 Parameters
     output (string, required): bag directory; must not exist yet.
     storage: ``mcap`` (default) or ``sqlite3``.
-    topics: topics to record (default: the DESIGN.md table, all 13 mission topics).
+    topics: topics to record (default: the contract table of isac_common.topics).
         Table topics are subscribed at start with the contract's type and QoS; other names
         are subscribed once discovery sees their type.
     include_regex: also record any discovered topic matching it (default
@@ -241,6 +241,11 @@ def _die_with_parent() -> None:
         pass
 
 
+# Shutdown drain: stop once no message arrived for DRAIN_IDLE_S [s], at most DRAIN_TIMEOUT_S [s].
+DRAIN_IDLE_S = 1.0
+DRAIN_TIMEOUT_S = 25.0
+
+
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``recorder``; returns (and exits with) 0 on a clean stop."""
     stop = _Stop()
@@ -276,10 +281,18 @@ def main(args: list[str] | None = None) -> int:
                 executor.spin_once(timeout_sec=0.1)
                 if os.getppid() != parent:
                     stop.reason = 'parent exited'
-            # Take what DDS already delivered before closing.
-            deadline = time.monotonic() + 0.3
-            while time.monotonic() < deadline and rclpy.ok():
+            # Drain: take everything DDS already delivered (a loaded recorder runs seconds behind
+            # its publishers; their samples wait in our readers' queues) until the queues stay
+            # empty for DRAIN_IDLE_S, at most DRAIN_TIMEOUT_S.
+            last_total, idle_since = -1, time.monotonic()
+            drain_end = time.monotonic() + DRAIN_TIMEOUT_S
+            while rclpy.ok() and time.monotonic() < drain_end:
                 executor.spin_once(timeout_sec=0.02)
+                total_now = sum(node.recorder.counts.values()) if node.recorder else 0
+                if total_now != last_total:
+                    last_total, idle_since = total_now, time.monotonic()
+                elif time.monotonic() - idle_since > DRAIN_IDLE_S:
+                    break
         except Exception as exc:  # noqa: BLE001 - keep the bag: leave the with-block normally
             log.error(f'recorder failed: {type(exc).__name__}: {exc}; closing the bag')
             code = 1
