@@ -19,8 +19,10 @@ def make_plan(stamp_sec=5):
     scn = load_scenario('quick')
     P = scn.num_slots
     slot_times = np.linspace(0.0, scn.horizon_s, P + 1)
-    rng = np.random.default_rng(3)
-    values = rng.uniform(-1, 1, (P, 3)) * np.array([20.0, 20.0, 200.0])
+    # doublets (+a, -a, -a, +a) that exercise the envelope from the paper's initial state: roll
+    # 0.35..0.82 rad, pitch -0.46..0.16 rad, speed up to 20 m/s, rotors up to 83 % of their limit
+    a1, a2 = np.array([-1000.0, 600.0, 8000.0]), np.array([700.0, -900.0, -6000.0])
+    values = np.array([a1, -a1, -a1, a1, a2, -a2, -a2, a2] + [np.zeros(3)] * (P - 8))
     x0 = scn.initial_state_6dof
     _, ref = plan_from_profile(slot_times, values, x0, scn.vehicle_params())
     prof = ControlProfile(model='6dof', slot_times=slot_times.tolist(), num_controls=3,
@@ -37,6 +39,19 @@ def make_plan(stamp_sec=5):
     return scn, prof, wp, ref
 
 
+def _all_samples_qos():
+    """Reliable, and deep enough to hold every odometry sample of a flight unread."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    return QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _assert_every_sample(t, horizon_s):
+    """The stamps are the full 100 Hz grid 0, 0.01, ..., T: no sample lost (the topic is reliable)."""
+    grid = np.arange(int(round(horizon_s * 100)) + 1) / 100.0
+    assert len(t) == len(grid), f'{len(t)} odometry samples, expected {len(grid)}'
+    np.testing.assert_allclose(t, grid, rtol=0, atol=1e-6)
+
+
 def start_plant(graph, **params):
     base = {'scenario': 'quick', 'real_time_factor': 10.0}
     base.update(params)
@@ -50,7 +65,7 @@ def test_plant_flies_a_plan_with_feedforward(graph, test_node):
     from nav_msgs.msg import Odometry
     scn, prof, wp, ref = make_plan()
     start_plant(graph)
-    odom = test_node.collect(Odometry, '/uav/odometry', qos=1000)
+    odom = test_node.collect(Odometry, '/uav/odometry', qos=_all_samples_qos())
     status = test_node.collect(FlightStatus, '/uav/flight_status', qos=latched_qos())
     pub_p = test_node.publisher(ControlProfile, '/isac/plan/control_profile', latched_qos())
     pub_w = test_node.publisher(Waypoints, '/isac/plan/waypoints', latched_qos())
@@ -58,17 +73,16 @@ def test_plant_flies_a_plan_with_feedforward(graph, test_node):
     pub_w.publish(wp)
     done = test_node.next(status, 60.0, 'complete status', lambda m: m.state == 'complete')
     assert abs(done.t - scn.horizon_s) < 1e-6
-    final = ref.data[-1, :2]
-    assert done.final_position_error_m == pytest.approx(float(np.hypot(*(final - scn.goal))), abs=0.01)
-    samples = _drain(odom, t_end=scn.horizon_s)
-    assert len(samples) >= 0.9 * scn.horizon_s * 100
-    # Feed-forward replay of the planner's own rollout: the flown path is the plan (< 1 cm).
-    errs = []
-    for m in samples:
-        t = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec - 1.0
-        p = ref.sample(t)
-        errs.append(math.hypot(m.pose.pose.position.x - p[0], m.pose.pose.position.y - p[1]))
-    assert max(errs) < 0.01
+    # every 100 Hz sample of the flight (reliable topic, a reader deep enough for all of them)
+    samples = [m for m in _drain(odom, t_end=scn.horizon_s) if _stamp_t(m) >= 0.0]
+    t = np.array([_stamp_t(m) for m in samples])
+    _assert_every_sample(t, scn.horizon_s)
+    # the flown path is the profile's own flight integrated independently (solve_ivp), not the
+    # feed-forward's rollout: < 1 cm
+    truth = _profile_solve_ivp(prof, t)
+    xy = np.array([(m.pose.pose.position.x, m.pose.pose.position.y) for m in samples])
+    assert np.hypot(*(xy - truth[:, :2]).T).max() < 0.01
+    assert done.final_position_error_m == pytest.approx(float(np.hypot(*(truth[-1, :2] - scn.goal))), abs=0.01)
     test_node.node.destroy_publisher(pub_p)
     test_node.node.destroy_publisher(pub_w)
 
@@ -163,7 +177,7 @@ def test_feedforward_flight_in_either_delivery_order(graph, test_node, profile_f
     from nav_msgs.msg import Odometry
     scn, prof, wp, _ = make_plan(stamp_sec=7)
     proc = start_plant(graph)
-    odom = test_node.collect(Odometry, topics.ODOMETRY, qos=1000)
+    odom = test_node.collect(Odometry, topics.ODOMETRY, qos=_all_samples_qos())
     status = test_node.collect(FlightStatus, topics.FLIGHT_STATUS, qos=latched_qos())
     pub_p = test_node.publisher(ControlProfile, topics.PLAN_CONTROL_PROFILE, latched_qos())
     pub_w = test_node.publisher(Waypoints, topics.PLAN_WAYPOINTS, latched_qos())   # destroyed by the fixture
@@ -179,7 +193,7 @@ def test_feedforward_flight_in_either_delivery_order(graph, test_node, profile_f
     t = np.array([_stamp_t(m) for m in samples])
     xs = np.array([_odom_state(m) for m in samples])
     truth = _profile_solve_ivp(prof, t)
-    assert len(t) >= 0.9 * scn.horizon_s * 100
+    _assert_every_sample(t, scn.horizon_s)
     assert np.hypot(*(xs[:, :2] - truth[:, :2]).T).max() < 0.01
 
 
