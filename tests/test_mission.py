@@ -4,12 +4,18 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
+from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
 from graph import ROOT, isac_env
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / 'helpers'))
+from paper_formulas import paper_rates  # noqa: E402
 
 ISAC = str(ROOT / 'isac')
 FAST = {'planner': {'ros__parameters': {'max_outer_iterations': 1}}}
@@ -35,8 +41,7 @@ def test_quick_mission_end_to_end(tmp_path):
     assert 'flight complete' in r.stdout and 'plan P2' in r.stdout
     assert not (out / 'FAILED').exists()
     metrics = json.loads((out / 'metrics.json').read_text())
-    text = json.dumps(metrics)
-    assert 'P2' in text
+    assert metrics['scheme'] == 'P2' and metrics['scenario'] == 'quick'
     figures = list((out / 'figures').glob('*.png'))
     assert len(figures) >= 4 and all(f.stat().st_size > 1000 for f in figures)
     # the bag decodes with only its own definitions, and holds every mission topic
@@ -53,10 +58,38 @@ def test_quick_mission_end_to_end(tmp_path):
         assert count('/uav/odometry') == 1001
         assert count('/isac/sensing/beam_pattern_gain') == 1001 and count('/isac/comm/rates') == 1001
         assert count('/uav/control') == 1000 and count('/isac/beamforming') == 10
+        wp = _last(reader, '/isac/plan/waypoints')
+        sched = _last(reader, '/isac/plan/beamforming')
+    # The planned rate metric against its definition, recomputed here with the test's own (11):
+    # the weighted sum rate at every planned waypoint with the beams of the slot in force there,
+    # trapezoid-integrated over the waypoint grid, divided by T.
+    from isac_common.scenario import load_scenario
+    scn = load_scenario('quick')
+    t = np.array(wp.t)
+    pos = np.array([(p.x, p.y) for p in wp.position])
+    starts = np.array([s.slot_start_s for s in sched.slots])
+    slot = np.clip(np.searchsorted(starts, t + 1e-9, side='right') - 1, 0, len(starts) - 1)
+    beams = [(np.array(s.w_real) + 1j * np.array(s.w_imag)).reshape(s.num_users, s.num_antennas) for s in sched.slots]
+    gds = [(np.array(s.gd_real) + 1j * np.array(s.gd_imag)).reshape(s.num_antennas, s.num_antennas) for s in sched.slots]
+    wsr = np.array([paper_rates(p, beams[n], gds[n], scn) @ scn.user_weights for p, n in zip(pos, slot)])
+    expected = float(np.sum(0.5 * (wsr[1:] + wsr[:-1]) * np.diff(t)) / (t[-1] - t[0]))
+    assert metrics['planned_avg_rate_method'] == 'along_plan'
+    assert metrics['planned_avg_rate'] == pytest.approx(expected, rel=1e-9)
+    assert t[-1] - t[0] == pytest.approx(scn.horizon_s)
     print(f'quick P2 mission wall time {wall:.1f} s')
 
 
-def test_killed_plant_fails_the_mission_and_keeps_the_bag(tmp_path):
+def _last(reader, topic):
+    """The last message on ``topic``, decoded with the bag's own definitions."""
+    conns = [c for c in reader.connections if c.topic == topic]
+    msg = None
+    for conn, _t, raw in reader.messages(connections=conns):
+        msg = reader.deserialize(raw, conn.msgtype)
+    assert msg is not None, topic
+    return msg
+
+
+def test_killed_plant_fails_the_mission_and_keeps_the_bag(tmp_path, test_node, graph):   # graph: cleanup
     out = tmp_path / 'killed'
     params = dict(FAST)
     params['plant'] = {'ros__parameters': {'real_time_factor': 1.0}}   # slow flight: time to kill it
@@ -65,7 +98,11 @@ def test_killed_plant_fails_the_mission_and_keeps_the_bag(tmp_path):
     proc = subprocess.Popen([ISAC, 'mission', '--scenario', 'quick', '--scheme', 'P1', '--params', str(pf),
                              '--out', str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=isac_env())
-    # wait until the flight runs, then kill the plant process
+    # wait until the flight runs and odometry flows (the mission runs in this session's ROS
+    # domain: the test node sees it), then kill the plant process
+    from nav_msgs.msg import Odometry
+    from isac_common.qos import STREAM_QOS
+    odom = test_node.collect(Odometry, '/uav/odometry', STREAM_QOS)
     deadline = time.monotonic() + 900
     plant_pid = None
     while time.monotonic() < deadline and proc.poll() is None:
@@ -75,7 +112,8 @@ def test_killed_plant_fails_the_mission_and_keeps_the_bag(tmp_path):
             pids = [int(p) for p in out_ps.stdout.split()]
             if pids:
                 plant_pid = pids[0]
-                time.sleep(2.0)   # let some odometry be recorded
+                for k in range(20):   # some odometry is out (and so on its way into the bag)
+                    test_node.next(odom, 120.0, f'odometry sample {k}')
                 os.kill(plant_pid, signal.SIGKILL)
                 break
         time.sleep(0.2)
@@ -106,7 +144,7 @@ def test_bad_input_one_line(tmp_path, args, expect):
 
 
 def bad_scenario(tmp_path, change):
-    from isac_beamformer.scenario import load_scenario
+    from isac_common.scenario import load_scenario
     d = load_scenario('quick').to_dict()
     d.update(change)
     p = tmp_path / 'scn.yaml'
