@@ -22,9 +22,6 @@ from graph import ISAC, ROOT, Graph, Proc, isac_env, latched_qos, write_params
 # The contract topic table (isac_common.topics)
 from isac_bringup.recorder import MISSION_TOPICS
 
-STATE: dict[str, Any] = {}
-
-
 def isac(*args: str, timeout: float = 90.0) -> subprocess.CompletedProcess:
     """Run `./isac ARGS` to completion, capturing its output."""
     return subprocess.run([ISAC, *args], env=isac_env(), cwd=str(ROOT), capture_output=True,
@@ -100,25 +97,46 @@ def test_list_info_and_types_match_the_contract(live):
     assert ok(typ).strip() == 'nav_msgs/msg/Odometry'
 
 
-def test_service_call_matches_isac_beamform(live):
-    import json
-    from isac_bringup.ros2cli.msgyaml import set_message_fields
+@pytest.fixture(scope='module')
+def solved_slot(live, test_node):
+    """One slot solved by the running beamformer (called from rclpy, not through a CLI verb): the
+    beams the flight test publishes.  A fixture, so no test depends on another having run."""
+    from geometry_msgs.msg import Point
     from isac_msgs.srv import SolveBeamforming
-    call, local = isac_many(
-        ('service', 'call', '/isac_beamformer/solve', 'isac_msgs/srv/SolveBeamforming',
-         '{positions: [{x: 450.0, y: 525.0, z: 100.0}]}'),
-        ('beamform', '--x', '450', '--y', '525', '--scenario', 'quick', '--json'))
-    out = ok(call)
+    resp = test_node.call(SolveBeamforming, '/isac_beamformer/solve',
+                          SolveBeamforming.Request(positions=[Point(x=450.0, y=525.0, z=100.0)]), timeout=120.0)
+    assert resp.success and resp.slots[0].status == 'optimal', resp.message
+    return resp.slots[0]
+
+
+def test_service_call_prints_a_valid_response(live):
+    import sys
+    from pathlib import Path
+    from isac_bringup.ros2cli.msgyaml import set_message_fields
+    from isac_common.scenario import load_scenario
+    from isac_msgs.srv import SolveBeamforming
+    sys.path.insert(0, str(Path(__file__).resolve().parent / 'helpers'))
+    from paper_formulas import beams_gains, paper_rates
+    out = ok(isac('service', 'call', '/isac_beamformer/solve', 'isac_msgs/srv/SolveBeamforming',
+                  '{positions: [{x: 450.0, y: 525.0, z: 100.0}]}'))
     assert out.count('requester: making request: isac_msgs.srv.SolveBeamforming_Request(') == 1
     response = yaml.safe_load(out.split('\nresponse:\n', 1)[1])
     assert response['success'] is True, response['message']
     assert len(response['slots']) == 1 and response['slots'][0]['status'] == 'optimal'
-    expected = json.loads(ok(local))['weighted_sum_rate']
-    assert response['slots'][0]['weighted_sum_rate'] == pytest.approx(expected, rel=1e-3)
-    # The printed YAML fits the type again (full round trip through our parser).
+    # The printed YAML fits the type again (full round trip through our parser) ...
     msg = set_message_fields(SolveBeamforming.Response(), response)
-    assert msg.slots[0].num_antennas * msg.slots[0].num_users == len(msg.slots[0].w_real)
-    STATE['slot'] = msg.slots[0]
+    s = msg.slots[0]
+    assert s.num_antennas * s.num_users == len(s.w_real)
+    # ... and what it printed is a solution: its rates (11) and gains (12) are those of its beams
+    scn = load_scenario('quick')
+    w = (np.array(s.w_real) + 1j * np.array(s.w_imag)).reshape(s.num_users, s.num_antennas)
+    gd = (np.array(s.gd_real) + 1j * np.array(s.gd_imag)).reshape(s.num_antennas, s.num_antennas)
+    rates = paper_rates((450.0, 525.0), w, gd, scn)
+    np.testing.assert_allclose(s.user_rates, rates, rtol=1e-9, atol=1e-12)
+    assert s.weighted_sum_rate == pytest.approx(float(rates @ scn.user_weights), rel=1e-9) and s.weighted_sum_rate > 0
+    gains = beams_gains((450.0, 525.0), w, gd, scn)
+    np.testing.assert_allclose(s.target_gains_w, gains, rtol=1e-9)
+    assert np.min(gains / scn.gain_thresholds_w) >= 1 - 1e-6
 
 
 def _plan(duration_s: float = 8.0):
@@ -132,48 +150,63 @@ def _plan(duration_s: float = 8.0):
     return wp
 
 
-def test_echo_and_hz_during_a_real_time_flight(live, test_node):
+def test_echo_and_hz_during_a_real_time_flight(live, test_node, solved_slot):
     from isac_common.scenario import load_scenario
     from isac_msgs.msg import SlotBeamforming, Waypoints
     scn = load_scenario('quick')
-    assert 'slot' in STATE, 'needs the service-call test first'
     rtf, rate_hz, decimation = (yaml.safe_load(ok(r).split(' is: ', 1)[1]) for r in isac_many(
         ('param', 'get', '/plant', 'real_time_factor'), ('param', 'get', '/plant', 'control_rate_hz'),
         ('param', 'get', '/plant', 'odometry_decimation')))
     configured = rate_hz * rtf / decimation
-    assert configured == pytest.approx(100.0)
+    assert configured == pytest.approx(100.0)                         # wall clock, when the machine keeps up
 
     # Beams in force for every slot (the solved slot, re-indexed): the monitor publishes gains.
     pub_beams = test_node.publisher(SlotBeamforming, '/isac/beamforming', 50)
     pub_plan = test_node.publisher(Waypoints, '/isac/plan/waypoints', latched_qos())
     try:
-        _fly_and_measure(live, test_node, scn, pub_beams, pub_plan, configured)
+        _fly_and_measure(live, test_node, scn, pub_beams, pub_plan, configured, solved_slot)
     finally:   # a latched plan left behind would reach later tests' subscribers
         test_node.node.destroy_publisher(pub_plan)
         test_node.node.destroy_publisher(pub_beams)
 
 
-def _fly_and_measure(live, test_node, scn, pub_beams, pub_plan, configured: float) -> None:
+def _fly_and_measure(live, test_node, scn, pub_beams, pub_plan, configured: float, slot: Any) -> None:
     from isac_bringup.ros2cli.msgyaml import set_message_fields
     from isac_msgs.msg import BeamPatternGain, FlightStatus, SlotBeamforming
     test_node.wait_for_subscribers('/isac/beamforming', 2)   # monitor + plant
     for n in range(scn.num_slots):
         b = SlotBeamforming()
-        set_message_fields(b, yaml.safe_load(_yaml(STATE['slot'])))
+        set_message_fields(b, yaml.safe_load(_yaml(slot)))
         b.slot = n
         pub_beams.publish(b)
 
-    # hz over a 2 s window (200 messages at 100 Hz): the steady rate of the flight
+    # hz over a 200-message window of the real-time flight
     hz = live.start('hz', [ISAC, 'topic', 'hz', '/uav/odometry', '--window', '200'], ros_args=False)
     test_node.wait_for_subscribers('/uav/odometry', 2, timeout=30.0)   # monitor + hz
-    flying = test_node.collect(FlightStatus, '/uav/flight_status', latched_qos())
-    pub_plan.publish(_plan())
-    test_node.next(flying, 30.0, 'flying status', lambda m: m.state == 'flying')
-
-    gain, pos, status = isac_many(
-        ('topic', 'echo', '--once', '/isac/sensing/beam_pattern_gain', '--timeout', '30'),
-        ('topic', 'echo', '--once', '/uav/odometry', '--field', 'pose.pose.position', '--timeout', '30'),
-        ('topic', 'echo', '--once', '/uav/flight_status', '--timeout', '30'))
+    # The echoes of the two volatile streams are subscribed before the flight starts: started
+    # after it, a slow CLI start-up on a loaded machine could miss the whole 8 s flight.
+    streams = ('/isac/sensing/beam_pattern_gain', '/uav/odometry')
+    base = {t: test_node.node.count_subscribers(t) for t in streams}
+    echoes = [subprocess.Popen([ISAC, *c], env=isac_env(), cwd=str(ROOT), stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True) for c in (
+        ('topic', 'echo', '--once', streams[0], '--timeout', '120'),
+        ('topic', 'echo', '--once', streams[1], '--field', 'pose.pose.position', '--timeout', '120'))]
+    try:
+        deadline = time.monotonic() + 120.0
+        while any(test_node.node.count_subscribers(t) < base[t] + 1 for t in streams):
+            assert time.monotonic() < deadline, 'the echo CLIs did not subscribe within 120 s'
+            assert all(e.poll() is None for e in echoes), [e.communicate() for e in echoes]
+            time.sleep(0.1)
+        flying = test_node.collect(FlightStatus, '/uav/flight_status', latched_qos())
+        pub_plan.publish(_plan())
+        test_node.next(flying, 60.0, 'flying status', lambda m: m.state == 'flying')
+        outs = [e.communicate(timeout=180) for e in echoes]
+    finally:
+        for e in echoes:
+            if e.poll() is None:
+                e.kill()
+    gain, pos = (subprocess.CompletedProcess(e.args, e.returncode, o, err) for e, (o, err) in zip(echoes, outs))
+    status, = isac_many(('topic', 'echo', '--once', '/uav/flight_status', '--timeout', '30'))   # latched
     text = ok(gain)
     assert text.endswith('\n---\n')
     g = set_message_fields(BeamPatternGain(), yaml.safe_load(text.split('\n---\n')[0]))
@@ -188,16 +221,19 @@ def _fly_and_measure(live, test_node, scn, pub_beams, pub_plan, configured: floa
     st = yaml.safe_load(ok(status).split('\n---\n')[0])
     assert st['state'] in ('flying', 'complete') and st['header']['frame_id'] == 'map'
 
-    # hz: measured on the wall clock while the plant flies in real time (8 s of flight).
+    # hz: its output on a live stream. The measured value is the machine's (a loaded machine runs
+    # the plant slower than real time and delivers in bursts), so it is only bounded here; the
+    # arithmetic is tested deterministically in isac_bringup/test/test_rate_meter.py.
     hz.wait_for_output('average rate:', timeout=20.0)
     deadline = time.monotonic() + 15.0
-    while hz.output('stdout').count('average rate:') < 5 and time.monotonic() < deadline:
+    while hz.output('stdout').count('average rate:') < 3 and time.monotonic() < deadline:
         time.sleep(0.2)
     assert hz.stop() == 0
     rates = [float(r) for r in re.findall(r'average rate: ([0-9.]+)', hz.output('stdout'))]
-    assert len(rates) >= 5, hz.output()
+    assert len(rates) >= 3, hz.output()
     assert re.search(r'\tmin: [0-9.]+s max: [0-9.]+s std dev: [0-9.]+s window: \d+', hz.output('stdout'))
-    assert abs(rates[-1] - configured) <= 0.1 * configured, f'hz {rates} vs configured {configured} Hz'
+    assert all(0.0 < r < 10 * configured for r in rates), f'hz {rates} vs configured {configured} Hz'
+    assert max(int(n) for n in re.findall(r'window: (\d+)', hz.output('stdout'))) == 200   # >= 200 messages counted
     test_node.next(flying, 30.0, 'complete status', lambda m: m.state == 'complete')
 
 
