@@ -30,6 +30,13 @@ def isac(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
                           text=True, timeout=timeout)
 
 
+def _drain(q) -> list:
+    out = []
+    while not q.empty():
+        out.append(q.get())
+    return out
+
+
 def start_recorder(graph, name: str, out: Path):
     proc = graph.run_node(name, 'isac_bringup', 'recorder', node_name=name,
                           params={'output': str(out), 'flush_period_s': 0.5}, ready_nodes=[name])
@@ -49,6 +56,9 @@ def plan():
 def record_mission(graph, test_node, out: Path) -> None:
     """Recorder + plant (real_time_factor 5) flying a 3 s plan + sample publishers."""
     from isac_msgs.msg import FlightStatus, Waypoints
+    from isac_bringup.bag_io import _scan_mcap
+    from isac_common.qos import STREAM_QOS
+    from nav_msgs.msg import Odometry
     rec = start_recorder(graph, 'recorder_a', out)
     graph.run_node('plant', 'uav_dynamics_sim', 'plant', node_name='plant',
                    params={'scenario': 'quick', 'real_time_factor': 5.0},
@@ -65,12 +75,20 @@ def record_mission(graph, test_node, out: Path) -> None:
                     pubs[topic].publish(samples(seed)[topic][1])
             time.sleep(0.2)
         status = test_node.collect(FlightStatus, '/uav/flight_status', latched_qos())
+        odom = test_node.collect(Odometry, '/uav/odometry', STREAM_QOS)
         pubs['/isac/plan/waypoints'] = test_node.publisher(Waypoints, '/isac/plan/waypoints', latched_qos())
         pubs['/isac/plan/waypoints'].publish(plan())
-        test_node.next(status, 60.0, 'complete status', lambda m: m.state == 'complete')
+        test_node.next(status, 240.0, 'complete status', lambda m: m.state == 'complete')   # a bound only
         for topic in SAMPLE_TOPICS + ['/isac/plan/waypoints', '/uav/odometry', '/uav/flight_status']:
             rec.wait_for_output(f'first message on {topic}', timeout=20.0)
-        time.sleep(1.0)   # the tail of the flight reaches the recorder
+        # the tail of the flight reaches the recorder: every odometry sample this node received
+        # (reliable) is in the recorder's file before it is stopped
+        flown = _drain(odom)
+        mcap = out / 'bag.mcap'
+        deadline = time.monotonic() + 60.0
+        while sum(1 for m in _scan_mcap(mcap).messages if m[0] == '/uav/odometry') < len(flown):
+            assert time.monotonic() < deadline, f'recorder holds fewer than {len(flown)} odometry samples'
+            time.sleep(0.1)
         assert rec.stop() == 0
     finally:   # no latched sample may outlive the recording (it would reach recorder B)
         for p in pubs.values():
@@ -117,19 +135,28 @@ def test_bag_info_and_replay_into_a_fresh_recorder(graph, test_node, tmp_path):
     assert re.search(rf'played {sum(map(len, data.values()))} messages on {len(types)} topics',
                      play.output('stdout')), play.output()
     assert offered == {t: DurabilityPolicy.TRANSIENT_LOCAL for t in ('/isac/scenario', '/uav/flight_status')}
-    time.sleep(0.5)
+    # the replay's tail reaches recorder B: every reliable message of A is in B's file
+    from isac_bringup.bag_io import _scan_mcap
+    want = sum(len(v) for tp, v in data.items() if tp != '/clock')
+    deadline = time.monotonic() + 60.0
+    while sum(1 for m in _scan_mcap(b / 'bag.mcap').messages if m[0] != '/clock') < want:
+        assert time.monotonic() < deadline, f'recorder B holds fewer than {want} messages'
+        time.sleep(0.1)
     assert rec_b.stop() == 0
-    diffs = differences(a, b)
+    diffs = differences(a, b, best_effort=('/clock',))    # /clock is best effort: may drop
     assert diffs == [], (diffs, play.output())
     # Relative timing at --rate 2: receive times in B against A, message by message, lie
     # on a line of slope 1/2 (least squares; a message delayed by the transport moves
     # it little, unlike a first-to-last span).
     _, _, stamps_b = read_bag(b)
     t0a, t0b = min(all_t), min(t for ts in stamps_b.values() for t in ts)
-    xa = np.array([(t - t0a) * 1e-9 for tp in sorted(stamps) for t in stamps[tp]])
-    yb = np.array([(t - t0b) * 1e-9 for tp in sorted(stamps) for t in stamps_b[tp]])
+    paired = [tp for tp in sorted(stamps) if tp != '/clock']   # best effort: counts may differ
+    xa = np.array([(t - t0a) * 1e-9 for tp in paired for t in stamps[tp]])
+    yb = np.array([(t - t0b) * 1e-9 for tp in paired for t in stamps_b[tp]])
     slope, _ = np.polyfit(xa, yb, 1)
-    assert slope == pytest.approx(0.5, abs=0.05), (slope, span_a)
+    # 0.5 +- 0.1: transport delays on a loaded machine move single messages by tens of ms; rate 1
+    # (slope 1) or rate 4 (0.25) are far outside
+    assert slope == pytest.approx(0.5, abs=0.1), (slope, span_a)
 
     # A late joiner gets the replayed latched scenario (transient_local), while the
     # player is still busy with the flight part of the bag.

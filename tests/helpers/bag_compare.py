@@ -25,8 +25,15 @@ def read_bag(bag: Path) -> tuple[dict[str, str], dict[str, list[bytes]], dict[st
     return types, data, stamps
 
 
-def differences(a: Path, b: Path) -> list[str]:
-    """Human-readable differences (empty when the bags carry the same messages)."""
+def _is_subsequence(sub: list[bytes], seq: list[bytes]) -> bool:
+    it = iter(seq)
+    return all(any(x == y for y in it) for x in sub)
+
+
+def differences(a: Path, b: Path, best_effort: tuple[str, ...] = ()) -> list[str]:
+    """Human-readable differences (empty when the bags carry the same messages).  On a
+    ``best_effort`` topic B may miss messages (DDS may drop them) but must hold at least one,
+    each one of A's payloads, in A's order."""
     ta, da, _ = read_bag(a)
     tb, db, _ = read_bag(b)
     out = []
@@ -36,6 +43,10 @@ def differences(a: Path, b: Path) -> list[str]:
             continue
         if ta[topic] != tb[topic]:
             out.append(f'{topic}: type {ta[topic]} != {tb[topic]}')
+        if topic in best_effort:
+            if not db[topic] or not _is_subsequence(db[topic], da[topic]):
+                out.append(f'{topic}: {len(db[topic])} messages in B are not an ordered subset of A\'s')
+            continue
         if len(da[topic]) != len(db[topic]):
             out.append(f'{topic}: count {len(da[topic])} != {len(db[topic])}')
         else:
