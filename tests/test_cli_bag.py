@@ -61,7 +61,8 @@ def record_mission(graph, test_node, out: Path) -> None:
     from nav_msgs.msg import Odometry
     rec = start_recorder(graph, 'recorder_a', out)
     graph.run_node('plant', 'uav_dynamics_sim', 'plant', node_name='plant',
-                   params={'scenario': 'quick', 'real_time_factor': 5.0},
+                   # no lock-step: the /isac/beamforming samples of this test are not a beam schedule
+                   params={'scenario': 'quick', 'real_time_factor': 5.0, 'lock_step': False},
                    ready_nodes=['plant'], ready_topics=['/uav/odometry'])
     pubs: dict = {}
     try:
