@@ -118,7 +118,8 @@ def test_study_through_a_scheduler_survives_a_killed_worker_and_resumes(tmp_path
 
     # the killed cell ran again, on the other worker
     starts = [ln for ln in lines if ln.startswith(f'[study] {victim_cell}: started on ')]
-    assert len(starts) == 2 and victim_addr not in starts[1] and 'was lost' in starts[1], starts
+    assert len(starts) == 2 and starts[1].split('started on ')[1].split(' ')[0] != victim_addr, starts
+    assert f'its previous worker {victim_addr} was lost' in starts[1], starts
     rows = list(csv.DictReader(open(out / 'study.csv')))
     assert sorted(int(r['seed']) for r in rows) == [0, 1, 2, 3]
     assert all(r['status'] == 'ok' for r in rows), rows
