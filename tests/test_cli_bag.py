@@ -39,7 +39,9 @@ def _drain(q) -> list:
 
 def start_recorder(graph, name: str, out: Path):
     proc = graph.run_node(name, 'isac_bringup', 'recorder', node_name=name,
-                          params={'output': str(out), 'flush_period_s': 0.5}, ready_nodes=[name])
+                          # random sample field values: recorded as sent (byte faithfulness under test)
+                          params={'output': str(out), 'flush_period_s': 0.5, 'check_content': False},
+                          ready_nodes=[name])
     proc.wait_for_output('recorder ready', timeout=20.0)
     return proc
 
