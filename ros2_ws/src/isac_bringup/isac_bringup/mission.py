@@ -151,7 +151,7 @@ class Watcher:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
-        from isac_msgs.msg import FlightStatus, PlannerStatus
+        from isac_msgs.msg import BeamPatternGain, CommRates, FlightStatus, PlannerStatus
         from rosgraph_msgs.msg import Clock
         self.rclpy = rclpy
         self.context = rclpy.Context()
@@ -164,6 +164,11 @@ class Watcher:
         self.node.create_subscription(PlannerStatus, topics.PLANNER_STATUS, self._on_status, qos_for(topics.PLANNER_STATUS))
         self.node.create_subscription(FlightStatus, topics.FLIGHT_STATUS, self._on_flight, qos_for(topics.FLIGHT_STATUS))
         self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, qos_for(topics.CLOCK))
+        # the sensing monitor's progress: plan time of its latest gain and rate samples
+        self.monitor_t = {topics.BEAM_PATTERN_GAIN: -math.inf, topics.COMM_RATES: -math.inf}
+        for msgtype, topic in ((BeamPatternGain, topics.BEAM_PATTERN_GAIN), (CommRates, topics.COMM_RATES)):
+            self.node.create_subscription(msgtype, topic, lambda m, tp=topic: self._on_monitor(tp, m),
+                                          qos_for(topic))
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._stop = False
@@ -189,6 +194,13 @@ class Watcher:
 
     def _on_clock(self, m: Any) -> None:
         self.sim_time = plan_time(m.clock)
+
+    def _on_monitor(self, topic: str, m: Any) -> None:
+        self.monitor_t[topic] = max(self.monitor_t[topic], plan_time(m.header.stamp))
+
+    def monitor_caught_up(self, t_end: float) -> bool:
+        """True once the sensing monitor has published gains and rates up to plan time t_end."""
+        return all(t >= t_end - 1e-6 for t in self.monitor_t.values())
 
     def nodes(self) -> set[str]:
         return {n for n, _ in self.node.get_node_names_and_namespaces()}
@@ -352,6 +364,7 @@ class Mission:
                             self.say(f'flight complete: t = {m.t:.2f} s, final position error '
                                      f'{m.final_position_error_m:.3f} m, rotors saturated '
                                      f'{m.saturation_time_s:.2f} s')
+                            self.wait_monitor(watcher, float(m.t))
                             return self.finish(watcher, timings)
                         if m.state == 'waiting' and m.message.startswith('rejected'):
                             raise MissionError(f'plant {m.message}', code=1)
@@ -367,6 +380,18 @@ class Mission:
         finally:
             self.shutdown()
             watcher.close()
+
+    def wait_monitor(self, watcher: 'Watcher', t_end: float, timeout_s: float = 120.0) -> None:
+        """Before the graph stops: let the sensing monitor work off its queue (a loaded monitor
+        runs seconds behind the plant; stopping it first would cut the bag's gains and rates)."""
+        deadline = time.monotonic() + timeout_s
+        while not watcher.monitor_caught_up(t_end):
+            self.check_children()
+            if time.monotonic() > deadline:
+                self.say(f'warning: the sensing monitor had not reached t = {t_end:.2f} s after '
+                         f'{timeout_s:.0f} s; its last samples are missing from the bag')
+                return
+            self.sleep(0.05)
 
     def shutdown(self) -> None:
         if self.stopped:
