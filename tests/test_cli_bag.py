@@ -30,6 +30,12 @@ def isac(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
                           text=True, timeout=timeout)
 
 
+def _recorded(bag: Path, which) -> int:
+    """Messages of the topics ``which`` accepts in the (still open) MCAP files of ``bag``."""
+    from isac_bringup.bag_io import _scan_mcap
+    return sum(1 for f in bag.glob('*.mcap') for m in _scan_mcap(f).messages if which(m[0]))
+
+
 def _drain(q) -> list:
     out = []
     while not q.empty():
@@ -87,9 +93,8 @@ def record_mission(graph, test_node, out: Path) -> None:
         # the tail of the flight reaches the recorder: every odometry sample this node received
         # (reliable) is in the recorder's file before it is stopped
         flown = _drain(odom)
-        mcap = out / 'bag.mcap'
         deadline = time.monotonic() + 60.0
-        while sum(1 for m in _scan_mcap(mcap).messages if m[0] == '/uav/odometry') < len(flown):
+        while _recorded(out, lambda tp: tp == '/uav/odometry') < len(flown):
             assert time.monotonic() < deadline, f'recorder holds fewer than {len(flown)} odometry samples'
             time.sleep(0.1)
         assert rec.stop() == 0
@@ -142,7 +147,7 @@ def test_bag_info_and_replay_into_a_fresh_recorder(graph, test_node, tmp_path):
     from isac_bringup.bag_io import _scan_mcap
     want = sum(len(v) for tp, v in data.items() if tp != '/clock')
     deadline = time.monotonic() + 60.0
-    while sum(1 for m in _scan_mcap(b / 'bag.mcap').messages if m[0] != '/clock') < want:
+    while _recorded(b, lambda tp: tp != '/clock') < want:
         assert time.monotonic() < deadline, f'recorder B holds fewer than {want} messages'
         time.sleep(0.1)
     assert rec_b.stop() == 0
