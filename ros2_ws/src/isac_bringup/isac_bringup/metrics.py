@@ -278,6 +278,17 @@ def _step(start: np.ndarray, end: np.ndarray, values: np.ndarray) -> tuple[np.nd
     return t, v
 
 
+def _along_plan(data: MissionData) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(scenario, waypoint times, waypoint positions (K, 2), the beams in force at each waypoint
+    W (K, M, N), G_d (K, N, N)) for evaluating (11)/(12) along the plan."""
+    sch = data.schedule
+    s = _scenario_object(data.scenario)
+    t = np.asarray(data.waypoints['t'], float)
+    pos = np.asarray(data.waypoints['position'], float)[:, :2]
+    slot = _slot_of(np.asarray(sch['start'], float), t)
+    return s, t, pos, np.stack(sch['w'])[slot], np.stack(sch['gd'])[slot]
+
+
 def planned_rate_series(data: MissionData) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, str] | None:
     """The plan's weighted sum rate (11) over plan time: (t, wsr, user rates (K, M) or None,
     method). ``planned_avg_rate`` is its trapezoid mean over T, the figure draws it."""
@@ -286,11 +297,7 @@ def planned_rate_series(data: MissionData) -> tuple[np.ndarray, np.ndarray, np.n
         return None
     if _has_beams(data):
         from isac_beamformer import channel
-        s = _scenario_object(data.scenario)
-        t = np.asarray(data.waypoints['t'], float)
-        pos = np.asarray(data.waypoints['position'], float)[:, :2]
-        slot = _slot_of(np.asarray(sch['start'], float), t)
-        W, G = np.stack(sch['w'])[slot], np.stack(sch['gd'])[slot]
+        s, t, pos, W, G = _along_plan(data)
         ur = channel.user_rates(pos, W, G, s)
         wsr = channel.weighted_sum_rate(pos, W, G, s)
         return t - t[0], np.asarray(wsr, float), np.asarray(ur, float), 'along_plan'
@@ -309,11 +316,7 @@ def planned_gain_series(data: MissionData) -> tuple[np.ndarray, np.ndarray, str]
         return None
     if _has_beams(data):
         from isac_beamformer import channel
-        s = _scenario_object(data.scenario)
-        t = np.asarray(data.waypoints['t'], float)
-        pos = np.asarray(data.waypoints['position'], float)[:, :2]
-        slot = _slot_of(np.asarray(sch['start'], float), t)
-        W, G = np.stack(sch['w'])[slot], np.stack(sch['gd'])[slot]
+        s, t, pos, W, G = _along_plan(data)
         return t - t[0], np.asarray(channel.beam_pattern_gains(pos, W, G, s), float), 'along_plan'
     tg = sch.get('target_gains')
     if tg is None or not tg.size or np.isnan(tg).all():

@@ -28,6 +28,19 @@ def njit(**options: Any) -> Callable[[Callable], Callable]:
     return lambda fn: fn
 
 
+def jit_cached(fn: Callable) -> Callable:
+    """``numba.njit(cache=True, nogil=True)(fn)`` (compiled code kept on disk: import ~0.3 s
+    instead of seconds of compile); numba refuses caching when no writable cache location
+    exists (read-only install without NUMBA_CACHE_DIR): compile in memory then.  The identity
+    without numba."""
+    if not AVAILABLE:
+        return fn
+    try:
+        return numba.njit(cache=True, fastmath=False, nogil=True)(fn)
+    except RuntimeError:  # pragma: no cover - depends on the file system
+        return numba.njit(cache=False, fastmath=False, nogil=True)(fn)
+
+
 def is_compiled(fn: Any) -> bool:
     """True when ``fn`` is a numba dispatcher (so a test can assert the compiled path ran)."""
     return AVAILABLE and hasattr(fn, 'signatures') and hasattr(fn, 'py_func')

@@ -31,7 +31,7 @@ import numpy as np
 from isac_beamformer import channel
 from isac_common.scenario import Scenario
 
-from isac_common.accel import AVAILABLE, numba
+from isac_common.accel import AVAILABLE, jit_cached, numba
 
 __all__ = ['AVAILABLE', 'SlotChannel', 'toeplitz_coefficients']
 
@@ -149,13 +149,7 @@ def _gains_kernel(pos, slot, targets, hs, z, a, gains, grad):  # pragma: no cove
 
 
 if AVAILABLE:
-    def _jit(fn):
-        # cache=True keeps the compiled code on disk; without a writable cache location numba
-        # refuses caching, then compile in memory.
-        try:
-            return numba.njit(cache=True, fastmath=False, nogil=True)(fn)
-        except RuntimeError:  # pragma: no cover - depends on the file system
-            return numba.njit(cache=False, fastmath=False, nogil=True)(fn)
+    _jit = jit_cached
 
     _rates_jit = _jit(_rates_kernel)
     _gains_jit = _jit(_gains_kernel)

@@ -11,20 +11,13 @@ import numpy as np
 
 from . import _equations as eq
 
-from isac_common.accel import AVAILABLE, numba
+from isac_common.accel import AVAILABLE, jit_cached, numba
 
 __all__ = ['AVAILABLE', 'rhs_into', 'jac_into', 'rk4_step', 'rk4_held', 'rk4_rollout', 'rk4_rollout_sens',
            'f_batch', 'jac_batch', 'lambda_scalar', 'trim_scalar']
 
 if AVAILABLE:
-    def _jit(fn):
-        # cache=True keeps the compiled code on disk (import ~0.3 s instead of seconds of compile);
-        # numba refuses caching when no writable cache location exists (read-only install
-        # without a writable NUMBA_CACHE_DIR): compile in memory then.
-        try:
-            return numba.njit(cache=True, fastmath=False, nogil=True)(fn)
-        except RuntimeError:  # pragma: no cover - depends on the file system
-            return numba.njit(cache=False, fastmath=False, nogil=True)(fn)
+    _jit = jit_cached
 
     # The equation functions are register_jitable: calling them here compiles the same source.
     _eq3_accel = eq.eq3_accel
