@@ -33,6 +33,12 @@ class Echo(Node):
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.status_pub = self.create_publisher(FlightStatus, '/harness/status', latched)
         self.status_pub.publish(FlightStatus(state='waiting', message=self.get_parameter('greeting').value))
+        # 'ready' once the executor runs this node (a SIGINT right after it then meets spin,
+        # not the window between construction and spin)
+        self._ready_timer = self.create_timer(0.0, self._ready)
+
+    def _ready(self) -> None:
+        self._ready_timer.cancel()
         self.get_logger().info('msg_echo ready')
 
     def solve(self, request, response):
