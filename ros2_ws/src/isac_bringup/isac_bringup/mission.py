@@ -26,7 +26,7 @@ from typing import Any, Optional
 import yaml
 
 from isac_common import topics
-from isac_common.qos import qos_for
+from isac_common.qos import qos_for, qos_of_kind
 from isac_common.simtime import plan_time
 from isac_common.cliargs import ArgumentParser
 from isac_common.units import dbm_to_w
@@ -169,6 +169,10 @@ class Watcher:
         for msgtype, topic in ((BeamPatternGain, topics.BEAM_PATTERN_GAIN), (CommRates, topics.COMM_RATES)):
             self.node.create_subscription(msgtype, topic, lambda m, tp=topic: self._on_monitor(tp, m),
                                           qos_for(topic))
+        # the visualizer's progress: plan time of its latest scene (latched /isac/markers)
+        from visualization_msgs.msg import MarkerArray
+        self.markers_t = -math.inf
+        self.node.create_subscription(MarkerArray, topics.MARKERS, self._on_markers, qos_of_kind(topics.LATCHED))
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._stop = False
@@ -197,6 +201,10 @@ class Watcher:
 
     def _on_monitor(self, topic: str, m: Any) -> None:
         self.monitor_t[topic] = max(self.monitor_t[topic], plan_time(m.header.stamp))
+
+    def _on_markers(self, m: Any) -> None:
+        if m.markers:
+            self.markers_t = max(self.markers_t, plan_time(m.markers[0].header.stamp))
 
     def monitor_caught_up(self, t_end: float) -> bool:
         """True once the sensing monitor has published gains and rates up to plan time t_end."""
@@ -381,15 +389,17 @@ class Mission:
             self.shutdown()
             watcher.close()
 
-    def wait_monitor(self, watcher: 'Watcher', t_end: float, timeout_s: float = 120.0) -> None:
-        """Before the graph stops: let the sensing monitor work off its queue (a loaded monitor
-        runs seconds behind the plant; stopping it first would cut the bag's gains and rates)."""
+    def wait_monitor(self, watcher: 'Watcher', t_end: float, timeout_s: float = 60.0) -> None:
+        """Before the graph stops: let the sensing monitor and the visualizer work off their
+        queues (loaded, they run seconds behind the plant; stopping them first would cut the
+        bag's last gains, rates and the last slot's scene)."""
         deadline = time.monotonic() + timeout_s
-        while not watcher.monitor_caught_up(t_end):
+        last_slot_start = t_end - self.scenario.slot_duration_s
+        while not (watcher.monitor_caught_up(t_end) and watcher.markers_t >= last_slot_start - 1e-6):
             self.check_children()
             if time.monotonic() > deadline:
-                self.say(f'warning: the sensing monitor had not reached t = {t_end:.2f} s after '
-                         f'{timeout_s:.0f} s; its last samples are missing from the bag')
+                self.say(f'warning: the sensing monitor / visualizer had not reached t = {t_end:.2f} s '
+                         f'after {timeout_s:.0f} s; their last samples are missing from the bag')
                 return
             self.sleep(0.05)
 
