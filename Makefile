@@ -1,6 +1,6 @@
 # The two commands: `make mission` (plan, fly and record the paper's P2 mission) and
 # `make test` (the whole suite). Both bootstrap through `make setup` (idempotent).
-.PHONY: setup mission test bench clean paper sweep ci-fresh
+.PHONY: setup mission test test-cluster bench clean paper sweep ci-fresh
 
 setup:
 	@tools/bootstrap.sh
@@ -10,6 +10,10 @@ mission: setup
 
 test: setup
 	./isac exec python -m pytest $(PYTEST_ARGS)
+
+# Sweeps and studies as a whole (several missions on a Dask cluster; not in `make test`).
+test-cluster: setup
+	./isac exec python -m pytest -m cluster tests/test_study.py tests/test_sweep.py $(PYTEST_ARGS)
 
 # `make test` in a fresh clone of HEAD with a fresh venv (what a new machine sees); see tools/ci-fresh.sh.
 ci-fresh:

@@ -20,6 +20,10 @@ import pytest
 from graph import ROOT, isac_env
 from helpers.cheap_cells import metrics, plant_params, write_cheap_params
 
+# Whole-study tests (several missions, a Dask cluster): `make test-cluster`, not the front-door
+# suite (they exceed its 8-minute budget and are not yet verified on a fresh machine).
+pytestmark = pytest.mark.cluster
+
 DASK = str(Path(sys.executable).parent / 'dask')
 
 

@@ -7,6 +7,7 @@ What is compared bit for bit (helpers/cheap_cells.py): the planner's results and
 final error always (PLANNED), the metrics of the recorded flight (FLOWN) whenever both runs
 recorded every sample (on a loaded machine a bag can end before the sensing monitor caught up).
 """
+import pytest
 import csv
 import json
 import os
@@ -16,6 +17,10 @@ from concurrent.futures import ThreadPoolExecutor
 
 from graph import ROOT, isac_env
 from helpers.cheap_cells import FLOWN, PLANNED, complete_recording, metrics, plant_params, write_cheap_params
+
+# Whole-study tests (several missions, a Dask cluster): `make test-cluster`, not the front-door
+# suite (they exceed its 8-minute budget and are not yet verified on a fresh machine).
+pytestmark = pytest.mark.cluster
 
 THETAS = ('-40', '-35', '-30', '-25')
 SEED = '5'
