@@ -311,3 +311,19 @@ def client_commit(say: Callable[[str], None]) -> str:
         say(f'warning: uncommitted changes in the source tree are not part of the cell keys '
             f'(commit {commit[:12]})')
     return commit
+
+
+def write_csv(path: Path, rows: list[dict], fields: Sequence[str]) -> None:
+    """The result table of a sweep or study as CSV (columns ``fields``, extra keys ignored)."""
+    import csv
+    with open(path, 'w', newline='') as fh:
+        w = csv.DictWriter(fh, fieldnames=list(fields), extrasaction='ignore')
+        w.writeheader()
+        w.writerows(rows)
+
+
+def report_written(say: Callable[[str], None], written: Sequence[Path], rows: list[dict]) -> int:
+    """Say what was written and how many cells are ok; the exit code (1 if any cell failed)."""
+    failed = [r for r in rows if r['status'] == 'failed']
+    say(f'wrote {", ".join(str(p) for p in written)}; {len(rows) - len(failed)} of {len(rows)} cells ok')
+    return 1 if failed else 0

@@ -12,7 +12,6 @@ time below threshold). Finished cells are reused, failed ones retried once, then
 """
 from __future__ import annotations
 
-import csv
 import json
 import math
 import sys
@@ -23,7 +22,8 @@ import numpy as np
 
 from isac_bringup.cells import CellConfig
 from isac_common.cliargs import ArgumentParser
-from isac_bringup.cluster import CellRunner, InputError, add_cluster_args, client_commit, load_inputs
+from isac_bringup.cluster import (CellRunner, InputError, add_cluster_args, client_commit, load_inputs,
+                                  report_written, write_csv)
 from isac_bringup.sweep import check_mission_inputs, resolve_disturbance
 
 METRICS = ('planned_avg_rate', 'actual_avg_rate', 'time_below_threshold_s', 'min_gain_margin_db',
@@ -181,10 +181,7 @@ def main(argv: Optional[list[str]] = None) -> int:
         print(f'isac study: error: {exc}', file=sys.stderr)
         return 1
     rows = [table_row(r) for r in results]
-    with open(out / 'study.csv', 'w', newline='') as fh:
-        w = csv.DictWriter(fh, fieldnames=FIELDS, extrasaction='ignore')
-        w.writeheader()
-        w.writerows(rows)
+    write_csv(out / 'study.csv', rows, FIELDS)
     summ = summary(rows)
     (out / 'study.json').write_text(json.dumps({'cells': rows, 'summary': summ}, indent=2))
     plot_box(rows, out / 'study_box.png')
@@ -194,10 +191,8 @@ def main(argv: Optional[list[str]] = None) -> int:
             f'R_ave {_fmt(s["actual_avg_rate"])}, below threshold {_fmt(s["time_below_threshold_s"])} s, '
             f'final error {_fmt(s["final_position_error_m"])} m, max tracking error '
             f'{_fmt(s["tracking_max_error_m"])} m')
-    failed = [r for r in rows if r['status'] == 'failed']
-    say(f'wrote {out / "study.csv"}, {out / "study.json"}, {out / "study_box.png"}, {out / "study_scatter.png"}; '
-        f'{len(rows) - len(failed)} of {len(rows)} cells ok')
-    return 1 if failed else 0
+    return report_written(say, [out / 'study.csv', out / 'study.json', out / 'study_box.png',
+                                out / 'study_scatter.png'], rows)
 
 
 if __name__ == '__main__':

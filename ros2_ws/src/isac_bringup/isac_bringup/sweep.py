@@ -8,7 +8,6 @@ reported. Writes OUT/sweep.csv, OUT/sweep.json and OUT/sweep.png (+ .pdf, .svg).
 """
 from __future__ import annotations
 
-import csv
 import json
 import math
 import sys
@@ -17,7 +16,8 @@ from typing import Any, Optional
 
 from isac_bringup.cells import CellConfig
 from isac_common.cliargs import ArgumentParser
-from isac_bringup.cluster import CellRunner, InputError, add_cluster_args, client_commit, load_inputs
+from isac_bringup.cluster import (CellRunner, InputError, add_cluster_args, client_commit, load_inputs,
+                                  report_written, write_csv)
 
 DEFAULT_THRESHOLDS_DBM = (-40.0, -30.0, -25.0, -20.0, -15.0, -10.0)   # Fig. 9 up to where plans fail
 FIELDS = ['scheme', 'theta_th_dbm', 'status', 'planned_avg_rate', 'actual_avg_rate', 'min_gain_margin_db',
@@ -146,16 +146,10 @@ def main(argv: Optional[list[str]] = None) -> int:
         print(f'isac sweep: error: {exc}', file=sys.stderr)
         return 1
     rows = [table_row(r) for r in results]
-    with open(out / 'sweep.csv', 'w', newline='') as fh:
-        w = csv.DictWriter(fh, fieldnames=FIELDS, extrasaction='ignore')
-        w.writeheader()
-        w.writerows(rows)
+    write_csv(out / 'sweep.csv', rows, FIELDS)
     (out / 'sweep.json').write_text(json.dumps(rows, indent=2))
     plot(rows, out / 'sweep.png')
-    failed = [r for r in rows if r['status'] == 'failed']
-    say(f'wrote {out / "sweep.csv"}, {out / "sweep.json"}, {out / "sweep.png"}; '
-        f'{len(rows) - len(failed)} of {len(rows)} cells ok')
-    return 1 if failed else 0
+    return report_written(say, [out / 'sweep.csv', out / 'sweep.json', out / 'sweep.png'], rows)
 
 
 if __name__ == '__main__':
