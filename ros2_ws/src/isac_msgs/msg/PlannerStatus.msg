@@ -10,3 +10,12 @@ float64 max_constraint_violation  # worst of speed [m/s], gain [W, relative], te
 float64 elapsed_s                 # wall time since planning started [s]
 bool converged
 string message                    # detail: which constraint failed, why an iterate was kept, ...
+# Receding-horizon replanning (planner parameter replan: receding); zeros / '' while it is off
+uint32 revision                   # plan revision in force as the planner published it (0 = the initial plan)
+uint32 replan_first_slot          # first slot of the replan this status reports (valid when replan_outcome != '')
+float64 replan_latency_s          # wall time of that replan, from its trigger to its outcome [s]
+string replan_outcome             # 'adopted' (published in time) / 'late' (missed its slot boundary: dropped) /
+                                  # 'failed' (the window problem had no acceptable solution: dropped) / '' (no replan)
+uint32 replans_adopted            # counters since the flight started
+uint32 replans_late
+uint32 replans_failed

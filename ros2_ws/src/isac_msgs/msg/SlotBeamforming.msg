@@ -19,3 +19,4 @@ uint32 sca_iterations             # SCA iterations of (P2.5)^(k) used
 float64 solve_time_s              # wall time of this slot's solve [s]
 string status                     # "optimal" / "infeasible" / "error" / "planned" (copied from a plan)
 string message                    # human-readable detail (why infeasible, achievable ratio, ...)
+uint32 revision                   # plan revision these beams belong to ("planned" beams; 0 otherwise)

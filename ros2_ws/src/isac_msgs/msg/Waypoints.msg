@@ -6,3 +6,7 @@ geometry_msgs/Point[] position    # p(t) [m] (z = altitude)
 geometry_msgs/Vector3[] velocity  # p'(t) [m/s]
 geometry_msgs/Vector3[] acceleration  # p''(t) [m/s^2]
 geometry_msgs/Vector3[] attitude  # (roll zeta, pitch eta, yaw gamma) [rad]; zeros where the model has none
+uint32 revision                   # plan revision: 0 the initial plan, r > 0 the r-th receding-horizon replan
+uint32 first_slot                 # slot boundary (zero-based slot index) from which this revision is in force;
+                                  # 0 for revision 0. A revision r > 0 covers slots first_slot .. P-1 only
+                                  # (t from tau_first to T)
