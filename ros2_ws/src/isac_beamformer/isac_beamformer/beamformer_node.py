@@ -100,6 +100,7 @@ class BeamformerNode(Node):
         self.plan: BeamformingSchedule | None = None
         self.profile: ControlProfile | None = None
         self.last_slot_published = -1
+        self.last_odometry: Odometry | None = None
         # reentrant: a second client is served while a long request runs (bounded by the semaphore)
         self.service_group = ReentrantCallbackGroup()
         self.flight_group = MutuallyExclusiveCallbackGroup()
@@ -211,6 +212,11 @@ class BeamformerNode(Node):
         self.plan = msg
         self.last_slot_published = -1
         self.get_logger().info(f'beamforming plan received: {len(msg.slots)} slots ({msg.scheme})')
+        # the plan's topics arrive in either order with the flight's first odometry sample (the plant
+        # starts on the waypoints and, lock-stepped, publishes nothing more until slot 0's beams are
+        # in force): a sample seen before the plan sets the beams of its slot now
+        if self.last_odometry is not None:
+            self.on_odometry(self.last_odometry)
 
     def on_odometry(self, msg: Odometry) -> None:
         try:
@@ -218,6 +224,7 @@ class BeamformerNode(Node):
         except InputError as exc:
             self.drops.drop(topics.ODOMETRY, exc)
             return
+        self.last_odometry = msg
         if self.plan is None:
             return
         slots = self.plan.slots

@@ -11,6 +11,11 @@ A cell's configuration (``CellConfig.to_key_dict``) holds everything that determ
 result: scheme, the resolved scenario, threshold, beam mode, the params override, the
 disturbance profile's values, the seed and the source commit; its hash is the cell's key.
 The worker refuses a cell built at another commit than its own source tree.
+
+A worker that dies mid-cell (SIGKILL, OOM, a lost node) takes its mission's process tree with
+it (``isac_bringup.lifeline``: the mission watches its parent and stops its graph, the nodes
+die with the mission); Dask re-runs the cell on another worker. A mission still running
+``MISSION_DEADLINE_GRACE_S`` after its own ``--timeout`` is stopped by the worker.
 """
 from __future__ import annotations
 
@@ -19,7 +24,6 @@ import io
 import json
 import os
 import shutil
-import signal
 import socket
 import subprocess
 import sys
@@ -35,10 +39,14 @@ import yaml
 from distributed import WorkerPlugin, get_worker
 
 from isac_bringup.domains import reserve_domain
+from isac_bringup.lifeline import PARENT_PID_ENV
 
 DOMAIN_IDS = range(102, 232)     # graph tests use 1..101
 CELL_EVENT_TOPIC = 'isac-cell'   # worker -> client: a cell started (progress)
 REPO_ROOT = Path(__file__).resolve().parents[4]
+# a mission past its own --timeout by this much is stopped by the worker [s]; SIGTERM to SIGKILL [s]
+MISSION_DEADLINE_GRACE_S = 180.0
+MISSION_STOP_GRACE_S = 120.0
 
 
 def source_commit() -> str:
@@ -150,18 +158,16 @@ class RosDomainPlugin(WorkerPlugin):
             _domain = None
 
 
-def _pdeathsig() -> Any:
-    """preexec_fn: the mission gets SIGTERM (and stops its graph, closing the bag) if the worker
-    thread that started it dies (a killed worker must not leave a mission flying)."""
-    try:
-        import ctypes
-        prctl = ctypes.CDLL('libc.so.6', use_errno=True).prctl
-    except (OSError, AttributeError):
-        return None
-
-    def fn() -> None:
-        prctl(1, int(signal.SIGTERM))   # PR_SET_PDEATHSIG
-    return fn
+def _stop_mission(proc: subprocess.Popen, grace_s: float = MISSION_STOP_GRACE_S) -> None:
+    """SIGTERM (the mission stops its graph in order and closes the bag), SIGKILL after
+    ``grace_s`` (its nodes then get SIGKILL from the kernel: ``lifeline``)."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(grace_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
 
 
 def _clean_stale_workdirs(base: Path) -> None:
@@ -231,18 +237,25 @@ def run_cell(config: CellConfig) -> dict[str, Any]:
             out = work / 'out'
             cmd = [sys.executable, '-m', 'isac_bringup.cli', 'mission', *config.mission_args(work),
                    '--out', str(out)]
+            # ISAC_PARENT_PID: the mission stops its graph as soon as this worker is gone, however
+            # it dies (isac_bringup.lifeline; its nodes die with it)
             env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-                       PYTHONUNBUFFERED='1')
+                       PYTHONUNBUFFERED='1', **{PARENT_PID_ENV: str(os.getpid())})
             t0 = time.monotonic()
             log = work / 'mission.log'
+            overdue = None
             with open(log, 'w') as fh:
                 proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env,
-                                        pass_fds=(sock.fileno(),), preexec_fn=_pdeathsig())
+                                        pass_fds=(sock.fileno(),))
                 try:
-                    code = proc.wait()
+                    code = proc.wait(config.timeout_s + MISSION_DEADLINE_GRACE_S)
+                except subprocess.TimeoutExpired:   # the mission's own --timeout did not end it
+                    overdue = (f'mission still running {config.timeout_s + MISSION_DEADLINE_GRACE_S:.0f} s '
+                               f'after its start (--timeout {config.timeout_s:.0f} s): stopped by the worker')
+                    _stop_mission(proc)
+                    code = proc.returncode
                 except BaseException:
-                    proc.terminate()
-                    proc.wait(60)
+                    _stop_mission(proc)
                     raise
             wall = time.monotonic() - t0
             out.mkdir(exist_ok=True)
@@ -251,8 +264,8 @@ def run_cell(config: CellConfig) -> dict[str, Any]:
                 status, message = 'ok', ''
             else:
                 status = 'failed'
-                message = ''
-                if (out / 'FAILED').is_file():
+                message = overdue or ''
+                if not message and (out / 'FAILED').is_file():
                     lines = (out / 'FAILED').read_text().strip().splitlines()
                     message = lines[0] if lines else ''
                 if not message:

@@ -31,6 +31,7 @@ from isac_common.simtime import plan_time
 from isac_common.cliargs import ArgumentParser
 from isac_common.units import dbm_to_w
 
+from .lifeline import PARENT_PID_ENV, ParentWatch, expected_parent, preexec_die_with_parent
 from .paths import config_dir
 
 SCHEMES = ('P0', 'P1', 'P2')
@@ -107,14 +108,21 @@ def merge_params(defaults: dict, override: dict, source: str) -> dict:
 
 # -- processes -------------------------------------------------------------------------------
 class Child:
-    """A node process whose output goes to OUT/logs/NAME.log; the last lines are kept."""
+    """A node process whose output goes to OUT/logs/NAME.log; the last lines are kept.
+
+    In a session of its own (a terminal's Ctrl-C reaches the mission, which stops the nodes in
+    order), and killed by the kernel if the mission dies without stopping it
+    (``lifeline.preexec_die_with_parent``: SIGKILL; the recorder re-arms SIGTERM for itself so
+    that its bag is closed). Construct it from the mission's main thread (the kernel ties that
+    signal to the thread that forked)."""
 
     def __init__(self, name: str, cmd: list[str], log_path: Path, env: dict[str, str]) -> None:
         self.name = name
         self.tail: collections.deque[str] = collections.deque(maxlen=40)
         self.log = open(log_path, 'w', buffering=1)
         self.popen = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                      bufsize=1, env=env, start_new_session=True)
+                                      bufsize=1, env=env, start_new_session=True,
+                                      preexec_fn=preexec_die_with_parent(signal.SIGKILL))
         self.thread = threading.Thread(target=self._pump, daemon=True)
         self.thread.start()
 
@@ -226,6 +234,7 @@ class Mission:
         self.out = Path(args.out)
         self.children: dict[str, Child] = {}
         self.interrupted: Optional[int] = None
+        self.parent_lost: Optional[int] = None    # pid of the parent process, once it is gone
         self.stopped = False
 
     def say(self, text: str) -> None:
@@ -322,6 +331,8 @@ class Mission:
         time.sleep(s)
 
     def run(self) -> int:
+        if self.interrupted is not None:   # e.g. the parent died while the inputs were prepared
+            raise KeyboardInterrupt
         t0 = time.monotonic()
         watcher = Watcher()
         timings: dict[str, float] = {}
@@ -463,6 +474,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 
 def main(argv: Optional[list[str]] = None) -> int:
+    parent = expected_parent()            # before anything: the starter may die at any time
+    os.environ.pop(PARENT_PID_ENV, None)  # not passed on to the nodes
     args = parse_args(list(sys.argv[1:] if argv is None else argv))
     mission = Mission(args)
     try:
@@ -474,7 +487,14 @@ def main(argv: Optional[list[str]] = None) -> int:
     def on_signal(signum: int, _frame: Any) -> None:
         mission.interrupted = signum
 
+    def on_parent_lost(pid: int) -> None:
+        mission.parent_lost = pid
+        mission.interrupted = signal.SIGTERM
+
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    # a mission never outlives whoever started it (e.g. a Dask worker killed mid-cell): once the
+    # parent is gone the graph is stopped in order, as on SIGTERM (isac_bringup.lifeline)
+    watch = ParentWatch(on_parent_lost, parent=parent)
     try:
         return mission.run()
     except MissionError as exc:
@@ -485,11 +505,13 @@ def main(argv: Optional[list[str]] = None) -> int:
         return exc.code
     except KeyboardInterrupt:
         name = signal.Signals(mission.interrupted or signal.SIGINT).name
-        (mission.out / 'FAILED').write_text(f'interrupted by {name}\n')
-        print(f'isac mission: interrupted by {name}; graph stopped, bag {mission.out / "bag"} closed',
-              file=sys.stderr)
+        why = (f'its parent process {mission.parent_lost} died' if mission.parent_lost is not None
+               else f'interrupted by {name}')
+        (mission.out / 'FAILED').write_text(f'{why}\n')
+        print(f'isac mission: {why}; graph stopped, bag {mission.out / "bag"} closed', file=sys.stderr)
         return 128 + int(mission.interrupted or signal.SIGINT)
     finally:
+        watch.stop()
         for s, h in old.items():
             signal.signal(s, h)
 

@@ -48,7 +48,6 @@ bad parameter (e.g. an existing ``output``).
 """
 from __future__ import annotations
 
-import ctypes
 import os
 import shutil
 import signal
@@ -233,12 +232,10 @@ class _Stop:
 
 
 def _die_with_parent() -> None:
-    """Ask Linux to send SIGTERM when our parent dies (best effort elsewhere)."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
+    """Ask Linux to send SIGTERM when our parent dies (best effort elsewhere; it replaces the
+    SIGKILL a mission arms for its nodes, so that the bag is closed)."""
+    from isac_bringup.lifeline import die_with_parent
+    die_with_parent(signal.SIGTERM)
 
 
 # Shutdown drain: stop once no message arrived for DRAIN_IDLE_S [s], at most DRAIN_TIMEOUT_S [s].
