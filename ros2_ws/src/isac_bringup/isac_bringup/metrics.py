@@ -127,6 +127,8 @@ FIELDS: dict[str, tuple[str, str]] = {
     'provenance.params_file': ('path', 'that params.yaml'),
     'provenance.seed': ('1', 'seed of the plant disturbances'),
     'provenance.beam_mode': ('text', 'beams in force in flight: planned or online'),
+    'plan_feasible': ('bool', 'the flown plan passed the planner\'s acceptance test (false: planner phase failed, '
+                      'flown with --fly-infeasible; null: no final planner status)'),
     'provenance.planner.phase': ('text', 'last planner phase (done, failed, ...)'),
     'provenance.planner.converged': ('bool', 'the planner reported convergence'),
     'provenance.planner.message': ('text', 'the planner\'s last status message (warnings included)'),
@@ -451,6 +453,10 @@ def compute(data: MissionData) -> dict[str, Any]:
                     'outer_iterations': int(last.get('outer_iteration', 0)) if last else None,
                     'max_constraint_violation': _f(last.get('max_constraint_violation')) if last else None},
     }
+    # a plan published with phase 'failed' fails the planner's acceptance test (flown only on request)
+    m['plan_feasible'] = {'done': True, 'failed': False}.get(last['phase']) if last else None
+    if m['plan_feasible'] is False:
+        warn.append('the flown plan fails the planner\'s acceptance test (planner phase failed)')
     if last is not None and any(w in (last.get('message') or '').lower() for w in ('warning', 'violat', ' only')):
         warn.append(f"planner: {last['message']}")
     m['message_counts'] = dict(sorted(data.counts.items()))
