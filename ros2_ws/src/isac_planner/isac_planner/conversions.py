@@ -15,6 +15,13 @@ def _stamped(msg: Any, stamp: Any) -> Any:
     return msg
 
 
+def _revision(msg: Any, res: Any) -> Any:
+    """Plan revision fields (0, 0 for the initial plan; a replan's record carries its own)."""
+    msg.revision = int(getattr(res, 'revision', 0))
+    msg.first_slot = int(getattr(res, 'first_slot', 0))
+    return msg
+
+
 def control_profile_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
     from isac_msgs.msg import ControlProfile
     u = np.asarray(res.controls, dtype=float).reshape(len(res.slot_times) - 1, -1)
@@ -23,7 +30,7 @@ def control_profile_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
                        values=u.ravel().tolist() if res.model != 'none' else [],
                        initial_state=[float(v) for v in res.initial_state],
                        integration_step_s=float(scn.vehicle_params().integration_step_s))
-    return _stamped(m, stamp)
+    return _revision(_stamped(m, stamp), res)
 
 
 def waypoints_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
@@ -35,7 +42,7 @@ def waypoints_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
     m.velocity = [Vector3(x=float(a), y=float(b), z=0.0) for a, b in tr.velocity]
     m.acceleration = [Vector3(x=float(a), y=float(b), z=0.0) for a, b in tr.acceleration]
     m.attitude = [Vector3(x=float(r), y=float(p), z=float(y)) for r, p, y in tr.attitude]
-    return _stamped(m, stamp)
+    return _revision(_stamped(m, stamp), res)
 
 
 def path_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
@@ -55,12 +62,14 @@ def schedule_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
     from isac_msgs.msg import BeamformingSchedule
     st = np.asarray(res.slot_times, dtype=float)
     m = BeamformingSchedule(scheme=res.scheme)
+    first = int(getattr(res, 'first_slot', 0))
     for n, b in enumerate(res.beams):
         pos = np.asarray(getattr(b, 'position', res.waypoints[n] if res.waypoints is not None else (0, 0)))
-        s = slot_to_msg(b, n, pos, scn, st[n], st[n + 1])
+        s = slot_to_msg(b, first + n, pos, scn, st[n], st[n + 1])
         s.header.stamp = stamp
+        s.revision = int(getattr(res, 'revision', 0))
         m.slots.append(s)
-    return _stamped(m, stamp)
+    return _revision(_stamped(m, stamp), res)
 
 
 def status_msg(p: Any, stamp: Any) -> Any:
@@ -69,4 +78,16 @@ def status_msg(p: Any, stamp: Any) -> Any:
                       inner_iteration=int(p.inner), avg_rate=float(p.avg_rate), penalty=float(p.penalty),
                       max_constraint_violation=float(p.max_constraint_violation),
                       elapsed_s=float(p.elapsed_s), converged=bool(p.converged), message=str(p.message))
+    return _stamped(m, stamp)
+
+
+def replan_status_msg(scheme: str, revision: int, first_slot: int, latency_s: float, outcome: str,
+                      counts: dict, message: str, stamp: Any) -> Any:
+    """PlannerStatus of one receding-horizon replan (phase 'replanning')."""
+    from isac_msgs.msg import PlannerStatus
+    m = PlannerStatus(scheme=scheme, phase='replanning', revision=int(revision), replan_first_slot=int(first_slot),
+                      replan_latency_s=float(latency_s), replan_outcome=outcome,
+                      replans_adopted=int(counts.get('adopted', 0)), replans_late=int(counts.get('late', 0)),
+                      replans_failed=int(counts.get('failed', 0)), converged=outcome == 'adopted',
+                      elapsed_s=float(latency_s), message=message)
     return _stamped(m, stamp)

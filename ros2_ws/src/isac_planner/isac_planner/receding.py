@@ -1,0 +1,246 @@
+"""Receding-horizon replanning of a dynamic plan (P1 / P2) from a measured state (no rclpy).
+
+The plan in force covers slots ``first_slot .. P-1`` from a state at tau_first (revision 0: the
+whole mission from x_hat_0 of (38d)).  A replan for the slot boundary tau_f (f > first_slot of the
+plan in force) solves the *window problem* on the H_w = min(H, P - f) slots f .. f + H_w - 1:
+
+- the rate objective Q of (P2.7) over the window (the time average of (11) on the window's RK4
+  grid with the window's beams held), from the predicted state x(tau_f) instead of x_hat_0;
+- the same constraints as the mission's: (38b) V_max, (38c) the gains (12) with the plan in force's
+  beams of the window's slots, the box (41) and (P2) the vehicle envelope of
+  :mod:`isac_planner.trajectory`, in the same exact penalty (43)-(49) and polishing step
+  (:func:`isac_planner.exact_penalty.solve_trajectory`: one optimiser for the mission and the window);
+- a terminal condition that keeps the rest of the mission feasible: when the window reaches the
+  end of the mission (f + H_w = P) it is (38e), p(T) = p_F; otherwise the window rejoins the
+  *nominal* plan (revision 0) at the window's end: p(tau_{f+H_w}) = p_nom(tau_{f+H_w}) as the
+  terminal term of (45), plus (``rejoin_velocity``) the squared velocity mismatch
+  |v - v_nom|^2 / ``velocity_scale_mps``^2 in Omega, so that the plan's tail (the nominal controls
+  from there on) starts close to the nominal state.  The acceptance test checks the position part
+  (``terminal_tol_m``) as it does (38e).
+
+Warm start: the plan in force's controls of the window's slots (the plan shifted by f - first_slot);
+cold start: the initial trajectory of :mod:`isac_planner.initial` for the window.  The new plan in
+force is the window's controls followed by the plan in force's tail (slots f + H_w .. P-1), from
+the predicted state; its beams are the plan in force's (the beamformer serves them).
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+from isac_common.scenario import Scenario
+from uav_dynamics_sim.integrate import rk4_step, rollout
+
+from .algorithm1 import steps_per_slot
+from .exact_penalty import ControlScaler, check_plan, solve_trajectory
+from .initial import initial_controls
+from .options import PenaltyOptions, PlannerOptions
+from .trajectory import TrajectoryProblem
+
+__all__ = ['PlanInForce', 'WindowProblem', 'WindowResult', 'initial_plan_in_force', 'predict_state',
+           'window_problem', 'window_options', 'replan_window', 'revision_result']
+
+
+@dataclass
+class PlanInForce:
+    """The plan the vehicle flies from slot ``first_slot`` on (revision 0: the whole mission).
+
+    ``controls`` (P - first_slot, nu) for slots first_slot .. P-1, ``x0`` the state at
+    tau_first, ``beams`` the per-slot results of those slots (``.w``, ``.gd``)."""
+
+    scheme: str
+    revision: int
+    first_slot: int
+    x0: np.ndarray
+    controls: np.ndarray
+    beams: list
+
+    def slot_controls(self, slot: int) -> np.ndarray:
+        """The control (39) of absolute slot ``slot`` (clamped to the slots this plan covers)."""
+        i = min(max(slot - self.first_slot, 0), len(self.controls) - 1)
+        return self.controls[i]
+
+    def boundary_states(self, model: Any, Ts: float, K: int) -> np.ndarray:
+        """States (P - first_slot + 1, nx) at the slot boundaries tau_first .. tau_P (RK4 grid)."""
+        return rollout(model, self.x0, self.controls, Ts, K).x[::K]
+
+
+def initial_plan_in_force(res: Any) -> PlanInForce:
+    """Revision 0 from a :class:`isac_planner.results.PlanResult` of P1 / P2."""
+    if res.model not in ('3dof', '6dof'):
+        raise ValueError(f'receding-horizon replanning needs a dynamic plan (P1/P2), not model {res.model!r}')
+    return PlanInForce(scheme=res.scheme, revision=0, first_slot=0, x0=np.asarray(res.initial_state, float).copy(),
+                       controls=np.asarray(res.controls, float).copy(), beams=list(res.beams))
+
+
+def predict_state(model: Any, x: np.ndarray, u: np.ndarray, duration: float, dt: float) -> np.ndarray:
+    """State after ``duration`` s from ``x`` with the control ``u`` held (zero-order hold of (39)),
+    RK4 with steps of at most ``dt`` (the last one shortened): the open-loop prediction of the state
+    at the next slot boundary from the latest measurement."""
+    x = np.asarray(x, dtype=float).reshape(-1).copy()
+    u = np.asarray(u, dtype=float).reshape(-1)
+    if duration <= 0:
+        return x
+    n = int(np.ceil(duration / dt - 1e-9))
+    h = duration / n
+    for _ in range(n):
+        x = rk4_step(model, x, u, h)
+    if not np.all(np.isfinite(x)):
+        raise ValueError('prediction diverged (non-finite state)')
+    return x
+
+
+class WindowProblem(TrajectoryProblem):
+    """(P2.7) on a window, with the terminal velocity term of the rejoin condition in Omega (45)."""
+
+    def __init__(self, *args: Any, v_target: Optional[np.ndarray] = None, velocity_scale_mps: float = 1.0,
+                 **kw: Any) -> None:
+        super().__init__(*args, **kw)
+        self.v_target = None if v_target is None else np.asarray(v_target, float).reshape(2)
+        self.v_scale2 = float(velocity_scale_mps) ** 2
+
+    def terms(self, ev: Any, varsigma: float, pen: Optional[PenaltyOptions] = None, want_grad: bool = True) -> dict:
+        out = super().terms(ev, varsigma, pen, want_grad)
+        if self.v_target is None:
+            return out
+        dv = ev.x[-1, 2:4] - self.v_target
+        out['Omega'] += float(dv @ dv) / self.v_scale2
+        if want_grad:
+            out['gx_Omega'][-1, 2:4] += 2.0 * dv / self.v_scale2
+        return out
+
+
+@dataclass
+class WindowResult:
+    """Outcome of :func:`replan_window` (scipy.optimize style).
+
+    ``status``: 0 the window plan passes the acceptance test, 3 it does not (``message`` says why),
+    4 error.  ``plan``: the new plan in force (slots first_slot .. P-1) when ``success``."""
+
+    status: int
+    success: bool
+    message: str
+    nit: int
+    latency_s: float
+    first_slot: int
+    window_slots: int
+    terminal: str                     # 'goal' (38e) or 'rejoin' (the nominal plan's state)
+    controls: np.ndarray              # (window_slots, nu)
+    avg_rate: float                   # R_ave over the window
+    terminal_error_m: float           # |p(end) - terminal target| (acceptance re-integration)
+    terminal_velocity_error_mps: float
+    plan: Optional[PlanInForce] = None
+    problem: Optional[WindowProblem] = field(default=None, repr=False)
+    warm: bool = True
+    start_controls: Optional[np.ndarray] = field(default=None, repr=False)   # the optimiser's start
+
+
+def window_options(opts: PlannerOptions, sqp_maxiter: int = 10) -> PlannerOptions:
+    """The options of a real-time replan: the mission's options with one Algorithm 3 solve of at
+    most ``sqp_maxiter`` SLSQP iterations (no mu loop, no step-9 adjustment: the warm start is
+    already near the solution), and a short polishing step only if that ends infeasible."""
+    return opts.replace(sqp_maxiter=int(sqp_maxiter), polish_maxiter=min(opts.polish_maxiter, 3 * int(sqp_maxiter)),
+                        polish_rounds=1,
+                        penalty=dataclasses.replace(opts.penalty, max_penalty_rounds=1, max_adjustments=0))
+
+
+def window_problem(scn: Scenario, model: Any, nominal_states: np.ndarray, x_pred: np.ndarray, first_slot: int,
+                   horizon_slots: int, beams: Sequence[Any], opts: PlannerOptions,
+                   rejoin_velocity: bool = True, velocity_scale_mps: float = 1.0) -> tuple[WindowProblem, str]:
+    """The window problem of slots first_slot .. first_slot + H_w - 1 (module docstring).
+
+    ``nominal_states`` (P + 1, nx): revision 0's states at the slot boundaries; ``beams``: the
+    H_w per-slot beams of the window.  Returns (problem, terminal kind)."""
+    P, K = scn.num_slots, steps_per_slot(scn)
+    if not 0 < first_slot < P:
+        raise ValueError(f'replan: first_slot must be in 1 .. {P - 1}, got {first_slot}')
+    hw = min(int(horizon_slots), P - first_slot)
+    if hw < 1:
+        raise ValueError(f'replan: horizon_slots must be >= 1, got {horizon_slots}')
+    end = first_slot + hw
+    if end == P:
+        target, v_target, kind = np.asarray(scn.goal, float), None, 'goal'
+    else:
+        target = np.asarray(nominal_states[end, :2], float)
+        v_target = np.asarray(nominal_states[end, 2:4], float) if rejoin_velocity else None
+        kind = 'rejoin'
+    x_pred = np.asarray(x_pred, float)
+    wscn = dataclasses.replace(scn, horizon_s=hw * scn.slot_duration_s, num_slots=hw, goal=target,
+                               start=x_pred[:2].copy())
+    prob = WindowProblem(wscn, model, x_pred, list(beams)[:hw], K, opts.penalty, rotor_margin=opts.rotor_margin,
+                         gain_margin=opts.gain_margin, v_target=v_target, velocity_scale_mps=velocity_scale_mps)
+    return prob, kind
+
+
+def replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states: np.ndarray, x_pred: np.ndarray,
+                  first_slot: int, horizon_slots: int = 10, opts: Optional[PlannerOptions] = None,
+                  warm: bool = True, rejoin_velocity: bool = True, velocity_scale_mps: float = 1.0) -> WindowResult:
+    """One receding-horizon replan for the slot boundary ``first_slot`` from the predicted state
+    ``x_pred`` (module docstring): warm-started from ``plan`` shifted (``warm``) or cold from the
+    initial trajectory; the new plan in force is the window's controls plus ``plan``'s tail."""
+    t0 = time.perf_counter()
+    opts = opts or PlannerOptions()
+    if first_slot < plan.first_slot or first_slot >= plan.first_slot + len(plan.controls):
+        raise ValueError(f'replan: slot {first_slot} is outside the plan in force (slots {plan.first_slot} .. '
+                         f'{plan.first_slot + len(plan.controls) - 1})')
+    off = first_slot - plan.first_slot
+    prob, kind = window_problem(scn, model, nominal_states, x_pred, first_slot, horizon_slots,
+                                plan.beams[off:], opts, rejoin_velocity, velocity_scale_mps)
+    hw, K = prob.P, prob.K
+    if warm:
+        u0 = plan.controls[off:off + hw].copy()
+    else:
+        u0, _ = initial_controls(prob.scn, model, prob.x0, K, opts)
+    try:
+        sol = solve_trajectory(prob, u0, opts, None, prob.beams)
+    except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+        return WindowResult(4, False, f'{type(exc).__name__}: {exc}', 0, time.perf_counter() - t0, first_slot, hw,
+                            kind, u0, float('nan'), float('nan'), float('nan'), None, prob, warm, u0)
+    chk = sol.check
+    xe = chk.fine_states[-1] if chk.fine_states is not None else prob.evaluate(sol.controls, False).x[-1]
+    verr = float(np.linalg.norm(xe[2:4] - prob.v_target)) if prob.v_target is not None else 0.0
+    new_plan = None
+    if sol.feasible:
+        tail = plan.controls[off + hw:]
+        new_plan = PlanInForce(scheme=plan.scheme, revision=plan.revision + 1, first_slot=first_slot,
+                               x0=np.asarray(x_pred, float).copy(),
+                               controls=np.vstack([sol.controls, tail]) if len(tail) else sol.controls.copy(),
+                               beams=list(plan.beams[off:]))
+    msg = f'window slots {first_slot}-{first_slot + hw - 1} ({kind}): ' + sol.message
+    return WindowResult(status=0 if sol.feasible else 3, success=bool(sol.feasible), message=msg,
+                        nit=int(sol.sqp_iterations), latency_s=time.perf_counter() - t0, first_slot=first_slot,
+                        window_slots=hw, terminal=kind, controls=sol.controls.copy(), avg_rate=float(sol.avg_rate),
+                        terminal_error_m=float(chk.terminal_error), terminal_velocity_error_mps=verr,
+                        plan=new_plan, problem=prob, warm=warm, start_controls=np.asarray(u0, float).copy())
+
+
+def revision_result(plan: PlanInForce, model: Any, scn: Scenario) -> Any:
+    """A PlanResult-like record of a revision (slots first_slot .. P-1, absolute times) for the
+    message conversions of :mod:`isac_planner.conversions`: its controls rolled out (40) from its
+    predicted start state on the planner's RK4 grid."""
+    from types import SimpleNamespace
+
+    from .planner import fine_trajectory
+    K, Ts = steps_per_slot(scn), scn.slot_duration_s
+    ro = rollout(model, plan.x0, plan.controls, Ts, K)
+    u_pt = np.vstack([plan.controls[ro.slot_of_step], plan.controls[-1:]])
+    t0 = plan.first_slot * Ts
+    traj = fine_trajectory(model, ro.x, ro.t + t0, u_pt)
+    return SimpleNamespace(model=model.name, scheme=plan.scheme, controls=plan.controls,
+                           slot_times=ro.slot_times + t0, initial_state=plan.x0, trajectory=traj,
+                           beams=plan.beams, waypoints=ro.x_slot_boundaries[:, :2], revision=plan.revision,
+                           first_slot=plan.first_slot)
+
+
+def window_scaler(prob: WindowProblem, opts: PlannerOptions) -> ControlScaler:
+    """The box (41) of a window problem (for :func:`isac_planner.exact_penalty.check_plan`)."""
+    return ControlScaler(prob.model, opts, prob.P)
+
+
+def window_check(prob: WindowProblem, u: np.ndarray, opts: PlannerOptions) -> Any:
+    """The acceptance test of window controls ``u``."""
+    return check_plan(prob, u, opts, window_scaler(prob, opts), prob.beams)

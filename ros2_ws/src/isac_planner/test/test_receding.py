@@ -1,0 +1,152 @@
+"""Receding-horizon window replans (isac_planner.receding) on the `quick` scenario, P1 (3-DoF).
+
+Cheap on purpose: the plan in force is the initial trajectory (isac_planner.initial) with fixed
+beams (maximum-ratio beams to the users plus an isotropic radar covariance, half of P_max each,
+at each slot's start) and a sensing threshold set so that the gain constraint (38c) is active near
+the targets -- no beamformer solve.  The window plans are checked by an independent re-integration
+(scipy DOP853 of the 3-DoF model (13) written out here) and isac_beamformer.channel's gains (12).
+"""
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from isac_beamformer import channel
+from isac_common.scenario import load_scenario
+from uav_dynamics_sim.integrate import rollout
+
+from isac_planner import PlannerOptions
+from isac_planner import receding as rc
+from isac_planner.algorithm1 import steps_per_slot
+from isac_planner.initial import initial_controls
+from isac_planner.planner import make_model
+
+OPTS = rc.window_options(PlannerOptions(), sqp_maxiter=15)
+
+
+def _beams(scn, positions):
+    N, M = scn.num_antennas, scn.num_users
+    out = []
+    for p in positions:
+        h = channel.channels(np.asarray(p, float)[None], scn)[0]
+        w = np.conj(h) / np.linalg.norm(h, axis=-1, keepdims=True) * np.sqrt(0.5 * scn.p_max_w / M)
+        out.append(SimpleNamespace(w=w.astype(complex), gd=np.eye(N, dtype=complex) * (0.5 * scn.p_max_w / N),
+                                   status='optimal'))
+    return out
+
+
+@pytest.fixture(scope='module')
+def setup():
+    base = load_scenario('quick')
+    model, x0 = make_model(base, 'P1')
+    K = steps_per_slot(base)
+    u0, _ = initial_controls(base, model, x0, K, PlannerOptions())
+    x = rollout(model, x0, u0, base.slot_duration_s, K).x
+    beams = _beams(base, x[::K][:-1, :2])
+    # threshold: 1 dB below the weakest gain of the initial trajectory (active constraint nearby)
+    from isac_planner.trajectory import TrajectoryProblem
+    g = TrajectoryProblem(base, model, x0, beams, K).evaluate(u0, sensitivities=False).gains
+    scn = base.with_threshold(float(g.min()) * 10 ** -0.1)
+    plan = rc.PlanInForce('P1', 0, 0, x0, u0, beams)
+    nominal = plan.boundary_states(model, scn.slot_duration_s, K)
+    return scn, model, K, plan, nominal
+
+
+def _f13(scn, u):
+    """3-DoF model (13) written out: x'' = g tan(chi) cos(delta) - K_d |vx| vx / m, likewise y."""
+    vp = scn.vehicle_params()
+    chi, delta = u
+
+    def f(_t, s):
+        vx, vy = s[2], s[3]
+        return [vx, vy, vp.g * np.tan(chi) * np.cos(delta) - vp.k_d * abs(vx) * vx / vp.mass,
+                vp.g * np.tan(chi) * np.sin(delta) - vp.k_d * abs(vy) * vy / vp.mass]
+    return f
+
+
+def _independent_check(scn, x_pred, controls, beams, target):
+    """Re-integrate with DOP853 every 1 ms; every constraint at every point; returns |p(end) - target|."""
+    Ts = scn.slot_duration_s
+    t_eval = np.linspace(0.0, Ts, int(round(Ts / 1e-3)) + 1)
+    x = np.asarray(x_pred, float)
+    th = np.asarray(scn.gain_thresholds_w, float)
+    vp = scn.vehicle_params()
+    for n, u in enumerate(controls):
+        assert 0.0 - 1e-12 <= u[0] <= vp.chi_max + 1e-12
+        sol = solve_ivp(_f13(scn, u), (0.0, Ts), x, method='DOP853', t_eval=t_eval, rtol=1e-10, atol=1e-9)
+        assert sol.success
+        xs = sol.y.T
+        assert np.max(np.hypot(xs[:, 2], xs[:, 3])) <= scn.v_max * (1 + 1e-4)
+        b = beams[n]
+        W = np.broadcast_to(b.w, (len(xs),) + b.w.shape)
+        G = np.broadcast_to(b.gd, (len(xs),) + b.gd.shape)
+        gains = channel.beam_pattern_gains(xs[:, :2], W, G, scn)
+        assert np.all(gains >= th[None, :] * (1 - 1e-6)), (n, float((gains / th).min()))
+        x = xs[-1]
+    return float(np.linalg.norm(x[:2] - np.asarray(target, float))), x
+
+
+def test_window_plan_meets_constraints_and_terminal_rejoin(setup):
+    scn, model, K, plan, nominal = setup
+    f, H = 2, 4
+    x_pred = nominal[f].copy()
+    x_pred[:4] += [3.0, -2.0, 1.0, -0.5]           # pushed off the plan
+    res = rc.replan_window(scn, model, plan, nominal, x_pred, f, H, OPTS)
+    assert res.success, res.message
+    assert res.terminal == 'rejoin' and res.window_slots == H
+    assert res.controls.shape == (H, 2) and res.nit >= 1 and res.latency_s > 0
+    err, x_end = _independent_check(scn, x_pred, res.controls, plan.beams[f:f + H], nominal[f + H, :2])
+    assert err <= OPTS.terminal_tol_m
+    # the velocity part of the rejoin condition (a penalty term, not a hard bound): much closer
+    # to the nominal velocity than the 1.1 m/s push
+    assert np.linalg.norm(x_end[2:4] - nominal[f + H, 2:4]) < 0.5
+    # the new plan in force: the window, then the old plan's tail; from the predicted state
+    new = res.plan
+    assert (new.revision, new.first_slot) == (1, f)
+    np.testing.assert_array_equal(new.x0, x_pred)
+    np.testing.assert_array_equal(new.controls[:H], res.controls)
+    np.testing.assert_array_equal(new.controls[H:], plan.controls[f + H:])
+    assert new.beams == plan.beams[f:]
+
+
+def test_window_reaching_the_end_keeps_the_terminal_condition(setup):
+    scn, model, K, plan, nominal = setup
+    f = 6
+    x_pred = nominal[f].copy()
+    x_pred[:4] += [-2.0, 2.5, -0.8, 0.6]
+    res = rc.replan_window(scn, model, plan, nominal, x_pred, f, 10, OPTS)
+    assert res.success, res.message
+    assert res.terminal == 'goal' and res.window_slots == scn.num_slots - f
+    err, _ = _independent_check(scn, x_pred, res.controls, plan.beams[f:], scn.goal)
+    assert err <= OPTS.terminal_tol_m
+
+
+def test_warm_start_is_the_plan_in_force_shifted(setup):
+    scn, model, K, plan, nominal = setup
+    # a revision in force from slot 3; replan for slot 5 -> the warm start is its controls from slot 5
+    x3 = nominal[3].copy()
+    x3[:2] += [1.0, 1.0]
+    r1 = rc.replan_window(scn, model, plan, nominal, x3, 3, 10, OPTS)
+    assert r1.success, r1.message
+    rev = r1.plan
+    x5 = rollout(model, rev.x0, rev.controls, scn.slot_duration_s, K).x[2 * K].copy()
+    r2 = rc.replan_window(scn, model, rev, nominal, x5, 5, 3, OPTS)
+    np.testing.assert_array_equal(r2.start_controls, rev.controls[2:5])
+    assert r2.success and r2.plan.revision == 2 and r2.plan.beams == rev.beams[2:]
+    err, _ = _independent_check(scn, x5, r2.controls, rev.beams[2:5], nominal[8, :2])
+    assert err <= OPTS.terminal_tol_m
+    # cold start: the initial trajectory of the window (not the plan in force)
+    r3 = rc.replan_window(scn, model, rev, nominal, x5, 5, 3, OPTS, warm=False)
+    assert not np.array_equal(r3.start_controls, rev.controls[2:5])
+    with pytest.raises(ValueError):
+        rc.replan_window(scn, model, rev, nominal, x5, 2, 3, OPTS)     # before the revision's first slot
+
+
+def test_predict_state_matches_an_independent_integration(setup):
+    scn, model, K, plan, nominal = setup
+    x = nominal[4].copy()
+    u = plan.controls[4]
+    got = rc.predict_state(model, x, u, 0.737, 0.01)
+    sol = solve_ivp(_f13(scn, u), (0.0, 0.737), x, method='DOP853', rtol=1e-11, atol=1e-10)
+    np.testing.assert_allclose(got, sol.y[:, -1], atol=1e-6)
