@@ -95,7 +95,22 @@ class SolverOptions:
                                       # a warm start, e.g. Algorithm 1's next outer iteration, resumes it)
     ws_max_rounds: int = 25           # slot mode: working-set refinements per conic step
     ws_tol: float = 1e-8              # slot mode: a grid gain below (1 - ws_tol) Theta_th is added
+    ws_seed: str = 'far'              # slot mode: initial working set per target: its farthest grid
+                                      # point ('far') or that and both path ends ('ends')
     repair_max: float = 1e-4          # slot mode: relative gain shortfall repaired by mixing in S*
+    polish: bool = True               # slot mode: after SCA step ``polish_after`` and every later one,
+                                      # ascend the rank-one beams to a stationary point of the slot rate
+                                      # (L-BFGS on the power sphere, G_d fixed or 0, (12) re-checked at
+                                      # every grid point); the next SCA step verifies the polished point
+    polish_after: int = 2             # slot mode: first SCA step followed by a polish (the SDP steps
+                                      # choose the users / the basin, the polish climbs it)
+    polish_maxiter: int = 600         # L-BFGS iterations per polish
+    polish_min_ratio: float = 1.05    # polish only iterates whose smallest grid gain ratio (12) exceeds this
+    polish_first: bool = True         # slot mode, cold start: replace the first SDP step by its rank-one
+                                      # beam-space counterpart (then polished; verified by the next step)
+    guess_users: bool = True          # slot mode: PSD blocks of the first step for the users predicted by
+                                      # :func:`_guess_users` (a speed choice only: KKT-checked)
+    guess_share: float = 1e-3         # ... users with at least this share of the power there
 
 
 @dataclass
@@ -137,6 +152,7 @@ class SlotResult:
     binding_target: int = -1           # index j of the target where min_gain_ratio is attained
     working_set_size: int = 0          # (point, target) gain constraints in the final conic problem
     working_set: tuple = ()            # those (k, j) pairs
+    polish_steps: int = 0              # slot mode: accepted polishes of the rank-one beams
 
     @property
     def ok(self) -> bool:
@@ -201,8 +217,10 @@ def _trapezoid(t: np.ndarray) -> np.ndarray:
     return w / w.sum()
 
 
-def _slot(scn: Scenario, pos: np.ndarray, objective_points: int = 5) -> _Slot:
+def _slot(scn: Scenario, pos: np.ndarray, objective_points: int = 5, ws_seed: str = 'far') -> _Slot:
     """Scaled geometry of one position (2,) or of a slot path (K, 2) (uniform time grid)."""
+    if ws_seed not in ('far', 'ends'):
+        raise ValueError("ws_seed must be 'far' or 'ends'")
     path = np.asarray(pos, dtype=float)
     path = path.reshape(1, 2) if path.ndim == 1 else path.reshape(-1, 2)
     K = len(path)
@@ -225,11 +243,16 @@ def _slot(scn: Scenario, pos: np.ndarray, objective_points: int = 5) -> _Slot:
     if K == 1:
         sl.ws = [(0, j) for j in range(c_all.shape[1])]
     else:
-        # seeds: each target at the path ends and where its threshold is the highest (farthest)
+        # seeds: each target where its threshold is the highest (farthest point: the lowest gain
+        # ratio of the isotropic start and of the max-min start alike, up to the steering vector)
+        # and, with ws_seed 'ends', also at both ends of the path; the refinement after every conic
+        # solve adds whatever grid point is violated
         seeds = set()
         for j in range(c_all.shape[1]):
             if c_all[0, j] > 0:
-                seeds.update({(0, j), (K - 1, j), (int(np.argmax(c_all[:, j])), j)})
+                seeds.add((int(np.argmax(c_all[:, j])), j))
+                if ws_seed == 'ends':
+                    seeds.update({(0, j), (K - 1, j)})
         sl.ws = sorted(seeds)
     return sl
 
@@ -692,6 +715,114 @@ def _point_from_warm(sl: _Slot, warm: Any, opts: SolverOptions) -> _Point | None
 
 
 # ----------------------------------------------------------------------------------------------
+# Polishing the rank-one beams (slot mode)
+# ----------------------------------------------------------------------------------------------
+def _rate_and_gradient(sl: _Slot, V: np.ndarray, q: np.ndarray, E: np.ndarray | None = None
+                       ) -> tuple[float, np.ndarray]:
+    """Slot-average weighted sum rate (11) of rank-one beams V (M, N) with the fixed extra
+    interference q_v = h_v^H G h_v (scaled units, bit/s/Hz), and its real gradient written as a
+    complex matrix (dR/dRe V + i dR/dIm V).  With ``E`` (E^(k) of (29)): the surrogate (28) instead,
+    up to its constant.
+
+    With a_vi = h_v^H v_i, tot_v = sum_i |a_vi|^2 + q_v + 1 and interf_v = tot_v - |a_v,m(v)|^2:
+    R = sum_v rho_v (ln tot_v - ln interf_v) / ln 2 and dR/dv_i^* = sum_v c_vi a_vi h_v / ln 2 with
+    c_vi = rho_v / tot_v - [i != m(v)] rho_v / interf_v (the real gradient is twice that); for (28)
+    ln interf_v is replaced by its linearisation interf_v / E_v (c_vi: interf_v -> E_v)."""
+    h, mv, rv = sl.h, sl.mv, sl.rhov
+    A = h.conj() @ V.T                                  # (Q*M, M)
+    P = np.abs(A) ** 2
+    rows = np.arange(len(h))
+    tot = P.sum(axis=1) + q + 1.0
+    itf = tot - P[rows, mv]
+    if E is None:
+        R = float(rv @ (np.log(tot) - np.log(itf))) / LN2
+        den = itf
+    else:
+        R = float(rv @ (np.log(tot) - itf / E)) / LN2
+        den = E
+    C = np.broadcast_to((rv / tot - rv / den)[:, None], P.shape).copy()
+    C[rows, mv] = rv / tot
+    return R, 2.0 * ((C * A).T @ h) / LN2
+
+
+def _ascend_beams(sl: _Slot, V0: np.ndarray, G: np.ndarray, power: float, maxiter: int,
+                  E: np.ndarray | None = None) -> np.ndarray:
+    """Local maximiser of the slot rate (or, with ``E``, of the surrogate (28)) over rank-one beams
+    with ||V||_F^2 = ``power`` and G fixed: L-BFGS on X with V = sqrt(power) X / ||X||_F (more power
+    never lowers any SINR, nor (28), so the budget binds).  Beams that start at zero stay zero
+    (their gradient is zero): the start picks the users."""
+    from scipy.optimize import minimize
+    M, N = V0.shape
+    q = _qf(sl.h, G)
+    s = np.sqrt(power)
+
+    def f(x: np.ndarray) -> tuple[float, np.ndarray]:
+        X = (x[:M * N] + 1j * x[M * N:]).reshape(M, N)
+        n = float(np.linalg.norm(X))
+        V = s * X / n
+        R, g = _rate_and_gradient(sl, V, q, E)
+        gX = s * (g - np.real(np.vdot(V, g)) / power * V) / n     # chain rule through X / ||X||
+        return -R, -np.concatenate([gX.real.ravel(), gX.imag.ravel()])
+
+    x0 = np.concatenate([V0.real.ravel(), V0.imag.ravel()])
+    res = minimize(f, x0, jac=True, method='L-BFGS-B',
+                   options=dict(maxiter=maxiter, gtol=1e-10, ftol=1e-15, maxcor=30))
+    X = (res.x[:M * N] + 1j * res.x[M * N:]).reshape(M, N)
+    return s * X / float(np.linalg.norm(X))
+
+
+def _surrogate_beams(sl: _Slot, pt: _Point, opts: SolverOptions) -> np.ndarray:
+    """Rank-one maximiser (G_d = 0, whole budget) of the surrogate (28) linearised at ``pt``, from
+    maximum-ratio beams to every user (L-BFGS, :func:`_ascend_beams`): a cheap stand-in for the
+    SDP step (P2.5)^(k) when sensing is slack."""
+    M, N = sl.num_users, sl.h.shape[1]
+    V0 = np.zeros((M, N), complex)
+    np.add.at(V0, sl.mv, sl.h)
+    V0 /= np.maximum(np.linalg.norm(V0, axis=1, keepdims=True), 1e-300)
+    E = _interference_point(sl, pt.Xs, pt.G)
+    return _ascend_beams(sl, V0 / np.sqrt(M), np.zeros((N, N), complex), 1.0, opts.polish_maxiter, E)
+
+
+def _guess_users(sl: _Slot, pt: _Point, opts: SolverOptions) -> list[int]:
+    """Users that get power in the next (P2.5)^(k) step, predicted cheaply: the rank-one maximiser
+    of the surrogate (28) at ``pt`` (G_d = 0, whole budget) from maximum-ratio beams to every user.
+
+    Only the size of the conic problem depends on this (users without a PSD block are KKT-checked
+    and added, needless blocks get zero power): the accepted step is the same.  Measured on the
+    paper scenario: the same users as the SDP step from the all-sensing start, in 10 ms instead of
+    two extra conic solves."""
+    share = np.sum(np.abs(_surrogate_beams(sl, pt, opts)) ** 2, axis=1)
+    return [m for m in range(sl.num_users) if share[m] > opts.guess_share]
+
+
+def _polish(sl: _Slot, pt: _Point, R: float, opts: SolverOptions) -> tuple[_Point, float] | None:
+    """Polished point of a slot SCA iterate, or None if no candidate raises the slot rate.
+
+    Candidates: the beams ascended with G_d kept (power budget 1 - tr G_d), and with G_d = 0 and
+    the whole budget.  A candidate is kept only if it meets the power budget and (12) at every
+    grid point of the slot (checked, after the same repair as any SCA iterate: see
+    :func:`_make_feasible`) and its slot rate exceeds ``R``."""
+    if not np.any(np.abs(pt.V) > 0):
+        return None
+    if float(np.min(_grid_ratios(sl, pt.Xs.sum(axis=0) + pt.G))) < opts.polish_min_ratio:
+        return None     # sensing (nearly) binds: beams ascended without (12) would violate it
+    best = None
+    trG = float(np.trace(pt.G).real)
+    cands = [(pt.G, 1.0 - trG)] + ([(np.zeros_like(pt.G), 1.0)] if np.any(np.abs(pt.G) > 0) else [])
+    for G, power in cands:
+        if power <= 1e-9:
+            continue
+        V = _ascend_beams(sl, pt.V, G, power, opts.polish_maxiter)
+        V, Gc, ok = _make_feasible(sl, V, np.asarray(G, complex), opts)
+        if not ok:
+            continue
+        Rc, _ = _true_rate(sl, _rank_one(V), Gc)
+        if Rc > R and (best is None or Rc > best[1]):
+            best = (_Point(V, Gc), Rc)
+    return best
+
+
+# ----------------------------------------------------------------------------------------------
 # One SCA step
 # ----------------------------------------------------------------------------------------------
 @dataclass
@@ -917,7 +1048,7 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
     """
     opts = options or SolverOptions()
     t_start = time.perf_counter()
-    sl = _slot(scn, position, opts.objective_points)
+    sl = _slot(scn, position, opts.objective_points, opts.ws_seed)
     M, N = sl.num_users, sl.h.shape[1]
     # sensing feasibility first: max-min gain ratio (only when isotropic sensing does not suffice)
     pos_all = sl.c_all > 0
@@ -941,11 +1072,29 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
         pt = _initial_point(sl, S_sense, t_sense)
     level = 0
     active = _active_users(sl, pt.V, pt.G, opts) if opts.drop_users else list(range(M))
+    multi = len(sl.path) > 1
     R_prev, _ = _true_rate(sl, pt.Xs, pt.G)
     hist, shist = [R_prev], []
+    n_polish = 0
+    if multi and opts.polish and opts.polish_first and not np.any(np.abs(pt.V) > 0):
+        # cold start (no beams): a beam-space first step (rank-one maximiser of (28) at the start,
+        # then polished); kept only if it meets (12) everywhere and raises the rate.  The SCA steps
+        # below then start from it, the first one verifying it.
+        V1, G1, ok = _make_feasible(sl, _surrogate_beams(sl, pt, opts), np.zeros_like(pt.G), opts)
+        if ok:
+            R1, _ = _true_rate(sl, _rank_one(V1), G1)
+            pol = _polish(sl, _Point(V1, G1), R1, opts)
+            cand = pol if pol is not None else (_Point(V1, G1), R1)
+            if cand[1] > R_prev:
+                pt, R_prev = cand
+                hist.append(R_prev)
+                n_polish += 1
+                active = _active_users(sl, pt.V, pt.G, opts) if opts.drop_users else active
+                msgs.append('beam-space first step')
+    if multi and opts.drop_users and opts.guess_users and not active:
+        active = _guess_users(sl, pt, opts)
     n_solves, t_sdp, e_prop, lam_min_all = 0, 0.0, 0.0, np.inf
-    status, it = 'optimal', 0
-    multi = len(sl.path) > 1
+    status, it, polished = 'optimal', 0, n_polish > 0
     cap = min(opts.max_iterations, opts.max_slot_iterations) if multi else opts.max_iterations
     try:
         for it in range(1, cap + 1):
@@ -959,13 +1108,25 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
             shist.append(info.surrogate_sdp)
             if multi and R < R_prev:
                 # the rank-one step of a slot is not exact (see Proposition 1 above): never go down
-                msgs.append(f'SCA stopped: rank-one step would lower the slot rate ({R:.6g} < {R_prev:.6g})')
+                msgs.append(f'SCA stopped: rank-one step would lower the slot rate ({R:.6g} < {R_prev:.6g})'
+                            + ('; polished beams kept' if polished else ''))
                 break
+            polished = False
             hist.append(R)
             pt, active = pt_new, active_new
             if abs(R - R_prev) <= opts.rel_tol * max(abs(R), 1e-12):
                 break
             R_prev = R
+            if multi and opts.polish and it >= opts.polish_after and it < cap:
+                pol = _polish(sl, pt, R, opts)
+                if pol is not None:
+                    # the next SCA step starts at the polished beams: it verifies them (no ascent
+                    # left: stop there) or continues the ascent
+                    pt, R_prev = pol
+                    hist.append(R_prev)
+                    active = _active_users(sl, pt.V, pt.G, opts) if opts.drop_users else active
+                    n_polish += 1
+                    polished = True
         else:
             msgs.append(f'SCA iteration cap {cap} reached')
     except SolverError as exc:
@@ -976,7 +1137,7 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
                    sdp_solves=n_solves, sdp_time_s=t_sdp, history=hist if opts.record_history else [],
                    surrogate_history=shist if opts.record_history else [],
                    prop1_max_rel_error=e_prop, prop1_min_eig_gd=float(lam_min_all),
-                   active_users=tuple(active))
+                   active_users=tuple(active), polish_steps=n_polish)
 
 
 @dataclass
@@ -1012,7 +1173,7 @@ def solve_sca_step(scn: Scenario, position: np.ndarray, w: np.ndarray, gd: np.nd
     docstring).  Raises :class:`SolverError` if the conic solve or the
     Proposition 1 verification fails, ValueError if the point has the wrong shape."""
     opts = options or SolverOptions()
-    sl = _slot(scn, position, opts.objective_points)
+    sl = _slot(scn, position, opts.objective_points, opts.ws_seed)
     P = scn.p_max_w
     V = np.asarray(w, dtype=complex) / np.sqrt(P)
     G0 = np.asarray(gd, dtype=complex) / P
@@ -1038,7 +1199,7 @@ def _solve_chunk(args: tuple) -> list[SlotResult]:
         try:
             res = solve_slot(scn, p, warm_start=ws, options=opts)
         except Exception as exc:  # keep the schedule going; the slot reports the error
-            sl = _slot(scn, p, opts.objective_points)
+            sl = _slot(scn, p, opts.objective_points, opts.ws_seed)
             M, N = sl.num_users, sl.h.shape[1]
             res = _result(sl, np.zeros((M, N), complex), np.zeros((N, N), complex), status='error',
                           message=f'{type(exc).__name__}: {exc}', sca_iterations=0, solve_time_s=0.0)
