@@ -94,36 +94,35 @@ if AVAILABLE:
                     B[r, c] = d[k]
 
     @_jit
-    def _rk4_core(mid, x, u, h, p, dist, xn, k1, k2, k3, k4, xt):
-        """Classical RK4 step x -> xn with u held constant; ``dist`` is added to xdot (plant forces)."""
+    def _rk4_core(mid, x, u, h, p, dist, xn, k, xt):
+        """Classical RK4 step x -> xn with u held constant; ``dist`` is added to xdot (plant forces).
+        ``k`` (4 x n) holds the stages k1..k4, ``xt`` (n) the stage point: scratch space the caller
+        allocates once (``_stages``)."""
         n = x.shape[0]
-        rhs_into(mid, x, u, p, k1)
+        for st in range(4):
+            if st == 0:
+                for i in range(n):
+                    xt[i] = x[i]
+            else:
+                c = 1.0 if st == 3 else 0.5
+                for i in range(n):
+                    xt[i] = x[i] + c * h * k[st - 1, i]
+            rhs_into(mid, xt, u, p, k[st])
+            for i in range(n):
+                k[st, i] += dist[i]
         for i in range(n):
-            k1[i] += dist[i]
-            xt[i] = x[i] + 0.5 * h * k1[i]
-        rhs_into(mid, xt, u, p, k2)
-        for i in range(n):
-            k2[i] += dist[i]
-            xt[i] = x[i] + 0.5 * h * k2[i]
-        rhs_into(mid, xt, u, p, k3)
-        for i in range(n):
-            k3[i] += dist[i]
-            xt[i] = x[i] + h * k3[i]
-        rhs_into(mid, xt, u, p, k4)
-        for i in range(n):
-            k4[i] += dist[i]
-            xn[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            xn[i] = x[i] + (h / 6.0) * (k[0, i] + 2.0 * k[1, i] + 2.0 * k[2, i] + k[3, i])
+
+    @_jit
+    def _stages(n):
+        """Scratch space of one RK4 step: the four stages and the stage point."""
+        return np.empty((4, n)), np.empty(n)
 
     @_jit
     def rk4_step(mid, x, u, h, p, dist, xn):
         """One RK4 step (eq. 40 over one integration step); writes xn."""
-        n = x.shape[0]
-        k1 = np.empty(n)
-        k2 = np.empty(n)
-        k3 = np.empty(n)
-        k4 = np.empty(n)
-        xt = np.empty(n)
-        _rk4_core(mid, x, u, h, p, dist, xn, k1, k2, k3, k4, xt)
+        k, xt = _stages(x.shape[0])
+        _rk4_core(mid, x, u, h, p, dist, xn, k, xt)
 
     @_jit
     def rk4_held(mid, x, u, h, n, p, dist, clamped):
@@ -132,11 +131,7 @@ if AVAILABLE:
         step at whose start rotor i's demanded xi_i^2 lies outside [0, xi_max^2], clamped[4] += 1 if
         any rotor's does (time in saturation = count * h)."""
         m = x.shape[0]
-        k1 = np.empty(m)
-        k2 = np.empty(m)
-        k3 = np.empty(m)
-        k4 = np.empty(m)
-        xt = np.empty(m)
+        k, xt = _stages(m)
         xn = np.empty(m)
         hi = p[_P_XI_SQ_MAX]
         for _ in range(n):
@@ -149,7 +144,7 @@ if AVAILABLE:
                         hit = True
                 if hit:
                     clamped[4] += 1
-            _rk4_core(mid, x, u, h, p, dist, xn, k1, k2, k3, k4, xt)
+            _rk4_core(mid, x, u, h, p, dist, xn, k, xt)
             for i in range(m):
                 x[i] = xn[i]
 
@@ -157,18 +152,14 @@ if AVAILABLE:
     def rk4_rollout(mid, x0, controls, K, h, p, xs):
         """RK4 over piecewise-constant controls (39)-(40): xs[0] = x0, K steps of h per slot."""
         n = x0.shape[0]
-        k1 = np.empty(n)
-        k2 = np.empty(n)
-        k3 = np.empty(n)
-        k4 = np.empty(n)
-        xt = np.empty(n)
+        k, xt = _stages(n)
         dist = np.zeros(n)
         xs[0, :] = x0
         s = 0
         for j in range(controls.shape[0]):
             u = controls[j]
             for _ in range(K):
-                _rk4_core(mid, xs[s], u, h, p, dist, xs[s + 1], k1, k2, k3, k4, xt)
+                _rk4_core(mid, xs[s], u, h, p, dist, xs[s + 1], k, xt)
                 s += 1
 
     # Sparsity of A = dh/dx and B = dh/du as index arrays (from the same tables as the numpy API).
@@ -205,11 +196,7 @@ if AVAILABLE:
         nkin = kin.shape[0]
         njac = jac.shape[0]
         vals = np.empty(_NJAC_MAX)
-        k1 = np.empty(n)
-        k2 = np.empty(n)
-        k3 = np.empty(n)
-        k4 = np.empty(n)
-        xt = np.empty(n)
+        k, xt = _stages(n)
         Dx = np.empty((n, n))   # d k_i / d x_k (current stage)
         Du = np.empty((n, nu))
         Px = np.empty((n, n))   # previous stage
@@ -227,15 +214,13 @@ if AVAILABLE:
                 A_out[:, :] = 0.0     # accumulates sum_i w_i dk_i/dx; scaled and + I at the end
                 B_out[:, :] = 0.0
                 for st in range(4):
+                    kk = k[st]
                     if st == 0:
-                        kk = k1
                         for i in range(n):
                             xt[i] = x[i]
                     else:
-                        prev = k1 if st == 1 else (k2 if st == 2 else k3)
-                        kk = k2 if st == 1 else (k3 if st == 2 else k4)
                         for i in range(n):
-                            xt[i] = x[i] + cs[st] * h * prev[i]
+                            xt[i] = x[i] + cs[st] * h * k[st - 1, i]
                     rhs_into(mid, xt, u, p, kk)
                     _partials_into(mid, xt, u, p, vals)
                     ch = cs[st] * h
@@ -275,7 +260,7 @@ if AVAILABLE:
                     Pu, Du = Du, Pu
                 xn = xs[s + 1]
                 for i in range(n):
-                    xn[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+                    xn[i] = x[i] + (h / 6.0) * (k[0, i] + 2.0 * k[1, i] + 2.0 * k[2, i] + k[3, i])
                 for r in range(n):
                     for c in range(n):
                         A_out[r, c] *= h / 6.0
