@@ -23,6 +23,7 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
+from isac_common.accel import blas_threads
 from isac_common.scenario import Scenario, load_scenario
 from isac_common.units import ratio_db
 from uav_dynamics_sim.integrate import rollout
@@ -162,6 +163,8 @@ def plan(scenario: Scenario | str, scheme: str = 'P2', options: Optional[Planner
     ``beamform(positions (P, 2), warm_starts) -> list of slot results`` (default: the
     ``isac_beamformer.slot_solver`` library); ``on_progress(PlannerProgress)`` is called at every
     outer and inner iteration.  Deterministic: the same inputs give the same plan, bit for bit.
+    Runs with one OpenBLAS thread (:class:`isac_common.accel.blas_threads`: the dense linear
+    algebra of the initial fit is 10-75x faster so on a shared 2-core machine).
     """
     scn = load_scenario(scenario) if isinstance(scenario, str) else scenario
     if scheme not in SCHEMES:
@@ -169,8 +172,9 @@ def plan(scenario: Scenario | str, scheme: str = 'P2', options: Optional[Planner
     opts = options or PlannerOptions()
     bf = beamform or library_beamformer(scn, opts.beamform_workers)
     sch = P0Scheme(scn, opts) if scheme == 'P0' else DynamicScheme(scn, scheme, opts)
-    out = algorithm1.run(sch, scn, opts, bf, on_progress)
-    res = sch.result(out, on_progress)
+    with blas_threads(1):      # busy-waiting OpenBLAS threads on shared cores: isac_common.accel
+        out = algorithm1.run(sch, scn, opts, bf, on_progress)
+        res = sch.result(out, on_progress)
     emit(on_progress, scheme=scheme, phase='done', outer=res.nit, inner=0, avg_rate=res.avg_rate, penalty=0.0,
          max_constraint_violation=0.0 if res.success else 1.0, elapsed_s=out.timings['total_s'],
          converged=out.converged, message=res.message)
