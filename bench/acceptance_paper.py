@@ -50,7 +50,9 @@ def main() -> int:
                        avg_rate=res.avg_rate, wall_s=wall, timings=res.timings, message=res.message,
                        max_rotor_sq_hover=c.max_rotor_sq_hover, min_rotor_sq_hover=c.min_rotor_sq_hover,
                        max_tilt_deg=c.max_tilt_deg, max_deviation_m=c.max_deviation_m, max_speed=c.max_speed,
-                       min_gain_margin_db=c.min_gain_margin_db, terminal_error_m=c.terminal_error_m)
+                       min_gain_margin_db=c.min_gain_margin_db, terminal_error_m=c.terminal_error_m,
+                       violations=list(c.violation_texts), log=list(res.info.get('log', [])),
+                       load_average=os.getloadavg())
             rows.append(row)
             print(f'{scn.name} {th:g} dBm {scheme}: success {res.success}  R_ave {res.avg_rate:.5f}  '
                   f'{wall:.1f} s (beamforming {res.timings["beamforming_s"]:.1f} s, trajectory '
@@ -58,8 +60,10 @@ def main() -> int:
                   f'    xi^2 [{c.min_rotor_sq_hover:.4g}, {c.max_rotor_sq_hover:.4g}] x hover, tilt '
                   f'{c.max_tilt_deg:.2f} deg, {c.max_deviation_m:.3g} m from the plan at '
                   f'{c.acceptance_step_s * 1e3:g} ms, speed {c.max_speed:.4f} m/s, gain margin '
-                  f'{c.min_gain_margin_db:.3g} dB, terminal {c.terminal_error_m:.3g} m\n    {res.message}',
-                  flush=True)
+                  f'{c.min_gain_margin_db:.3g} dB, terminal {c.terminal_error_m:.3g} m, load average '
+                  f'{os.getloadavg()[0]:.1f}\n    {res.message}', flush=True)
+            for line in res.info.get('log', []):
+                print(f'      {line[:400]}', flush=True)
     if a.json:
         with open(a.json, 'w') as fh:
             json.dump(rows, fh, indent=2, default=float)
