@@ -100,12 +100,46 @@ def synthetic_beams(n: int) -> tuple[np.ndarray, np.ndarray]:
     return W, G * (0.1 / np.trace(G).real)
 
 
+class _Defaulting(dict):
+    """The typestore's message classes, each filling the fields a call leaves out with the
+    message default (0, 0.0, '', False, an empty array): the bag is written with today's .msg
+    definitions while this helper names only the fields its metrics need."""
+
+    def __init__(self, types: dict) -> None:
+        super().__init__(types)
+
+    def __getitem__(self, name: str) -> object:
+        cls = dict.__getitem__(self, name)
+        fields = getattr(cls, '__dataclass_fields__', None)
+        if not fields:
+            return cls
+
+        def make(**kw: object) -> object:
+            for f, spec in fields.items():
+                if f in kw or f.startswith('__'):
+                    continue
+                t = str(spec.type)
+                if 'ndarray' in t:
+                    kw[f] = np.array([], dtype=np.uint32 if 'uint32' in t else
+                                     (np.int32 if 'int32' in t else np.float64))
+                elif t in ('int', "<class 'int'>"):
+                    kw[f] = 0
+                elif t in ('float', "<class 'float'>"):
+                    kw[f] = 0.0
+                elif t in ('str', "<class 'str'>"):
+                    kw[f] = ''
+                elif t in ('bool', "<class 'bool'>"):
+                    kw[f] = False
+            return cls(**kw)
+        return make
+
+
 def write_bag(path: Path, t0: float = 1.0, topics: set[str] | None = None,
               storage: StoragePlugin = StoragePlugin.MCAP,
               dip: tuple[int, float, float, float] | None = None, beams: bool = False) -> Path:
     """The synthetic mission bag at ``path``; ``topics`` limits what is written."""
     ts = typestore()
-    M = ts.types
+    M = _Defaulting(ts.types)
     Time, Header, Point, Vector3 = (M['builtin_interfaces/msg/Time'], M['std_msgs/msg/Header'],
                                     M['geometry_msgs/msg/Point'], M['geometry_msgs/msg/Vector3'])
 

@@ -98,6 +98,9 @@ class BeamformerNode(Node):
         if mode not in ('planned', 'online'):
             raise SystemExit(f"isac_beamformer: beam_mode must be 'planned' or 'online', not {mode!r}")
         self.plan: BeamformingSchedule | None = None
+        self.plan_revision = 0             # revision of self.plan's slots in force (0 = the initial plan)
+        self.pending_revisions: list = []  # replans (revision > 0) waiting for their first slot
+        self.revision_slots: dict = {}     # slot -> (revision, SlotBeamforming) of the revision in force
         self.profile: ControlProfile | None = None
         self.last_slot_published = -1
         self.last_odometry: Odometry | None = None
@@ -209,7 +212,15 @@ class BeamformerNode(Node):
         except InputError as exc:
             self.drops.drop(topics.PLAN_BEAMFORMING, exc)
             return
+        if msg.revision > 0:            # a replan: in force from its first slot, if not entered yet
+            if self.plan is None or msg.first_slot <= self.last_slot_published:
+                self.get_logger().warning(f'beam schedule revision {msg.revision} ignored: slot {msg.first_slot} '
+                                          'already served (or no plan)')
+                return
+            self.pending_revisions.append(msg)
+            return
         self.plan = msg
+        self.plan_revision, self.pending_revisions, self.revision_slots = 0, [], {}
         self.last_slot_published = -1
         self.get_logger().info(f'beamforming plan received: {len(msg.slots)} slots ({msg.scheme})')
         # the plan's topics arrive in either order with the flight's first odometry sample (the plant
@@ -234,19 +245,36 @@ class BeamformerNode(Node):
         slot = slot_of(plan_time(msg.header.stamp), dur, len(slots))
         if slot <= self.last_slot_published:
             return
-        planned = slots[slot]
+        planned = self.planned_slot(slot)
         if self.get_parameter('beam_mode').value == 'online':
             out = self.solve_online(slot, pos, planned, msg, (slot + 1) * dur - plan_time(msg.header.stamp))
         else:
             out = copy.deepcopy(planned)
             out.status = 'planned'
         out.slot = slot
+        out.revision = self.plan_revision
         out.slot_start_s = slot * dur
         out.slot_end_s = (slot + 1) * dur
         out.header.stamp = msg.header.stamp
         out.header.frame_id = 'map'
         self.in_force_pub.publish(out)
         self.last_slot_published = slot
+
+    def planned_slot(self, slot: int) -> SlotBeamforming:
+        """The planned beams of ``slot`` in the revision in force: the newest received revision whose
+        first slot is at or before ``slot`` (a late one was refused in on_plan)."""
+        due = [m for m in self.pending_revisions if m.first_slot <= slot]
+        if due:
+            rev = max(due, key=lambda m: m.revision)
+            self.pending_revisions = [m for m in self.pending_revisions if m.first_slot > slot]
+            if rev.revision > self.plan_revision:
+                self.plan_revision = int(rev.revision)
+                for i, s in enumerate(rev.slots):
+                    self.revision_slots[int(rev.first_slot) + i] = s
+                self.get_logger().info(f'beams of plan revision {rev.revision} in force from slot {rev.first_slot}')
+        if slot in self.revision_slots:
+            return self.revision_slots[slot]
+        return self.plan.slots[slot]
 
     def on_profile(self, msg: ControlProfile) -> None:
         try:
@@ -268,7 +296,7 @@ class BeamformerNode(Node):
         from uav_dynamics_sim.predict import predict_positions, quaternion_to_euler, state_from_measurement
         model = make_model(prof.model, self.scenario.vehicle_params())
         nu = int(prof.num_controls)
-        n = min(slot, len(prof.values) // nu - 1)
+        n = min(max(slot - (int(prof.first_slot) if prof.revision > 0 else 0), 0), len(prof.values) // nu - 1)
         u = np.asarray(prof.values[n * nu:(n + 1) * nu], float)
         o, tw = odom.pose.pose.orientation, odom.twist.twist
         x0 = state_from_measurement(model.nx, pos, [tw.linear.x, tw.linear.y],

@@ -14,6 +14,14 @@ planner:
     abs_gain_tol: 0.0             # the paper's absolute Gamma^th = 0.5 when > 0
     sqp_maxiter: 60               # SLSQP iterations per Algorithm 3 call
     beam_position: start          # slot beams at: start (the paper), mid, end, or slot (whole slot grid)
+    replan: 'off'                 # off (the paper: fly the plan) or receding (replan from odometry; --online)
+    replan_every_slots: 1         # replan at every K-th slot boundary
+    replan_horizon_slots: 10      # window H of a replan [slots]
+    replan_min_window_slots: 3    # no replan once fewer slots remain after the boundary
+    replan_sqp_maxiter: 10        # SLSQP iterations of one replan
+    replan_deadline_margin_s: 0.05  # publish a replan only this long (plan time) before its boundary, else drop
+    replan_extra_delay_s: 0.0     # TEST PARAMETER: added to a replan before its deadline check (forces late ones)
+    replan_delay_attempt: 0       # TEST PARAMETER: ... only to the n-th replan attempt (0: every replan)
 isac_beamformer:
   ros__parameters:
     beam_mode: planned            # planned (the paper) or online (re-solved at the measured position)
@@ -33,6 +41,7 @@ plant:
     lock_step: true               # enter a slot only once its beams are published: reproducible
     lock_step_timeout_s: 120.0
     use_feedforward: true         # 6-DoF control profile as feed-forward (P2)
+    follow_revisions: true        # adopt plan revisions (replans) at their slot boundary; false: initial plan only
     wind_force_n: [0.0, 0.0]      # disturbances: off by default
     gust_std_n: 0.0
     gust_tau_s: 2.0

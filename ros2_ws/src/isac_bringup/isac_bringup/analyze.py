@@ -87,10 +87,10 @@ def load_mission(bag: Path) -> MissionData:
                     'num_antennas': int(msg.num_antennas), 'p_max_w': float(msg.p_max_w),
                     'beta0': float(msg.beta0), 'noise_power_w': float(msg.noise_power_w),
                     'path_loss_exponent': float(msg.path_loss_exponent)}
-            elif topic == topics.PLAN_WAYPOINTS:
+            elif topic == topics.PLAN_WAYPOINTS and getattr(msg, 'revision', 0) == 0:   # the nominal plan
                 data.waypoints = {'scheme': msg.scheme, 't': np.asarray(msg.t, float),
                                   'position': np.array([_xyz(p) for p in msg.position]).reshape(-1, 3)}
-            elif topic == topics.PLAN_BEAMFORMING:
+            elif topic == topics.PLAN_BEAMFORMING and getattr(msg, 'revision', 0) == 0:
                 slots = list(msg.slots)
                 data.schedule = {
                     'scheme': msg.scheme,
@@ -125,13 +125,17 @@ def load_mission(bag: Path) -> MissionData:
                     'horizon_s': float(msg.horizon_s),
                     'final_position_error_m': float(msg.final_position_error_m), 'message': msg.message,
                     'saturation_time_s': float(msg.saturation_time_s),
-                    'rotor_saturation_time_s': [float(v) for v in msg.rotor_saturation_time_s]})
+                    'rotor_saturation_time_s': [float(v) for v in msg.rotor_saturation_time_s],
+                    'adopted_revisions': [int(v) for v in getattr(msg, 'adopted_revisions', [])],
+                    'revisions_refused': int(getattr(msg, 'revisions_refused', 0))})
             elif topic == topics.PLANNER_STATUS:
                 data.planner_status.append({'scheme': msg.scheme, 'phase': msg.phase,
                                             'elapsed_s': float(msg.elapsed_s), 'avg_rate': float(msg.avg_rate),
                                             'outer_iteration': int(msg.outer_iteration),
                                             'converged': bool(msg.converged), 'message': str(msg.message),
-                                            'max_constraint_violation': float(msg.max_constraint_violation)})
+                                            'max_constraint_violation': float(msg.max_constraint_violation),
+                                            'replan_outcome': str(getattr(msg, 'replan_outcome', '')),
+                                            'replan_latency_s': float(getattr(msg, 'replan_latency_s', 0.0))})
     finally:
         reader.close()
     if odo['stamp']:

@@ -117,6 +117,15 @@ FIELDS: dict[str, tuple[str, str]] = {
     'tracking_samples': ('count', 'odometry samples inside the plan\'s time span'),
     'max_speed_mps': ('m/s', 'largest horizontal speed in flight'),
     'v_max_mps': ('m/s', 'speed bound V_max of the scenario'),
+    'replan.enabled': ('bool', 'the planner replanned (receding horizon; isac mission --online)'),
+    'replan.adopted': ('count', 'replans published in time (PlannerStatus replan_outcome adopted)'),
+    'replan.late': ('count', 'replans that missed their slot boundary: dropped, the plan in force stayed'),
+    'replan.failed': ('count', 'replans without an acceptable window plan: dropped'),
+    'replan.latency_median_s': ('s', 'median wall time of one replan (trigger to outcome), every outcome'),
+    'replan.latency_p95_s': ('s', '95th percentile of that latency'),
+    'replan.latency_max_s': ('s', 'largest replan latency'),
+    'replan.plant_adopted': ('count', 'plan revisions the plant switched to at their slot boundary'),
+    'replan.plant_refused': ('count', 'plan revisions the plant refused (arrived after their boundary)'),
     'planning_wall_time_s': ('s', 'planner wall time until the plan was published (PlannerStatus.elapsed_s)'),
     'flight_wall_time_s': ('s', 'wall time from first to last odometry sample (bag receive times)'),
     'wall_time_sources.*': ('text', 'where each wall time comes from'),
@@ -435,6 +444,7 @@ def compute(data: MissionData) -> dict[str, Any]:
     _rates(data, m, t0, horizon, warn)
     _sensing(data, m, t0, warn)
     _flight(data, m, t0, warn)
+    _replan(data, m)
 
     done = [s for s in data.planner_status if s.get('phase') == 'done']
     last = done[-1] if done else (data.planner_status[-1] if data.planner_status else None)
@@ -573,6 +583,26 @@ def _sensing(data: MissionData, m: dict[str, Any], t0: float, warn: list[str]) -
     if m['time_below_threshold_s'] > 0:
         warn.append(f"sensing threshold violated for {m['time_below_threshold_s']:.3f} s; worst target "
                     f"{jw} at t = {tg[i]:.2f} s: {worst[i]:+.2f} dB")
+
+
+def _replan(data: MissionData, m: dict[str, Any]) -> None:
+    """Receding-horizon replanning: outcomes and latencies from the planner's replan statuses,
+    adoptions from the plant's last FlightStatus."""
+    rep = [s for s in data.planner_status if s.get('replan_outcome')]
+    lat = np.array([s['replan_latency_s'] for s in rep], float)
+    last = data.flight_status[-1] if data.flight_status else {}
+    adopted = last.get('adopted_revisions') or []
+    m['replan'] = {
+        'enabled': bool(rep),
+        'adopted': sum(s['replan_outcome'] == 'adopted' for s in rep),
+        'late': sum(s['replan_outcome'] == 'late' for s in rep),
+        'failed': sum(s['replan_outcome'] == 'failed' for s in rep),
+        'latency_median_s': _f(np.median(lat)) if lat.size else None,
+        'latency_p95_s': _f(np.percentile(lat, 95)) if lat.size else None,
+        'latency_max_s': _f(lat.max()) if lat.size else None,
+        'plant_adopted': max(0, len(adopted) - 1) if adopted else 0,
+        'plant_refused': int(last.get('revisions_refused', 0)),
+    }
 
 
 def _flight(data: MissionData, m: dict[str, Any], t0: float, warn: list[str]) -> None:

@@ -261,6 +261,12 @@ class Mission:
         if a.beam_mode is not None:
             params['isac_beamformer']['ros__parameters']['beam_mode'] = a.beam_mode
         params['planner']['ros__parameters']['scheme'] = a.scheme
+        if getattr(a, 'online', False):
+            # the online mission: real time (1 sim s per wall s), no lock-step, receding-horizon replans
+            if a.scheme == 'P0':
+                raise MissionError('--online replans a dynamic plan: use --scheme P1 or P2 (P0 has no model)')
+            params['plant']['ros__parameters'].update(real_time_factor=1.0, lock_step=False)
+            params['planner']['ros__parameters']['replan'] = 'receding'
         params['plant']['ros__parameters']['seed'] = int(a.seed)
         if getattr(a, 'disturbance', None):
             # a named profile (config/disturbances.yaml) sets every plant disturbance parameter
@@ -462,6 +468,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                     help='disturbance profile of the plant (calm, breeze, gusty, gale: '
                          'config/disturbances.yaml) or a YAML file of one profile; overrides --params '
                          '(default: none, the params file\'s)')
+    ap.add_argument('--online', action='store_true',
+                    help='the online mission: real time (real_time_factor 1, no lock-step) with receding-horizon '
+                         'replanning from odometry (planner replan receding; P1/P2)')
     ap.add_argument('--storage', choices=('mcap', 'sqlite3'), default=None, help='bag storage (default mcap)')
     ap.add_argument('--timeout', type=float, default=3600.0, help='wall-time limit of the mission [s]')
     ap.add_argument('--no-analysis', action='store_true', help='record only; skip metrics and figures')

@@ -131,19 +131,24 @@ def slot_beams(msg: Any, num_antennas: int | None = None, num_users: int | None 
 def beamforming_schedule(msg: Any, num_antennas: int, num_users: int, num_slots: int,
                          limits: Limits = DEFAULT_LIMITS) -> list[tuple[np.ndarray, np.ndarray]]:
     """The (w, G_d) of every slot of an isac_msgs/BeamformingSchedule: exactly ``num_slots``
-    slots, in order (slot i has index i), each valid for the scenario's N, M."""
+    slots, in order (slot i has index i), each valid for the scenario's N, M; a plan revision
+    (``revision`` > 0) has the slots first_slot .. num_slots - 1 (index first_slot + i at i)."""
     try:
         slots = msg.slots
+        first = int(getattr(msg, 'first_slot', 0)) if int(getattr(msg, 'revision', 0)) > 0 else 0
     except AttributeError:
         raise MessageError('not a BeamformingSchedule', field='slots') from None
     if len(slots) > limits.max_slots:
         raise MessageError(LimitError('slots', len(slots), 'max_slots', limits.max_slots).detail, field='slots')
-    if len(slots) != num_slots:
-        raise MessageError(f'{len(slots)} slots; the scenario has P = {num_slots}', field='slots')
+    if not 0 <= first < num_slots:
+        raise MessageError(f'first_slot {first} outside 0 .. {num_slots - 1}', field='first_slot')
+    if len(slots) != num_slots - first:
+        raise MessageError(f'{len(slots)} slots; the scenario has P = {num_slots}'
+                           + (f' (from first_slot {first}: {num_slots - first})' if first else ''), field='slots')
     out = []
     for i, s in enumerate(slots):
         out.append(slot_beams(s, num_antennas, num_users, num_slots, limits, field=f'slots[{i}]'))
-        if int(s.slot) != i:
+        if int(s.slot) != first + i:
             raise MessageError(f'index {s.slot} at position {i} (slots must be in order)', field=f'slots[{i}].slot')
     return out
 

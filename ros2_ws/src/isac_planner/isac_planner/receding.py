@@ -13,9 +13,10 @@ plan in force) solves the *window problem* on the H_w = min(H, P - f) slots f ..
 - a terminal condition that keeps the rest of the mission feasible: when the window reaches the
   end of the mission (f + H_w = P) it is (38e), p(T) = p_F; otherwise the window rejoins the
   *nominal* plan (revision 0) at the window's end: p(tau_{f+H_w}) = p_nom(tau_{f+H_w}) as the
-  terminal term of (45), plus (``rejoin_velocity``) the squared velocity mismatch
-  |v - v_nom|^2 / ``velocity_scale_mps``^2 in Omega, so that the plan's tail (the nominal controls
-  from there on) starts close to the nominal state.  The acceptance test checks the position part
+  terminal term of (45).  With ``rejoin_velocity`` (default) Omega also carries the squared
+  velocity mismatch |v - v_nom|^2 / ``velocity_scale_mps``^2 at the window's end (at T too: the
+  nominal plan's final velocity), so that the plan's tail (the nominal controls from there on)
+  starts close to the nominal state and a short last window does not end in a dash.  The acceptance test checks the position part
   (``terminal_tol_m``) as it does (38e).
 
 Warm start: the plan in force's controls of the window's slots (the plan shifted by f - first_slot);
@@ -163,7 +164,8 @@ def window_problem(scn: Scenario, model: Any, nominal_states: np.ndarray, x_pred
         raise ValueError(f'replan: horizon_slots must be >= 1, got {horizon_slots}')
     end = first_slot + hw
     if end == P:
-        target, v_target, kind = np.asarray(scn.goal, float), None, 'goal'
+        target, kind = np.asarray(scn.goal, float), 'goal'
+        v_target = np.asarray(nominal_states[end, 2:4], float) if rejoin_velocity else None
     else:
         target = np.asarray(nominal_states[end, :2], float)
         v_target = np.asarray(nominal_states[end, 2:4], float) if rejoin_velocity else None

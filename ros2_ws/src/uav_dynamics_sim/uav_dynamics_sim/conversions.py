@@ -25,7 +25,7 @@ from isac_common.simtime import stamp_ns
 from isac_common.vehicle import VehicleParams
 
 __all__ = ['validate_waypoints', 'validate_profile', 'profile_matches', 'Flight', 'flight_from_plan',
-           'euler_to_quaternion', 'stamp', 'odometry_msg', 'control_msg']
+           'euler_to_quaternion', 'stamp', 'odometry_msg', 'control_msg', 'revision_reference']
 
 
 def stamp(t_plan: float) -> Any:
@@ -126,6 +126,24 @@ def flight_from_plan(wp: Any, profile: Optional[Any], params: VehicleParams, gai
         if profile is not None and len(profile.initial_state) == 4:
             x0[:4] = profile.initial_state            # the plan's own start (P1: x_hat_0 of (38d))
     return Flight(tracker, x0, float(t[0]), float(t[-1] - t[0]), False, 'with PID tracking only')
+
+
+def revision_reference(wp: Any, profile: Any, params: VehicleParams,
+                       use_feedforward: bool = True) -> tuple[Reference, Optional[Any]]:
+    """(reference, feed-forward or None) of a plan revision r > 0 (waypoints and matching profile
+    covering tau_first .. T): what the tracker switches to at tau_first, built as for the initial
+    plan (a 6-DoF profile as feed-forward with its planned states, else the waypoints)."""
+    if profile is not None and profile.model == '6dof' and use_feedforward:
+        values = np.asarray(profile.values, dtype=float).reshape(-1, 3)
+        step = profile.integration_step_s or params.integration_step_s
+        ff, reference = plan_from_profile(profile.slot_times, values, profile.initial_state, params,
+                                          integration_step_s=step)
+        return reference, ff
+    t = np.asarray(wp.t, dtype=float)
+    pos = np.array([[p.x, p.y] for p in wp.position], dtype=float)
+    att = np.array([[a.x, a.y, a.z] for a in wp.attitude], dtype=float) if len(wp.attitude) else None
+    has_att = att is not None and bool(np.any(att != 0.0))
+    return Reference(t, pos, _xy(wp.velocity), _xy(wp.acceleration), att if has_att else None), None
 
 
 def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:

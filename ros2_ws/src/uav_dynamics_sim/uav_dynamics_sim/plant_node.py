@@ -10,6 +10,12 @@ latched ``/uav/flight_status`` (with the time in rotor saturation), stamped in s
 Lock-step (``lock_step``, when a beamformer publishes): slot n is entered only once its beams
 are on ``/isac/beamforming``.  ``real_time_factor`` applies to a running flight (on-set callback);
 every other parameter is read-only.
+
+Plan revisions (receding-horizon replanning, ``revision`` > 0 on the plan topics): a revision
+covers slots first_slot .. P-1; once its waypoints and profile (same stamp) are in, the flight
+switches the tracker's reference (and feed-forward) to it exactly at the slot boundary
+tau_first -- only if the flight has not yet entered that boundary (else it is refused and
+counted: no jumps into a running slot).  Adoptions (revision, plan time) are in FlightStatus.
 """
 from __future__ import annotations
 
@@ -26,7 +32,7 @@ from rosgraph_msgs.msg import Clock
 from isac_msgs.msg import ControlInput, ControlProfile, FlightStatus, SlotBeamforming, Waypoints
 from uav_dynamics_sim.controller import TrackerGains
 from uav_dynamics_sim.conversions import (Flight, control_msg, flight_from_plan, odometry_msg, profile_matches,
-                                          stamp, validate_profile, validate_waypoints)
+                                          revision_reference, stamp, validate_profile, validate_waypoints)
 from uav_dynamics_sim.disturbances import Disturbances
 from uav_dynamics_sim.plant import PlantSimulator
 from isac_common import topics
@@ -53,6 +59,9 @@ class PlantNode(Node):
         self.declare_parameter('lock_step_timeout_s', 120.0, _ro('wall s to wait for a slot\'s beams'))
         self.declare_parameter('profile_wait_s', 10.0, _ro('wall s to wait for the plan\'s control profile'))
         self.declare_parameter('use_feedforward', True, _ro('fly a 6-DoF control profile as feed-forward'))
+        self.declare_parameter('follow_revisions', True, _ro(
+            'adopt plan revisions (receding-horizon replans) at their slot boundary; false: fly the initial '
+            'plan only (an open-loop reference flight)'))
         self.declare_parameter('wind_force_n', [0.0, 0.0], _ro('constant wind force (x, y) [N]'))
         self.declare_parameter('gust_std_n', 0.0, _ro('gust force std [N] (Ornstein-Uhlenbeck)'))
         self.declare_parameter('gust_tau_s', 2.0, _ro('gust correlation time [s]'))
@@ -83,6 +92,11 @@ class PlantNode(Node):
         self.beams_slot, self.beams_cv = -1, threading.Condition()
         self.flight_thread: Optional[threading.Thread] = None
         self.stop_event = threading.Event()
+        # plan revisions: intake by stamp, ready ones (rev, first_slot, reference, feed-forward), record
+        self.rev_lock = threading.Lock()
+        self.rev_intake: dict = {}
+        self.rev_ready: list = []
+        self.revision, self.adopted, self.refused = 0, [(0, 0.0)], 0
         pub = lambda typ, name: self.create_publisher(typ, name, qos_for(name))  # noqa: E731
         self.clock_pub, self.odom_pub = pub(Clock, topics.CLOCK), pub(Odometry, topics.ODOMETRY)
         self.control_pub, self.status_pub = pub(ControlInput, topics.CONTROL), pub(FlightStatus, topics.FLIGHT_STATUS)
@@ -112,6 +126,8 @@ class PlantNode(Node):
         reason = validate_profile(msg)
         if reason:
             self.get_logger().error(f'rejected control profile: {reason}')
+        elif msg.revision > 0:
+            self.on_revision('profile', msg)
         elif self.state in ('waiting', 'starting'):
             self.profile = msg
             if self.state == 'starting' and profile_matches(msg, self.waypoints):
@@ -120,6 +136,13 @@ class PlantNode(Node):
             self.get_logger().warning('control profile ignored: already flying/flown a plan')
 
     def on_waypoints(self, msg: Waypoints) -> None:
+        if msg.revision > 0:
+            reason = validate_waypoints(msg)
+            if reason:
+                self.get_logger().error(f'rejected plan revision {msg.revision}: {reason}')
+            else:
+                self.on_revision('waypoints', msg)
+            return
         if self.state != 'waiting':
             self.get_logger().warning(f'second plan rejected: the plant is {self.state} (one mission per plant run)')
             return
@@ -158,6 +181,66 @@ class PlantNode(Node):
         self.flight_thread = threading.Thread(target=self.fly, args=(sim, flight), daemon=True)
         self.flight_thread.start()
 
+    # -- plan revisions ----------------------------------------------------------------------------
+    def on_revision(self, kind: str, msg) -> None:
+        """Pair a revision's waypoints and profile by stamp; a complete one is ready for its boundary."""
+        if not self.get_parameter('follow_revisions').value:
+            return
+        if self.state != 'flying':
+            self.get_logger().warning(f'plan revision {msg.revision} ignored: the plant is {self.state}')
+            return
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        entry = self.rev_intake.setdefault(key, {})
+        entry[kind] = msg
+        if len(self.rev_intake) > 8:                      # unpaired leftovers
+            self.rev_intake.pop(next(iter(self.rev_intake)))
+        if 'profile' not in entry or 'waypoints' not in entry:
+            return
+        del self.rev_intake[key]
+        wp, prof = entry['waypoints'], entry['profile']
+        if (wp.revision, wp.first_slot) != (prof.revision, prof.first_slot):
+            self.get_logger().error(f'plan revision refused: waypoints ({wp.revision}, slot {wp.first_slot}) and '
+                                    f'profile ({prof.revision}, slot {prof.first_slot}) disagree')
+            return
+        try:
+            ref, ff = revision_reference(wp, prof, self.params, bool(self.get_parameter('use_feedforward').value))
+        except ValueError as exc:
+            self.get_logger().error(f'plan revision {wp.revision} refused: {exc}')
+            return
+        with self.rev_lock:
+            self.rev_ready.append((int(wp.revision), int(wp.first_slot), ref, ff))
+
+    def adopt_revisions(self, sim: PlantSimulator, t_rel: float, slot_dur: float) -> None:
+        """At the start of a control period: adopt the newest ready revision whose first slot starts
+        now (a boundary not yet entered); refuse those whose boundary has been entered already."""
+        with self.rev_lock:
+            if not self.rev_ready:
+                return
+            rel = t_rel / slot_dur
+            b = int(round(rel))
+            at_boundary = abs(rel - b) < 1e-9
+            entered = b if at_boundary else int(np.floor(rel)) + 1   # boundaries < this one are behind us
+            now, later = [], []
+            for item in self.rev_ready:
+                if at_boundary and item[1] == b:
+                    now.append(item)
+                elif item[1] < entered or item[0] <= self.revision:
+                    self.refused += 1
+                    self.get_logger().warning(f'plan revision {item[0]} refused: it arrived after the boundary '
+                                              f'of slot {item[1]} (t = {item[1] * slot_dur:.3f} s) was entered')
+                else:
+                    later.append(item)
+            self.rev_ready = later
+        if not now:
+            return
+        rev, first, ref, ff = max(now, key=lambda it: it[0])
+        tr = sim.tracker
+        tr.reference, tr.feedforward, tr._trim = ref, ff, None     # integrators kept: no bump
+        self.revision = rev
+        self.adopted.append((rev, first * slot_dur))
+        self.get_logger().info(f'adopted plan revision {rev} at t = {first * slot_dur:.3f} s (start of slot {first})')
+        self.publish_status('flying', t_rel, float('nan'), f'flying plan revision {rev} from slot {first}', sim)
+
     def on_beams(self, msg: SlotBeamforming) -> None:
         from isac_common import validation
         from isac_common.errors import InputError
@@ -195,6 +278,8 @@ class PlantNode(Node):
                 return
             if lock:
                 self.wait_for_beams(slot_of(sim.t - t0, slot_dur, self.scenario.num_slots))
+            if self.rev_ready:
+                self.adopt_revisions(sim, sim.t - t0, slot_dur)
             sim.step()
             if self.pace_reset.is_set():             # real_time_factor changed: pace from here on
                 self.pace_reset.clear()
@@ -211,7 +296,8 @@ class PlantNode(Node):
         err = float(np.hypot(*(sim.x[:2] - self.scenario.goal)))
         self.state = 'complete'
         msg = (f'flight complete: final position error {err:.3f} m; rotors saturated '
-               f'{sim.saturation_time_s:.3f} s; wall {time.monotonic() - wall0:.1f} s')
+               f'{sim.saturation_time_s:.3f} s; wall {time.monotonic() - wall0:.1f} s; plan revisions adopted '
+               f'{len(self.adopted) - 1}, refused {self.refused}')
         self.publish_status('complete', sim.t - t0, err, msg, sim)
         self.get_logger().info(msg)
 
@@ -246,6 +332,10 @@ class PlantNode(Node):
         if sim is not None:
             msg.saturation_time_s = sim.saturation_time_s
             msg.rotor_saturation_time_s = list(sim.rotor_saturation_time_s)
+        msg.plan_revision = int(self.revision)
+        msg.adopted_revisions = [int(r) for r, _ in self.adopted]
+        msg.adoption_times_s = [float(a) for _, a in self.adopted]
+        msg.revisions_refused = int(self.refused)
         msg.header.stamp = stamp(t)
         msg.header.frame_id = 'map'
         self.status_pub.publish(msg)
