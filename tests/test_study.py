@@ -2,7 +2,11 @@
 processes on 127.0.0.1, a four-cell Monte-Carlo study (P0, breeze, seeds 0..3, quick
 scenario) through --scheduler; one worker is SIGKILLed while its mission runs. The study
 completes, every cell's result is present exactly once (the killed cell's from the other
-worker), the killed worker's mission does not outlive it, and a rerun reuses every cell."""
+worker), the killed worker's whole mission tree (the mission and its node processes, each in a
+session of its own) does not outlive it, and a rerun reuses every cell.
+
+Every wait is bounded (a hung study fails with the study's output, it never hangs the suite):
+each mission has --timeout MISSION_TIMEOUT_S, the study STUDY_DEADLINE_S."""
 import csv
 import json
 import os
@@ -25,6 +29,8 @@ from helpers.cheap_cells import metrics, plant_params, write_cheap_params
 pytestmark = pytest.mark.cluster
 
 DASK = str(Path(sys.executable).parent / 'dask')
+MISSION_TIMEOUT_S = 300       # one cheap mission: ~30 s idle, ~60 s on a loaded 2-core machine
+STUDY_DEADLINE_S = 1200       # four cells + one rerun on two workers, with room for a loaded machine
 
 
 def _wait(predicate, timeout: float, what: str):
@@ -81,7 +87,7 @@ def test_study_through_a_scheduler_survives_a_killed_worker_and_resumes(tmp_path
     out = tmp_path / 'study'
     cmd = [str(ROOT / 'isac'), 'study', '--scenario', 'quick', '--schemes', 'P0', '--beam-modes', 'planned',
            '--disturbance', 'breeze', '--seeds', '0', '1', '2', '3', '--params', str(params), '--fly-infeasible',
-           '--out', str(out),
+           '--out', str(out), '--timeout', str(MISSION_TIMEOUT_S),
            '--scheduler', address]
     study = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     lines: list[str] = []
@@ -94,24 +100,35 @@ def test_study_through_a_scheduler_survives_a_killed_worker_and_resumes(tmp_path
                 started.set()
     reader = threading.Thread(target=pump, daemon=True)
     reader.start()
+    t_start = time.monotonic()
     try:
-        assert started.wait(3000), '\n'.join(lines)
+        assert started.wait(300), 'no cell started within 300 s:\n' + '\n'.join(lines)
         first = next(ln for ln in lines if ': started on ' in ln)
         victim_cell = first.split('] ')[1].split(':')[0]
         victim_addr = first.split('started on ')[1].split(' ')[0]
         victim_pid = int(first.split('pid ')[1].split(',')[0])
         assert victim_addr in {a for a, _ in workers.values()}
         assert victim_pid in {p for _, p in workers.values()}
-        # mid-cell: the worker's mission process is running
+        # mid-cell: the worker's mission has its whole graph up (the six nodes, the planner last)
         worker = psutil.Process(victim_pid)
-        missions = _wait(lambda: [c for c in worker.children() if 'mission' in ' '.join(c.cmdline())], 300,
-                         'the mission process of the first cell')
+
+        def mission_tree():
+            missions = [c for c in worker.children() if 'mission' in ' '.join(c.cmdline())]
+            return missions + missions[0].children(recursive=True) if missions and len(missions[0].children()) >= 6 \
+                else None
+        tree = _wait(mission_tree, 300, 'the mission of the first cell with its six node processes')
         assert not any(ln.startswith(f'[study] {victim_cell}: ok') for ln in lines)
         os.kill(victim_pid, signal.SIGKILL)
-        # the killed worker's mission stops its graph and exits (PR_SET_PDEATHSIG), it is not orphaned
-        gone, alive = psutil.wait_procs(missions, timeout=300)
-        assert not alive, [p.pid for p in alive]
-        study.wait(timeout=5400)
+        # nothing of the killed worker's mission outlives it: the mission notices its parent is gone
+        # and stops its graph, the nodes (sessions of their own) do not outlive the mission
+        gone, alive = psutil.wait_procs(tree, timeout=120)
+        assert not alive, [' '.join(p.cmdline()[:3]) for p in alive if p.is_running()]
+        left = STUDY_DEADLINE_S - (time.monotonic() - t_start)
+        try:
+            study.wait(timeout=max(left, 1))
+        except subprocess.TimeoutExpired:
+            raise AssertionError(f'the study did not finish within {STUDY_DEADLINE_S} s:\n'
+                                 + '\n'.join(lines[-60:])) from None
     finally:
         if study.poll() is None:
             study.kill()
@@ -153,7 +170,7 @@ def test_study_through_a_scheduler_survives_a_killed_worker_and_resumes(tmp_path
     assert summary[0]['actual_avg_rate']['max'] == max(float(r['actual_avg_rate']) for r in rows)
 
     # a rerun reuses all cells
-    r2 = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    r2 = subprocess.run(cmd, capture_output=True, text=True, timeout=180, env=env)
     assert r2.returncode == 0, r2.stdout + r2.stderr
     assert 'all 4 cells reused' in r2.stdout
     assert [r['status'] for r in csv.DictReader(open(out / 'study.csv'))] == ['cached'] * 4

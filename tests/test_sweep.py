@@ -24,6 +24,9 @@ pytestmark = pytest.mark.cluster
 
 THETAS = ('-40', '-35', '-30', '-25')
 SEED = '5'
+# every wait bounded (a hung run fails with its output, it never hangs the suite)
+MISSION_TIMEOUT_S = 300       # one cheap mission: ~30 s idle, ~60 s on a loaded 2-core machine
+SWEEP_DEADLINE_S = 1200       # four cells on two workers while four direct missions run beside them
 
 
 def _direct_mission(params, theta: str, out) -> int:
@@ -33,9 +36,10 @@ def _direct_mission(params, theta: str, out) -> int:
     try:
         env = dict(isac_env(), ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
         cmd = [str(ROOT / 'isac'), 'mission', '--scheme', 'P0', '--scenario', 'quick', '--params', str(params),
-               '--theta-th-dbm', theta, '--disturbance', 'breeze', '--seed', SEED, '--fly-infeasible', '--out', str(out)]
+               '--theta-th-dbm', theta, '--disturbance', 'breeze', '--seed', SEED, '--fly-infeasible', '--out', str(out),
+               '--timeout', str(MISSION_TIMEOUT_S)]
         with open(str(out) + '.log', 'w') as fh:
-            return subprocess.call(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, timeout=3000)
+            return subprocess.call(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, timeout=MISSION_TIMEOUT_S + 120)
     finally:
         sock.close()
 
@@ -48,12 +52,17 @@ def test_sweep_on_the_embedded_cluster_matches_direct_missions_and_resumes(tmp_p
     env = dict(isac_env(), ISAC_SOURCE_COMMIT=f'test-{uuid.uuid4().hex[:8]}')
     cmd = [str(ROOT / 'isac'), 'sweep', '--scenario', 'quick', '--schemes', 'P0', '--theta-th-dbm', *THETAS,
            '--params', str(params), '--disturbance', 'breeze', '--seed', SEED, '--fly-infeasible', '--out', str(out),
-           '--jobs', '2']
+           '--jobs', '2', '--timeout', str(MISSION_TIMEOUT_S)]
     sweep = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     # the reference: the same four missions run directly, two at a time, meanwhile
     with ThreadPoolExecutor(2) as pool:
         codes = list(pool.map(lambda t: _direct_mission(params, t, tmp_path / f'direct{t}'), THETAS))
-    stdout, _ = sweep.communicate(timeout=5400)
+    try:
+        stdout, _ = sweep.communicate(timeout=SWEEP_DEADLINE_S)
+    except subprocess.TimeoutExpired:
+        sweep.kill()   # its embedded workers go with it, their missions with them (isac_bringup.lifeline)
+        stdout, _ = sweep.communicate()
+        raise AssertionError(f'the sweep did not finish within {SWEEP_DEADLINE_S} s:\n{stdout[-4000:]}') from None
     assert sweep.returncode == 0, stdout[-4000:]
     assert codes == [0, 0, 0, 0], [open(str(tmp_path / f'direct{t}') + '.log').read()[-2000:] for t in THETAS]
 
@@ -89,7 +98,7 @@ def test_sweep_on_the_embedded_cluster_matches_direct_missions_and_resumes(tmp_p
 
     # resumable: a second run recomputes nothing and starts no cluster
     before = {r['dir']: open(os.path.join(r['dir'], 'cell.json')).read() for r in rows}
-    r2 = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    r2 = subprocess.run(cmd, capture_output=True, text=True, timeout=180, env=env)
     assert r2.returncode == 0 and r2.stdout.count(': cached') == 4, r2.stdout + r2.stderr
     assert 'no cluster needed' in r2.stdout and 'LocalCluster' not in r2.stdout
     assert all(x['status'] == 'cached' for x in json.loads((out / 'sweep.json').read_text()))

@@ -20,7 +20,7 @@ CHEAP_PARAMS = {
 # no randomness or timing in the solvers) and the plant's own final error (the seeded plant
 # flies lock-stepped on sim time). Wall times, paths and warnings are not.
 PLANNED = ('scheme', 'scenario', 'theta_th_dbm', 'gain_thresholds_w', 'horizon_s', 'planned_avg_rate',
-           'planned_slot_rate_avg', 'final_position_error_m')
+           'planned_slot_design_rate_avg', 'final_position_error_m')
 # Metrics of the recorded flight (odometry, gains, rates as the recorder got them): equal too,
 # but only when both runs recorded every sample. On a loaded machine the sensing monitor can
 # still be working through its backlog when the mission stops the graph at the end of the

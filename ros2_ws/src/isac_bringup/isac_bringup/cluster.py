@@ -34,6 +34,7 @@ from typing import Any, Callable, Optional, Sequence
 from isac_bringup.cells import CELL_EVENT_TOPIC, CellConfig, RosDomainPlugin, run_cell, unpack, worker_domain
 
 CELL_FILE = 'cell.json'
+THREAD_CAPS = ('OMP_NUM_THREADS', 'MKL_NUM_THREADS', 'OPENBLAS_NUM_THREADS')
 HEARTBEAT_S = 30.0
 
 
@@ -84,9 +85,16 @@ class CellRunner:
             # the embedded workers run this very tree: they take the client's commit (read once, at
             # start), so a commit made while the study runs does not make them refuse its cells
             env = {'ISAC_SOURCE_COMMIT': commit} if commit and commit != 'unknown' else {}
-            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host='127.0.0.1',
-                                        dashboard_address='127.0.0.1:0', memory_limit=0,
-                                        silence_logs=logging.ERROR, env=env)
+            # Dask's nannies cap the BLAS/OpenMP threads of their workers (pre-spawn-environ), for
+            # tasks computing inside the worker; a cell's mission is processes of its own, and with
+            # the caps it computed other last bits than `isac mission` run here (another summation
+            # order): the embedded workers keep this process's thread settings
+            import dask
+            uncapped = {f'distributed.nanny.pre-spawn-environ.{k}': None for k in THREAD_CAPS}
+            with dask.config.set(uncapped):
+                self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host='127.0.0.1',
+                                            dashboard_address='127.0.0.1:0', memory_limit=0,
+                                            silence_logs=logging.ERROR, env=env)
             self.client = Client(self.cluster)
             where = f'embedded LocalCluster ({n} worker processes)'
         self.say(f'Dask: {where}; dashboard {self.client.dashboard_link}')
