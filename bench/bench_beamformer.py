@@ -7,10 +7,11 @@ Prints, in one run on this machine:
   Hermitian blocks) rebuilt with cvxpy at every SCA iteration and solved by Clarabel, with the
   same start, scaling, Proposition 1 reconstruction and stopping rule;
 - the objective comparison, and a 60-slot schedule on 2 workers;
-- slot-integrated solves (beams held over a 51-point slot path of 15 m, (12) at every point,
+- cold slot-integrated solves (beams held over a 51-point slot path of 15 m, (12) at every point,
   slot-average objective) against the old single-point solve (cvxpy-built (P2.5)^(k), the code
   before the direct Clarabel backend) at the slot's first point, in the same run: median, p95 and
-  the ratio (the machine is shared, so only ratios of the same run mean anything).
+  the ratio (the machine is shared, so only ratios of the same run mean anything), and against the
+  slot solver with SDP steps only (no beam-space first step, polish or user guess; --no-prev skips it).
 
 Run: PYTHONPATH=ros2_ws/src/isac_common:ros2_ws/src/uav_dynamics_sim:ros2_ws/src/isac_beamformer .venv/bin/python bench/bench_beamformer.py
      [--obvious-positions K] [--positions K] [--no-schedule] [--slots K] [--theta-th W]
@@ -18,12 +19,18 @@ Run: PYTHONPATH=ros2_ws/src/isac_common:ros2_ws/src/uav_dynamics_sim:ros2_ws/src
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 import warnings
 from pathlib import Path
 
 import numpy as np
+
+# one BLAS thread, as in the schedule's workers: OpenBLAS threads spinning on these small matrices
+# only add CPU time on a shared 2-core machine
+for _var in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
+    os.environ.setdefault(_var, '1')
 
 ROOT = Path(__file__).resolve().parents[1]
 for p in ('ros2_ws/src/isac_beamformer', 'ros2_ws/src/uav_dynamics_sim', 'ros2_ws/src/isac_common'):
@@ -84,7 +91,7 @@ def _pct(v, q) -> float:
     return float(np.percentile(np.asarray(v, float), q))
 
 
-def slot_comparison(scn, n_slots: int, thresholds) -> None:
+def slot_comparison(scn, n_slots: int, thresholds, with_prev: bool = True) -> None:
     """Cold slot-integrated solves vs the old single-point solve, same positions, same run."""
     rng = np.random.default_rng(1)
     K = 51
@@ -94,12 +101,15 @@ def slot_comparison(scn, n_slots: int, thresholds) -> None:
     paths = [p0 + t * 15.0 * np.array([np.cos(a), np.sin(a)]) for p0, a in zip(starts, heads)]
     old = ss.SolverOptions(backend='cvxpy')
     new = ss.SolverOptions(backend='direct')
+    # the slot solver before the beam-space pieces: SDP steps only from the all-sensing start
+    prev_opts = ss.SolverOptions(backend='direct', polish=False, polish_first=False, guess_users=False,
+                                 ws_seed='ends')
     ss.solve_slot(scn, paths[0][0], options=old)        # compile the cvxpy problems once
     ss.solve_slot(scn, paths[0], options=new)
     for th in thresholds:
         s2 = scn.with_threshold(th)
-        base, slot, single_new, gain_old = [], [], [], []
-        cpu = {'old': [], 'slot': [], 'single': []}
+        base, slot, single_new, gain_old, prev = [], [], [], [], []
+        cpu = {'old': [], 'slot': [], 'single': [], 'prev': []}
         for p in paths:
             c0 = time.process_time()
             r0 = ss.solve_slot(s2, p[0], options=old)
@@ -108,13 +118,19 @@ def slot_comparison(scn, n_slots: int, thresholds) -> None:
             r1 = ss.solve_slot(s2, p, options=new)
             c2 = time.process_time()
             slot.append((r1.solve_time_s, r1.sca_iterations, r1.sdp_solves, r1.weighted_sum_rate, r1.min_gain_ratio,
-                         r1.status, r1.prop1_max_rel_error))
+                         r1.status, r1.prop1_max_rel_error, r1.history[-1] if r1.history else np.nan))
             r2 = ss.solve_slot(s2, p[0], options=new)
             c3 = time.process_time()
             single_new.append(r2.solve_time_s)
             cpu['old'].append(c1 - c0)
             cpu['slot'].append(c2 - c1)
             cpu['single'].append(c3 - c2)
+            if with_prev:
+                c4 = time.process_time()
+                r3 = ss.solve_slot(s2, p, options=prev_opts)
+                cpu['prev'].append(time.process_time() - c4)
+                prev.append((r3.solve_time_s, r3.sdp_solves, r3.history[-1] if r3.history else np.nan,
+                             r3.min_gain_ratio))
             # the old beams held over the same slot path: slot rate and worst gain ratio
             W = np.broadcast_to(r0.w, (K,) + r0.w.shape)
             G = np.broadcast_to(r0.gd, (K,) + r0.gd.shape)
@@ -140,6 +156,16 @@ def slot_comparison(scn, n_slots: int, thresholds) -> None:
               f'{np.median([g[0] for g in gain_old]):.3f} bit/s/Hz; worst gain ratio: slot-integrated '
               f'{min(x[4] for x in slot):.4f}, old beams {min(g[1] for g in gain_old):.4f}; '
               f'statuses {sorted(set(x[5] for x in slot))}; rank-one loss max {max(x[6] for x in slot):.2e}')
+        if prev:
+            tp = [x[0] for x in prev]
+            dobj = [(a[7] - b[2]) / abs(b[2]) for a, b in zip(slot, prev)]
+            print(f'  slot-integrated, SDP steps only (before the beam-space first step, polish, user guess, far-point '
+                  f'seeds): median {np.median(tp):.3f} s, p95 {_pct(tp, 95):.3f} s, SDPs median '
+                  f'{np.median([x[1] for x in prev]):.0f}; CPU median {np.median(cpu["prev"]):.3f} s '
+                  f'(now / then: {np.median(cpu["slot"]) / np.median(cpu["prev"]):.2f}); slot objective now vs then '
+                  f'(different SCA paths, stationary points of the same problem): median {np.median(dobj):+.2e}, '
+                  f'min {min(dobj):+.2e}, max {max(dobj):+.2e}; worst gain ratio then {min(x[3] for x in prev):.4f}')
+        print(f'  load average during this threshold (2 cores): {os.getloadavg()[0]:.1f}')
 
 
 def main() -> None:
@@ -150,9 +176,10 @@ def main() -> None:
     ap.add_argument('--slots', type=int, default=8, help='slot paths for the slot-integrated comparison (0: skip)')
     ap.add_argument('--theta-th', type=float, nargs='+', default=[1e-7, 1e-5], help='thresholds [W] for it')
     ap.add_argument('--only-slots', action='store_true', help='run the slot-integrated comparison only')
+    ap.add_argument('--no-prev', action='store_true', help='skip the slot solver with SDP steps only')
     args = ap.parse_args()
     if args.slots > 0:
-        slot_comparison(load_scenario('paper'), args.slots, args.theta_th)
+        slot_comparison(load_scenario('paper'), args.slots, args.theta_th, with_prev=not args.no_prev)
     if args.only_slots:
         return
     scn = load_scenario('paper')
