@@ -25,7 +25,8 @@ from isac_common.simtime import stamp_ns
 from isac_common.vehicle import VehicleParams
 
 __all__ = ['validate_waypoints', 'validate_profile', 'profile_matches', 'Flight', 'flight_from_plan',
-           'euler_to_quaternion', 'stamp', 'odometry_msg', 'control_msg', 'revision_reference']
+           'euler_to_quaternion', 'stamp', 'odometry_msg', 'control_msg', 'revision_reference',
+           'splice_reference']
 
 
 def stamp(t_plan: float) -> Any:
@@ -144,6 +145,22 @@ def revision_reference(wp: Any, profile: Any, params: VehicleParams,
     att = np.array([[a.x, a.y, a.z] for a in wp.attitude], dtype=float) if len(wp.attitude) else None
     has_att = att is not None and bool(np.any(att != 0.0))
     return Reference(t, pos, _xy(wp.velocity), _xy(wp.acceleration), att if has_att else None), None
+
+
+def splice_reference(old: Reference, new: Reference, t_switch: float) -> Reference:
+    """The reference in force after a switch at ``t_switch``: ``old``'s samples before it, ``new``'s
+    from it on, as one reference.  For a reference without attitude (P0/P1 waypoints) the tracker
+    trims the attitude along it and differentiates that for the attitude rates: on ``new`` alone the
+    first samples get one-sided differences, a rate transient at the switch that a flight near its
+    tilt limit (the gale profile) did not survive (131 m final error against 0.2 m for the same
+    plan unswitched); spliced, the differences at the switch are those of a continuous reference."""
+    i = int(np.searchsorted(old.t, t_switch - 1e-9))
+    j = int(np.searchsorted(new.t, t_switch - 1e-9))
+    if i == 0:
+        return new
+    return Reference(np.concatenate([old.t[:i], new.t[j:]]), np.vstack([old.position[:i], new.position[j:]]),
+                     np.vstack([old.velocity[:i], new.velocity[j:]]),
+                     np.vstack([old.acceleration[:i], new.acceleration[j:]]))
 
 
 def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:

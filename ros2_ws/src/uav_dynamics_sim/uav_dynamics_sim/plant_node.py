@@ -32,7 +32,8 @@ from rosgraph_msgs.msg import Clock
 from isac_msgs.msg import ControlInput, ControlProfile, FlightStatus, SlotBeamforming, Waypoints
 from uav_dynamics_sim.controller import TrackerGains
 from uav_dynamics_sim.conversions import (Flight, control_msg, flight_from_plan, odometry_msg, profile_matches,
-                                          revision_reference, stamp, validate_profile, validate_waypoints)
+                                          revision_reference, splice_reference, stamp, validate_profile,
+                                          validate_waypoints)
 from uav_dynamics_sim.disturbances import Disturbances
 from uav_dynamics_sim.plant import PlantSimulator
 from isac_common import topics
@@ -235,6 +236,8 @@ class PlantNode(Node):
             return
         rev, first, ref, ff = max(now, key=lambda it: it[0])
         tr = sim.tracker
+        if ff is None and not ref.has_attitude and tr.reference is not None and not tr.reference.has_attitude:
+            ref = splice_reference(tr.reference, ref, first * slot_dur)   # continuous attitude trim
         tr.reference, tr.feedforward, tr._trim = ref, ff, None     # integrators kept: no bump
         self.revision = rev
         self.adopted.append((rev, first * slot_dur))
