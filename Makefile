@@ -8,8 +8,12 @@ setup:
 mission: setup
 	./isac mission $(ARGS)
 
+# The suite runs in TEST_PROCS parallel pytest processes (pytest-xdist), each with its own ROS
+# domain (tests/conftest.py); a module's tests stay in one process, in file order (--dist
+# loadfile). TEST_PROCS=0 runs everything in this one process.
+TEST_PROCS ?= 3
 test: setup
-	./isac exec python -m pytest $(PYTEST_ARGS)
+	./isac exec python -m pytest -n $(TEST_PROCS) --dist loadfile $(PYTEST_ARGS)
 
 # Sweeps and studies as a whole (several missions on a Dask cluster; not in `make test`).
 test-cluster: setup

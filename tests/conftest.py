@@ -60,3 +60,36 @@ def graph(test_node, tmp_path):
     if bad:
         details = '\n'.join(f'--- {n} (exit {c}) ---\n{g.procs[n].tail(25)}' for n, c in bad.items())
         pytest.fail(f'post-shutdown check: unexpected exit codes {bad}\n{details}')
+
+
+# Modules that take longest (graph tests with whole missions or flights, end-to-end plans), in
+# about that order: with parallel processes (`make test`: pytest-xdist, --dist loadfile) they
+# start first, so that no long module begins last and runs alone. Every other module keeps its
+# collection order after them. Only the order changes, never what runs.
+_LONGEST_FIRST = (
+    'tests/test_mission.py',
+    'tests/test_hostile.py',
+    'tests/test_replan.py',
+    'ros2_ws/src/isac_planner/test/test_plan.py',
+    'tests/test_beamformer_node.py',
+    'tests/test_cli_topic.py',
+    'tests/test_planner_node.py',
+    'ros2_ws/src/isac_planner/test/test_acceptance.py',
+    'tests/test_recorder.py',
+    'tests/test_harness_roundtrip.py',
+    'tests/test_plant.py',
+)
+
+
+def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config, items: list) -> None:
+    rank = {name: i for i, name in enumerate(_LONGEST_FIRST)}
+    root = Path(str(config.rootpath))
+
+    def key(item) -> int:
+        try:
+            rel = Path(str(item.path)).relative_to(root).as_posix()
+        except ValueError:
+            return len(rank)
+        return rank.get(rel, len(rank))
+
+    items.sort(key=key)   # stable: collection order within a module and among the rest

@@ -1,70 +1,23 @@
-"""/isac/markers: the scene markers (pure builder), the visualiser node in a graph fed with
-synthetic inputs (a target below threshold is red in the same sample), and a real quick
-mission's bag decoded with the independent ``mcap_ros2`` decoder: one scene per slot at
-least, marker positions = the scenario, target colours = the recorded BeamPatternGain, the
-ground grid = eq. (12) recomputed here from the recorded beams; the Foxglove layout names only
-topics of that bag; the mission's beam map and animation.
+"""/isac/markers: the scene markers (pure builder) and the visualiser node in a graph fed with
+synthetic inputs (a target below threshold is red in the same sample). A real mission's scenes
+are checked in test_mission.py, on the quick mission its tests share.
 
-The gain over the ground is recomputed in this file from the paper's formula (its own numpy,
-not isac_beamformer.channel), and colours from matplotlib's colormap over the documented
-fixed range."""
+The gain over the ground is recomputed from the paper's formula (tests/helpers/scene_check.py,
+its own numpy, not isac_beamformer.channel), and colours from matplotlib's colormap over the
+documented fixed range."""
 from __future__ import annotations
 
-import json
 import math
-import subprocess
-import time
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
-from graph import ISAC, ROOT, isac_env
-
-MAP_TOL = 0.02          # colour channels: one step of a 256-entry colormap is ~0.005-0.01
-FAST = {'planner': {'ros__parameters': {'max_outer_iterations': 1}}}
+sys.path.insert(0, str(Path(__file__).resolve().parent / 'helpers'))
+from scene_check import MAP_TOL, by_ns, gain_eq12, random_beams, rgba, viridis  # noqa: E402
 
 
-# --------------------------------------------------------------------------- independent maths
-def gain_eq12(uav_xyz, w, gd, points, alpha=2.0):
-    """Received beam-pattern gain (paper eq. 12) at ground points (K, 2) [W], written here from
-    the formula: b_n = exp(i pi n z/d) (vertical half-wavelength ULA), S = sum_m w_m w_m^H + G_d,
-    Theta = b^H S b / d^alpha."""
-    x, y, z = uav_xyz
-    pts = np.asarray(points, float).reshape(-1, 2)
-    d = np.sqrt((pts[:, 0] - x) ** 2 + (pts[:, 1] - y) ** 2 + z * z)
-    n = np.arange(w.shape[1])
-    b = np.exp(1j * np.pi * np.outer(z / d, n))                  # (K, N)
-    s = sum(np.outer(w[m], w[m].conj()) for m in range(w.shape[0])) + gd
-    return np.real(np.einsum('kn,nl,kl->k', b.conj(), s, b)) / d ** alpha
-
-
-def viridis(dbm, lo, hi):
-    import matplotlib
-    return matplotlib.colormaps['viridis'](np.clip((np.asarray(dbm) - lo) / (hi - lo), 0, 1))
-
-
-def random_beams(rng, m, n, power=0.5):
-    w = rng.normal(size=(m, n)) + 1j * rng.normal(size=(m, n))
-    a = rng.normal(size=(n, n)) + 1j * rng.normal(size=(n, n))
-    gd = a @ a.conj().T
-    scale = power / (np.sum(np.abs(w) ** 2) + np.trace(gd).real)
-    return w * math.sqrt(scale), gd * scale
-
-
-def by_ns(array):
-    out = {}
-    for m in array.markers:
-        out.setdefault(m.ns, {})[m.id] = m
-    return out
-
-
-def rgba(c):
-    return np.array([c.r, c.g, c.b, c.a])
-
-
-# --------------------------------------------------------------------------- pure builder
 @pytest.fixture(scope='module')
 def quick():
     from isac_common.scenario import load_scenario
@@ -247,124 +200,3 @@ def test_visualizer_node_draws_each_sample_with_its_gains(graph, test_node, quic
 
 
 # --------------------------------------------------------------------------- a real mission
-@pytest.fixture(scope='module')
-def mission(tmp_path_factory):
-    """One quick P0 mission (one outer iteration: the cheapest real plan), analysed."""
-    tmp = tmp_path_factory.mktemp('markers_mission')
-    params = tmp / 'fast.yaml'
-    params.write_text(yaml.safe_dump(FAST))
-    out = tmp / 'run'
-    print(f'mission output: {out}')
-    r = subprocess.run([ISAC, 'mission', '--scenario', 'quick', '--scheme', 'P0', '--params', str(params),
-                        '--out', str(out)], capture_output=True, text=True, timeout=1800, env=isac_env())
-    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    return out
-
-
-def _decode(bag: Path, topics_wanted):
-    from mcap_ros2.reader import read_ros2_messages
-    (mcap,) = list(bag.glob('*.mcap'))
-    out = {}
-    for m in read_ros2_messages(str(mcap), topics=list(topics_wanted)):
-        out.setdefault(m.channel.topic, []).append(m.ros_msg)
-    return out
-
-
-def test_mission_bag_markers_follow_the_recorded_gains(mission):
-    check_mission_scenes(mission)
-
-
-def check_mission_scenes(mission: Path) -> None:
-    """The bag's /isac/markers against the bag's own scenario, gains and beams (mcap_ros2)."""
-    from isac_bringup import beam_map as bm
-    from isac_common import topics
-    from isac_common.simtime import plan_time, slot_of
-    msgs = _decode(mission / 'bag', [topics.MARKERS, topics.SCENARIO, topics.BEAM_PATTERN_GAIN, topics.BEAMFORMING])
-    scn = msgs[topics.SCENARIO][-1]
-    users = np.array([[p.x, p.y] for p in scn.users])
-    targets = np.array([[p.x, p.y] for p in scn.targets])
-    gains = {(g.header.stamp.sec, g.header.stamp.nanosec): g for g in msgs[topics.BEAM_PATTERN_GAIN]}
-    beams = {}
-    for b in msgs[topics.BEAMFORMING]:
-        n, m = b.num_antennas, b.num_users
-        beams[b.slot] = ((np.array(b.w_real) + 1j * np.array(b.w_imag)).reshape(m, n),
-                         (np.array(b.gd_real) + 1j * np.array(b.gd_imag)).reshape(n, n))
-    scenes = [a for a in msgs[topics.MARKERS] if any(mk.ns == 'beam_grid' for mk in a.markers)]
-    slot_s = scn.horizon_s / scn.num_slots
-    # one scene per slot at least (the scene's stamp is the sim time of the sample it shows)
-    slots = {slot_of(plan_time(a.markers[0].header.stamp), slot_s, scn.num_slots) for a in scenes}
-    assert slots == set(range(scn.num_slots)), f'scenes for slots {sorted(slots)} of {scn.num_slots}'
-    # A loaded machine can leave the recorder behind on the 100 Hz streams at shutdown (their
-    # tail is then missing from the bag, latched /isac/markers is not): check the scenes whose
-    # gain sample was recorded, and that these are most of them.
-    matched = [a for a in scenes if (a.markers[0].header.stamp.sec, a.markers[0].header.stamp.nanosec) in gains]
-    assert len(matched) >= max(1, len(scenes) // 2), (
-        f'{len(matched)} of {len(scenes)} scenes have their gain sample in the bag ({len(gains)} samples)')
-    below_seen = 0
-    for arr in matched:
-        ns = by_ns(arr)
-        stamp = arr.markers[0].header.stamp
-        assert all(mk.header.frame_id == 'map' for mk in arr.markers)
-        g = gains[(stamp.sec, stamp.nanosec)]
-        assert g.slot == slot_of(plan_time(stamp), slot_s, scn.num_slots)
-        assert np.array_equal([[p.x, p.y] for p in ns['users'][0].points], users)
-        assert np.array_equal([[p.x, p.y] for p in ns['targets'][0].points], targets)
-        below = [j for j, (a, t) in enumerate(zip(g.gains_w, g.thresholds_w)) if a < t]
-        assert [j for j, c in enumerate(ns['targets'][0].colors) if c.r > 0.5 and c.g < 0.5] == below
-        below_seen += bool(below)
-        w, gd = beams[g.slot]
-        u = (g.uav_position.x, g.uav_position.y, g.uav_position.z)
-        # the beams of the slot reproduce the recorded target gains (eq. 12, here) ...
-        assert gain_eq12(u, w, gd, targets, scn.path_loss_exponent) == pytest.approx(np.array(g.gains_w), rel=1e-9)
-        # ... and the grid colours are those gains over the ground
-        cells = ns['beam_grid'][0]
-        pts = np.array([[p.x, p.y] for p in cells.points])
-        dbm = 10 * np.log10(gain_eq12(u, w, gd, pts, scn.path_loss_exponent) * 1e3)
-        assert np.allclose(np.array([rgba(c) for c in cells.colors])[:, :3],
-                           viridis(dbm, *bm.GAIN_RANGE_DBM)[:, :3], atol=MAP_TOL)
-    print(f'{len(scenes)} scenes over {scn.num_slots} slots, {len(matched)} checked against their gain '
-          f'sample, {below_seen} with a target below threshold')
-
-
-def _layout_topics(node, found):
-    """Topic names a Foxglove layout refers to (3D panel topics, message paths)."""
-    if isinstance(node, dict):
-        for k, v in node.items():
-            if k == 'topics' and isinstance(v, dict):
-                found.update(v)
-            elif k in ('value', 'topicPath', 'path') and isinstance(v, str) and v.startswith('/'):
-                found.add(v.split('.', 1)[0])
-            else:
-                _layout_topics(v, found)
-    elif isinstance(node, list):
-        for v in node:
-            _layout_topics(v, found)
-    return found
-
-
-def test_foxglove_layout_and_rviz_config_name_bag_topics(mission):
-    import yaml as _yaml
-    meta = _yaml.safe_load((mission / 'bag' / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-    in_bag = {t['topic_metadata']['name'] for t in meta['topics_with_message_count'] if t['message_count'] > 0}
-    layout = json.loads((ROOT / 'docs' / 'foxglove' / 'isac-mission.json').read_text())
-    named = _layout_topics(layout, set())
-    assert {'/isac/markers', '/uav/odometry', '/isac/plan/path', '/isac/planner/status',
-            '/isac/sensing/beam_pattern_gain', '/isac/comm/rates'} <= named
-    assert named <= in_bag, f'layout names topics the bag lacks: {sorted(named - in_bag)}'
-    rviz = _yaml.safe_load((ROOT / 'docs' / 'rviz' / 'isac-mission.rviz').read_text())
-    displays = rviz['Visualization Manager']['Displays']
-    rviz_topics = {d['Topic']['Value'] for d in displays if isinstance(d.get('Topic'), dict)}
-    assert {'/isac/markers', '/uav/odometry', '/isac/plan/path'} <= rviz_topics <= in_bag
-    assert rviz['Visualization Manager']['Global Options']['Fixed Frame'] == 'map'
-
-
-def test_mission_beam_map_and_animation(mission):
-    from PIL import Image, ImageSequence
-    scn = yaml.safe_load((mission / 'scenario.yaml').read_text())
-    gif = Image.open(mission / 'figures' / 'flight.gif')
-    frames = [np.asarray(f.convert('RGB'), dtype=int) for f in ImageSequence.Iterator(gif)]
-    assert len(frames) >= scn['num_slots']
-    diffs = [np.abs(a - b).sum() for a, b in zip(frames, frames[1:])]
-    assert min(diffs) > 0, 'two consecutive frames are identical'
-    png = np.asarray(Image.open(mission / 'figures' / 'beam_map.png').convert('RGB'), dtype=int)
-    assert png.std() > 20 and len(np.unique(png.reshape(-1, 3), axis=0)) > 200   # not blank

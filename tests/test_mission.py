@@ -1,5 +1,7 @@
-"""The mission entry script end to end on the quick scenario (real processes, real bag),
-its failure handling (a killed plant), and its refusal of bad input."""
+"""The mission entry script end to end on the quick scenario (real processes, real bag): one
+quick P2 mission shared by the tests that only read its outputs (bag contents, planned rate,
+marker scenes, viewer layouts, beam map and animation); its failure handling (a killed plant,
+an infeasible plan), and its refusal of bad input."""
 import json
 import os
 import signal
@@ -16,6 +18,7 @@ from graph import ROOT, isac_env
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'helpers'))
 from paper_formulas import paper_rates  # noqa: E402
+from scene_check import check_mission_scenes, layout_topics  # noqa: E402
 
 ISAC = str(ROOT / 'isac')
 FAST = {'planner': {'ros__parameters': {'max_outer_iterations': 1}}}
@@ -31,13 +34,22 @@ def fast_params(tmp_path):
     return str(p)
 
 
-def test_quick_mission_end_to_end(tmp_path):
-    out = tmp_path / 'run'
+@pytest.fixture(scope='module')
+def quick_mission(tmp_path_factory):
+    """One quick P2 mission (one outer iteration), planned, flown, recorded and analysed once:
+    the tests below only read its outputs."""
+    tmp = tmp_path_factory.mktemp('quick_mission')
+    out = tmp / 'run'
     t0 = time.monotonic()
-    r = run_isac('mission', '--scenario', 'quick', '--scheme', 'P2', '--params', fast_params(tmp_path),
+    r = run_isac('mission', '--scenario', 'quick', '--scheme', 'P2', '--params', fast_params(tmp),
                  '--out', str(out))
-    wall = time.monotonic() - t0
+    print(f'quick P2 mission wall time {time.monotonic() - t0:.1f} s, output {out}')
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return out, r
+
+
+def test_quick_mission_end_to_end(quick_mission):
+    out, r = quick_mission
     assert 'flight complete' in r.stdout and 'plan P2' in r.stdout
     assert not (out / 'FAILED').exists()
     metrics = json.loads((out / 'metrics.json').read_text())
@@ -76,7 +88,43 @@ def test_quick_mission_end_to_end(tmp_path):
     assert metrics['planned_avg_rate_method'] == 'along_plan'
     assert metrics['planned_avg_rate'] == pytest.approx(expected, rel=1e-9)
     assert t[-1] - t[0] == pytest.approx(scn.horizon_s)
-    print(f'quick P2 mission wall time {wall:.1f} s')
+
+
+def test_mission_bag_markers_follow_the_recorded_gains(quick_mission):
+    """The bag's /isac/markers (decoded with mcap_ros2): one scene per slot at least, marker
+    positions = the scenario, target colours = the recorded gains, the ground grid = eq. (12)
+    recomputed from the recorded beams."""
+    check_mission_scenes(quick_mission[0])
+
+
+def test_foxglove_layout_and_rviz_config_name_bag_topics(quick_mission):
+    mission, _ = quick_mission
+    import yaml as _yaml
+    meta = _yaml.safe_load((mission / 'bag' / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    in_bag = {t['topic_metadata']['name'] for t in meta['topics_with_message_count'] if t['message_count'] > 0}
+    layout = json.loads((ROOT / 'docs' / 'foxglove' / 'isac-mission.json').read_text())
+    named = layout_topics(layout, set())
+    assert {'/isac/markers', '/uav/odometry', '/isac/plan/path', '/isac/planner/status',
+            '/isac/sensing/beam_pattern_gain', '/isac/comm/rates'} <= named
+    assert named <= in_bag, f'layout names topics the bag lacks: {sorted(named - in_bag)}'
+    rviz = _yaml.safe_load((ROOT / 'docs' / 'rviz' / 'isac-mission.rviz').read_text())
+    displays = rviz['Visualization Manager']['Displays']
+    rviz_topics = {d['Topic']['Value'] for d in displays if isinstance(d.get('Topic'), dict)}
+    assert {'/isac/markers', '/uav/odometry', '/isac/plan/path'} <= rviz_topics <= in_bag
+    assert rviz['Visualization Manager']['Global Options']['Fixed Frame'] == 'map'
+
+
+def test_mission_beam_map_and_animation(quick_mission):
+    mission, _ = quick_mission
+    from PIL import Image, ImageSequence
+    scn = yaml.safe_load((mission / 'scenario.yaml').read_text())
+    gif = Image.open(mission / 'figures' / 'flight.gif')
+    frames = [np.asarray(f.convert('RGB'), dtype=int) for f in ImageSequence.Iterator(gif)]
+    assert len(frames) >= scn['num_slots']
+    diffs = [np.abs(a - b).sum() for a, b in zip(frames, frames[1:])]
+    assert min(diffs) > 0, 'two consecutive frames are identical'
+    png = np.asarray(Image.open(mission / 'figures' / 'beam_map.png').convert('RGB'), dtype=int)
+    assert png.std() > 20 and len(np.unique(png.reshape(-1, 3), axis=0)) > 200   # not blank
 
 
 def _last(reader, topic):
@@ -95,7 +143,8 @@ def test_killed_plant_fails_the_mission_and_keeps_the_bag(tmp_path, test_node, g
     params['plant'] = {'ros__parameters': {'real_time_factor': 1.0}}   # slow flight: time to kill it
     pf = tmp_path / 'slow.yaml'
     pf.write_text(yaml.safe_dump(params))
-    proc = subprocess.Popen([ISAC, 'mission', '--scenario', 'quick', '--scheme', 'P1', '--params', str(pf),
+    # P0: the cheapest real plan (the scheme does not matter to a dying plant)
+    proc = subprocess.Popen([ISAC, 'mission', '--scenario', 'quick', '--scheme', 'P0', '--params', str(pf),
                              '--out', str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=isac_env())
     # wait until the flight runs and odometry flows (the mission runs in this session's ROS
