@@ -25,7 +25,9 @@ from graph import ROOT, isac_env
 from helpers.cheap_cells import metrics, plant_params, write_cheap_params
 
 # Whole-study tests (several missions, a Dask cluster): `make test-cluster`, not the front-door
-# suite (they exceed its 8-minute budget and are not yet verified on a fresh machine).
+# suite. This one is not cheap enough for it: after the SIGKILL the one remaining worker runs four
+# whole missions back to back (~35 s CPU each, ~25 s of it on the mission's serial path), so
+# > 90 s even on an idle 2-core machine; measured 310 s and 420 s wall (load 7-30), 160 s CPU.
 pytestmark = pytest.mark.cluster
 
 DASK = str(Path(sys.executable).parent / 'dask')
