@@ -13,11 +13,12 @@ planner:
     rel_gain_tol: 0.001           # Algorithm 1 stop: relative R_ave gain
     abs_gain_tol: 0.0             # the paper's absolute Gamma^th = 0.5 when > 0
     sqp_maxiter: 60               # SLSQP iterations per Algorithm 3 call
-    beam_position: start          # slot beams at: start (the paper), mid, end, or slot (whole slot grid)
+    beam_position: slot           # slot beams over the whole slot grid (slot), or at: start (the paper), mid, end
     replan: 'off'                 # off (the paper: fly the plan) or receding (replan from odometry; --online)
     replan_every_slots: 1         # replan at every K-th slot boundary
     replan_horizon_slots: 10      # window H of a replan [slots]
     replan_min_window_slots: 3    # no replan once fewer slots remain after the boundary
+    replan_prediction: tracking   # next-boundary state: tracking (plan in force + present tracking error) or model
     replan_sqp_maxiter: 10        # SLSQP iterations of one replan
     replan_deadline_margin_s: 0.05  # publish a replan only this long (plan time) before its boundary, else drop
     replan_extra_delay_s: 0.0     # TEST PARAMETER: added to a replan before its deadline check (forces late ones)

@@ -11,7 +11,8 @@ then ``/isac/plan/waypoints`` (same header stamp: the plant pairs them),
 Receding-horizon replanning (``replan: receding``, P1/P2; :mod:`isac_planner.receding`): once the
 plan is published, every ``replan_every_slots`` slot boundaries tau_s entered by the vehicle (seen
 on ``/uav/odometry``), a replan thread takes the latest odometry, predicts the state at the next
-boundary tau_{s+1} with the plan in force's control, solves the window of
+boundary tau_{s+1} (``replan_prediction``: the plan in force there plus the present tracking
+error, or the model rolled out from the measurement), solves the window of
 ``replan_horizon_slots`` slots (warm start: the plan in force shifted) and publishes the result
 as the next plan revision (first_slot s + 1) on the latched plan topics -- only if the vehicle's
 plan time (latest odometry stamp) is still ``replan_deadline_margin_s`` before tau_{s+1}.  A late
@@ -89,6 +90,9 @@ class PlannerNode(Node):
         d('replan_min_window_slots', 3, ParameterDescriptor(
             description='no replan once fewer slots than this remain after the boundary (a short last window '
                         'ends in a dash the tracker lags behind)', read_only=True))
+        d('replan_prediction', 'tracking', ParameterDescriptor(
+            description='state at the next boundary: tracking (the plan in force there plus the present tracking '
+                        'error) or model (the model rolled out from the measurement, no feedback)', read_only=True))
         d('replan_sqp_maxiter', 10, ParameterDescriptor(
             description='SLSQP iterations of one replan (one Algorithm 3 solve; polish only if infeasible)',
             read_only=True))
@@ -121,6 +125,8 @@ class PlannerNode(Node):
         self.replan_mode = str(self.get_parameter('replan').value)
         if self.replan_mode not in ('off', 'receding'):
             raise SystemExit(f"planner: replan must be 'off' or 'receding', not {self.replan_mode!r}")
+        if self.get_parameter('replan_prediction').value not in ('tracking', 'model'):
+            raise SystemExit("planner: replan_prediction must be 'tracking' or 'model'")
         if self.replan_mode == 'receding' and scheme == 'P0':
             raise SystemExit('planner: replan receding needs a dynamic scheme (P1 or P2), not P0')
         for name in ('replan_every_slots', 'replan_horizon_slots', 'replan_sqp_maxiter', 'replan_min_window_slots'):
@@ -225,7 +231,7 @@ class PlannerNode(Node):
 
     def replan_once(self, first: int, odom: Any, t_meas: float) -> None:
         """One replan for the boundary tau_first (module docstring); publishes or drops it."""
-        from isac_planner.receding import predict_state, replan_window, revision_result
+        from isac_planner.receding import predict_state, predict_tracking, replan_window, revision_result
         t0 = time.monotonic()
         self.attempts += 1
         attempt = self.attempts
@@ -234,8 +240,11 @@ class PlannerNode(Node):
         pif = self.plan_in_force
         tau = first * Ts
         x_meas = self.measured_state(odom)
-        x_pred = predict_state(self.model, x_meas, pif.slot_controls(first - 1), tau - t_meas,
-                               float(scn.vehicle_params().integration_step_s))
+        if self.get_parameter('replan_prediction').value == 'model':
+            x_pred = predict_state(self.model, x_meas, pif.slot_controls(first - 1), tau - t_meas,
+                                   float(scn.vehicle_params().integration_step_s))
+        else:
+            x_pred = predict_tracking(self.model, pif, x_meas, t_meas, tau, Ts, self.K)
         from isac_planner.receding import window_options
         opts = window_options(self.options(), int(self.get_parameter('replan_sqp_maxiter').value))
         res = replan_window(scn, self.model, pif, self.nominal, x_pred, first,

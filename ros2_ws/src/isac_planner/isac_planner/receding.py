@@ -42,7 +42,7 @@ from .initial import initial_controls
 from .options import PenaltyOptions, PlannerOptions
 from .trajectory import TrajectoryProblem
 
-__all__ = ['PlanInForce', 'WindowProblem', 'WindowResult', 'initial_plan_in_force', 'predict_state',
+__all__ = ['PlanInForce', 'WindowProblem', 'WindowResult', 'initial_plan_in_force', 'predict_state', 'predict_tracking',
            'window_problem', 'window_options', 'replan_window', 'revision_result']
 
 
@@ -93,6 +93,23 @@ def predict_state(model: Any, x: np.ndarray, u: np.ndarray, duration: float, dt:
     if not np.all(np.isfinite(x)):
         raise ValueError('prediction diverged (non-finite state)')
     return x
+
+
+def predict_tracking(model: Any, plan: PlanInForce, x_meas: np.ndarray, t_meas: float, t_target: float,
+                     Ts: float, K: int) -> np.ndarray:
+    """State at ``t_target`` assuming the tracker keeps the present tracking error: the plan in
+    force's state there plus (x_meas - the plan's state at t_meas) (linear interpolation on the
+    RK4 grid).  Between two boundaries the plant's tracker flies the plan in force, so the
+    open-loop model rollout of :func:`predict_state` (no feedback, no disturbance) drifts from
+    where the vehicle will be: under the gale profile by ~5 m in one 1 s slot, a jump of the new
+    reference the tracker did not survive."""
+    ro = rollout(model, plan.x0, plan.controls, Ts, K)
+    t = plan.first_slot * Ts + ro.t
+
+    def at(tt: float) -> np.ndarray:
+        return np.array([np.interp(tt, t, ro.x[:, i]) for i in range(ro.x.shape[1])])
+    x_meas = np.asarray(x_meas, float).reshape(-1)
+    return at(t_target) + (x_meas - at(t_meas))
 
 
 class WindowProblem(TrajectoryProblem):

@@ -150,3 +150,19 @@ def test_predict_state_matches_an_independent_integration(setup):
     got = rc.predict_state(model, x, u, 0.737, 0.01)
     sol = solve_ivp(_f13(scn, u), (0.0, 0.737), x, method='DOP853', rtol=1e-11, atol=1e-10)
     np.testing.assert_allclose(got, sol.y[:, -1], atol=1e-6)
+
+
+def test_predict_tracking_keeps_the_present_tracking_error(setup):
+    scn, model, K, plan, nominal = setup
+    Ts = scn.slot_duration_s
+    # on the plan at a boundary: the prediction is the plan's next boundary state
+    np.testing.assert_allclose(rc.predict_tracking(model, plan, nominal[3], 3 * Ts, 4 * Ts, Ts, K), nominal[4],
+                               atol=1e-9)
+    # off the plan by e mid-slot: the plan's next boundary state + e (the plan's state at t_meas from
+    # the test's own RK4 rollout of the plan)
+    x = rollout(model, plan.x0, plan.controls, Ts, K).x
+    k = 3 * K + K // 2
+    e = np.array([1.5, -0.7, 0.3, 0.2])
+    got = rc.predict_tracking(model, plan, x[k] + e, k * Ts / K, 4 * Ts, Ts, K)
+    np.testing.assert_allclose(got, nominal[4] + e, atol=1e-9)
+
