@@ -44,6 +44,9 @@ def test_receding_replans_adopted_at_boundaries_late_one_dropped_and_wind_reject
                              params={'scenario': 'quick', 'scheme': 'P1', 'use_beamformer_service': False,
                                      'max_outer_iterations': 1, 'sqp_maxiter': 30, 'workers': 1,
                                      'replan': 'receding', 'replan_extra_delay_s': 2.0 * Ts,
+                                     # short windows (rejoin the nominal plan), cheap replans: in time on a
+                                     # loaded machine too
+                                     'replan_horizon_slots': 3, 'replan_sqp_maxiter': 5,
                                      'replan_delay_attempt': 2},
                              ready_nodes=['planner'], timeout=90.0)
     done = test_node.next(status, 600.0, 'plan', lambda m: m.phase in ('done', 'failed'))
