@@ -161,9 +161,13 @@ def test_bag_info_and_replay_into_a_fresh_recorder(graph, test_node, tmp_path):
     paired = [tp for tp in sorted(stamps) if tp != '/clock']   # best effort: counts may differ
     xa = np.array([(t - t0a) * 1e-9 for tp in paired for t in stamps[tp]])
     yb = np.array([(t - t0b) * 1e-9 for tp in paired for t in stamps_b[tp]])
-    slope, _ = np.polyfit(xa, yb, 1)
-    # 0.5 +- 0.1: transport delays on a loaded machine move single messages by tens of ms; rate 1
-    # (slope 1) or rate 4 (0.25) are far outside
+    # Theil-Sen (median of pairwise slopes, over an evenly spaced subsample): a loaded machine
+    # that stalls the player or the recorder for a while moves a minority of the messages, which
+    # would tilt a least-squares line but not the median.
+    from scipy.stats import theilslopes
+    pick = np.linspace(0, len(xa) - 1, min(len(xa), 400)).astype(int)
+    slope = theilslopes(yb[pick], xa[pick])[0]
+    # 0.5 +- 0.1: rate 1 (slope 1) or rate 4 (0.25) are far outside
     assert slope == pytest.approx(0.5, abs=0.1), (slope, span_a)
 
     # A late joiner gets the replayed latched scenario (transient_local), while the
