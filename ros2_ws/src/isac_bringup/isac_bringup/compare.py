@@ -124,6 +124,14 @@ def draw(runs: list[tuple[Any, dict, str, Optional[str]]], outdir: Path) -> list
     def every(n: int) -> int:
         return max(1, n // 10)
 
+    def map_done(fig: Any, ax: Any, title: str, cols: dict[str, Any], csv_name: str, png_name: str) -> list[Path]:
+        """A trajectory map: the scene, the title, the legend below; its data (CSV) and files."""
+        scene(ax)
+        ax.set_title(title)
+        fig.legend(loc='outside lower center', ncol=3, frameon=False)
+        write_csv(outdir / csv_name, cols)
+        return save(fig, outdir / png_name)
+
     with style():
         # Fig. 5: planned trajectories
         fig, ax = plt.subplots(figsize=(COLUMN_W, 3.4))
@@ -134,11 +142,8 @@ def draw(runs: list[tuple[Any, dict, str, Optional[str]]], outdir: Path) -> list
                 p = d.waypoints['position']
                 ax.plot(p[:, 0], p[:, 1], markevery=every(len(p)), label=f'{_label(m, r, bm)} planned', **styles[i])
                 cols.update({f'run{i}_t_s': d.waypoints['t'], f'run{i}_x_m': p[:, 0], f'run{i}_y_m': p[:, 1]})
-        scene(ax)
-        ax.set_title('Planned trajectories (paper Fig. 5)')
-        fig.legend(loc='outside lower center', ncol=3, frameon=False)
-        write_csv(outdir / 'fig5_planned_trajectories.csv', cols)
-        made += save(fig, outdir / 'fig5_planned_trajectories.png')
+        made += map_done(fig, ax, 'Planned trajectories (paper Fig. 5)', cols, 'fig5_planned_trajectories.csv',
+                         'fig5_planned_trajectories.png')
         # Fig. 6: planned vs actual
         fig, ax = plt.subplots(figsize=(COLUMN_W, 3.4))
         cols = {}
@@ -153,11 +158,8 @@ def draw(runs: list[tuple[Any, dict, str, Optional[str]]], outdir: Path) -> list
                 q = d.odometry.values['position']
                 ax.plot(q[:, 0], q[:, 1], markevery=every(len(q)), label=f'{_label(m, r, bm)} actual', **st)
                 cols.update({f'run{i}_x_m': q[:, 0], f'run{i}_y_m': q[:, 1]})
-        scene(ax)
-        ax.set_title('Planned (dotted) vs actual trajectories (paper Fig. 6)')
-        fig.legend(loc='outside lower center', ncol=3, frameon=False)
-        write_csv(outdir / 'fig6_actual_trajectories.csv', cols)
-        made += save(fig, outdir / 'fig6_planned_vs_actual.png')
+        made += map_done(fig, ax, 'Planned (dotted) vs actual trajectories (paper Fig. 6)', cols,
+                         'fig6_actual_trajectories.csv', 'fig6_planned_vs_actual.png')
         # Fig. 8: gain at the target nearest the Fig. 8 point, in dBm
         fig, ax = plt.subplots(figsize=(COLUMN_W, 2.5))
         cols = {}
