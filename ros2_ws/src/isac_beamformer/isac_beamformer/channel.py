@@ -104,26 +104,26 @@ def _forms(g: np.ndarray, W: np.ndarray, Gd: np.ndarray) -> tuple[np.ndarray, np
     return A, q, Gg
 
 
-def sinr(pos: np.ndarray, W: np.ndarray, Gd: np.ndarray, scn: Scenario) -> np.ndarray:
-    """SINR phi_m of eq. (10), shape (K, M)."""
+def _received_powers(pos: np.ndarray, W: np.ndarray, Gd: np.ndarray, scn: Scenario):
+    """|g_m^H w_j|^2 (K, M, M), its diagonal (the wanted powers, (K, M)), g_m^H G_d g_m (K, M)
+    and whether ``pos`` was a single point: the terms of eq. (10)."""
     p, single = _as_batch(pos)
     W, Gd = _beams_batch(W, Gd, single)
-    g = channels(p, scn)
-    A, q, _ = _forms(g, W, Gd)
+    A, q, _ = _forms(channels(p, scn), W, Gd)
     P = np.abs(A) ** 2
-    own = np.einsum('kmm->km', P)
+    return P, np.einsum('kmm->km', P), q, single
+
+
+def sinr(pos: np.ndarray, W: np.ndarray, Gd: np.ndarray, scn: Scenario) -> np.ndarray:
+    """SINR phi_m of eq. (10), shape (K, M)."""
+    P, own, q, single = _received_powers(pos, W, Gd, scn)
     out = own / (P.sum(axis=2) - own + q + scn.noise_power_w)
     return out[0] if single else out
 
 
 def user_rates(pos: np.ndarray, W: np.ndarray, Gd: np.ndarray, scn: Scenario) -> np.ndarray:
     """Achievable rates R_m = log2(1 + phi_m), eq. (11), in bit/s/Hz; shape (K, M)."""
-    p, single = _as_batch(pos)
-    W, Gd = _beams_batch(W, Gd, single)
-    g = channels(p, scn)
-    A, q, _ = _forms(g, W, Gd)
-    P = np.abs(A) ** 2
-    own = np.einsum('kmm->km', P)
+    P, own, q, single = _received_powers(pos, W, Gd, scn)
     r = _rates_from_forms(P.sum(axis=2) + q, own, scn.noise_power_w)
     return r[0] if single else r
 
