@@ -66,7 +66,7 @@ class PlannerOptions:
     max_outer_iterations: int = 6
     rel_gain_tol: Optional[float] = 1e-3     # stop when (R^(v) - R^(v-1)) / R^(v-1) < rel_gain_tol
     abs_gain_tol: Optional[float] = None     # the paper's Gamma^th = 0.5 (absolute) when set
-    beam_position: str = 'start'             # 'slot': over the slot's RK4 grid; 'start' (p(tau_{n-1})), 'mid', 'end'
+    beam_position: str = 'slot'              # 'slot': over the slot's RK4 grid; 'start' (p(tau_{n-1}), the paper), 'mid', 'end'
     # --- trajectory subproblem (P2.7)_{vartheta, varsigma} with SLSQP (Algorithm 3)
     sqp_maxiter: int = 60                    # SLSQP iterations per Algorithm 3 call (= the mission config)
     sqp_ftol: float = 1e-9

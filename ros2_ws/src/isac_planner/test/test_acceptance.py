@@ -52,8 +52,9 @@ def test_unreachable_threshold_is_reported_not_published_as_feasible(quick):
     scn = quick.with_threshold(1e-3)          # 0 dBm: far above what 0.5 W gives at 100 m
     r = slot_solver.solve_slot(scn, np.asarray(scn.start, float))
     assert r.status == 'infeasible'
-    res = plan(scn, 'P1', OPTS_FIXED.replace(polish='never', penalty=PenaltyOptions(max_penalty_rounds=1,
-                                                                                     max_adjustments=0)),
+    # the paper's single-point design at each slot's start (the beams above are p_I's)
+    res = plan(scn, 'P1', OPTS_FIXED.replace(polish='never', beam_position='start',
+                                             penalty=PenaltyOptions(max_penalty_rounds=1, max_adjustments=0)),
                beamform=lambda pos, warm: [r] * len(pos))
     assert not res.success and res.status == 3
     assert 'sensing' in res.message and 'slot 0' in res.message and 'dB below Theta_th' in res.message
