@@ -151,9 +151,12 @@ def splice_reference(old: Reference, new: Reference, t_switch: float) -> Referen
     """The reference in force after a switch at ``t_switch``: ``old``'s samples before it, ``new``'s
     from it on, as one reference.  For a reference without attitude (P0/P1 waypoints) the tracker
     trims the attitude along it and differentiates that for the attitude rates: on ``new`` alone the
-    first samples get one-sided differences, a rate transient at the switch that a flight near its
-    tilt limit (the gale profile) did not survive (131 m final error against 0.2 m for the same
-    plan unswitched); spliced, the differences at the switch are those of a continuous reference."""
+    first samples get one-sided differences; spliced, the differences at the switch are those of a
+    continuous reference (the same as the unswitched reference's where the plans agree).
+    Measured: this is no cure for gale flights of the quick scenario's P1 plans, which fly at V_max
+    near the tilt limit and are marginal -- replayed from recorded bags, one plan diverged only
+    when switched unspliced (131 m vs 0.2 m), another diverged unswitched and spliced (183 m)
+    and survived switched unspliced (0.19 m)."""
     i = int(np.searchsorted(old.t, t_switch - 1e-9))
     j = int(np.searchsorted(new.t, t_switch - 1e-9))
     if i == 0:
