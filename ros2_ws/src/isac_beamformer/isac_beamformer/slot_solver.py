@@ -102,8 +102,9 @@ class SolverOptions:
                                       # ascend the rank-one beams to a stationary point of the slot rate
                                       # (L-BFGS on the power sphere, G_d fixed or 0, (12) re-checked at
                                       # every grid point); the next SCA step verifies the polished point
-    polish_after: int = 2             # slot mode: first SCA step followed by a polish (the SDP steps
-                                      # choose the users / the basin, the polish climbs it)
+    polish_after: int = 1             # slot mode: first SCA step followed by a polish (the SDP steps
+                                      # choose the users / the basin, the polish climbs it; measured at
+                                      # -20 dBm: 1 saves SDPs where 2 waited, same rates)
     polish_maxiter: int = 600         # L-BFGS iterations per polish
     polish_min_ratio: float = 1.05    # polish only iterates whose smallest grid gain ratio (12) exceeds this
     polish_first: bool = True         # slot mode, cold start: replace the first SDP step by its rank-one
