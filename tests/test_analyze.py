@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from graph import ISAC, ROOT
@@ -150,3 +151,25 @@ def test_bad_input_exits_non_zero_with_one_line(tmp_path):
         w.write(c, 1, ts.serialize_cdr(ts.types['std_msgs/msg/String'](data='hi'), 'std_msgs/msg/String'))
     _one_clear_line(run_cli(str(other), '--out', str(out)), 'none of the mission topics')
     assert not out.exists()  # nothing written for bad input
+
+
+def test_samples_received_out_of_order_give_the_same_metrics(tmp_path):
+    """A loaded machine can record the 100 Hz streams slightly out of order: the metrics take the
+    samples in sim-time order (the final error is the last sample in time, not in arrival)."""
+    from isac_bringup import metrics as mx
+    bag = syn.write_bag(tmp_path / 'bag', t0=1.0)
+    syn.write_params(tmp_path)
+    data = analyze.load_mission(bag)
+    want = mx.compute(data)
+    rng = np.random.default_rng(3)
+    for name in ('odometry', 'rates', 'gains'):
+        s = getattr(data, name)
+        perm = rng.permutation(len(s))
+        i = int(np.flatnonzero(perm == len(s) - 1)[0])
+        perm[[0, i]] = perm[[i, 0]]                       # the last sample in time arrives first
+        setattr(data, name, mx.Series(s.stamp_s[perm], s.recv_s[perm], {k: v[perm] for k, v in s.values.items()}))
+    got = mx.compute(data)
+    for key in ('final_position_error_odometry_m', 'tracking_rms_error_m', 'tracking_max_error_m',
+                'actual_avg_rate', 'time_below_threshold_s', 'min_gain_margin_db', 'max_speed_mps'):
+        assert got[key] == pytest.approx(want[key], rel=1e-12, abs=1e-12), key
+    assert want['final_position_error_odometry_m'] == pytest.approx(syn.D0, abs=1e-6)

@@ -166,6 +166,16 @@ class Series:
     recv_s: np.ndarray
     values: dict[str, np.ndarray] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        # Samples in sim-time order: a bag holds them in the order they were received, which a
+        # loaded machine can permute (the "last" sample must be the last in time, not in arrival).
+        self.stamp_s = np.asarray(self.stamp_s, dtype=float)
+        self.recv_s = np.asarray(self.recv_s, dtype=float)
+        if self.stamp_s.size > 1 and np.any(np.diff(self.stamp_s) < 0):
+            order = np.argsort(self.stamp_s, kind='stable')
+            self.stamp_s, self.recv_s = self.stamp_s[order], self.recv_s[order]
+            self.values = {k: np.asarray(v)[order] for k, v in self.values.items()}
+
     def __len__(self) -> int:
         return len(self.stamp_s)
 
