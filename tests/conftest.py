@@ -67,10 +67,12 @@ def graph(test_node, tmp_path):
 # start first, so that no long module begins last and runs alone. Every other module keeps its
 # collection order after them. Only the order changes, never what runs.
 _LONGEST_FIRST = (
+    'ros2_ws/src/isac_planner/test/test_plan.py',
+    'ros2_ws/src/isac_planner/test/test_plan_p2.py',
     'tests/test_mission.py',
     'tests/test_hostile.py',
+    'tests/test_mission_infeasible.py',
     'tests/test_replan.py',
-    'ros2_ws/src/isac_planner/test/test_plan.py',
     'tests/test_beamformer_node.py',
     'tests/test_cli_topic.py',
     'tests/test_planner_node.py',

@@ -275,4 +275,5 @@ def test_errors_are_one_line_and_nonzero(live):
     for (cmd, expect), res in zip(cases.items(), isac_many(*cases)):
         lines = res.stderr.strip().splitlines()
         assert res.returncode != 0, f'{cmd} exited 0'
-        assert len(lines) == 1 and expect in lines[0], f'{cmd}: stderr {res.stderr!r}'
+        assert len(lines) == 1 and expect in lines[0], (
+            f'{cmd}: exit {res.returncode}, stderr {res.stderr!r}, stdout {res.stdout[-500:]!r}')

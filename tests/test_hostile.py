@@ -388,9 +388,10 @@ def test_planner_survives_a_hostile_beamformer_answer(graph, test_node):
     answers = []
 
     def hostile(req, resp):
-        # one slot per position, NaN beams: what a broken or hostile beamformer could send
+        # one slot per slot asked for, NaN beams: what a broken or hostile beamformer could send
+        n_slots = len(req.positions) // max(1, req.positions_per_slot)
         resp.slots = [_slot_msg(scn, i, w_real=[float('nan')] * (scn.num_users * scn.num_antennas))
-                      for i in range(len(req.positions))]
+                      for i in range(n_slots)]
         resp.success = True
         answers.append(len(req.positions))
         return resp

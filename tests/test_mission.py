@@ -1,7 +1,7 @@
 """The mission entry script end to end on the quick scenario (real processes, real bag): one
 quick P2 mission shared by the tests that only read its outputs (bag contents, planned rate,
-marker scenes, viewer layouts, beam map and animation); its failure handling (a killed plant,
-an infeasible plan), and its refusal of bad input."""
+marker scenes, viewer layouts, beam map and animation); its failure handling (a killed plant;
+an infeasible plan: test_mission_infeasible.py), and its refusal of bad input."""
 import json
 import os
 import signal
@@ -19,19 +19,8 @@ from graph import ROOT, isac_env
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'helpers'))
 from paper_formulas import paper_rates  # noqa: E402
 from scene_check import check_mission_scenes, layout_topics  # noqa: E402
+from mission_run import FAST, ISAC, fast_params, last_message, run_isac  # noqa: E402
 
-ISAC = str(ROOT / 'isac')
-FAST = {'planner': {'ros__parameters': {'max_outer_iterations': 1}}}
-
-
-def run_isac(*args, timeout=900, **kw):
-    return subprocess.run([ISAC, *args], capture_output=True, text=True, timeout=timeout, env=isac_env(), **kw)
-
-
-def fast_params(tmp_path):
-    p = tmp_path / 'fast.yaml'
-    p.write_text(yaml.safe_dump(FAST))
-    return str(p)
 
 
 @pytest.fixture(scope='module')
@@ -70,8 +59,8 @@ def test_quick_mission_end_to_end(quick_mission):
         assert count('/uav/odometry') == 1001
         assert count('/isac/sensing/beam_pattern_gain') == 1001 and count('/isac/comm/rates') == 1001
         assert count('/uav/control') == 1000 and count('/isac/beamforming') == 10
-        wp = _last(reader, '/isac/plan/waypoints')
-        sched = _last(reader, '/isac/plan/beamforming')
+        wp = last_message(reader, '/isac/plan/waypoints')
+        sched = last_message(reader, '/isac/plan/beamforming')
     # The planned rate metric against its definition, recomputed here with the test's own (11):
     # the weighted sum rate at every planned waypoint with the beams of the slot in force there,
     # trapezoid-integrated over the waypoint grid, divided by T.
@@ -125,16 +114,6 @@ def test_mission_beam_map_and_animation(quick_mission):
     assert min(diffs) > 0, 'two consecutive frames are identical'
     png = np.asarray(Image.open(mission / 'figures' / 'beam_map.png').convert('RGB'), dtype=int)
     assert png.std() > 20 and len(np.unique(png.reshape(-1, 3), axis=0)) > 200   # not blank
-
-
-def _last(reader, topic):
-    """The last message on ``topic``, decoded with the bag's own definitions."""
-    conns = [c for c in reader.connections if c.topic == topic]
-    msg = None
-    for conn, _t, raw in reader.messages(connections=conns):
-        msg = reader.deserialize(raw, conn.msgtype)
-    assert msg is not None, topic
-    return msg
 
 
 def test_killed_plant_fails_the_mission_and_keeps_the_bag(tmp_path, test_node, graph):   # graph: cleanup
@@ -225,52 +204,3 @@ def test_bad_params_one_line(tmp_path, params, expect):
     lines = [l for l in r.stderr.strip().splitlines() if l.strip()]
     assert len(lines) == 1 and expect in lines[0], r.stderr
     assert not out.exists()
-
-
-def unreachable_goal_scenario(tmp_path):
-    """The quick scenario cut to 3 s (3 slots): p_F is 100 m away and the 3-DoF start flies
-    away from it at 30 m/s, so the terminal condition (38e) cannot be met by any plan."""
-    from isac_common.scenario import load_scenario
-    p = tmp_path / 'short.yaml'
-    p.write_text(yaml.safe_dump(load_scenario('quick').replace(horizon_s=3.0, num_slots=3).to_dict()))
-    return str(p)
-
-
-def test_infeasible_plan_fails_the_mission_with_its_reason(tmp_path):
-    """A plan that fails the planner's acceptance test is not flown: exit 1, one line saying which
-    constraint and by how much, FAILED, the bag closed and readable (the plan is in it)."""
-    out = tmp_path / 'infeasible'
-    r = run_isac('mission', '--scenario', unreachable_goal_scenario(tmp_path), '--scheme', 'P1',
-                 '--params', fast_params(tmp_path), '--out', str(out))
-    assert r.returncode == 1, r.stdout[-3000:] + r.stderr[-3000:]
-    assert 'Traceback' not in r.stderr
-    errors = [l for l in r.stderr.splitlines() if l.startswith('isac mission: error:')]
-    assert len(errors) == 1 and 'plan published but infeasible' in errors[0], r.stderr
-    assert 'terminal' in errors[0] and 'm from p_F' in errors[0], errors[0]
-    failed = (out / 'FAILED').read_text()
-    assert 'terminal' in failed and len(failed.strip().splitlines()) == 1
-    assert not (out / 'metrics.json').exists() and 'flight complete' not in r.stdout
-    from rosbags.highlevel import AnyReader
-    with AnyReader([out / 'bag']) as reader:      # closed: the metadata is written, every message decodes
-        status = [reader.deserialize(raw, c.msgtype) for c, _t, raw in
-                  reader.messages(connections=[c for c in reader.connections if c.topic == '/isac/planner/status'])]
-        assert status and status[-1].phase == 'failed' and 'terminal' in status[-1].message
-        assert _last(reader, '/isac/plan/waypoints') is not None       # published for inspection
-
-
-def test_fly_infeasible_flies_and_marks_the_plan(tmp_path):
-    """--fly-infeasible flies the same plan to the end (exit 0) and metrics.json says it was infeasible."""
-    out = tmp_path / 'flown'
-    r = run_isac('mission', '--scenario', unreachable_goal_scenario(tmp_path), '--scheme', 'P1',
-                 '--params', fast_params(tmp_path), '--out', str(out), '--fly-infeasible')
-    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    assert '--fly-infeasible' in r.stdout and 'flight complete' in r.stdout
-    assert not (out / 'FAILED').exists()
-    metrics = json.loads((out / 'metrics.json').read_text())
-    assert metrics['plan_feasible'] is False
-    assert metrics['provenance']['planner']['phase'] == 'failed'
-    assert 'terminal' in metrics['provenance']['planner']['message']
-    assert any('acceptance test' in w for w in metrics['warnings'])
-    assert metrics['flight_state'] == 'complete'
-    # the flight really is the infeasible plan's: it ends far from p_F
-    assert metrics['final_position_error_m'] > 10.0
