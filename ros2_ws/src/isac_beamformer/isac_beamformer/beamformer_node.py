@@ -31,6 +31,7 @@ from rclpy.node import Node
 from isac_beamformer import slot_solver
 from isac_beamformer.conversions import beams_from_msg, scenario_from_msg, slot_to_msg
 from isac_common import topics, validation
+from isac_common.accel import blas_threads
 from isac_common.errors import InputError
 from isac_common.limits import DEFAULT_LIMITS, Limits, declare_limits
 from isac_common.qos import qos_for
@@ -328,8 +329,12 @@ class BeamformerNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    # one thread for the flight group, the rest for concurrent service requests
-    run_node(BeamformerNode, threads=MAX_CONCURRENT + 1, args=args)
+    # One OpenBLAS thread: the node is one of several processes on the machine's cores, and
+    # OpenBLAS's busy-waiting threads made an in-process slot solve ~7x dearer in CPU there
+    # (isac_common.accel.blas_threads).  One executor thread for the flight group, the rest for
+    # concurrent service requests.
+    with blas_threads(1):
+        run_node(BeamformerNode, threads=MAX_CONCURRENT + 1, args=args)
 
 
 if __name__ == '__main__':

@@ -59,6 +59,7 @@ import cvxpy as cp
 import numpy as np
 
 from . import channel
+from isac_common.accel import blas_threads
 from isac_common.scenario import Scenario
 
 LN2 = float(np.log(2.0))
@@ -1267,11 +1268,9 @@ def solve_schedule(scn: Scenario, positions: np.ndarray, warm_starts: Sequence[A
 
 
 def _worker_init() -> None:
-    # one BLAS thread per worker: the workers already use the cores
+    # One BLAS thread per worker: the workers already use the cores.  numpy (and its OpenBLAS)
+    # is loaded before this initializer runs, so the environment variables only reach libraries
+    # loaded later; the loaded OpenBLAS is set directly, for the worker's whole life.
     for var in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
         os.environ.setdefault(var, '1')
-    try:
-        from threadpoolctl import threadpool_limits  # optional
-        threadpool_limits(1)
-    except ImportError:
-        pass
+    blas_threads(1).__enter__()

@@ -306,3 +306,16 @@ def test_schedule_order_chaining_and_worker_count() -> None:
                                                  rel=1e-7)
     with pytest.raises(ValueError, match='warm_starts has 1 entries for 5 positions'):
         ss.solve_schedule(SCN, pos, warm_starts=[None])
+
+
+def test_worker_processes_run_one_blas_thread() -> None:
+    """The pool's initializer limits the OpenBLAS numpy already loaded (environment variables
+    set after the load would not): asked from inside a worker, every OpenBLAS has one thread."""
+    import multiprocessing as mp
+    from isac_common.accel import blas_thread_counts
+    if not blas_thread_counts():
+        pytest.skip('no OpenBLAS loaded in this process')
+    method = 'forkserver' if 'forkserver' in mp.get_all_start_methods() else 'spawn'
+    with mp.get_context(method).Pool(1, initializer=ss._worker_init) as pool:
+        counts = pool.apply(blas_thread_counts)
+    assert counts and all(c == 1 for c in counts), counts

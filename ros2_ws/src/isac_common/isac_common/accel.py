@@ -79,6 +79,11 @@ def _openblas_handles() -> list:
     return out
 
 
+def blas_thread_counts() -> list[int]:
+    """The thread count of every OpenBLAS loaded in this process (empty without OpenBLAS)."""
+    return [int(get()) for get, _set in _openblas_handles()]
+
+
 class blas_threads:
     """Context manager: at most ``n`` OpenBLAS threads inside, the previous counts restored after.
 
