@@ -310,6 +310,8 @@ def test_plant_survives_hostile_messages(graph, test_node):
     beams_pub = test_node.publisher(SlotBeamforming, '/isac/beamforming', 100)
     test_node.wait_for_subscribers('/isac/plan/waypoints', 1)
     test_node.wait_for_subscribers('/isac/plan/control_profile', 1)
+    # volatile beams: matched with the plant's subscription itself before they are sent
+    test_node.wait_for_subscribers('/isac/beamforming', 1, timeout=60.0)
     statuses = test_node.collect(FlightStatus, '/uav/flight_status', qos=latched_qos())
     prof_pub.publish(ControlProfile(model='warp-drive', slot_times=[0.0, 1.0], values=[1.0, 2.0]))
     t = [0.0, 0.5, 1.0]

@@ -29,7 +29,9 @@ deserialise/serialise round trip), with the full definitions of their types in t
 
 Timestamps: each message is stamped with its **receive time** on the recorder's host,
 taken from the middleware's reception timestamp (system clock, ns since the Unix epoch),
-like ``ros2 bag record``. With ``use_sim_time:=true`` it is stamped with the node's ROS
+like ``ros2 bag record``, raised where needed so that log times never decrease along a topic
+(readers order by log time; a retransmitted sample carries a later reception time than the
+samples delivered after it). With ``use_sim_time:=true`` it is stamped with the node's ROS
 clock instead, i.e. sim time from ``/clock`` (messages received before the first
 ``/clock`` are then stamped 0). Message header stamps are left as published (the mission
 nodes stamp in sim time, t = 1 s at plan start).
@@ -133,6 +135,7 @@ class RecorderNode(Node):
         self.flush_period = float(p('flush_period_s').value)
         self.discovery_period = float(p('discovery_period_s').value)
         self.use_sim_time = bool(p('use_sim_time').value)
+        self._last_stamp: dict[str, int] = {}   # topic -> last log time [ns]
         self.max_bytes = int(p('max_message_bytes').value)
         self.max_topics = int(p('max_topics').value)
         self.check_messages = bool(p('check_messages').value)
@@ -197,17 +200,25 @@ class RecorderNode(Node):
                     except InputError as exc:
                         self.drops.drop(topic, exc)
                         return
-            if self.recorder.record(topic, self._stamp(info), data):
+            if self.recorder.record(topic, self._stamp(topic, info), data):
                 self.get_logger().info(f'first message on {topic}')
 
         self._subs[topic] = self.create_subscription(cls, topic, on_message, _qos(plan, self.depth), raw=True)
         self.get_logger().debug(f'subscribed {topic} [{plan.msgtype}] ({plan.kind})')
 
-    def _stamp(self, info: Any) -> int:
+    def _stamp(self, topic: str, info: Any) -> int:
         if self.use_sim_time:
-            return self.get_clock().now().nanoseconds
-        stamp = info.get('received_timestamp', 0) if isinstance(info, dict) else 0
-        return stamp or time.time_ns()
+            stamp = self.get_clock().now().nanoseconds
+        else:
+            stamp = (info.get('received_timestamp', 0) if isinstance(info, dict) else 0) or time.time_ns()
+        # Log times never decrease along a topic, so that a reader (which orders by log time)
+        # sees the messages in the order they were delivered: a reliable topic delivers in
+        # order, but a sample repaired by a retransmission carries a later reception time than
+        # the samples after it (measured: a burst of 20 read back starting at the 5th).
+        last = self._last_stamp.get(topic, -1)
+        stamp = max(stamp, last + 1) if last >= 0 else stamp
+        self._last_stamp[topic] = stamp
+        return stamp
 
     def discover(self) -> None:
         """Subscribe topics that appeared since the last poll."""
