@@ -22,7 +22,6 @@ import json
 import os
 import sys
 import time
-from types import SimpleNamespace
 
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 for _pkg in ('isac_common', 'uav_dynamics_sim', 'isac_beamformer', 'isac_planner'):
@@ -43,17 +42,6 @@ from isac_planner.trajectory import TrajectoryProblem  # noqa: E402
 from uav_dynamics_sim.integrate import rollout  # noqa: E402
 
 
-def fixed_beams(scn, positions):
-    N, M = scn.num_antennas, scn.num_users
-    out = []
-    for p in positions:
-        h = channel.channels(np.asarray(p, float)[None], scn)[0]
-        w = np.conj(h) / np.linalg.norm(h, axis=-1, keepdims=True) * np.sqrt(0.5 * scn.p_max_w / M)
-        out.append(SimpleNamespace(w=w.astype(complex), gd=np.eye(N, dtype=complex) * (0.5 * scn.p_max_w / N),
-                                   status='optimal'))
-    return out
-
-
 def plan_in_force(scn, scheme, how):
     model, x0 = make_model(scn, scheme)
     K = steps_per_slot(scn)
@@ -62,7 +50,7 @@ def plan_in_force(scn, scheme, how):
         return scn, model, K, rc.initial_plan_in_force(res)
     u0, _ = initial_controls(scn, model, x0, K, PlannerOptions())
     x = rollout(model, x0, u0, scn.slot_duration_s, K).x
-    beams = fixed_beams(scn, x[::K][:-1, :2])
+    beams = channel.maximum_ratio_schedule(x[::K][:-1, :2], scn)
     g = TrajectoryProblem(scn, model, x0, beams, K).evaluate(u0, sensitivities=False).gains
     scn = scn.with_threshold(float(g.min()) * 10 ** -0.1)
     return scn, model, K, rc.PlanInForce(scheme, 0, 0, x0, u0, beams)

@@ -214,3 +214,19 @@ def beam_pattern_gains_and_gradients(pos: np.ndarray, W: np.ndarray, Gd: np.ndar
     dgain_dd = dtg * da - a * tg * da / d
     grad = dgain_dd[..., None] * dd
     return (gains[0], grad[0]) if single else (gains, grad)
+
+
+def maximum_ratio_schedule(positions: np.ndarray, scn: Scenario) -> list:
+    """A closed-form beam schedule, one slot per position (no solver): maximum-ratio beams
+    w_m = conj(h_m)/|h_m| sqrt(P_max / 2M) toward each user and half of P_max as an isotropic
+    sensing covariance G_d = (P_max / 2N) I. Slots carry ``w``, ``gd`` and ``status`` like the
+    slot solver's results: a cheap, fixed schedule for benchmarks and tests of the trajectory step."""
+    from types import SimpleNamespace
+    N, M = scn.num_antennas, scn.num_users
+    out = []
+    for p in np.asarray(positions, float).reshape(-1, 2):
+        h = channels(p[None], scn)[0]
+        w = np.conj(h) / np.linalg.norm(h, axis=-1, keepdims=True) * np.sqrt(0.5 * scn.p_max_w / M)
+        out.append(SimpleNamespace(w=w.astype(complex), gd=np.eye(N, dtype=complex) * (0.5 * scn.p_max_w / N),
+                                   status='optimal'))
+    return out

@@ -6,7 +6,6 @@ at each slot's start) and a sensing threshold set so that the gain constraint (3
 the targets -- no beamformer solve.  The window plans are checked by an independent re-integration
 (scipy DOP853 of the 3-DoF model (13) written out here) and isac_beamformer.channel's gains (12).
 """
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -25,17 +24,6 @@ from isac_planner.planner import make_model
 OPTS = rc.window_options(PlannerOptions(), sqp_maxiter=15)
 
 
-def _beams(scn, positions):
-    N, M = scn.num_antennas, scn.num_users
-    out = []
-    for p in positions:
-        h = channel.channels(np.asarray(p, float)[None], scn)[0]
-        w = np.conj(h) / np.linalg.norm(h, axis=-1, keepdims=True) * np.sqrt(0.5 * scn.p_max_w / M)
-        out.append(SimpleNamespace(w=w.astype(complex), gd=np.eye(N, dtype=complex) * (0.5 * scn.p_max_w / N),
-                                   status='optimal'))
-    return out
-
-
 @pytest.fixture(scope='module')
 def setup():
     base = load_scenario('quick')
@@ -43,7 +31,7 @@ def setup():
     K = steps_per_slot(base)
     u0, _ = initial_controls(base, model, x0, K, PlannerOptions())
     x = rollout(model, x0, u0, base.slot_duration_s, K).x
-    beams = _beams(base, x[::K][:-1, :2])
+    beams = channel.maximum_ratio_schedule(x[::K][:-1, :2], base)
     # threshold: 1 dB below the weakest gain of the initial trajectory (active constraint nearby)
     from isac_planner.trajectory import TrajectoryProblem
     g = TrajectoryProblem(base, model, x0, beams, K).evaluate(u0, sensitivities=False).gains
