@@ -279,6 +279,20 @@ class TestNode:
                 raise GraphError(f'fewer than {count} subscriber(s) matched on {topic} within {timeout:.0f} s')
             time.sleep(0.05)
 
+    def wait_for_publishers(self, topic: str, count: int = 1, timeout: float = 15.0) -> None:
+        """Until every subscription this node has on ``topic`` has matched ``count`` writers of other
+        nodes (the reader's own matching, ``get_publisher_count``): a volatile message published
+        before the match is lost, whatever the graph cache already lists."""
+        deadline = time.monotonic() + timeout
+        own = sum(1 for p in self.node.publishers if p.topic_name == topic)
+        subs = [s for s in self.node.subscriptions if s.topic_name == topic]
+        if not subs:
+            raise GraphError(f'this node has no subscription on {topic}')
+        while not all(s.get_publisher_count() >= count + own for s in subs):
+            if time.monotonic() > deadline:
+                raise GraphError(f'fewer than {count} publisher(s) matched on {topic} within {timeout:.0f} s')
+            time.sleep(0.05)
+
     def wait_matched(self, pub: Any, count: int = 1, timeout: float = 15.0) -> None:
         """Until the publisher ``pub`` itself has matched ``count`` readers of other nodes."""
         deadline = time.monotonic() + timeout

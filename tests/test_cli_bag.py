@@ -153,22 +153,22 @@ def test_bag_info_and_replay_into_a_fresh_recorder(graph, test_node, tmp_path):
     assert rec_b.stop() == 0
     diffs = differences(a, b, best_effort=('/clock',))    # /clock is best effort: may drop
     assert diffs == [], (diffs, play.output())
-    # Relative timing at --rate 2: receive times in B against A, message by message, lie
-    # on a line of slope 1/2 (least squares; a message delayed by the transport moves
-    # it little, unlike a first-to-last span).
+    # Relative timing at --rate 2: receive times in B against log times in A lie on a line of
+    # slope 1/2.  A's messages come in two clusters (the samples at the start; the flight,
+    # ~600 messages in half a second at real_time_factor 5, ~10 s later), and inside the flight
+    # the transport's millisecond jitter dwarfs the spacing; so the slope is the median over the
+    # long baselines only (message pairs at least a fifth of A's span apart), where a stall of
+    # the player or the recorder moves a slope by its length over seconds.
     _, _, stamps_b = read_bag(b)
-    t0a, t0b = min(all_t), min(t for ts in stamps_b.values() for t in ts)
     paired = [tp for tp in sorted(stamps) if tp != '/clock']   # best effort: counts may differ
-    xa = np.array([(t - t0a) * 1e-9 for tp in paired for t in stamps[tp]])
-    yb = np.array([(t - t0b) * 1e-9 for tp in paired for t in stamps_b[tp]])
-    # Theil-Sen (median of pairwise slopes, over an evenly spaced subsample): a loaded machine
-    # that stalls the player or the recorder for a while moves a minority of the messages, which
-    # would tilt a least-squares line but not the median.
-    from scipy.stats import theilslopes
-    pick = np.linspace(0, len(xa) - 1, min(len(xa), 400)).astype(int)
-    slope = theilslopes(yb[pick], xa[pick])[0]
+    xa = np.array([t * 1e-9 for tp in paired for t in stamps[tp]])
+    yb = np.array([t * 1e-9 for tp in paired for t in stamps_b[tp]])
+    dx, dy = xa[None, :] - xa[:, None], yb[None, :] - yb[:, None]
+    long = dx >= 0.2 * (xa.max() - xa.min())
+    assert long.sum() >= 1000, long.sum()    # both clusters are in the bag
+    slope = float(np.median(dy[long] / dx[long]))
     # 0.5 +- 0.1: rate 1 (slope 1) or rate 4 (0.25) are far outside
-    assert slope == pytest.approx(0.5, abs=0.1), (slope, span_a)
+    assert slope == pytest.approx(0.5, abs=0.1), (slope, span_a, long.sum())
 
     # A late joiner gets the replayed latched scenario (transient_local), while the
     # player is still busy with the flight part of the bag.

@@ -48,11 +48,19 @@ def test_planner_with_beamformer_latched_plan_for_late_subscriber(graph, test_no
 
 def test_planner_without_beamformer_fails_with_a_status(graph, test_node):
     from isac_msgs.msg import PlannerStatus
+    from std_srvs.srv import Trigger
     status = test_node.collect(PlannerStatus, '/isac/planner/status', qos=100)
+    # Planned on the trigger, once this reader has matched the status writer: the status is
+    # volatile, and an autostarted plan fails after service_timeout_s, which on a loaded machine
+    # can come before discovery has matched the two (a CI run lost the one failed status).
     planner = graph.run_node('planner', 'isac_planner', 'planner', node_name='planner',
-                             params={'scenario': 'quick', 'scheme': 'P1', 'service_timeout_s': 2.0},
-                             ready_nodes=['planner'], timeout=30.0)
-    failed = test_node.next(status, 300.0, 'failed status', lambda m: m.phase == 'failed')
+                             params={'scenario': 'quick', 'scheme': 'P1', 'service_timeout_s': 2.0,
+                                     'autostart': False},
+                             ready_nodes=['planner'], ready_services=['/planner/plan'], timeout=60.0)
+    test_node.wait_for_publishers('/isac/planner/status', timeout=60.0)
+    started = test_node.call(Trigger, '/planner/plan', Trigger.Request())
+    assert started.success, started.message
+    failed = test_node.next(status, 120.0, 'failed status', lambda m: m.phase == 'failed')
     assert '/isac_beamformer/solve' in failed.message and 'not available' in failed.message
     planner.wait_for_output('waiting up to 2 s for /isac_beamformer/solve', timeout=10.0)
     assert planner.returncode is None   # the node keeps running after a failed plan
