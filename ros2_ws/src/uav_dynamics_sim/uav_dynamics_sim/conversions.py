@@ -25,8 +25,8 @@ from isac_common.simtime import stamp_ns
 from isac_common.vehicle import VehicleParams
 
 __all__ = ['validate_waypoints', 'validate_profile', 'profile_matches', 'Flight', 'flight_from_plan',
-           'euler_to_quaternion', 'stamp', 'odometry_msg', 'control_msg', 'revision_reference',
-           'splice_reference']
+           'euler_to_quaternion', 'stamp', 'odometry_msg', 'control_msg', 'sample_msgs', 'flight_status_msg',
+           'revision_reference', 'splice_reference']
 
 
 def stamp(t_plan: float) -> Any:
@@ -204,3 +204,36 @@ def control_msg(u_applied: np.ndarray, rotor_sq: np.ndarray, saturated: bool, st
     ctrl.header.stamp = st
     ctrl.header.frame_id = 'base_link'
     return ctrl
+
+
+def sample_msgs(sim: Any, altitude: float) -> tuple[Any, Any, Optional[Any]]:
+    """(/clock, odometry, control or None before the first step) of the simulator's present state,
+    stamped at its sim time; the rotors' xi_i^2 of the applied command, clipped to [0, xi_max^2]."""
+    from rosgraph_msgs.msg import Clock
+    st = stamp(sim.t)
+    control = None
+    if sim.last_output is not None:
+        s = np.clip(sim.model.rotor_speeds_squared(sim.x, sim.last_applied), 0.0,
+                    sim.params.max_rotor_speed_squared)
+        control = control_msg(sim.last_applied, s, any(sim.last_output.saturated), st)
+    return Clock(clock=st), odometry_msg(sim.x, st, altitude), control
+
+
+def flight_status_msg(state: str, t: float, err: float, message: str, horizon_s: float, record: Any,
+                      sim: Optional[Any] = None) -> Any:
+    """isac_msgs/FlightStatus at flight time ``t``: the rotor-saturation times of ``sim`` (when
+    given) and the revision record ``record`` (``.revision``, ``.adopted`` [(revision, plan
+    time)], ``.refused``: :class:`uav_dynamics_sim.plan_adoption.Adoptions`)."""
+    from isac_msgs.msg import FlightStatus
+    msg = FlightStatus(state=state, t=float(t), final_position_error_m=float(err), message=message)
+    msg.horizon_s = float(horizon_s)
+    if sim is not None:
+        msg.saturation_time_s = sim.saturation_time_s
+        msg.rotor_saturation_time_s = list(sim.rotor_saturation_time_s)
+    msg.plan_revision = int(record.revision)
+    msg.adopted_revisions = [int(r) for r, _ in record.adopted]
+    msg.adoption_times_s = [float(a) for _, a in record.adopted]
+    msg.revisions_refused = int(record.refused)
+    msg.header.stamp = stamp(t)
+    msg.header.frame_id = 'map'
+    return msg

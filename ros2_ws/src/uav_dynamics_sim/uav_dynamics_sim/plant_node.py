@@ -1,21 +1,15 @@
 """The plant node: the simulated quadrotor (:mod:`.plant`) flying the latched plan on sim time
 (paper Fig. 7, "the process of obtaining the actual trajectory").  Thin wiring: the plan's
-validation and flight, and the messages, are :mod:`.conversions`.
+validation, its flight and the messages are :mod:`.conversions`; the flight loop (lock-step,
+pacing) :mod:`.flight_loop`; plan revisions :mod:`.plan_adoption`.
 
 ``/isac/plan/waypoints`` and ``/isac/plan/control_profile`` are latched, so they arrive in either
 order: the plant pairs them by header stamp and, once the waypoints are in, waits up to
 ``profile_wait_s`` for the matching profile (a 6-DoF one becomes the feed-forward), then flies
 in a thread of its own, publishing ``/clock``, ``/uav/odometry``, ``/uav/control`` and the
 latched ``/uav/flight_status`` (with the time in rotor saturation), stamped in sim time.
-Lock-step (``lock_step``, when a beamformer publishes): slot n is entered only once its beams
-are on ``/isac/beamforming``.  ``real_time_factor`` applies to a running flight (on-set callback);
-every other parameter is read-only.
-
-Plan revisions (receding-horizon replanning, ``revision`` > 0 on the plan topics): a revision
-covers slots first_slot .. P-1; once its waypoints and profile (same stamp) are in, the flight
-switches the tracker's reference (and feed-forward) to it exactly at the slot boundary
-tau_first -- only if the flight has not yet entered that boundary (else it is refused and
-counted: no jumps into a running slot).  Adoptions (revision, plan time) are in FlightStatus.
+``real_time_factor`` applies to a running flight (on-set callback); every other parameter is
+read-only.  Plan revisions (``revision`` > 0) are adopted at their slot boundary or refused.
 """
 from __future__ import annotations
 
@@ -31,10 +25,11 @@ from rosgraph_msgs.msg import Clock
 
 from isac_msgs.msg import ControlInput, ControlProfile, FlightStatus, SlotBeamforming, Waypoints
 from uav_dynamics_sim.controller import TrackerGains
-from uav_dynamics_sim.conversions import (Flight, control_msg, flight_from_plan, odometry_msg, profile_matches,
-                                          revision_reference, splice_reference, stamp, validate_profile,
-                                          validate_waypoints)
+from uav_dynamics_sim.conversions import (Flight, flight_from_plan, flight_status_msg, profile_matches,
+                                          revision_reference, sample_msgs, validate_profile, validate_waypoints)
 from uav_dynamics_sim.disturbances import Disturbances
+from uav_dynamics_sim.flight_loop import BeamGate, Pacer, run_flight
+from uav_dynamics_sim.plan_adoption import Adoptions, ReadyRevision, RevisionIntake
 from uav_dynamics_sim.plant import PlantSimulator
 from isac_common import topics
 from isac_common.node_runtime import run_node
@@ -86,18 +81,13 @@ class PlantNode(Node):
             PlantSimulator(np.zeros(10), self.params, None, physics_rate_hz=float(pv('physics_rate_hz')))
         except (ScenarioError, OSError, ValueError) as exc:
             raise SystemExit(f'plant: {exc}')
-        self.rtf = float(pv('real_time_factor'))
-        self.pace_reset = threading.Event()
+        self.pacer = Pacer(float(pv('real_time_factor')))
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.state, self.profile, self.waypoints, self.pending_timer = 'waiting', None, None, None
-        self.beams_slot, self.beams_cv = -1, threading.Condition()
+        self.beams = BeamGate()
         self.flight_thread: Optional[threading.Thread] = None
         self.stop_event = threading.Event()
-        # plan revisions: intake by stamp, ready ones (rev, first_slot, reference, feed-forward), record
-        self.rev_lock = threading.Lock()
-        self.rev_intake: dict = {}
-        self.rev_ready: list = []
-        self.revision, self.adopted, self.refused = 0, [(0, 0.0)], 0
+        self.intake, self.adoptions = RevisionIntake(), Adoptions()
         pub = lambda typ, name: self.create_publisher(typ, name, qos_for(name))  # noqa: E731
         self.clock_pub, self.odom_pub = pub(Clock, topics.CLOCK), pub(Odometry, topics.ODOMETRY)
         self.control_pub, self.status_pub = pub(ControlInput, topics.CONTROL), pub(FlightStatus, topics.FLIGHT_STATUS)
@@ -113,8 +103,7 @@ class PlantNode(Node):
             if p.name == 'real_time_factor':
                 if not isinstance(p.value, float) or not p.value >= 0.0:
                     return SetParametersResult(successful=False, reason='real_time_factor must be a float >= 0')
-                self.rtf = p.value
-                self.pace_reset.set()               # the flight re-anchors its pacing at the new rate
+                self.pacer.set_rate(p.value)
         return SetParametersResult(successful=True)
 
     def on_shutdown(self) -> None:
@@ -182,66 +171,38 @@ class PlantNode(Node):
         self.flight_thread = threading.Thread(target=self.fly, args=(sim, flight), daemon=True)
         self.flight_thread.start()
 
-    # -- plan revisions ----------------------------------------------------------------------------
+    # -- plan revisions (plan_adoption) ------------------------------------------------------------
     def on_revision(self, kind: str, msg) -> None:
-        """Pair a revision's waypoints and profile by stamp; a complete one is ready for its boundary."""
         if not self.get_parameter('follow_revisions').value:
             return
         if self.state != 'flying':
             self.get_logger().warning(f'plan revision {msg.revision} ignored: the plant is {self.state}')
             return
-        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        entry = self.rev_intake.setdefault(key, {})
-        entry[kind] = msg
-        if len(self.rev_intake) > 8:                      # unpaired leftovers
-            self.rev_intake.pop(next(iter(self.rev_intake)))
-        if 'profile' not in entry or 'waypoints' not in entry:
+        try:
+            pair = self.intake.add(kind, msg)
+        except ValueError as exc:
+            self.get_logger().error(f'plan revision refused: {exc}')
             return
-        del self.rev_intake[key]
-        wp, prof = entry['waypoints'], entry['profile']
-        if (wp.revision, wp.first_slot) != (prof.revision, prof.first_slot):
-            self.get_logger().error(f'plan revision refused: waypoints ({wp.revision}, slot {wp.first_slot}) and '
-                                    f'profile ({prof.revision}, slot {prof.first_slot}) disagree')
+        if pair is None:
             return
+        wp, prof = pair
         try:
             ref, ff = revision_reference(wp, prof, self.params, bool(self.get_parameter('use_feedforward').value))
         except ValueError as exc:
             self.get_logger().error(f'plan revision {wp.revision} refused: {exc}')
             return
-        with self.rev_lock:
-            self.rev_ready.append((int(wp.revision), int(wp.first_slot), ref, ff))
+        self.adoptions.add(ReadyRevision(int(wp.revision), int(wp.first_slot), ref, ff))
 
     def adopt_revisions(self, sim: PlantSimulator, t_rel: float, slot_dur: float) -> None:
-        """At the start of a control period: adopt the newest ready revision whose first slot starts
-        now (a boundary not yet entered); refuse those whose boundary has been entered already."""
-        with self.rev_lock:
-            if not self.rev_ready:
-                return
-            rel = t_rel / slot_dur
-            b = int(round(rel))
-            at_boundary = abs(rel - b) < 1e-9
-            entered = b if at_boundary else int(np.floor(rel)) + 1   # boundaries < this one are behind us
-            now, later = [], []
-            for item in self.rev_ready:
-                if at_boundary and item[1] == b:
-                    now.append(item)
-                elif item[1] < entered or item[0] <= self.revision:
-                    self.refused += 1
-                    self.get_logger().warning(f'plan revision {item[0]} refused: it arrived after the boundary '
-                                              f'of slot {item[1]} (t = {item[1] * slot_dur:.3f} s) was entered')
-                else:
-                    later.append(item)
-            self.rev_ready = later
-        if not now:
+        item, refused = self.adoptions.due(t_rel, slot_dur)
+        for r in refused:
+            self.get_logger().warning(f'plan revision {r.revision} refused: it arrived after the boundary '
+                                      f'of slot {r.first_slot} (t = {r.first_slot * slot_dur:.3f} s) was entered')
+        if item is None:
             return
-        rev, first, ref, ff = max(now, key=lambda it: it[0])
-        tr = sim.tracker
-        if ff is None and not ref.has_attitude and tr.reference is not None and not tr.reference.has_attitude:
-            ref = splice_reference(tr.reference, ref, first * slot_dur)   # continuous attitude trim
-        tr.reference, tr.feedforward, tr._trim = ref, ff, None     # integrators kept: no bump
-        self.revision = rev
-        self.adopted.append((rev, first * slot_dur))
-        self.get_logger().info(f'adopted plan revision {rev} at t = {first * slot_dur:.3f} s (start of slot {first})')
+        t_switch = self.adoptions.adopt(sim.tracker, item, slot_dur)
+        rev, first = item.revision, item.first_slot
+        self.get_logger().info(f'adopted plan revision {rev} at t = {t_switch:.3f} s (start of slot {first})')
         self.publish_status('flying', t_rel, float('nan'), f'flying plan revision {rev} from slot {first}', sim)
 
     def on_beams(self, msg: SlotBeamforming) -> None:
@@ -255,11 +216,9 @@ class PlantNode(Node):
                 self.drops = validation.DropLog(self.get_logger())
             self.drops.drop(topics.BEAMFORMING, exc)
             return
-        with self.beams_cv:
-            self.beams_slot = max(self.beams_slot, int(msg.slot))
-            self.beams_cv.notify_all()
+        self.beams.release(int(msg.slot))
 
-    # -- flight --------------------------------------------------------------------------------
+    # -- flight (flight_loop) ----------------------------------------------------------------------
     def fly(self, sim: PlantSimulator, flight: Flight) -> None:
         try:
             self._fly(sim, flight.horizon_s)
@@ -269,38 +228,26 @@ class PlantNode(Node):
             self.publish_status('aborted', sim.t - flight.t0, float('nan'), f'{type(exc).__name__}: {exc}', sim)
 
     def _fly(self, sim: PlantSimulator, horizon: float) -> None:
-        n_steps = int(round(horizon / sim.period))
-        slot_dur, lock = self.scenario.slot_duration_s, bool(self.get_parameter('lock_step').value)
-        decim = max(1, int(self.get_parameter('odometry_decimation').value))
-        wall0 = anchor_wall = time.monotonic()
-        t0 = anchor_sim = sim.t
-        self.publish_status('flying', 0.0, float('nan'), f'flying {horizon:.1f} s', sim)
-        self.publish_sample(sim)
-        for k in range(n_steps):
-            if self.stop_event.is_set():
-                return
+        scn, lock = self.scenario, bool(self.get_parameter('lock_step').value)
+        slot_dur = scn.slot_duration_s
+        wall0, t0 = time.monotonic(), sim.t
+
+        def before_step(t_rel: float) -> None:
             if lock:
-                self.wait_for_beams(slot_of(sim.t - t0, slot_dur, self.scenario.num_slots))
-            if self.rev_ready:
-                self.adopt_revisions(sim, sim.t - t0, slot_dur)
-            sim.step()
-            if self.pace_reset.is_set():             # real_time_factor changed: pace from here on
-                self.pace_reset.clear()
-                anchor_wall, anchor_sim = time.monotonic(), sim.t
-            if self.rtf > 0:
-                ahead = (sim.t - anchor_sim) / self.rtf - (time.monotonic() - anchor_wall)
-                if ahead > 0:
-                    time.sleep(ahead)
-            rel = (sim.t - t0) / slot_dur
-            if (k + 1) % decim == 0 or k + 1 == n_steps or abs(rel - round(rel)) < 1e-9:   # lock-step needs boundaries
-                self.publish_sample(sim)
-            if not np.all(np.isfinite(sim.x)):
-                raise FloatingPointError(f'state became non-finite at t={sim.t:.2f} s')
-        err = float(np.hypot(*(sim.x[:2] - self.scenario.goal)))
+                self.wait_for_beams(slot_of(t_rel, slot_dur, scn.num_slots))
+            if self.adoptions.pending:
+                self.adopt_revisions(sim, t_rel, slot_dur)
+
+        self.publish_status('flying', 0.0, float('nan'), f'flying {horizon:.1f} s', sim)
+        if not run_flight(sim, horizon, slot_dur, before_step=before_step, publish=lambda: self.publish_sample(sim),
+                          pacer=self.pacer, stop=self.stop_event,
+                          decimation=int(self.get_parameter('odometry_decimation').value)):
+            return
+        err = float(np.hypot(*(sim.x[:2] - scn.goal)))
         self.state = 'complete'
         msg = (f'flight complete: final position error {err:.3f} m; rotors saturated '
                f'{sim.saturation_time_s:.3f} s; wall {time.monotonic() - wall0:.1f} s; plan revisions adopted '
-               f'{len(self.adopted) - 1}, refused {self.refused}')
+               f'{len(self.adoptions.adopted) - 1}, refused {self.adoptions.refused}')
         self.publish_status('complete', sim.t - t0, err, msg, sim)
         self.get_logger().info(msg)
 
@@ -308,40 +255,20 @@ class PlantNode(Node):
         if self.count_publishers(topics.BEAMFORMING) == 0:
             return                                    # no beamformer in this graph: nothing to wait for
         timeout = float(self.get_parameter('lock_step_timeout_s').value)
-        deadline = time.monotonic() + timeout
-        with self.beams_cv:
-            while self.beams_slot < slot and not self.stop_event.is_set():
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    self.get_logger().warning(f'lock-step: no beams for slot {slot} within {timeout:.0f} s; flying on')
-                    self.beams_slot = slot
-                    return
-                self.beams_cv.wait(min(left, 0.5))
+        if not self.beams.wait(slot, timeout, self.stop_event):
+            self.get_logger().warning(f'lock-step: no beams for slot {slot} within {timeout:.0f} s; flying on')
 
     def publish_sample(self, sim: PlantSimulator) -> None:
-        st = stamp(sim.t)
-        self.clock_pub.publish(Clock(clock=st))
-        self.odom_pub.publish(odometry_msg(sim.x, st, self.scenario.altitude))
-        out = sim.last_output
-        if out is not None:
-            s = np.clip(sim.model.rotor_speeds_squared(sim.x, sim.last_applied), 0.0,
-                        self.params.max_rotor_speed_squared)
-            self.control_pub.publish(control_msg(sim.last_applied, s, any(out.saturated), st))
+        clock, odom, control = sample_msgs(sim, self.scenario.altitude)
+        self.clock_pub.publish(clock)
+        self.odom_pub.publish(odom)
+        if control is not None:
+            self.control_pub.publish(control)
 
     def publish_status(self, state: str, t: float, err: float, message: str,
                        sim: Optional[PlantSimulator] = None) -> None:
-        msg = FlightStatus(state=state, t=float(t), final_position_error_m=float(err), message=message)
-        msg.horizon_s = float(self.waypoints.t[-1] - self.waypoints.t[0]) if self.waypoints else 0.0
-        if sim is not None:
-            msg.saturation_time_s = sim.saturation_time_s
-            msg.rotor_saturation_time_s = list(sim.rotor_saturation_time_s)
-        msg.plan_revision = int(self.revision)
-        msg.adopted_revisions = [int(r) for r, _ in self.adopted]
-        msg.adoption_times_s = [float(a) for _, a in self.adopted]
-        msg.revisions_refused = int(self.refused)
-        msg.header.stamp = stamp(t)
-        msg.header.frame_id = 'map'
-        self.status_pub.publish(msg)
+        horizon = float(self.waypoints.t[-1] - self.waypoints.t[0]) if self.waypoints else 0.0
+        self.status_pub.publish(flight_status_msg(state, t, err, message, horizon, self.adoptions, sim))
 
 
 def main(args: Optional[list[str]] = None) -> None:

@@ -1,0 +1,96 @@
+"""The plant's flight bookkeeping without a graph: revisions paired by stamp and adopted only at a
+boundary not yet entered (else refused and counted), pacing at the real-time factor, lock-step."""
+import threading
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from uav_dynamics_sim.flight_loop import BeamGate, Pacer, sample_due
+from uav_dynamics_sim.plan_adoption import Adoptions, ReadyRevision, RevisionIntake, boundary_position
+from uav_dynamics_sim.reference import Reference
+
+
+def _msg(rev, first, sec):
+    return SimpleNamespace(revision=rev, first_slot=first, header=SimpleNamespace(stamp=SimpleNamespace(sec=sec,
+                                                                                                      nanosec=0)))
+
+
+def _ref(t0, t1, vx):
+    t = np.linspace(t0, t1, 11)
+    return Reference(t, np.c_[vx * t, 0 * t], np.c_[vx + 0 * t, 0 * t], np.zeros((11, 2)))
+
+
+def test_intake_pairs_by_stamp_in_either_order_and_refuses_disagreeing_pairs():
+    intake = RevisionIntake(max_unpaired=2)
+    assert intake.add('profile', _msg(1, 3, sec=7)) is None
+    assert intake.add('waypoints', _msg(2, 4, sec=8)) is None          # another stamp: no pair
+    wp, prof = intake.add('waypoints', _msg(1, 3, sec=7))
+    assert (wp.revision, prof.revision, len(intake)) == (1, 1, 1)
+    with pytest.raises(ValueError, match='disagree'):
+        intake.add('profile', _msg(2, 5, sec=8))
+    for sec in (10, 11, 12):                                           # unpaired leftovers are bounded
+        intake.add('profile', _msg(3, 6, sec=sec))
+    assert len(intake) == 2
+
+
+@pytest.mark.parametrize('t_rel, expected', [(0.0, (0, 0)), (2.0, (1, 1)), (2.0 + 1e-12, (1, 1)),
+                                             (2.01, (None, 2)), (3.99, (None, 2))])
+def test_boundary_position(t_rel, expected):
+    assert boundary_position(t_rel, 2.0) == expected
+
+
+def test_revision_adopted_at_its_boundary_refused_once_it_is_entered():
+    Ts = 2.0
+    tracker = SimpleNamespace(reference=_ref(0.0, 20.0, 1.0), feedforward=None, _trim='stale')
+    # at t = 5 s (inside slot 2): revision 2 (slot 1) is refused, revision 1 (slot 3) waits
+    book = Adoptions()
+    book.add(ReadyRevision(1, 3, _ref(6.0, 20.0, 2.0), None))
+    book.add(ReadyRevision(2, 1, _ref(2.0, 20.0, 2.0), None))
+    item, refused = book.due(5.0, Ts)
+    assert item is None and [r.revision for r in refused] == [2] and book.refused == 1 and book.pending
+    item, refused = book.due(6.0, Ts)                                 # exactly at tau_3
+    assert item.revision == 1 and refused == [] and not book.pending
+    assert book.adopt(tracker, item, Ts) == pytest.approx(6.0)
+    assert book.revision == 1 and book.adopted == [(0, 0.0), (1, 6.0)] and tracker._trim is None
+    # spliced (waypoints without attitude onto waypoints without attitude): old samples before 6 s, new after
+    r = tracker.reference
+    np.testing.assert_allclose(r.velocity[r.t < 6.0 - 1e-9, 0], 1.0)
+    np.testing.assert_allclose(r.velocity[r.t >= 6.0 - 1e-9, 0], 2.0)
+    # an older revision than the one in force is refused even before its boundary
+    book.add(ReadyRevision(1, 8, _ref(16.0, 20.0, 2.0), None))
+    assert [x.revision for x in book.due(7.0, Ts)[1]] == [1] and book.refused == 2
+
+
+def test_pacer_sleeps_to_the_real_time_factor_and_reanchors_on_a_rate_change():
+    wall = [100.0]
+    slept = []
+
+    def sleep(s):
+        slept.append(s)
+        wall[0] += s
+
+    pacer = Pacer(2.0, clock=lambda: wall[0], sleep=sleep)
+    pacer.start(10.0)
+    pacer.wait(11.0)                       # 1 sim s at 2x: 0.5 wall s
+    assert slept == [pytest.approx(0.5)]
+    wall[0] += 3.0                         # the flight fell behind: no sleep, no catch-up burst later
+    pacer.set_rate(1.0)
+    pacer.wait(12.0)                       # re-anchored here: nothing owed
+    pacer.wait(12.5)
+    assert slept == [pytest.approx(0.5), pytest.approx(0.5)]
+    pacer.set_rate(0.0)
+    pacer.wait(100.0)                      # 0: as fast as possible
+    assert len(slept) == 2
+
+
+def test_beam_gate_releases_on_beams_and_flies_on_after_its_timeout():
+    gate, stop = BeamGate(), threading.Event()
+    threading.Timer(0.05, gate.release, args=(3,)).start()
+    assert gate.wait(2, timeout_s=5.0, stop=stop) and gate.released == 3
+    assert not gate.wait(4, timeout_s=0.05, stop=stop) and gate.released == 4
+
+
+def test_samples_at_decimation_last_step_and_every_boundary():
+    due = [k for k in range(1, 26) if sample_due(k, 25, 10, k / 8)]
+    assert due == [8, 10, 16, 20, 24, 25]

@@ -1,0 +1,124 @@
+"""Plan revisions in the plant (receding-horizon replanning, ``revision`` > 0 on the plan topics),
+without rclpy: pairing a revision's waypoints and profile by stamp, and the adoption bookkeeping
+at the slot boundaries (docs/ARCHITECTURE.md, "Receding-horizon replanning").
+
+A revision covers slots first_slot .. P-1.  It is adopted -- the tracker's reference (and
+feed-forward) switched -- exactly at the boundary tau_first, and only if the flight has not yet
+entered that boundary: a revision that arrives later is refused and counted (no jumps into a
+running slot).  The record (revision in force, (revision, plan time) of every adoption, refusals)
+is what FlightStatus carries.
+"""
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+from typing import Any, Optional
+
+from .conversions import splice_reference
+from .reference import Reference
+
+__all__ = ['RevisionIntake', 'ReadyRevision', 'boundary_position', 'Adoptions']
+
+
+class RevisionIntake:
+    """A revision's waypoints and profile arrive in either order on two latched topics; they are
+    one revision when their header stamps agree (as for the initial plan, :func:`profile_matches`)."""
+
+    def __init__(self, max_unpaired: int = 8) -> None:
+        self.max_unpaired = max_unpaired
+        self._by_stamp: dict = {}
+
+    def add(self, kind: str, msg: Any) -> Optional[tuple[Any, Any]]:
+        """Take one message (``kind`` 'waypoints' or 'profile'); the (waypoints, profile) pair once
+        both of its stamp are in, else None.  Raises ValueError for a pair whose (revision,
+        first_slot) disagree.  Beyond ``max_unpaired`` stamps the oldest unpaired one is dropped."""
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        entry = self._by_stamp.setdefault(key, {})
+        entry[kind] = msg
+        if len(self._by_stamp) > self.max_unpaired:
+            self._by_stamp.pop(next(iter(self._by_stamp)))
+        if 'profile' not in entry or 'waypoints' not in entry:
+            return None
+        del self._by_stamp[key]
+        wp, prof = entry['waypoints'], entry['profile']
+        if (wp.revision, wp.first_slot) != (prof.revision, prof.first_slot):
+            raise ValueError(f'waypoints ({wp.revision}, slot {wp.first_slot}) and '
+                             f'profile ({prof.revision}, slot {prof.first_slot}) disagree')
+        return wp, prof
+
+    def __len__(self) -> int:
+        return len(self._by_stamp)
+
+
+@dataclass
+class ReadyRevision:
+    """A complete revision waiting for its boundary: the tracker's new reference and feed-forward."""
+
+    revision: int
+    first_slot: int
+    reference: Reference
+    feedforward: Optional[Any]
+
+
+def boundary_position(t_rel: float, slot_dur: float) -> tuple[Optional[int], int]:
+    """(index b of the boundary tau_b the flight stands on at ``t_rel`` or None, the first boundary
+    not yet entered): at a boundary that is b itself (it may still be switched at), between
+    boundaries the next one."""
+    rel = t_rel / slot_dur
+    b = int(round(rel))
+    if abs(rel - b) < 1e-9:
+        return b, b
+    return None, int(math.floor(rel)) + 1
+
+
+class Adoptions:
+    """Revisions ready for their boundary, and the record of what became of them.  ``add`` runs in
+    the executor's thread, ``due`` / ``adopt`` in the flight's: the ready list is locked."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._ready: list[ReadyRevision] = []
+        self.revision = 0                            # the revision in force
+        self.adopted: list[tuple[int, float]] = [(0, 0.0)]   # (revision, plan time of its switch)
+        self.refused = 0
+
+    @property
+    def pending(self) -> bool:
+        return bool(self._ready)
+
+    def add(self, item: ReadyRevision) -> None:
+        with self._lock:
+            self._ready.append(item)
+
+    def due(self, t_rel: float, slot_dur: float) -> tuple[Optional[ReadyRevision], list[ReadyRevision]]:
+        """At the start of a control period (flight time ``t_rel``): (the newest ready revision whose
+        first slot starts now, or None; the revisions refused now, counted: their boundary has been
+        entered already, or a newer revision is in force).  The others stay ready."""
+        with self._lock:
+            at, entered = boundary_position(t_rel, slot_dur)
+            now, refused, later = [], [], []
+            for item in self._ready:
+                if at is not None and item.first_slot == at:
+                    now.append(item)
+                elif item.first_slot < entered or item.revision <= self.revision:
+                    refused.append(item)
+                else:
+                    later.append(item)
+            self._ready = later
+            self.refused += len(refused)
+        return (max(now, key=lambda it: it.revision) if now else None), refused
+
+    def adopt(self, tracker: Any, item: ReadyRevision, slot_dur: float) -> float:
+        """Switch ``tracker`` to ``item`` at its boundary and record it; returns the switch time.
+        A waypoint reference without attitude replacing one without attitude is spliced onto the
+        old one (continuous attitude trim, :func:`splice_reference`); the integrators are kept (no bump)."""
+        t_switch = item.first_slot * slot_dur
+        ref, ff = item.reference, item.feedforward
+        if (ff is None and not ref.has_attitude and tracker.reference is not None
+                and not tracker.reference.has_attitude):
+            ref = splice_reference(tracker.reference, ref, t_switch)
+        tracker.reference, tracker.feedforward, tracker._trim = ref, ff, None
+        self.revision = item.revision
+        self.adopted.append((item.revision, t_switch))
+        return t_switch
