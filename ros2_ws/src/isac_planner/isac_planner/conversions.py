@@ -1,11 +1,12 @@
-"""A PlanResult as the latched plan messages (no rclpy import)."""
+"""A PlanResult as the latched plan messages, the beamformer service's request and answer, and a
+measured state from odometry (no rclpy import)."""
 from __future__ import annotations
 
 from typing import Any
 
 import numpy as np
 
-from isac_beamformer.conversions import point, slot_to_msg
+from isac_beamformer.conversions import point, slot_result_from_msg, slot_to_msg
 from isac_common.scenario import Scenario
 
 
@@ -91,3 +92,38 @@ def replan_status_msg(scheme: str, revision: int, first_slot: int, latency_s: fl
                       replans_failed=int(counts.get('failed', 0)), converged=outcome == 'adopted',
                       elapsed_s=float(latency_s), message=message)
     return _stamped(m, stamp)
+
+
+def solve_request(positions: Any, warm_starts: Any, scn: Scenario) -> Any:
+    """isac_msgs/SolveBeamforming request for the slots' positions: slot paths (P, K, 2) (K
+    positions per slot) or points (P, 2); the warm starts (one per slot, None for none) as
+    SlotBeamforming at each slot's first position."""
+    from isac_msgs.msg import SlotBeamforming
+    from isac_msgs.srv import SolveBeamforming
+    positions = np.asarray(positions, dtype=float)
+    pps = positions.shape[1] if positions.ndim == 3 else 1
+    req = SolveBeamforming.Request(positions=[point(x, y, scn.altitude) for x, y in positions.reshape(-1, 2)],
+                                   positions_per_slot=pps)
+    if warm_starts is not None and any(w is not None for w in warm_starts):
+        req.warm_start = [slot_to_msg(w, i, positions[i].reshape(-1, 2)[0], scn) if w is not None
+                          else SlotBeamforming() for i, w in enumerate(warm_starts)]
+    return req
+
+
+def slots_from_response(resp: Any, num_slots: int, scn: Scenario, limits: Any) -> list:
+    """The slot results of a SolveBeamforming answer, validated first (it comes from the graph):
+    InputError naming the field when it is not one finite slot per slot asked."""
+    from isac_common import validation
+    validation.solve_response(resp, num_slots, scn.num_antennas, scn.num_users, scn.num_targets, limits)
+    return [slot_result_from_msg(s, scn) for s in resp.slots]
+
+
+def state_from_odometry(nx: int, odom: Any) -> np.ndarray:
+    """The model state (nx = 4: 3-DoF (13), 10: 6-DoF (33)) of a nav_msgs/Odometry of the plant
+    (:func:`uav_dynamics_sim.conversions.odometry_msg`: Euler angles from the quaternion, their
+    rates in twist.angular)."""
+    from uav_dynamics_sim.predict import quaternion_to_euler, state_from_measurement
+    p, o, tw = odom.pose.pose.position, odom.pose.pose.orientation, odom.twist.twist
+    return state_from_measurement(nx, [p.x, p.y], [tw.linear.x, tw.linear.y],
+                                  quaternion_to_euler(o.x, o.y, o.z, o.w),
+                                  [tw.angular.x, tw.angular.y, tw.angular.z])

@@ -8,21 +8,14 @@ and inner iteration; at the end the latched plan: ``/isac/plan/control_profile``
 then ``/isac/plan/waypoints`` (same header stamp: the plant pairs them),
 ``/isac/plan/path`` and ``/isac/plan/beamforming``.
 
-Receding-horizon replanning (``replan: receding``, P1/P2; :mod:`isac_planner.receding`): once the
-plan is published, every ``replan_every_slots`` slot boundaries tau_s entered by the vehicle (seen
-on ``/uav/odometry``), a replan thread takes the latest odometry, predicts the state at the next
-boundary tau_{s+1} (``replan_prediction``: the plan in force there plus the present tracking
-error, or the model rolled out from the measurement), solves the window of
-``replan_horizon_slots`` slots (warm start: the plan in force shifted) and publishes the result
-as the next plan revision (first_slot s + 1) on the latched plan topics -- only if the vehicle's
-plan time (latest odometry stamp) is still ``replan_deadline_margin_s`` before tau_{s+1}.  A late
-replan is dropped (the plan in force stays) and counted, as is a failed one; each replan's
-latency and outcome is a PlannerStatus (phase ``replanning``).  The replan thread never blocks
-the executor.
+Receding-horizon replanning (``replan: receding``, P1/P2): once the plan is published, a replan
+thread (:mod:`isac_planner.replan_session`: boundaries, prediction, deadline, outcomes; the window
+problem :mod:`isac_planner.receding`) replans from the odometry on ``/uav/odometry`` and publishes
+each revision in time on the latched plan topics; each replan's latency and outcome is a
+PlannerStatus (phase ``replanning``).  The replan thread never blocks the executor.
 """
 from __future__ import annotations
 
-import math
 import threading
 import time
 import traceback
@@ -35,7 +28,7 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from isac_beamformer.conversions import scenario_to_msg, slot_result_from_msg, slot_to_msg, point
+from isac_beamformer.conversions import scenario_to_msg
 from isac_common import topics
 from isac_common.qos import qos_for
 from isac_common import validation
@@ -47,9 +40,10 @@ from isac_msgs.msg import (BeamformingSchedule, ControlProfile, PlannerStatus, S
 from isac_msgs.srv import SolveBeamforming
 from isac_common.node_runtime import run_node
 from isac_planner.conversions import (control_profile_msg, path_msg, replan_status_msg, schedule_msg,
-                                      status_msg, waypoints_msg)
+                                      slots_from_response, solve_request, status_msg, waypoints_msg)
 from isac_planner.options import PlannerOptions
-
+from isac_planner.replan_session import ReplanReport, ReplanSession, ReplanSettings, check_planner_config
+from isac_planner.results import failed_progress, final_progress
 
 
 class BeamformerUnavailable(RuntimeError):
@@ -105,39 +99,24 @@ class PlannerNode(Node):
         d('replan_delay_attempt', 0, ParameterDescriptor(
             description='TEST PARAMETER: apply replan_extra_delay_s only to the n-th replan attempt (1-based; '
                         '0: to every replan)', read_only=True))
+        pv = lambda name: self.get_parameter(name).value  # noqa: E731
         try:
             self.limits = declare_limits(self)
-            self.scenario = load_scenario(self.get_parameter('scenario').value, limits=self.limits)
-        except InputError as exc:
+            self.scenario = load_scenario(pv('scenario'), limits=self.limits)
+            self.replan_mode = str(pv('replan'))
+            settings = ReplanSettings.from_params(pv)
+            check_planner_config(pv('scheme'), self.replan_mode, settings)
+        except (InputError, ValueError) as exc:
             raise SystemExit(f'planner: {exc}')
-        scheme = self.get_parameter('scheme').value
-        if scheme not in ('P0', 'P1', 'P2'):
-            raise SystemExit(f"planner: scheme must be P0, P1 or P2, not {scheme!r}")
         self.group = ReentrantCallbackGroup()
-        self.status_pub = self.create_publisher(PlannerStatus, topics.PLANNER_STATUS, qos_for(topics.PLANNER_STATUS))
-        self.scenario_pub = self.create_publisher(ScenarioMsg, topics.SCENARIO, qos_for(topics.SCENARIO))
-        self.profile_pub = self.create_publisher(ControlProfile, topics.PLAN_CONTROL_PROFILE, qos_for(topics.PLAN_CONTROL_PROFILE))
-        self.waypoints_pub = self.create_publisher(Waypoints, topics.PLAN_WAYPOINTS, qos_for(topics.PLAN_WAYPOINTS))
-        self.path_pub = self.create_publisher(Path, topics.PLAN_PATH, qos_for(topics.PLAN_PATH))
-        self.schedule_pub = self.create_publisher(BeamformingSchedule, topics.PLAN_BEAMFORMING, qos_for(topics.PLAN_BEAMFORMING))
+        pub = lambda typ, name: self.create_publisher(typ, name, qos_for(name))  # noqa: E731
+        self.status_pub, self.scenario_pub = pub(PlannerStatus, topics.PLANNER_STATUS), pub(ScenarioMsg, topics.SCENARIO)
+        self.profile_pub = pub(ControlProfile, topics.PLAN_CONTROL_PROFILE)
+        self.waypoints_pub, self.path_pub = pub(Waypoints, topics.PLAN_WAYPOINTS), pub(Path, topics.PLAN_PATH)
+        self.schedule_pub = pub(BeamformingSchedule, topics.PLAN_BEAMFORMING)
         self.client = self.create_client(SolveBeamforming, topics.SOLVE_BEAMFORMING, callback_group=self.group)
         self.create_service(Trigger, '~/plan', self.on_plan_request, callback_group=self.group)
-        self.replan_mode = str(self.get_parameter('replan').value)
-        if self.replan_mode not in ('off', 'receding'):
-            raise SystemExit(f"planner: replan must be 'off' or 'receding', not {self.replan_mode!r}")
-        if self.get_parameter('replan_prediction').value not in ('tracking', 'model'):
-            raise SystemExit("planner: replan_prediction must be 'tracking' or 'model'")
-        if self.replan_mode == 'receding' and scheme == 'P0':
-            raise SystemExit('planner: replan receding needs a dynamic scheme (P1 or P2), not P0')
-        for name in ('replan_every_slots', 'replan_horizon_slots', 'replan_sqp_maxiter', 'replan_min_window_slots'):
-            if int(self.get_parameter(name).value) < 1:
-                raise SystemExit(f'planner: {name} must be >= 1')
-        self.replan_lock = threading.Condition()
-        self.odom: Any = None                 # latest odometry (message, plan time)
-        self.odom_slot = -1                   # slot of the latest odometry sample
-        self.counts = dict(adopted=0, late=0, failed=0)
-        self.attempts = 0                     # replans started
-        self.plan_in_force: Any = None
+        self.replan = ReplanSession(self.scenario, settings, self.options)
         self.replan_thread: Optional[threading.Thread] = None
         if self.replan_mode == 'receding':
             from nav_msgs.msg import Odometry
@@ -150,18 +129,17 @@ class PlannerNode(Node):
         msg = scenario_to_msg(self.scenario)
         msg.header.stamp = self.get_clock().now().to_msg()
         self.scenario_pub.publish(msg)
-        self.get_logger().info(f'planner ready: scenario {self.scenario.name}, scheme {scheme}')
-        if self.get_parameter('autostart').value:
+        self.get_logger().info(f'planner ready: scenario {self.scenario.name}, scheme {pv("scheme")}')
+        if pv('autostart'):
             self.start_planning()
 
     def on_shutdown(self) -> None:
         self.stop_event.set()   # a waiting beamformer call gives up
-        with self.replan_lock:
-            self.replan_lock.notify_all()
+        self.replan.wake()
 
-    # -- receding-horizon replanning ----------------------------------------------------------
+    # -- receding-horizon replanning (replan_session) -------------------------------------------
     def on_odometry(self, msg: Any) -> None:
-        from isac_common.simtime import plan_time, slot_of
+        from isac_common.simtime import plan_time
         try:
             validation.odometry_position(msg)
         except InputError as exc:
@@ -169,123 +147,22 @@ class PlannerNode(Node):
                 self.drops = validation.DropLog(self.get_logger())
             self.drops.drop(topics.ODOMETRY, exc)
             return
-        t = plan_time(msg.header.stamp)
-        if t < -1e-9:
-            return
-        scn = self.scenario
-        with self.replan_lock:
-            if self.odom is not None and t < self.odom[1]:
-                return
-            self.odom = (msg, t)
-            s = slot_of(t, scn.slot_duration_s, scn.num_slots) if t < scn.horizon_s - 1e-9 else scn.num_slots
-            if s > self.odom_slot:
-                self.odom_slot = s
-                self.replan_lock.notify_all()
+        self.replan.observe(msg, plan_time(msg.header.stamp))
 
     def start_replanning(self, res: Any) -> None:
-        from isac_planner.receding import initial_plan_in_force
-        from isac_planner.planner import make_model
-        from isac_planner.algorithm1 import steps_per_slot
-        self.plan_in_force = initial_plan_in_force(res)
-        self.model, _ = make_model(self.scenario, res.scheme)
-        self.K = steps_per_slot(self.scenario)
-        self.nominal = self.plan_in_force.boundary_states(self.model, self.scenario.slot_duration_s, self.K)
-        self.replan_thread = threading.Thread(target=self.replan_loop, daemon=True)
+        self.replan.begin(res)
+        self.replan_thread = threading.Thread(target=self.replan.loop, daemon=True, args=(
+            self.stop_event, self.publish_plan, self.report_replan, self.get_logger().debug))
         self.replan_thread.start()
-        self.get_logger().info('receding-horizon replanning on: every '
-                               f'{self.get_parameter("replan_every_slots").value} slot(s), window '
-                               f'{self.get_parameter("replan_horizon_slots").value} slots')
+        cfg = self.replan.settings
+        self.get_logger().info(f'receding-horizon replanning on: every {cfg.every_slots} slot(s), window '
+                               f'{cfg.horizon_slots} slots')
 
-    def replan_loop(self) -> None:
-        scn = self.scenario
-        every = int(self.get_parameter('replan_every_slots').value)
-        done = -1
-        while not self.stop_event.is_set():
-            with self.replan_lock:
-                while not self.stop_event.is_set() and self.odom_slot <= done:
-                    self.replan_lock.wait(0.5)
-                if self.stop_event.is_set():
-                    return
-                s, (odom, t_meas) = self.odom_slot, self.odom
-            done = s
-            if scn.num_slots - (s + 1) < int(self.get_parameter('replan_min_window_slots').value):
-                return                                   # too little of the mission left to replan
-            if s % every != 0:
-                continue
-            try:
-                self.replan_once(s + 1, odom, t_meas)
-            except Exception as exc:  # a replan error is a failed replan, never a dead thread
-                self.get_logger().debug(traceback.format_exc())
-                self.report_replan(s + 1, 0.0, 'failed', f'{type(exc).__name__}: {exc}')
-
-    def measured_state(self, odom: Any) -> np.ndarray:
-        from uav_dynamics_sim.predict import quaternion_to_euler, state_from_measurement
-        p, o, tw = odom.pose.pose.position, odom.pose.pose.orientation, odom.twist.twist
-        return state_from_measurement(self.model.nx, [p.x, p.y], [tw.linear.x, tw.linear.y],
-                                      quaternion_to_euler(o.x, o.y, o.z, o.w),
-                                      [tw.angular.x, tw.angular.y, tw.angular.z])
-
-    def current_plan_time(self) -> float:
-        with self.replan_lock:
-            return self.odom[1] if self.odom is not None else -math.inf
-
-    def replan_once(self, first: int, odom: Any, t_meas: float) -> None:
-        """One replan for the boundary tau_first (module docstring); publishes or drops it."""
-        from isac_planner.receding import predict_state, predict_tracking, replan_window, revision_result
-        t0 = time.monotonic()
-        self.attempts += 1
-        attempt = self.attempts
-        scn = self.scenario
-        Ts = scn.slot_duration_s
-        pif = self.plan_in_force
-        tau = first * Ts
-        x_meas = self.measured_state(odom)
-        if self.get_parameter('replan_prediction').value == 'model':
-            x_pred = predict_state(self.model, x_meas, pif.slot_controls(first - 1), tau - t_meas,
-                                   float(scn.vehicle_params().integration_step_s))
-        else:
-            x_pred = predict_tracking(self.model, pif, x_meas, t_meas, tau, Ts, self.K)
-        from isac_planner.receding import window_options
-        opts = window_options(self.options(), int(self.get_parameter('replan_sqp_maxiter').value))
-        res = replan_window(scn, self.model, pif, self.nominal, x_pred, first,
-                            int(self.get_parameter('replan_horizon_slots').value), opts)
-        extra = float(self.get_parameter('replan_extra_delay_s').value)
-        only = int(self.get_parameter('replan_delay_attempt').value)
-        if extra > 0 and only in (0, attempt):
-            self.stop_event.wait(extra)
-        latency = time.monotonic() - t0
-        if not res.success:
-            self.report_replan(first, latency, 'failed', res.message)
-            return
-        margin = float(self.get_parameter('replan_deadline_margin_s').value)
-        now = self.current_plan_time()
-        if now + margin > tau:
-            self.report_replan(first, latency, 'late', f'missed the boundary of slot {first} (t = {tau:.3f} s): '
-                               f'vehicle at t = {now:.3f} s, margin {margin:.3f} s; the plan in force stays')
-            return
-        new = res.plan
-        rec = revision_result(new, self.model, scn)
-        stamp = self.get_clock().now().to_msg()
-        self.profile_pub.publish(control_profile_msg(rec, scn, stamp))
-        self.waypoints_pub.publish(waypoints_msg(rec, scn, stamp))
-        self.path_pub.publish(path_msg(rec, scn, stamp))
-        self.schedule_pub.publish(schedule_msg(rec, scn, stamp))
-        self.plan_in_force = new
-        self.report_replan(first, latency, 'adopted', f'revision {new.revision} from slot {first}: R_ave(window) '
-                           f'{res.avg_rate:.4f}, terminal error {res.terminal_error_m:.3f} m ({res.terminal}), '
-                           f'{res.nit} SQP iterations')
-
-    def report_replan(self, first: int, latency: float, outcome: str, message: str) -> None:
-        self.counts[outcome] += 1
-        rev = self.plan_in_force.revision if self.plan_in_force is not None else 0
-        scheme = str(self.get_parameter('scheme').value)
-        self.status_pub.publish(replan_status_msg(scheme, rev, first, latency, outcome, self.counts, message,
+    def report_replan(self, r: ReplanReport) -> None:
+        self.status_pub.publish(replan_status_msg(str(self.get_parameter('scheme').value), r.revision, r.first_slot,
+                                                  r.latency_s, r.outcome, r.counts, r.message,
                                                   self.get_clock().now().to_msg()))
-        text = f'replan for slot {first}: {outcome} after {latency:.3f} s ({message})'
-        if outcome == 'adopted':
-            self.get_logger().info(text)
-        else:
-            self.get_logger().warning(text)
+        (self.get_logger().info if r.outcome == 'adopted' else self.get_logger().warning)(r.text)
 
     # -- control ----------------------------------------------------------------------
     def on_plan_request(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
@@ -319,12 +196,16 @@ class PlannerNode(Node):
                                    f'violation {p.max_constraint_violation:.3g} ({p.elapsed_s:.1f} s) {p.message}')
 
     def fail(self, scheme: str, message: str, t0: float) -> None:
-        from isac_planner.results import PlannerProgress
         self.get_logger().error(f'planning failed: {message}')
-        self.publish_progress(PlannerProgress(scheme=scheme, phase='failed', outer=0, inner=0,
-                                              avg_rate=float('nan'), penalty=0.0,
-                                              max_constraint_violation=float('nan'),
-                                              elapsed_s=time.monotonic() - t0, message=message))
+        self.publish_progress(failed_progress(scheme, message, time.monotonic() - t0))
+
+    def publish_plan(self, res: Any) -> None:
+        """The latched plan topics of a plan or revision, one stamp (the plant pairs them by it)."""
+        stamp = self.get_clock().now().to_msg()
+        self.profile_pub.publish(control_profile_msg(res, self.scenario, stamp))
+        self.waypoints_pub.publish(waypoints_msg(res, self.scenario, stamp))
+        self.path_pub.publish(path_msg(res, self.scenario, stamp))
+        self.schedule_pub.publish(schedule_msg(res, self.scenario, stamp))
 
     # -- beamforming through the service ------------------------------------------------
     def beamform_via_service(self, positions: np.ndarray, warm_starts: Any = None) -> list:
@@ -334,17 +215,8 @@ class PlannerNode(Node):
             if not self.client.wait_for_service(timeout_sec=timeout):
                 raise BeamformerUnavailable(
                     f'beamformer service /isac_beamformer/solve not available within {timeout:.0f} s')
-        positions = np.asarray(positions, dtype=float)
-        pps = positions.shape[1] if positions.ndim == 3 else 1    # slot paths (P, K, 2) or points (P, 2)
-        req = SolveBeamforming.Request(positions=[point(x, y, self.scenario.altitude)
-                                                  for x, y in positions.reshape(-1, 2)],
-                                       positions_per_slot=pps)
-        if warm_starts is not None and any(w is not None for w in warm_starts):
-            from isac_msgs.msg import SlotBeamforming
-            req.warm_start = [slot_to_msg(w, i, positions[i].reshape(-1, 2)[0], self.scenario) if w is not None
-                              else SlotBeamforming() for i, w in enumerate(warm_starts)]
         done = threading.Event()
-        future = self.client.call_async(req)
+        future = self.client.call_async(solve_request(positions, warm_starts, self.scenario))
         future.add_done_callback(lambda _f: done.set())
         timeout = float(self.get_parameter('call_timeout_s').value)
         while not done.wait(0.5):
@@ -355,13 +227,10 @@ class PlannerNode(Node):
         resp = future.result()
         if resp is None:
             raise BeamformerUnavailable('beamformer call failed (no response)')
-        scn = self.scenario
         try:   # the answer comes from the graph: validated before the planner computes with it
-            validation.solve_response(resp, len(positions), scn.num_antennas, scn.num_users,
-                                      scn.num_targets, self.limits)
+            return slots_from_response(resp, len(positions), self.scenario, self.limits)
         except InputError as exc:
             raise BeamformerUnavailable(f'beamformer answer refused: {exc}') from None
-        return [slot_result_from_msg(s, self.scenario) for s in resp.slots]
 
     # -- planning -----------------------------------------------------------------------
     def run(self) -> None:
@@ -383,26 +252,13 @@ class PlannerNode(Node):
         if res.status == 4:
             self.fail(scheme, res.message, t0)
             return
-        stamp = self.get_clock().now().to_msg()
-        self.profile_pub.publish(control_profile_msg(res, self.scenario, stamp))
-        self.waypoints_pub.publish(waypoints_msg(res, self.scenario, stamp))
-        self.path_pub.publish(path_msg(res, self.scenario, stamp))
-        self.schedule_pub.publish(schedule_msg(res, self.scenario, stamp))
-        from isac_planner.results import INFEASIBLE_PLAN_PREFIX, PlannerProgress
-        c = res.constraints
-        viol = max(0.0, -c.min_gain_margin_rel, c.max_speed / c.v_max - 1.0, c.terminal_error_m) if c else float('nan')
+        self.publish_plan(res)
         if not res.success:
             # published for inspection (and for `isac mission --fly-infeasible`), never called done
             self.get_logger().error(f'plan {scheme} fails its acceptance test: {res.message}')
-            self.publish_progress(PlannerProgress(
-                scheme=scheme, phase='failed', outer=res.nit, inner=0, avg_rate=res.avg_rate, penalty=0.0,
-                max_constraint_violation=viol, elapsed_s=time.monotonic() - t0, converged=False,
-                message=INFEASIBLE_PLAN_PREFIX + res.message))
+            self.publish_progress(final_progress(res, scheme, time.monotonic() - t0))
             return
-        self.publish_progress(PlannerProgress(
-            scheme=scheme, phase='done', outer=res.nit, inner=0, avg_rate=res.avg_rate, penalty=0.0,
-            max_constraint_violation=viol, elapsed_s=time.monotonic() - t0, converged=res.status == 0,
-            message=f'plan published: {res.message}'))
+        self.publish_progress(final_progress(res, scheme, time.monotonic() - t0))
         self.get_logger().info(f'plan {scheme} published: R_ave {res.avg_rate:.4f} bits/s/Hz after '
                                f'{res.nit} outer iterations in {time.monotonic() - t0:.1f} s '
                                f'(status {res.status}: {res.message})')

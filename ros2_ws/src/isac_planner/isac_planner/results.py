@@ -155,3 +155,24 @@ def status_and_message(status: int, report: ConstraintReport, nit: int, max_oute
     if status == 2:
         return 2, 'stopped: a step would lower R_ave, kept the better iterate'
     return status, f'outer-iteration cap {max_outer} reached'
+
+
+def failed_progress(scheme: str, message: str, elapsed_s: float) -> PlannerProgress:
+    """The progress report of a planning run that produced no plan."""
+    return PlannerProgress(scheme=scheme, phase='failed', outer=0, inner=0, avg_rate=float('nan'), penalty=0.0,
+                           max_constraint_violation=float('nan'), elapsed_s=elapsed_s, message=message)
+
+
+def final_progress(res: PlanResult, scheme: str, elapsed_s: float) -> PlannerProgress:
+    """The last progress report of a published plan: phase 'done' when it passes its acceptance
+    test, else 'failed' with :data:`INFEASIBLE_PLAN_PREFIX`; the violation is the largest of the
+    relative gain shortfall (38c), the relative overspeed (38b) and the terminal error (38e) [m]."""
+    c = res.constraints
+    viol = max(0.0, -c.min_gain_margin_rel, c.max_speed / c.v_max - 1.0, c.terminal_error_m) if c else float('nan')
+    if not res.success:
+        return PlannerProgress(scheme=scheme, phase='failed', outer=res.nit, inner=0, avg_rate=res.avg_rate,
+                               penalty=0.0, max_constraint_violation=viol, elapsed_s=elapsed_s, converged=False,
+                               message=INFEASIBLE_PLAN_PREFIX + res.message)
+    return PlannerProgress(scheme=scheme, phase='done', outer=res.nit, inner=0, avg_rate=res.avg_rate, penalty=0.0,
+                           max_constraint_violation=viol, elapsed_s=elapsed_s, converged=res.status == 0,
+                           message=f'plan published: {res.message}')

@@ -1,0 +1,214 @@
+"""The planner node's receding-horizon replanning without rclpy (the window problem itself is
+:mod:`.receding`): which slot boundaries to replan for, the state predicted there, the deadline
+check and the bookkeeping of outcomes (docs/ARCHITECTURE.md, "Receding-horizon replanning").
+
+Once the plan is published, every ``every_slots``-th slot boundary tau_s entered by the vehicle
+(its plan time: the latest odometry stamp) starts a replan for the next boundary tau_{s+1}: the
+state predicted there (``prediction``: 'tracking', the plan in force there plus the present
+tracking error, or 'model', the model rolled out from the measurement), the window of
+``horizon_slots`` slots solved warm from the plan in force, published as the next revision
+(first_slot s + 1) -- only if the vehicle is still ``deadline_margin_s`` of plan time before
+tau_{s+1}.  A late replan is dropped (the plan in force stays) and counted, as is a failed one.
+No replan once fewer than ``min_window_slots`` slots would remain after the boundary.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Any, Callable, Optional
+
+from isac_common.scenario import Scenario
+from isac_common.simtime import slot_of
+
+from .options import PlannerOptions
+
+__all__ = ['ReplanSettings', 'check_planner_config', 'replan_action', 'late_reason', 'ReplanReport',
+           'ReplanSession']
+
+SCHEMES = ('P0', 'P1', 'P2')
+
+
+@dataclass(frozen=True)
+class ReplanSettings:
+    """The node's ``replan_*`` parameters (read-only: fixed for the mission)."""
+
+    every_slots: int = 1
+    horizon_slots: int = 10
+    min_window_slots: int = 3
+    prediction: str = 'tracking'
+    sqp_maxiter: int = 10
+    deadline_margin_s: float = 0.05
+    extra_delay_s: float = 0.0        # test parameter: wall seconds added before the deadline check
+    delay_attempt: int = 0            # test parameter: only the n-th attempt is delayed (0: every one)
+
+    @classmethod
+    def from_params(cls, value: Callable[[str], Any]) -> 'ReplanSettings':
+        """From a parameter getter (``value('replan_every_slots')`` ...)."""
+        return cls(every_slots=int(value('replan_every_slots')), horizon_slots=int(value('replan_horizon_slots')),
+                   min_window_slots=int(value('replan_min_window_slots')),
+                   prediction=str(value('replan_prediction')), sqp_maxiter=int(value('replan_sqp_maxiter')),
+                   deadline_margin_s=float(value('replan_deadline_margin_s')),
+                   extra_delay_s=float(value('replan_extra_delay_s')),
+                   delay_attempt=int(value('replan_delay_attempt')))
+
+
+def check_planner_config(scheme: str, replan: str, settings: ReplanSettings) -> None:
+    """ValueError naming the first parameter of the planner that cannot work."""
+    if scheme not in SCHEMES:
+        raise ValueError(f'scheme must be P0, P1 or P2, not {scheme!r}')
+    if replan not in ('off', 'receding'):
+        raise ValueError(f"replan must be 'off' or 'receding', not {replan!r}")
+    if settings.prediction not in ('tracking', 'model'):
+        raise ValueError("replan_prediction must be 'tracking' or 'model'")
+    if replan == 'receding' and scheme == 'P0':
+        raise ValueError('replan receding needs a dynamic scheme (P1 or P2), not P0')
+    for name in ('every_slots', 'horizon_slots', 'sqp_maxiter', 'min_window_slots'):
+        if getattr(settings, name) < 1:
+            raise ValueError(f'replan_{name} must be >= 1')
+
+
+def replan_action(slot: int, num_slots: int, settings: ReplanSettings) -> str:
+    """What the vehicle's entering slot ``slot`` (boundary tau_slot) asks for: 'replan' (for the
+    boundary tau_{slot+1}), 'skip' (not a K-th boundary) or 'stop' (too little mission left)."""
+    if num_slots - (slot + 1) < settings.min_window_slots:
+        return 'stop'
+    return 'replan' if slot % settings.every_slots == 0 else 'skip'
+
+
+def late_reason(now: float, margin_s: float, first: int, slot_dur: float) -> Optional[str]:
+    """Why a replan for boundary tau_first is too late with the vehicle at plan time ``now``, or None."""
+    tau = first * slot_dur
+    if now + margin_s <= tau:
+        return None
+    return (f'missed the boundary of slot {first} (t = {tau:.3f} s): vehicle at t = {now:.3f} s, '
+            f'margin {margin_s:.3f} s; the plan in force stays')
+
+
+@dataclass
+class ReplanReport:
+    """The outcome of one replan (a PlannerStatus of phase 'replanning')."""
+
+    first_slot: int
+    latency_s: float
+    outcome: str                       # 'adopted', 'late' or 'failed'
+    message: str
+    revision: int                      # the revision in force after it
+    counts: dict
+
+    @property
+    def text(self) -> str:
+        return (f'replan for slot {self.first_slot}: {self.outcome} after {self.latency_s:.3f} s '
+                f'({self.message})')
+
+
+class ReplanSession:
+    """Odometry bookkeeping (plan time, slot entered) from the executor's thread, and the replan
+    loop in a thread of its own; ``publish(record)`` puts a revision on the plan topics,
+    ``report(ReplanReport)`` tells the graph, ``debug(text)`` takes a failed replan's traceback."""
+
+    def __init__(self, scn: Scenario, settings: ReplanSettings, options: Callable[[], PlannerOptions]) -> None:
+        self.scn, self.settings, self.options = scn, settings, options
+        self._cv = threading.Condition()
+        self.odom: Any = None                 # latest odometry (message, plan time)
+        self.odom_slot = -1                   # slot of the latest odometry sample (P once the horizon is over)
+        self.counts = dict(adopted=0, late=0, failed=0)
+        self.attempts = 0                     # replans started
+        self.plan_in_force: Any = None
+
+    # -- the executor's side --------------------------------------------------------------------
+    def observe(self, msg: Any, t: float) -> None:
+        """A (validated) odometry sample at plan time ``t``; older samples than the latest are ignored."""
+        if t < -1e-9:
+            return
+        scn = self.scn
+        with self._cv:
+            if self.odom is not None and t < self.odom[1]:
+                return
+            self.odom = (msg, t)
+            s = slot_of(t, scn.slot_duration_s, scn.num_slots) if t < scn.horizon_s - 1e-9 else scn.num_slots
+            if s > self.odom_slot:
+                self.odom_slot = s
+                self._cv.notify_all()
+
+    def plan_time(self) -> float:
+        with self._cv:
+            return self.odom[1] if self.odom is not None else -math.inf
+
+    def wake(self) -> None:
+        with self._cv:
+            self._cv.notify_all()
+
+    # -- the replan thread ------------------------------------------------------------------------
+    def begin(self, res: Any) -> None:
+        """Revision 0 in force: the published plan (a P1 / P2 PlanResult)."""
+        from .algorithm1 import steps_per_slot
+        from .planner import make_model
+        from .receding import initial_plan_in_force
+        self.plan_in_force = initial_plan_in_force(res)
+        self.model, _ = make_model(self.scn, res.scheme)
+        self.K = steps_per_slot(self.scn)
+        self.nominal = self.plan_in_force.boundary_states(self.model, self.scn.slot_duration_s, self.K)
+
+    def loop(self, stop: threading.Event, publish: Callable[[Any], None], report: Callable[[ReplanReport], None],
+             debug: Callable[[str], None]) -> None:
+        done = -1
+        while not stop.is_set():
+            with self._cv:
+                while not stop.is_set() and self.odom_slot <= done:
+                    self._cv.wait(0.5)
+                if stop.is_set():
+                    return
+                s, (odom, t_meas) = self.odom_slot, self.odom
+            done = s
+            action = replan_action(s, self.scn.num_slots, self.settings)
+            if action == 'stop':
+                return
+            if action == 'skip':
+                continue
+            try:
+                self.replan_once(s + 1, odom, t_meas, stop, publish, report)
+            except Exception as exc:  # a replan error is a failed replan, never a dead thread
+                debug(traceback.format_exc())
+                report(self._record(s + 1, 0.0, 'failed', f'{type(exc).__name__}: {exc}'))
+
+    def replan_once(self, first: int, odom: Any, t_meas: float, stop: threading.Event,
+                    publish: Callable[[Any], None], report: Callable[[ReplanReport], None]) -> None:
+        """One replan for the boundary tau_first (module docstring); publishes or drops it."""
+        from .conversions import state_from_odometry
+        from .receding import predict_state, predict_tracking, replan_window, revision_result, window_options
+        t0 = time.monotonic()
+        self.attempts += 1
+        attempt, scn, cfg, pif = self.attempts, self.scn, self.settings, self.plan_in_force
+        Ts = scn.slot_duration_s
+        tau = first * Ts
+        x_meas = state_from_odometry(self.model.nx, odom)
+        if cfg.prediction == 'model':
+            x_pred = predict_state(self.model, x_meas, pif.slot_controls(first - 1), tau - t_meas,
+                                   float(scn.vehicle_params().integration_step_s))
+        else:
+            x_pred = predict_tracking(self.model, pif, x_meas, t_meas, tau, Ts, self.K)
+        opts = window_options(self.options(), cfg.sqp_maxiter)
+        res = replan_window(scn, self.model, pif, self.nominal, x_pred, first, cfg.horizon_slots, opts)
+        if cfg.extra_delay_s > 0 and cfg.delay_attempt in (0, attempt):
+            stop.wait(cfg.extra_delay_s)
+        latency = time.monotonic() - t0
+        if not res.success:
+            report(self._record(first, latency, 'failed', res.message))
+            return
+        late = late_reason(self.plan_time(), cfg.deadline_margin_s, first, Ts)
+        if late:
+            report(self._record(first, latency, 'late', late))
+            return
+        publish(revision_result(res.plan, self.model, scn))
+        self.plan_in_force = res.plan
+        report(self._record(first, latency, 'adopted', f'revision {res.plan.revision} from slot {first}: R_ave(window) '
+                            f'{res.avg_rate:.4f}, terminal error {res.terminal_error_m:.3f} m ({res.terminal}), '
+                            f'{res.nit} SQP iterations'))
+
+    def _record(self, first: int, latency: float, outcome: str, message: str) -> ReplanReport:
+        self.counts[outcome] += 1
+        rev = self.plan_in_force.revision if self.plan_in_force is not None else 0
+        return ReplanReport(first, latency, outcome, message, rev, dict(self.counts))

@@ -1,0 +1,80 @@
+"""The planner node's replanning bookkeeping without a graph (isac_planner.replan_session): which
+boundaries are replanned for, the deadline, odometry taken in plan-time order, the parameter
+checks; the measured state read back from the plant's own odometry message."""
+import threading
+
+import numpy as np
+import pytest
+
+from isac_common.scenario import load_scenario
+from isac_planner.options import PlannerOptions
+from isac_planner.replan_session import (ReplanSession, ReplanSettings, check_planner_config, late_reason,
+                                         replan_action)
+
+
+def test_replans_every_kth_boundary_until_the_window_is_too_short():
+    cfg = ReplanSettings(every_slots=2, min_window_slots=3)
+    actions = [replan_action(s, 10, cfg) for s in range(10)]
+    # slot s replans for boundary s + 1, which leaves 10 - (s + 1) slots: at least 3 up to s = 6
+    assert actions == ['replan', 'skip', 'replan', 'skip', 'replan', 'skip', 'replan', 'stop', 'stop', 'stop']
+
+
+def test_a_replan_is_late_within_the_margin_of_its_boundary():
+    assert late_reason(now=2.94, margin_s=0.05, first=3, slot_dur=1.0) is None
+    reason = late_reason(now=2.96, margin_s=0.05, first=3, slot_dur=1.0)
+    assert 'slot 3' in reason and 't = 3.000 s' in reason and 'the plan in force stays' in reason
+
+
+@pytest.mark.parametrize('scheme, replan, cfg, word', [
+    ('P3', 'off', ReplanSettings(), 'scheme'),
+    ('P1', 'sometimes', ReplanSettings(), 'replan'),
+    ('P1', 'receding', ReplanSettings(prediction='oracle'), 'replan_prediction'),
+    ('P0', 'receding', ReplanSettings(), 'dynamic scheme'),
+    ('P2', 'receding', ReplanSettings(horizon_slots=0), 'replan_horizon_slots'),
+])
+def test_config_errors_name_their_parameter(scheme, replan, cfg, word):
+    with pytest.raises(ValueError, match=word):
+        check_planner_config(scheme, replan, cfg)
+
+
+def test_settings_read_from_the_node_parameter_names():
+    names = {}
+    cfg = ReplanSettings.from_params(lambda name: names.setdefault(name, 7))
+    assert set(names) == {'replan_' + f for f in ReplanSettings.__dataclass_fields__}
+    assert cfg.every_slots == 7 and cfg.deadline_margin_s == 7.0
+    check_planner_config('P0', 'off', ReplanSettings())
+
+
+def test_odometry_in_plan_time_order_wakes_the_loop_once_per_slot():
+    scn = load_scenario('quick')
+    Ts = scn.slot_duration_s
+    session = ReplanSession(scn, ReplanSettings(), PlannerOptions)
+    assert session.plan_time() == -np.inf
+    session.observe('before the start', -0.5)              # sim time before the plan's t = 0: ignored
+    assert session.odom is None
+    for t in (0.2 * Ts, 1.1 * Ts, 0.5 * Ts):               # the last one is older: ignored
+        session.observe(t, t)
+    assert session.plan_time() == pytest.approx(1.1 * Ts) and session.odom_slot == 1
+    session.observe('end', scn.horizon_s)
+    assert session.odom_slot == scn.num_slots
+
+
+def test_loop_stops_when_too_little_mission_is_left():
+    scn = load_scenario('quick')
+    session = ReplanSession(scn, ReplanSettings(min_window_slots=scn.num_slots), PlannerOptions)
+    calls = []
+    session.observe('odom', 0.0)
+    t = threading.Thread(target=session.loop, args=(threading.Event(), calls.append, calls.append, calls.append))
+    t.start()
+    t.join(5.0)
+    assert not t.is_alive() and calls == []
+
+
+def test_measured_state_reads_the_plants_odometry_back():
+    pytest.importorskip('nav_msgs.msg')
+    from isac_planner.conversions import state_from_odometry
+    from uav_dynamics_sim.conversions import odometry_msg, stamp
+    x = np.array([410.0, -25.0, 3.0, -4.0, 0.2, -0.15, 0.7, 0.01, -0.02, 0.03])
+    odom = odometry_msg(x, stamp(1.5), 100.0)
+    np.testing.assert_allclose(state_from_odometry(10, odom), x, atol=1e-12)
+    np.testing.assert_allclose(state_from_odometry(4, odom), x[:4], atol=0)
