@@ -41,57 +41,64 @@ if AVAILABLE:
         """The inversion ``_equations.eq6_trim_attitude`` for scalars (the controller's inner call)."""
         return _eq6_trim_attitude(ax, ay, vx, vy, yaw, bmax, p)
 
-    _EQ3_KIN = eq.EQ3_KIN
-    _EQ3_ACC_ROWS = eq.EQ3_ACC_ROWS
-    _EQ3_JAC = eq.EQ3_JAC
-    _EQ6_KIN = eq.EQ6_KIN
-    _EQ6_ACC_ROWS = eq.EQ6_ACC_ROWS
-    _EQ6_JAC = eq.EQ6_JAC
+    # The tables of _equations as index arrays: kinematic rows (row, state), acceleration rows, and
+    # the sparsity of A = dh/dx and B = dh/du (matrix, row, col), as in the numpy API.
+    _KIN3 = np.array(eq.EQ3_KIN, dtype=np.int64)
+    _KIN6 = np.array(eq.EQ6_KIN, dtype=np.int64)
+    _ACC3 = np.array(eq.EQ3_ACC_ROWS, dtype=np.int64)
+    _ACC6 = np.array(eq.EQ6_ACC_ROWS, dtype=np.int64)
+    _JAC3 = np.array(eq.EQ3_JAC, dtype=np.int64)
+    _JAC6 = np.array(eq.EQ6_JAC, dtype=np.int64)
+    _NJAC_MAX = max(len(eq.EQ3_JAC), len(eq.EQ6_JAC))
+
+    @_jit
+    def _scatter_rhs(x, a, kin, rows, out):
+        """out = h(x, u) from the accelerations ``a``: the kinematic rows copy the state's rates."""
+        for e in range(kin.shape[0]):
+            out[kin[e, 0]] = x[kin[e, 1]]
+        for e in range(rows.shape[0]):
+            out[rows[e]] = a[e]
 
     @_jit
     def rhs_into(mid, x, u, p, out):
         """out = h(x, u) for one state (eq. 13 if mid == 0, eq. 36 if 1, the saturated plant if 2)."""
         if mid == 0:
-            a = _eq3_accel(x[2], x[3], u[0], u[1], p)
-            for k in range(len(_EQ3_KIN)):
-                out[_EQ3_KIN[k][0]] = x[_EQ3_KIN[k][1]]
-            for k in range(len(_EQ3_ACC_ROWS)):
-                out[_EQ3_ACC_ROWS[k]] = a[k]
+            _scatter_rhs(x, _eq3_accel(x[2], x[3], u[0], u[1], p), _KIN3, _ACC3, out)
+        elif mid == 1:
+            _scatter_rhs(x, _eq6_accel(x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], u[0], u[1], u[2], p),
+                         _KIN6, _ACC6, out)
         else:
-            if mid == 1:
-                a = _eq6_accel(x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], u[0], u[1], u[2], p)
-            else:
-                a = _eq6_accel_plant(x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], u[0], u[1], u[2], p)
-            for k in range(len(_EQ6_KIN)):
-                out[_EQ6_KIN[k][0]] = x[_EQ6_KIN[k][1]]
-            for k in range(len(_EQ6_ACC_ROWS)):
-                out[_EQ6_ACC_ROWS[k]] = a[k]
+            _scatter_rhs(x, _eq6_accel_plant(x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], u[0], u[1], u[2], p),
+                         _KIN6, _ACC6, out)
+
+    @_jit
+    def _partials_into(mid, x, u, p, vals):
+        """The non-trivial partials (ordered as the EQ*_JAC table) into ``vals``."""
+        if mid == 0:
+            d = _eq3_partials(x[2], x[3], u[0], u[1], p)
+            for k in range(len(d)):
+                vals[k] = d[k]
+        else:
+            d = _eq6_partials(x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], u[0], u[1], u[2], p)
+            for k in range(len(d)):
+                vals[k] = d[k]
 
     @_jit
     def jac_into(mid, x, u, p, A, B):
         """A = dh/dx, B = dh/du for one state (overwrites A and B)."""
+        kin = _KIN3 if mid == 0 else _KIN6
+        jac = _JAC3 if mid == 0 else _JAC6
+        vals = np.empty(_NJAC_MAX)
+        _partials_into(mid, x, u, p, vals)
         A[:, :] = 0.0
         B[:, :] = 0.0
-        if mid == 0:
-            d = _eq3_partials(x[2], x[3], u[0], u[1], p)
-            for k in range(len(_EQ3_KIN)):
-                A[_EQ3_KIN[k][0], _EQ3_KIN[k][1]] = 1.0
-            for k in range(len(_EQ3_JAC)):
-                m, r, c = _EQ3_JAC[k]
-                if m == 0:
-                    A[r, c] = d[k]
-                else:
-                    B[r, c] = d[k]
-        else:
-            d = _eq6_partials(x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], u[0], u[1], u[2], p)
-            for k in range(len(_EQ6_KIN)):
-                A[_EQ6_KIN[k][0], _EQ6_KIN[k][1]] = 1.0
-            for k in range(len(_EQ6_JAC)):
-                m, r, c = _EQ6_JAC[k]
-                if m == 0:
-                    A[r, c] = d[k]
-                else:
-                    B[r, c] = d[k]
+        for e in range(kin.shape[0]):
+            A[kin[e, 0], kin[e, 1]] = 1.0
+        for e in range(jac.shape[0]):
+            if jac[e, 0] == 0:
+                A[jac[e, 1], jac[e, 2]] = vals[e]
+            else:
+                B[jac[e, 1], jac[e, 2]] = vals[e]
 
     @_jit
     def _rk4_core(mid, x, u, h, p, dist, xn, k, xt):
@@ -161,25 +168,6 @@ if AVAILABLE:
             for _ in range(K):
                 _rk4_core(mid, xs[s], u, h, p, dist, xs[s + 1], k, xt)
                 s += 1
-
-    # Sparsity of A = dh/dx and B = dh/du as index arrays (from the same tables as the numpy API).
-    _KIN3 = np.array(eq.EQ3_KIN, dtype=np.int64)
-    _KIN6 = np.array(eq.EQ6_KIN, dtype=np.int64)
-    _JAC3 = np.array(eq.EQ3_JAC, dtype=np.int64)
-    _JAC6 = np.array(eq.EQ6_JAC, dtype=np.int64)
-    _NJAC_MAX = max(len(eq.EQ3_JAC), len(eq.EQ6_JAC))
-
-    @_jit
-    def _partials_into(mid, x, u, p, vals):
-        """The non-trivial partials (ordered as the EQ*_JAC table) into ``vals``."""
-        if mid == 0:
-            d = _eq3_partials(x[2], x[3], u[0], u[1], p)
-            for k in range(len(_EQ3_JAC)):
-                vals[k] = d[k]
-        else:
-            d = _eq6_partials(x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], u[0], u[1], u[2], p)
-            for k in range(len(_EQ6_JAC)):
-                vals[k] = d[k]
 
     @_jit
     def rk4_rollout_sens(mid, x0, controls, K, h, p, xs, Ad, Bd):

@@ -181,12 +181,8 @@ def rollout(model, x0, controls, slot_duration: float, steps_per_slot: int, back
         _kernels.rk4_rollout(model.model_id, x0, controls, K, dt, model.p, xs)
     else:
         xs[0] = x0
-        s = 0
-        for j in range(P):
-            u = controls[j]
-            for _ in range(K):
-                xs[s + 1] = rk4_step(model, xs[s], u, dt)
-                s += 1
+        for s, u in enumerate(np.repeat(controls, K, axis=0)):      # (39): u held over the slot's K steps
+            xs[s + 1] = rk4_step(model, xs[s], u, dt)
     return Rollout(t=_time_grid(P, K, T), x=xs, slot_of_step=np.repeat(np.arange(P), K), controls=controls,
                    slot_duration=T, steps_per_slot=K, dt=dt, model_name=model.name, backend=be)
 
@@ -209,11 +205,7 @@ def rollout_with_sensitivities(model, x0, controls, slot_duration: float, steps_
         _kernels.rk4_rollout_sens(model.model_id, x0, controls, K, dt, model.p, xs, Ad, Bd)
     else:
         xs[0] = x0
-        s = 0
-        for j in range(P):
-            u = controls[j]
-            for _ in range(K):
-                xs[s + 1], Ad[s], Bd[s] = rk4_step_with_jacobians(model, xs[s], u, dt)
-                s += 1
+        for s, u in enumerate(np.repeat(controls, K, axis=0)):
+            xs[s + 1], Ad[s], Bd[s] = rk4_step_with_jacobians(model, xs[s], u, dt)
     return Rollout(t=_time_grid(P, K, T), x=xs, slot_of_step=np.repeat(np.arange(P), K), controls=controls,
                    slot_duration=T, steps_per_slot=K, dt=dt, model_name=model.name, backend=be, A_k=Ad, B_k=Bd)
