@@ -5,17 +5,11 @@ import numpy as np
 import pytest
 
 from isac_beamformer import channel
-from isac_common.scenario import load_scenario
 
 from isac_planner import PenaltyOptions, PlannerOptions, plan
 from isac_planner.trajectory import stack_beams
 from quick_plans import (OPTS, check_plan_meets_every_constraint, check_rate_history_and_progress,
                          planned)
-
-
-@pytest.fixture(scope='module')
-def scn():
-    return load_scenario('quick')
 
 
 @pytest.mark.parametrize('scheme', ['P1'])

@@ -4,16 +4,10 @@ P0 and P1 are in test_plan.py; quick_plans.py plans each once per test process."
 import numpy as np
 import pytest
 
-from isac_common.scenario import load_scenario
 from uav_dynamics_sim.models import SixDofModel
 
 from flyable import assert_flyable
 from quick_plans import check_plan_meets_every_constraint, check_rate_history_and_progress, planned
-
-
-@pytest.fixture(scope='module')
-def scn():
-    return load_scenario('quick')
 
 
 @pytest.mark.parametrize('scheme', ['P2'])

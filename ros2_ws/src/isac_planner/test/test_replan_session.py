@@ -6,7 +6,6 @@ import threading
 import numpy as np
 import pytest
 
-from isac_common.scenario import load_scenario
 from isac_planner.options import PlannerOptions
 from isac_planner.replan_session import (ReplanSession, ReplanSettings, check_planner_config, late_reason,
                                          replan_action)
@@ -45,8 +44,7 @@ def test_settings_read_from_the_node_parameter_names():
     check_planner_config('P0', 'off', ReplanSettings())
 
 
-def test_odometry_in_plan_time_order_wakes_the_loop_once_per_slot():
-    scn = load_scenario('quick')
+def test_odometry_in_plan_time_order_wakes_the_loop_once_per_slot(scn):
     Ts = scn.slot_duration_s
     session = ReplanSession(scn, ReplanSettings(), PlannerOptions)
     assert session.plan_time() == -np.inf
@@ -59,8 +57,7 @@ def test_odometry_in_plan_time_order_wakes_the_loop_once_per_slot():
     assert session.odom_slot == scn.num_slots
 
 
-def test_loop_stops_when_too_little_mission_is_left():
-    scn = load_scenario('quick')
+def test_loop_stops_when_too_little_mission_is_left(scn):
     session = ReplanSession(scn, ReplanSettings(min_window_slots=scn.num_slots), PlannerOptions)
     calls = []
     session.observe('odom', 0.0)
