@@ -1,7 +1,9 @@
 """The planner node's replanning bookkeeping without a graph (isac_planner.replan_session): which
 boundaries are replanned for, the deadline, odometry taken in plan-time order, the parameter
-checks; the measured state read back from the plant's own odometry message."""
+checks; the measured state read back from the plant's own odometry message; the beamformer request
+and the refusal of a short answer; the final progress of a run."""
 import threading
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -75,3 +77,31 @@ def test_measured_state_reads_the_plants_odometry_back():
     odom = odometry_msg(x, stamp(1.5), 100.0)
     np.testing.assert_allclose(state_from_odometry(10, odom), x, atol=1e-12)
     np.testing.assert_allclose(state_from_odometry(4, odom), x[:4], atol=0)
+
+
+def test_beamformer_request_and_a_short_answer_refused(scn):
+    pytest.importorskip('isac_msgs.srv')
+    from isac_common.errors import InputError
+    from isac_common.limits import DEFAULT_LIMITS
+    from isac_msgs.srv import SolveBeamforming
+    from isac_planner.conversions import slots_from_response, solve_request
+    paths = np.arange(3 * 4 * 2, dtype=float).reshape(3, 4, 2)          # P = 3 slots, K = 4 points each
+    req = solve_request(paths, [None, None, None], scn)
+    assert req.positions_per_slot == 4 and len(req.positions) == 12 and len(req.warm_start) == 0
+    assert [(p.x, p.y, p.z) for p in req.positions[4:5]] == [(8.0, 9.0, scn.altitude)]
+    assert solve_request(paths[:, 0], None, scn).positions_per_slot == 1
+    with pytest.raises(InputError, match='slots'):                        # 0 slots for 3: refused, not used
+        slots_from_response(SolveBeamforming.Response(), 3, scn, DEFAULT_LIMITS)
+
+
+def test_final_progress_is_done_only_for_an_accepted_plan():
+    from isac_planner.results import INFEASIBLE_PLAN_PREFIX, failed_progress, final_progress
+    c = SimpleNamespace(min_gain_margin_rel=-0.02, max_speed=31.0, v_max=30.0, terminal_error_m=0.01)
+    res = SimpleNamespace(success=False, status=3, nit=4, avg_rate=5.5, message='gain', constraints=c)
+    p = final_progress(res, 'P2', 1.0)
+    assert p.phase == 'failed' and p.message == INFEASIBLE_PLAN_PREFIX + 'gain' and not p.converged
+    assert p.max_constraint_violation == pytest.approx(1 / 30)           # overspeed 31/30 - 1 is the largest
+    res.success, res.status = True, 0
+    p = final_progress(res, 'P2', 1.0)
+    assert p.phase == 'done' and p.message.startswith('plan published') and p.converged and p.outer == 4
+    assert np.isnan(failed_progress('P1', 'no beamformer', 2.0).avg_rate)

@@ -94,3 +94,28 @@ def test_beam_gate_releases_on_beams_and_flies_on_after_its_timeout():
 def test_samples_at_decimation_last_step_and_every_boundary():
     due = [k for k in range(1, 26) if sample_due(k, 25, 10, k / 8)]
     assert due == [8, 10, 16, 20, 24, 25]
+
+
+def test_sample_and_status_messages_of_the_flown_state(params):
+    """The samples carry the simulator's state and sim time; the rotors' xi^2 stay in [0, xi_max^2]
+    (a demand of 50 U_max saturates them); the status mirrors the revision record."""
+    pytest.importorskip('nav_msgs.msg')
+    from uav_dynamics_sim.conversions import flight_status_msg, sample_msgs, stamp
+    from uav_dynamics_sim.plant import PlantSimulator
+    from uds_test_helpers import P2_X0
+    sim = PlantSimulator(P2_X0, params, t0=0.0)
+    clock, odom, control = sample_msgs(sim, 100.0)
+    assert control is None and clock.clock == stamp(0.0) and odom.pose.pose.position.z == 100.0
+    sim.step(u_override=[50.0 * u for u in params.u_max])
+    clock, odom, control = sample_msgs(sim, 100.0)
+    assert odom.header.stamp == clock.clock == control.header.stamp == stamp(sim.t)
+    assert (odom.pose.pose.position.x, odom.twist.twist.linear.y) == (sim.x[0], sim.x[3])
+    xi = np.asarray(control.rotor_speeds_squared)
+    raw = sim.model.rotor_speeds_squared(sim.x, sim.last_applied)
+    assert np.any(raw < 0.0) or np.any(raw > params.max_rotor_speed_squared)     # the clip is exercised
+    assert np.all(xi >= 0.0) and np.all(xi <= params.max_rotor_speed_squared)
+    record = SimpleNamespace(revision=2, adopted=[(0, 0.0), (2, 3.0)], refused=1)
+    st = flight_status_msg('flying', 3.0, float('nan'), 'x', 10.0, record, sim)
+    assert (st.plan_revision, list(st.adopted_revisions), list(st.adoption_times_s), st.revisions_refused) == \
+        (2, [0, 2], [0.0, 3.0], 1)
+    assert st.header.stamp == stamp(3.0) and st.horizon_s == 10.0 and st.saturation_time_s > 0
