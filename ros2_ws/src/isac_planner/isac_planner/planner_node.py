@@ -117,6 +117,7 @@ class PlannerNode(Node):
         self.client = self.create_client(SolveBeamforming, topics.SOLVE_BEAMFORMING, callback_group=self.group)
         self.create_service(Trigger, '~/plan', self.on_plan_request, callback_group=self.group)
         self.replan = ReplanSession(self.scenario, settings, self.options)
+        self.drops = validation.DropLog(self.get_logger())     # bad messages: logged once a topic, dropped
         self.replan_thread: Optional[threading.Thread] = None
         if self.replan_mode == 'receding':
             from nav_msgs.msg import Odometry
@@ -143,8 +144,6 @@ class PlannerNode(Node):
         try:
             validation.odometry_position(msg)
         except InputError as exc:
-            if not hasattr(self, 'drops'):
-                self.drops = validation.DropLog(self.get_logger())
             self.drops.drop(topics.ODOMETRY, exc)
             return
         self.replan.observe(msg, plan_time(msg.header.stamp))

@@ -31,7 +31,8 @@ from uav_dynamics_sim.disturbances import Disturbances
 from uav_dynamics_sim.flight_loop import BeamGate, Pacer, run_flight
 from uav_dynamics_sim.plan_adoption import Adoptions, ReadyRevision, RevisionIntake
 from uav_dynamics_sim.plant import PlantSimulator
-from isac_common import topics
+from isac_common import topics, validation
+from isac_common.errors import InputError
 from isac_common.node_runtime import run_node
 from isac_common.qos import qos_for
 from isac_common.simtime import slot_of
@@ -88,6 +89,7 @@ class PlantNode(Node):
         self.flight_thread: Optional[threading.Thread] = None
         self.stop_event = threading.Event()
         self.intake, self.adoptions = RevisionIntake(), Adoptions()
+        self.drops = validation.DropLog(self.get_logger())     # bad messages: logged once a topic, dropped
         pub = lambda typ, name: self.create_publisher(typ, name, qos_for(name))  # noqa: E731
         self.clock_pub, self.odom_pub = pub(Clock, topics.CLOCK), pub(Odometry, topics.ODOMETRY)
         self.control_pub, self.status_pub = pub(ControlInput, topics.CONTROL), pub(FlightStatus, topics.FLIGHT_STATUS)
@@ -206,14 +208,10 @@ class PlantNode(Node):
         self.publish_status('flying', t_rel, float('nan'), f'flying plan revision {rev} from slot {first}', sim)
 
     def on_beams(self, msg: SlotBeamforming) -> None:
-        from isac_common import validation
-        from isac_common.errors import InputError
         scn = self.scenario
         try:   # a hostile slot index (say 4e9) must not release the lock-step of every slot
             validation.slot_beams(msg, scn.num_antennas, scn.num_users, scn.num_slots, self.limits)
         except InputError as exc:
-            if not hasattr(self, 'drops'):
-                self.drops = validation.DropLog(self.get_logger())
             self.drops.drop(topics.BEAMFORMING, exc)
             return
         self.beams.release(int(msg.slot))
