@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+# tests/ (graph.py) and tests/helpers/ (test-local modules) importable from every test module
+sys.path.insert(0, str(Path(__file__).resolve().parent / 'helpers'))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from graph import Graph, TestNode  # noqa: E402
 
@@ -66,20 +68,29 @@ def graph(test_node, tmp_path):
 # about that order: with parallel processes (`make test`: pytest-xdist, --dist loadfile) they
 # start first, so that no long module begins last and runs alone. Every other module keeps its
 # collection order after them. Only the order changes, never what runs.
-_LONGEST_FIRST = (
-    'ros2_ws/src/isac_planner/test/test_plan.py',
-    'ros2_ws/src/isac_planner/test/test_plan_p2.py',
-    'tests/test_mission.py',
+_LONGEST_FIRST = (   # module totals of a `pytest --durations=0` run, longest first (2026-12-18)
     'tests/test_hostile.py',
-    'tests/test_mission_infeasible.py',
-    'tests/test_replan.py',
-    'tests/test_beamformer_node.py',
-    'tests/test_cli_topic.py',
-    'tests/test_planner_node.py',
+    'tests/test_mission.py',
+    'ros2_ws/src/isac_beamformer/test/test_slot_solver.py',
+    'tests/test_analyze.py',
     'ros2_ws/src/isac_planner/test/test_acceptance.py',
-    'tests/test_recorder.py',
-    'tests/test_harness_roundtrip.py',
+    'tests/test_cli_topic.py',
+    'ros2_ws/src/isac_planner/test/test_plan.py',
+    'tests/test_hostile_mission.py',
+    'tests/test_mission_infeasible.py',
+    'tests/test_beamformer_node.py',
+    'ros2_ws/src/isac_planner/test/test_plan_p2.py',
+    'tests/test_cli_bag.py',
+    'ros2_ws/src/isac_beamformer/test/test_slot_integrated.py',
     'tests/test_plant.py',
+    'tests/test_recorder.py',
+    'tests/test_planner_node.py',
+    'tests/test_outputs.py',
+    'tests/test_cli_pub_record.py',
+    'tests/test_replan.py',
+    'ros2_ws/src/isac_common/test/test_fuzz.py',
+    'tests/test_cli_voice.py',
+    'ros2_ws/src/isac_bringup/test/test_animation.py',
 )
 
 

@@ -7,7 +7,6 @@ import hashlib
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +14,6 @@ import pytest
 
 from graph import ISAC, ROOT
 
-sys.path.insert(0, str(Path(__file__).parent / 'helpers'))
 import synthetic_bag as syn  # noqa: E402
 
 from isac_bringup import analyze  # noqa: E402

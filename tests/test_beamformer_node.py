@@ -1,6 +1,5 @@
 """Graph tests of the beamformer node (service + beams in force) and the sensing monitor."""
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +8,6 @@ from geometry_msgs.msg import Point
 
 from graph import latched_qos
 
-sys.path.insert(0, str(Path(__file__).resolve().parent / 'helpers'))
 from paper_formulas import beams_gains, paper_rates  # noqa: E402
 
 POSITIONS = [(450.0, 525.0), (500.0, 420.0), (550.0, 525.0)]

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import re
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -16,7 +15,6 @@ import pytest
 
 from graph import ISAC, ROOT, isac_env, latched_qos
 
-sys.path.insert(0, str(Path(__file__).resolve().parent / 'helpers'))
 from bag_compare import differences, read_bag  # noqa: E402
 from bag_samples import LATCHED, samples  # noqa: E402
 

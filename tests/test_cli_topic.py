@@ -110,12 +110,9 @@ def solved_slot(live, test_node):
 
 
 def test_service_call_prints_a_valid_response(live):
-    import sys
-    from pathlib import Path
     from isac_bringup.ros2cli.msgyaml import set_message_fields
     from isac_common.scenario import load_scenario
     from isac_msgs.srv import SolveBeamforming
-    sys.path.insert(0, str(Path(__file__).resolve().parent / 'helpers'))
     from paper_formulas import beams_gains, paper_rates
     out = ok(isac('service', 'call', '/isac_beamformer/solve', 'isac_msgs/srv/SolveBeamforming',
                   '{positions: [{x: 450.0, y: 525.0, z: 100.0}]}'))

@@ -15,7 +15,6 @@ import pytest
 
 from graph import ISAC, ROOT
 
-sys.path.insert(0, str(Path(__file__).parent / 'helpers'))
 import synthetic_bag as syn  # noqa: E402
 
 from isac_bringup.cli import SUBCOMMANDS  # noqa: E402

@@ -17,6 +17,7 @@ import yaml
 from geometry_msgs.msg import Point
 
 from graph import ISAC, ROOT, latched_qos
+from hostile_messages import hostile_beams, odometry as _odometry, slot_msg as _slot_msg  # noqa: F401
 
 GIB = 1 << 30
 
@@ -181,42 +182,6 @@ def test_limits_are_declared_parameters(graph, test_node):
 
 
 # -- hostile messages: one graph test per node ---------------------------------------------
-def _slot_msg(scn, slot, **change):
-    from isac_msgs.msg import SlotBeamforming
-    n, m = scn.num_antennas, scn.num_users
-    msg = SlotBeamforming(slot=slot, num_antennas=n, num_users=m, w_real=[0.01] * (m * n),
-                          w_imag=[0.0] * (m * n), gd_real=list(np.eye(n).ravel() * 0.01),
-                          gd_imag=[0.0] * (n * n), status='optimal')
-    msg.slot_start_s = slot * scn.slot_duration_s
-    msg.slot_end_s = (slot + 1) * scn.slot_duration_s
-    for k, v in change.items():
-        setattr(msg, k, v)
-    return msg
-
-
-def hostile_beams(scn):
-    n, m = scn.num_antennas, scn.num_users
-    return [
-        _slot_msg(scn, 0, w_real=[float('nan')] * (m * n)),          # NaN
-        _slot_msg(scn, 0, gd_real=[0.0] * 3),                        # wrong array length
-        _slot_msg(scn, 0, num_antennas=n + 1),                       # wrong N for the scenario
-        _slot_msg(scn, 4_000_000_000),                               # a slot the scenario has not
-        _slot_msg(scn, 0, num_antennas=100_000, num_users=100_000),  # sizes over the limits
-    ]
-
-
-def _odometry(t_plan, x, y, nanosec=None):
-    from nav_msgs.msg import Odometry
-    msg = Odometry()
-    ns = int(round((t_plan + 1.0) * 1e9))
-    msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10**9, ns % 10**9
-    if nanosec is not None:
-        msg.header.stamp.nanosec = nanosec
-    msg.header.frame_id = 'map'
-    msg.pose.pose.position.x, msg.pose.pose.position.y, msg.pose.pose.position.z = x, y, 100.0
-    return msg
-
-
 def _once(proc, text):
     """The node logged ``text`` exactly once."""
     return proc.output().count(text) == 1
@@ -414,85 +379,3 @@ def test_planner_survives_a_hostile_beamformer_answer(graph, test_node):
         assert 'Traceback' not in planner.output()
     finally:
         test_node.node.destroy_service(srv)
-
-
-def wait_matched(test_node, pub, topic, nodes, timeout=600.0, proc=None):
-    """Wait until each of ``nodes`` subscribes ``topic`` and ``pub`` has matched them all."""
-    import time
-    deadline = time.monotonic() + timeout
-    while True:
-        if proc is not None and proc.poll() is not None:
-            out, err = proc.communicate()
-            raise AssertionError(f'mission exited with {proc.returncode} before {topic} was matched:\n'
-                                 f'{out[-2000:]}{err[-2000:]}')
-        infos = test_node.node.get_subscriptions_info_by_topic(topic)
-        have = {i.node_name for i in infos}
-        if nodes <= have and pub.get_subscription_count() >= len(infos):
-            return
-        assert time.monotonic() < deadline, f'{topic}: subscribers {sorted(have)}, expected {sorted(nodes)}'
-        time.sleep(0.1)
-
-
-def test_mission_with_hostile_messages_injected_completes(test_node, tmp_path):
-    """Hostile messages on the mission's topics while it plans and flies: every node drops
-    them (one log line each) and the mission completes with a readable, analysed bag."""
-    from isac_msgs.msg import BeamformingSchedule, ControlProfile, PlannerStatus, SlotBeamforming
-    from nav_msgs.msg import Odometry
-    from isac_common.scenario import load_scenario
-    from graph import isac_env
-    scn = load_scenario('quick')
-    pf = tmp_path / 'fast.yaml'
-    pf.write_text(yaml.safe_dump({'planner': {'ros__parameters': {'max_outer_iterations': 1}}}))
-    out = tmp_path / 'run'
-    proc = subprocess.Popen([ISAC, 'mission', '--scenario', 'quick', '--scheme', 'P2', '--params', str(pf),
-                             '--out', str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=isac_env(), cwd=str(ROOT))
-    pubs = []
-    try:
-        def pub(msg_type, topic, qos=50):
-            p = test_node.publisher(msg_type, topic, qos)
-            pubs.append(p)
-            return p
-        odom = pub(Odometry, '/uav/odometry')
-        beams = pub(SlotBeamforming, '/isac/beamforming')
-        status = pub(PlannerStatus, '/isac/planner/status')
-        plan = pub(BeamformingSchedule, '/isac/plan/beamforming', latched_qos())
-        profile = pub(ControlProfile, '/isac/plan/control_profile', latched_qos())
-        # the beamformer, the monitor and the recorder take odometry and beams: matched before sending
-        wait_matched(test_node, odom, '/uav/odometry', {'isac_beamformer', 'sensing_monitor', 'recorder'}, proc=proc)
-        wait_matched(test_node, beams, '/isac/beamforming', {'sensing_monitor', 'recorder', 'plant'}, proc=proc)
-        wait_matched(test_node, profile, '/isac/plan/control_profile', {'plant', 'recorder'}, proc=proc)
-        wait_matched(test_node, status, '/isac/planner/status', {'recorder'}, proc=proc)
-        rng = np.random.default_rng(5)
-        for _ in range(3):
-            odom.publish(_odometry(0.0, float('nan'), 525.0))
-            for b in hostile_beams(scn)[:3]:
-                beams.publish(b)
-            status.publish(rng.bytes(120))
-            beams.publish(rng.bytes(300))
-        nan_slots = [_slot_msg(scn, i, w_real=[float('nan')] * (scn.num_users * scn.num_antennas))
-                     for i in range(scn.num_slots)]
-        plan.publish(BeamformingSchedule(scheme='P2', slots=nan_slots))
-        profile.publish(ControlProfile(model='warp-drive', slot_times=[0.0, 1.0]))
-        stdout, stderr = proc.communicate(timeout=1500)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-        for p in pubs:
-            test_node.node.destroy_publisher(p)
-    assert proc.returncode == 0, stdout[-3000:] + stderr[-3000:]
-    assert (out / 'metrics.json').exists() and not (out / 'FAILED').exists()
-    logs = {p.stem: p.read_text() for p in (out / 'logs').glob('*.log')}
-    assert 'dropped a message on /uav/odometry' in logs['isac_beamformer']
-    assert 'dropped a message on /isac/beamforming' in logs['sensing_monitor']
-    assert 'dropped a message on /uav/odometry' in logs['recorder']
-    assert all('Traceback' not in text for text in logs.values())
-    from rosbags.highlevel import AnyReader
-    with AnyReader([out / 'bag']) as reader:   # nothing hostile was recorded
-        for c, _, raw in reader.messages():
-            m = reader.deserialize(raw, c.msgtype)
-            if c.topic == '/uav/odometry':
-                assert math.isfinite(m.pose.pose.position.x)
-            elif c.topic == '/isac/plan/beamforming':
-                assert all(np.all(np.isfinite(s.w_real)) for s in m.slots)

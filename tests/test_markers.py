@@ -8,13 +8,11 @@ documented fixed range."""
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent / 'helpers'))
 from scene_check import MAP_TOL, by_ns, gain_eq12, random_beams, rgba, viridis  # noqa: E402
 
 

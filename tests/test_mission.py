@@ -6,7 +6,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -16,7 +15,6 @@ import yaml
 
 from graph import ROOT, isac_env
 
-sys.path.insert(0, str(Path(__file__).resolve().parent / 'helpers'))
 from paper_formulas import paper_rates  # noqa: E402
 from scene_check import check_mission_scenes, layout_topics  # noqa: E402
 from mission_run import FAST, ISAC, fast_params, last_message, run_isac  # noqa: E402

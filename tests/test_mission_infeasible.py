@@ -1,12 +1,10 @@
 """`isac mission` with a plan that fails the planner's acceptance test: not flown (exit 1, the
 reason in one line, FAILED, the bag readable), or flown on request (--fly-infeasible) and marked."""
 import json
-import sys
 from pathlib import Path
 
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parent / 'helpers'))
 from mission_run import fast_params, last_message, run_isac  # noqa: E402
 
 
