@@ -29,7 +29,7 @@ def quick_mission(tmp_path_factory):
     out = tmp / 'run'
     t0 = time.monotonic()
     r = run_isac('mission', '--scenario', 'quick', '--scheme', 'P2', '--params', fast_params(tmp),
-                 '--out', str(out))
+                 '--out', str(out), '--domain', 'auto')
     print(f'quick P2 mission wall time {time.monotonic() - t0:.1f} s, output {out}')
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     return out, r
@@ -38,6 +38,10 @@ def quick_mission(tmp_path_factory):
 def test_quick_mission_end_to_end(quick_mission):
     out, r = quick_mission
     assert 'flight complete' in r.stdout and 'plan P2' in r.stdout
+    # --domain auto: a free domain (not this test process's, which it holds), said on stdout
+    import re
+    domain = int(re.search(r'^\[mission\] ROS domain (\d+) ', r.stdout, re.M).group(1))
+    assert domain != int(os.environ['ROS_DOMAIN_ID'])
     assert not (out / 'FAILED').exists()
     metrics = json.loads((out / 'metrics.json').read_text())
     assert metrics['scheme'] == 'P2' and metrics['scenario'] == 'quick'
@@ -158,6 +162,8 @@ def test_killed_plant_fails_the_mission_and_keeps_the_bag(tmp_path, test_node, g
     (['--scenario', 'nonexistent.yaml'], 'no such scenario file'),
     (['--scheme', 'P9'], '--scheme'),
     (['--theta-th-dbm', '40'], 'exceeds what any beam'),
+    (['--domain', '233'], '--domain must be in 0..232'),
+    (['--domain', 'free'], "--domain must be 'auto' or an integer"),
 ])
 def test_bad_input_one_line(tmp_path, args, expect):
     out = tmp_path / 'bad'

@@ -55,3 +55,24 @@ def test_fly_infeasible_flies_and_marks_the_plan(tmp_path):
     assert metrics['flight_state'] == 'complete'
     # the flight really is the infeasible plan's: it ends far from p_F
     assert metrics['final_position_error_m'] > 10.0
+
+
+def test_a_second_graph_in_the_domain_fails_the_mission_with_its_names(tmp_path, test_node):
+    """A node named like one of the mission's (another mission's plant) already in the ROS domain:
+    the mission refuses to run beside it (exit 1, one line naming the node and --domain auto),
+    FAILED, and it never starts its planner."""
+    import rclpy
+    other = rclpy.create_node('plant', context=test_node.context)
+    try:
+        out = tmp_path / 'clash'
+        r = run_isac('mission', '--scenario', 'quick', '--scheme', 'P0', '--params', fast_params(tmp_path),
+                     '--out', str(out), timeout=300)
+    finally:
+        other.destroy_node()
+    assert r.returncode == 1, r.stdout[-3000:] + r.stderr[-3000:]
+    errors = [l for l in r.stderr.splitlines() if l.startswith('isac mission: error:')]
+    assert len(errors) == 1 and 'another ISAC graph' in errors[0] and 'plant' in errors[0], r.stderr
+    assert '--domain auto' in errors[0] and 'Traceback' not in r.stderr
+    assert 'another ISAC graph' in (out / 'FAILED').read_text()
+    assert not (out / 'logs' / 'planner.log').exists()
+

@@ -48,6 +48,13 @@ EXECUTABLES = {
 MISSION_SET = {'scenario', 'output'}
 
 
+def graph_conflicts(node_names: list[str], ours: tuple[str, ...], started: set[str]) -> list[str]:
+    """Names of the mission's nodes that another graph in the same ROS domain also uses: a node of
+    ``ours`` seen twice once this mission has started it, or seen at all before it has."""
+    counts = collections.Counter(node_names)
+    return sorted(n for n in ours if counts[n] > (1 if n in started else 0))
+
+
 class MissionError(Exception):
     """A one-line error for the user (exit code 2: bad input; 1: the run failed)."""
 
@@ -236,6 +243,7 @@ class Mission:
         self.interrupted: Optional[int] = None
         self.parent_lost: Optional[int] = None    # pid of the parent process, once it is gone
         self.stopped = False
+        self.domain_hold: Any = None              # socket holding the --domain auto reservation
 
     def say(self, text: str) -> None:
         print(f'[mission] {text}', flush=True)
@@ -278,6 +286,7 @@ class Mission:
         if a.storage is not None:
             params['recorder']['ros__parameters']['storage'] = a.storage
         self.check_feasible_thresholds()
+        self.choose_domain()
         if self.out.exists() and any(self.out.iterdir()):
             raise MissionError(f'output directory {self.out} is not empty; choose another --out or remove it')
         (self.out / 'logs').mkdir(parents=True, exist_ok=True)
@@ -289,6 +298,37 @@ class Mission:
         self.params_file = self.out / 'params.yaml'
         self.params_file.write_text(yaml.safe_dump(params, sort_keys=False))
         self.beam_mode = params['isac_beamformer']['ros__parameters']['beam_mode']
+
+    def choose_domain(self) -> None:
+        """--domain N: the mission's ROS domain; auto: a free one, held for the mission's lifetime
+        (isac_bringup.domains, the reservation the tests and sweep cells use); none: the caller's."""
+        from .domains import MAX_DOMAIN_ID, reserve_domain
+        d = getattr(self.args, 'domain', None)
+        if d is None:
+            self.domain = int(os.environ.get('ROS_DOMAIN_ID', '0') or 0)
+            return
+        if d == 'auto':
+            try:
+                self.domain, self.domain_hold = reserve_domain(range(1, MAX_DOMAIN_ID + 1))
+            except RuntimeError as exc:
+                raise MissionError(f'--domain auto: {exc}', code=1)
+        else:
+            try:
+                self.domain = int(d)
+            except ValueError:
+                raise MissionError(f"--domain must be 'auto' or an integer 0..{MAX_DOMAIN_ID}, not {d!r}")
+            if not 0 <= self.domain <= MAX_DOMAIN_ID:
+                raise MissionError(f'--domain must be in 0..{MAX_DOMAIN_ID}, not {self.domain}')
+        os.environ['ROS_DOMAIN_ID'] = str(self.domain)   # the watcher and every child process
+
+    def check_graph_alone(self, watcher: 'Watcher', started: set[str]) -> None:
+        """Refuse to run beside another mission graph in the same domain: their latched plans,
+        odometry and beams would cross (a recorder would record both)."""
+        clash = graph_conflicts([n for n, _ in watcher.node.get_node_names_and_namespaces()], NODES, started)
+        if clash:
+            raise MissionError(f'another ISAC graph runs in ROS domain {self.domain} (its nodes '
+                               f'{", ".join(clash)} are discovered there): run this mission with --domain auto '
+                               'or another ROS_DOMAIN_ID', code=1)
 
     def check_feasible_thresholds(self) -> None:
         """Refuse a threshold no beam can reach anywhere near the route, before starting."""
@@ -340,6 +380,8 @@ class Mission:
         if self.interrupted is not None:   # e.g. the parent died while the inputs were prepared
             raise KeyboardInterrupt
         t0 = time.monotonic()
+        if getattr(self.args, 'domain', None) is not None:
+            self.say(f'ROS domain {self.domain} (export ROS_DOMAIN_ID={self.domain} to talk to this graph)')
         watcher = Watcher()
         timings: dict[str, float] = {}
         try:
@@ -347,6 +389,7 @@ class Mission:
             for name in ('recorder', 'isac_beamformer', 'sensing_monitor', 'visualizer', 'plant'):
                 self.start(name)
             self.wait_discovered(watcher, ['recorder', 'isac_beamformer', 'sensing_monitor', 'visualizer', 'plant'], 60.0)
+            self.check_graph_alone(watcher, set(self.children))
             self.say(f'graph up ({time.monotonic() - t0:.1f} s): recorder, isac_beamformer, sensing_monitor, '
                      f'plant; starting the planner ({self.args.scheme}, beams {self.beam_mode})')
             t_plan = time.monotonic()
@@ -471,6 +514,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument('--online', action='store_true',
                     help='the online mission: real time (real_time_factor 1, no lock-step) with receding-horizon '
                          'replanning from odometry (planner replan receding; P1/P2)')
+    ap.add_argument('--domain', default=None, metavar='N|auto',
+                    help="ROS domain of the mission's graph (default: ROS_DOMAIN_ID); auto: a free one, "
+                         'printed, so that missions on one machine never cross')
     ap.add_argument('--storage', choices=('mcap', 'sqlite3'), default=None, help='bag storage (default mcap)')
     ap.add_argument('--timeout', type=float, default=3600.0, help='wall-time limit of the mission [s]')
     ap.add_argument('--no-analysis', action='store_true', help='record only; skip metrics and figures')
