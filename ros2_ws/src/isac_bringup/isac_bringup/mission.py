@@ -321,10 +321,22 @@ class Mission:
                 raise MissionError(f'--domain must be in 0..{MAX_DOMAIN_ID}, not {self.domain}')
         os.environ['ROS_DOMAIN_ID'] = str(self.domain)   # the watcher and every child process
 
-    def check_graph_alone(self, watcher: 'Watcher', started: set[str]) -> None:
+    def check_graph_alone(self, watcher: 'Watcher', started: set[str], lease_s: float = 25.0) -> None:
         """Refuse to run beside another mission graph in the same domain: their latched plans,
-        odometry and beams would cross (a recorder would record both)."""
-        clash = graph_conflicts([n for n, _ in watcher.node.get_node_names_and_namespaces()], NODES, started)
+        odometry and beams would cross (a recorder would record both).  A killed process's nodes
+        stay listed until its DDS participant's lease runs out (Fast DDS default 20 s), so a clash
+        is final only once it has outlived ``lease_s``."""
+        deadline = time.monotonic() + lease_s
+        said = False
+        while True:
+            clash = graph_conflicts([n for n, _ in watcher.node.get_node_names_and_namespaces()], NODES, started)
+            if not clash or time.monotonic() > deadline:
+                break
+            if not said:
+                self.say(f'nodes {", ".join(clash)} of another graph are listed in ROS domain {self.domain}; '
+                         f'waiting up to {lease_s:.0f} s in case they are a dead process\'s')
+                said = True
+            self.sleep(0.5)
         if clash:
             raise MissionError(f'another ISAC graph runs in ROS domain {self.domain} (its nodes '
                                f'{", ".join(clash)} are discovered there): run this mission with --domain auto '
