@@ -90,6 +90,11 @@ class PlannerNode(Node):
         d('replan_sqp_maxiter', 10, ParameterDescriptor(
             description='SLSQP iterations of one replan (one Algorithm 3 solve; polish only if infeasible)',
             read_only=True))
+        d('replan_disturbance', 'auto', ParameterDescriptor(
+            description='external force in the window model: estimate (the constant acceleration that explains the '
+                        "last slot's odometry: the window plan and its feed-forward counter the wind), none (the "
+                        'nominal model), auto (estimate for P1, none for P2: a 6-DoF profile carries no external '
+                        'force)', read_only=True))
         d('replan_deadline_margin_s', 0.05, ParameterDescriptor(
             description='a replan is published only if the vehicle is at least this long (plan time) before '
                         'the boundary it is for; else dropped and counted late', read_only=True))
@@ -161,7 +166,13 @@ class PlannerNode(Node):
         self.status_pub.publish(replan_status_msg(str(self.get_parameter('scheme').value), r.revision, r.first_slot,
                                                   r.latency_s, r.outcome, r.counts, r.message,
                                                   self.get_clock().now().to_msg()))
-        (self.get_logger().info if r.outcome == 'adopted' else self.get_logger().warning)(r.text)
+        # two call sites: rclpy fixes a call site's severity on its first call (a second severity from
+        # the same line raises "Logger severity cannot be changed between calls", which killed the
+        # replan thread at its first non-adopted replan)
+        if r.outcome == 'adopted':
+            self.get_logger().info(r.text)
+        else:
+            self.get_logger().warning(r.text)
 
     # -- control ----------------------------------------------------------------------
     def on_plan_request(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:

@@ -19,6 +19,14 @@ plan in force) solves the *window problem* on the H_w = min(H, P - f) slots f ..
   starts close to the nominal state and a short last window does not end in a dash.  The acceptance test checks the position part
   (``terminal_tol_m``) as it does (38e).
 
+Disturbance (beyond the paper): the window's model may carry a constant external horizontal
+acceleration a_ext (``external_accel``; the wind force / mass estimated from the odometry by
+:func:`estimate_external_accel`), on the translational rows of (13) / (36)
+(``uav_dynamics_sim._equations.P_AX_EXT``): the window plan then knows the wind it flies in.  The
+plan in force's controls are first carried over to it (:func:`compensate_controls`, 3-DoF: the
+same acceleration of (13) under the new a_ext), so the warm start and the tail fly the same path
+under the estimated wind.  None (default): the nominal model, bit-identical to a plan without it.
+
 Warm start: the plan in force's controls of the window's slots (the plan shifted by f - first_slot);
 cold start: the initial trajectory of :mod:`isac_planner.initial` for the window.  The new plan in
 force is the window's controls followed by the plan in force's tail (slots f + H_w .. P-1), from
@@ -43,7 +51,8 @@ from .options import PenaltyOptions, PlannerOptions
 from .trajectory import TrajectoryProblem
 
 __all__ = ['PlanInForce', 'WindowProblem', 'WindowResult', 'initial_plan_in_force', 'predict_state', 'predict_tracking',
-           'window_problem', 'window_options', 'replan_window', 'revision_result']
+           'estimate_external_accel', 'compensate_controls', 'window_problem', 'window_options', 'replan_window',
+           'revision_result']
 
 
 @dataclass
@@ -59,6 +68,11 @@ class PlanInForce:
     x0: np.ndarray
     controls: np.ndarray
     beams: list
+    external_accel: Optional[np.ndarray] = None     # a_ext (x, y) [m/s^2] it was planned with (None: none)
+
+    def model_of(self, model: Any) -> Any:
+        """``model`` with this plan's external acceleration (``model`` itself when it has none)."""
+        return model if self.external_accel is None else model.with_external_accel(self.external_accel)
 
     def slot_controls(self, slot: int) -> np.ndarray:
         """The control (39) of absolute slot ``slot`` (clamped to the slots this plan covers)."""
@@ -66,8 +80,9 @@ class PlanInForce:
         return self.controls[i]
 
     def boundary_states(self, model: Any, Ts: float, K: int) -> np.ndarray:
-        """States (P - first_slot + 1, nx) at the slot boundaries tau_first .. tau_P (RK4 grid)."""
-        return rollout(model, self.x0, self.controls, Ts, K).x[::K]
+        """States (P - first_slot + 1, nx) at the slot boundaries tau_first .. tau_P (RK4 grid; the
+        model with this plan's external acceleration)."""
+        return rollout(self.model_of(model), self.x0, self.controls, Ts, K).x[::K]
 
 
 def initial_plan_in_force(res: Any) -> PlanInForce:
@@ -102,14 +117,57 @@ def predict_tracking(model: Any, plan: PlanInForce, x_meas: np.ndarray, t_meas: 
     RK4 grid).  Between two boundaries the plant's tracker flies the plan in force, so the
     open-loop model rollout of :func:`predict_state` (no feedback, no disturbance) drifts from
     where the vehicle will be: under the gale profile by ~5 m in one 1 s slot, a jump of the new
-    reference the tracker did not survive."""
-    ro = rollout(model, plan.x0, plan.controls, Ts, K)
+    reference the tracker did not survive.  The plan is rolled out with its own external
+    acceleration (:meth:`PlanInForce.model_of`)."""
+    ro = rollout(plan.model_of(model), plan.x0, plan.controls, Ts, K)
     t = plan.first_slot * Ts + ro.t
 
     def at(tt: float) -> np.ndarray:
         return np.array([np.interp(tt, t, ro.x[:, i]) for i in range(ro.x.shape[1])])
     x_meas = np.asarray(x_meas, float).reshape(-1)
     return at(t_target) + (x_meas - at(t_meas))
+
+
+def estimate_external_accel(t: np.ndarray, states: np.ndarray, params: Any) -> Optional[np.ndarray]:
+    """The constant external horizontal acceleration a_ext (x, y) [m/s^2] that explains measured
+    6-DoF states (33) ``states`` (N, 10) at times ``t`` (N,): the velocity change over the span
+    minus what the vehicle's own translational rows of (36) give along it (lift at the measured
+    attitude, drag at the measured velocity; trapezoid rule on the samples), per second,
+
+        a_ext = (v(t_N) - v(t_1) - int h_v(x(t)) dt) / (t_N - t_1).
+
+    The integral form differentiates nothing (the noise of one velocity sample enters divided by
+    the span).  None with fewer than 2 samples or a span of zero."""
+    from uav_dynamics_sim.models import SixDofModel
+    t = np.asarray(t, dtype=float).reshape(-1)
+    x = np.asarray(states, dtype=float)
+    if len(t) < 2 or not t[-1] > t[0]:
+        return None
+    own = SixDofModel(params).f(x, np.zeros((len(t), 3)))[:, 2:4]   # translational rows: u-free
+    integral = np.sum(0.5 * (own[1:] + own[:-1]) * np.diff(t)[:, None], axis=0)
+    a = (x[-1, 2:4] - x[0, 2:4] - integral) / (t[-1] - t[0])
+    return a if np.all(np.isfinite(a)) else None
+
+
+def compensate_controls(model: Any, controls: np.ndarray, a_from: Optional[np.ndarray],
+                        a_to: Optional[np.ndarray]) -> np.ndarray:
+    """Controls of (13) that give the same acceleration under the external acceleration ``a_to``
+    as ``controls`` give under ``a_from`` (so a rollout from the same state flies the same path):
+    g tan(chi') (cos delta', sin delta') = g tan(chi) (cos delta, sin delta) + a_from - a_to, with
+    chi' clipped to [0, chi_max] and delta' the nearest angle to delta.  A 6-DoF model (controls:
+    torques (34), no such closed form) and a_from = a_to keep the controls as they are."""
+    u = np.asarray(controls, dtype=float)
+    a0 = np.zeros(2) if a_from is None else np.asarray(a_from, float)
+    a1 = np.zeros(2) if a_to is None else np.asarray(a_to, float)
+    if model.name != '3dof' or np.array_equal(a0, a1) or not len(u):
+        return u.copy()
+    g = model.params.g
+    chi, delta = u[:, 0], u[:, 1]
+    b = g * np.tan(chi)[:, None] * np.column_stack([np.cos(delta), np.sin(delta)]) + (a0 - a1)[None, :]
+    chi_new = np.clip(np.arctan(np.hypot(b[:, 0], b[:, 1]) / g), model.control_lower[0], model.control_upper[0])
+    d = np.arctan2(b[:, 1], b[:, 0])
+    delta_new = delta + (d - delta + np.pi) % (2.0 * np.pi) - np.pi
+    return np.column_stack([chi_new, delta_new])
 
 
 class WindowProblem(TrajectoryProblem):
@@ -197,23 +255,29 @@ def window_problem(scn: Scenario, model: Any, nominal_states: np.ndarray, x_pred
 
 def replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states: np.ndarray, x_pred: np.ndarray,
                   first_slot: int, horizon_slots: int = 10, opts: Optional[PlannerOptions] = None,
-                  warm: bool = True, rejoin_velocity: bool = True, velocity_scale_mps: float = 1.0) -> WindowResult:
+                  warm: bool = True, rejoin_velocity: bool = True, velocity_scale_mps: float = 1.0,
+                  external_accel: Optional[np.ndarray] = None) -> WindowResult:
     """One receding-horizon replan for the slot boundary ``first_slot`` from the predicted state
     ``x_pred`` (module docstring): warm-started from ``plan`` shifted (``warm``) or cold from the
-    initial trajectory; the new plan in force is the window's controls plus ``plan``'s tail."""
+    initial trajectory; the new plan in force is the window's controls plus ``plan``'s tail.
+    ``external_accel`` (x, y) [m/s^2]: the window's model carries it (the estimated wind), and
+    ``plan``'s controls are carried over to it first (:func:`compensate_controls`)."""
     t0 = time.perf_counter()
     opts = opts or PlannerOptions()
     if first_slot < plan.first_slot or first_slot >= plan.first_slot + len(plan.controls):
         raise ValueError(f'replan: slot {first_slot} is outside the plan in force (slots {plan.first_slot} .. '
                          f'{plan.first_slot + len(plan.controls) - 1})')
     off = first_slot - plan.first_slot
-    prob, kind = window_problem(scn, model, nominal_states, x_pred, first_slot, horizon_slots,
+    a_ext = None if external_accel is None else np.asarray(external_accel, float).reshape(2).copy()
+    wmodel = model if a_ext is None else model.with_external_accel(a_ext)
+    carried = compensate_controls(model, plan.controls[off:], plan.external_accel, a_ext)
+    prob, kind = window_problem(scn, wmodel, nominal_states, x_pred, first_slot, horizon_slots,
                                 plan.beams[off:], opts, rejoin_velocity, velocity_scale_mps)
     hw, K = prob.P, prob.K
     if warm:
-        u0 = plan.controls[off:off + hw].copy()
+        u0 = carried[:hw].copy()
     else:
-        u0, _ = initial_controls(prob.scn, model, prob.x0, K, opts)
+        u0, _ = initial_controls(prob.scn, wmodel, prob.x0, K, opts)
     try:
         sol = solve_trajectory(prob, u0, opts, None, prob.beams)
     except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
@@ -224,11 +288,11 @@ def replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states: 
     verr = float(np.linalg.norm(xe[2:4] - prob.v_target)) if prob.v_target is not None else 0.0
     new_plan = None
     if sol.feasible:
-        tail = plan.controls[off + hw:]
+        tail = carried[hw:]
         new_plan = PlanInForce(scheme=plan.scheme, revision=plan.revision + 1, first_slot=first_slot,
                                x0=np.asarray(x_pred, float).copy(),
                                controls=np.vstack([sol.controls, tail]) if len(tail) else sol.controls.copy(),
-                               beams=list(plan.beams[off:]))
+                               beams=list(plan.beams[off:]), external_accel=a_ext)
     msg = f'window slots {first_slot}-{first_slot + hw - 1} ({kind}): ' + sol.message
     return WindowResult(status=0 if sol.feasible else 3, success=bool(sol.feasible), message=msg,
                         nit=int(sol.sqp_iterations), latency_s=time.perf_counter() - t0, first_slot=first_slot,
@@ -240,15 +304,23 @@ def replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states: 
 def revision_result(plan: PlanInForce, model: Any, scn: Scenario) -> Any:
     """A PlanResult-like record of a revision (slots first_slot .. P-1, absolute times) for the
     message conversions of :mod:`isac_planner.conversions`: its controls rolled out (40) from its
-    predicted start state on the planner's RK4 grid."""
+    predicted start state on the planner's RK4 grid (with its external acceleration a_ext).
+
+    The trajectory's acceleration is the vehicle's own, p'' - a_ext (lift and drag of the model at
+    the planned state): the plant's tracker inverts the reference acceleration by (36) without any
+    wind to get the attitude it flies (P1 waypoints), so that attitude is the plan's and the
+    wind it was planned for adds a_ext.  Without a_ext it is p'' itself."""
     from types import SimpleNamespace
 
     from .planner import fine_trajectory
     K, Ts = steps_per_slot(scn), scn.slot_duration_s
-    ro = rollout(model, plan.x0, plan.controls, Ts, K)
+    pmodel = plan.model_of(model)
+    ro = rollout(pmodel, plan.x0, plan.controls, Ts, K)
     u_pt = np.vstack([plan.controls[ro.slot_of_step], plan.controls[-1:]])
     t0 = plan.first_slot * Ts
-    traj = fine_trajectory(model, ro.x, ro.t + t0, u_pt)
+    traj = fine_trajectory(pmodel, ro.x, ro.t + t0, u_pt)
+    if plan.external_accel is not None:
+        traj.acceleration[:] -= np.asarray(plan.external_accel, float)[None, :]
     return SimpleNamespace(model=model.name, scheme=plan.scheme, controls=plan.controls,
                            slot_times=ro.slot_times + t0, initial_state=plan.x0, trajectory=traj,
                            beams=plan.beams, waypoints=ro.x_slot_boundaries[:, :2], revision=plan.revision,

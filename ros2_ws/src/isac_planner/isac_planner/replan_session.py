@@ -10,6 +10,13 @@ tracking error, or 'model', the model rolled out from the measurement), the wind
 (first_slot s + 1) -- only if the vehicle is still ``deadline_margin_s`` of plan time before
 tau_{s+1}.  A late replan is dropped (the plan in force stays) and counted, as is a failed one.
 No replan once fewer than ``min_window_slots`` slots would remain after the boundary.
+
+Disturbance (``disturbance``): 'estimate' keeps the odometry of the last slot and gives the window
+problem the constant external acceleration that explains it
+(:func:`isac_planner.receding.estimate_external_accel`: the wind force / mass), so the window plan
+and its feed-forward counter the wind; 'none' plans with the nominal model; 'auto' (default) is
+'estimate' for P1 and 'none' for P2 (a 6-DoF control profile carries no external force, so the
+plant's reference -- its rollout of the profile -- would not be the planned path).
 """
 from __future__ import annotations
 
@@ -17,8 +24,11 @@ import math
 import threading
 import time
 import traceback
+from collections import deque
 from dataclasses import dataclass
 from typing import Any, Callable, Optional
+
+import numpy as np
 
 from isac_common.scenario import Scenario
 from isac_common.simtime import slot_of
@@ -41,6 +51,7 @@ class ReplanSettings:
     prediction: str = 'tracking'
     sqp_maxiter: int = 10
     deadline_margin_s: float = 0.05
+    disturbance: str = 'auto'         # 'auto' | 'estimate' | 'none' (module docstring)
     extra_delay_s: float = 0.0        # test parameter: wall seconds added before the deadline check
     delay_attempt: int = 0            # test parameter: only the n-th attempt is delayed (0: every one)
 
@@ -51,6 +62,7 @@ class ReplanSettings:
                    min_window_slots=int(value('replan_min_window_slots')),
                    prediction=str(value('replan_prediction')), sqp_maxiter=int(value('replan_sqp_maxiter')),
                    deadline_margin_s=float(value('replan_deadline_margin_s')),
+                   disturbance=str(value('replan_disturbance')),
                    extra_delay_s=float(value('replan_extra_delay_s')),
                    delay_attempt=int(value('replan_delay_attempt')))
 
@@ -65,6 +77,11 @@ def check_planner_config(scheme: str, replan: str, settings: ReplanSettings) -> 
         raise ValueError("replan_prediction must be 'tracking' or 'model'")
     if replan == 'receding' and scheme == 'P0':
         raise ValueError('replan receding needs a dynamic scheme (P1 or P2), not P0')
+    if settings.disturbance not in ('auto', 'estimate', 'none'):
+        raise ValueError("replan_disturbance must be 'auto', 'estimate' or 'none'")
+    if replan == 'receding' and scheme == 'P2' and settings.disturbance == 'estimate':
+        raise ValueError('replan_disturbance estimate needs P1: a 6-DoF control profile carries no external '
+                         "force, the plant's reference would not be the planned path (use auto or none)")
     for name in ('every_slots', 'horizon_slots', 'sqp_maxiter', 'min_window_slots'):
         if getattr(settings, name) < 1:
             raise ValueError(f'replan_{name} must be >= 1')
@@ -117,6 +134,9 @@ class ReplanSession:
         self.counts = dict(adopted=0, late=0, failed=0)
         self.attempts = 0                     # replans started
         self.plan_in_force: Any = None
+        self.estimate = False                 # estimate the external acceleration (begin: settings + scheme)
+        self._hist: deque = deque()           # (plan time, 6-DoF state) of the recent odometry, for it
+        self.external_accel: Optional[np.ndarray] = None   # the latest estimate (None: none yet)
 
     # -- the executor's side --------------------------------------------------------------------
     def observe(self, msg: Any, t: float) -> None:
@@ -128,10 +148,29 @@ class ReplanSession:
             if self.odom is not None and t < self.odom[1]:
                 return
             self.odom = (msg, t)
+            if self.estimate:
+                self._remember(msg, t)
             s = slot_of(t, scn.slot_duration_s, scn.num_slots) if t < scn.horizon_s - 1e-9 else scn.num_slots
             if s > self.odom_slot:
                 self.odom_slot = s
                 self._cv.notify_all()
+
+    def _remember(self, msg: Any, t: float) -> None:
+        """Keep the 6-DoF state of ``msg`` (two slots of history: the estimate takes the last one)."""
+        from .conversions import state_from_odometry
+        self._hist.append((t, state_from_odometry(10, msg)))
+        while self._hist and self._hist[0][0] < t - 2.0 * self.scn.slot_duration_s:
+            self._hist.popleft()
+
+    def disturbance_estimate(self, t_meas: float) -> Optional[np.ndarray]:
+        """The external acceleration over the last slot before ``t_meas`` (None without history)."""
+        from .receding import estimate_external_accel
+        with self._cv:
+            span = [(t, x) for t, x in self._hist if t_meas - self.scn.slot_duration_s - 1e-9 <= t <= t_meas + 1e-9]
+        if len(span) < 2 or span[-1][0] - span[0][0] < 0.5 * self.scn.slot_duration_s:
+            return None
+        return estimate_external_accel(np.array([t for t, _ in span]), np.array([x for _, x in span]),
+                                       self.scn.vehicle_params())
 
     def plan_time(self) -> float:
         with self._cv:
@@ -151,6 +190,8 @@ class ReplanSession:
         self.model, _ = make_model(self.scn, res.scheme)
         self.K = steps_per_slot(self.scn)
         self.nominal = self.plan_in_force.boundary_states(self.model, self.scn.slot_duration_s, self.K)
+        d = self.settings.disturbance
+        self.estimate = d == 'estimate' or (d == 'auto' and self.model.name == '3dof')
 
     def loop(self, stop: threading.Event, publish: Callable[[Any], None], report: Callable[[ReplanReport], None],
              debug: Callable[[str], None]) -> None:
@@ -186,12 +227,19 @@ class ReplanSession:
         tau = first * Ts
         x_meas = state_from_odometry(self.model.nx, odom)
         if cfg.prediction == 'model':
-            x_pred = predict_state(self.model, x_meas, pif.slot_controls(first - 1), tau - t_meas,
+            x_pred = predict_state(pif.model_of(self.model), x_meas, pif.slot_controls(first - 1), tau - t_meas,
                                    float(scn.vehicle_params().integration_step_s))
         else:
             x_pred = predict_tracking(self.model, pif, x_meas, t_meas, tau, Ts, self.K)
+        a_ext = None
+        if self.estimate:
+            a_ext = self.disturbance_estimate(t_meas)
+            if a_ext is None:                 # no slot of odometry yet: keep what the plan in force has
+                a_ext = pif.external_accel
+            self.external_accel = a_ext
         opts = window_options(self.options(), cfg.sqp_maxiter)
-        res = replan_window(scn, self.model, pif, self.nominal, x_pred, first, cfg.horizon_slots, opts)
+        res = replan_window(scn, self.model, pif, self.nominal, x_pred, first, cfg.horizon_slots, opts,
+                            external_accel=a_ext)
         if cfg.extra_delay_s > 0 and cfg.delay_attempt in (0, attempt):
             stop.wait(cfg.extra_delay_s)
         latency = time.monotonic() - t0
@@ -204,9 +252,11 @@ class ReplanSession:
             return
         publish(revision_result(res.plan, self.model, scn))
         self.plan_in_force = res.plan
+        wind = ('' if a_ext is None else
+                f', external acceleration ({float(a_ext[0]):.2f}, {float(a_ext[1]):.2f}) m/s^2')
         report(self._record(first, latency, 'adopted', f'revision {res.plan.revision} from slot {first}: R_ave(window) '
                             f'{res.avg_rate:.4f}, terminal error {res.terminal_error_m:.3f} m ({res.terminal}), '
-                            f'{res.nit} SQP iterations'))
+                            f'{res.nit} SQP iterations' + wind))
 
     def _record(self, first: int, latency: float, outcome: str, message: str) -> ReplanReport:
         self.counts[outcome] += 1

@@ -41,19 +41,20 @@ def setup():
     return scn, model, K, plan, nominal
 
 
-def _f13(scn, u):
-    """3-DoF model (13) written out: x'' = g tan(chi) cos(delta) - K_d |vx| vx / m, likewise y."""
+def _f13(scn, u, a_ext=(0.0, 0.0)):
+    """3-DoF model (13) written out: x'' = g tan(chi) cos(delta) - K_d |vx| vx / m + a_x, likewise y
+    (a_ext: a constant external acceleration, the wind)."""
     vp = scn.vehicle_params()
     chi, delta = u
 
     def f(_t, s):
         vx, vy = s[2], s[3]
-        return [vx, vy, vp.g * np.tan(chi) * np.cos(delta) - vp.k_d * abs(vx) * vx / vp.mass,
-                vp.g * np.tan(chi) * np.sin(delta) - vp.k_d * abs(vy) * vy / vp.mass]
+        return [vx, vy, vp.g * np.tan(chi) * np.cos(delta) - vp.k_d * abs(vx) * vx / vp.mass + a_ext[0],
+                vp.g * np.tan(chi) * np.sin(delta) - vp.k_d * abs(vy) * vy / vp.mass + a_ext[1]]
     return f
 
 
-def _independent_check(scn, x_pred, controls, beams, target):
+def _independent_check(scn, x_pred, controls, beams, target, a_ext=(0.0, 0.0)):
     """Re-integrate with DOP853 every 1 ms; every constraint at every point; returns |p(end) - target|."""
     Ts = scn.slot_duration_s
     t_eval = np.linspace(0.0, Ts, int(round(Ts / 1e-3)) + 1)
@@ -62,7 +63,7 @@ def _independent_check(scn, x_pred, controls, beams, target):
     vp = scn.vehicle_params()
     for n, u in enumerate(controls):
         assert 0.0 - 1e-12 <= u[0] <= vp.chi_max + 1e-12
-        sol = solve_ivp(_f13(scn, u), (0.0, Ts), x, method='DOP853', t_eval=t_eval, rtol=1e-10, atol=1e-9)
+        sol = solve_ivp(_f13(scn, u, a_ext), (0.0, Ts), x, method='DOP853', t_eval=t_eval, rtol=1e-10, atol=1e-9)
         assert sol.success
         xs = sol.y.T
         assert np.max(np.hypot(xs[:, 2], xs[:, 3])) <= scn.v_max * (1 + 1e-4)
@@ -154,3 +155,72 @@ def test_predict_tracking_keeps_the_present_tracking_error(setup):
     got = rc.predict_tracking(model, plan, x[k] + e, k * Ts / K, 4 * Ts, Ts, K)
     np.testing.assert_allclose(got, nominal[4] + e, atol=1e-9)
 
+
+
+WIND_N = np.array([14.0, -10.0])          # the graph test's wind force on the 3 kg vehicle
+
+
+def test_external_acceleration_estimated_from_a_plant_flight(scn):
+    """The plant (uav_dynamics_sim, saturated 6-DoF (36) at 1 kHz) flies 1 s under a constant wind
+    force with a tilted hover command; the estimate from its states at the 100 Hz control times
+    is the wind force / mass (the plant's own term), to the trapezoid rule's error."""
+    from uav_dynamics_sim.disturbances import Disturbances
+    from uav_dynamics_sim.plant import PlantSimulator
+    vp = scn.vehicle_params()
+    x0 = np.array([450.0, 525.0, 8.0, -5.0, 0.1, -0.15, 0.3, 0.0, 0.0, 0.0])
+    sim = PlantSimulator(x0, vp, None, Disturbances(wind_force_n=tuple(WIND_N)))
+    t, xs = [sim.t], [sim.x.copy()]
+    for _ in range(100):
+        sim.step(u_override=(20.0, -15.0, 0.0))
+        t.append(sim.t)
+        xs.append(sim.x.copy())
+    a = rc.estimate_external_accel(np.array(t), np.array(xs), vp)
+    np.testing.assert_allclose(a, WIND_N / vp.mass, atol=2e-3)
+    # calm: no external acceleration
+    calm = PlantSimulator(x0, vp, None)
+    ys = [calm.x.copy()] + [calm.step(u_override=(20.0, -15.0, 0.0)) for _ in range(100)]
+    np.testing.assert_allclose(rc.estimate_external_accel(np.array(t), np.array(ys), vp), 0.0, atol=2e-3)
+    assert rc.estimate_external_accel(np.array(t[:1]), np.array(xs[:1]), vp) is None
+
+
+def test_compensated_controls_fly_the_same_path_under_the_wind(setup):
+    scn, model, K, plan, nominal = setup
+    a = WIND_N / scn.vehicle_params().mass
+    u0 = plan.controls * [0.5, 1.0]                         # attack angles below chi_max: nothing clipped
+    u = rc.compensate_controls(model, u0, None, a)
+    assert np.all(u[:, 0] < model.control_upper[0])
+    x_nom = rollout(model, plan.x0, u0, scn.slot_duration_s, K).x
+    x_w = rollout(model.with_external_accel(a), plan.x0, u, scn.slot_duration_s, K).x
+    np.testing.assert_allclose(x_w, x_nom, atol=1e-8)
+    # and back: from the wind's controls to the calm's
+    np.testing.assert_allclose(rc.compensate_controls(model, u, a, None), u0, atol=1e-12)
+    np.testing.assert_array_equal(rc.compensate_controls(model, u0, a, a), u0)
+    # clipped at chi_max where the wind asks for more than the vehicle has
+    hi = rc.compensate_controls(model, np.tile([model.control_upper[0], np.pi], (1, 1)), None, a)
+    assert hi[0, 0] == model.control_upper[0]
+
+
+def test_window_plan_under_an_estimated_wind(setup):
+    """A window planned with the wind in its model meets every constraint when the wind blows
+    (independent DOP853 with the force), rejoins; its revision's waypoint acceleration is the
+    vehicle's own (p'' - a_ext, what the plant's tracker inverts)."""
+    scn, model, K, plan, nominal = setup
+    a = WIND_N / scn.vehicle_params().mass
+    f, H = 2, 4
+    x_pred = nominal[f].copy()
+    x_pred[:4] += [1.0, -0.8, 0.5, -0.3]
+    res = rc.replan_window(scn, model, plan, nominal, x_pred, f, H, OPTS, external_accel=a)
+    assert res.success, res.message
+    np.testing.assert_array_equal(res.start_controls, rc.compensate_controls(model, plan.controls[f:f + H], None, a))
+    err, _ = _independent_check(scn, x_pred, res.controls, plan.beams[f:f + H], nominal[f + H, :2], a)
+    assert err <= OPTS.terminal_tol_m
+    new = res.plan
+    np.testing.assert_array_equal(new.external_accel, a)
+    np.testing.assert_allclose(new.controls[H:], rc.compensate_controls(model, plan.controls[f + H:], None, a))
+    rec = rc.revision_result(new, model, scn)
+    tr = rec.trajectory
+    u_pt = np.vstack([new.controls[np.repeat(np.arange(len(new.controls)), K)], new.controls[-1:]])
+    np.testing.assert_allclose(tr.acceleration, model.f(tr.state, u_pt)[:, 2:4], atol=1e-12)
+    # the path itself is the one flown in the wind
+    xs = rollout(model.with_external_accel(a), x_pred, new.controls, scn.slot_duration_s, K).x
+    np.testing.assert_allclose(tr.position, xs[:, :2], atol=1e-9)

@@ -32,6 +32,8 @@ def test_a_replan_is_late_within_the_margin_of_its_boundary():
     ('P1', 'receding', ReplanSettings(prediction='oracle'), 'replan_prediction'),
     ('P0', 'receding', ReplanSettings(), 'dynamic scheme'),
     ('P2', 'receding', ReplanSettings(horizon_slots=0), 'replan_horizon_slots'),
+    ('P1', 'receding', ReplanSettings(disturbance='wind'), 'replan_disturbance'),
+    ('P2', 'receding', ReplanSettings(disturbance='estimate'), 'needs P1'),
 ])
 def test_config_errors_name_their_parameter(scheme, replan, cfg, word):
     with pytest.raises(ValueError, match=word):
@@ -77,6 +79,42 @@ def test_measured_state_reads_the_plants_odometry_back():
     odom = odometry_msg(x, stamp(1.5), 100.0)
     np.testing.assert_allclose(state_from_odometry(10, odom), x, atol=1e-12)
     np.testing.assert_allclose(state_from_odometry(4, odom), x[:4], atol=0)
+
+
+def _dynamic_plan(scn, scheme):
+    from isac_planner.planner import make_model
+    model, x0 = make_model(scn, scheme)
+    return SimpleNamespace(model=model.name, scheme=scheme, initial_state=x0,
+                           controls=np.zeros((scn.num_slots, model.nu)), beams=[None] * scn.num_slots)
+
+
+def test_wind_estimated_from_the_plants_odometry_over_the_last_slot(scn):
+    """'auto' estimates for P1 (not for P2, 'none' never): the plant flies under a constant wind
+    force, its odometry messages go through observe(); the estimate over the last slot is the
+    force / mass."""
+    pytest.importorskip('nav_msgs.msg')
+    from uav_dynamics_sim.conversions import odometry_msg, stamp
+    from uav_dynamics_sim.disturbances import Disturbances
+    from uav_dynamics_sim.plant import PlantSimulator
+    vp, Ts = scn.vehicle_params(), scn.slot_duration_s
+    wind = np.array([14.0, -10.0])
+    sim = PlantSimulator(np.array([450.0, 525.0, 5.0, -9.0, -0.1, 0.2, 0.0, 0.0, 0.0, 0.0]), vp, None,
+                         Disturbances(wind_force_n=tuple(wind)))
+    sessions = {}
+    for scheme, d in (('P1', 'auto'), ('P2', 'auto'), ('P1', 'none')):
+        sessions[scheme, d] = ReplanSession(scn, ReplanSettings(disturbance=d), PlannerOptions)
+        sessions[scheme, d].begin(_dynamic_plan(scn, scheme))
+    n = int(round(1.3 * Ts / sim.period))
+    for _ in range(n + 1):
+        odom = odometry_msg(sim.x, stamp(sim.t), scn.altitude)
+        for ss in sessions.values():
+            ss.observe(odom, sim.t)
+        sim.step(u_override=(-10.0, 25.0, 0.0))
+    p1 = sessions['P1', 'auto']
+    assert p1.estimate and not sessions['P2', 'auto'].estimate and not sessions['P1', 'none'].estimate
+    np.testing.assert_allclose(p1.disturbance_estimate(1.3 * Ts), wind / vp.mass, atol=5e-3)
+    assert p1.disturbance_estimate(0.2 * Ts) is None                 # less than half a slot of odometry
+    assert sessions['P1', 'none'].disturbance_estimate(1.3 * Ts) is None
 
 
 def test_beamformer_request_and_a_short_answer_refused(scn):

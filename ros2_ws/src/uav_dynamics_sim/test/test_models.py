@@ -229,3 +229,47 @@ def test_numba_batch_api_matches_numpy(params, model_cls):
     A0, B0 = m.jacobians(X, U)
     np.testing.assert_allclose(A1, A0, rtol=1e-14, atol=1e-15)
     np.testing.assert_allclose(B1, B0, rtol=1e-14, atol=1e-20)
+
+
+@pytest.mark.parametrize('model_cls', [ThreeDofModel, SixDofModel])
+def test_external_acceleration_adds_to_the_translational_rows_only(params, model_cls):
+    """with_external_accel(a): h(x, u) + (0, 0, a_x, a_y, 0 ...) in both back-ends, the Jacobians
+    unchanged (a constant term); a zero one is bit-identical to the model itself."""
+    m = model_cls(params)
+    rng = np.random.default_rng(7)
+    if m.nx == 10:
+        x, u = random_6dof_states(rng, 50)
+    else:
+        x = np.column_stack([rng.uniform(0, 900, (50, 2)), rng.uniform(-25, 25, (50, 2))])
+        u = np.column_stack([rng.uniform(0, params.chi_max, 50), rng.uniform(-4, 4, 50)])
+    a = np.array([4.7, -3.3])
+    mw = m.with_external_accel(a)
+    assert type(mw) is type(m) and np.array_equal(mw.external_accel, a) and not m.external_accel.any()
+    expected = m.f(x, u)
+    expected[:, 2:4] += a
+    for backend in ('numpy', 'numba'):
+        np.testing.assert_allclose(mw.f(x, u, backend=backend), expected, rtol=1e-13, atol=1e-12)
+        np.testing.assert_array_equal(m.with_external_accel([0.0, 0.0]).f(x, u, backend=backend),
+                                      m.f(x, u, backend=backend))
+        A, B = m.jacobians(x, u, backend=backend)
+        Aw, Bw = mw.jacobians(x, u, backend=backend)
+        np.testing.assert_array_equal(A, Aw)
+        np.testing.assert_array_equal(B, Bw)
+    with pytest.raises(ValueError):
+        m.with_external_accel([1.0, np.nan])
+
+
+def test_trim_inversion_with_the_external_acceleration_inverts_its_rows(params):
+    """eq6_trim_attitude with a_ext in the parameter vector gives the attitude whose rows of (36),
+    with the same a_ext, produce the asked acceleration (no tilt limit)."""
+    rng = np.random.default_rng(3)
+    a_ext = np.array([-2.0, 1.5])
+    p = eq.param_vector(params, a_ext)
+    ax, ay = rng.uniform(-4, 4, 40), rng.uniform(-4, 4, 40)
+    vx, vy, yaw = rng.uniform(-20, 20, 40), rng.uniform(-20, 20, 40), rng.uniform(-3, 3, 40)
+    roll, pitch, lim = eq.eq6_trim_attitude(ax, ay, vx, vy, yaw, np.inf, p)
+    assert not np.any(lim)
+    z = np.zeros(40)
+    gx, gy, *_ = eq.eq6_accel(vx, vy, roll, pitch, yaw, z, z, z, z, z, z, p)
+    np.testing.assert_allclose(gx, ax, atol=1e-10)
+    np.testing.assert_allclose(gy, ay, atol=1e-10)

@@ -25,7 +25,11 @@ except Exception:  # pragma: no cover - numba missing: plain Python/numpy only
 # Layout of the parameter vector (shared by numpy and numba back-ends).
 P_MASS, P_G, P_L, P_KP, P_KM, P_KD, P_KDX, P_KDY, P_KDMX, P_KDMY, P_KDMZ, P_IM, P_IXX, P_IYY, P_IZZ = range(15)
 P_XI_SQ_MAX = 15        # xi_max^2 of the rotors (the plant's saturation, eq6_accel_plant)
-N_PARAMS = 16
+# A constant external horizontal acceleration (x, y) [m/s^2] on the translational rows of (13) and
+# (36) (beyond the paper: a force / mass the vehicle does not produce, e.g. an estimated wind in a
+# receding-horizon replan).  0 by default: x + 0.0 is x, so plans without it are unchanged.
+P_AX_EXT, P_AY_EXT = 16, 17
+N_PARAMS = 18
 
 # Floor of the sqrt argument when recovering rotor speeds xi_i = sqrt(xi_i^2): a control that asks
 # for a negative xi_i^2 is physically infeasible (reported by control_feasibility); the model keeps
@@ -34,8 +38,9 @@ N_PARAMS = 16
 XI_SQ_FLOOR = 1e-9
 
 
-def param_vector(params) -> np.ndarray:
-    """Pack ``VehicleParams`` into the float64 vector indexed by the ``P_*`` constants."""
+def param_vector(params, external_accel=(0.0, 0.0)) -> np.ndarray:
+    """Pack ``VehicleParams`` (and the external acceleration (x, y) [m/s^2], default none) into
+    the float64 vector indexed by the ``P_*`` constants."""
     v = np.empty(N_PARAMS, dtype=np.float64)
     v[P_MASS] = params.mass
     v[P_G] = params.g
@@ -53,6 +58,8 @@ def param_vector(params) -> np.ndarray:
     v[P_IYY] = params.i_yy
     v[P_IZZ] = params.i_zz
     v[P_XI_SQ_MAX] = params.max_rotor_speed_squared
+    v[P_AX_EXT] = float(external_accel[0])
+    v[P_AY_EXT] = float(external_accel[1])
     return v
 
 
@@ -61,13 +68,14 @@ def param_vector(params) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 @_jitable
 def eq3_accel(vx, vy, chi, delta, p):
-    """Accelerations of (13): x'' = g tan(chi) cos(delta) - K_d |vx| vx / m, same for y with sin."""
+    """Accelerations of (13): x'' = g tan(chi) cos(delta) - K_d |vx| vx / m, same for y with sin
+    (plus the external acceleration ``P_AX_EXT``, ``P_AY_EXT``, zero by default)."""
     m = p[P_MASS]
     g = p[P_G]
     kd = p[P_KD]
     tc = np.tan(chi)
-    ax = g * tc * np.cos(delta) - kd * np.abs(vx) * vx / m
-    ay = g * tc * np.sin(delta) - kd * np.abs(vy) * vy / m
+    ax = g * tc * np.cos(delta) - kd * np.abs(vx) * vx / m + p[P_AX_EXT]
+    ay = g * tc * np.sin(delta) - kd * np.abs(vy) * vy / m + p[P_AY_EXT]
     return ax, ay
 
 
@@ -144,8 +152,8 @@ def _eq6_accel_core(vx, vy, roll, pitch, yaw, wr, wp, wy, u1, u2, u3, lam, lift_
     ce = np.cos(pitch)
     cg = np.cos(yaw)
     sg = np.sin(yaw)
-    ax = lift_ratio * g * (te * cg + tz * sg / ce) - p[P_KDX] * np.abs(vx) * vx / m
-    ay = lift_ratio * g * (te * sg - tz * cg / ce) - p[P_KDY] * np.abs(vy) * vy / m
+    ax = lift_ratio * g * (te * cg + tz * sg / ce) - p[P_KDX] * np.abs(vx) * vx / m + p[P_AX_EXT]
+    ay = lift_ratio * g * (te * sg - tz * cg / ce) - p[P_KDY] * np.abs(vy) * vy / m + p[P_AY_EXT]
     ixx = p[P_IXX]
     iyy = p[P_IYY]
     izz = p[P_IZZ]
@@ -213,15 +221,16 @@ def eq6_trim_attitude(ax, ay, vx, vy, yaw, bmax, p):
     """Invert the translational rows of (36): roll zeta, pitch eta giving the horizontal
     acceleration (ax, ay) at velocity (vx, vy) and yaw gamma.
 
-    b = a + K_d |v| v / m;  b_x cos(gamma) + b_y sin(gamma) = g tan(eta),
+    b = a - a_ext + K_d |v| v / m (a_ext: ``P_AX_EXT``, ``P_AY_EXT``, zero by default);
+    b_x cos(gamma) + b_y sin(gamma) = g tan(eta),
     b_x sin(gamma) - b_y cos(gamma) = g tan(zeta) / cos(eta).  |b| = g tan(tilt) exactly, so the
     total tilt is limited by scaling b back to |b| <= ``bmax`` (direction kept; ``np.inf`` for no
     limit).  Returns (roll, pitch, limited).
     """
     g = p[P_G]
     m = p[P_MASS]
-    bx = ax + p[P_KDX] * np.abs(vx) * vx / m
-    by = ay + p[P_KDY] * np.abs(vy) * vy / m
+    bx = ax - p[P_AX_EXT] + p[P_KDX] * np.abs(vx) * vx / m
+    by = ay - p[P_AY_EXT] + p[P_KDY] * np.abs(vy) * vy / m
     nb = np.hypot(bx, by)
     limited = nb > bmax
     scale = np.minimum(1.0, bmax / np.maximum(nb, 1e-300))

@@ -4,6 +4,10 @@
 model.  If numba is missing, ``AVAILABLE`` is False and callers fall back to the numpy reference.
 Model ids: 0 = 3-DoF (13), 1 = 6-DoF (36), 2 = the plant: 6-DoF (36) with every rotor saturated in
 [0, xi_max^2] (``_equations.eq6_accel_plant``).
+
+numba's on-disk cache keys on this file's stamp only, not on ``_equations``: a change of the
+equations must come with a change here, or a stale cache keeps the old kernels (last: the
+external acceleration ``P_AX_EXT`` / ``P_AY_EXT``, parameter vector of ``N_PARAMS`` = 18).
 """
 from __future__ import annotations
 

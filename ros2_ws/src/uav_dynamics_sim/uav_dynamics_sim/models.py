@@ -6,6 +6,7 @@ to numpy arrays with arbitrary leading (batch) axes.  The numba kernels in
 """
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 from typing import Optional, Tuple
@@ -44,6 +45,23 @@ class _Model:
     def __init__(self, params: Optional[VehicleParams] = None) -> None:
         self.params = params if params is not None else VehicleParams()
         self.p = eq.param_vector(self.params)
+
+    @property
+    def external_accel(self) -> np.ndarray:
+        """The constant external horizontal acceleration (x, y) [m/s^2] of this model (zero unless
+        made by :meth:`with_external_accel`)."""
+        return self.p[[eq.P_AX_EXT, eq.P_AY_EXT]].copy()
+
+    def with_external_accel(self, accel) -> '_Model':
+        """The same model with the constant external acceleration ``accel`` (x, y) [m/s^2] on its
+        translational rows (``_equations.P_AX_EXT``): e.g. an estimated wind force / mass.  Its
+        Jacobians are unchanged (a constant term)."""
+        a = np.asarray(accel, dtype=np.float64).reshape(-1)
+        if a.shape != (2,) or not np.all(np.isfinite(a)):
+            raise ValueError(f'external acceleration: expected 2 finite numbers, got {accel!r}')
+        m = copy.copy(self)
+        m.p = eq.param_vector(self.params, a)
+        return m
 
     # Subclasses: unpack x, u into the equation arguments.
     def _accel(self, x: np.ndarray, u: np.ndarray) -> tuple:
