@@ -71,8 +71,9 @@ def get_plan(scn, scheme: str, cache: str):
 
 
 def fly(scn, res, dist: Disturbances, settings: ReplanSettings | None, late_attempt: int = 0,
-        options: PlannerOptions | None = None) -> dict:
-    """One flight of ``res``; ``settings`` None: open loop (revision 0 only)."""
+        options: PlannerOptions | None = None, bumpless: bool = True) -> dict:
+    """One flight of ``res``; ``settings`` None: open loop (revision 0 only); ``bumpless``: the
+    plant's switch (plan_adoption.Adoptions.adopt)."""
     params, gains = scn.vehicle_params(), TrackerGains()
     st = stamp(0.0)
     flight = flight_from_plan(waypoints_msg(res, scn, st), control_profile_msg(res, scn, st), params, gains)
@@ -128,7 +129,7 @@ def fly(scn, res, dist: Disturbances, settings: ReplanSettings | None, late_atte
         if adoptions.pending:
             item, _ = adoptions.due(t_rel, Ts)
             if item is not None:
-                adoptions.adopt(sim.tracker, item, Ts)
+                adoptions.adopt(sim.tracker, item, Ts, bumpless)
         sim.step()
         if not np.all(np.isfinite(sim.x)):
             return dict(final_error_m=float('inf'), diverged=True, outcomes=outcomes)
@@ -140,6 +141,7 @@ def fly(scn, res, dist: Disturbances, settings: ReplanSettings | None, late_atte
                 external_accel=None if session is None or session.external_accel is None
                 else [float(v) for v in session.external_accel],
                 tracking_rms_m=float(np.sqrt(np.mean(err_ref ** 2))), tracking_max_m=float(err_ref.max()),
+                tracking_rms_from_slot3_m=float(np.sqrt(np.mean(err_ref[3 * len(err_ref) // P:] ** 2))),
                 nominal_rms_m=float(np.sqrt(np.mean(np.square(err_nom)))),
                 adopted=[r for r, _ in adoptions.adopted[1:]], outcomes=outcomes,
                 replan_latency_median_s=float(np.median(latencies)) if latencies else float('nan'),
@@ -161,6 +163,7 @@ def main() -> None:
     ap.add_argument('--disturbance-estimate', default=None,
                     help='replan_disturbance (none | estimate); default: the session default')
     ap.add_argument('--late', type=int, default=2, help='drop this replan attempt (graph test: 2; 0: none)')
+    ap.add_argument('--no-bumpless', action='store_true', help="the plant's switch without the bumpless integrator")
     ap.add_argument('--json', default=None)
     a = ap.parse_args()
     scn = load_scenario(a.scenario)
@@ -175,15 +178,22 @@ def main() -> None:
                             odom_vel_std_mps=a.noise[1], seed=seed)
         for mode in ('open loop', 'replan'):
             t0 = time.monotonic()
-            r = fly(scn, res, dist, None if mode == 'open loop' else settings, a.late)
+            r = fly(scn, res, dist, None if mode == 'open loop' else settings, a.late, bumpless=not a.no_bumpless)
             r.update(seed=seed, mode=mode, wall_s=time.monotonic() - t0)
             rows.append(r)
             print(f"seed {seed} {mode:9s}: final {r['final_error_m']:.3f} m, tracking RMS "
-                  f"{r.get('tracking_rms_m', float('nan')):.3f} max {r.get('tracking_max_m', float('nan')):.3f} m, "
+                  f"{r.get('tracking_rms_m', float('nan')):.3f} (from slot 3 "
+                  f"{r.get('tracking_rms_from_slot3_m', float('nan')):.3f}) max {r.get('tracking_max_m', float('nan')):.3f} m, "
                   f"to rev 0 RMS {r.get('nominal_rms_m', float('nan')):.3f} m, adopted {r.get('adopted')}, "
                   f"{r['wall_s']:.1f} s", flush=True)
             print('   per-slot tracking RMS ' + ' '.join(f'{v:.2f}' for v in r.get('slot_rms_m', [])) +
                   f"; last a_ext estimate {r.get('external_accel')}", flush=True)
+    for mode in ('open loop', 'replan'):
+        rs = [r for r in rows if r['mode'] == mode and not r['diverged']]
+        if rs:
+            f = lambda k: ' / '.join(f'{fn(np.array([r[k] for r in rs])):.3f}' for fn in (np.median, np.mean, np.max))  # noqa: E731
+            print(f'{mode:9s} over {len(rs)} seeds (median / mean / max): final {f("final_error_m")} m, tracking RMS '
+                  f'{f("tracking_rms_m")} m, from slot 3 {f("tracking_rms_from_slot3_m")} m')
     print(f'load average {os.getloadavg()}')
     if a.json:
         with open(a.json, 'w') as fh:

@@ -10,9 +10,13 @@ its deadline (test parameters ``replan_extra_delay_s`` = 2 slots / ``replan_dela
 Checked: the plan revision increases; every revision the plant adopts is adopted at its own first
 slot's start boundary (FlightStatus adoption record; none later); the late replan is counted
 'late', is never published (no plan message for its first slot) and no revision is adopted at its
-boundary -- the old plan stayed in force.  The final errors of both flights are printed (see the
-note at the end: the issue's "below the open-loop run's" is not met by this design).
+boundary -- the old plan stayed in force; the replans estimate the wind (``replan_disturbance``
+auto = estimate for P1) as the plant's force / mass; the replanning flight ends closer to p_F than
+the open-loop flight, by at least half (measured 0.029-0.035 m against 0.397 m; 0.395 m with
+``replan_disturbance none``).
 """
+import re
+
 import numpy as np
 import pytest
 
@@ -92,11 +96,17 @@ def test_receding_replans_adopted_at_boundaries_late_one_dropped_and_wind_reject
     assert final.plan_revision == rev_times[-1][0]
     # the open-loop plant flew revision 0 only
     assert list(final_ol.adopted_revisions) == [0]
-    # Final error with replanning vs the open-loop flight: reported, not asserted.  The issue's goal
-    # (replanning ends closer to p_F than the open-loop flight of the same seed) is NOT met by this
-    # design on this case: the PID with integral action already rejects the constant wind on the
-    # initial plan, while every adopted revision restarts the reference at the predicted state
-    # (the prediction ignores the wind) with re-optimised controls, a transient the tracker lags.
+    # the wind estimated from the odometry (the revisions after the first slot of odometry)
+    est = [re.search(r'external acceleration \(([-\d.]+), ([-\d.]+)\)', m.message) for m in adopted]
+    est = [np.array([float(e.group(1)), float(e.group(2))]) for e in est if e]
+    assert est, [m.message for m in adopted]
+    mass = scn.vehicle_params().mass
+    for a in est:
+        np.testing.assert_allclose(a, np.array(WIND) / mass, atol=0.05)
+    # Final error: the open-loop PID cannot hold this wind (4.7 m/s^2 beyond its integrator's
+    # 3 m/s^2 cap: a steady 0.4 m lag); the replans' feed-forward counters the estimated wind and
+    # the plant's bumpless switch hands the integrator's share over to it.
     print(f'replan final error {final.final_position_error_m:.3f} m, open loop '
           f'{final_ol.final_position_error_m:.3f} m; replans {outcomes}')
-    assert np.isfinite(final.final_position_error_m) and np.isfinite(final_ol.final_position_error_m)
+    assert final.final_position_error_m < 0.5 * final_ol.final_position_error_m, \
+        (final.final_position_error_m, final_ol.final_position_error_m, outcomes)

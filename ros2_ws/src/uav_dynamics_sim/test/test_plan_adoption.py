@@ -6,6 +6,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from isac_common.vehicle import VehicleParams
+from uav_dynamics_sim.controller import CascadedPidTracker
 from uav_dynamics_sim.flight_loop import BeamGate, Pacer, sample_due
 from uav_dynamics_sim.plan_adoption import Adoptions, ReadyRevision, RevisionIntake, boundary_position
 from uav_dynamics_sim.reference import Reference
@@ -42,7 +44,8 @@ def test_boundary_position(t_rel, expected):
 
 def test_revision_adopted_at_its_boundary_refused_once_it_is_entered():
     Ts = 2.0
-    tracker = SimpleNamespace(reference=_ref(0.0, 20.0, 1.0), feedforward=None, _trim='stale')
+    tracker = CascadedPidTracker(VehicleParams(), None, _ref(0.0, 20.0, 1.0))
+    tracker._trim = 'stale'
     # at t = 5 s (inside slot 2): revision 2 (slot 1) is refused, revision 1 (slot 3) waits
     book = Adoptions()
     book.add(ReadyRevision(1, 3, _ref(6.0, 20.0, 2.0), None))
@@ -60,6 +63,43 @@ def test_revision_adopted_at_its_boundary_refused_once_it_is_entered():
     # an older revision than the one in force is refused even before its boundary
     book.add(ReadyRevision(1, 8, _ref(16.0, 20.0, 2.0), None))
     assert [x.revision for x in book.due(7.0, Ts)[1]] == [1] and book.refused == 2
+
+
+@pytest.mark.parametrize('bumpless', [True, False])
+def test_a_switch_keeps_the_outer_loop_command_continuous(bumpless):
+    """Bumpless adoption: the tracker flies reference A with a tracking error and a wound-up
+    position integrator; at the switch to B (starting at the vehicle's state, another feed-forward
+    acceleration) the outer loop's command a_ref + kp e + kd e_v + ki I (recomputed here from the
+    gains) is the same before and after the switch -- the integrator took the jump (within its
+    cap).  Without bumpless the integrator is kept as it was."""
+    params = VehicleParams()
+    t = np.linspace(0.0, 10.0, 101)
+    a_ref = _ref(0.0, 10.0, 5.0)
+    a_ref.data[:, 4:6] = [0.5, -0.2]                          # A's feed-forward acceleration
+    a_ref._rows = a_ref.data.tolist()
+    x = np.array([10.3, -0.4, 4.8, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])   # 0.3 m / 0.4 m off A at t = 2
+    b_ref = Reference(t, np.c_[x[0] + 4.9 * (t - 2.0), x[1] + 0 * t], np.c_[4.9 + 0 * t, 0 * t],
+                      np.c_[1.4 + 0 * t, -0.5 + 0 * t])
+    tr = CascadedPidTracker(params, None, a_ref)
+    g = tr.gains
+    tr._ipos = [-0.6 / g.ki_pos, 0.5 / g.ki_pos]              # integrator share -0.6 / 0.5 m/s^2
+
+    def command(ref):
+        r = ref.sample(2.0)
+        return np.array([r[4 + i] + g.kp_pos * (r[i] - x[i]) + g.kd_pos * (r[2 + i] - x[2 + i])
+                         + g.ki_pos * tr._ipos[i] for i in range(2)])
+    before = command(a_ref)
+    ipos = list(tr._ipos)
+    book = Adoptions()
+    book.adopt(tr, ReadyRevision(1, 2, b_ref, None), 1.0, bumpless=bumpless)
+    tr.compute(2.0, x)                                       # the first period of B
+    e = [b_ref.sample(2.0)[i] - x[i] for i in range(2)]      # the integrator also integrates e * dt
+    tr._ipos = [tr._ipos[i] - e[i] * tr.period for i in range(2)]
+    if bumpless:
+        np.testing.assert_allclose(command(tr.reference), before, atol=1e-9)
+        assert np.all(np.abs(g.ki_pos * np.array(tr._ipos)) < g.i_pos_limit)   # within the cap here
+    else:
+        np.testing.assert_allclose(tr._ipos, ipos, atol=1e-12)
 
 
 def test_pacer_sleeps_to_the_real_time_factor_and_reanchors_on_a_rate_change():

@@ -11,7 +11,9 @@ vehicle, trajectory and wind.
 * attitude loop: PID on roll/pitch giving angular accelerations, mapped to u1, u2 through
   I_xx/(l K_p), I_yy/(l K_p) with the known Coriolis/gyroscopic/friction torques of (36)
   compensated; yaw hold through u3 = I_zz alpha/K_m (+ compensation);
-* saturation |u_i| <= U_i^max (38a), clamping anti-windup on every integrator.
+* saturation |u_i| <= U_i^max (38a), clamping anti-windup on every integrator;
+* a switch to a plan revision's reference (:meth:`CascadedPidTracker.switch_reference`) is
+  bumpless: the position integrator takes up the jump of the outer loop's command.
 
 With a 6-DoF control profile (feed-forward and planned states, :mod:`.reference`), the controller
 applies u_ff(t) and the PID only corrects the error against the planned state: at an exact replay
@@ -132,6 +134,7 @@ class CascadedPidTracker:
         self.max_tilt = self.tilt_limit(self.params, self.gains)
         self._bmax = self.params.g * math.tan(self.max_tilt)
         self._trim: Optional[Reference] = None
+        self._bump_from: Optional[Reference] = None
         self.reset()
 
     @staticmethod
@@ -170,6 +173,34 @@ class CascadedPidTracker:
         self.feedforward = feedforward
         self._trim = None
         self.reset()
+
+    def switch_reference(self, reference: Reference, feedforward: Optional[FeedForward] = None,
+                         bumpless: bool = True) -> None:
+        """Fly ``reference`` (and ``feedforward``) from now on, integrators kept -- a plan revision
+        adopted at a slot boundary.  ``bumpless``: at the next :meth:`compute` (its measured state)
+        the position integrator takes up the jump of the outer loop's acceleration command
+        (reference acceleration + P + D) from the old reference to the new one, within its cap.  A
+        revision starts at the state predicted for the vehicle, so its P and D terms drop to about
+        zero at the switch: without this the share of a steady disturbance they carried (wind beyond
+        ``i_pos_limit``) is lost, and when the revision's feed-forward counters the wind itself the
+        integrator's share is counted twice until it unwinds."""
+        if feedforward is not None and not reference.has_attitude:
+            raise ValueError('tracker: feed-forward needs the planned 6-DoF states as reference')
+        self._bump_from = self.reference if bumpless else None
+        self.reference, self.feedforward, self._trim = reference, feedforward, None
+
+    def _take_up_bump(self, t: float, r: Sequence[float], X: float, Y: float, vx: float, vy: float) -> None:
+        """The bumpless part of :meth:`switch_reference` at the first period of the new reference."""
+        g_, old = self.gains, self._bump_from
+        self._bump_from = None
+        if old is None or g_.ki_pos <= 0.0:
+            return
+        ro = old.sample(t)
+        lim = g_.i_pos_limit / g_.ki_pos
+        for i, (p, v) in enumerate(((X, vx), (Y, vy))):
+            jump = (ro[4 + i] + g_.kp_pos * (ro[i] - p) + g_.kd_pos * (ro[2 + i] - v)
+                    - r[4 + i] - g_.kp_pos * (r[i] - p) - g_.kd_pos * (r[2 + i] - v))
+            self._ipos[i] = min(max(self._ipos[i] + jump / g_.ki_pos, -lim), lim)
 
     def _trim_reference(self, yaw: float) -> Reference:
         """Attitude feed-forward for references without attitude: trim roll/pitch of (36) along the
@@ -210,6 +241,8 @@ class CascadedPidTracker:
         if self.yaw_hold is None:
             self.yaw_hold = yaw
         r = self.reference.sample(t)
+        if self._bump_from is not None:
+            self._take_up_bump(t, r, X, Y, vx, vy)
         ff = self.feedforward is not None
         if not self.reference.has_attitude:
             if self._trim is None:

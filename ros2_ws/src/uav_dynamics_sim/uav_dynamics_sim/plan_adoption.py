@@ -109,16 +109,18 @@ class Adoptions:
             self.refused += len(refused)
         return (max(now, key=lambda it: it.revision) if now else None), refused
 
-    def adopt(self, tracker: Any, item: ReadyRevision, slot_dur: float) -> float:
+    def adopt(self, tracker: Any, item: ReadyRevision, slot_dur: float, bumpless: bool = True) -> float:
         """Switch ``tracker`` to ``item`` at its boundary and record it; returns the switch time.
         A waypoint reference without attitude replacing one without attitude is spliced onto the
-        old one (continuous attitude trim, :func:`splice_reference`); the integrators are kept (no bump)."""
+        old one (continuous attitude trim, :func:`splice_reference`); the integrators are kept and,
+        ``bumpless``, the position integrator takes up the jump of the outer loop's command
+        (:meth:`uav_dynamics_sim.controller.CascadedPidTracker.switch_reference`)."""
         t_switch = item.first_slot * slot_dur
         ref, ff = item.reference, item.feedforward
         if (ff is None and not ref.has_attitude and tracker.reference is not None
                 and not tracker.reference.has_attitude):
             ref = splice_reference(tracker.reference, ref, t_switch)
-        tracker.reference, tracker.feedforward, tracker._trim = ref, ff, None
+        tracker.switch_reference(ref, ff, bumpless)
         self.revision = item.revision
         self.adopted.append((item.revision, t_switch))
         return t_switch
