@@ -213,7 +213,10 @@ class ReplanSession:
                 self.replan_once(s + 1, odom, t_meas, stop, publish, report)
             except Exception as exc:  # a replan error is a failed replan, never a dead thread
                 debug(traceback.format_exc())
-                report(self._record(s + 1, 0.0, 'failed', f'{type(exc).__name__}: {exc}'))
+                try:   # nor may reporting it end the thread (a logger error did, once)
+                    report(self._record(s + 1, 0.0, 'failed', f'{type(exc).__name__}: {exc}'))
+                except Exception:
+                    debug(traceback.format_exc())
 
     def replan_once(self, first: int, odom: Any, t_meas: float, stop: threading.Event,
                     publish: Callable[[Any], None], report: Callable[[ReplanReport], None]) -> None:

@@ -3,6 +3,7 @@ boundaries are replanned for, the deadline, odometry taken in plan-time order, t
 checks; the measured state read back from the plant's own odometry message; the beamformer request
 and the refusal of a short answer; the final progress of a run."""
 import threading
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -69,6 +70,35 @@ def test_loop_stops_when_too_little_mission_is_left(scn):
     t.start()
     t.join(5.0)
     assert not t.is_alive() and calls == []
+
+
+def test_a_failing_replan_whose_report_raises_does_not_end_the_loop(scn):
+    """Replans that fail (odometry that is no Odometry message) are reported as failed; a report
+    that raises itself (as rclpy's logger once did) does not end the thread: the next boundary
+    is replanned and reported."""
+    Ts = scn.slot_duration_s
+    session = ReplanSession(scn, ReplanSettings(), PlannerOptions)
+    reports, logged = [], []
+
+    def report(r):
+        reports.append(r)
+        if len(reports) == 1:
+            raise ValueError('Logger severity cannot be changed between calls')
+    stop = threading.Event()
+    session.observe('not an odometry message', 0.1 * Ts)
+    t = threading.Thread(target=session.loop, args=(stop, None, report, logged.append), daemon=True)
+    t.start()
+    deadline = time.monotonic() + 10.0
+    while not reports and time.monotonic() < deadline:
+        time.sleep(0.01)
+    session.observe('not an odometry message', 1.1 * Ts)   # the next slot: a second replan
+    while len(reports) < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    stop.set()
+    session.wake()
+    t.join(5.0)
+    assert [r.outcome for r in reports] == ['failed', 'failed'], reports
+    assert any('Logger severity' in text for text in logged) and not t.is_alive()
 
 
 def test_measured_state_reads_the_plants_odometry_back():
