@@ -113,6 +113,11 @@ class SolverOptions:
     guess_users: bool = True          # slot mode: PSD blocks of the first step for the users predicted by
                                       # :func:`_guess_users` (a speed choice only: KKT-checked)
     guess_share: float = 1e-3         # ... users with at least this share of the power there
+    path_gain_margin: float = 2e-3    # slot mode: (12) is imposed as Theta_r >= (1 + margin) Theta_th at
+                                      # the grid points (capped at the max-min level t* when 1 <= t* < 1 + margin),
+                                      # so that it holds between them too: beams exactly binding at the 10 ms
+                                      # grid points dipped 1.6e-5 (relative) below Theta_th between them on the
+                                      # paper scenario at -15 dBm (1 ms check); the planner passes its gain_margin
 
 
 @dataclass
@@ -1027,6 +1032,33 @@ def _result(sl: _Slot, V: np.ndarray, G: np.ndarray, **kw: Any) -> SlotResult:
                       num_points=K, working_set_size=len(sl.ws), working_set=tuple(sl.ws), **kw)
 
 
+def _design_sensing(sl: _Slot, opts: SolverOptions) -> tuple[float, np.ndarray]:
+    """Sensing feasibility first: (t*, S*) with t* the max-min gain ratio (12) over the design points
+    (isotropic when that suffices), relative to the nominal thresholds; sets ``sl.sense``.
+
+    Slot path with ``path_gain_margin`` m > 0: the design level of (12) becomes
+    min(1 + m, t*) Theta_th at the grid points (``sl.c_all`` scaled, ``sl.sense`` relative to it), so
+    that the gains also hold between the sampled points.  Reported ratios (:func:`_result`) stay
+    relative to the nominal Theta_th."""
+    N = sl.h.shape[1]
+    pos_all = sl.c_all > 0
+    if not np.any(pos_all):
+        sl.sense = (np.inf, np.eye(N) / N)
+        return sl.sense
+    margin = opts.path_gain_margin if len(sl.path) > 1 else 0.0
+    t_iso = float(np.min(1.0 / N / sl.c_all[pos_all]))
+    if t_iso >= 1.0 + margin:
+        t_sense, S_sense = t_iso, np.eye(N) / N
+    else:
+        t_sense, S_sense = _max_min_ratio(sl, opts)
+    sl.sense = (t_sense, S_sense)
+    if margin > 0 and t_sense >= 1.0:
+        level = min(1.0 + margin, t_sense)
+        sl.c_all = sl.c_all * level
+        sl.sense = (t_sense / level, S_sense)
+    return t_sense, S_sense
+
+
 def unreachable_message(res: SlotResult) -> str:
     """One line naming the binding target, the point of the slot and by how much the sensing
     threshold is missed (from an 'infeasible' :class:`SlotResult`)."""
@@ -1052,14 +1084,7 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
     t_start = time.perf_counter()
     sl = _slot(scn, position, opts.objective_points, opts.ws_seed)
     M, N = sl.num_users, sl.h.shape[1]
-    # sensing feasibility first: max-min gain ratio (only when isotropic sensing does not suffice)
-    pos_all = sl.c_all > 0
-    t_iso = float(np.min(1.0 / N / sl.c_all[pos_all])) if np.any(pos_all) else np.inf
-    if t_iso >= 1.0:
-        t_sense, S_sense = t_iso, np.eye(N) / N
-    else:
-        t_sense, S_sense = _max_min_ratio(sl, opts)
-    sl.sense = (t_sense, S_sense)
+    t_sense, S_sense = _design_sensing(sl, opts)
     if t_sense < 1.0:
         res = _result(sl, np.zeros((M, N), complex), S_sense.astype(complex), status='infeasible',
                       message='', sca_iterations=0, solve_time_s=0.0)
@@ -1183,6 +1208,8 @@ def solve_sca_step(scn: Scenario, position: np.ndarray, w: np.ndarray, gd: np.nd
     if V.shape != MN or G0.shape != (MN[1],) * 2:
         raise ValueError(f'point has shapes {V.shape}, {G0.shape}; expected {MN} and {(MN[1],) * 2}')
     pt = _Point(V, G0)
+    if len(sl.path) > 1:
+        _design_sensing(sl, opts)      # the same design level of (12) as solve_slot's steps
     active = _active_users(sl, pt.V, pt.G, opts) if opts.drop_users else list(range(sl.num_users))
     new, _, _, info = _sca_step(sl, pt, 0, active, opts)
     return StepResult(position=sl.pos.copy(), W_sdp=info.Xs * P, gd_sdp=info.G * P,

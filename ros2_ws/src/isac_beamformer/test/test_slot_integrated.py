@@ -88,7 +88,11 @@ def test_slot_objective_and_constraints_brute_force(th) -> None:
     # (12) at every grid point, and the reported worst point is the worst one
     G = np.array([gains(x, S, scn) for x in p])
     ratio = G / scn.gain_thresholds_w[None, :]
-    assert ratio.min() >= 1.0 - 1e-6
+    # designed with the path margin (so that (12) holds between the grid points too); it binds at BINDING_TH
+    margin = ss.SolverOptions().path_gain_margin
+    assert margin > 0 and ratio.min() >= 1.0 + margin - 1e-6
+    if th == BINDING_TH:
+        assert ratio.min() <= 1.0 + 2 * margin
     assert res.min_gain_ratio == pytest.approx(ratio.min(), rel=1e-9)
     assert ratio[res.binding_point, res.binding_target] == pytest.approx(ratio.min(), rel=1e-9)
     # the reported rate is the slot average of (11) over every grid point

@@ -118,6 +118,37 @@ def _fine_gains(prob: Any, xf: np.ndarray, Kf: int) -> tuple[np.ndarray, np.ndar
     return gains, slot, idx
 
 
+def _unreachable_note(slot_info: Sequence[Any], bad_slots: Sequence[int], Ts: float, beam_position: str) -> str:
+    """Where the beamformer proved (38c) unreachable: per failing slot whose result is 'infeasible'
+    (its max-min gain ratio over the slot's design points is below 1 with all of P_max on sensing),
+    the binding target, the time of the binding design point and the best ratio in dB."""
+    unreachable = [s for s in bad_slots if getattr(slot_info[s], 'status', 'optimal') == 'infeasible']
+    if not unreachable:
+        return ''
+    parts, at_start = [], ''
+    for s in unreachable[:6]:
+        r = slot_info[s]
+        n_pts = int(getattr(r, 'num_points', 1))
+        k = max(int(getattr(r, 'binding_point', 0)), 0)
+        if n_pts > 1:            # a slot path: its grid spans the slot uniformly
+            t = (s + k / (n_pts - 1)) * Ts
+        else:                    # one design point per slot
+            t = (s + {'start': 0.0, 'mid': 0.5, 'end': 1.0}.get(beam_position, 0.0)) * Ts
+        if s == 0 and k == 0 and (n_pts > 1 or beam_position == 'start'):
+            at_start = 'proof' if n_pts == 1 else (at_start or 'path')
+        parts.append(f'slot {s} target {int(getattr(r, "binding_target", -1))} at t = {t:.3f} s '
+                     f'({ratio_db(float(r.min_gain_ratio), 1.0):.3g} dB)')
+    note = ('threshold unreachable with P_max (beamformer max-min gain at the design points): '
+            + ', '.join(parts))
+    if len(unreachable) > 6:
+        note += f' and {len(unreachable) - 6} more slots'
+    if at_start == 'proof':      # beams designed at p_I alone: no beam meets (12) at t = 0
+        note += '; slot 0 is designed at the fixed start p_I (38d): no trajectory can meet it at t = 0'
+    elif at_start:               # binding at p_I, jointly with the rest of slot 0's path
+        note += '; slot 0 binds at the fixed start p_I (38d)'
+    return note
+
+
 def accept(prob: Any, u: np.ndarray, opts: PlannerOptions, u_lo: np.ndarray, u_hi: np.ndarray,
            slot_info: Optional[Sequence[Any]] = None) -> Acceptance:
     """The acceptance test of controls ``u`` (P, nu) for ``prob`` (a :class:`TrajectoryProblem`).
@@ -189,13 +220,7 @@ def accept(prob: Any, u: np.ndarray, opts: PlannerOptions, u_lo: np.ndarray, u_h
             n = int(slot[k])
             note = ''
             if slot_info is not None:
-                unreachable = [s for s in bad_slots if getattr(slot_info[s], 'status', 'optimal') == 'infeasible']
-                if unreachable:
-                    parts = [f'{s} ({ratio_db(float(slot_info[s].min_gain_ratio), 1.0):.3g} dB)' for s in unreachable[:6]]
-                    note = ('threshold unreachable with P_max at the design position of slot(s) ' + ', '.join(parts)
-                            + ' (beamformer max-min gain)')
-                    if 0 in unreachable and opts.beam_position == 'start':
-                        note += '; slot 0 is designed at the fixed start p_I'
+                note = _unreachable_note(slot_info, bad_slots, prob.Ts, opts.beam_position)
             viol.append(Violation('sensing', float(-ratio_db(min_ratio, 1.0)), 'dB below Theta_th',
                                   float(1.0 - min_ratio), time_s=worst_t, slot=n, index=int(j), slots=bad_slots,
                                   note=note))

@@ -95,7 +95,7 @@ class Outcome:
     best: Iterate
     history: list
     log: list
-    status: int          # 0 converged, 1 iteration cap, 2 a step would lower R_ave
+    status: int          # 0 converged, 1 iteration cap, 2 a step would lower R_ave or end infeasible
     nit: int
     converged: bool
     timings: dict = field(default_factory=dict)
@@ -183,10 +183,14 @@ def run(scheme: Scheme, scn: Scenario, opts: PlannerOptions, beamform: Beamforme
             history.append(cand.rate)
         else:
             status = 2
-            log.append(f'outer {v}: R_ave would drop from {best.rate:.6g} to {cand.rate:.6g}; kept the better iterate')
+            # worse in the (feasible, R_ave) order: say which (an infeasible step may have a higher R_ave)
+            why = (f'ended infeasible (R_ave {cand.rate:.6g}, violation {cand.violation:.3g})'
+                   if best.feasible and not cand.feasible else
+                   f'would lower R_ave from {best.rate:.6g} to {cand.rate:.6g}')
+            log.append(f'outer {v}: the step {why}; kept the better iterate (R_ave {best.rate:.6g})')
             emit(on_progress, scheme=scheme.name, phase='trajectory', outer=v, inner=0, avg_rate=best.rate,
                  penalty=0.0, max_constraint_violation=best.violation, elapsed_s=el(),
-                 message='step would lower R_ave: kept the better iterate')
+                 message=f'step {why}: kept the better iterate')
             break
         data, beams = best.data, best.beams
         if prev is not None and prev.feasible == best.feasible and gain_small(best.rate, prev.rate, opts):

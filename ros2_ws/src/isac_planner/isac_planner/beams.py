@@ -19,15 +19,20 @@ Beamformer = Callable[[np.ndarray, Optional[Sequence[Any]]], list]
 SLOT_SCA_ITERATIONS = 12   # per Algorithm 1 outer iteration; the next one resumes from these beams
 
 
-def library_beamformer(scn: Scenario, workers: int = 2, options: Any = None) -> Beamformer:
+def library_beamformer(scn: Scenario, workers: int = 2, options: Any = None,
+                       gain_margin: Optional[float] = None) -> Beamformer:
     """Beamformer backed by ``isac_beamformer.slot_solver.solve_schedule``.
 
     ``positions`` (P, 2): one design point per slot; (P, K + 1, 2): the slot's grid, slot-integrated
-    beams (gains (12) at every grid point).  Slot paths get at most ``SLOT_SCA_ITERATIONS`` SCA
-    iterations per call (``options`` overrides): Algorithm 1 warm-starts the next outer iteration
-    from these beams, so the slow slot ascent continues there instead of in one long call."""
+    beams (gains (12) at every grid point, as Theta_r >= (1 + ``gain_margin``) Theta_th: the
+    planner's own margin, so that the trajectory step starts inside its penalty's feasible set and
+    the 1 ms acceptance check holds between the grid points).  Slot paths get at most
+    ``SLOT_SCA_ITERATIONS`` SCA iterations per call (``options`` overrides): Algorithm 1
+    warm-starts the next outer iteration from these beams, so the slow slot ascent continues
+    there instead of in one long call."""
     from isac_beamformer import slot_solver
-    opts = options or slot_solver.SolverOptions(max_slot_iterations=SLOT_SCA_ITERATIONS)
+    kw = {} if gain_margin is None else dict(path_gain_margin=float(gain_margin))
+    opts = options or slot_solver.SolverOptions(max_slot_iterations=SLOT_SCA_ITERATIONS, **kw)
 
     def beamform(positions: np.ndarray, warm_starts: Optional[Sequence[Any]] = None) -> list:
         positions = np.asarray(positions, dtype=float)

@@ -170,7 +170,7 @@ def plan(scenario: Scenario | str, scheme: str = 'P2', options: Optional[Planner
     if scheme not in SCHEMES:
         raise ValueError(f'scheme must be one of {SCHEMES}, got {scheme!r}')
     opts = options or PlannerOptions()
-    bf = beamform or library_beamformer(scn, opts.beamform_workers)
+    bf = beamform or library_beamformer(scn, opts.beamform_workers, gain_margin=opts.gain_margin)
     sch = P0Scheme(scn, opts) if scheme == 'P0' else DynamicScheme(scn, scheme, opts)
     with blas_threads(1):      # busy-waiting OpenBLAS threads on shared cores: isac_common.accel
         out = algorithm1.run(sch, scn, opts, bf, on_progress)

@@ -5,17 +5,20 @@ and <= 0.05 m from the published path.
 
 Plans here: two other starts / thresholds than test_plan.py's (which checks the quick scenario's
 plan with the real beamformer), with a fixed beam schedule (no beamforming cost); an unreachable
-threshold; P1 on the finer grid.
+threshold (single design point, and the report of a slot path's unreachable slot); P1 on the
+finer grid.
 """
 import numpy as np
 import pytest
 
 from isac_beamformer import channel, slot_solver
 from isac_common.scenario import load_scenario
+from isac_common.units import ratio_db
 from uav_dynamics_sim.models import ThreeDofModel
 
 from flyable import _fine_states, assert_flyable
 from isac_planner import PenaltyOptions, PlannerOptions, plan
+from isac_planner.acceptance import _unreachable_note
 
 OPTS = PlannerOptions(max_outer_iterations=2, sqp_maxiter=30, penalty=PenaltyOptions(max_penalty_rounds=3))
 OPTS_FIXED = OPTS.replace(max_outer_iterations=1)
@@ -61,6 +64,29 @@ def test_unreachable_threshold_is_reported_not_published_as_feasible(quick):
     assert 'unreachable with P_max' in res.message
     # the amount is the true shortfall at the worst fine point with the planned beams
     assert res.constraints.min_gain_margin_db < -10
+
+
+def test_unreachable_note_names_target_time_and_amount_on_a_slot_path(quick):
+    """Slot-integrated beams (the default): an 'infeasible' slot result is reported with its binding
+    target, the time of its binding grid point and the best max-min ratio, all as the beamformer
+    found them (the named point and target recomputed here are the worst of the path)."""
+    scn = quick.with_threshold(1e-3)          # 0 dBm: unreachable with 0.5 W at 100 m
+    path = np.asarray(scn.start, float) + np.linspace(0.0, 1.0, 11)[:, None] * np.array([12.0, -6.0])
+    r = slot_solver.solve_slot(scn, path)
+    assert r.status == 'infeasible' and r.num_points == 11
+    g = channel.beam_pattern_gains(path, np.broadcast_to(r.w, (11,) + r.w.shape),
+                                   np.broadcast_to(r.gd, (11,) + r.gd.shape), scn)
+    ratio = g / np.asarray(scn.gain_thresholds_w)[None, :]
+    assert ratio[r.binding_point, r.binding_target] == pytest.approx(ratio.min(), rel=1e-9)
+    assert ratio.min() == pytest.approx(r.min_gain_ratio, rel=1e-9) and ratio.min() < 1.0
+    Ts = scn.slot_duration_s
+    note = _unreachable_note([r, r], [1], Ts, 'slot')              # as slot 1 of a schedule
+    assert 'unreachable with P_max' in note
+    assert f'slot 1 target {r.binding_target} at t = {(1 + r.binding_point / 10) * Ts:.3f} s' in note
+    assert f'({ratio_db(r.min_gain_ratio, 1.0):.3g} dB)' in note
+    assert 'p_I' not in note
+    assert ('binds at the fixed start p_I' in _unreachable_note([r], [0], Ts, 'slot')) == (r.binding_point == 0)
+    assert _unreachable_note([r], [], Ts, 'slot') == ''
 
 
 def test_p1_plan_is_accepted_on_a_finer_grid(quick):
