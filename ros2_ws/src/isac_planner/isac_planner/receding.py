@@ -41,6 +41,7 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
+from isac_common.accel import blas_threads
 from isac_common.scenario import Scenario
 from uav_dynamics_sim.integrate import rk4_step, rollout
 
@@ -261,7 +262,21 @@ def replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states: 
     ``x_pred`` (module docstring): warm-started from ``plan`` shifted (``warm``) or cold from the
     initial trajectory; the new plan in force is the window's controls plus ``plan``'s tail.
     ``external_accel`` (x, y) [m/s^2]: the window's model carries it (the estimated wind), and
-    ``plan``'s controls are carried over to it first (:func:`compensate_controls`)."""
+    ``plan``'s controls are carried over to it first (:func:`compensate_controls`).
+
+    Runs with one OpenBLAS thread (:class:`isac_common.accel.blas_threads`), as a full plan does:
+    SLSQP's dense QP on H nu + 1 variables is tiny, and OpenBLAS's busy-waiting worker threads made
+    it the largest cost of a replan on the 2 shared cores (bench/bench_replan.py, paper P1 warm:
+    0.44 -> 0.21 s per replan in one process)."""
+    with blas_threads(1):
+        return _replan_window(scn, model, plan, nominal_states, x_pred, first_slot, horizon_slots, opts, warm,
+                              rejoin_velocity, velocity_scale_mps, external_accel)
+
+
+def _replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states: np.ndarray, x_pred: np.ndarray,
+                   first_slot: int, horizon_slots: int, opts: Optional[PlannerOptions], warm: bool,
+                   rejoin_velocity: bool, velocity_scale_mps: float,
+                   external_accel: Optional[np.ndarray]) -> WindowResult:
     t0 = time.perf_counter()
     opts = opts or PlannerOptions()
     if first_slot < plan.first_slot or first_slot >= plan.first_slot + len(plan.controls):
