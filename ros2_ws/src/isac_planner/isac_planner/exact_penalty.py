@@ -99,19 +99,24 @@ def algorithm3(prob: TrajectoryProblem, scaler: ControlScaler, u: np.ndarray, va
                on_iter: Optional[Callable[[np.ndarray, float], None]] = None) -> tuple[np.ndarray, float, int, str]:
     """Algorithm 3: one SLSQP solve of (P2.7)_{vartheta,varsigma} from (vartheta^(o), varsigma^(o)).
 
-    Steps 1-3 (controls (39), states (40), gradients of Q_mu) are inside the objective callback;
+    Steps 1-3 (controls (39), states (40), gradients of Q_mu) are inside the objective callbacks;
     step 4 is the SLSQP call.  Returns (vartheta^(o+1), varsigma^(o+1), iterations, message).
-    """
-    P = prob.P
 
-    def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
-        uu = scaler.to_u(z)
-        vs = float(z[-1])
-        f, gu, gvs, _ = prob.penalized(uu, vs, mu, pen)
+    The value and the gradient are separate callbacks: SLSQP asks for the value at every trial
+    point of its line search and for the gradient only at the accepted ones (measured on a paper
+    P1 window, 10 iterations: 32 values, 11 gradients), and a value alone needs neither the
+    rollout's sensitivities nor the channel's gradients (:meth:`TrajectoryProblem.penalized_value`,
+    the same number as :meth:`TrajectoryProblem.penalized`'s, so SLSQP's path is unchanged).
+    """
+    def fun(z: np.ndarray) -> float:
+        return prob.penalized_value(scaler.to_u(z), float(z[-1]), mu, pen)
+
+    def jac(z: np.ndarray) -> np.ndarray:
+        _, gu, gvs, _ = prob.penalized(scaler.to_u(z), float(z[-1]), mu, pen)
         g = np.empty_like(z)
         g[:-1] = (gu * scaler.scale).ravel()
         g[-1] = gvs
-        return f, g
+        return g
 
     z0 = np.concatenate([scaler.to_z(scaler.clip_u(u)), [np.clip(varsigma, pen.varsigma_floor, pen.varsigma_max)]])
     cb = None
@@ -120,13 +125,13 @@ def algorithm3(prob: TrajectoryProblem, scaler: ControlScaler, u: np.ndarray, va
             on_iter(scaler.to_u(zk), float(zk[-1]))
     with warnings.catch_warnings():
         warnings.simplefilter('ignore')
-        res = minimize(fun, z0, jac=True, method='SLSQP',
+        res = minimize(fun, z0, jac=jac, method='SLSQP',
                        bounds=scaler.bounds((pen.varsigma_floor, pen.varsigma_max)),
                        options=dict(maxiter=opts.sqp_maxiter, ftol=opts.sqp_ftol), callback=cb)
     z = res.x
     # SLSQP may return its last iterate when the line search fails: keep the better of start / end
-    f_end = fun(z)[0]
-    f_start = fun(z0)[0]
+    f_end = fun(z)
+    f_start = fun(z0)
     if not np.isfinite(f_end) or f_end > f_start:
         z = z0
     return scaler.to_u(z), float(z[-1]), int(res.nit), str(res.message)

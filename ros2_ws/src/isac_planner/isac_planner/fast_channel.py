@@ -53,18 +53,28 @@ def toeplitz_coefficients(S: np.ndarray) -> np.ndarray:
     return h
 
 
-def _rates_kernel(pos, slot, users, W, hq, z, a, sqrtb0, noise, rates, grad):  # pragma: no cover - jitted
-    """Eqs. (4)-(11): rates[k, m] = R_m and grad[k, m, :] = dR_m/d(x, y) at pos[k] with slot slot[k]'s beams.
+def _rates_kernel(pos, slot, users, Wre, Wim, hq, z, a, sqrtb0, noise, want_grad, rates, grad):  # pragma: no cover - jitted
+    """Eqs. (4)-(11): rates[k, m] = R_m and (``want_grad``) grad[k, m, :] = dR_m/d(x, y) at pos[k]
+    with slot slot[k]'s beams.  The rates are the same operations either way (bit-identical).
 
     g_m = sqrt(beta0) d^(-a/2) b(d), A_mi = g_m^H w_i, T_m = sum_i |A_mi|^2 + g_m^H G_d g_m,
     R_m = log2(T_m - |A_mm|^2 + sigma^2 + |A_mm|^2) - log2(T_m - |A_mm|^2 + sigma^2).
+
+    ``Wre``, ``Wim`` (P, N, M): the beams w_i[n] = W[s, i, n] transposed, real and imaginary
+    parts.  The sums A_mi = sum_n conj(b_n) w_i[n] run over n in the outer loop and over the beams
+    i in the inner one: the M sums are independent (instruction-level parallelism instead of one
+    serial chain per beam), each in the same order of n as a loop per beam, so the numbers are
+    the same.
     """
     K = pos.shape[0]
     M = users.shape[0]
-    N = W.shape[2]
-    pw = np.empty(N, dtype=np.complex128)      # conj(x)^n: conj(b_n)
-    A = np.empty(M, dtype=np.complex128)
-    dA = np.empty(M, dtype=np.complex128)
+    N = Wre.shape[1]
+    pr = np.empty(N)                  # conj(x)^n = conj(b_n): real and imaginary parts
+    pim = np.empty(N)
+    ar = np.empty(M)                  # sum_n conj(b_n) w_i[n] and sum_n n conj(b_n) w_i[n]
+    ai = np.empty(M)
+    anr = np.empty(M)
+    ani = np.empty(M)
     for k in range(K):
         s = slot[k]
         for m in range(M):
@@ -73,79 +83,144 @@ def _rates_kernel(pos, slot, users, W, hq, z, a, sqrtb0, noise, rates, grad):  #
             d = math.sqrt(dx * dx + dy * dy + z * z)
             th = math.pi * (z / d)
             y = complex(math.cos(th), -math.sin(th))
-            pw[0] = 1.0
+            p = 1.0 + 0j
+            pr[0] = 1.0
+            pim[0] = 0.0
             for n in range(1, N):
-                pw[n] = pw[n - 1] * y
+                p = p * y
+                pr[n] = p.real
+                pim[n] = p.imag
+            for i in range(M):
+                ar[i] = 0.0
+                ai[i] = 0.0
+                anr[i] = 0.0
+                ani[i] = 0.0
+            for n in range(N):
+                xr = pr[n]
+                xi = pim[n]
+                if want_grad:
+                    fn = float(n)
+                    for i in range(M):
+                        wr = Wre[s, n, i]
+                        wi = Wim[s, n, i]
+                        tr = xr * wr - xi * wi
+                        ti = xr * wi + xi * wr
+                        ar[i] += tr
+                        ai[i] += ti
+                        anr[i] += fn * tr
+                        ani[i] += fn * ti
+                else:
+                    for i in range(M):
+                        wr = Wre[s, n, i]
+                        wi = Wim[s, n, i]
+                        ar[i] += xr * wr - xi * wi
+                        ai[i] += xr * wi + xi * wr
             amp = sqrtb0 * d ** (-0.5 * a)
             c1 = -0.5 * a / d                  # d/dd log amp
             c2 = math.pi * z / (d * d)         # conj(db_n/dd) = conj(b_n) * (i n c2)
             tot = 0.0
             dtot = 0.0
+            own = 0.0
+            down = 0.0
             for i in range(M):
-                acc = 0j
-                accn = 0j
-                for n in range(N):
-                    t = pw[n] * W[s, i, n]
-                    acc += t
-                    accn += n * t
-                a_i = amp * acc
-                da_i = amp * (c1 * acc + 1j * c2 * accn)
-                A[i] = a_i
-                dA[i] = da_i
-                tot += a_i.real * a_i.real + a_i.imag * a_i.imag
-                dtot += 2.0 * (a_i.real * da_i.real + a_i.imag * da_i.imag)
+                a_r = amp * ar[i]
+                a_i = amp * ai[i]
+                mag = a_r * a_r + a_i * a_i
+                tot += mag
+                if i == m:
+                    own = mag
+                if want_grad:
+                    da_r = amp * (c1 * ar[i] - c2 * ani[i])     # amp (c1 acc + i c2 accn)
+                    da_i = amp * (c1 * ai[i] + c2 * anr[i])
+                    dmag = 2.0 * (a_r * da_r + a_i * da_i)
+                    dtot += dmag
+                    if i == m:
+                        down = dmag
             # sensing interference g^H G_d g = amp^2 Re(sum_k h_k x^k)
             hs = 0j
             hsn = 0j
             for n in range(N):
-                t = hq[s, n] * pw[n].conjugate()
+                t = hq[s, n] * complex(pr[n], -pim[n])
                 hs += t
                 hsn += n * t
             a2 = amp * amp
             q = a2 * hs.real
-            # d/dd: (a2)' = 2 c1 a2, d(x^n)/dd = x^n * (-i n c2)
-            dq = 2.0 * c1 * q + a2 * c2 * hsn.imag
             total = tot + q
-            dtotal = dtot + dq
-            own = A[m].real * A[m].real + A[m].imag * A[m].imag
-            down = 2.0 * (A[m].real * dA[m].real + A[m].imag * dA[m].imag)
             interf = total - own + noise
             rates[k, m] = math.log2(interf + own) - math.log2(interf)
-            dr = (dtotal / (total + noise) - (dtotal - down) / (total - own + noise)) / LN2
-            grad[k, m, 0] = dr * (dx / d)
-            grad[k, m, 1] = dr * (dy / d)
+            if want_grad:
+                # d/dd: (a2)' = 2 c1 a2, d(x^n)/dd = x^n * (-i n c2)
+                dq = 2.0 * c1 * q + a2 * c2 * hsn.imag
+                dtotal = dtot + dq
+                dr = (dtotal / (total + noise) - (dtotal - down) / (total - own + noise)) / LN2
+                grad[k, m, 0] = dr * (dx / d)
+                grad[k, m, 1] = dr * (dy / d)
 
 
-def _gains_kernel(pos, slot, targets, hs, z, a, gains, grad):  # pragma: no cover - jitted
+def _gains_kernel(pos, slot, targets, hs, z, a, want_grad, gains, grad):  # pragma: no cover - jitted
     """Eq. (12): gains[k, j] = Theta_r,j = b_j^H S b_j / d_j^a (S = sum_m w_m w_m^H + G_d of slot
-    slot[k], through its Toeplitz coefficients ``hs``) and grad[k, j, :] = dTheta_r,j/d(x, y)."""
+    slot[k], through its Toeplitz coefficients ``hs``) and (``want_grad``) grad[k, j, :] =
+    dTheta_r,j/d(x, y); the gains are the same operations either way.
+
+    The sums over n run in the outer loop and the targets j in the inner one (J independent
+    recurrences x_j^n instead of one serial chain per target), each in the same order of n."""
     K = pos.shape[0]
     J = targets.shape[0]
     N = hs.shape[1]
+    dd = np.empty(J)
+    xr = np.empty(J)                 # x_j = exp(i pi z / d_j) and the running power x_j^n
+    xi = np.empty(J)
+    pr = np.empty(J)
+    pi_ = np.empty(J)
+    ar = np.empty(J)                 # sum_n h_n x_j^n and sum_n n h_n x_j^n
+    ai = np.empty(J)
+    anr = np.empty(J)
+    ani = np.empty(J)
     for k in range(K):
         s = slot[k]
         for j in range(J):
             dx = pos[k, 0] - targets[j, 0]
             dy = pos[k, 1] - targets[j, 1]
             d = math.sqrt(dx * dx + dy * dy + z * z)
+            dd[j] = d
             th = math.pi * (z / d)
-            x = complex(math.cos(th), math.sin(th))
-            xn = 1.0 + 0j
-            acc = 0j
-            accn = 0j
-            for n in range(N):
-                t = hs[s, n] * xn
-                acc += t
-                accn += n * t
-                xn = xn * x
-            tg = acc.real
-            # d(x^n)/dd = x^n * (-i n pi z / d^2): Re(-i t) = Im(t)
-            dtg = (math.pi * z / (d * d)) * accn.imag
+            xr[j] = math.cos(th)
+            xi[j] = math.sin(th)
+            pr[j] = 1.0
+            pi_[j] = 0.0
+            ar[j] = 0.0
+            ai[j] = 0.0
+            anr[j] = 0.0
+            ani[j] = 0.0
+        for n in range(N):
+            hr = hs[s, n].real
+            hi = hs[s, n].imag
+            fn = float(n)
+            for j in range(J):
+                tr = hr * pr[j] - hi * pi_[j]
+                ti = hr * pi_[j] + hi * pr[j]
+                ar[j] += tr
+                ai[j] += ti
+                if want_grad:
+                    anr[j] += fn * tr
+                    ani[j] += fn * ti
+                qr = pr[j] * xr[j] - pi_[j] * xi[j]
+                qi = pr[j] * xi[j] + pi_[j] * xr[j]
+                pr[j] = qr
+                pi_[j] = qi
+        for j in range(J):
+            d = dd[j]
+            tg = ar[j]
             da = d ** (-a)
             gains[k, j] = tg * da
-            dg = dtg * da - a * tg * da / d
-            grad[k, j, 0] = dg * (dx / d)
-            grad[k, j, 1] = dg * (dy / d)
+            if want_grad:
+                dx = pos[k, 0] - targets[j, 0]
+                dy = pos[k, 1] - targets[j, 1]
+                # d(x^n)/dd = x^n * (-i n pi z / d^2): Re(-i t) = Im(t)
+                dtg = (math.pi * z / (d * d)) * ani[j]
+                dg = dtg * da - a * tg * da / d
+                grad[k, j, 0] = dg * (dx / d)
+                grad[k, j, 1] = dg * (dy / d)
 
 
 if AVAILABLE:
@@ -170,6 +245,8 @@ class SlotChannel:
         if self.W.ndim != 3 or self.Gd.ndim != 3:
             raise ValueError('SlotChannel: expected W (P, M, N) and Gd (P, N, N)')
         self.compiled = bool(use_numba and AVAILABLE)
+        Wt = self.W.transpose(0, 2, 1)               # (P, N, M): the kernel's inner loop runs over the beams
+        self.Wre, self.Wim = np.ascontiguousarray(Wt.real), np.ascontiguousarray(Wt.imag)
         self.hq = np.ascontiguousarray(toeplitz_coefficients(self.Gd))
         self.hs = np.ascontiguousarray(toeplitz_coefficients(channel._sensing_cov(self.W, self.Gd)))
         self.users = np.ascontiguousarray(scn.users, dtype=float)
@@ -193,15 +270,31 @@ class SlotChannel:
         M = self.users.shape[0]
         rates = np.empty((p.shape[0], M))
         grad = np.empty((p.shape[0], M, 2))
-        _rates_jit(p, s, self.users, self.W, self.hq, float(scn.altitude), float(scn.path_loss_exponent),
-                   float(np.sqrt(scn.beta0)), float(scn.noise_power_w), rates, grad)
+        _rates_jit(p, s, self.users, self.Wre, self.Wim, self.hq, float(scn.altitude), float(scn.path_loss_exponent),
+                   float(np.sqrt(scn.beta0)), float(scn.noise_power_w), True, rates, grad)
         return rates, grad
+
+    def user_rates(self, pos: np.ndarray, slot: np.ndarray) -> np.ndarray:
+        """R_m of eq. (11) (K, M) without gradients (the same numbers as
+        :meth:`user_rates_and_gradients`, for the value-only evaluations of a line search)."""
+        p, s = self._args(pos, slot)
+        if not self.compiled:
+            return channel.user_rates_and_gradients(p, self.W[s], self.Gd[s], self.scn)[0]
+        scn = self.scn
+        rates = np.empty((p.shape[0], self.users.shape[0]))
+        _rates_jit(p, s, self.users, self.Wre, self.Wim, self.hq, float(scn.altitude), float(scn.path_loss_exponent),
+                   float(np.sqrt(scn.beta0)), float(scn.noise_power_w), False, rates, np.empty((0, 0, 2)))
+        return rates
 
     def weighted_sum_rate_and_gradient(self, pos: np.ndarray, slot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """sum_m rho_m R_m (K,) and its (x, y) gradient (K, 2) (objective of (P2.2n))."""
         r, dr = self.user_rates_and_gradients(pos, slot)
         w = self.scn.user_weights
         return r @ w, np.einsum('...mi,m->...i', dr, w)
+
+    def weighted_sum_rate(self, pos: np.ndarray, slot: np.ndarray) -> np.ndarray:
+        """sum_m rho_m R_m (K,) without its gradient (the same numbers)."""
+        return self.user_rates(pos, slot) @ self.scn.user_weights
 
     def beam_pattern_gains_and_gradients(self, pos: np.ndarray, slot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Received gains Theta_r,j of eq. (12) (K, J) and d/d(x, y) (K, J, 2)."""
@@ -213,5 +306,16 @@ class SlotChannel:
         gains = np.empty((p.shape[0], J))
         grad = np.empty((p.shape[0], J, 2))
         _gains_jit(p, s, self.targets, self.hs, float(scn.altitude), float(scn.path_loss_exponent),
-                   gains, grad)
+                   True, gains, grad)
         return gains, grad
+
+    def beam_pattern_gains(self, pos: np.ndarray, slot: np.ndarray) -> np.ndarray:
+        """Received gains Theta_r,j of eq. (12) (K, J) without gradients (the same numbers)."""
+        p, s = self._args(pos, slot)
+        if not self.compiled:
+            return channel.beam_pattern_gains_and_gradients(p, self.W[s], self.Gd[s], self.scn)[0]
+        scn = self.scn
+        gains = np.empty((p.shape[0], self.targets.shape[0]))
+        _gains_jit(p, s, self.targets, self.hs, float(scn.altitude), float(scn.path_loss_exponent),
+                   False, gains, np.empty((0, 0, 2)))
+        return gains

@@ -153,6 +153,29 @@ class TrajectoryProblem:
         self._cache[key] = ev
         return ev
 
+    def evaluate_values(self, controls: np.ndarray) -> Evaluation:
+        """As :meth:`evaluate` without any derivative: the rollout without sensitivities, rates and
+        gains without their (x, y) gradients (``dwsr``, ``dgains``, ``rotor_dx`` None).  The same
+        operations give the values, so they are bit-identical to :meth:`evaluate`'s.  For the
+        value-only calls of SLSQP's line search (about two of every three of its evaluations)."""
+        u = np.ascontiguousarray(controls, dtype=float).reshape(self.P, self.model.nu)
+        b = u.tobytes()
+        hit = self._cache.get((b, True)) or self._cache.get((b, False)) or self._cache.get((b, 'values'))
+        if hit is not None:
+            return hit
+        ro = rollout(self.model, self.x0, u, self.Ts, self.K)
+        pos = ro.x[self.idx, :2]
+        wsr = self.channel.weighted_sum_rate(pos, self.slot_of_point)
+        gains = self.channel.beam_pattern_gains(pos, self.slot_of_point)
+        rsq = None
+        if self.rotor:
+            rsq = self.model.rotor_speeds_squared(ro.x[self.idx], u[self.slot_of_point])
+        ev = Evaluation(u.copy(), ro, pos, rsq, None, wsr, None, gains, None, float(self.wq @ wsr) / self.T)
+        if len(self._cache) > 8:
+            self._cache.clear()
+        self._cache[(b, 'values')] = ev
+        return ev
+
     def _scatter_pos(self, gpos: np.ndarray) -> np.ndarray:
         """Accumulate slot-grid position gradients (P*(K+1), 2) onto the global grid (N+1, nx)."""
         gx = np.zeros((self.P * self.K + 1, self.model.nx))
@@ -224,6 +247,14 @@ class TrajectoryProblem:
         gvs = (-pen.kappa * varsigma ** (-pen.kappa - 1.0) * (t['Gamma'] + t['Omega'])
                + w * t['dGamma_dvs'] + mu * pen.theta * varsigma ** (pen.theta - 1.0))
         return float(val), gu, float(gvs), t
+
+    def penalized_value(self, controls: np.ndarray, varsigma: float, mu: float,
+                        pen: Optional[PenaltyOptions] = None) -> float:
+        """Q_mu of (43) alone (:meth:`evaluate_values`): the same number as :meth:`penalized`'s value."""
+        pen = pen or self.penalty
+        t = self.terms(self.evaluate_values(controls), varsigma, pen, want_grad=False)
+        w = varsigma ** (-pen.kappa)
+        return float(t['Q'] + w * (t['Gamma'] + t['Omega']) + mu * varsigma ** pen.theta)
 
     def objective(self, controls: np.ndarray) -> tuple[float, np.ndarray]:
         """Q (negative R_ave) and its exact gradient (P, nu) (used by the polishing step)."""

@@ -83,6 +83,10 @@ def test_slot_channel_matches_reference(scenario, kind):
     g0, dg0 = channel.beam_pattern_gains_and_gradients(pos, W[slot], Gd[slot], scn)
     _close(g, g0, 'gains')
     _close(dg, dg0, 'gain gradients')
+    # the value-only kernels (SLSQP's line search) give the same numbers, bit for bit
+    assert np.array_equal(fc.user_rates(pos, slot), r)
+    assert np.array_equal(fc.weighted_sum_rate(pos, slot), s)
+    assert np.array_equal(fc.beam_pattern_gains(pos, slot), g)
     # the numbers above came from machine code: both kernels have a compiled signature now
     assert fast_channel._rates_jit.signatures and fast_channel._gains_jit.signatures
 

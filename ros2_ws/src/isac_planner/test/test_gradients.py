@@ -87,6 +87,27 @@ def test_penalised_gradient_matches_central_fd(scheme, seed):
     assert abs(gvs - fd) / abs(fd) < 1e-5
 
 
+@pytest.mark.parametrize('scheme,seed', [('P1', 3), ('P2', 5)])
+def test_value_only_evaluation_is_the_full_evaluations_value(scheme, seed):
+    """SLSQP's line search gets Q_mu from penalized_value (no sensitivities, no channel gradients):
+    it must be the same number as penalized's, bit for bit, or the SQP path would change."""
+    prob, u = _problem(scheme, seed)
+    vs, mu = 0.05, 100.0
+    u2 = u + 1e-3                                   # not in the cache: computed by the value-only path
+    f_val = prob.penalized_value(u2, vs, mu)
+    ev_val = prob.evaluate_values(u2)
+    assert ev_val.dgains is None and ev_val.dwsr is None
+    prob._cache.clear()
+    f, _, _, t = prob.penalized(u2, vs, mu)
+    ev = prob.evaluate(u2)
+    assert t['Gamma_gain'] > 0 and t['Gamma_speed'] > 0
+    assert f_val == f
+    assert np.array_equal(ev_val.x, ev.x) and np.array_equal(ev_val.gains, ev.gains)
+    assert np.array_equal(ev_val.wsr, ev.wsr) and ev_val.avg_rate == ev.avg_rate
+    if scheme == 'P2':
+        assert t['Gamma_rotor'] > 0 and np.array_equal(ev_val.rotor_sq, ev.rotor_sq)
+
+
 @pytest.mark.parametrize('scheme', ['P1', 'P2'])
 def test_rate_objective_gradient_matches_fd(scheme):
     prob, u = _problem(scheme, 11)
