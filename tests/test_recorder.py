@@ -171,6 +171,37 @@ def test_records_every_topic_and_decodes_from_the_bag_alone(graph, test_node, tm
         test_node.node.destroy_publisher(pub)
 
 
+def test_a_burst_on_a_latched_topic_is_recorded_whole(graph, test_node, tmp_path):
+    """300 samples on a latched topic as fast as one writer can send them (the visualizer's scenes
+    and plan revisions are latched and come in bursts): every one is in the bag, in order.  The
+    writer keeps them all (depth 300), so a loss can only be the recorder's reader history."""
+    from nav_msgs.msg import Path as PathMsg
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from bag_compare import read_bag
+    bag = tmp_path / 'bag'
+    proc = start_recorder(graph, bag)
+    qos = QoSProfile(depth=300, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+    pub = test_node.publisher(PathMsg, '/isac/plan/path', qos)
+    try:
+        wait_matched(pub)
+        for i in range(300):
+            msg = PathMsg()
+            msg.header.frame_id = 'map'
+            msg.header.stamp.sec = i
+            pub.publish(msg)
+        from isac_bringup.bag_io import _scan_mcap
+        _wait_until(lambda: sum(1 for f in bag.glob('*.mcap') for m in _scan_mcap(f).messages
+                                if m[0] == '/isac/plan/path') >= 300, 60.0, 'recorder holds fewer than 300 paths')
+        proc.signal(signal.SIGINT)
+        assert proc.wait_exit(15) == 0
+    finally:
+        test_node.node.destroy_publisher(pub)
+    from rclpy.serialization import deserialize_message
+    _, data, _ = read_bag(bag)
+    assert [deserialize_message(r, PathMsg).header.stamp.sec for r in data['/isac/plan/path']] == list(range(300))
+
+
 def test_mcap_decodes_independently_with_mcap_ros2(graph, test_node, tmp_path):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory

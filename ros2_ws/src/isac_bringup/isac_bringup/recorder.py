@@ -3,8 +3,10 @@ go to. ``recorder_node.py`` wires this to raw rclpy subscriptions.
 
 QoS per topic (the contract of isac_common.topics)
     - latched (``/isac/scenario``, ``/isac/plan/*``, ``/uav/flight_status``): RELIABLE +
-      TRANSIENT_LOCAL, depth 1, so a recorder that starts late still receives the last
-      message; the bag's ``offered_qos_profiles`` say so, so a player re-latches them.
+      TRANSIENT_LOCAL, so a recorder that starts late still receives the last message; the
+      bag's ``offered_qos_profiles`` say depth 1, so a player re-latches them.  The reader
+      itself keeps a deep queue: scenes and plan revisions come in bursts on latched topics, and
+      a reader history of 1 overwrites a sample the executor has not taken yet.
     - ``/clock``: BEST_EFFORT (what rclpy's time source publishes and expects).
     - everything else: RELIABLE + VOLATILE with a deep queue (no drop under bursts).
     Topics found only through ``include_regex`` take the QoS their publishers offer.
@@ -38,6 +40,9 @@ class TopicPlan:
     kind: str
 
     def depth(self, deep: int) -> int:
+        """The depth the bag says the topic's publishers offer: 1 for a latched topic (a player
+        re-latches its last sample), ``deep`` otherwise.  The recorder's own readers are deep for
+        every kind (recorder_node): a latched topic can carry bursts too."""
         return 1 if self.kind == LATCHED else deep
 
 

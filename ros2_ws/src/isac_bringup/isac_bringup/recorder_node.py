@@ -14,7 +14,7 @@ Parameters
         ``^/(isac|uav)/``; empty string turns it off).
     discovery_period_s: how often the graph is polled for new topics.
     flush_period_s: how often the bag is made durable on disk.
-    queue_depth: history depth of the non-latched subscriptions.
+    queue_depth: history depth of every subscription (latched ones too).
     max_message_bytes: larger messages are dropped (limit; logged once per topic).
     max_topics: at most this many topics are recorded (limit: a graph that creates topics
         without end cannot make the recorder subscribe without end).
@@ -98,7 +98,9 @@ def _msg_class(msgtype: str) -> Any:
 
 def _qos(plan: TopicPlan, depth: int) -> QoSProfile:
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=plan.depth(depth),
+        # deep for every kind, latched too: a latched topic's burst (scenes, plan revisions)
+        # would overwrite samples in a reader history of 1 while the executor is busy
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
         reliability=ReliabilityPolicy.BEST_EFFORT if plan.kind == BEST_EFFORT else ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if plan.kind == LATCHED else DurabilityPolicy.VOLATILE)
 
@@ -116,7 +118,7 @@ class RecorderNode(Node):
                                d(description='also record discovered topics matching this', read_only=True))
         self.declare_parameter('discovery_period_s', 0.5, d(description='graph poll period [s]'))
         self.declare_parameter('flush_period_s', 1.0, d(description='bag flush period [s]'))
-        self.declare_parameter('queue_depth', 1000, d(description='depth of non-latched subscriptions'))
+        self.declare_parameter('queue_depth', 1000, d(description='history depth of every subscription'))
         self.declare_parameter('max_message_bytes', 64 * 1024 * 1024, d(
             description='limit: larger messages are dropped (logged once per topic)', read_only=True))
         self.declare_parameter('max_topics', 256, d(

@@ -34,7 +34,7 @@ from visualization_msgs.msg import MarkerArray
 from isac_beamformer.conversions import beams_from_msg
 from isac_common import topics
 from isac_common.node_runtime import run_node
-from isac_common.qos import LATCHED_QOS, qos_for
+from isac_common.qos import SCENE_QOS, qos_for
 from isac_common.scenario import ScenarioError, load_scenario
 from isac_common.simtime import plan_time
 from isac_msgs.msg import BeamPatternGain, CommRates, SlotBeamforming
@@ -76,7 +76,7 @@ class Visualizer(Node):
         self.pending: BeamPatternGain | None = None
         self.flying = False
         self.published = 0
-        self.pub = self.create_publisher(MarkerArray, topics.MARKERS, LATCHED_QOS)
+        self.pub = self.create_publisher(MarkerArray, topics.MARKERS, SCENE_QOS)
         self.create_subscription(Path, topics.PLAN_PATH, self.on_path, qos_for(topics.PLAN_PATH))
         self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, qos_for(topics.ODOMETRY))
         self.create_subscription(SlotBeamforming, topics.BEAMFORMING, self.on_beams, qos_for(topics.BEAMFORMING))

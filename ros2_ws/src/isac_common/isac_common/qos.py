@@ -10,6 +10,13 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 STREAM_QOS = QoSProfile(depth=STREAM_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+# The visualizer's latched scenes (/isac/markers): a writer history of SCENE_DEPTH, so that a
+# reader that is behind (a recorder on a loaded machine) still gets every scene -- a reliable
+# KEEP_LAST writer drops a sample not yet acknowledged once it is SCENE_DEPTH samples old.  A late
+# joiner (RViz) receives the last SCENE_DEPTH scenes and shows the newest.
+SCENE_DEPTH = 50
+SCENE_QOS = QoSProfile(depth=SCENE_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
 
 _BY_KIND = {LATCHED: LATCHED_QOS, RELIABLE: STREAM_QOS, BEST_EFFORT: CLOCK_QOS}
 
