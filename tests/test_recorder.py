@@ -99,6 +99,15 @@ def publish_all(test_node, proc, seed: int, before=None):
     return sent, pubs
 
 
+def _running(pid: int) -> bool:
+    """The process exists and is not a zombie (an orphan's reaper may be slow)."""
+    try:
+        state = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return False
+    return state != 'Z'
+
+
 def _wait_until(predicate, timeout: float, what: str) -> None:
     deadline = time.monotonic() + timeout
     while not predicate():
@@ -273,13 +282,18 @@ def test_other_node_crash_and_parent_death_still_close_the_bag(graph, test_node,
     talker.signal(signal.SIGKILL)
     assert talker.wait_exit(10) == -signal.SIGKILL
     time.sleep(1.0)  # let the recorder live on through a few discovery rounds
+    # the recorder process: the shell's child (`isac run` execs the node)
+    kids = subprocess.run(['pgrep', '-P', str(parent.popen.pid)], capture_output=True, text=True).stdout.split()
+    assert len(kids) == 1, kids
+    recorder_pid = int(kids[0])
     # SIGKILL the parent shell only (not its process group): the recorder is orphaned.
     graph.expected_exit['parent'] = (-signal.SIGKILL,)
     parent.popen.send_signal(signal.SIGKILL)
     _wait_until(lambda: (bag / 'metadata.yaml').exists(), 15, 'recorder did not close the bag '
                 'after its parent died')
-    _wait_until(lambda: test_node.missing(['recorder'], [], []) == ['node recorder'], 15,
-                'recorder still running')
+    # The process itself ends (not the graph cache: a participant whose goodbye is lost on a
+    # loaded machine stays listed until its 20 s lease runs out; a fresh clone saw that).
+    _wait_until(lambda: not _running(recorder_pid), 30, 'recorder process still running')
     content = read_bag(bag)
     assert len(content['/isac/comm/rates'][1]) >= 1
     assert content['/uav/flight_status'][1][0].message == 'talker'
