@@ -15,7 +15,7 @@ import pytest
 
 from graph import ISAC, ROOT, isac_env, latched_qos
 
-from bag_compare import differences, read_bag  # noqa: E402
+from bag_compare import differences, read_bag, recorded as _recorded  # noqa: E402
 from bag_samples import LATCHED, samples  # noqa: E402
 
 # Topics the test publishes itself (the plant publishes /clock, /uav/*; the plan is real).
@@ -26,12 +26,6 @@ SAMPLE_TOPICS = ['/isac/scenario', '/isac/planner/status', '/isac/plan/path', '/
 def isac(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
     return subprocess.run([ISAC, *args], env=isac_env(), cwd=str(ROOT), capture_output=True,
                           text=True, timeout=timeout)
-
-
-def _recorded(bag: Path, which) -> int:
-    """Messages of the topics ``which`` accepts in the (still open) MCAP files of ``bag``."""
-    from isac_bringup.bag_io import _scan_mcap
-    return sum(1 for f in bag.glob('*.mcap') for m in _scan_mcap(f).messages if which(m[0]))
 
 
 def _drain(q) -> list:
@@ -62,7 +56,6 @@ def plan():
 def record_mission(graph, test_node, out: Path) -> None:
     """Recorder + plant (real_time_factor 5) flying a 3 s plan + sample publishers."""
     from isac_msgs.msg import FlightStatus, Waypoints
-    from isac_bringup.bag_io import _scan_mcap
     from isac_common.qos import STREAM_QOS
     from nav_msgs.msg import Odometry
     rec = start_recorder(graph, 'recorder_a', out)
@@ -142,7 +135,6 @@ def test_bag_info_and_replay_into_a_fresh_recorder(graph, test_node, tmp_path):
                      play.output('stdout')), play.output()
     assert offered == {t: DurabilityPolicy.TRANSIENT_LOCAL for t in ('/isac/scenario', '/uav/flight_status')}
     # the replay's tail reaches recorder B: every reliable message of A is in B's file
-    from isac_bringup.bag_io import _scan_mcap
     want = sum(len(v) for tp, v in data.items() if tp != '/clock')
     deadline = time.monotonic() + 60.0
     while _recorded(b, lambda tp: tp != '/clock') < want:

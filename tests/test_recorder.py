@@ -186,7 +186,7 @@ def test_a_burst_on_a_latched_topic_is_recorded_whole(graph, test_node, tmp_path
     writer keeps them all (depth 300), so a loss can only be the recorder's reader history."""
     from nav_msgs.msg import Path as PathMsg
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from bag_compare import read_bag
+    from bag_compare import read_bag, recorded
     bag = tmp_path / 'bag'
     proc = start_recorder(graph, bag)
     qos = QoSProfile(depth=300, reliability=ReliabilityPolicy.RELIABLE,
@@ -199,9 +199,8 @@ def test_a_burst_on_a_latched_topic_is_recorded_whole(graph, test_node, tmp_path
             msg.header.frame_id = 'map'
             msg.header.stamp.sec = i
             pub.publish(msg)
-        from isac_bringup.bag_io import _scan_mcap
-        _wait_until(lambda: sum(1 for f in bag.glob('*.mcap') for m in _scan_mcap(f).messages
-                                if m[0] == '/isac/plan/path') >= 300, 60.0, 'recorder holds fewer than 300 paths')
+        _wait_until(lambda: recorded(bag, lambda tp: tp == '/isac/plan/path') >= 300, 60.0,
+                    'recorder holds fewer than 300 paths')
         proc.signal(signal.SIGINT)
         assert proc.wait_exit(15) == 0
     finally:

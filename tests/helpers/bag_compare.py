@@ -25,6 +25,12 @@ def read_bag(bag: Path) -> tuple[dict[str, str], dict[str, list[bytes]], dict[st
     return types, data, stamps
 
 
+def recorded(bag: Path, which) -> int:
+    """Messages of the topics ``which`` accepts in the (still open) MCAP files of ``bag``."""
+    from isac_bringup.bag_io import _scan_mcap
+    return sum(1 for f in Path(bag).glob('*.mcap') for m in _scan_mcap(f).messages if which(m[0]))
+
+
 def _is_subsequence(sub: list[bytes], seq: list[bytes]) -> bool:
     it = iter(seq)
     return all(any(x == y for y in it) for x in sub)
