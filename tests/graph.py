@@ -118,6 +118,7 @@ class Proc:
 def isac_env() -> dict[str, str]:
     env = dict(os.environ)
     env.setdefault('PYTHONUNBUFFERED', '1')
+    env.setdefault('PYTHONFAULTHANDLER', '1')   # a process that crashes says where (stderr)
     env['RCUTILS_COLORIZED_OUTPUT'] = '0'
     return env
 

@@ -23,6 +23,17 @@ class CliError(Exception):
     def __init__(self, message: str, code: int = 1) -> None:
         super().__init__(message)
         self.code = code
+        self.reported = False
+
+
+# The verb being run (set by run_verb), so that cli_node can say an error before teardown.
+_current_prog: str | None = None
+
+
+def _report(exc: CliError) -> None:
+    if not exc.reported:
+        print(f'{_current_prog or "isac"}: error: {exc}', file=sys.stderr, flush=True)
+        exc.reported = True
 
 
 def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
@@ -42,10 +53,12 @@ def add_spin_time(parser: argparse.ArgumentParser, default: float = DEFAULT_SPIN
 
 def run_verb(prog: str, fn: Callable[[], int | None]) -> int:
     """Run one verb: CliError -> one line on stderr and its code; Ctrl-C -> 0."""
+    global _current_prog
+    _current_prog = prog
     try:
         return int(fn() or 0)
     except CliError as exc:
-        print(f'{prog}: error: {exc}', file=sys.stderr, flush=True)
+        _report(exc)
         return exc.code
     except KeyboardInterrupt:
         return 0
@@ -60,20 +73,30 @@ def run_verb(prog: str, fn: Callable[[], int | None]) -> int:
 @contextmanager
 def cli_node(verb: str, ros_args: Sequence[str] = ()) -> Iterator[Any]:
     """An rclpy node named ``_isac_cli_<verb>_<pid>`` (hidden, like ros2cli's
-    ``_ros2cli_*`` nodes) in the default context; rclpy is shut down on exit."""
+    ``_ros2cli_*`` nodes) in the default context, torn down in order on exit: the node, the
+    context's shutdown (which also ends rclpy's global executor), then the context itself
+    (the DDS participant goes here, while the interpreter is whole, not whenever its
+    finalization collects the handle).  A CliError is said *before* the teardown: the
+    message is what the user asked for, and a crash in the middleware while the participant
+    is destroyed must not swallow it (a fresh-clone CI saw exit -11 with an empty stderr)."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
     rclpy.init(args=['isac', *ros_args])
+    context = rclpy.get_default_context()
     node = rclpy.create_node(f'_isac_cli_{verb}_{os.getpid()}', start_parameter_services=False)
     try:
         yield node
     except ExternalShutdownException:
         pass
+    except CliError as exc:
+        _report(exc)
+        raise
     finally:
         try:
             node.destroy_node()
         finally:
             rclpy.try_shutdown()
+            context.destroy()
 
 
 def spin_for(node: Any, seconds: float) -> None:
