@@ -193,16 +193,30 @@ NODE_MODULES = {
 
 
 def _declared_defaults(path: Path) -> dict:
-    """Literal defaults of ``declare_parameter('name', default, ...)`` calls in one module."""
+    """Literal defaults of ``declare_parameter('name', default, ...)`` calls in one module (also
+    through an alias ``d = self.declare_parameter``)."""
+    tree = ast.parse(path.read_text())
+    names = {'declare_parameter'} | {
+        t.id for node in ast.walk(tree) if isinstance(node, ast.Assign)
+        and isinstance(node.value, ast.Attribute) and node.value.attr == 'declare_parameter'
+        for t in node.targets if isinstance(t, ast.Name)}
     out = {}
-    for node in ast.walk(ast.parse(path.read_text())):
+    for node in ast.walk(tree):
         if (isinstance(node, ast.Call) and getattr(node.func, 'attr', getattr(node.func, 'id', None))
-                == 'declare_parameter' and len(node.args) >= 2 and isinstance(node.args[0], ast.Constant)):
+                in names and len(node.args) >= 2 and isinstance(node.args[0], ast.Constant)):
             try:
                 out[node.args[0].value] = ast.literal_eval(node.args[1])
             except ValueError:
                 pass            # a computed default: not comparable statically
     return out
+
+
+def _table_defaults(node: str) -> dict:
+    """Defaults a node declares from a parameter table in a loop (not literals in its module)."""
+    if node == 'planner':
+        from isac_planner.replan_session import ReplanSettings
+        return {name: default for name, default, _ in ReplanSettings.parameters()}
+    return {}
 
 
 def test_node_defaults_equal_the_mission_config() -> None:
@@ -211,7 +225,7 @@ def test_node_defaults_equal_the_mission_config() -> None:
     for node, body in config.items():
         if node not in NODE_MODULES or not NODE_MODULES[node].exists():
             continue
-        declared = _declared_defaults(NODE_MODULES[node])
+        declared = {**_declared_defaults(NODE_MODULES[node]), **_table_defaults(node)}
         for key, value in body['ros__parameters'].items():
             if key in declared and declared[key] != value:
                 diffs.append(f'{node}.{key}: node declares {declared[key]!r}, mission.yaml has {value!r}')

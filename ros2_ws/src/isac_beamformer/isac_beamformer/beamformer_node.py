@@ -208,10 +208,8 @@ class BeamformerNode(Node):
     # -- beams in force ------------------------------------------------------------------
     def on_plan(self, msg: BeamformingSchedule) -> None:
         scn = self.scenario
-        try:
-            validation.beamforming_schedule(msg, scn.num_antennas, scn.num_users, scn.num_slots, self.limits)
-        except InputError as exc:
-            self.drops.drop(topics.PLAN_BEAMFORMING, exc)
+        if self.drops.admit(topics.PLAN_BEAMFORMING, validation.beamforming_schedule, msg, scn.num_antennas,
+                            scn.num_users, scn.num_slots, self.limits) is validation.DROPPED:
             return
         if msg.revision > 0:            # a replan: in force from its first slot, if not entered yet
             if self.plan is None or msg.first_slot <= self.last_slot_published:
@@ -231,11 +229,10 @@ class BeamformerNode(Node):
             self.on_odometry(self.last_odometry)
 
     def on_odometry(self, msg: Odometry) -> None:
-        try:
-            pos = np.array(validation.odometry_position(msg))
-        except InputError as exc:
-            self.drops.drop(topics.ODOMETRY, exc)
+        xy = self.drops.admit(topics.ODOMETRY, validation.odometry_position, msg)
+        if xy is validation.DROPPED:
             return
+        pos = np.array(xy)
         self.last_odometry = msg
         if self.plan is None:
             return
@@ -278,10 +275,8 @@ class BeamformerNode(Node):
         return self.plan.slots[slot]
 
     def on_profile(self, msg: ControlProfile) -> None:
-        try:
-            validation.control_profile(msg, self.limits)
-        except InputError as exc:
-            self.drops.drop(topics.PLAN_CONTROL_PROFILE, exc)
+        if self.drops.admit(topics.PLAN_CONTROL_PROFILE, validation.control_profile, msg,
+                            self.limits) is validation.DROPPED:
             return
         self.profile = msg
 

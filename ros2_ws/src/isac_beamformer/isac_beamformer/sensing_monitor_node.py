@@ -62,21 +62,17 @@ class SensingMonitor(Node):
         return slot_of(plan_time(msg.header.stamp), self.scn.slot_duration_s, self.scn.num_slots)
 
     def on_beams(self, msg: SlotBeamforming) -> None:
-        try:
-            w, gd = validation.slot_beams(msg, self.scn.num_antennas, self.scn.num_users,
-                                          self.scn.num_slots, self.limits)
-        except InputError as exc:
-            self.drops.drop(topics.BEAMFORMING, exc)
+        beams = self.drops.admit(topics.BEAMFORMING, validation.slot_beams, msg, self.scn.num_antennas,
+                                 self.scn.num_users, self.scn.num_slots, self.limits)
+        if beams is validation.DROPPED:
             return
+        w, gd = beams
         self.beams[int(msg.slot)] = (w, gd)
         while self.pending and self.slot_of(self.pending[0]) in self.beams:
             self.evaluate(self.pending.popleft())
 
     def on_odometry(self, msg: Odometry) -> None:
-        try:
-            validation.odometry_position(msg)
-        except InputError as exc:
-            self.drops.drop(topics.ODOMETRY, exc)
+        if self.drops.admit(topics.ODOMETRY, validation.odometry_position, msg) is validation.DROPPED:
             return
         if self.slot_of(msg) in self.beams and not self.pending:
             self.evaluate(msg)

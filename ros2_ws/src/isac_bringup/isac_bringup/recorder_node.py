@@ -67,7 +67,6 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import deserialize_message
 
 from isac_common import topics, validation
-from isac_common.errors import InputError
 from rclpy.signals import SignalHandlerOptions
 
 from .bag_io import STORAGES, BagError, BagWriter, ensure_type
@@ -196,12 +195,8 @@ class RecorderNode(Node):
                     self.drops.drop(topic, f'bytes do not deserialize as {plan.msgtype} ({type(exc).__name__})')
                     return
                 check = _CONTENT_CHECKS.get(topic) if self.check_content else None
-                if check is not None:
-                    try:
-                        check(msg)
-                    except InputError as exc:
-                        self.drops.drop(topic, exc)
-                        return
+                if check is not None and self.drops.admit(topic, check, msg) is validation.DROPPED:
+                    return
             if self.recorder.record(topic, self._stamp(topic, info), data):
                 self.get_logger().info(f'first message on {topic}')
 

@@ -5,9 +5,9 @@ Every validator takes the message (any object with the fields of the isac_msgs /
 type; no rclpy import here), checks sizes against :class:`~isac_common.limits.Limits`
 *before* building arrays from them, and either returns what the caller needs (e.g. the beam
 arrays) or raises :class:`MessageError` (an :class:`~isac_common.errors.InputError`) with one
-line naming the field. Nothing else escapes: a node wraps its callback in
-``except InputError`` and drops the message (:class:`DropLog` logs the first drop per topic
-and counts the rest, so a flood of bad messages cannot flood the log either).
+line naming the field. Nothing else escapes: a node passes its message through
+:meth:`DropLog.admit`, which drops it on InputError (logging the first drop per topic and
+counting the rest, so a flood of bad messages cannot flood the log either).
 
 Checks: NaN/inf anywhere the node computes with; array lengths that match the declared
 sizes (``w`` is M x N, ``G_d`` N x N, eq. (3)); slot indices and slot counts consistent
@@ -17,14 +17,14 @@ with the scenario (P slots of (39)); known control models (``3dof`` (13), ``6dof
 from __future__ import annotations
 
 import math
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence, TypeVar
 
 import numpy as np
 
 from .errors import InputError
 from .limits import DEFAULT_LIMITS, LimitError, Limits
 
-__all__ = ['MessageError', 'DropLog', 'finite', 'odometry_position', 'slot_beams',
+__all__ = ['MessageError', 'DropLog', 'DROPPED', 'finite', 'odometry_position', 'slot_beams',
            'beamforming_schedule', 'solve_request', 'solve_response', 'scenario_sizes',
            'waypoints', 'control_profile', 'CONTROL_MODELS']
 
@@ -281,11 +281,25 @@ def control_profile(msg: Any, limits: Limits = DEFAULT_LIMITS) -> None:
                              limits.max_rk4_steps_per_slot)
 
 
+_T = TypeVar('_T')
+
+
+class _Dropped:
+    def __repr__(self) -> str:
+        return 'DROPPED'
+
+
+DROPPED: Any = _Dropped()
+"""What :meth:`DropLog.admit` returns for a message it dropped (a validator may return None)."""
+
+
 class DropLog:
     """Drops bad messages with one log line per topic (the first), counting the rest.
 
     ``drop(topic, exc)`` logs ``dropped a message on TOPIC: REASON (...)`` once per topic
-    through ``logger.warning`` and counts every drop; ``counts`` is {topic: drops}."""
+    through ``logger.warning`` and counts every drop; ``counts`` is {topic: drops}.
+    ``admit(topic, check, msg, ...)`` is a subscription's one call: the validator's value, or
+    :data:`DROPPED` (the message dropped) when it raised InputError."""
 
     def __init__(self, logger: Any) -> None:
         self.logger = logger
@@ -297,6 +311,15 @@ class DropLog:
         if n == 0:
             self.logger.warning(f'dropped a message on {topic}: {exc} '
                                 f'(further bad messages on {topic} are dropped without a log line)')
+
+    def admit(self, topic: str, check: Callable[..., _T], *args: Any, **kwargs: Any) -> _T:
+        """``check(*args, **kwargs)`` (a validator of this module); :data:`DROPPED` when it raised
+        InputError, the message then dropped as by :meth:`drop`."""
+        try:
+            return check(*args, **kwargs)
+        except InputError as exc:
+            self.drop(topic, exc)
+            return DROPPED
 
     def summary(self) -> str:
         return ', '.join(f'{t}: {n}' for t, n in sorted(self.counts.items()))

@@ -216,3 +216,15 @@ def test_control_profile(model, slot_times, nu, values, x0, step):
         assert model in validation.CONTROL_MODELS
         assert all(b > a for a, b in zip(slot_times, slot_times[1:]))
         assert all(math.isfinite(v) for v in values + x0)
+
+
+def test_drop_log_admits_a_valid_message_and_drops_a_bad_one_with_one_log_line():
+    lines = []
+    drops = validation.DropLog(NS(warning=lines.append))
+    good = NS(header=NS(stamp=NS(sec=1, nanosec=0)), pose=NS(pose=NS(position=NS(x=1.0, y=2.0, z=100.0))))
+    bad = NS(header=good.header, pose=NS(pose=NS(position=NS(x=float('nan'), y=2.0, z=100.0))))
+    assert drops.admit('/uav/odometry', validation.odometry_position, good) == (1.0, 2.0)
+    for _ in range(3):
+        assert drops.admit('/uav/odometry', validation.odometry_position, bad) is validation.DROPPED
+    assert drops.counts == {'/uav/odometry': 3} and len(lines) == 1 and 'position' in lines[0]
+    assert validation.DROPPED is not None        # a validator's None is a value, not a drop

@@ -2,7 +2,7 @@
 measured state from odometry (no rclpy import)."""
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
 
@@ -80,6 +80,23 @@ def status_msg(p: Any, stamp: Any) -> Any:
                       max_constraint_violation=float(p.max_constraint_violation),
                       elapsed_s=float(p.elapsed_s), converged=bool(p.converged), message=str(p.message))
     return _stamped(m, stamp)
+
+
+def as_published(p: Any) -> Any:
+    """``p`` (a Progress) as the node reports it: the node says 'done' only once the plan is on the
+    latched topics (final_progress's 'plan published' message); a planner's 'done' before that is
+    'publishing'."""
+    if p.phase == 'done' and not p.message.startswith('plan published'):
+        p.phase = 'publishing'
+    return p
+
+
+def progress_line(p: Any) -> Optional[str]:
+    """The log line of a Progress, or None (the trajectory step logs its first inner iteration only)."""
+    if p.phase == 'trajectory' and p.inner != 0:
+        return None
+    return (f'[{p.scheme}] {p.phase} outer {p.outer} inner {p.inner}: R_ave {p.avg_rate:.4f} mu {p.penalty:.3g} '
+            f'violation {p.max_constraint_violation:.3g} ({p.elapsed_s:.1f} s) {p.message}')
 
 
 def replan_status_msg(scheme: str, revision: int, first_slot: int, latency_s: float, outcome: str,

@@ -53,6 +53,15 @@ def toeplitz_coefficients(S: np.ndarray) -> np.ndarray:
     return h
 
 
+def _slant(px, py, qx, qy, z):  # pragma: no cover - jitted
+    """(dx, dy, d, theta) of the UAV at (px, py, z) over the ground point (qx, qy): the offset, the
+    distance d of (4) and theta = pi z / d, the phase step of the steering vector (5)-(6)."""
+    dx = px - qx
+    dy = py - qy
+    d = math.sqrt(dx * dx + dy * dy + z * z)
+    return dx, dy, d, math.pi * (z / d)
+
+
 def _rates_kernel(pos, slot, users, Wre, Wim, hq, z, a, sqrtb0, noise, want_grad, rates, grad):  # pragma: no cover - jitted
     """Eqs. (4)-(11): rates[k, m] = R_m and (``want_grad``) grad[k, m, :] = dR_m/d(x, y) at pos[k]
     with slot slot[k]'s beams.  The rates are the same operations either way (bit-identical).
@@ -78,10 +87,7 @@ def _rates_kernel(pos, slot, users, Wre, Wim, hq, z, a, sqrtb0, noise, want_grad
     for k in range(K):
         s = slot[k]
         for m in range(M):
-            dx = pos[k, 0] - users[m, 0]
-            dy = pos[k, 1] - users[m, 1]
-            d = math.sqrt(dx * dx + dy * dy + z * z)
-            th = math.pi * (z / d)
+            dx, dy, d, th = _slant(pos[k, 0], pos[k, 1], users[m, 0], users[m, 1], z)
             y = complex(math.cos(th), -math.sin(th))
             p = 1.0 + 0j
             pr[0] = 1.0
@@ -179,11 +185,8 @@ def _gains_kernel(pos, slot, targets, hs, z, a, want_grad, gains, grad):  # prag
     for k in range(K):
         s = slot[k]
         for j in range(J):
-            dx = pos[k, 0] - targets[j, 0]
-            dy = pos[k, 1] - targets[j, 1]
-            d = math.sqrt(dx * dx + dy * dy + z * z)
+            _, _, d, th = _slant(pos[k, 0], pos[k, 1], targets[j, 0], targets[j, 1], z)
             dd[j] = d
-            th = math.pi * (z / d)
             xr[j] = math.cos(th)
             xi[j] = math.sin(th)
             pr[j] = 1.0
@@ -226,6 +229,7 @@ def _gains_kernel(pos, slot, targets, hs, z, a, want_grad, gains, grad):  # prag
 if AVAILABLE:
     _jit = jit_cached
 
+    _slant = _jit(_slant)             # before the kernels compile: they call it
     _rates_jit = _jit(_rates_kernel)
     _gains_jit = _jit(_gains_kernel)
 
@@ -261,30 +265,25 @@ class SlotChannel:
             raise ValueError('SlotChannel: slot index out of range')
         return p, s
 
-    def user_rates_and_gradients(self, pos: np.ndarray, slot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """R_m of eq. (11) (K, M) and dR_m/d(x, y) (K, M, 2); as ``channel.user_rates_and_gradients``."""
+    def _rates(self, pos: np.ndarray, slot: np.ndarray, want_grad: bool) -> tuple[np.ndarray, np.ndarray]:
         p, s = self._args(pos, slot)
         if not self.compiled:
             return channel.user_rates_and_gradients(p, self.W[s], self.Gd[s], self.scn)
-        scn = self.scn
-        M = self.users.shape[0]
-        rates = np.empty((p.shape[0], M))
-        grad = np.empty((p.shape[0], M, 2))
+        scn, K, M = self.scn, p.shape[0], self.users.shape[0]
+        rates = np.empty((K, M))
+        grad = np.empty((K, M, 2) if want_grad else (0, 0, 2))
         _rates_jit(p, s, self.users, self.Wre, self.Wim, self.hq, float(scn.altitude), float(scn.path_loss_exponent),
-                   float(np.sqrt(scn.beta0)), float(scn.noise_power_w), True, rates, grad)
+                   float(np.sqrt(scn.beta0)), float(scn.noise_power_w), want_grad, rates, grad)
         return rates, grad
+
+    def user_rates_and_gradients(self, pos: np.ndarray, slot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """R_m of eq. (11) (K, M) and dR_m/d(x, y) (K, M, 2); as ``channel.user_rates_and_gradients``."""
+        return self._rates(pos, slot, True)
 
     def user_rates(self, pos: np.ndarray, slot: np.ndarray) -> np.ndarray:
         """R_m of eq. (11) (K, M) without gradients (the same numbers as
         :meth:`user_rates_and_gradients`, for the value-only evaluations of a line search)."""
-        p, s = self._args(pos, slot)
-        if not self.compiled:
-            return channel.user_rates_and_gradients(p, self.W[s], self.Gd[s], self.scn)[0]
-        scn = self.scn
-        rates = np.empty((p.shape[0], self.users.shape[0]))
-        _rates_jit(p, s, self.users, self.Wre, self.Wim, self.hq, float(scn.altitude), float(scn.path_loss_exponent),
-                   float(np.sqrt(scn.beta0)), float(scn.noise_power_w), False, rates, np.empty((0, 0, 2)))
-        return rates
+        return self._rates(pos, slot, False)[0]
 
     def weighted_sum_rate_and_gradient(self, pos: np.ndarray, slot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """sum_m rho_m R_m (K,) and its (x, y) gradient (K, 2) (objective of (P2.2n))."""
@@ -296,26 +295,21 @@ class SlotChannel:
         """sum_m rho_m R_m (K,) without its gradient (the same numbers)."""
         return self.user_rates(pos, slot) @ self.scn.user_weights
 
-    def beam_pattern_gains_and_gradients(self, pos: np.ndarray, slot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Received gains Theta_r,j of eq. (12) (K, J) and d/d(x, y) (K, J, 2)."""
+    def _gains(self, pos: np.ndarray, slot: np.ndarray, want_grad: bool) -> tuple[np.ndarray, np.ndarray]:
         p, s = self._args(pos, slot)
         if not self.compiled:
             return channel.beam_pattern_gains_and_gradients(p, self.W[s], self.Gd[s], self.scn)
-        scn = self.scn
-        J = self.targets.shape[0]
-        gains = np.empty((p.shape[0], J))
-        grad = np.empty((p.shape[0], J, 2))
+        scn, K, J = self.scn, p.shape[0], self.targets.shape[0]
+        gains = np.empty((K, J))
+        grad = np.empty((K, J, 2) if want_grad else (0, 0, 2))
         _gains_jit(p, s, self.targets, self.hs, float(scn.altitude), float(scn.path_loss_exponent),
-                   True, gains, grad)
+                   want_grad, gains, grad)
         return gains, grad
+
+    def beam_pattern_gains_and_gradients(self, pos: np.ndarray, slot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Received gains Theta_r,j of eq. (12) (K, J) and d/d(x, y) (K, J, 2)."""
+        return self._gains(pos, slot, True)
 
     def beam_pattern_gains(self, pos: np.ndarray, slot: np.ndarray) -> np.ndarray:
         """Received gains Theta_r,j of eq. (12) (K, J) without gradients (the same numbers)."""
-        p, s = self._args(pos, slot)
-        if not self.compiled:
-            return channel.beam_pattern_gains_and_gradients(p, self.W[s], self.Gd[s], self.scn)[0]
-        scn = self.scn
-        gains = np.empty((p.shape[0], self.targets.shape[0]))
-        _gains_jit(p, s, self.targets, self.hs, float(scn.altitude), float(scn.path_loss_exponent),
-                   False, gains, np.empty((0, 0, 2)))
-        return gains
+        return self._gains(pos, slot, False)[0]

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Any, Callable, Optional
 
 
 @dataclass(frozen=True)
@@ -111,6 +111,16 @@ class PlannerOptions:
             raise ValueError('acceptance_refine must be >= 2 (a finer step than the plan\'s)')
         if self.rel_gain_tol is None and self.abs_gain_tol is None:
             raise ValueError('give rel_gain_tol or abs_gain_tol')
+
+    @classmethod
+    def from_params(cls, value: Callable[[str], Any]) -> 'PlannerOptions':
+        """The planner node's options from a parameter getter: ``max_outer_iterations``,
+        ``rel_gain_tol``, ``abs_gain_tol`` (0: off), ``sqp_maxiter``, ``beam_position``, ``workers``
+        (the node declares them with this class's defaults); the rest are the defaults."""
+        abs_tol = float(value('abs_gain_tol'))
+        return cls(max_outer_iterations=int(value('max_outer_iterations')), rel_gain_tol=float(value('rel_gain_tol')),
+                   abs_gain_tol=abs_tol if abs_tol > 0 else None, sqp_maxiter=int(value('sqp_maxiter')),
+                   beam_position=str(value('beam_position')), beamform_workers=int(value('workers')))
 
     def replace(self, **kw) -> 'PlannerOptions':
         return dataclasses.replace(self, **kw)

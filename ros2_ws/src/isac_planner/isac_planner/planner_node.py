@@ -29,9 +29,8 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from isac_beamformer.conversions import scenario_to_msg
-from isac_common import topics
+from isac_common import topics, validation
 from isac_common.qos import qos_for
-from isac_common import validation
 from isac_common.errors import InputError
 from isac_common.limits import declare_limits
 from isac_common.scenario import load_scenario
@@ -39,8 +38,9 @@ from isac_msgs.msg import (BeamformingSchedule, ControlProfile, PlannerStatus, S
                            Waypoints)
 from isac_msgs.srv import SolveBeamforming
 from isac_common.node_runtime import run_node
-from isac_planner.conversions import (control_profile_msg, path_msg, replan_status_msg, schedule_msg,
-                                      slots_from_response, solve_request, status_msg, waypoints_msg)
+from isac_planner.conversions import (as_published, control_profile_msg, path_msg, progress_line,
+                                      replan_status_msg, schedule_msg, slots_from_response, solve_request,
+                                      status_msg, waypoints_msg)
 from isac_planner.options import PlannerOptions
 from isac_planner.replan_session import ReplanReport, ReplanSession, ReplanSettings, check_planner_config
 from isac_planner.results import failed_progress, final_progress
@@ -77,33 +77,8 @@ class PlannerNode(Node):
         d('replan', 'off', ParameterDescriptor(
             description='off (the paper: fly the plan) or receding (replan from the measured state every '
                         'replan_every_slots slot boundaries; P1/P2)', read_only=True))
-        d('replan_every_slots', 1, ParameterDescriptor(description='replan every K-th slot boundary',
-                                                       read_only=True))
-        d('replan_horizon_slots', 10, ParameterDescriptor(description='window length H of a replan [slots]',
-                                                          read_only=True))
-        d('replan_min_window_slots', 3, ParameterDescriptor(
-            description='no replan once fewer slots than this remain after the boundary (a short last window '
-                        'ends in a dash the tracker lags behind)', read_only=True))
-        d('replan_prediction', 'tracking', ParameterDescriptor(
-            description='state at the next boundary: tracking (the plan in force there plus the present tracking '
-                        'error) or model (the model rolled out from the measurement, no feedback)', read_only=True))
-        d('replan_sqp_maxiter', 10, ParameterDescriptor(
-            description='SLSQP iterations of one replan (one Algorithm 3 solve; polish only if infeasible)',
-            read_only=True))
-        d('replan_disturbance', 'auto', ParameterDescriptor(
-            description='external force in the window model: estimate (the constant acceleration that explains the '
-                        "last slot's odometry: the window plan and its feed-forward counter the wind), none (the "
-                        'nominal model), auto (estimate for P1, none for P2: a 6-DoF profile carries no external '
-                        'force)', read_only=True))
-        d('replan_deadline_margin_s', 0.05, ParameterDescriptor(
-            description='a replan is published only if the vehicle is at least this long (plan time) before '
-                        'the boundary it is for; else dropped and counted late', read_only=True))
-        d('replan_extra_delay_s', 0.0, ParameterDescriptor(
-            description='TEST PARAMETER: wall seconds added to every replan before its deadline check '
-                        '(forces late replans); 0 in missions', read_only=True))
-        d('replan_delay_attempt', 0, ParameterDescriptor(
-            description='TEST PARAMETER: apply replan_extra_delay_s only to the n-th replan attempt (1-based; '
-                        '0: to every replan)', read_only=True))
+        for name, default, text in ReplanSettings.parameters():     # replan_*: one home, replan_session
+            d(name, default, ParameterDescriptor(description=text, read_only=True))
         pv = lambda name: self.get_parameter(name).value  # noqa: E731
         try:
             self.limits = declare_limits(self)
@@ -146,10 +121,7 @@ class PlannerNode(Node):
     # -- receding-horizon replanning (replan_session) -------------------------------------------
     def on_odometry(self, msg: Any) -> None:
         from isac_common.simtime import plan_time
-        try:
-            validation.odometry_position(msg)
-        except InputError as exc:
-            self.drops.drop(topics.ODOMETRY, exc)
+        if self.drops.admit(topics.ODOMETRY, validation.odometry_position, msg) is validation.DROPPED:
             return
         self.replan.observe(msg, plan_time(msg.header.stamp))
 
@@ -187,23 +159,14 @@ class PlannerNode(Node):
         self.worker = threading.Thread(target=self.run, daemon=True)
         self.worker.start()
 
-    def options(self) -> Any:
-        abs_tol = float(self.get_parameter('abs_gain_tol').value)
-        return PlannerOptions(max_outer_iterations=int(self.get_parameter('max_outer_iterations').value),
-                              rel_gain_tol=float(self.get_parameter('rel_gain_tol').value),
-                              abs_gain_tol=abs_tol if abs_tol > 0 else None,
-                              sqp_maxiter=int(self.get_parameter('sqp_maxiter').value),
-                              beam_position=str(self.get_parameter('beam_position').value),
-                              beamform_workers=int(self.get_parameter('workers').value))
+    def options(self) -> PlannerOptions:
+        return PlannerOptions.from_params(lambda name: self.get_parameter(name).value)
 
     def publish_progress(self, p: Any) -> None:
-        if p.phase == 'done' and not p.message.startswith('plan published'):
-            p.phase = 'publishing'   # the node says 'done' once the plan is on the latched topics
-        self.status_pub.publish(status_msg(p, self.get_clock().now().to_msg()))
-        if p.phase != 'trajectory' or p.inner == 0:
-            self.get_logger().info(f'[{p.scheme}] {p.phase} outer {p.outer} inner {p.inner}: '
-                                   f'R_ave {p.avg_rate:.4f} mu {p.penalty:.3g} '
-                                   f'violation {p.max_constraint_violation:.3g} ({p.elapsed_s:.1f} s) {p.message}')
+        self.status_pub.publish(status_msg(as_published(p), self.get_clock().now().to_msg()))
+        line = progress_line(p)
+        if line is not None:
+            self.get_logger().info(line)
 
     def fail(self, scheme: str, message: str, t0: float) -> None:
         self.get_logger().error(f'planning failed: {message}')

@@ -25,7 +25,7 @@ import threading
 import time
 import traceback
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from typing import Any, Callable, Optional
 
 import numpy as np
@@ -41,30 +41,45 @@ __all__ = ['ReplanSettings', 'check_planner_config', 'replan_action', 'late_reas
 SCHEMES = ('P0', 'P1', 'P2')
 
 
+def _param(default: Any, text: str) -> Any:
+    return field(default=default, metadata={'doc': text})
+
+
 @dataclass(frozen=True)
 class ReplanSettings:
-    """The node's ``replan_*`` parameters (read-only: fixed for the mission)."""
+    """The node's ``replan_*`` parameters (read-only: fixed for the mission); one home for their
+    names (``replan_`` + field), defaults and descriptions: the node declares :meth:`parameters`."""
 
-    every_slots: int = 1
-    horizon_slots: int = 10
-    min_window_slots: int = 3
-    prediction: str = 'tracking'
-    sqp_maxiter: int = 10
-    deadline_margin_s: float = 0.05
-    disturbance: str = 'auto'         # 'auto' | 'estimate' | 'none' (module docstring)
-    extra_delay_s: float = 0.0        # test parameter: wall seconds added before the deadline check
-    delay_attempt: int = 0            # test parameter: only the n-th attempt is delayed (0: every one)
+    every_slots: int = _param(1, 'replan every K-th slot boundary')
+    horizon_slots: int = _param(10, 'window length H of a replan [slots]')
+    min_window_slots: int = _param(3, 'no replan once fewer slots than this remain after the boundary (a short '
+                                      'last window ends in a dash the tracker lags behind)')
+    prediction: str = _param('tracking', 'state at the next boundary: tracking (the plan in force there plus the '
+                                         'present tracking error) or model (the model rolled out from the '
+                                         'measurement, no feedback)')
+    sqp_maxiter: int = _param(10, 'SLSQP iterations of one replan (one Algorithm 3 solve; polish only if '
+                                  'infeasible)')
+    deadline_margin_s: float = _param(0.05, 'a replan is published only if the vehicle is at least this long '
+                                            '(plan time) before the boundary it is for; else dropped and counted '
+                                            'late')
+    disturbance: str = _param('auto', 'external force in the window model: estimate (the constant acceleration '
+                                      "that explains the last slot's odometry: the window plan and its "
+                                      'feed-forward counter the wind), none (the nominal model), auto (estimate '
+                                      'for P1, none for P2: a 6-DoF profile carries no external force)')
+    extra_delay_s: float = _param(0.0, 'TEST PARAMETER: wall seconds added to every replan before its deadline '
+                                       'check (forces late replans); 0 in missions')
+    delay_attempt: int = _param(0, 'TEST PARAMETER: apply replan_extra_delay_s only to the n-th replan attempt '
+                                   '(1-based; 0: to every replan)')
+
+    @classmethod
+    def parameters(cls) -> list[tuple[str, Any, str]]:
+        """(ROS parameter name, default, description) of every field, in field order."""
+        return [(f'replan_{f.name}', f.default, f.metadata['doc']) for f in fields(cls)]
 
     @classmethod
     def from_params(cls, value: Callable[[str], Any]) -> 'ReplanSettings':
-        """From a parameter getter (``value('replan_every_slots')`` ...)."""
-        return cls(every_slots=int(value('replan_every_slots')), horizon_slots=int(value('replan_horizon_slots')),
-                   min_window_slots=int(value('replan_min_window_slots')),
-                   prediction=str(value('replan_prediction')), sqp_maxiter=int(value('replan_sqp_maxiter')),
-                   deadline_margin_s=float(value('replan_deadline_margin_s')),
-                   disturbance=str(value('replan_disturbance')),
-                   extra_delay_s=float(value('replan_extra_delay_s')),
-                   delay_attempt=int(value('replan_delay_attempt')))
+        """From a parameter getter (``value('replan_every_slots')`` ...), each cast to its default's type."""
+        return cls(**{f.name: type(f.default)(value(f'replan_{f.name}')) for f in fields(cls)})
 
 
 def check_planner_config(scheme: str, replan: str, settings: ReplanSettings) -> None:

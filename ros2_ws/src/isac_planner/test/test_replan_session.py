@@ -49,6 +49,38 @@ def test_settings_read_from_the_node_parameter_names():
     check_planner_config('P0', 'off', ReplanSettings())
 
 
+def test_node_parameters_are_the_settings_defaults():
+    params = ReplanSettings.parameters()
+    assert [n for n, _, _ in params] == ['replan_' + f for f in ReplanSettings.__dataclass_fields__]
+    assert all(text for _, _, text in params)
+    declared = {n: v for n, v, _ in params}
+    assert ReplanSettings.from_params(declared.__getitem__) == ReplanSettings()
+
+
+def test_planner_options_from_the_node_parameters():
+    node = {'max_outer_iterations': 3, 'rel_gain_tol': 0.01, 'abs_gain_tol': 0.0, 'sqp_maxiter': 20,
+            'beam_position': 'start', 'workers': 4}
+    o = PlannerOptions.from_params(node.__getitem__)
+    assert (o.max_outer_iterations, o.rel_gain_tol, o.abs_gain_tol, o.sqp_maxiter, o.beam_position,
+            o.beamform_workers) == (3, 0.01, None, 20, 'start', 4)            # abs_gain_tol 0: off
+    assert PlannerOptions.from_params({**node, 'abs_gain_tol': 0.5}.__getitem__).abs_gain_tol == 0.5
+    assert o.replace(max_outer_iterations=6, rel_gain_tol=1e-3, sqp_maxiter=60, beam_position='slot',
+                     beamform_workers=2) == PlannerOptions()              # the rest: the defaults
+
+
+def test_progress_as_the_node_reports_and_logs_it():
+    from isac_planner.conversions import as_published, progress_line
+    p = SimpleNamespace(scheme='P1', phase='done', outer=2, inner=0, avg_rate=1.5, penalty=2.0,
+                        max_constraint_violation=0.0, elapsed_s=3.21, message='converged')
+    assert as_published(p).phase == 'publishing'            # 'done' only once on the latched topics
+    assert progress_line(p) == ('[P1] publishing outer 2 inner 0: R_ave 1.5000 mu 2 violation 0 (3.2 s) '
+                                'converged')
+    p.phase, p.message = 'done', 'plan published: ok'
+    assert as_published(p).phase == 'done'
+    p.phase, p.inner = 'trajectory', 3
+    assert progress_line(p) is None                         # the trajectory step logs its first inner only
+
+
 def test_odometry_in_plan_time_order_wakes_the_loop_once_per_slot(scn):
     Ts = scn.slot_duration_s
     session = ReplanSession(scn, ReplanSettings(), PlannerOptions)

@@ -9,7 +9,7 @@ import pytest
 from isac_common.vehicle import VehicleParams
 from uav_dynamics_sim.controller import CascadedPidTracker
 from uav_dynamics_sim.flight_loop import BeamGate, Pacer, sample_due
-from uav_dynamics_sim.plan_adoption import Adoptions, ReadyRevision, RevisionIntake, boundary_position
+from uav_dynamics_sim.plan_adoption import Adoptions, PlanIntake, ReadyRevision, RevisionIntake, boundary_position
 from uav_dynamics_sim.reference import Reference
 
 
@@ -21,6 +21,34 @@ def _msg(rev, first, sec):
 def _ref(t0, t1, vx):
     t = np.linspace(t0, t1, 11)
     return Reference(t, np.c_[vx * t, 0 * t], np.c_[vx + 0 * t, 0 * t], np.zeros((11, 2)))
+
+
+def test_initial_plan_flies_with_its_profile_or_alone_once_the_wait_is_over():
+    now = [100.0]
+    plan = PlanIntake(wait_s=10.0, clock=lambda: now[0])
+    assert plan.take_profile(_msg(0, 0, sec=5)) is False        # a profile before any waypoints: held
+    plan.take_waypoints(_msg(0, 0, sec=6))                      # waypoints of another stamp
+    assert not plan.matched and plan.due() is None
+    now[0] = 109.9
+    assert plan.due() is None
+    assert plan.take_profile(_msg(0, 0, sec=6)) is True         # their profile completes them
+    wp, prof = plan.due()
+    assert (wp.header.stamp.sec, prof.header.stamp.sec) == (6, 6)
+    alone = PlanIntake(wait_s=10.0, clock=lambda: now[0])
+    alone.take_waypoints(_msg(0, 0, sec=7))
+    assert alone.due() is None
+    now[0] = 120.0                                              # the wait is over: the waypoints fly alone
+    wp, prof = alone.due()
+    assert wp.header.stamp.sec == 7 and prof is None
+    alone.state = 'flying'
+    assert alone.due() is None and alone.take_profile(_msg(0, 0, sec=7)) is None   # ignored once flying
+
+
+def test_a_revision_refused_says_so_in_its_log_line():
+    intake = RevisionIntake()
+    assert intake.ready('profile', _msg(1, 3, sec=7), None, True) is None
+    with pytest.raises(ValueError, match=r'^plan revision refused: waypoints \(2, slot 3\) and profile'):
+        intake.ready('waypoints', _msg(2, 3, sec=7), None, True)
 
 
 def test_intake_pairs_by_stamp_in_either_order_and_refuses_disagreeing_pairs():
@@ -159,3 +187,13 @@ def test_sample_and_status_messages_of_the_flown_state(params):
     assert (st.plan_revision, list(st.adopted_revisions), list(st.adoption_times_s), st.revisions_refused) == \
         (2, [0, 2], [0.0, 3.0], 1)
     assert st.header.stamp == stamp(3.0) and st.horizon_s == 10.0 and st.saturation_time_s > 0
+
+
+def test_completion_message_of_a_flown_flight():
+    from uav_dynamics_sim.conversions import completion
+    sim = SimpleNamespace(x=np.array([3.0, 4.0, 0.0]), saturation_time_s=0.25)
+    record = SimpleNamespace(adopted=[(0, 0.0), (2, 3.0)], refused=1)
+    err, text = completion(sim, np.array([0.0, 0.0]), 12.34, record)
+    assert err == 5.0
+    assert text == ('flight complete: final position error 5.000 m; rotors saturated 0.250 s; wall 12.3 s; '
+                    'plan revisions adopted 1, refused 1')

@@ -354,3 +354,14 @@ def test_disturbance_process_steps_itself():
         gust.append(proc.gust.copy())
     assert np.std(np.array(gust)) == pytest.approx(2.0, rel=0.25)   # stationary OU std
     assert not Disturbances(wind_force_n=(1.0, 0.0)).process(3.0).time_varying
+
+
+def test_disturbances_from_the_plant_node_parameters():
+    node = {'wind_force_n': [3, -2.0], 'gust_std_n': 1, 'gust_tau_s': 2.5, 'odom_pos_std_m': 0.02,
+            'odom_vel_std_mps': 0.0, 'motor_tau_s': 0.01, 'seed': 8}
+    d = Disturbances.from_params(node.__getitem__)
+    assert d == Disturbances(wind_force_n=(3.0, -2.0), gust_std_n=1.0, gust_tau_s=2.5, odom_pos_std_m=0.02,
+                             motor_tau_s=0.01, seed=8)
+    assert (d.odom_att_std_rad, d.odom_rate_std_radps) == (0.0, 0.0)    # no node parameters
+    with pytest.raises(ValueError, match='gust_tau_s'):
+        Disturbances.from_params({**node, 'gust_tau_s': 0.0}.__getitem__)

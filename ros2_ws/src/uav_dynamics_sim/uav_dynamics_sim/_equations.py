@@ -138,6 +138,13 @@ def eq6_lambda(roll, pitch, u1, u2, u3, p):
 
 
 @_jitable
+def _attitude_terms(roll, pitch, yaw):
+    """tan(zeta), tan(eta), cos(eta), cos(gamma), sin(gamma): the attitude terms of the horizontal
+    rows of (36) (the thrust direction of (15)), shared by the rows and their partials."""
+    return np.tan(roll), np.tan(pitch), np.cos(pitch), np.cos(yaw), np.sin(yaw)
+
+
+@_jitable
 def _eq6_accel_core(vx, vy, roll, pitch, yaw, wr, wp, wy, u1, u2, u3, lam, lift_ratio, p):
     """Rows of (36) for given controls, gyroscopic Lambda (18) and total lift relative to (20).
 
@@ -147,11 +154,7 @@ def _eq6_accel_core(vx, vy, roll, pitch, yaw, wr, wp, wy, u1, u2, u3, lam, lift_
     """
     g = p[P_G]
     m = p[P_MASS]
-    tz = np.tan(roll)
-    te = np.tan(pitch)
-    ce = np.cos(pitch)
-    cg = np.cos(yaw)
-    sg = np.sin(yaw)
+    tz, te, ce, cg, sg = _attitude_terms(roll, pitch, yaw)
     ax = lift_ratio * g * (te * cg + tz * sg / ce) - p[P_KDX] * np.abs(vx) * vx / m + p[P_AX_EXT]
     ay = lift_ratio * g * (te * sg - tz * cg / ce) - p[P_KDY] * np.abs(vy) * vy / m + p[P_AY_EXT]
     ixx = p[P_IXX]
@@ -282,11 +285,7 @@ def eq6_partials(vx, vy, roll, pitch, yaw, wr, wp, wy, u1, u2, u3, p):
     """
     g = p[P_G]
     m = p[P_MASS]
-    tz = np.tan(roll)
-    te = np.tan(pitch)
-    ce = np.cos(pitch)
-    cg = np.cos(yaw)
-    sg = np.sin(yaw)
+    tz, te, ce, cg, sg = _attitude_terms(roll, pitch, yaw)
     sec2z = 1.0 + tz * tz
     sec2e = 1.0 + te * te
     ax_vx = -2.0 * p[P_KDX] * np.abs(vx) / m

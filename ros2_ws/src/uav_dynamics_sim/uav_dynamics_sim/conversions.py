@@ -219,6 +219,15 @@ def sample_msgs(sim: Any, altitude: float) -> tuple[Any, Any, Optional[Any]]:
     return Clock(clock=st), odometry_msg(sim.x, st, altitude), control
 
 
+def completion(sim: Any, goal: Any, wall_s: float, record: Any) -> tuple[float, str]:
+    """(final position error |p(T) - p_F| [m], the completion message) of a flight flown whole;
+    ``record`` as for :func:`flight_status_msg` (its first adoption is the initial plan)."""
+    err = float(np.hypot(*(sim.x[:2] - goal)))
+    return err, (f'flight complete: final position error {err:.3f} m; rotors saturated '
+                 f'{sim.saturation_time_s:.3f} s; wall {wall_s:.1f} s; plan revisions adopted '
+                 f'{len(record.adopted) - 1}, refused {record.refused}')
+
+
 def flight_status_msg(state: str, t: float, err: float, message: str, horizon_s: float, record: Any,
                       sim: Optional[Any] = None) -> Any:
     """isac_msgs/FlightStatus at flight time ``t``: the rotor-saturation times of ``sim`` (when

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from typing import Any, Mapping, Tuple
+from typing import Any, Callable, Mapping, Tuple
 
 import numpy as np
 
@@ -63,6 +63,15 @@ class Disturbances:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> 'Disturbances':
         return dataclass_from_mapping(cls, d, 'disturbances')
+
+    @classmethod
+    def from_params(cls, value: Callable[[str], Any]) -> 'Disturbances':
+        """From the plant node's parameters, named as the fields (``wind_force_n`` ... ``seed``; the
+        odometry attitude and rate noise are no node parameters)."""
+        return cls(wind_force_n=tuple(value('wind_force_n')), gust_std_n=float(value('gust_std_n')),
+                   gust_tau_s=float(value('gust_tau_s')), odom_pos_std_m=float(value('odom_pos_std_m')),
+                   odom_vel_std_mps=float(value('odom_vel_std_mps')), motor_tau_s=float(value('motor_tau_s')),
+                   seed=int(value('seed')))
 
     @property
     def has_noise(self) -> bool:

@@ -1,6 +1,7 @@
-"""Plan revisions in the plant (receding-horizon replanning, ``revision`` > 0 on the plan topics),
-without rclpy: pairing a revision's waypoints and profile by stamp, and the adoption bookkeeping
-at the slot boundaries (docs/ARCHITECTURE.md, "Receding-horizon replanning").
+"""The plant's plan intake without rclpy: the initial plan's waypoints and profile paired by stamp
+(:class:`PlanIntake`), and plan revisions (receding-horizon replanning, ``revision`` > 0 on the
+plan topics): pairing a revision's waypoints and profile by stamp, and the adoption bookkeeping at
+the slot boundaries (docs/ARCHITECTURE.md, "Receding-horizon replanning").
 
 A revision covers slots first_slot .. P-1.  It is adopted -- the tracker's reference (and
 feed-forward) switched -- exactly at the boundary tau_first, and only if the flight has not yet
@@ -12,13 +13,56 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
-from .conversions import splice_reference
+from .conversions import profile_matches, revision_reference, splice_reference
 from .reference import Reference
 
-__all__ = ['RevisionIntake', 'ReadyRevision', 'boundary_position', 'Adoptions']
+__all__ = ['PlanIntake', 'RevisionIntake', 'ReadyRevision', 'boundary_position', 'Adoptions']
+
+
+class PlanIntake:
+    """The initial plan (one a plant run).  Its waypoints and control profile are latched, so they
+    arrive in either order; they are one plan when their stamps agree (:func:`profile_matches`).
+    Once the waypoints are in (``state`` 'starting'), the profile is waited for ``wait_s`` wall
+    seconds, then the waypoints fly alone.  ``state``: 'waiting' -> 'starting' -> 'flying' (the
+    node sets it, and 'complete' / 'aborted', or 'waiting' again for a plan it could not fly)."""
+
+    def __init__(self, wait_s: float, clock: Callable[[], float] = time.monotonic) -> None:
+        self.wait_s, self._clock = float(wait_s), clock
+        self.state = 'waiting'
+        self.waypoints: Optional[Any] = None
+        self.profile: Optional[Any] = None
+        self.deadline = math.inf
+
+    def take_profile(self, msg: Any) -> Optional[bool]:
+        """Hold an initial plan's (valid) profile: None if it is ignored (a plan flies or has flown),
+        else whether it completes the waypoints that wait for it."""
+        if self.state not in ('waiting', 'starting'):
+            return None
+        self.profile = msg
+        return self.state == 'starting' and profile_matches(msg, self.waypoints)
+
+    def take_waypoints(self, msg: Any) -> None:
+        """Hold the initial plan's (valid) waypoints; the profile is waited for from now."""
+        self.waypoints, self.state = msg, 'starting'
+        self.deadline = self._clock() + self.wait_s
+
+    @property
+    def matched(self) -> bool:
+        return profile_matches(self.profile, self.waypoints)
+
+    def due(self) -> Optional[tuple[Any, Optional[Any]]]:
+        """(waypoints, their profile or None) once the plan may fly -- its profile is in, or the wait
+        is over --, else None."""
+        if self.state != 'starting':
+            return None
+        matched = self.matched
+        if not matched and self._clock() < self.deadline:
+            return None
+        return self.waypoints, (self.profile if matched else None)
 
 
 class RevisionIntake:
@@ -46,6 +90,22 @@ class RevisionIntake:
             raise ValueError(f'waypoints ({wp.revision}, slot {wp.first_slot}) and '
                              f'profile ({prof.revision}, slot {prof.first_slot}) disagree')
         return wp, prof
+
+    def ready(self, kind: str, msg: Any, params: Any, use_feedforward: bool) -> Optional['ReadyRevision']:
+        """:meth:`add`, and for a complete pair the tracker's reference and feed-forward
+        (:func:`revision_reference`); ValueError with the log line of a refused revision."""
+        try:
+            pair = self.add(kind, msg)
+        except ValueError as exc:
+            raise ValueError(f'plan revision refused: {exc}') from None
+        if pair is None:
+            return None
+        wp, prof = pair
+        try:
+            ref, ff = revision_reference(wp, prof, params, use_feedforward)
+        except ValueError as exc:
+            raise ValueError(f'plan revision {wp.revision} refused: {exc}') from None
+        return ReadyRevision(int(wp.revision), int(wp.first_slot), ref, ff)
 
     def __len__(self) -> int:
         return len(self._by_stamp)

@@ -25,14 +25,13 @@ from rosgraph_msgs.msg import Clock
 
 from isac_msgs.msg import ControlInput, ControlProfile, FlightStatus, SlotBeamforming, Waypoints
 from uav_dynamics_sim.controller import TrackerGains
-from uav_dynamics_sim.conversions import (Flight, flight_from_plan, flight_status_msg, profile_matches,
-                                          revision_reference, sample_msgs, validate_profile, validate_waypoints)
+from uav_dynamics_sim.conversions import (Flight, completion, flight_from_plan, flight_status_msg, sample_msgs,
+                                          validate_profile, validate_waypoints)
 from uav_dynamics_sim.disturbances import Disturbances
 from uav_dynamics_sim.flight_loop import BeamGate, Pacer, run_flight
-from uav_dynamics_sim.plan_adoption import Adoptions, ReadyRevision, RevisionIntake
+from uav_dynamics_sim.plan_adoption import Adoptions, PlanIntake, RevisionIntake
 from uav_dynamics_sim.plant import PlantSimulator
 from isac_common import topics, validation
-from isac_common.errors import InputError
 from isac_common.node_runtime import run_node
 from isac_common.qos import qos_for
 from isac_common.simtime import slot_of
@@ -73,18 +72,14 @@ class PlantNode(Node):
             self.limits = declare_limits(self)
             self.scenario = load_scenario(pv('scenario'), limits=self.limits)
             self.params = self.scenario.vehicle_params()
-            self.disturbances = Disturbances(
-                wind_force_n=tuple(pv('wind_force_n')), gust_std_n=float(pv('gust_std_n')),
-                gust_tau_s=float(pv('gust_tau_s')), odom_pos_std_m=float(pv('odom_pos_std_m')),
-                odom_vel_std_mps=float(pv('odom_vel_std_mps')), motor_tau_s=float(pv('motor_tau_s')),
-                seed=int(pv('seed')))
+            self.disturbances = Disturbances.from_params(pv)
             self.gains = TrackerGains(rate_hz=float(pv('control_rate_hz')))
             PlantSimulator(np.zeros(10), self.params, None, physics_rate_hz=float(pv('physics_rate_hz')))
         except (ScenarioError, OSError, ValueError) as exc:
             raise SystemExit(f'plant: {exc}')
         self.pacer = Pacer(float(pv('real_time_factor')))
         self.add_on_set_parameters_callback(self.on_set_parameters)
-        self.state, self.profile, self.waypoints, self.pending_timer = 'waiting', None, None, None
+        self.plan, self.pending_timer = PlanIntake(float(pv('profile_wait_s'))), None
         self.beams = BeamGate()
         self.flight_thread: Optional[threading.Thread] = None
         self.stop_event = threading.Event()
@@ -113,63 +108,63 @@ class PlantNode(Node):
         if self.flight_thread is not None:
             self.flight_thread.join(2.0)
 
-    # -- plan intake: waypoints and profile in either order, paired by stamp ----------------------
+    # -- plan intake (plan_adoption): waypoints and profile in either order, paired by stamp ------
     def on_profile(self, msg: ControlProfile) -> None:
         reason = validate_profile(msg)
         if reason:
             self.get_logger().error(f'rejected control profile: {reason}')
         elif msg.revision > 0:
             self.on_revision('profile', msg)
-        elif self.state in ('waiting', 'starting'):
-            self.profile = msg
-            if self.state == 'starting' and profile_matches(msg, self.waypoints):
-                self.try_start()
         else:
-            self.get_logger().warning('control profile ignored: already flying/flown a plan')
+            completes = self.plan.take_profile(msg)
+            if completes is None:
+                self.get_logger().warning('control profile ignored: already flying/flown a plan')
+            elif completes:
+                self.try_start()
 
     def on_waypoints(self, msg: Waypoints) -> None:
+        reason = validate_waypoints(msg) if msg.revision > 0 or self.plan.state == 'waiting' else ''
         if msg.revision > 0:
-            reason = validate_waypoints(msg)
             if reason:
                 self.get_logger().error(f'rejected plan revision {msg.revision}: {reason}')
             else:
                 self.on_revision('waypoints', msg)
-            return
-        if self.state != 'waiting':
-            self.get_logger().warning(f'second plan rejected: the plant is {self.state} (one mission per plant run)')
-            return
-        reason = validate_waypoints(msg)
-        if reason:
-            self.get_logger().error(f'rejected plan: {reason}')
-            self.publish_status('waiting', 0.0, float('nan'), f'rejected plan: {reason}')
-            return
-        self.waypoints, self.state = msg, 'starting'
-        self.pending_deadline = time.monotonic() + float(self.get_parameter('profile_wait_s').value)
-        if not profile_matches(self.profile, msg):
-            self.get_logger().info('plan received; waiting for its control profile')
-        self.pending_timer = self.create_timer(0.05, self.try_start)
-        self.try_start()
+        elif self.plan.state != 'waiting':
+            self.get_logger().warning(f'second plan rejected: the plant is {self.plan.state} '
+                                      '(one mission per plant run)')
+        elif reason:
+            self.reject_plan(reason)
+        else:
+            self.plan.take_waypoints(msg)
+            if not self.plan.matched:
+                self.get_logger().info('plan received; waiting for its control profile')
+            self.pending_timer = self.create_timer(0.05, self.try_start)
+            self.try_start()
+
+    def reject_plan(self, reason: object) -> None:
+        self.get_logger().error(f'rejected plan: {reason}')
+        self.publish_status('waiting', 0.0, float('nan'), f'rejected plan: {reason}')
 
     def try_start(self) -> None:
-        matched = profile_matches(self.profile, self.waypoints)
-        if self.state != 'starting' or (not matched and time.monotonic() < self.pending_deadline):
+        plan = self.plan.due()
+        if plan is None:
             return
         self.destroy_timer(self.pending_timer)
-        if not matched:
+        wp, profile = plan
+        if profile is None:
             self.get_logger().warning('no control profile with the plan\'s stamp arrived: flying the waypoints')
         try:
-            flight = flight_from_plan(self.waypoints, self.profile if matched else None, self.params, self.gains,
+            flight = flight_from_plan(wp, profile, self.params, self.gains,
                                       bool(self.get_parameter('use_feedforward').value))
             sim = PlantSimulator(flight.x0, self.params, flight.tracker, self.disturbances, t0=flight.t0,
                                  physics_rate_hz=float(self.get_parameter('physics_rate_hz').value),
                                  saturate=bool(self.get_parameter('rotor_saturation').value))
         except ValueError as exc:
-            self.get_logger().error(f'rejected plan: {exc}')
-            self.publish_status('waiting', 0.0, float('nan'), f'rejected plan: {exc}')
-            self.state = 'waiting'
+            self.reject_plan(exc)
+            self.plan.state = 'waiting'
             return
-        self.state = 'flying'
-        self.get_logger().info(f'flying scheme {self.waypoints.scheme} {flight.description}')
+        self.plan.state = 'flying'
+        self.get_logger().info(f'flying scheme {wp.scheme} {flight.description}')
         self.flight_thread = threading.Thread(target=self.fly, args=(sim, flight), daemon=True)
         self.flight_thread.start()
 
@@ -177,23 +172,16 @@ class PlantNode(Node):
     def on_revision(self, kind: str, msg) -> None:
         if not self.get_parameter('follow_revisions').value:
             return
-        if self.state != 'flying':
-            self.get_logger().warning(f'plan revision {msg.revision} ignored: the plant is {self.state}')
+        if self.plan.state != 'flying':
+            self.get_logger().warning(f'plan revision {msg.revision} ignored: the plant is {self.plan.state}')
             return
         try:
-            pair = self.intake.add(kind, msg)
+            ready = self.intake.ready(kind, msg, self.params, bool(self.get_parameter('use_feedforward').value))
         except ValueError as exc:
-            self.get_logger().error(f'plan revision refused: {exc}')
+            self.get_logger().error(str(exc))
             return
-        if pair is None:
-            return
-        wp, prof = pair
-        try:
-            ref, ff = revision_reference(wp, prof, self.params, bool(self.get_parameter('use_feedforward').value))
-        except ValueError as exc:
-            self.get_logger().error(f'plan revision {wp.revision} refused: {exc}')
-            return
-        self.adoptions.add(ReadyRevision(int(wp.revision), int(wp.first_slot), ref, ff))
+        if ready is not None:
+            self.adoptions.add(ready)
 
     def adopt_revisions(self, sim: PlantSimulator, t_rel: float, slot_dur: float) -> None:
         item, refused = self.adoptions.due(t_rel, slot_dur)
@@ -208,11 +196,9 @@ class PlantNode(Node):
         self.publish_status('flying', t_rel, float('nan'), f'flying plan revision {rev} from slot {first}', sim)
 
     def on_beams(self, msg: SlotBeamforming) -> None:
-        scn = self.scenario
-        try:   # a hostile slot index (say 4e9) must not release the lock-step of every slot
-            validation.slot_beams(msg, scn.num_antennas, scn.num_users, scn.num_slots, self.limits)
-        except InputError as exc:
-            self.drops.drop(topics.BEAMFORMING, exc)
+        scn = self.scenario     # a hostile slot index (say 4e9) must not release the lock-step of every slot
+        if self.drops.admit(topics.BEAMFORMING, validation.slot_beams, msg, scn.num_antennas, scn.num_users,
+                            scn.num_slots, self.limits) is validation.DROPPED:
             return
         self.beams.release(int(msg.slot))
 
@@ -222,7 +208,7 @@ class PlantNode(Node):
             self._fly(sim, flight.horizon_s)
         except Exception as exc:  # report, never die silently
             self.get_logger().error(f'flight aborted: {type(exc).__name__}: {exc}')
-            self.state = 'aborted'
+            self.plan.state = 'aborted'
             self.publish_status('aborted', sim.t - flight.t0, float('nan'), f'{type(exc).__name__}: {exc}', sim)
 
     def _fly(self, sim: PlantSimulator, horizon: float) -> None:
@@ -241,11 +227,8 @@ class PlantNode(Node):
                           pacer=self.pacer, stop=self.stop_event,
                           decimation=int(self.get_parameter('odometry_decimation').value)):
             return
-        err = float(np.hypot(*(sim.x[:2] - scn.goal)))
-        self.state = 'complete'
-        msg = (f'flight complete: final position error {err:.3f} m; rotors saturated '
-               f'{sim.saturation_time_s:.3f} s; wall {time.monotonic() - wall0:.1f} s; plan revisions adopted '
-               f'{len(self.adoptions.adopted) - 1}, refused {self.adoptions.refused}')
+        err, msg = completion(sim, scn.goal, time.monotonic() - wall0, self.adoptions)
+        self.plan.state = 'complete'
         self.publish_status('complete', sim.t - t0, err, msg, sim)
         self.get_logger().info(msg)
 
@@ -265,7 +248,8 @@ class PlantNode(Node):
 
     def publish_status(self, state: str, t: float, err: float, message: str,
                        sim: Optional[PlantSimulator] = None) -> None:
-        horizon = float(self.waypoints.t[-1] - self.waypoints.t[0]) if self.waypoints else 0.0
+        wp = self.plan.waypoints
+        horizon = float(wp.t[-1] - wp.t[0]) if wp else 0.0
         self.status_pub.publish(flight_status_msg(state, t, err, message, horizon, self.adoptions, sim))
 
 
