@@ -17,6 +17,10 @@ Masked (they read the wall clock, so two runs of one commit differ in them too):
     ``BeamformingSchedule.slots``);
   * ``isac_msgs/msg/FlightStatus.message``: the ``wall N s`` of the completion text.
 /clock is compared like every other topic (it is best effort: a dropped sample shows as a count).
+Compared but not counted in the verdict: ``/isac/markers``, the visualizer's scenes, which draw the
+user rates and attitude of the scene's stamp or, when those have not arrived yet, the latest
+received (visualizer_node._match): their text and colours depend on the arrival order of three
+topics, so two runs of one commit differ there (seen: 19 of 23 scenes, user-rate labels).
 The raw comparison is tests/helpers/bag_compare.read_bag (one reader of bags in the repository).
 """
 from __future__ import annotations
@@ -33,6 +37,7 @@ from bag_compare import read_bag  # noqa: E402
 WALL_EPOCH_S = 10 ** 9
 _SECONDS = re.compile(r'\d+(\.\d+)? s\b')
 _WALL = re.compile(r'wall \d+(\.\d+)? s')
+ARRIVAL_DEPENDENT = {'/isac/markers'}
 MASKED_FIELDS = {
     'isac_msgs/msg/PlannerStatus': ('elapsed_s', 'replan_latency_s'),
     'isac_msgs/msg/SlotBeamforming': ('solve_time_s',),
@@ -123,9 +128,12 @@ def main(argv: list[str]) -> int:
     width = max(map(len, verdict))
     for topic, v in verdict.items():
         print(f'{topic:<{width}}  {v}')
-    same = all(v.startswith('identical') for v in verdict.values())
-    print('bags: identical payloads on every topic (* wall-clock fields masked)' if same
-          else 'bags: DIFFERENT on ' + ', '.join(t for t, v in verdict.items() if not v.startswith('identical')))
+    bad = [t for t, v in verdict.items() if not v.startswith('identical') and t not in ARRIVAL_DEPENDENT]
+    noted = [t for t in verdict if t in ARRIVAL_DEPENDENT]
+    note = f' ({", ".join(noted)}: arrival-order dependent, not counted)' if noted else ''
+    print('bags: identical payloads on every topic (* wall-clock fields masked)' + note if not bad
+          else 'bags: DIFFERENT on ' + ', '.join(bad) + note)
+    same = not bad
     return 0 if same else 1
 
 
