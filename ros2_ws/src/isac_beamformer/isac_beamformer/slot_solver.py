@@ -113,6 +113,10 @@ class SolverOptions:
     guess_users: bool = True          # slot mode: PSD blocks of the first step for the users predicted by
                                       # :func:`_guess_users` (a speed choice only: KKT-checked)
     guess_share: float = 1e-3         # ... users with at least this share of the power there
+    mix_first: bool = True            # slot mode, cold start: where the beam-space first step misses (12)
+                                      # (sensing binds), mix the max-min covariance S* into it (enough for
+                                      # the polish's polish_min_ratio, else for (12)) instead of starting
+                                      # all-sensing (measured at -20 dBm: CPU median 0.86 -> 0.21 s)
     path_gain_margin: float = 2e-3    # slot mode: (12) is imposed as Theta_r >= (1 + margin) Theta_th at
                                       # the grid points (capped at the max-min level t* when 1 <= t* < 1 + margin),
                                       # so that it holds between them too: beams exactly binding at the 10 ms
@@ -721,6 +725,26 @@ def _point_from_warm(sl: _Slot, warm: Any, opts: SolverOptions) -> _Point | None
     return _Point(V, G)
 
 
+def _mix_sensing(sl: _Slot, V: np.ndarray, opts: SolverOptions, target: float = 1.0
+                 ) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Beams V (whole budget, G_d = 0) made to meet (12) at every grid point with ratio ``target``
+    (relative to the design level) by mixing in the max-min sensing covariance S* (``sl.sense``,
+    grid ratios r_S >= t*, tr 1; needs t* > target): gains are linear in S, so sqrt(1 - theta) V with
+    G_d = theta S* has ratios (1 - theta) r_V + theta r_S, >= target at every grid point for the
+    smallest such theta; power stays 1, beams stay rank one, G_d PSD.  Returns (V, G_d, feasible)."""
+    N = V.shape[1]
+    if sl.sense is None:
+        sl.sense = _max_min_ratio(sl, opts)
+    t_s, S_s = sl.sense
+    r = _grid_ratios(sl, _rank_one(V).sum(axis=0))
+    short = r < target
+    if not t_s > target or not np.any(short):
+        return V, np.zeros((N, N), complex), False
+    r_s = _grid_ratios(sl, np.asarray(S_s, complex))[short]
+    theta = min(1.0, float(np.max((target - r[short]) / (r_s - r[short]))) * (1.0 + 1e-6))
+    return _make_feasible(sl, V * np.sqrt(1.0 - theta), theta * np.asarray(S_s, complex), opts)
+
+
 # ----------------------------------------------------------------------------------------------
 # Polishing the rank-one beams (slot mode)
 # ----------------------------------------------------------------------------------------------
@@ -1108,6 +1132,13 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
         # then polished); kept only if it meets (12) everywhere and raises the rate.  The SCA steps
         # below then start from it, the first one verifying it.
         V1, G1, ok = _make_feasible(sl, _surrogate_beams(sl, pt, opts), np.zeros_like(pt.G), opts)
+        if not ok and opts.mix_first:
+            # enough S* for the polish to apply (it needs a grid gain ratio of polish_min_ratio),
+            # else just enough for (12)
+            V0 = V1
+            V1, G1, ok = _mix_sensing(sl, V0, opts, target=opts.polish_min_ratio)
+            if not ok:
+                V1, G1, ok = _mix_sensing(sl, V0, opts)
         if ok:
             R1, _ = _true_rate(sl, _rank_one(V1), G1)
             pol = _polish(sl, _Point(V1, G1), R1, opts)

@@ -173,3 +173,37 @@ def test_ws_seed_option_is_checked() -> None:
     far = ss._slot(SCN, path((450.0, 525.0), (0.0, -15.0)), ws_seed='far')
     ends = ss._slot(SCN, path((450.0, 525.0), (0.0, -15.0)), ws_seed='ends')
     assert set(far.ws) <= set(ends.ws) and len(far.ws) == SCN.num_targets
+
+
+@pytest.mark.parametrize('target', [1.0, 1.05])
+def test_sensing_mix_of_a_first_step_that_misses_the_thresholds(target) -> None:
+    """Where the beam-space first step (G_d = 0) misses (12), mixing in S* meets the budget and
+    (12) at every grid point with ratio ``target`` to the design level (brute force, in watts) with
+    the least such share: the worst grid gain then sits on that level."""
+    scn = SCN.with_threshold(1e-5)
+    p = path((464.416, 519.608), (-2.366, -14.812))
+    opts = ss.SolverOptions()
+    sl = ss._slot(scn, p)
+    t_s, S_s = ss._design_sensing(sl, opts)
+    level = min(1.0 + opts.path_gain_margin, t_s) * target
+    N = scn.num_antennas
+    V1 = ss._surrogate_beams(sl, ss._initial_point(sl, S_s, t_s), opts)
+    P = scn.p_max_w
+    zero = np.zeros((N, N), complex)
+    ratio1 = np.array([beams_gains(x, V1 * np.sqrt(P), zero, scn) for x in p]) / scn.gain_thresholds_w[None, :]
+    assert ratio1.min() < level, 'the first step meets (12) here: this test proves nothing'
+    V, G, ok = ss._mix_sensing(sl, V1, opts, target=target)
+    assert ok
+    w, gd = V * np.sqrt(P), G * P
+    S = np.einsum('mi,mj->ij', w, w.conj()) + gd
+    assert np.trace(S).real <= P * (1 + 1e-9)
+    assert np.linalg.eigvalsh(0.5 * (gd + gd.conj().T))[0] >= -1e-12 * P
+    ratio = np.array([beams_gains(x, w, gd, scn) for x in p]) / scn.gain_thresholds_w[None, :]
+    assert ratio.min() >= level * (1 - 1e-9)
+    assert ratio.min() <= level * (1 + 1e-5)
+    # the beams keep their directions (scaled by one factor), G_d is a multiple of S*
+    f = np.linalg.norm(V) / np.linalg.norm(V1)
+    np.testing.assert_allclose(V, f * V1, atol=1e-12)
+    theta = np.trace(G).real
+    np.testing.assert_allclose(G, theta * S_s, atol=1e-12)
+    assert f ** 2 + theta == pytest.approx(1.0, rel=1e-9)
