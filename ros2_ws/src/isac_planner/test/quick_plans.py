@@ -8,6 +8,7 @@ import pytest
 
 from isac_beamformer import channel
 from isac_common.scenario import load_scenario
+from isac_common.units import dbm_to_w
 from isac_planner import PenaltyOptions, PlannerOptions, plan
 from isac_planner.trajectory import stack_beams
 from uav_dynamics_sim.models import SixDofModel, ThreeDofModel
@@ -16,11 +17,18 @@ OPTS = PlannerOptions(max_outer_iterations=2, sqp_maxiter=30,
                       penalty=PenaltyOptions(max_penalty_rounds=3))
 
 
+def quick_scenario(theta_th_dbm: float | None = None):
+    """The quick scenario, with every target's threshold set to ``theta_th_dbm`` if given."""
+    scn = load_scenario('quick')
+    return scn if theta_th_dbm is None else scn.with_threshold(dbm_to_w(theta_th_dbm))
+
+
 @functools.lru_cache(maxsize=None)
-def planned(scheme: str):
-    """(PlanResult, progress reports) of ``scheme`` on the quick scenario with :data:`OPTS`."""
+def planned(scheme: str, theta_th_dbm: float | None = None):
+    """(PlanResult, progress reports) of ``scheme`` on the quick scenario (at ``theta_th_dbm``
+    if given) with :data:`OPTS`."""
     progress = []
-    res = plan(load_scenario('quick'), scheme, OPTS, on_progress=progress.append)
+    res = plan(quick_scenario(theta_th_dbm), scheme, OPTS, on_progress=progress.append)
     return res, progress
 
 
@@ -33,9 +41,10 @@ def grid_gains(scn, res):
     return channel.beam_pattern_gains(pos, np.repeat(W, K + 1, 0), np.repeat(G, K + 1, 0), scn)
 
 
-def check_plan_meets_every_constraint(scn, scheme: str) -> None:
-    """A dynamic plan (P1, P2): start, goal, V_max, the control box, the gain (12) at every grid point."""
-    res, _ = planned(scheme)
+def check_plan_meets_every_constraint(scn, scheme: str, theta_th_dbm: float | None = None) -> None:
+    """A dynamic plan (P1, P2): start, goal, V_max, the control box, the gain (12) at every grid point
+    (against ``scn``'s thresholds: pass ``quick_scenario(theta_th_dbm)`` with a threshold)."""
+    res, _ = planned(scheme, theta_th_dbm)
     assert res.success, res.message
     tr = res.trajectory
     np.testing.assert_allclose(tr.position[0], scn.start, atol=1e-12)
