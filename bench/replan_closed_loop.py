@@ -17,8 +17,10 @@ replan session composed as the nodes compose them, on one plan, open loop vs rep
   attempt as the graph test's delayed replan is dropped.
 
 Reported per flight: final error |p(T) - p_F|, tracking RMS and max (horizontal distance to the
-reference *in force*, i.e. the revision the tracker flies), and the distance to revision 0 along
-the flight.  Usage (repo root)::
+reference *in force*, i.e. the revision the tracker flies), the distance to revision 0 along
+the flight, and the revisions the plant refused (a reference that is not finite, as
+plan_adoption.RevisionIntake.ready refuses it).  ``fly(..., trace=True)`` also returns the flown
+samples for the sensing figures of bench/gale_study.py.  Usage (repo root)::
 
     ./isac exec python bench/replan_closed_loop.py --seeds 3 4 5 [--disturbance-estimate none]
 
@@ -55,13 +57,15 @@ from uav_dynamics_sim.plant import PlantSimulator  # noqa: E402
 TEST_OPTIONS = dict(max_outer_iterations=1, sqp_maxiter=30, beamform_workers=1)
 
 
-def get_plan(scn, scheme: str, cache: str):
+def get_plan(scn, scheme: str, cache: str, options: PlannerOptions | None = None):
+    """The plan of ``scheme`` on ``scn`` (``options``; default: the graph test's), from ``cache``
+    when it exists, else planned and written there."""
     if cache and os.path.exists(cache):
         with open(cache, 'rb') as fh:
             return pickle.load(fh)
     from isac_planner.planner import plan
     t0 = time.monotonic()
-    res = plan(scn, scheme, PlannerOptions(**TEST_OPTIONS))
+    res = plan(scn, scheme, options or PlannerOptions(**TEST_OPTIONS))
     print(f'planned {scheme} in {time.monotonic() - t0:.1f} s: R_ave {res.avg_rate:.4f}, status {res.status}',
           flush=True)
     if cache:
@@ -71,15 +75,18 @@ def get_plan(scn, scheme: str, cache: str):
 
 
 def fly(scn, res, dist: Disturbances, settings: ReplanSettings | None, late_attempt: int = 0,
-        options: PlannerOptions | None = None, bumpless: bool = True) -> dict:
+        options: PlannerOptions | None = None, bumpless: bool = True, trace: bool = False) -> dict:
     """One flight of ``res``; ``settings`` None: open loop (revision 0 only); ``bumpless``: the
-    plant's switch (plan_adoption.Adoptions.adopt)."""
+    plant's switch (plan_adoption.Adoptions.adopt).  ``trace``: also return, under 'trace', the
+    flown samples (plan time ``t``, true horizontal position ``pos``, the revision in force
+    ``revision``) and ``records`` {revision: its plan record (``first_slot``, ``beams``)}."""
     params, gains = scn.vehicle_params(), TrackerGains()
     st = stamp(0.0)
     flight = flight_from_plan(waypoints_msg(res, scn, st), control_profile_msg(res, scn, st), params, gains)
     sim = PlantSimulator(flight.x0, params, flight.tracker, dist, t0=flight.t0)
     Ts, P = scn.slot_duration_s, scn.num_slots
     adoptions = Adoptions()
+    records = {0: res}                      # revision -> its record (revision 0: the plan itself)
     session = None
     outcomes, latencies = [], []
     if settings is not None:
@@ -88,10 +95,17 @@ def fly(scn, res, dist: Disturbances, settings: ReplanSettings | None, late_atte
         session.begin(res)
     stop = threading.Event()
 
+    refused = []
+
     def publish(rec) -> None:
         s = stamp(0.0)
-        ref, ff = revision_reference(waypoints_msg(rec, scn, s), control_profile_msg(rec, scn, s), params)
+        try:
+            ref, ff = revision_reference(waypoints_msg(rec, scn, s), control_profile_msg(rec, scn, s), params)
+        except ValueError as exc:   # the plant refuses it (RevisionIntake.ready): the plan in force stays
+            refused.append((int(rec.revision), str(exc)))
+            return
         adoptions.add(ReadyRevision(int(rec.revision), int(rec.first_slot), ref, ff))
+        records[int(rec.revision)] = rec
 
     def report(r) -> None:
         outcomes.append((r.first_slot, r.outcome))
@@ -99,7 +113,7 @@ def fly(scn, res, dist: Disturbances, settings: ReplanSettings | None, late_atte
 
     n_steps = int(round(flight.horizon_s / sim.period))
     t0 = sim.t
-    err_ref, err_nom, xs = [], [], []
+    err_ref, err_nom, xs, ts, revs = [], [], [], [], []
     nominal_ref = flight.tracker.reference
     done_slot, attempts = -1, 0
     for k in range(n_steps + 1):
@@ -109,6 +123,8 @@ def fly(scn, res, dist: Disturbances, settings: ReplanSettings | None, late_atte
         err_ref.append(float(np.hypot(*(x_true[:2] - ref_state[:2]))))
         err_nom.append(float(np.hypot(*(x_true[:2] - np.asarray(nominal_ref.sample(sim.t)[:2])))))
         xs.append(x_true)
+        ts.append(t_rel)
+        revs.append(adoptions.revision)
         if k == n_steps:
             break
         if session is not None:
@@ -136,16 +152,19 @@ def fly(scn, res, dist: Disturbances, settings: ReplanSettings | None, late_atte
     err_ref = np.array(err_ref)
     per_slot = [float(np.sqrt(np.mean(err_ref[i * len(err_ref) // P:(i + 1) * len(err_ref) // P] ** 2)))
                 for i in range(P)]
-    return dict(final_error_m=float(np.hypot(*(sim.x[:2] - np.asarray(scn.goal)))),
+    out = dict(final_error_m=float(np.hypot(*(sim.x[:2] - np.asarray(scn.goal)))),
                 slot_rms_m=per_slot,
                 external_accel=None if session is None or session.external_accel is None
                 else [float(v) for v in session.external_accel],
                 tracking_rms_m=float(np.sqrt(np.mean(err_ref ** 2))), tracking_max_m=float(err_ref.max()),
                 tracking_rms_from_slot3_m=float(np.sqrt(np.mean(err_ref[3 * len(err_ref) // P:] ** 2))),
                 nominal_rms_m=float(np.sqrt(np.mean(np.square(err_nom)))),
-                adopted=[r for r, _ in adoptions.adopted[1:]], outcomes=outcomes,
+                adopted=[r for r, _ in adoptions.adopted[1:]], outcomes=outcomes, refused_revisions=refused,
                 replan_latency_median_s=float(np.median(latencies)) if latencies else float('nan'),
                 saturation_time_s=sim.saturation_time_s, diverged=False)
+    if trace:
+        out['trace'] = dict(t=np.array(ts), pos=np.array(xs)[:, :2], revision=np.array(revs), records=records)
+    return out
 
 
 def main() -> None:
