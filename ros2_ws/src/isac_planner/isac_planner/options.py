@@ -71,6 +71,8 @@ class PlannerOptions:
     sqp_maxiter: int = 60                    # SLSQP iterations per Algorithm 3 call (= the mission config)
     sqp_ftol: float = 1e-9
     penalty_rate_tol: float = 1e-4           # leave the mu loop early once feasible and R_ave moved less
+    sqp_hopeless_iterations: int = 10        # an Algorithm 3 run stops (keeping its start) when this many
+    sqp_hopeless_rel: float = 1e-3           # ... accepted iterates in a row are above Q_mu(start) (1 + this)
     polish: str = 'auto'                     # 'auto' (only if Algorithm 2 ends infeasible), 'always', 'never'
     polish_maxiter: int = 150
     polish_rounds: int = 4                   # working-set refinement rounds of the polishing step
@@ -88,6 +90,7 @@ class PlannerOptions:
     acceptance_refine: int = 10              # re-integrate with a step this many times finer than the plan's
     max_deviation_m: float = 0.05            # fine vs published positions at every planning grid point
     terminal_tol_m: float = 0.5
+    revision_terminal_tol_m: float = 5.0     # a replan's revision (window + old tail) must end this close to p_F
     speed_rel_tol: float = 1e-4              # |v| <= V_max (1 + speed_rel_tol) accepted (rounding)
     gain_rel_tol: float = 1e-9               # Theta_r >= Theta^th (1 - gain_rel_tol) accepted
     max_tilt_deg: float = 75.0               # tilt (6-DoF) / attack angle (3-DoF) must stay below this

@@ -30,7 +30,10 @@ under the estimated wind.  None (default): the nominal model, bit-identical to a
 Warm start: the plan in force's controls of the window's slots (the plan shifted by f - first_slot);
 cold start: the initial trajectory of :mod:`isac_planner.initial` for the window.  The new plan in
 force is the window's controls followed by the plan in force's tail (slots f + H_w .. P-1), from
-the predicted state; its beams are the plan in force's (the beamformer serves them).
+the predicted state; its beams are the plan in force's (the beamformer serves them).  It becomes
+the plan in force only if that whole remainder can be flown (:func:`remainder_violation`: V_max,
+the rotor envelope, ending near p_F); otherwise the replan is refused (status 3) and the old plan
+stays in force.
 """
 from __future__ import annotations
 
@@ -302,18 +305,51 @@ def _replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states:
     xe = chk.fine_states[-1] if chk.fine_states is not None else prob.evaluate(sol.controls, False).x[-1]
     verr = float(np.linalg.norm(xe[2:4] - prob.v_target)) if prob.v_target is not None else 0.0
     new_plan = None
-    if sol.feasible:
-        tail = carried[hw:]
-        new_plan = PlanInForce(scheme=plan.scheme, revision=plan.revision + 1, first_slot=first_slot,
-                               x0=np.asarray(x_pred, float).copy(),
-                               controls=np.vstack([sol.controls, tail]) if len(tail) else sol.controls.copy(),
-                               beams=list(plan.beams[off:]), external_accel=a_ext)
+    feasible = bool(sol.feasible)
     msg = f'window slots {first_slot}-{first_slot + hw - 1} ({kind}): ' + sol.message
-    return WindowResult(status=0 if sol.feasible else 3, success=bool(sol.feasible), message=msg,
+    if feasible:
+        tail = carried[hw:]
+        controls = np.vstack([sol.controls, tail]) if len(tail) else sol.controls.copy()
+        if len(tail):
+            bad = remainder_violation(scn, wmodel, nominal_states, x_pred, first_slot, plan.beams[off:],
+                                      controls, opts)
+            if bad:
+                feasible = False
+                msg += f'; revision refused: {bad}'
+        if feasible:
+            new_plan = PlanInForce(scheme=plan.scheme, revision=plan.revision + 1, first_slot=first_slot,
+                                   x0=np.asarray(x_pred, float).copy(), controls=controls,
+                                   beams=list(plan.beams[off:]), external_accel=a_ext)
+    return WindowResult(status=0 if feasible else 3, success=feasible, message=msg,
                         nit=int(sol.sqp_iterations), latency_s=time.perf_counter() - t0, first_slot=first_slot,
                         window_slots=hw, terminal=kind, controls=sol.controls.copy(), avg_rate=float(sol.avg_rate),
                         terminal_error_m=float(chk.terminal_error), terminal_velocity_error_mps=verr,
                         plan=new_plan, problem=prob, warm=warm, start_controls=np.asarray(u0, float).copy())
+
+
+def remainder_violation(scn: Scenario, model: Any, nominal_states: np.ndarray, x_pred: np.ndarray,
+                        first_slot: int, beams: Sequence[Any], controls: np.ndarray,
+                        opts: PlannerOptions) -> str:
+    """Why a revision (window controls + the plan in force's tail, slots first_slot .. P-1, from
+    ``x_pred``) cannot be flown, or '' if it can: on the planner's RK4 grid its speed must stay
+    within V_max (38b), the 6-DoF rotor speeds within the envelope, and it must end within
+    ``revision_terminal_tol_m`` of p_F (38e; looser than the plan's ``terminal_tol_m``, as later
+    replans correct the tail).  The window alone passed the acceptance test; the tail is the old
+    controls from the window's end state, and for the 6-DoF model an attitude or rate mismatch
+    there makes that open-loop torque sequence drift (a gale study saw revisions end 22-336 m from
+    p_F, some at 400-1100 m/s).  The gains along the tail are not a refusal reason: the beams are
+    the plan in force's and the next replans see them."""
+    prob, _ = window_problem(scn, model, nominal_states, x_pred, first_slot, scn.num_slots - first_slot,
+                             beams, opts, rejoin_velocity=False)
+    summ = prob.violation_summary(prob.evaluate_values(controls))
+    why = []
+    if not summ['max_speed'] <= scn.v_max * (1 + opts.speed_rel_tol):
+        why.append(f"speed {summ['max_speed']:.3g} > V_max {scn.v_max:g} m/s")
+    if not summ['rotor_excess'] <= 0.0:
+        why.append(f"rotor speeds squared {summ['rotor_excess']:.3g} hover units outside the envelope")
+    if not summ['terminal_error'] <= opts.revision_terminal_tol_m:
+        why.append(f"ends {summ['terminal_error']:.3g} m from p_F (> {opts.revision_terminal_tol_m:g} m)")
+    return ', '.join(why)
 
 
 def revision_result(plan: PlanInForce, model: Any, scn: Scenario) -> Any:

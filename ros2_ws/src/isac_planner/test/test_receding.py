@@ -99,6 +99,28 @@ def test_window_plan_meets_constraints_and_terminal_rejoin(setup):
     assert new.beams == plan.beams[f:]
 
 
+def test_a_revision_whose_remainder_cannot_be_flown_is_refused(setup):
+    """A revision is the window plus the plan in force's tail from the window's end state; the tail
+    is open loop, so the whole remainder must be flyable (V_max, envelope, ending near p_F), not
+    only the window.  Refused: no new plan in force, status 3, the reason named."""
+    scn, model, K, plan, nominal = setup
+    f, H = 2, 4
+    # the nominal remainder from the nominal state is flyable ...
+    assert rc.remainder_violation(scn, model, nominal, nominal[f], f, plan.beams[f:], plan.controls[f:], OPTS) == ''
+    # ... from a state above V_max it is not
+    x_fast = nominal[f].copy()
+    x_fast[2:4] = 1.2 * scn.v_max * np.array([0.6, 0.8])
+    why = rc.remainder_violation(scn, model, nominal, x_fast, f, plan.beams[f:], plan.controls[f:], OPTS)
+    assert 'V_max' in why
+    # the replan itself applies it: the first test's window (accepted there) with a remainder bound
+    # no open-loop tail can meet
+    x_pred = nominal[f].copy()
+    x_pred[:4] += [3.0, -2.0, 1.0, -0.5]
+    res = rc.replan_window(scn, model, plan, nominal, x_pred, f, H, OPTS.replace(revision_terminal_tol_m=0.0))
+    assert not res.success and res.status == 3 and res.plan is None
+    assert 'revision refused' in res.message and 'from p_F' in res.message, res.message
+
+
 def test_window_reaching_the_end_keeps_the_terminal_condition(setup):
     scn, model, K, plan, nominal = setup
     f = 6
