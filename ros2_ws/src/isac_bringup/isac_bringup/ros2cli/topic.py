@@ -104,13 +104,19 @@ def _list(args: argparse.Namespace, ros_args: list[str]) -> int:
     return print_names_and_types(topics, args.count_topics, args.show_types)
 
 
+def _known_topic_types(node: Any, topic: str, spin_time: float) -> list[str]:
+    """The types of ``topic`` once discovery shows it (up to ``spin_time``), else 'Unknown topic'."""
+    wait_for_graph(node, spin_time, until=lambda: bool(type_of_topic(node, topic)))
+    types = type_of_topic(node, topic)
+    if not types:
+        raise CliError(f'Unknown topic {topic!r}')
+    return types
+
+
 def _type(args: argparse.Namespace, ros_args: list[str]) -> int:
     topic = normalize_name(args.topic_name)
     with cli_node('topic', ros_args) as node:
-        wait_for_graph(node, args.spin_time, until=lambda: bool(type_of_topic(node, topic)))
-        types = type_of_topic(node, topic)
-    if not types:
-        raise CliError(f'Unknown topic {topic!r}')
+        types = _known_topic_types(node, topic, args.spin_time)
     for t in types:
         print(t)
     return 0
@@ -248,10 +254,7 @@ def _hz(args: argparse.Namespace, ros_args: list[str]) -> int:
 def _info(args: argparse.Namespace, ros_args: list[str]) -> int:
     topic = normalize_name(args.topic_name)
     with cli_node('topic', ros_args) as node:
-        wait_for_graph(node, args.spin_time, until=lambda: bool(type_of_topic(node, topic)))
-        types = type_of_topic(node, topic)
-        if not types:
-            raise CliError(f'Unknown topic {topic!r}')
+        types = _known_topic_types(node, topic, args.spin_time)
         # The first endpoint found gives the type; the other participants' endpoints (and
         # their QoS) may still be on their way: wait until the counts hold still for 1 s.
         deadline = time.monotonic() + max(args.spin_time, 2.0)
