@@ -132,7 +132,10 @@ class DynamicScheme:
     def step(self, prob: TrajectoryProblem, u: np.ndarray, progress: Callable[..., None],
              beams: list) -> tuple[np.ndarray, str]:
         def on_iter(phase, inner, uu, mu, _chk):
-            ev = prob.evaluate(uu, sensitivities=False)
+            # values only: SLSQP's callback point was last evaluated by its line search (a value-only
+            # evaluation, reused from the cache); evaluate() missed it and recomputed the rollout and
+            # the channel gradients (measured: 17 % of a paper P2 trajectory step's CPU)
+            ev = prob.evaluate_values(uu)
             progress(phase, inner, ev.avg_rate, mu, prob.violation_summary(ev)['max_violation'])
 
         sol = solve_trajectory(prob, u, self.opts, on_iter, beams)
