@@ -155,6 +155,9 @@ def main() -> None:
     ap.add_argument('--figure', default='/tmp/gale/gale_study.png')
     ap.add_argument('--set', nargs='*', default=[], metavar='KEY=VALUE',
                     help='diagnosis: override a scalar of the profile (e.g. motor_tau_s=0)')
+    ap.add_argument('--gain-margin', type=float, default=None,
+                    help='PlannerOptions.gain_margin (relative: Theta_r >= (1 + m) Theta^th) of the plan and '
+                         'of the replan windows; default the mission\'s. Its own cache file')
     ap.add_argument('--from-json', nargs='*', default=[],
                     help='only summarise and draw these (possibly partial) JSONs of this script, merged')
     a = ap.parse_args()
@@ -179,16 +182,18 @@ def main() -> None:
         profile = dataclasses.replace(profile, name=profile.name + ''.join(f' {k}={v:g}' for k, v in over.items()),
                                       values={**profile.values, **over})
         profile.model(0)    # the model's own validation of the overrides
-    settings, opts = ReplanSettings(), PlannerOptions()
+    settings = ReplanSettings()
+    opts = PlannerOptions() if a.gain_margin is None else PlannerOptions(gain_margin=a.gain_margin)
+    tag = '' if a.gain_margin is None else f'_gm{a.gain_margin:g}'
     os.makedirs(a.cache_dir, exist_ok=True)
     commit = subprocess.run(['git', '-C', _ROOT, 'rev-parse', '--short', 'HEAD'], capture_output=True,
                             text=True).stdout.strip()
     doc = dict(scenario=a.scenario, theta_dbm=a.theta_dbm, profile=profile.to_dict()['name'],
                profile_values=profile.to_dict(), schemes=a.schemes, seeds=a.seeds, commit=commit,
-               settings=dataclasses.asdict(settings), plans={}, rows=[],
+               settings=dataclasses.asdict(settings), gain_margin=opts.gain_margin, plans={}, rows=[],
                loadavg=[])
     for sch in a.schemes:
-        res = rcl.get_plan(scn, sch, os.path.join(a.cache_dir, f'{a.scenario}_{a.theta_dbm:g}dBm_{sch}.pkl'), opts)
+        res = rcl.get_plan(scn, sch, os.path.join(a.cache_dir, f'{a.scenario}_{a.theta_dbm:g}dBm_{sch}{tag}.pkl'), opts)
         ps = planned_sensing(scn, res)
         doc['plans'][sch] = dict(success=bool(res.success), planner_avg_rate=float(res.avg_rate), sensing=ps,
                                  min_gain_margin_db=float(res.constraints.min_gain_margin_db))
@@ -208,6 +213,9 @@ def main() -> None:
                 r.update(scheme=sch, seed=seed, mode=mode, wall_s=time.monotonic() - t0, loadavg=os.getloadavg())
                 r['outcome_counts'] = {o: sum(1 for _, x in r['outcomes'] if x == o)
                                        for o in ('adopted', 'late', 'failed')}
+                # of the failed: windows solved but refused as a revision (receding.remainder_violation)
+                r['outcome_counts']['refused'] = sum(1 for m in r.get('outcome_messages', [])
+                                                     if 'revision refused' in m)
                 doc['rows'].append(r)
                 doc['loadavg'].append(os.getloadavg())
                 if r['diverged']:
@@ -241,20 +249,21 @@ def finish(doc: dict, json_path: str, figure_path: str) -> None:
     la = np.array(doc['loadavg'])
     print(f'load average over the run (1 min): mean {la[:, 0].mean():.2f}, max {la[:, 0].max():.2f}')
     print('| scheme | mode | seeds | final error [m] | tracking max [m] | tracking RMS [m] | time below [% of T] '
-          '| min margin [dB] | actual R_ave | replans adopted / failed | seeds meeting both goals |')
+          '| min margin [dB] | actual R_ave | replans adopted / failed (of which refused) | seeds meeting both goals |')
     print('|---|---|---|---|---|---|---|---|---|---|---|')
     for key, s in doc['summary'].items():
         sch, mode = key.split(' ', 1)
         rs = [r for r in doc['rows'] if r['scheme'] == sch and r['mode'] == mode]
         ad = sum(r['outcome_counts']['adopted'] for r in rs)
         fa = sum(r['outcome_counts']['failed'] for r in rs)
+        rf = sum(r['outcome_counts'].get('refused', 0) for r in rs)
         ok = sum(1 for r in rs if not r['diverged'] and r['time_below_frac'] <= 0.01 and r['final_error_m'] <= 1.0)
         cell = lambda k, f=1.0, fmt='.3g': f"{f * s[k]['mean']:{fmt}} / {f * s[k]['max']:{fmt}}"  # noqa: E731
         print(f"| {sch} | {mode} | {s['n']} | {cell('final_error_m')} | {cell('tracking_max_m')} | "
               f"{cell('tracking_rms_m')} | {cell('time_below_frac', 100.0)} | "
               f"{s['min_margin_db']['mean']:+.2f} / {s['min_margin_db']['min']:+.2f} (min) | "
               f"{s['avg_rate']['mean']:.2f} / {s['avg_rate']['min']:.2f} (min) | "
-              + (f'{ad} / {fa} |' if mode == 'replan' else '- |') + f' {ok} / {len(rs)} |')
+              + (f'{ad} / {fa} ({rf}) |' if mode == 'replan' else '- |') + f' {ok} / {len(rs)} |')
     with open(json_path, 'w') as fh:
         json.dump(doc, fh, indent=1, default=float)
     if figure_path:

@@ -88,7 +88,7 @@ def fly(scn, res, dist: Disturbances, settings: ReplanSettings | None, late_atte
     adoptions = Adoptions()
     records = {0: res}                      # revision -> its record (revision 0: the plan itself)
     session = None
-    outcomes, latencies = [], []
+    outcomes, latencies, messages = [], [], []
     if settings is not None:
         opts = options or PlannerOptions(**TEST_OPTIONS)
         session = ReplanSession(scn, settings, lambda: opts)
@@ -110,6 +110,7 @@ def fly(scn, res, dist: Disturbances, settings: ReplanSettings | None, late_atte
     def report(r) -> None:
         outcomes.append((r.first_slot, r.outcome))
         latencies.append(r.latency_s)
+        messages.append(r.message)
 
     n_steps = int(round(flight.horizon_s / sim.period))
     t0 = sim.t
@@ -160,6 +161,7 @@ def fly(scn, res, dist: Disturbances, settings: ReplanSettings | None, late_atte
                 tracking_rms_from_slot3_m=float(np.sqrt(np.mean(err_ref[3 * len(err_ref) // P:] ** 2))),
                 nominal_rms_m=float(np.sqrt(np.mean(np.square(err_nom)))),
                 adopted=[r for r, _ in adoptions.adopted[1:]], outcomes=outcomes, refused_revisions=refused,
+                outcome_messages=messages,
                 replan_latency_median_s=float(np.median(latencies)) if latencies else float('nan'),
                 saturation_time_s=sim.saturation_time_s, diverged=False)
     if trace:
