@@ -90,7 +90,6 @@ class PlannerOptions:
     acceptance_refine: int = 10              # re-integrate with a step this many times finer than the plan's
     max_deviation_m: float = 0.05            # fine vs published positions at every planning grid point
     terminal_tol_m: float = 0.5
-    revision_terminal_tol_m: float = 5.0     # a replan's revision (window + old tail) must end this close to p_F
     speed_rel_tol: float = 1e-4              # |v| <= V_max (1 + speed_rel_tol) accepted (rounding)
     gain_rel_tol: float = 1e-9               # Theta_r >= Theta^th (1 - gain_rel_tol) accepted
     max_tilt_deg: float = 75.0               # tilt (6-DoF) / attack angle (3-DoF) must stay below this

@@ -178,19 +178,30 @@ class WindowProblem(TrajectoryProblem):
     """(P2.7) on a window, with the terminal velocity term of the rejoin condition in Omega (45)."""
 
     def __init__(self, *args: Any, v_target: Optional[np.ndarray] = None, velocity_scale_mps: float = 1.0,
-                 **kw: Any) -> None:
+                 attitude_target: Optional[np.ndarray] = None, attitude_scale_rad: float = 0.05,
+                 rate_scale_radps: float = 0.25, **kw: Any) -> None:
         super().__init__(*args, **kw)
         self.v_target = None if v_target is None else np.asarray(v_target, float).reshape(2)
         self.v_scale2 = float(velocity_scale_mps) ** 2
+        # 6-DoF: attitude and body rates (state 4..9) at the window's end, so that the tail (the
+        # old plan's torques, open loop) starts from the state it was planned from
+        self.att_target = None
+        if attitude_target is not None and self.model.nx == 10:
+            self.att_target = np.asarray(attitude_target, float).reshape(6)
+            self.att_w = 1.0 / np.array([attitude_scale_rad] * 3 + [rate_scale_radps] * 3) ** 2
 
     def terms(self, ev: Any, varsigma: float, pen: Optional[PenaltyOptions] = None, want_grad: bool = True) -> dict:
         out = super().terms(ev, varsigma, pen, want_grad)
-        if self.v_target is None:
-            return out
-        dv = ev.x[-1, 2:4] - self.v_target
-        out['Omega'] += float(dv @ dv) / self.v_scale2
-        if want_grad:
-            out['gx_Omega'][-1, 2:4] += 2.0 * dv / self.v_scale2
+        if self.v_target is not None:
+            dv = ev.x[-1, 2:4] - self.v_target
+            out['Omega'] += float(dv @ dv) / self.v_scale2
+            if want_grad:
+                out['gx_Omega'][-1, 2:4] += 2.0 * dv / self.v_scale2
+        if self.att_target is not None:
+            da = ev.x[-1, 4:10] - self.att_target
+            out['Omega'] += float(self.att_w @ (da * da))
+            if want_grad:
+                out['gx_Omega'][-1, 4:10] += 2.0 * self.att_w * da
         return out
 
 
@@ -252,8 +263,12 @@ def window_problem(scn: Scenario, model: Any, nominal_states: np.ndarray, x_pred
     x_pred = np.asarray(x_pred, float)
     wscn = dataclasses.replace(scn, horizon_s=hw * scn.slot_duration_s, num_slots=hw, goal=target,
                                start=x_pred[:2].copy())
+    # the attitude part only where the window rejoins (at the goal the vehicle may end as it likes)
+    att_target = np.asarray(nominal_states[end, 4:], float) if (kind == 'rejoin' and rejoin_velocity
+                                                                and model.nx == 10) else None
     prob = WindowProblem(wscn, model, x_pred, list(beams)[:hw], K, opts.penalty, rotor_margin=opts.rotor_margin,
-                         gain_margin=opts.gain_margin, v_target=v_target, velocity_scale_mps=velocity_scale_mps)
+                         gain_margin=opts.gain_margin, v_target=v_target, velocity_scale_mps=velocity_scale_mps,
+                         attitude_target=att_target)
     return prob, kind
 
 
@@ -333,12 +348,12 @@ def remainder_violation(scn: Scenario, model: Any, nominal_states: np.ndarray, x
     """Why a revision (window controls + the plan in force's tail, slots first_slot .. P-1, from
     ``x_pred``) cannot be flown, or '' if it can: on the planner's RK4 grid its speed must stay
     within V_max (38b), the 6-DoF rotor speeds within the envelope, and it must end within
-    ``revision_terminal_tol_m`` of p_F (38e; looser than the plan's ``terminal_tol_m``, as later
-    replans correct the tail).  The window alone passed the acceptance test; the tail is the old
-    controls from the window's end state, and for the 6-DoF model an attitude or rate mismatch
-    there makes that open-loop torque sequence drift (a gale study saw revisions end 22-336 m from
-    p_F, some at 400-1100 m/s).  The gains along the tail are not a refusal reason: the beams are
-    the plan in force's and the next replans see them."""
+    ``terminal_tol_m`` of p_F (38e), as a plan must.  The window alone passed the acceptance test;
+    the tail is the old controls from the window's end state, and for the 6-DoF model an attitude
+    or rate mismatch there makes that open-loop torque sequence drift (a gale study saw revisions
+    end 22-336 m from p_F, some at 400-1100 m/s; with a 5 m bound the adopted P2 revisions still
+    ended flights 3.5 m off on average, against 0.48 m open loop).  The gains along the tail are
+    not a refusal reason: the beams are the plan in force's and the next replans see them."""
     prob, _ = window_problem(scn, model, nominal_states, x_pred, first_slot, scn.num_slots - first_slot,
                              beams, opts, rejoin_velocity=False)
     summ = prob.violation_summary(prob.evaluate_values(controls))
@@ -347,8 +362,8 @@ def remainder_violation(scn: Scenario, model: Any, nominal_states: np.ndarray, x
         why.append(f"speed {summ['max_speed']:.3g} > V_max {scn.v_max:g} m/s")
     if not summ['rotor_excess'] <= 0.0:
         why.append(f"rotor speeds squared {summ['rotor_excess']:.3g} hover units outside the envelope")
-    if not summ['terminal_error'] <= opts.revision_terminal_tol_m:
-        why.append(f"ends {summ['terminal_error']:.3g} m from p_F (> {opts.revision_terminal_tol_m:g} m)")
+    if not summ['terminal_error'] <= opts.terminal_tol_m:
+        why.append(f"ends {summ['terminal_error']:.3g} m from p_F (> {opts.terminal_tol_m:g} m)")
     return ', '.join(why)
 
 

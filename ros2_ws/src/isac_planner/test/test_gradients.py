@@ -87,6 +87,35 @@ def test_penalised_gradient_matches_central_fd(scheme, seed):
     assert abs(gvs - fd) / abs(fd) < 1e-5
 
 
+def test_window_rejoin_terms_gradient_matches_central_fd():
+    """The receding window's terminal terms in Omega (45): velocity and, for the 6-DoF model, the
+    attitude and body rates at the window's end (isac_planner.receding.WindowProblem) -- exact
+    gradient vs central differences, and the attitude part really counted."""
+    from isac_planner.receding import WindowProblem
+    prob, u = _problem('P2', 5)
+    ev = prob.evaluate(u)
+    rng = np.random.default_rng(11)
+    args = (prob.scn, prob.model, prob.x0, prob.beams, prob.K, prob.penalty)
+    x_end = ev.x[-1]
+    v_t = x_end[2:4] + rng.normal(0.0, 2.0, 2)
+    a_t = x_end[4:10] + rng.normal(0.0, 0.2, 6)
+    win = WindowProblem(*args, rotor_margin=1e-3, v_target=v_t, attitude_target=a_t)
+    base = WindowProblem(*args, rotor_margin=1e-3, v_target=v_t)
+    vs, mu = 0.05, 100.0
+    f, gu, _, t = win.penalized(u, vs, mu)
+    t0 = base.penalized(u, vs, mu)[3]
+    assert t['Omega'] > t0['Omega'] * 1.5          # the attitude part is in Omega
+    picks = [(i, j) for i, j in zip(rng.integers(0, u.shape[0], 8), rng.integers(0, u.shape[1], 8))]
+    scale = np.abs(gu).max()
+    for (i, j) in picks:
+        h = 1e-3
+        up, um = u.copy(), u.copy()
+        up[i, j] += h
+        um[i, j] -= h
+        fd = (win.penalized(up, vs, mu)[0] - win.penalized(um, vs, mu)[0]) / (2 * h)
+        assert abs(gu[i, j] - fd) / max(abs(fd), 1e-3 * scale) < 1e-5, (i, j, gu[i, j], fd)
+
+
 @pytest.mark.parametrize('scheme,seed', [('P1', 3), ('P2', 5)])
 def test_value_only_evaluation_is_the_full_evaluations_value(scheme, seed):
     """SLSQP's line search gets Q_mu from penalized_value (no sensitivities, no channel gradients):

@@ -112,13 +112,15 @@ def test_a_revision_whose_remainder_cannot_be_flown_is_refused(setup):
     x_fast[2:4] = 1.2 * scn.v_max * np.array([0.6, 0.8])
     why = rc.remainder_violation(scn, model, nominal, x_fast, f, plan.beams[f:], plan.controls[f:], OPTS)
     assert 'V_max' in why
-    # the replan itself applies it: the first test's window (accepted there) with a remainder bound
-    # no open-loop tail can meet
+    # the replan itself applies it: a window that rejoins 3 m beside the point the old tail starts
+    # from passes its own acceptance test, but its revision would end ~3 m from p_F
     x_pred = nominal[f].copy()
     x_pred[:4] += [3.0, -2.0, 1.0, -0.5]
-    res = rc.replan_window(scn, model, plan, nominal, x_pred, f, H, OPTS.replace(revision_terminal_tol_m=0.0))
+    beside = nominal.copy()
+    beside[f + H, :2] += [3.0, 0.0]
+    res = rc.replan_window(scn, model, plan, beside, x_pred, f, H, OPTS)
     assert not res.success and res.status == 3 and res.plan is None
-    assert 'revision refused' in res.message and 'from p_F' in res.message, res.message
+    assert 'feasible; revision refused' in res.message and 'from p_F' in res.message, res.message
 
 
 def test_window_reaching_the_end_keeps_the_terminal_condition(setup):
