@@ -2,13 +2,11 @@
 /harness/out/<Type>, serves isac_msgs/srv/SolveBeamforming on /harness/solve (one slot
 per position, rate = x + y), and publishes a latched FlightStatus whose message is the
 ``greeting`` parameter (proves params-file loading)."""
-import sys
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from isac_common.node_runtime import run_node
 from msg_tools import ISAC_MSG_TYPES, msg_class
 from isac_msgs.msg import FlightStatus, SlotBeamforming
 from isac_msgs.srv import SolveBeamforming
@@ -55,17 +53,9 @@ class Echo(Node):
 
 
 def main() -> None:
-    rclpy.init(args=sys.argv)
-    node = None
-    try:   # a SIGINT while the node is still being built is a clean stop too
-        node = Echo()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    # the product's node main loop: SIGINT at any point (also while the node is still being
+    # built, or between the executor's checks) is a clean stop, exit 0
+    run_node(Echo)
 
 
 if __name__ == '__main__':

@@ -9,11 +9,14 @@ from typing import Callable, Optional
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.exceptions import ParameterException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy_impl
 from rclpy.node import Node
 
 from .qos import LATCHED_QOS
 
 __all__ = ['LATCHED_QOS', 'run_node']
+
+RCLError = _rclpy_impl.RCLError
 
 
 def run_node(factory: Callable[[], Node], threads: int = 1, args: Optional[list[str]] = None) -> None:
@@ -29,6 +32,12 @@ def run_node(factory: Callable[[], Node], threads: int = 1, args: Optional[list[
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # SIGINT/SIGTERM shut the context down (rclpy's signal handler) between the executor's
+        # ok() check and its wait set's creation: "failed to initialize wait set: the given
+        # context is not valid" (a loaded fresh-clone run saw it). A clean stop, not an error.
+        if rclpy.ok():
+            raise
     except ParameterException as exc:   # e.g. -p workers:=abc: one line, not a traceback
         name = getattr(node, 'get_name', lambda: 'node')() if node is not None else 'node'
         raise SystemExit(f'{name}: error: bad parameter: {exc}') from None
