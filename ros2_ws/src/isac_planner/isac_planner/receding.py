@@ -263,9 +263,9 @@ def window_problem(scn: Scenario, model: Any, nominal_states: np.ndarray, x_pred
     x_pred = np.asarray(x_pred, float)
     wscn = dataclasses.replace(scn, horizon_s=hw * scn.slot_duration_s, num_slots=hw, goal=target,
                                start=x_pred[:2].copy())
-    # the attitude part only where the window rejoins (at the goal the vehicle may end as it likes)
-    att_target = np.asarray(nominal_states[end, 4:], float) if (kind == 'rejoin' and rejoin_velocity
-                                                                and model.nx == 10) else None
+    # the attitude part only where the window rejoins (at the goal the vehicle may end as it likes);
+    # WindowProblem keeps it for the 6-DoF model only
+    att_target = np.asarray(nominal_states[end, 4:], float) if kind == 'rejoin' and rejoin_velocity else None
     prob = WindowProblem(wscn, model, x_pred, list(beams)[:hw], K, opts.penalty, rotor_margin=opts.rotor_margin,
                          gain_margin=opts.gain_margin, v_target=v_target, velocity_scale_mps=velocity_scale_mps,
                          attitude_target=att_target)
