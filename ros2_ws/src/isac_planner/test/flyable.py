@@ -40,7 +40,9 @@ def _rotor_sq(vp, x, u):
     return np.column_stack([(S + u3 - 2 * u2) / 4, (S - u3 + 2 * u1) / 4, (S + u3 + 2 * u2) / 4, (S - u3 - 2 * u1) / 4])
 
 
-def assert_flyable(scn, res):
+def assert_flyable(scn, res, path_tol_m: float = 0.05):
+    """Every check of the module docstring; the fine path passes within ``path_tol_m`` of every
+    published grid point and waypoint (the acceptance's 0.05 m by default)."""
     assert res.success, res.message
     vp = scn.vehicle_params()
     model = SixDofModel(vp)
@@ -60,11 +62,12 @@ def assert_flyable(scn, res):
         g = channel.beam_pattern_gains(p, np.broadcast_to(W[n], (len(p),) + W[n].shape),
                                        np.broadcast_to(G[n], (len(p),) + G[n].shape), scn)
         assert np.all(g >= scn.gain_thresholds_w[None, :]), (n, float(np.min(g / scn.gain_thresholds_w)))
-    # <= 0.05 m from the published trajectory at every published grid point
+    # within path_tol_m of the published trajectory at every published grid point and waypoint
     K = res.info['steps_per_slot']
     step = n_per // K
     pub = res.trajectory.position
     for n in range(scn.num_slots):
         fine = xf[slot == n, :2][::step]                 # the slot's K+1 grid times
-        assert np.max(np.linalg.norm(fine - pub[n * K:(n + 1) * K + 1], axis=1)) <= 0.05
+        assert np.max(np.linalg.norm(fine - pub[n * K:(n + 1) * K + 1], axis=1)) <= path_tol_m, n
+        assert np.linalg.norm(fine[-1] - np.asarray(res.waypoints)[n + 1]) <= path_tol_m, n
     return dict(max_rotor=s.max() / hover, min_rotor=s.min() / hover, tilt=tilt.max())

@@ -23,10 +23,15 @@ def quick_scenario(theta_th_dbm: float | None = None):
     return scn if theta_th_dbm is None else scn.with_threshold(dbm_to_w(theta_th_dbm))
 
 
-@functools.lru_cache(maxsize=None)
 def planned(scheme: str, theta_th_dbm: float | None = None):
     """(PlanResult, progress reports) of ``scheme`` on the quick scenario (at ``theta_th_dbm``
-    if given) with :data:`OPTS`."""
+    if given) with :data:`OPTS`, planned once per process."""
+    # One cache key per plan: lru_cache keys planned('P1') and planned('P1', None) apart.
+    return _planned(scheme, theta_th_dbm)
+
+
+@functools.lru_cache(maxsize=None)
+def _planned(scheme: str, theta_th_dbm: float | None):
     progress = []
     res = plan(quick_scenario(theta_th_dbm), scheme, OPTS, on_progress=progress.append)
     return res, progress
