@@ -216,6 +216,9 @@ def _table_defaults(node: str) -> dict:
     if node == 'planner':
         from isac_planner.replan_session import ReplanSettings
         return {name: default for name, default, _ in ReplanSettings.parameters()}
+    if node == 'plant':
+        from uav_dynamics_sim.controller import TrackerGains
+        return {name: default for name, default, _ in TrackerGains.parameters()}
     return {}
 
 

@@ -12,8 +12,10 @@ slot's start boundary (FlightStatus adoption record; none later); the late repla
 'late', is never published (no plan message for its first slot) and no revision is adopted at its
 boundary -- the old plan stayed in force; the replans estimate the wind (``replan_disturbance``
 auto = estimate for P1) as the plant's force / mass; the replanning flight ends closer to p_F than
-the open-loop flight, by at least half (measured 0.029-0.035 m against 0.397 m; 0.395 m with
-``replan_disturbance none``).
+the open-loop flight, by at least half. Both plants fly with an integrator cap of 3 m/s^2
+(``tracker.i_pos_limit``), below the wind's push: the mission's 8 m/s^2 holds this wind open loop
+(0.037 m), and the test is of what replanning adds where the tracker alone cannot (measured
+0.022 m against 0.260 m; before the tracker retune 0.029-0.035 m against 0.397 m).
 """
 import re
 
@@ -23,6 +25,7 @@ import pytest
 from graph import ISAC, latched_qos, write_params
 
 WIND = [14.0, -10.0]          # N on the 3 kg vehicle: ~4.7 / 3.3 m/s^2 steady push
+I_POS_LIMIT = 3.0             # m/s^2: the plants' integrator cap (ROS parameter tracker.i_pos_limit)
 
 
 def test_receding_replans_adopted_at_boundaries_late_one_dropped_and_wind_rejected(graph, test_node):
@@ -35,7 +38,9 @@ def test_receding_replans_adopted_at_boundaries_late_one_dropped_and_wind_reject
     flight = test_node.collect(FlightStatus, '/uav/flight_status', qos=latched_qos())
     flight_ol = test_node.collect(FlightStatus, '/ol/uav/flight_status', qos=latched_qos())
     plant_params = {'scenario': 'quick', 'real_time_factor': 1.0, 'lock_step': False,
-                    'wind_force_n': WIND, 'seed': 3, 'profile_wait_s': 30.0}
+                    'wind_force_n': WIND, 'seed': 3, 'profile_wait_s': 30.0,
+                    # a tracker whose integrator cannot hold this wind (the mission's cap, 8 m/s^2, can)
+                    'tracker.i_pos_limit': I_POS_LIMIT}
     graph.run_node('plant', 'uav_dynamics_sim', 'plant', node_name='plant', params=plant_params,
                    ready_nodes=['plant'], ready_topics=['/uav/flight_status'], timeout=90.0)
     ol_params = write_params(graph.tmpdir, 'plant_ol', dict(plant_params, follow_revisions=False))
@@ -103,8 +108,8 @@ def test_receding_replans_adopted_at_boundaries_late_one_dropped_and_wind_reject
     mass = scn.vehicle_params().mass
     for a in est:
         np.testing.assert_allclose(a, np.array(WIND) / mass, atol=0.05)
-    # Final error: the open-loop PID cannot hold this wind (4.7 m/s^2 beyond its integrator's
-    # 3 m/s^2 cap: a steady 0.4 m lag); the replans' feed-forward counters the estimated wind and
+    # Final error: the open-loop PID cannot hold this wind (5.8 m/s^2 beyond its integrator's
+    # 3 m/s^2 cap: a steady lag); the replans' feed-forward counters the estimated wind and
     # the plant's bumpless switch hands the integrator's share over to it.
     print(f'replan final error {final.final_position_error_m:.3f} m, open loop '
           f'{final_ol.final_position_error_m:.3f} m; replans {outcomes}')

@@ -50,6 +50,20 @@ plant:
     odom_vel_std_mps: 0.0
     motor_tau_s: 0.0
     seed: 0
+    # cascaded PID of the plant (uav_dynamics_sim.controller.TrackerGains; SI units, angles in rad)
+    tracker.kp_pos: 6.75          # outer loop: triple pole at s = -1.5 rad/s (3a^2, 3a, a^3)
+    tracker.kd_pos: 4.5
+    tracker.ki_pos: 3.375
+    tracker.i_pos_limit: 8.0      # integrator cap [m/s^2]: above the gale's 5 m/s^2 wind
+    tracker.kp_att: 225.0         # attitude loop ~15 rad/s, critically damped
+    tracker.kd_att: 30.0
+    tracker.ki_att: 0.0
+    tracker.i_att_limit: 5.0
+    tracker.kp_yaw: 9.0
+    tracker.kd_yaw: 6.0
+    tracker.max_tilt_rad: 1.3
+    tracker.attitude_filter_rad_s: 10.0   # command filter of 3-DoF attitude steps (0: off)
+    tracker.thrust_margin: 0.9
 sensing_monitor:
   ros__parameters:
     max_pending: 2000

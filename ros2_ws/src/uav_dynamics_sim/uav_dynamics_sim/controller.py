@@ -32,7 +32,7 @@ from . import _kernels
 from .reference import FeedForward, Reference
 from isac_common.vehicle import VehicleParams, dataclass_from_mapping
 
-__all__ = ['TrackerGains', 'ControlOutput', 'CascadedPidTracker', 'trim_attitude']
+__all__ = ['TrackerGains', 'ControlOutput', 'CascadedPidTracker', 'CommandFilter', 'trim_attitude']
 
 _TWO_PI = 2.0 * math.pi
 
@@ -46,15 +46,19 @@ def _wrap(a: float) -> float:
 class TrackerGains:
     """Gains and limits of the cascaded PID (SI units; angles in rad).
 
-    Defaults: outer PID poles at a triple s = -1.2 rad/s ((s + 1.2)^3: no slow integrator mode),
-    attitude loop ~15 rad/s critically damped, yaw ~3 rad/s (K_m U3max/I_zz is only ~2.3 rad/s^2,
-    so yaw is slow by design).
+    Defaults: outer PID poles at a triple s = -1.5 rad/s ((s + 1.5)^3: no slow integrator mode),
+    attitude loop ~15 rad/s critically damped behind a 10 rad/s command filter on 3-DoF / waypoint
+    references, yaw ~3 rad/s (K_m U3max/I_zz is only ~2.3 rad/s^2, so yaw is slow by design).
+    Measured (docs/STUDIES.md, gale at -25 dBm, 10 seeds open loop): with the old defaults
+    (poles at 1.2, integrator cap 3 m/s^2, no filter) P1 tumbled behind the gale's 50 ms motor
+    lag (final error 13-431 m) and P2 tracked to 0.57 m RMS; the cap must exceed the gale's wind
+    (15 N on 3 kg = 5 m/s^2) or the P term carries the rest as a standing error.
     """
 
-    kp_pos: float = 4.32          # [1/s^2]  3 a^2
-    kd_pos: float = 3.6           # [1/s]    3 a, on velocity error
-    ki_pos: float = 1.728         # [1/s^3]  a^3
-    i_pos_limit: float = 3.0      # max |ki_pos * integral| [m/s^2]
+    kp_pos: float = 6.75          # [1/s^2]  3 a^2, a = 1.5 rad/s
+    kd_pos: float = 4.5           # [1/s]    3 a, on velocity error
+    ki_pos: float = 3.375         # [1/s^3]  a^3
+    i_pos_limit: float = 8.0      # max |ki_pos * integral| [m/s^2]
     kp_att: float = 225.0         # [1/s^2]
     kd_att: float = 30.0          # [1/s]
     ki_att: float = 0.0           # [1/s^3] (off: the model terms are compensated)
@@ -62,6 +66,7 @@ class TrackerGains:
     kp_yaw: float = 9.0
     kd_yaw: float = 6.0
     max_tilt_rad: float = 1.3     # total tilt limit (the rotors' limit via thrust_margin also applies)
+    attitude_filter_rad_s: float = 10.0   # command filter of the desired roll/pitch (0: off); see CommandFilter
     thrust_margin: float = 0.9    # fraction of the rotors' maximum lift the tilt limit may use
     rate_hz: float = 100.0        # control rate
 
@@ -84,6 +89,22 @@ class TrackerGains:
     def from_dict(cls, d: Mapping[str, Any]) -> 'TrackerGains':
         return dataclass_from_mapping(cls, d, 'tracker')
 
+    # The plant node's ROS parameters ``tracker.<field>`` (``rate_hz`` is its ``control_rate_hz``).
+    PARAMETER_PREFIX = 'tracker.'
+
+    @classmethod
+    def parameters(cls) -> list:
+        """(ROS parameter name, default, description) of every gain but ``rate_hz``, in field order."""
+        return [(cls.PARAMETER_PREFIX + f.name, float(f.default),
+                 f'tracker gain {f.name} (uav_dynamics_sim.controller.TrackerGains; SI units, angles in rad)')
+                for f in fields(cls) if f.name != 'rate_hz']
+
+    @classmethod
+    def from_params(cls, value, rate_hz: float) -> 'TrackerGains':
+        """From a parameter getter (``value('tracker.kp_pos')`` ...) and the control rate."""
+        n = len(cls.PARAMETER_PREFIX)
+        return cls(rate_hz=rate_hz, **{name[n:]: value(name) for name, _, _ in cls.parameters()})
+
     def to_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
@@ -102,6 +123,47 @@ def trim_attitude(acc_xy, vel_xy, yaw, params: VehicleParams, max_tilt: Optional
     roll, pitch, limited = eq.eq6_trim_attitude(acc_xy[..., 0], acc_xy[..., 1], vel_xy[..., 0], vel_xy[..., 1],
                                                 np.asarray(yaw, dtype=np.float64), bmax, eq.param_vector(params))
     return roll, pitch, np.asarray(limited, dtype=bool)
+
+
+class CommandFilter:
+    """Critically damped second-order command filter theta'' = w^2 (u - theta) - 2 w theta' of one
+    angle, advanced exactly over each control period with the command u held; gives the desired
+    angle, rate and angular acceleration as one consistent signal.
+
+    Why: the 3-DoF model (35) takes the attitude as its control, held per slot, so the attitude it
+    asks for steps at slot boundaries (up to chi_max).  Unfiltered, the attitude loop answers a
+    step with a torque far beyond U_max; the rotors saturate, and behind a motor lag the loop is
+    driven unstable.  The filter asks only for what the loop can fly; the position loop takes up
+    the lag (about 2 / w) it adds."""
+
+    def __init__(self, bandwidth: float) -> None:
+        self.w = float(bandwidth)
+        self.theta: Optional[float] = None
+        self.rate = 0.0
+        self._m: dict = {}
+
+    def reset(self) -> None:
+        self.theta, self.rate = None, 0.0
+
+    def _transition(self, h: float) -> Tuple[float, float, float, float]:
+        m = self._m.get(h)
+        if m is None:   # exp(A h), A = [[0, 1], [-w^2, -2 w]] (double pole at -w)
+            w = self.w
+            e = math.exp(-w * h)
+            m = self._m[h] = ((1.0 + w * h) * e, h * e, -w * w * h * e, (1.0 - w * h) * e)
+        return m
+
+    def update(self, u: float, h: float) -> Tuple[float, float, float]:
+        """(theta, theta', theta'') at the start of a period of length h with command u, then
+        advance the state to its end."""
+        if self.theta is None:
+            self.theta = u
+        th, rt = self.theta, self.rate
+        acc = self.w * self.w * (u - th) - 2.0 * self.w * rt
+        m = self._transition(h)
+        d = th - u
+        self.theta, self.rate = u + m[0] * d + m[1] * rt, m[2] * d + m[3] * rt
+        return th, rt, acc
 
 
 @dataclass
@@ -135,6 +197,8 @@ class CascadedPidTracker:
         self._bmax = self.params.g * math.tan(self.max_tilt)
         self._trim: Optional[Reference] = None
         self._bump_from: Optional[Reference] = None
+        w = self.gains.attitude_filter_rad_s
+        self._filters = (CommandFilter(w), CommandFilter(w)) if w > 0.0 else None
         self.reset()
 
     @staticmethod
@@ -165,6 +229,9 @@ class CascadedPidTracker:
         self._ipos = [0.0, 0.0]
         self._iatt = [0.0, 0.0]
         self._lam = 0.0
+        if self._filters is not None:
+            for f in self._filters:
+                f.reset()
 
     def set_reference(self, reference: Reference, feedforward: Optional[FeedForward] = None) -> None:
         if feedforward is not None and not reference.has_attitude:
@@ -259,12 +326,24 @@ class CascadedPidTracker:
         evy = r[3] - vy
         dax = g_.kp_pos * ex + g_.kd_pos * evx + g_.ki_pos * self._ipos[0]
         day = g_.kp_pos * ey + g_.kd_pos * evy + g_.ki_pos * self._ipos[1]
-        roll_c, pitch_c, limited = self._invert(r[4] + dax, r[5] + day, vx, vy, yaw)
+        if self._filters is not None and not ff:
+            # the command filter delays by 2 / w at low frequency: ask for the plan's acceleration
+            # that much ahead, so the filtered attitude arrives when the plan needs it
+            ra_ = self.reference.sample(t + 2.0 / g_.attitude_filter_rad_s)
+            roll_c, pitch_c, limited = self._invert(ra_[4] + dax, ra_[5] + day, vx, vy, yaw)
+        else:
+            roll_c, pitch_c, limited = self._invert(r[4] + dax, r[5] + day, vx, vy, yaw)
         if ff:
             # Difference form: zero acceleration correction gives exactly the planned attitude.
             roll0, pitch0, _ = self._invert(r[4], r[5], vx, vy, yaw)
             roll_d = att_ref[0] + (roll_c - roll0)
             pitch_d = att_ref[1] + (pitch_c - pitch0)
+        elif self._filters is not None:
+            # 3-DoF / waypoint references: fly the filtered command (CommandFilter's why)
+            (roll_d, rr, ar), (pitch_d, rp, ap) = (self._filters[0].update(roll_c, dt),
+                                                   self._filters[1].update(pitch_c, dt))
+            rate_ref = (rr, rp, rate_ref[2])
+            angacc_ref = (ar, ap, angacc_ref[2])
         else:
             roll_d, pitch_d = roll_c, pitch_c
         yaw_d = att_ref[2] if (self.reference.has_attitude or ff) else self.yaw_hold

@@ -65,6 +65,8 @@ class PlantNode(Node):
         self.declare_parameter('odom_vel_std_mps', 0.0, _ro('odometry velocity noise std [m/s]'))
         self.declare_parameter('motor_tau_s', 0.0, _ro('first-order motor lag time constant [s]'))
         self.declare_parameter('seed', 0, _ro('seed of the disturbances'))
+        for name, default, text in TrackerGains.parameters():    # tracker.*: one home, TrackerGains
+            self.declare_parameter(name, default, _ro(text))
         from isac_common.limits import declare_limits
         from isac_common.scenario import ScenarioError, load_scenario
         pv = lambda name: self.get_parameter(name).value  # noqa: E731
@@ -73,7 +75,7 @@ class PlantNode(Node):
             self.scenario = load_scenario(pv('scenario'), limits=self.limits)
             self.params = self.scenario.vehicle_params()
             self.disturbances = Disturbances.from_params(pv)
-            self.gains = TrackerGains(rate_hz=float(pv('control_rate_hz')))
+            self.gains = TrackerGains.from_params(pv, float(pv('control_rate_hz')))
             PlantSimulator(np.zeros(10), self.params, None, physics_rate_hz=float(pv('physics_rate_hz')))
         except (ScenarioError, OSError, ValueError) as exc:
             raise SystemExit(f'plant: {exc}')
