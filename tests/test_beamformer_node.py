@@ -137,3 +137,28 @@ def test_beams_in_force_and_sensing_monitor(graph, test_node, mode):
             assert r.weighted_sum_rate == pytest.approx(got.weighted_sum_rate, rel=1e-6)
     test_node.node.destroy_publisher(pub_plan)
     test_node.node.destroy_publisher(pub_odom)
+
+
+def test_request_gain_margin_is_the_design_margin_of_a_slot_path(graph, test_node, tmp_path):
+    """A slot path where (12) binds (quick scenario at -20 dBm): with the request's gain_margin
+    0.12 (the planner's, e.g. the online mission's) every point of the path gets
+    Theta_r >= 1.12 Theta_th; without it the server's default margin (2e-3) is the design level.
+    Gains recomputed here from the beams on the wire."""
+    import yaml
+    from isac_common.scenario import load_scenario
+    from isac_common.units import dbm_to_w
+    scn = load_scenario('quick').with_threshold(dbm_to_w(-20.0))
+    path_file = tmp_path / 'quick_m20.yaml'
+    path_file.write_text(yaml.safe_dump(scn.to_dict(), sort_keys=False))
+    start_beamformer(graph, scenario=str(path_file))
+    path = [(450.0 + 3.0 * k, 525.0) for k in range(5)]
+    ratios = {}
+    for margin in (0.12, -1.0):
+        resp = solve(test_node, path, positions_per_slot=len(path), gain_margin=margin)
+        assert resp.success and len(resp.slots) == 1, resp.message
+        w, gd = _beams(resp.slots[0], scn)
+        ratios[margin] = min(float(np.min(beams_gains(p, w, gd, scn) / scn.gain_thresholds_w)) for p in path)
+    assert ratios[0.12] >= 1.12 * (1 - 1e-6), ratios
+    assert ratios[-1.0] < 1.05, ratios          # (12) binds here: the margin is what lifts it
+    r = solve(test_node, path, positions_per_slot=len(path), gain_margin=float('nan'))
+    assert not r.success and 'gain_margin' in r.message

@@ -121,10 +121,14 @@ class BeamformerNode(Node):
                                f'N={self.scenario.num_antennas}, M={self.scenario.num_users}, '
                                f'J={self.scenario.num_targets}, beam_mode {mode}')
 
-    def solver_options(self) -> slot_solver.SolverOptions:
+    def solver_options(self, gain_margin: float = -1.0) -> slot_solver.SolverOptions:
+        """The node's solver options; ``gain_margin`` >= 0 (a request's) replaces the default
+        design margin of the slot paths' gains."""
+        kw = dict(path_gain_margin=float(gain_margin)) if gain_margin >= 0 else {}
         return slot_solver.SolverOptions(rel_tol=float(self.get_parameter('sca_tolerance').value),
                                          max_iterations=int(self.get_parameter('max_sca_iterations').value),
-                                         max_slot_iterations=int(self.get_parameter('max_slot_sca_iterations').value))
+                                         max_slot_iterations=int(self.get_parameter('max_slot_sca_iterations').value),
+                                         **kw)
 
     def on_shutdown(self) -> None:
         self.stopping.set()   # a running request stops at its next check
@@ -177,7 +181,7 @@ class BeamformerNode(Node):
         try:
             results = slot_solver.solve_schedule(
                 scn, positions, warm_starts=warm, workers=int(self.get_parameter('workers').value),
-                options=self.solver_options(),
+                options=self.solver_options(req.gain_margin),
                 should_stop=lambda: self.stopping.is_set() or time.monotonic() > deadline)
         except slot_solver.SolveCancelled:
             resp.success = False

@@ -14,6 +14,7 @@ planner:
     abs_gain_tol: 0.0             # the paper's absolute Gamma^th = 0.5 when > 0
     sqp_maxiter: 60               # SLSQP iterations per Algorithm 3 call
     beam_position: slot           # slot beams over the whole slot grid (slot), or at: start (the paper), mid, end
+    gain_margin: 0.002            # planned sensing margin: Theta_r >= (1 + m) Theta_th (acceptance: Theta_th); --online: 0.12
     replan: 'off'                 # off (the paper: fly the plan) or receding (replan from odometry; --online)
     replan_every_slots: 1         # replan at every K-th slot boundary
     replan_horizon_slots: 10      # window H of a replan [slots]

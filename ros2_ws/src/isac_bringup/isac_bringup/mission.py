@@ -275,6 +275,9 @@ class Mission:
                 raise MissionError('--online replans a dynamic plan: use --scheme P1 or P2 (P0 has no model)')
             params['plant']['ros__parameters'].update(real_time_factor=1.0, lock_step=False)
             params['planner']['ros__parameters']['replan'] = 'receding'
+            if 'gain_margin' not in override.get('planner', {}).get('ros__parameters', {}):
+                from isac_planner.options import ONLINE_GAIN_MARGIN
+                params['planner']['ros__parameters']['gain_margin'] = ONLINE_GAIN_MARGIN
         params['plant']['ros__parameters']['seed'] = int(a.seed)
         if getattr(a, 'disturbance', None):
             # a named profile (config/disturbances.yaml) sets every plant disturbance parameter

@@ -30,6 +30,7 @@ __all__ = ['MessageError', 'DropLog', 'DROPPED', 'finite', 'odometry_position', 
 
 CONTROL_MODELS = {'3dof': 2, '6dof': 3, 'none': 0}   # model -> controls per slot (13), (34), P0
 _STATE_SIZE = {'3dof': 4, '6dof': 10}                # initial states (38d)
+MAX_GAIN_MARGIN = 10.0   # a relative margin of (12) beyond 10 dB is a mistake, not a design
 
 
 class MessageError(InputError):
@@ -179,6 +180,10 @@ def solve_request(req: Any, num_antennas: int, num_users: int, limits: Limits = 
             _point(f'positions[{i}]', p)
         except MessageError as exc:
             raise MessageError(f'position {i} is not finite ({exc.detail})', field='positions') from None
+    margin = float(getattr(req, 'gain_margin', -1.0))
+    if not math.isfinite(margin) or margin > MAX_GAIN_MARGIN:
+        raise MessageError(f'gain_margin {margin!r}: expected a finite relative margin <= {MAX_GAIN_MARGIN:g} '
+                           '(< 0: the server default)', field='gain_margin')
     pps = max(1, int(getattr(req, 'positions_per_slot', 0)))
     if n % pps:
         raise MessageError(f'{n} positions are not a whole number of slots of {pps}', field='positions_per_slot')

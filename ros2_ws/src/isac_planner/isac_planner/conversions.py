@@ -111,16 +111,19 @@ def replan_status_msg(scheme: str, revision: int, first_slot: int, latency_s: fl
     return _stamped(m, stamp)
 
 
-def solve_request(positions: Any, warm_starts: Any, scn: Scenario) -> Any:
+def solve_request(positions: Any, warm_starts: Any, scn: Scenario, gain_margin: float | None = None) -> Any:
     """isac_msgs/SolveBeamforming request for the slots' positions: slot paths (P, K, 2) (K
     positions per slot) or points (P, 2); the warm starts (one per slot, None for none) as
-    SlotBeamforming at each slot's first position."""
+    SlotBeamforming at each slot's first position; ``gain_margin`` (PlannerOptions.gain_margin)
+    the margin the slot paths' gains (12) are designed with (None: the server's default)."""
     from isac_msgs.msg import SlotBeamforming
     from isac_msgs.srv import SolveBeamforming
     positions = np.asarray(positions, dtype=float)
     pps = positions.shape[1] if positions.ndim == 3 else 1
     req = SolveBeamforming.Request(positions=[point(x, y, scn.altitude) for x, y in positions.reshape(-1, 2)],
                                    positions_per_slot=pps)
+    if gain_margin is not None:
+        req.gain_margin = float(gain_margin)
     if warm_starts is not None and any(w is not None for w in warm_starts):
         req.warm_start = [slot_to_msg(w, i, positions[i].reshape(-1, 2)[0], scn) if w is not None
                           else SlotBeamforming() for i, w in enumerate(warm_starts)]

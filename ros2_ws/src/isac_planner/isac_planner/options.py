@@ -21,6 +21,12 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Optional
 
 
+# The planned sensing margin of the online mission (``isac mission --online``, unless its params
+# set ``gain_margin``): Theta_r >= 1.12 Theta^th, 0.49 dB, sized to the gain's drop over a 0.5-1 m
+# tracking error at the points where (12) binds (bench/gain_sensitivity.py; docs/STUDIES.md, the
+# gale study: no planned rate cost at -25 dBm). The paper's missions plan with the default.
+ONLINE_GAIN_MARGIN = 0.12
+
 @dataclass(frozen=True)
 class PenaltyOptions:
     """Constants of the exact penalty function (43)-(49) and of Algorithm 2."""
@@ -117,12 +123,13 @@ class PlannerOptions:
     @classmethod
     def from_params(cls, value: Callable[[str], Any]) -> 'PlannerOptions':
         """The planner node's options from a parameter getter: ``max_outer_iterations``,
-        ``rel_gain_tol``, ``abs_gain_tol`` (0: off), ``sqp_maxiter``, ``beam_position``, ``workers``
-        (the node declares them with this class's defaults); the rest are the defaults."""
+        ``rel_gain_tol``, ``abs_gain_tol`` (0: off), ``sqp_maxiter``, ``beam_position``, ``workers``,
+        ``gain_margin`` (the node declares them with this class's defaults); the rest are the defaults."""
         abs_tol = float(value('abs_gain_tol'))
         return cls(max_outer_iterations=int(value('max_outer_iterations')), rel_gain_tol=float(value('rel_gain_tol')),
                    abs_gain_tol=abs_tol if abs_tol > 0 else None, sqp_maxiter=int(value('sqp_maxiter')),
-                   beam_position=str(value('beam_position')), beamform_workers=int(value('workers')))
+                   beam_position=str(value('beam_position')), beamform_workers=int(value('workers')),
+                   gain_margin=float(value('gain_margin')))
 
     def replace(self, **kw) -> 'PlannerOptions':
         return dataclasses.replace(self, **kw)

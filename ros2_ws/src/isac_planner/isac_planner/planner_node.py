@@ -72,6 +72,9 @@ class PlannerNode(Node):
         d('beam_position', o.beam_position, ParameterDescriptor(
             description="slot beams designed at: slot (the slot's whole RK4 grid, gains at every point), "
                         "start (p(tau_n-1), the paper), mid or end"))
+        d('gain_margin', float(o.gain_margin), ParameterDescriptor(
+            description='relative sensing margin planned (trajectory and beams): Theta_r >= (1 + m) Theta_th; '
+                        'acceptance still asks Theta_th (isac mission --online: 0.12)'))
         d('workers', o.beamform_workers, ParameterDescriptor(
             description='beamforming processes (in-process mode, use_beamformer_service false)'))
         d('replan', 'off', ParameterDescriptor(
@@ -105,6 +108,9 @@ class PlannerNode(Node):
             self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, qos_for(topics.ODOMETRY),
                                      callback_group=MutuallyExclusiveCallbackGroup())
         self.worker: Optional[threading.Thread] = None
+        # 'planning' ends when the run's last status is published, not when its thread ends: a
+        # client that sees 'failed' or 'done' and asks again at once is not told 'already planning'
+        self._planning_lock, self._planning = threading.Lock(), False
         self.stop_event = threading.Event()
         self.result = None
         msg = scenario_to_msg(self.scenario)
@@ -148,16 +154,26 @@ class PlannerNode(Node):
 
     # -- control ----------------------------------------------------------------------
     def on_plan_request(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
-        if self.worker is not None and self.worker.is_alive():
-            resp.success, resp.message = False, 'already planning'
-        else:
-            self.start_planning()
+        if self.start_planning():
             resp.success, resp.message = True, f'planning {self.get_parameter("scheme").value} started'
+        else:
+            resp.success, resp.message = False, 'already planning'
         return resp
 
-    def start_planning(self) -> None:
+    def start_planning(self) -> bool:
+        with self._planning_lock:
+            if self._planning:
+                return False
+            self._planning = True
         self.worker = threading.Thread(target=self.run, daemon=True)
         self.worker.start()
+        return True
+
+    def end_planning(self, progress: Any) -> None:
+        """Publish a run's last status, the run no longer counting as planning."""
+        with self._planning_lock:
+            self._planning = False
+        self.publish_progress(progress)
 
     def options(self) -> PlannerOptions:
         return PlannerOptions.from_params(lambda name: self.get_parameter(name).value)
@@ -170,7 +186,7 @@ class PlannerNode(Node):
 
     def fail(self, scheme: str, message: str, t0: float) -> None:
         self.get_logger().error(f'planning failed: {message}')
-        self.publish_progress(failed_progress(scheme, message, time.monotonic() - t0))
+        self.end_planning(failed_progress(scheme, message, time.monotonic() - t0))
 
     def publish_plan(self, res: Any) -> None:
         """The latched plan topics of a plan or revision, one stamp (the plant pairs them by it)."""
@@ -189,7 +205,8 @@ class PlannerNode(Node):
                 raise BeamformerUnavailable(
                     f'beamformer service /isac_beamformer/solve not available within {timeout:.0f} s')
         done = threading.Event()
-        future = self.client.call_async(solve_request(positions, warm_starts, self.scenario))
+        future = self.client.call_async(solve_request(positions, warm_starts, self.scenario,
+                                                      self.options().gain_margin))
         future.add_done_callback(lambda _f: done.set())
         timeout = float(self.get_parameter('call_timeout_s').value)
         while not done.wait(0.5):
@@ -207,6 +224,13 @@ class PlannerNode(Node):
 
     # -- planning -----------------------------------------------------------------------
     def run(self) -> None:
+        try:
+            self._run()
+        finally:
+            with self._planning_lock:
+                self._planning = False
+
+    def _run(self) -> None:
         from isac_planner.planner import plan
         scheme = self.get_parameter('scheme').value
         t0 = time.monotonic()
@@ -229,9 +253,9 @@ class PlannerNode(Node):
         if not res.success:
             # published for inspection (and for `isac mission --fly-infeasible`), never called done
             self.get_logger().error(f'plan {scheme} fails its acceptance test: {res.message}')
-            self.publish_progress(final_progress(res, scheme, time.monotonic() - t0))
+            self.end_planning(final_progress(res, scheme, time.monotonic() - t0))
             return
-        self.publish_progress(final_progress(res, scheme, time.monotonic() - t0))
+        self.end_planning(final_progress(res, scheme, time.monotonic() - t0))
         self.get_logger().info(f'plan {scheme} published: R_ave {res.avg_rate:.4f} bits/s/Hz after '
                                f'{res.nit} outer iterations in {time.monotonic() - t0:.1f} s '
                                f'(status {res.status}: {res.message})')
