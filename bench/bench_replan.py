@@ -73,6 +73,8 @@ def main() -> None:
     for scheme in a.schemes:
         scn, model, K, pif = plan_in_force(base, scheme, a.plan)
         nominal = pif.boundary_states(model, scn.slot_duration_s, K)
+        # as the planner's replan session: a 6-DoF revision's tail tracks revision 0 (receding.TailTracker)
+        tail = rc.tail_tracker(model, pif, scn.slot_duration_s, K) if model.nx == 10 else None
         P = scn.num_slots
         firsts = np.unique(np.linspace(1, P - a.horizon, a.boundaries).round().astype(int))
         rng = np.random.default_rng(0)
@@ -84,7 +86,7 @@ def main() -> None:
                 x[0:2] += a.push[0] * d / np.linalg.norm(d)
                 x[2:4] += a.push[1] * d / np.linalg.norm(d)
                 t0 = time.perf_counter()
-                r = rc.replan_window(scn, model, pif, nominal, x, int(f), a.horizon, opts, warm=warm)
+                r = rc.replan_window(scn, model, pif, nominal, x, int(f), a.horizon, opts, warm=warm, tail=tail)
                 lat.append(time.perf_counter() - t0)
                 ok += bool(r.success)
                 nit.append(r.nit)

@@ -29,11 +29,14 @@ under the estimated wind.  None (default): the nominal model, bit-identical to a
 
 Warm start: the plan in force's controls of the window's slots (the plan shifted by f - first_slot);
 cold start: the initial trajectory of :mod:`isac_planner.initial` for the window.  The new plan in
-force is the window's controls followed by the plan in force's tail (slots f + H_w .. P-1), from
-the predicted state; its beams are the plan in force's (the beamformer serves them).  It becomes
-the plan in force only if that whole remainder can be flown (:func:`remainder_violation`: V_max,
-the rotor envelope, ending near p_F); otherwise the replan is refused (status 3) and the old plan
-stays in force.
+force is the window's controls followed by a tail (slots f + H_w .. P-1), from the predicted state;
+its beams are the plan in force's (the beamformer serves them).  The tail is the plan in force's
+controls (3-DoF), or with a :class:`TailTracker` (6-DoF) the nominal torques corrected slot by slot
+by a time-varying LQR on the nominal plan's linearised slot map, so that the tail flies back onto
+the nominal path instead of amplifying the window's small end-state mismatch through the open-loop
+torque chain.  It becomes the plan in force only if that whole remainder can be flown
+(:func:`remainder_violation`: V_max, the rotor envelope, ending near p_F); otherwise the replan is
+refused (status 3) and the old plan stays in force.
 """
 from __future__ import annotations
 
@@ -46,17 +49,18 @@ import numpy as np
 
 from isac_common.accel import blas_threads
 from isac_common.scenario import Scenario
-from uav_dynamics_sim.integrate import rk4_step, rollout
+from uav_dynamics_sim.integrate import rk4_step, rollout, rollout_with_sensitivities
 
+from ._sens import adjoint_gradient
 from .algorithm1 import steps_per_slot
 from .exact_penalty import ControlScaler, check_plan, solve_trajectory
 from .initial import initial_controls
 from .options import PenaltyOptions, PlannerOptions
 from .trajectory import TrajectoryProblem
 
-__all__ = ['PlanInForce', 'WindowProblem', 'WindowResult', 'initial_plan_in_force', 'predict_state', 'predict_tracking',
-           'estimate_external_accel', 'compensate_controls', 'window_problem', 'window_options', 'replan_window',
-           'revision_result']
+__all__ = ['PlanInForce', 'WindowProblem', 'WindowResult', 'TailTracker', 'initial_plan_in_force', 'predict_state',
+           'predict_tracking', 'estimate_external_accel', 'compensate_controls', 'tail_tracker', 'window_problem',
+           'window_options', 'replan_window', 'revision_result']
 
 
 @dataclass
@@ -122,14 +126,29 @@ def predict_tracking(model: Any, plan: PlanInForce, x_meas: np.ndarray, t_meas: 
     open-loop model rollout of :func:`predict_state` (no feedback, no disturbance) drifts from
     where the vehicle will be: under the gale profile by ~5 m in one 1 s slot, a jump of the new
     reference the tracker did not survive.  The plan is rolled out with its own external
-    acceleration (:meth:`PlanInForce.model_of`)."""
-    ro = rollout(plan.model_of(model), plan.x0, plan.controls, Ts, K)
+    acceleration (:meth:`PlanInForce.model_of`).
+
+    6-DoF (33) without an external acceleration in the plan: only the translational error
+    (position, velocity) is carried; attitude and body rates are the plan's.  The measured attitude
+    is the tracker's answer to forces the model does not have (under the gale profile the vehicle
+    leans ~27 deg into a 15 N wind and its rates carry the gusts: measured -15 .. -38 deg pitch and
+    up to 130 deg/s from the plan's on seed 0), so in the wind-free model of the window that
+    state accelerates away at ~5 m/s^2 and its torque chain tumbles (tilts of 130-260 deg inside
+    the window, through the Euler-angle singularity at 90 deg where the 10x finer re-integration
+    of the acceptance test leaves the RK4 grid by 10-170 m).  The plan's attitude is the one the
+    model flies the plan's path with, and the plant's reference of the revision (its rollout from
+    this state) then continues the old reference's attitude at the switch."""
+    pmodel = plan.model_of(model)
+    ro = rollout(pmodel, plan.x0, plan.controls, Ts, K)
     t = plan.first_slot * Ts + ro.t
 
     def at(tt: float) -> np.ndarray:
         return np.array([np.interp(tt, t, ro.x[:, i]) for i in range(ro.x.shape[1])])
     x_meas = np.asarray(x_meas, float).reshape(-1)
-    return at(t_target) + (x_meas - at(t_meas))
+    err = x_meas - at(t_meas)
+    if model.nx == 10 and plan.external_accel is None:
+        err[4:] = 0.0
+    return at(t_target) + err
 
 
 def estimate_external_accel(t: np.ndarray, states: np.ndarray, params: Any) -> Optional[np.ndarray]:
@@ -174,24 +193,139 @@ def compensate_controls(model: Any, controls: np.ndarray, a_from: Optional[np.nd
     return np.column_stack([chi_new, delta_new])
 
 
+# Weight of the window's attitude-deviation term in Q (6-DoF with a TailTracker; WindowProblem), in
+# bit/s/Hz per unit of the time-averaged scaled squared deviation.  Measured (gale study, P2, gain
+# margin 0.12, seed 0, at 2f2e40f's plant controller): weight 1 left the goal windows of slots
+# 49-57 44-160 deg/s off the nominal rates, the rotors saturated for 3.6 s and the flight ended
+# 18.3 m from p_F; weight 10: 0.52 m, 0.45 s saturated (10 seeds: the commit message).
+ATTITUDE_WEIGHT = 10.0
+
+
+@dataclass
+class TailTracker:
+    """Tail controls that fly a revision back onto the nominal plan (revision 0) after its window.
+
+    A 6-DoF revision's tail used to be the plan in force's torques (34), open loop from the
+    window's end state: the torque -> rate -> attitude -> velocity -> position chain integrates any
+    end-state mismatch four times, and windows that met their own rejoin terms (end errors
+    0.01-0.34 m, 0.01-0.4 m/s, 0-1.3 deg, 0.1-6.5 deg/s) gave remainders ending 0.5-340 m from
+    p_F (paper scenario, gale profile, seed 0, 9f0d4e0's plant: every one of 44 solved rejoin
+    windows refused).
+    Here slot n's control is u_nom,n - K_n (x_n - x_nom,n), clipped to the box (41), with x_n the
+    model's state at tau_n (RK4 on the planner's grid) and K_n the gains of the time-varying
+    discrete LQR on the nominal slot map x_{n+1} = F_n x_n + G_n u_n (the product of the exact RK4
+    step Jacobians along revision 0).  The same windows' remainders then end 0-0.22 m from p_F
+    with torque changes of at most 1.3 % of U_max.  The controls stay piecewise constant per slot
+    (39): the revision is a control profile like any other and passes the same checks."""
+
+    x_nom: np.ndarray          # (P + 1, nx) revision 0's states at the slot boundaries
+    u_nom: np.ndarray          # (P, nu) revision 0's controls
+    gains: np.ndarray          # (P, nu, nx) K_n
+    lower: np.ndarray          # the box (41)
+    upper: np.ndarray
+
+    def path(self, model: Any, first_slot: int, num_slots: int, Ts: float, K: int) -> np.ndarray:
+        """Revision 0's states on the planner's RK4 grid over slots first_slot .. + num_slots - 1
+        ((num_slots K + 1, nx): its controls rolled out from its boundary state, as the plan is)."""
+        return rollout(model, self.x_nom[first_slot], self.u_nom[first_slot:first_slot + num_slots], Ts, K).x
+
+    def controls(self, model: Any, x_start: np.ndarray, first_slot: int, Ts: float, K: int) -> np.ndarray:
+        """Controls (P - first_slot, nu) of slots first_slot .. P-1 from the state ``x_start`` at
+        tau_first (closed loop on the model, piecewise constant per slot)."""
+        P, nu = len(self.u_nom), self.u_nom.shape[1]
+        x = np.asarray(x_start, float).reshape(-1).copy()
+        out = np.empty((max(P - first_slot, 0), nu))
+        for i, n in enumerate(range(first_slot, P)):
+            u = np.clip(self.u_nom[n] - self.gains[n] @ (x - self.x_nom[n]), self.lower, self.upper)
+            out[i] = u
+            if i + 1 < len(out):
+                x = rollout(model, x, u[None, :], Ts, K).x[-1]
+        return out
+
+
+def tail_tracker(model: Any, plan: PlanInForce, Ts: float, K: int,
+                 state_scales: Sequence[float] = (1.0, 1.0, 0.05, 0.25), torque_scale: float = 1e3, terminal_weight: float = 100.0) -> TailTracker:
+    """The :class:`TailTracker` of revision 0 ``plan``: LQR weights Q = diag(1 / s^2) with the
+    scales s of position [m], velocity [m/s], attitude [rad] and body rates [rad/s] (those of the
+    window's rejoin terms), R = I / ``torque_scale``^2 [rad^2/s^2] (useful torques are ~1 % of
+    U_max), terminal weight ``terminal_weight`` Q; the backward Riccati recursion over the slots."""
+    if model.nx != 10:
+        raise ValueError('tail_tracker: the 6-DoF model (33) only')
+    ro = rollout_with_sensitivities(plan.model_of(model), plan.x0, plan.controls, Ts, K)
+    P, nx, nu = len(plan.controls), model.nx, model.nu
+    F, G = np.empty((P, nx, nx)), np.empty((P, nx, nu))
+    for n in range(P):
+        Fn, Gn = np.eye(nx), np.zeros((nx, nu))
+        for k in range(n * K, (n + 1) * K):
+            Fn, Gn = ro.A_k[k] @ Fn, ro.A_k[k] @ Gn + ro.B_k[k]
+        F[n], G[n] = Fn, Gn
+    sp, sv, sa, sr = (float(v) for v in state_scales)
+    Q = np.diag(1.0 / np.array([sp, sp, sv, sv, sa, sa, sa, sr, sr, sr]) ** 2)
+    R = np.eye(nu) / float(torque_scale) ** 2
+    S = terminal_weight * Q
+    gains = np.empty((P, nu, nx))
+    for n in range(P - 1, -1, -1):
+        A, B = F[n], G[n]
+        gains[n] = np.linalg.solve(R + B.T @ S @ B, B.T @ S @ A)
+        S = Q + A.T @ S @ (A - B @ gains[n])
+        S = 0.5 * (S + S.T)
+    return TailTracker(x_nom=ro.x[::K].copy(), u_nom=np.asarray(plan.controls, float).copy(), gains=gains,
+                       lower=np.asarray(model.control_lower, float), upper=np.asarray(model.control_upper, float))
+
+
 class WindowProblem(TrajectoryProblem):
-    """(P2.7) on a window, with the terminal velocity term of the rejoin condition in Omega (45)."""
+    """(P2.7) on a window, with the terminal velocity term of the rejoin condition in Omega (45).
+
+    6-DoF with ``attitude_path`` (the nominal plan's states on the window's RK4 grid): the
+    objective Q also carries ``attitude_weight`` times the time average of the scaled squared
+    attitude and body-rate deviation from it, att_w . (x[4:10] - x_nom[4:10])^2 (the scales of the
+    rejoin terms).  Why: without it the windows buy rate with manoeuvres the plant's tracker cannot
+    follow in the gale (paper scenario, seed 0, 9f0d4e0's plant: from slot 20 on windows changed the torques by up to
+    15 % of U_max for +1-7 bit/s/Hz over the window, 20-40 deg and 55-110 deg/s off the nominal
+    attitude; the vehicle left its reference at slot 35 and ended 224 m from p_F)."""
 
     def __init__(self, *args: Any, v_target: Optional[np.ndarray] = None, velocity_scale_mps: float = 1.0,
                  attitude_target: Optional[np.ndarray] = None, attitude_scale_rad: float = 0.05,
-                 rate_scale_radps: float = 0.25, **kw: Any) -> None:
+                 rate_scale_radps: float = 0.25, attitude_path: Optional[np.ndarray] = None,
+                 attitude_weight: float = 0.0, **kw: Any) -> None:
         super().__init__(*args, **kw)
         self.v_target = None if v_target is None else np.asarray(v_target, float).reshape(2)
         self.v_scale2 = float(velocity_scale_mps) ** 2
-        # 6-DoF: attitude and body rates (state 4..9) at the window's end, so that the tail (the
-        # old plan's torques, open loop) starts from the state it was planned from
+        self.att_w = 1.0 / np.array([attitude_scale_rad] * 3 + [rate_scale_radps] * 3) ** 2
+        # 6-DoF: attitude and body rates (state 4..9) at the window's end, so that the tail starts
+        # from the state it was planned from
         self.att_target = None
         if attitude_target is not None and self.model.nx == 10:
             self.att_target = np.asarray(attitude_target, float).reshape(6)
-            self.att_w = 1.0 / np.array([attitude_scale_rad] * 3 + [rate_scale_radps] * 3) ** 2
+        self.att_path = None
+        if attitude_path is not None and self.model.nx == 10 and attitude_weight > 0:
+            self.att_path = np.asarray(attitude_path, float)[:, 4:10]
+            if self.att_path.shape != (self.P * self.K + 1, 6):
+                raise ValueError(f'attitude_path: expected {self.P * self.K + 1} grid states, got {len(self.att_path)}')
+            self.att_cw = float(attitude_weight) * self.wg[:, None] * self.att_w[None, :] / self.T
+
+    def _attitude_cost(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        """The running attitude term of Q and its state gradient (grid, 6)."""
+        d = x[:, 4:10] - self.att_path
+        return float(np.sum(self.att_cw * d * d)), 2.0 * self.att_cw * d
+
+    def objective(self, controls: np.ndarray) -> tuple[float, np.ndarray]:
+        f, g = super().objective(controls)
+        if self.att_path is None:
+            return f, g
+        ev = self.evaluate(controls)
+        c, gd = self._attitude_cost(ev.x)
+        gx = np.zeros_like(ev.x)
+        gx[:, 4:10] = gd
+        return f + c, g + adjoint_gradient(ev.ro.A_k, ev.ro.B_k, ev.ro.slot_of_step, gx, self.P)
 
     def terms(self, ev: Any, varsigma: float, pen: Optional[PenaltyOptions] = None, want_grad: bool = True) -> dict:
         out = super().terms(ev, varsigma, pen, want_grad)
+        if self.att_path is not None:
+            c, gd = self._attitude_cost(ev.x)
+            out['Q'] += c
+            if want_grad:
+                out['gx_Q'][:, 4:10] += gd
         if self.v_target is not None:
             dv = ev.x[-1, 2:4] - self.v_target
             out['Omega'] += float(dv @ dv) / self.v_scale2
@@ -241,7 +375,9 @@ def window_options(opts: PlannerOptions, sqp_maxiter: int = 10) -> PlannerOption
 
 def window_problem(scn: Scenario, model: Any, nominal_states: np.ndarray, x_pred: np.ndarray, first_slot: int,
                    horizon_slots: int, beams: Sequence[Any], opts: PlannerOptions,
-                   rejoin_velocity: bool = True, velocity_scale_mps: float = 1.0) -> tuple[WindowProblem, str]:
+                   rejoin_velocity: bool = True, velocity_scale_mps: float = 1.0,
+                   attitude_path: Optional[np.ndarray] = None,
+                   attitude_weight: float = 0.0) -> tuple[WindowProblem, str]:
     """The window problem of slots first_slot .. first_slot + H_w - 1 (module docstring).
 
     ``nominal_states`` (P + 1, nx): revision 0's states at the slot boundaries; ``beams``: the
@@ -263,24 +399,31 @@ def window_problem(scn: Scenario, model: Any, nominal_states: np.ndarray, x_pred
     x_pred = np.asarray(x_pred, float)
     wscn = dataclasses.replace(scn, horizon_s=hw * scn.slot_duration_s, num_slots=hw, goal=target,
                                start=x_pred[:2].copy())
-    # the attitude part only where the window rejoins (at the goal the vehicle may end as it likes);
-    # WindowProblem keeps it for the 6-DoF model only
-    att_target = np.asarray(nominal_states[end, 4:], float) if kind == 'rejoin' and rejoin_velocity else None
+    # the attitude part where the window rejoins; at the goal only with the nominal attitude path
+    # (6-DoF replanning): there a goal window free to end as it likes ended in a manoeuvre the plant's
+    # tracker lost (seed 0 of the gale study: windows 49-54 44-80 deg/s off the nominal rates, the
+    # vehicle 28 m from p_F); WindowProblem keeps it for the 6-DoF model only
+    att_target = (np.asarray(nominal_states[end, 4:], float)
+                  if rejoin_velocity and (kind == 'rejoin' or attitude_path is not None) else None)
     prob = WindowProblem(wscn, model, x_pred, list(beams)[:hw], K, opts.penalty, rotor_margin=opts.rotor_margin,
                          gain_margin=opts.gain_margin, v_target=v_target, velocity_scale_mps=velocity_scale_mps,
-                         attitude_target=att_target)
+                         attitude_target=att_target, attitude_path=attitude_path, attitude_weight=attitude_weight)
     return prob, kind
 
 
 def replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states: np.ndarray, x_pred: np.ndarray,
                   first_slot: int, horizon_slots: int = 10, opts: Optional[PlannerOptions] = None,
                   warm: bool = True, rejoin_velocity: bool = True, velocity_scale_mps: float = 1.0,
-                  external_accel: Optional[np.ndarray] = None) -> WindowResult:
+                  external_accel: Optional[np.ndarray] = None, tail: Optional[TailTracker] = None,
+                  attitude_weight: float = ATTITUDE_WEIGHT) -> WindowResult:
     """One receding-horizon replan for the slot boundary ``first_slot`` from the predicted state
     ``x_pred`` (module docstring): warm-started from ``plan`` shifted (``warm``) or cold from the
     initial trajectory; the new plan in force is the window's controls plus ``plan``'s tail.
     ``external_accel`` (x, y) [m/s^2]: the window's model carries it (the estimated wind), and
-    ``plan``'s controls are carried over to it first (:func:`compensate_controls`).
+    ``plan``'s controls are carried over to it first (:func:`compensate_controls`).  ``tail``: the
+    revision's tail after the window is ``tail``'s controls from the window's end state (module
+    docstring) instead of ``plan``'s, and the window's objective carries ``attitude_weight`` times
+    the attitude deviation from the nominal path (:class:`WindowProblem`).
 
     Runs with one OpenBLAS thread (:class:`isac_common.accel.blas_threads`), as a full plan does:
     SLSQP's dense QP on H nu + 1 variables is tiny, and OpenBLAS's busy-waiting worker threads made
@@ -288,13 +431,14 @@ def replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states: 
     0.44 -> 0.21 s per replan in one process)."""
     with blas_threads(1):
         return _replan_window(scn, model, plan, nominal_states, x_pred, first_slot, horizon_slots, opts, warm,
-                              rejoin_velocity, velocity_scale_mps, external_accel)
+                              rejoin_velocity, velocity_scale_mps, external_accel, tail, attitude_weight)
 
 
 def _replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states: np.ndarray, x_pred: np.ndarray,
                    first_slot: int, horizon_slots: int, opts: Optional[PlannerOptions], warm: bool,
                    rejoin_velocity: bool, velocity_scale_mps: float,
-                   external_accel: Optional[np.ndarray]) -> WindowResult:
+                   external_accel: Optional[np.ndarray], tail_tracker: Optional[TailTracker],
+                   attitude_weight: float) -> WindowResult:
     t0 = time.perf_counter()
     opts = opts or PlannerOptions()
     if first_slot < plan.first_slot or first_slot >= plan.first_slot + len(plan.controls):
@@ -304,8 +448,12 @@ def _replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states:
     a_ext = None if external_accel is None else np.asarray(external_accel, float).reshape(2).copy()
     wmodel = model if a_ext is None else model.with_external_accel(a_ext)
     carried = compensate_controls(model, plan.controls[off:], plan.external_accel, a_ext)
+    path = None
+    if tail_tracker is not None and attitude_weight > 0:
+        path = tail_tracker.path(model, first_slot, min(int(horizon_slots), scn.num_slots - first_slot),
+                                 scn.slot_duration_s, steps_per_slot(scn))
     prob, kind = window_problem(scn, wmodel, nominal_states, x_pred, first_slot, horizon_slots,
-                                plan.beams[off:], opts, rejoin_velocity, velocity_scale_mps)
+                                plan.beams[off:], opts, rejoin_velocity, velocity_scale_mps, path, attitude_weight)
     hw, K = prob.P, prob.K
     if warm:
         u0 = carried[:hw].copy()
@@ -324,6 +472,9 @@ def _replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states:
     msg = f'window slots {first_slot}-{first_slot + hw - 1} ({kind}): ' + sol.message
     if feasible:
         tail = carried[hw:]
+        if len(tail) and tail_tracker is not None:    # from the window's end on the planner's grid
+            x_end = prob.evaluate(sol.controls, sensitivities=False).x[-1]
+            tail = tail_tracker.controls(wmodel, x_end, first_slot + hw, prob.Ts, K)
         controls = np.vstack([sol.controls, tail]) if len(tail) else sol.controls.copy()
         if len(tail):
             bad = remainder_violation(scn, wmodel, nominal_states, x_pred, first_slot, plan.beams[off:],
@@ -345,12 +496,13 @@ def _replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states:
 def remainder_violation(scn: Scenario, model: Any, nominal_states: np.ndarray, x_pred: np.ndarray,
                         first_slot: int, beams: Sequence[Any], controls: np.ndarray,
                         opts: PlannerOptions) -> str:
-    """Why a revision (window controls + the plan in force's tail, slots first_slot .. P-1, from
+    """Why a revision (window controls + its tail, slots first_slot .. P-1, from
     ``x_pred``) cannot be flown, or '' if it can: on the planner's RK4 grid its speed must stay
     within V_max (38b), the 6-DoF rotor speeds within the envelope, and it must end within
     ``terminal_tol_m`` of p_F (38e), as a plan must.  The window alone passed the acceptance test;
-    the tail is the old controls from the window's end state, and for the 6-DoF model an attitude
-    or rate mismatch there makes that open-loop torque sequence drift (a gale study saw revisions
+    the tail is open loop from the window's end state (the old controls, or the
+    :class:`TailTracker`'s), and for the 6-DoF model an attitude or rate mismatch there makes the
+    old torque sequence drift (a gale study saw revisions
     end 22-336 m from p_F, some at 400-1100 m/s; with a 5 m bound the adopted P2 revisions still
     ended flights 3.5 m off on average, against 0.48 m open loop).  The gains along the tail are
     not a refusal reason: the beams are the plan in force's and the next replans see them."""

@@ -152,6 +152,7 @@ class ReplanSession:
         self.estimate = False                 # estimate the external acceleration (begin: settings + scheme)
         self._hist: deque = deque()           # (plan time, 6-DoF state) of the recent odometry, for it
         self.external_accel: Optional[np.ndarray] = None   # the latest estimate (None: none yet)
+        self.tail: Any = None                 # 6-DoF: receding.TailTracker of revision 0 (begin)
 
     # -- the executor's side --------------------------------------------------------------------
     def observe(self, msg: Any, t: float) -> None:
@@ -200,13 +201,16 @@ class ReplanSession:
         """Revision 0 in force: the published plan (a P1 / P2 PlanResult)."""
         from .algorithm1 import steps_per_slot
         from .planner import make_model
-        from .receding import initial_plan_in_force
+        from .receding import initial_plan_in_force, tail_tracker
         self.plan_in_force = initial_plan_in_force(res)
         self.model, _ = make_model(self.scn, res.scheme)
         self.K = steps_per_slot(self.scn)
         self.nominal = self.plan_in_force.boundary_states(self.model, self.scn.slot_duration_s, self.K)
         d = self.settings.disturbance
         self.estimate = d == 'estimate' or (d == 'auto' and self.model.name == '3dof')
+        # 6-DoF: revisions' tails fly back onto revision 0 (receding.TailTracker), not its torques open loop
+        self.tail = (tail_tracker(self.model, self.plan_in_force, self.scn.slot_duration_s, self.K)
+                     if self.model.nx == 10 else None)
 
     def loop(self, stop: threading.Event, publish: Callable[[Any], None], report: Callable[[ReplanReport], None],
              debug: Callable[[str], None]) -> None:
@@ -257,7 +261,7 @@ class ReplanSession:
             self.external_accel = a_ext
         opts = window_options(self.options(), cfg.sqp_maxiter)
         res = replan_window(scn, self.model, pif, self.nominal, x_pred, first, cfg.horizon_slots, opts,
-                            external_accel=a_ext)
+                            external_accel=a_ext, tail=self.tail)
         if cfg.extra_delay_s > 0 and cfg.delay_attempt in (0, attempt):
             stop.wait(cfg.extra_delay_s)
         latency = time.monotonic() - t0

@@ -248,3 +248,70 @@ def test_window_plan_under_an_estimated_wind(setup):
     # the path itself is the one flown in the wind
     xs = rollout(model.with_external_accel(a), x_pred, new.controls, scn.slot_duration_s, K).x
     np.testing.assert_allclose(tr.position, xs[:, :2], atol=1e-9)
+
+
+@pytest.fixture(scope='module')
+def hover6(setup):
+    """A 6-DoF plan in force on the quick scenario: level hover (an equilibrium of (36) with zero
+    torques), with the 3-DoF fixture's beams (only the gains of a window depend on them)."""
+    scn, _, K, plan3, _ = setup
+    model, _ = make_model(scn, 'P2')
+    x0 = np.array([450.0, 525.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    plan = rc.PlanInForce('P2', 0, 0, x0, np.zeros((scn.num_slots, 3)), plan3.beams)
+    return scn, model, K, plan, plan.boundary_states(model, scn.slot_duration_s, K)
+
+
+def test_predict_tracking_6dof_keeps_the_plans_attitude(hover6):
+    """6-DoF: the translational tracking error is carried, the attitude and rates are the plan's
+    (the measured ones answer forces the wind-free model does not have)."""
+    scn, model, K, plan, nominal = hover6
+    Ts = scn.slot_duration_s
+    e = np.array([1.5, -0.7, 0.3, 0.2, 0.3, -0.25, 0.1, 0.8, -0.6, 0.2])
+    got = rc.predict_tracking(model, plan, nominal[3] + e, 3 * Ts, 4 * Ts, Ts, K)
+    np.testing.assert_allclose(got[:4], nominal[4, :4] + e[:4], atol=1e-9)
+    np.testing.assert_allclose(got[4:], nominal[4, 4:], atol=1e-12)
+
+
+def test_tail_tracker_flies_back_onto_the_nominal_plan(hover6):
+    """From a state 0.3 m, 1 deg and 3 deg/s off the nominal, the nominal torques open loop drift
+    metres away by the end; the tracker's tail (independent re-integration 10x finer) ends on the
+    nominal end state, within the box (41), piecewise constant per slot."""
+    scn, model, K, plan, nominal = hover6
+    Ts, P, f = scn.slot_duration_s, scn.num_slots, 2
+    tt = rc.tail_tracker(model, plan, Ts, K)
+    x = nominal[f] + np.array([0.3, -0.2, 0.1, 0.0, np.radians(1.0), -np.radians(0.5), 0.0,
+                               np.radians(3.0), 0.0, 0.0])
+    u = tt.controls(model, x, f, Ts, K)
+    assert u.shape == (P - f, 3)
+    assert np.all(np.abs(u) <= model.control_upper)
+    end = rollout(model, x, u, Ts, 10 * K).x[-1]
+    open_loop = rollout(model, x, plan.controls[f:], Ts, 10 * K).x[-1]
+    assert np.linalg.norm(open_loop[:2] - nominal[P, :2]) > 5.0                     # the drift it removes
+    assert np.linalg.norm(end[:2] - nominal[P, :2]) < 0.05
+    assert np.linalg.norm(end[2:4] - nominal[P, 2:4]) < 0.05
+    assert np.max(np.abs(end[4:] - nominal[P, 4:])) < np.radians(0.5)
+    # on the nominal itself the tail is the nominal controls
+    np.testing.assert_allclose(tt.controls(model, nominal[f], f, Ts, K), plan.controls[f:], atol=1e-9)
+
+
+def test_window_attitude_term_and_its_gradient(hover6):
+    """The window's running attitude term: zero along the nominal attitude path, positive off it,
+    and its exact gradient (through the RK4 adjoint) matches central differences of Q."""
+    scn, model, K, plan, nominal = hover6
+    f, H = 2, 3
+    tt = rc.tail_tracker(model, plan, scn.slot_duration_s, K)
+    path = tt.path(model, f, H, scn.slot_duration_s, K)
+    prob, kind = rc.window_problem(scn, model, nominal, nominal[f], f, H, plan.beams[f:], OPTS,
+                                   attitude_path=path, attitude_weight=10.0)
+    assert prob._attitude_cost(prob.evaluate(plan.controls[f:f + H]).x)[0] == pytest.approx(0.0, abs=1e-20)
+    u = plan.controls[f:f + H] + np.array([300.0, -200.0, 100.0])
+    c = prob._attitude_cost(prob.evaluate(u).x)[0]
+    assert c > 0
+    val, g = prob.objective(u)
+    from isac_planner.trajectory import TrajectoryProblem
+    base, _ = TrajectoryProblem.objective(prob, u)
+    assert val == pytest.approx(base + c, rel=1e-12)
+    d = np.random.default_rng(1).normal(size=u.shape)
+    h = 1.0
+    fd = (prob.objective(u + h * d)[0] - prob.objective(u - h * d)[0]) / (2 * h)
+    assert float(np.sum(g * d)) == pytest.approx(fd, rel=1e-5)
