@@ -11,10 +11,13 @@ Prints, in one run on this machine:
   slot-average objective) against the old single-point solve (cvxpy-built (P2.5)^(k), the code
   before the direct Clarabel backend) at the slot's first point, in the same run: median, p95 and
   the ratio (the machine is shared, so only ratios of the same run mean anything), and against the
-  slot solver with SDP steps only (no beam-space first step, polish or user guess; --no-prev skips it).
+  slot solver with SDP steps only (no beam-space first step, polish or user guess; --no-prev skips it);
+  with --baseline also against the slot solver before the sensing-constrained polish (CPU and wall
+  seconds, conic solves, rate differences on the same slots).
 
 Run: PYTHONPATH=ros2_ws/src/isac_common:ros2_ws/src/uav_dynamics_sim:ros2_ws/src/isac_beamformer .venv/bin/python bench/bench_beamformer.py
-     [--obvious-positions K] [--positions K] [--no-schedule] [--slots K] [--theta-th W]
+     [--obvious-positions K] [--positions K] [--no-schedule] [--slots K] [--theta-th W] [--only-slots]
+     [--no-prev] [--baseline]
 """
 from __future__ import annotations
 
@@ -91,7 +94,7 @@ def _pct(v, q) -> float:
     return float(np.percentile(np.asarray(v, float), q))
 
 
-def slot_comparison(scn, n_slots: int, thresholds, with_prev: bool = True) -> None:
+def slot_comparison(scn, n_slots: int, thresholds, with_prev: bool = True, with_baseline: bool = False) -> None:
     """Cold slot-integrated solves vs the old single-point solve, same positions, same run."""
     rng = np.random.default_rng(1)
     K = 51
@@ -104,19 +107,36 @@ def slot_comparison(scn, n_slots: int, thresholds, with_prev: bool = True) -> No
     # the slot solver before the beam-space pieces: SDP steps only from the all-sensing start
     prev_opts = ss.SolverOptions(backend='direct', polish=False, polish_first=False, guess_users=False,
                                  ws_seed='ends')
+    # the slot solver before the sensing-constrained polish and the binding-point working-set seeds
+    base_opts = ss.SolverOptions(backend='direct', polish_sensing=False, ws_bind_tol=0.0)
     ss.solve_slot(scn, paths[0][0], options=old)        # compile the cvxpy problems once
     ss.solve_slot(scn, paths[0], options=new)
     for th in thresholds:
         s2 = scn.with_threshold(th)
-        base, slot, single_new, gain_old, prev = [], [], [], [], []
-        cpu = {'old': [], 'slot': [], 'single': [], 'prev': []}
-        for p in paths:
+        base, slot, single_new, gain_old, prev, bl = [], [], [], [], [], []
+        cpu = {'old': [], 'slot': [], 'single': [], 'prev': [], 'base': []}
+        wall = {'slot': [], 'base': []}
+        def run_base(p) -> None:
+            c4, w4 = time.process_time(), time.perf_counter()
+            bl.append(ss.solve_slot(s2, p, options=base_opts))
+            cpu['base'].append(time.process_time() - c4)
+            wall['base'].append(time.perf_counter() - w4)
+
+        for i_slot, p in enumerate(paths):
+            # the baseline runs before the slot solve on even slots, after it on odd ones (order effects)
+            if with_baseline and i_slot % 2 == 0:
+                run_base(p)
             c0 = time.process_time()
             r0 = ss.solve_slot(s2, p[0], options=old)
-            c1 = time.process_time()
+            c1, w1 = time.process_time(), time.perf_counter()
             base.append(r0.solve_time_s)
             r1 = ss.solve_slot(s2, p, options=new)
             c2 = time.process_time()
+            wall['slot'].append(time.perf_counter() - w1)
+            if with_baseline:
+                if i_slot % 2:
+                    run_base(p)
+                bl[-1] = (bl[-1], r1)
             slot.append((r1.solve_time_s, r1.sca_iterations, r1.sdp_solves, r1.weighted_sum_rate, r1.min_gain_ratio,
                          r1.status, r1.prop1_max_rel_error, r1.history[-1] if r1.history else np.nan))
             r2 = ss.solve_slot(s2, p[0], options=new)
@@ -165,6 +185,22 @@ def slot_comparison(scn, n_slots: int, thresholds, with_prev: bool = True) -> No
                   f'(now / then: {np.median(cpu["slot"]) / np.median(cpu["prev"]):.2f}); slot objective now vs then '
                   f'(different SCA paths, stationary points of the same problem): median {np.median(dobj):+.2e}, '
                   f'min {min(dobj):+.2e}, max {max(dobj):+.2e}; worst gain ratio then {min(x[3] for x in prev):.4f}')
+        if bl:
+            cb, cn, wb, wn = cpu['base'], cpu['slot'], wall['base'], wall['slot']
+            dR = [(b[1].weighted_sum_rate - b[0].weighted_sum_rate) / b[0].weighted_sum_rate for b in bl]
+            dO = [(b[1].history[-1] - b[0].history[-1]) / abs(b[0].history[-1]) for b in bl
+                  if b[0].history and b[1].history]
+            print(f'  baseline (slot solver without the sensing-constrained polish and binding-point seeds), same '
+                  f'slots, same run: CPU median {np.median(cb):.3f} s, p95 {_pct(cb, 95):.3f} s, max {max(cb):.3f} s '
+                  f'-> now {np.median(cn):.3f} / {_pct(cn, 95):.3f} / {max(cn):.3f} s (ratios {np.median(cn) / np.median(cb):.2f}'
+                  f' / {_pct(cn, 95) / _pct(cb, 95):.2f}); wall median {np.median(wb):.3f}, p95 {_pct(wb, 95):.3f} s -> '
+                  f'{np.median(wn):.3f} / {_pct(wn, 95):.3f} s; conic solves per slot {[b[0].sdp_solves for b in bl]} -> '
+                  f'{[b[1].sdp_solves for b in bl]}')
+            print(f'  rate now vs baseline, relative: slot-average (K points) min {min(dR):+.2e}, max {max(dR):+.2e}, '
+                  f'max |.| {max(abs(x) for x in dR):.2e}; objective ({ss.SolverOptions().objective_points} points) '
+                  f'min {min(dO):+.2e}, max {max(dO):+.2e}; worst gain ratio baseline '
+                  f'{min(b[0].min_gain_ratio for b in bl):.5f}, now {min(b[1].min_gain_ratio for b in bl):.5f}; '
+                  f'statuses now {sorted(set(b[1].status for b in bl))}')
         print(f'  load average during this threshold (2 cores): {os.getloadavg()[0]:.1f}')
 
 
@@ -177,9 +213,13 @@ def main() -> None:
     ap.add_argument('--theta-th', type=float, nargs='+', default=[1e-7, 1e-5], help='thresholds [W] for it')
     ap.add_argument('--only-slots', action='store_true', help='run the slot-integrated comparison only')
     ap.add_argument('--no-prev', action='store_true', help='skip the slot solver with SDP steps only')
+    ap.add_argument('--baseline', action='store_true',
+                    help='also run the slot solver without the sensing-constrained polish (polish_sensing) and the '
+                         'binding-point working-set seeds (ws_bind_tol) on the same slots: CPU, wall, rate differences')
     args = ap.parse_args()
     if args.slots > 0:
-        slot_comparison(load_scenario('paper'), args.slots, args.theta_th, with_prev=not args.no_prev)
+        slot_comparison(load_scenario('paper'), args.slots, args.theta_th, with_prev=not args.no_prev,
+                        with_baseline=args.baseline)
     if args.only_slots:
         return
     scn = load_scenario('paper')

@@ -96,6 +96,9 @@ class SolverOptions:
                                       # a warm start, e.g. Algorithm 1's next outer iteration, resumes it)
     ws_max_rounds: int = 25           # slot mode: working-set refinements per conic step
     ws_tol: float = 1e-8              # slot mode: a grid gain below (1 - ws_tol) Theta_th is added
+    ws_bind_tol: float = 1e-3         # slot mode: before each conic step, add each target's lowest grid point
+                                      # if its gain ratio at the linearisation point is below 1 + ws_bind_tol
+                                      # (0: off)
     ws_seed: str = 'far'              # slot mode: initial working set per target: its farthest grid
                                       # point ('far') or that and both path ends ('ends')
     repair_max: float = 1e-4          # slot mode: relative gain shortfall repaired by mixing in S*
@@ -108,6 +111,10 @@ class SolverOptions:
                                       # -20 dBm: 1 saves SDPs where 2 waited, same rates)
     polish_maxiter: int = 600         # L-BFGS iterations per polish
     polish_min_ratio: float = 1.05    # polish only iterates whose smallest grid gain ratio (12) exceeds this
+    polish_sensing: bool = True       # slot mode: where sensing binds (grid gain ratio < polish_min_ratio) or
+                                      # the ascent breaks (12), polish with (12) imposed at every grid point
+                                      # (SLSQP on the beams, :func:`_ascend_beams_sensing`) instead of declining
+    polish_sensing_maxiter: int = 200 # SLSQP iterations of that polish
     polish_first: bool = True         # slot mode, cold start: replace the first SDP step by its rank-one
                                       # beam-space counterpart (then polished; verified by the next step)
     guess_users: bool = True          # slot mode: PSD blocks of the first step for the users predicted by
@@ -802,6 +809,86 @@ def _ascend_beams(sl: _Slot, V0: np.ndarray, G: np.ndarray, power: float, maxite
     return s * X / float(np.linalg.norm(X))
 
 
+def _ascend_beams_sensing(sl: _Slot, V0: np.ndarray, G: np.ndarray, power: float, maxiter: int,
+                          near: float = 1.05, rounds: int = 6) -> np.ndarray | None:
+    """Local maximiser of the slot rate over rank-one beams with ||V||_F^2 = ``power``, G fixed,
+    subject to (12) at every grid point of the slot: the polish where sensing binds.
+
+    (12) at grid point k, target j reads sum_m |a_kj^H v_m|^2 + a_kj^H G a_kj >= c_kj (quadratic
+    in V, not convex as a set), so this is a local method: SLSQP on the real coordinates of the
+    beams that carry power in ``V0`` (zero beams have zero gradient in the rate and in every gain,
+    as in :func:`_ascend_beams`), constraints scaled as ratios, ratio >= 1 + 1e-8.  Imposed: the
+    grid pairs where a target's ratio has a local minimum along the path or is below ``near`` (at
+    the start; SLSQP's cost grows with the constraint count); if any other pair ends violated, the
+    violated pairs and the end point's local minima are added and SLSQP resumes there, at most
+    ``rounds`` times.  Returns
+    None if SLSQP fails; the caller re-checks (12) at every grid point and the rate, as for any
+    polish (measured on the paper scenario's bench slots at -20 dBm: 20-110 SLSQP iterations,
+    0.02-0.1 s, where the SCA ascent needed 8-20 conic solves)."""
+    from scipy.optimize import minimize
+    M, N = V0.shape
+    rows = np.flatnonzero(np.sum(np.abs(V0) ** 2, axis=1) > 1e-12 * max(power, 1e-300))
+    if len(rows) == 0 or power <= 0:
+        return None
+    pos = sl.c_all > 0
+    a_all = sl.a_all[pos]                                # (L, N) every constrained grid pair
+    c_all = sl.c_all[pos]
+    base_all = _qf(a_all, G) / c_all                     # ratio contributed by G_d (fixed)
+    q = _qf(sl.h, G)
+    n = len(rows) * N
+
+    def unpack(x: np.ndarray) -> np.ndarray:
+        V = np.zeros((M, N), complex)
+        V[rows] = (x[:n] + 1j * x[n:]).reshape(len(rows), N)
+        return V
+
+    def ratios(x: np.ndarray, sel: np.ndarray | slice = slice(None)) -> np.ndarray:
+        P = a_all[sel].conj() @ unpack(x)[rows].T          # (L, m) a_l^H v_m
+        return base_all[sel] + np.sum(np.abs(P) ** 2, axis=1) / c_all[sel]
+
+    def f(x: np.ndarray) -> tuple[float, np.ndarray]:
+        R, g = _rate_and_gradient(sl, unpack(x), q)
+        g = g[rows]
+        return -R, -np.concatenate([g.real.ravel(), g.imag.ravel()])
+
+    def selected(r: np.ndarray, near: float = near) -> np.ndarray:
+        # (12) binds, if anywhere, at a local minimum along the path of a target's gain ratio
+        R2 = np.full(pos.shape, np.inf)
+        R2[pos] = r
+        lo = np.vstack([np.full((1, R2.shape[1]), np.inf), R2[:-1]])
+        hi = np.vstack([R2[1:], np.full((1, R2.shape[1]), np.inf)])
+        return ((R2 <= lo) & (R2 <= hi) & np.isfinite(R2))[pos] | (r < near)
+
+    x = np.concatenate([V0[rows].real.ravel(), V0[rows].imag.ravel()])
+    x *= np.sqrt(power) / max(float(np.linalg.norm(x)), 1e-300)
+    sel = selected(ratios(x))
+    for _ in range(rounds):
+        idx = np.flatnonzero(sel)
+        a, c = a_all[idx], c_all[idx]
+
+        def gains_jac(x: np.ndarray, a: np.ndarray = a, c: np.ndarray = c) -> np.ndarray:
+            P = a.conj() @ unpack(x)[rows].T
+            Gc = 2.0 * P[:, :, None] * a[:, None, :] / c[:, None, None]    # d/dRe v + i d/dIm v
+            return np.concatenate([Gc.real.reshape(len(c), -1), Gc.imag.reshape(len(c), -1)], axis=1)
+
+        cons = [{'type': 'eq', 'fun': lambda x: np.array([x @ x - power]), 'jac': lambda x: 2.0 * x[None, :]},
+                {'type': 'ineq', 'fun': lambda x, idx=idx: ratios(x, idx) - (1.0 + 1e-8), 'jac': gains_jac}]
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            res = minimize(f, x, jac=True, method='SLSQP', constraints=cons,
+                           options=dict(maxiter=maxiter, ftol=1e-10))
+        if not np.all(np.isfinite(res.x)):
+            return None
+        x = res.x
+        r = ratios(x)
+        viol = (r < 1.0) & ~sel
+        if not np.any(viol):
+            break
+        sel |= viol | selected(r, 1.0)
+    V = unpack(x)
+    return V * np.sqrt(power) / max(float(np.linalg.norm(V)), 1e-300)
+
+
 def _surrogate_beams(sl: _Slot, pt: _Point, opts: SolverOptions) -> np.ndarray:
     """Rank-one maximiser (G_d = 0, whole budget) of the surrogate (28) linearised at ``pt``, from
     maximum-ratio beams to every user (L-BFGS, :func:`_ascend_beams`): a cheap stand-in for the
@@ -830,26 +917,39 @@ def _polish(sl: _Slot, pt: _Point, R: float, opts: SolverOptions) -> tuple[_Poin
     """Polished point of a slot SCA iterate, or None if no candidate raises the slot rate.
 
     Candidates: the beams ascended with G_d kept (power budget 1 - tr G_d), and with G_d = 0 and
-    the whole budget.  A candidate is kept only if it meets the power budget and (12) at every
-    grid point of the slot (checked, after the same repair as any SCA iterate: see
-    :func:`_make_feasible`) and its slot rate exceeds ``R``."""
+    the whole budget; by L-BFGS without (12) where sensing is slack (grid ratio >= polish_min_ratio),
+    and, with ``polish_sensing``, by SLSQP with (12) imposed where it binds or where no unconstrained
+    candidate kept (12) (:func:`_ascend_beams_sensing`).  A candidate is kept only if it meets the
+    power budget and (12) at every grid point of the slot (checked, after the same repair as any
+    SCA iterate: see :func:`_make_feasible`) and its slot rate exceeds ``R``."""
     if not np.any(np.abs(pt.V) > 0):
         return None
-    if float(np.min(_grid_ratios(sl, pt.Xs.sum(axis=0) + pt.G))) < opts.polish_min_ratio:
+    binding = float(np.min(_grid_ratios(sl, pt.Xs.sum(axis=0) + pt.G))) < opts.polish_min_ratio
+    if binding and not opts.polish_sensing:
         return None     # sensing (nearly) binds: beams ascended without (12) would violate it
     best = None
     trG = float(np.trace(pt.G).real)
     cands = [(pt.G, 1.0 - trG)] + ([(np.zeros_like(pt.G), 1.0)] if np.any(np.abs(pt.G) > 0) else [])
-    for G, power in cands:
-        if power <= 1e-9:
-            continue
-        V = _ascend_beams(sl, pt.V, G, power, opts.polish_maxiter)
-        V, Gc, ok = _make_feasible(sl, V, np.asarray(G, complex), opts)
-        if not ok:
-            continue
-        Rc, _ = _true_rate(sl, _rank_one(V), Gc)
-        if Rc > R and (best is None or Rc > best[1]):
-            best = (_Point(V, Gc), Rc)
+    # unconstrained ascent where sensing is slack; where it binds, or where no such candidate kept
+    # (12), the ascent with (12) imposed at every grid point (slower: SLSQP)
+    for sensing in ((False, True) if not binding else (True,)):
+        if sensing and (best is not None or not opts.polish_sensing):
+            break
+        for G, power in cands:
+            if power <= 1e-9:
+                continue
+            if sensing:
+                V = _ascend_beams_sensing(sl, pt.V, G, power, opts.polish_sensing_maxiter)
+                if V is None:
+                    continue
+            else:
+                V = _ascend_beams(sl, pt.V, G, power, opts.polish_maxiter)
+            V, Gc, ok = _make_feasible(sl, V, np.asarray(G, complex), opts)
+            if not ok:
+                continue
+            Rc, _ = _true_rate(sl, _rank_one(V), Gc)
+            if Rc > R and (best is None or Rc > best[1]):
+                best = (_Point(V, Gc), Rc)
     return best
 
 
@@ -937,6 +1037,12 @@ def _sca_step(sl: _Slot, pt: _Point, level: int, active: list[int], opts: Solver
     M = sl.num_users
     msgs: list[str] = []
     n_solves, t_sdp, n_ws = 0, 0.0, 0
+    if len(sl.path) > 1 and opts.ws_bind_tol > 0:
+        # the linearisation point's (nearly) binding grid points join the working set before the
+        # first solve: the step usually binds there too (a polished point binds at them exactly),
+        # and each refinement round is a conic solve.  The accepted step is the same: it meets (12)
+        # at every grid point whatever the working set it was solved with.
+        _refine_working_set(sl, pt.Xs.sum(axis=0) + pt.G, -opts.ws_bind_tol)
     if opts.basis_tol <= 0:
         level = 2
     while True:

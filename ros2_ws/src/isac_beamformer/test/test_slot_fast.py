@@ -104,12 +104,15 @@ def test_guessed_user_blocks_give_the_same_conic_step(start) -> None:
     assert a.solver_value == pytest.approx(b.solver_value, rel=2e-6)
 
 
-@pytest.mark.parametrize('th', [1e-7, 1e-5])
-def test_fast_slot_solution_brute_force_and_one_exact_step(th) -> None:
+@pytest.mark.parametrize('th, p0, v', [(1e-7, (500.0, 420.0), (15.0, 0.0)), (1e-5, (500.0, 420.0), (15.0, 0.0)),
+                                        (1e-5, (525.351, 476.505), (14.733, -2.818))],
+                         ids=['slack', '1e-05', 'binding'])
+def test_fast_slot_solution_brute_force_and_one_exact_step(th, p0, v) -> None:
     """Cold fast solve: feasible at every grid point, reported numbers recomputed, and no exact SCA
-    step (P2.5)^(k) from the returned beams raises the slot objective by more than the stop test."""
+    step (P2.5)^(k) from the returned beams raises the slot objective by more than the stop test.
+    'binding': a bench slot where (12) binds at the solution (polished with (12) imposed)."""
     scn = SCN.with_threshold(th)
-    p = path((500.0, 420.0), (15.0, 0.0))
+    p = path(p0, v)
     opts = ss.SolverOptions()
     res = ss.solve_slot(scn, p, options=opts)
     assert res.status == 'optimal', res.message
@@ -136,8 +139,8 @@ def test_fast_slot_solution_brute_force_and_one_exact_step(th) -> None:
 
 
 def test_polish_keeps_every_grid_point_feasible_or_declines() -> None:
-    """Polished beams meet (12) at every grid point and the budget, with a higher slot rate; where
-    the ascended beams would violate (12) the polish declines."""
+    """Polished beams meet (12) at every grid point and the budget, with a higher slot rate (or the
+    polish declines)."""
     p = path((450.0, 525.0), (0.0, -15.0))
     N, M = SCN.num_antennas, SCN.num_users
     seen = 0
@@ -165,6 +168,45 @@ def test_polish_keeps_every_grid_point_feasible_or_declines() -> None:
         ratio = np.array([beams_gains(x, w, gd, scn) for x in p]) / scn.gain_thresholds_w[None, :]
         assert ratio.min() >= 1.0 - 1e-6
     assert seen >= 1, 'no polish accepted: this test proves nothing'
+
+
+@pytest.mark.parametrize('p0, v', [((501.182, 519.799), (14.567, -3.579)), ((525.351, 476.505), (14.733, -2.818))],
+                         ids=['mixed-start', 'first-step-start'])
+def test_polish_with_sensing_meets_every_grid_point(p0, v) -> None:
+    """Where the unconstrained ascent would break (12), the polish ascends with (12) imposed (SLSQP,
+    :func:`_ascend_beams_sensing`): from the cold beam-space first step (mixed with S* just to (12)
+    where it misses it: sensing binds at the start), it raises the slot rate and meets the budget and
+    (12) at every grid point (brute force, in watts), where the polish without it declines.  Two
+    bench slots at -20 dBm whose solutions bind."""
+    from dataclasses import replace
+    scn = SCN.with_threshold(1e-5)
+    p = path(p0, v)
+    opts = ss.SolverOptions()
+    sl = ss._slot(scn, p)
+    t_s, S_s = ss._design_sensing(sl, opts)
+    P, N = scn.p_max_w, scn.num_antennas
+    zero = np.zeros((N, N), complex)
+    V1 = ss._surrogate_beams(sl, ss._initial_point(sl, S_s, t_s), opts)
+    V, G, ok = ss._make_feasible(sl, V1, zero, opts)
+    if not ok:
+        V, G, ok = ss._mix_sensing(sl, V1, opts)
+    assert ok
+    R0 = slot_objective(p, V * np.sqrt(P), G * P, scn)
+    Va = ss._ascend_beams(sl, V, zero, 1.0, opts.polish_maxiter)
+    ratio_a = np.array([beams_gains(x, Va * np.sqrt(P), zero, scn) for x in p]) / scn.gain_thresholds_w[None, :]
+    assert ratio_a.min() < 1.0, 'the unconstrained ascent keeps (12) here: this test proves nothing'
+    assert ss._polish(sl, ss._Point(V, G), R0, replace(opts, polish_sensing=False)) is None
+    out = ss._polish(sl, ss._Point(V, G), R0, opts)
+    assert out is not None
+    q, Rq = out
+    w, gd = q.V * np.sqrt(P), q.G * P
+    assert Rq == pytest.approx(slot_objective(p, w, gd, scn), rel=1e-9)
+    assert Rq > R0
+    S = np.einsum('mi,mj->ij', w, w.conj()) + gd
+    assert np.trace(S).real <= P * (1 + 1e-6)
+    assert np.linalg.eigvalsh(0.5 * (gd + gd.conj().T))[0] >= -1e-9 * P
+    ratio = np.array([beams_gains(x, w, gd, scn) for x in p]) / scn.gain_thresholds_w[None, :]
+    assert ratio.min() >= 1.0 - 1e-6
 
 
 def test_ws_seed_option_is_checked() -> None:
