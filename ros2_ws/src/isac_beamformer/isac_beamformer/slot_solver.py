@@ -52,7 +52,7 @@ import multiprocessing as mp
 import os
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Sequence
 
 import cvxpy as cp
@@ -115,6 +115,11 @@ class SolverOptions:
                                       # the ascent breaks (12), polish with (12) imposed at every grid point
                                       # (SLSQP on the beams, :func:`_ascend_beams_sensing`) instead of declining
     polish_sensing_maxiter: int = 200 # SLSQP iterations of that polish
+    polish_sensing_first: bool = True # ... also right after the cold start's beam-space first step (False: only
+                                      # after the first SCA step, one more conic solve where sensing binds).
+                                      # Measured on 12 bench slots at -20 / -15 dBm against polish_sensing=False:
+                                      # CPU p95 0.40 / 1.56 s (False: 0.69 / 1.44 s); 5-point objective -0.58 % ..
+                                      # +33 % per slot (False: 0 .. +0.43 %, the old path's stationary points)
     polish_first: bool = True         # slot mode, cold start: replace the first SDP step by its rank-one
                                       # beam-space counterpart (then polished; verified by the next step)
     guess_users: bool = True          # slot mode: PSD blocks of the first step for the users predicted by
@@ -1247,7 +1252,8 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
                 V1, G1, ok = _mix_sensing(sl, V0, opts)
         if ok:
             R1, _ = _true_rate(sl, _rank_one(V1), G1)
-            pol = _polish(sl, _Point(V1, G1), R1, opts)
+            pol = _polish(sl, _Point(V1, G1), R1,
+                          opts if opts.polish_sensing_first else replace(opts, polish_sensing=False))
             cand = pol if pol is not None else (_Point(V1, G1), R1)
             if cand[1] > R_prev:
                 pt, R_prev = cand
