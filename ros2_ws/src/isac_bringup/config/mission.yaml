@@ -56,8 +56,8 @@ plant:
     tracker.kd_pos: 4.5
     tracker.ki_pos: 3.375
     tracker.i_pos_limit: 8.0      # integrator cap [m/s^2]: above the gale's 5 m/s^2 wind
-    tracker.kp_att: 225.0         # attitude loop ~15 rad/s, critically damped
-    tracker.kd_att: 30.0
+    tracker.kp_att: 144.0         # attitude loop 12 rad/s, critically damped (phase margin behind a 50 ms motor lag)
+    tracker.kd_att: 24.0
     tracker.ki_att: 0.0
     tracker.i_att_limit: 5.0
     tracker.kp_yaw: 9.0

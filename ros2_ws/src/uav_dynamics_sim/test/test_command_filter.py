@@ -51,18 +51,26 @@ def _stepping_3dof_reference(params):
 
 @pytest.mark.parametrize('lag_s', [0.0, 0.05])
 def test_a_stepping_3dof_plan_is_flown_behind_a_motor_lag(lag_s):
-    """With the default gains (command filter on) the plant flies the stepping plan to within a
-    metre with and without a 50 ms motor lag; with the filter off the same plan behind the lag
-    ends tens of metres off (the tumble the filter removes: docs/STUDIES.md)."""
+    """With the default gains the plant flies the stepping plan to within a metre, with and without
+    a 50 ms motor lag, and never saturates a rotor (unfiltered, the steps saturate them: measured
+    0.79 s calm).  A stiffer attitude loop (15 rad/s, the old default) behind the lag flies it with
+    the filter and tumbles without it (measured 0.66 m vs 143 m: the failure of docs/STUDIES.md)."""
     params = VehicleParams()
     ref = _stepping_3dof_reference(params)
-    dist = Disturbances(motor_tau_s=lag_s)
     x0 = np.array([0.0, 0.0, 10.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-    log = simulate_tracking(x0, 12.0, ref, params=params, disturbances=dist, yaw_hold=0.0)
+
+    def fly(gains):
+        return simulate_tracking(x0, 12.0, ref, params=params, disturbances=Disturbances(motor_tau_s=lag_s),
+                                 gains=gains, yaw_hold=0.0)
+    log = fly(TrackerGains())
     assert np.all(np.isfinite(log.x))
     assert log.position_error.max() < 1.0, log.position_error.max()
-    if lag_s > 0:
-        off = simulate_tracking(x0, 12.0, ref, params=params, disturbances=Disturbances(motor_tau_s=lag_s),
-                                gains=TrackerGains(attitude_filter_rad_s=0.0), yaw_hold=0.0)
+    assert log.saturation_time_s == 0.0
+    if lag_s == 0.0:
+        assert fly(TrackerGains(attitude_filter_rad_s=0.0)).saturation_time_s > 0.1
+    else:
+        stiff = dict(kp_att=225.0, kd_att=30.0)
+        assert fly(TrackerGains(**stiff)).position_error.max() < 1.0
+        off = fly(TrackerGains(attitude_filter_rad_s=0.0, **stiff))
         err = off.position_error[np.isfinite(off.position_error)]
         assert not np.all(np.isfinite(off.x)) or err.max() > 10.0, err.max()

@@ -47,20 +47,23 @@ class TrackerGains:
     """Gains and limits of the cascaded PID (SI units; angles in rad).
 
     Defaults: outer PID poles at a triple s = -1.5 rad/s ((s + 1.5)^3: no slow integrator mode),
-    attitude loop ~15 rad/s critically damped behind a 10 rad/s command filter on 3-DoF / waypoint
-    references, yaw ~3 rad/s (K_m U3max/I_zz is only ~2.3 rad/s^2, so yaw is slow by design).
+    attitude loop 12 rad/s critically damped (behind a 10 rad/s command filter on 3-DoF / waypoint
+    references), yaw ~3 rad/s (K_m U3max/I_zz is only ~2.3 rad/s^2, so yaw is slow by design).
     Measured (docs/STUDIES.md, gale at -25 dBm, 10 seeds open loop): with the old defaults
     (poles at 1.2, integrator cap 3 m/s^2, no filter) P1 tumbled behind the gale's 50 ms motor
     lag (final error 13-431 m) and P2 tracked to 0.57 m RMS; the cap must exceed the gale's wind
-    (15 N on 3 kg = 5 m/s^2) or the P term carries the rest as a standing error.
+    (15 N on 3 kg = 5 m/s^2) or the P term carries the rest as a standing error.  The attitude
+    loop at 15 rad/s (225 / 30) kept ~23 deg of phase margin behind the 50 ms lag: P2's
+    feed-forward flights swung +-30-50 deg at 100-250 deg/s late in the flight and one of 40 gale
+    seeds tumbled (53.6 m); at 12 rad/s none of 40 seeds ends more than 0.57 m off (P1: 0.62 m).
     """
 
     kp_pos: float = 6.75          # [1/s^2]  3 a^2, a = 1.5 rad/s
     kd_pos: float = 4.5           # [1/s]    3 a, on velocity error
     ki_pos: float = 3.375         # [1/s^3]  a^3
     i_pos_limit: float = 8.0      # max |ki_pos * integral| [m/s^2]
-    kp_att: float = 225.0         # [1/s^2]
-    kd_att: float = 30.0          # [1/s]
+    kp_att: float = 144.0         # [1/s^2]  w^2, w = 12 rad/s
+    kd_att: float = 24.0          # [1/s]    2 w
     ki_att: float = 0.0           # [1/s^3] (off: the model terms are compensated)
     i_att_limit: float = 5.0      # max |ki_att * integral| [rad/s^2]
     kp_yaw: float = 9.0
