@@ -52,6 +52,7 @@ from isac_common.scenario import load_scenario  # noqa: E402
 from isac_common.simtime import slot_of  # noqa: E402
 from isac_common.units import dbm_to_w, ratio_db  # noqa: E402
 from isac_planner import PlannerOptions  # noqa: E402
+from isac_planner.options import ONLINE_GAIN_MARGIN  # noqa: E402
 from isac_planner.replan_session import ReplanSettings  # noqa: E402
 
 MODES = ('open loop', 'replan')
@@ -155,9 +156,10 @@ def main() -> None:
     ap.add_argument('--figure', default='/tmp/gale/gale_study.png')
     ap.add_argument('--set', nargs='*', default=[], metavar='KEY=VALUE',
                     help='diagnosis: override a scalar of the profile (e.g. motor_tau_s=0)')
-    ap.add_argument('--gain-margin', type=float, default=None,
+    ap.add_argument('--gain-margin', type=float, default=ONLINE_GAIN_MARGIN,
                     help='PlannerOptions.gain_margin (relative: Theta_r >= (1 + m) Theta^th) of the plan and '
-                         'of the replan windows; default the mission\'s. Its own cache file')
+                         'of the replan windows; default the online mission\'s (isac mission --online: '
+                         f'{ONLINE_GAIN_MARGIN:g}). Its own cache file')
     ap.add_argument('--from-json', nargs='*', default=[],
                     help='only summarise and draw these (possibly partial) JSONs of this script, merged')
     a = ap.parse_args()
@@ -183,8 +185,8 @@ def main() -> None:
                                       values={**profile.values, **over})
         profile.model(0)    # the model's own validation of the overrides
     settings = ReplanSettings()
-    opts = PlannerOptions() if a.gain_margin is None else PlannerOptions(gain_margin=a.gain_margin)
-    tag = '' if a.gain_margin is None else f'_gm{a.gain_margin:g}'
+    opts = PlannerOptions(gain_margin=a.gain_margin)
+    tag = '' if a.gain_margin == PlannerOptions().gain_margin else f'_gm{a.gain_margin:g}'
     os.makedirs(a.cache_dir, exist_ok=True)
     commit = subprocess.run(['git', '-C', _ROOT, 'rev-parse', '--short', 'HEAD'], capture_output=True,
                             text=True).stdout.strip()
