@@ -4,7 +4,7 @@ goal: the paper scenario, the ``gale`` profile, Theta_th = -25 dBm, seeds 0..9, 
 
 Each flight is :func:`replan_closed_loop.fly` (the plant simulator, the planner's replan session
 and the plant's adoption path, no ROS graph; replans at zero latency, none dropped) of one plan per
-scheme, planned once with the mission's options (``PlannerOptions()``) and cached in
+scheme, planned once with the online mission's options (``PlannerOptions(gain_margin=ONLINE_GAIN_MARGIN)``) and cached in
 ``--cache-dir``.  The replan settings are the mission's (``ReplanSettings()``: every slot, window
 10 slots, 10 SQP iterations, 'tracking' prediction, disturbance 'auto': P1 estimates the wind, P2
 plans with the nominal model).  The disturbance is the named profile of
