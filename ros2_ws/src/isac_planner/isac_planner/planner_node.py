@@ -107,10 +107,11 @@ class PlannerNode(Node):
             from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
             self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, qos_for(topics.ODOMETRY),
                                      callback_group=MutuallyExclusiveCallbackGroup())
+        # The planning run in progress (None: idle).  It ends when the run publishes its last
+        # status, not when its thread ends: a client that sees 'failed' or 'done' and asks again at
+        # once is not told 'already planning'.  Only the run itself clears it (end_planning).
         self.worker: Optional[threading.Thread] = None
-        # 'planning' ends when the run's last status is published, not when its thread ends: a
-        # client that sees 'failed' or 'done' and asks again at once is not told 'already planning'
-        self._planning_lock, self._planning = threading.Lock(), False
+        self._planning_lock = threading.Lock()
         self.stop_event = threading.Event()
         self.result = None
         msg = scenario_to_msg(self.scenario)
@@ -162,18 +163,19 @@ class PlannerNode(Node):
 
     def start_planning(self) -> bool:
         with self._planning_lock:
-            if self._planning:
+            if self.worker is not None:
                 return False
-            self._planning = True
-        self.worker = threading.Thread(target=self.run, daemon=True)
-        self.worker.start()
+            self.worker = worker = threading.Thread(target=self.run, daemon=True)
+        worker.start()
         return True
 
-    def end_planning(self, progress: Any) -> None:
-        """Publish a run's last status, the run no longer counting as planning."""
+    def end_planning(self, progress: Any = None) -> None:
+        """The calling run no longer counts as planning; then publish its last status (if any)."""
         with self._planning_lock:
-            self._planning = False
-        self.publish_progress(progress)
+            if self.worker is threading.current_thread():
+                self.worker = None
+        if progress is not None:
+            self.publish_progress(progress)
 
     def options(self) -> PlannerOptions:
         return PlannerOptions.from_params(lambda name: self.get_parameter(name).value)
@@ -227,8 +229,7 @@ class PlannerNode(Node):
         try:
             self._run()
         finally:
-            with self._planning_lock:
-                self._planning = False
+            self.end_planning()      # also after an unexpected error (a no-op once the run ended)
 
     def _run(self) -> None:
         from isac_planner.planner import plan

@@ -329,19 +329,17 @@ class CascadedPidTracker:
         evy = r[3] - vy
         dax = g_.kp_pos * ex + g_.kd_pos * evx + g_.ki_pos * self._ipos[0]
         day = g_.kp_pos * ey + g_.kd_pos * evy + g_.ki_pos * self._ipos[1]
-        if self._filters is not None and not ff:
-            # the command filter delays by 2 / w at low frequency: ask for the plan's acceleration
-            # that much ahead, so the filtered attitude arrives when the plan needs it
-            ra_ = self.reference.sample(t + 2.0 / g_.attitude_filter_rad_s)
-            roll_c, pitch_c, limited = self._invert(ra_[4] + dax, ra_[5] + day, vx, vy, yaw)
-        else:
-            roll_c, pitch_c, limited = self._invert(r[4] + dax, r[5] + day, vx, vy, yaw)
+        filtered = self._filters is not None and not ff
+        # the command filter delays by 2 / w at low frequency: ask for the plan's acceleration that
+        # much ahead, so that the filtered attitude arrives when the plan needs it
+        acc = self.reference.sample(t + 2.0 / g_.attitude_filter_rad_s)[4:6] if filtered else r[4:6]
+        roll_c, pitch_c, limited = self._invert(acc[0] + dax, acc[1] + day, vx, vy, yaw)
         if ff:
             # Difference form: zero acceleration correction gives exactly the planned attitude.
             roll0, pitch0, _ = self._invert(r[4], r[5], vx, vy, yaw)
             roll_d = att_ref[0] + (roll_c - roll0)
             pitch_d = att_ref[1] + (pitch_c - pitch0)
-        elif self._filters is not None:
+        elif filtered:
             # 3-DoF / waypoint references: fly the filtered command (CommandFilter's why)
             (roll_d, rr, ar), (pitch_d, rp, ap) = (self._filters[0].update(roll_c, dt),
                                                    self._filters[1].update(pitch_c, dt))
