@@ -17,7 +17,9 @@ mkdir -p "$ROOT/.venv-lock" 2>/dev/null
 exec 9>"$ROOT/.venv-lock/setup-$(echo "$VENV" | sha256sum | cut -c1-8).lock"
 flock 9
 
-hash_of() { sha256sum "$@" 2>/dev/null | sha256sum | cut -c1-16; }
+# The contents only, not the path: a clone or worktree elsewhere sharing the venv (ISAC_VENV)
+# must not see its requirements as changed and reinstall (nor rebuild) on every call.
+hash_of() { cat "$@" 2>/dev/null | sha256sum | cut -c1-16; }
 
 # --- 1. toolchain ---------------------------------------------------------------------
 PY="${ISAC_PYTHON:-python3.11}"
