@@ -59,14 +59,6 @@ def steering_vectors(pos: np.ndarray, points: np.ndarray, scn: Scenario) -> np.n
     return b[0] if single else b
 
 
-def path_loss(pos: np.ndarray, points: np.ndarray, scn: Scenario) -> np.ndarray:
-    """Channel power gain beta_m = beta0 / d^alpha, eq. (4); shape (K, Q)."""
-    p, single = _as_batch(pos)
-    d, _ = distances(p, points, scn.altitude)
-    beta = scn.beta0 * d ** (-scn.path_loss_exponent)
-    return beta[0] if single else beta
-
-
 def channels(pos: np.ndarray, scn: Scenario) -> np.ndarray:
     """User channels g_m(p) = sqrt(beta_m) b(p, p_m), eq. (7); shape (K, M, N)."""
     p, single = _as_batch(pos)
@@ -114,13 +106,6 @@ def _received_powers(pos: np.ndarray, W: np.ndarray, Gd: np.ndarray, scn: Scenar
     return P, np.einsum('kmm->km', P), q, single
 
 
-def sinr(pos: np.ndarray, W: np.ndarray, Gd: np.ndarray, scn: Scenario) -> np.ndarray:
-    """SINR phi_m of eq. (10), shape (K, M)."""
-    P, own, q, single = _received_powers(pos, W, Gd, scn)
-    out = own / (P.sum(axis=2) - own + q + scn.noise_power_w)
-    return out[0] if single else out
-
-
 def user_rates(pos: np.ndarray, W: np.ndarray, Gd: np.ndarray, scn: Scenario) -> np.ndarray:
     """Achievable rates R_m = log2(1 + phi_m), eq. (11), in bit/s/Hz; shape (K, M)."""
     P, own, q, single = _received_powers(pos, W, Gd, scn)
@@ -131,11 +116,6 @@ def user_rates(pos: np.ndarray, W: np.ndarray, Gd: np.ndarray, scn: Scenario) ->
 def weighted_sum_rate(pos: np.ndarray, W: np.ndarray, Gd: np.ndarray, scn: Scenario) -> np.ndarray:
     """sum_m rho_m R_m (objective of (P2.2n)), shape (K,)."""
     return user_rates(pos, W, Gd, scn) @ scn.user_weights
-
-
-def average_weighted_sum_rate(pos: np.ndarray, W: np.ndarray, Gd: np.ndarray, scn: Scenario) -> float:
-    """R_ave of (P2.2): the mean over slots of the weighted sum rate."""
-    return float(np.mean(weighted_sum_rate(pos, W, Gd, scn)))
 
 
 def user_rates_and_gradients(pos: np.ndarray, W: np.ndarray, Gd: np.ndarray,

@@ -386,11 +386,6 @@ def _unembed(Z: np.ndarray, U: np.ndarray) -> np.ndarray:
     return 0.5 * (X + X.conj().T)
 
 
-def _embed(X: np.ndarray, U: np.ndarray) -> np.ndarray:
-    Y = U.conj().T @ X @ U
-    return np.block([[Y.real, -Y.imag], [Y.imag, Y.real]])
-
-
 # ----------------------------------------------------------------------------------------------
 # Conic problems, built once per shape (DPP) and re-solved with new parameter values
 # ----------------------------------------------------------------------------------------------

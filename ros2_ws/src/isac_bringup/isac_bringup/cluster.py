@@ -26,7 +26,6 @@ import logging
 import os
 import queue
 import shutil
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
@@ -263,11 +262,6 @@ class CellRunner:
                          + (f' (attempt {attempt})' if attempt > 1 else '') + f'; {self._tally()}')
                 if on_row:
                     on_row(row)
-
-
-def print_error(prog: str, message: str) -> int:
-    print(f'isac {prog}: error: {message}', file=sys.stderr)
-    return 2
 
 
 # -- what sweep and study share: options and inputs -------------------------------------------------

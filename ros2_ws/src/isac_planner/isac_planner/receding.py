@@ -53,7 +53,7 @@ from uav_dynamics_sim.integrate import rk4_step, rollout, rollout_with_sensitivi
 
 from ._sens import adjoint_gradient
 from .algorithm1 import steps_per_slot
-from .exact_penalty import ControlScaler, check_plan, solve_trajectory
+from .exact_penalty import solve_trajectory
 from .initial import initial_controls
 from .options import PenaltyOptions, PlannerOptions
 from .trajectory import TrajectoryProblem
@@ -543,13 +543,3 @@ def revision_result(plan: PlanInForce, model: Any, scn: Scenario) -> Any:
                            slot_times=ro.slot_times + t0, initial_state=plan.x0, trajectory=traj,
                            beams=plan.beams, waypoints=ro.x_slot_boundaries[:, :2], revision=plan.revision,
                            first_slot=plan.first_slot)
-
-
-def window_scaler(prob: WindowProblem, opts: PlannerOptions) -> ControlScaler:
-    """The box (41) of a window problem (for :func:`isac_planner.exact_penalty.check_plan`)."""
-    return ControlScaler(prob.model, opts, prob.P)
-
-
-def window_check(prob: WindowProblem, u: np.ndarray, opts: PlannerOptions) -> Any:
-    """The acceptance test of window controls ``u``."""
-    return check_plan(prob, u, opts, window_scaler(prob, opts), prob.beams)
