@@ -102,8 +102,7 @@ def _leaves(obj, prefix=''):
 def test_every_metrics_field_has_a_unit_and_is_documented(run):
     _d, m = run
     units = m['units']
-    readme = (ROOT / 'README.md').read_text()
-    outputs = readme[readme.index('## Outputs'):]
+    outputs = (ROOT / 'docs' / 'METRICS.md').read_text()
     missing = []
     for path in sorted(set(_leaves({k: v for k, v in m.items() if k != 'units'}))):
         parts = path.split('.')
@@ -114,7 +113,7 @@ def test_every_metrics_field_has_a_unit_and_is_documented(run):
     assert not missing, f'metrics fields without a declared unit: {missing}'
     for path, unit in units.items():
         assert unit in UNIT_WORDS or PHYSICAL.match(unit), (path, unit)
-        assert f'`{path}`' in outputs, f'README "Outputs" does not document {path}'
+        assert f'`{path}`' in outputs, f'docs/METRICS.md does not document {path}'
 
 
 def test_every_figure_has_pdf_svg_and_its_data(run):

@@ -2,7 +2,7 @@
 # Layout: node_name: ros__parameters: {...}. `isac mission --scheme S` sets planner.scheme;
 # `isac mission --params FILE` merges a file of the same layout over this one; unknown nodes or
 # keys and wrong types are refused. Each node's own declared defaults equal these values
-# (tests/test_config.py starts every node and compares).
+# (tests/test_architecture.py::test_node_defaults_equal_the_mission_config reads them from the source).
 planner:
   ros__parameters:
     scheme: P2                    # P0 (model-free [15]), P1 (3-DoF, eq. 13), P2 (6-DoF, eq. 36); --scheme sets it

@@ -32,7 +32,7 @@ plan itself is below threshold at that time, a "flight" violation when the plan 
 the flight does not.
 
 Every field of the metrics dictionary is declared in :data:`FIELDS` with its unit (or as
-dimensionless / text / index); README "Outputs" lists them.
+dimensionless / text / index); docs/METRICS.md lists them.
 """
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ RUN is a mission output directory (holding metrics.json), a metrics.json file, o
 of the same configuration (scenario, scheme, beam mode, Theta_th, disturbance profile
 from params) are one row: the mean, and with several runs the spread as ``min-max`` and
 their count ``n``. Every column's definition is the metrics field it is computed from
-(README "Outputs"); the footer names the commits and the command that wrote the table.
+(docs/METRICS.md); the footer names the commits and the command that wrote the table.
 """
 from __future__ import annotations
 
@@ -108,7 +108,7 @@ def render(metrics: list[dict], command: Optional[str] = None, title: Optional[s
               + (' (with uncommitted changes)' if dirty else '') + f'; written {when}'
               + (f' by `{command}`' if command else '') + '.',
               'Several runs of one configuration: mean (min to max). Column definitions: the metrics.json '
-              'fields of README "Outputs" (planned R_ave = `planned_avg_rate`, below Θth = '
+              'fields of docs/METRICS.md (planned R_ave = `planned_avg_rate`, below Θth = '
               '`time_below_threshold_s`, of it in the plan = `violation_split.in_plan_s`, ...).', '']
     return '\n'.join(lines)
 

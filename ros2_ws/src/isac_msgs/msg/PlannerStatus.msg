@@ -1,7 +1,8 @@
 # Progress of Algorithm 1 (outer) and Algorithm 2/3 (inner). Published on /isac/planner/status.
 std_msgs/Header header
 string scheme                     # "P0" / "P1" / "P2"
-string phase                      # "initialising" / "beamforming" / "trajectory" / "publishing" / "done" / "failed"
+string phase                      # "init" / "beamforming" / "trajectory" / "polish" / "publishing" / "done" / "failed";
+                                  # "replanning" for one receding-horizon replan's outcome (fields below)
 uint32 outer_iteration            # v in Algorithm 1
 uint32 inner_iteration            # o in Algorithm 2 (penalty round) or SQP iteration
 float64 avg_rate                  # R_ave [bits/s/Hz] of the current iterate

@@ -20,7 +20,7 @@ def test_dynamic_plan_meets_every_constraint(scn, scheme):
 def test_p1_plan_at_a_high_threshold_meets_every_constraint():
     """-25 dBm (15 dB above the quick scenario's): the planner finds a plan that meets the gain at
     every grid point with its own beams, not one it marks infeasible (measured: +0.47 dB, 21 s at
-    load 5; -15 dBm plans too, +0.008 dB, but in 103 s: ros2_ws/src/isac_planner/README.md)."""
+    load 5; -15 dBm plans too, +0.008 dB, but in 103 s: docs/BENCHMARKS.md)."""
     check_plan_meets_every_constraint(quick_scenario(-25.0), 'P1', -25.0)
 
 

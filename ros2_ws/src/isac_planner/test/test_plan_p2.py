@@ -30,7 +30,7 @@ def test_p2_plan_with_the_real_beamformer_is_flyable(scn):
 def test_p2_plan_at_a_high_threshold_is_flyable():
     """-25 dBm (15 dB above the quick scenario's): a plan that meets every constraint on the grid
     and, re-integrated at 1 ms, holds the gain with its beams, the rotor envelope and the waypoints
-    (measured: +0.11 dB, 39 s at load 5; -15 dBm in 176 s: ros2_ws/src/isac_planner/README.md)."""
+    (measured: +0.11 dB, 39 s at load 5; -15 dBm in 176 s: docs/BENCHMARKS.md)."""
     scn = quick_scenario(-25.0)
     check_plan_meets_every_constraint(scn, 'P2', -25.0)
     assert_flyable(scn, planned('P2', -25.0)[0])
