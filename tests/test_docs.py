@@ -24,6 +24,13 @@ GENERATED = ('ros2_ws/install', 'ros2_ws/build', 'ros2_ws/log', '.venv', 'out/')
 PACKAGE_DIRS = {'config', 'test', 'msg', 'srv', 'resource'}
 
 
+def heading_anchors(text: str) -> set[str]:
+    """The anchors GitHub gives a document's headings: lower case, punctuation dropped, spaces as
+    hyphens (``## `isac mission` `` -> ``isac-mission``)."""
+    heads = re.findall(r'^#{1,6} +(.+?) *$', FENCE.sub('', text), flags=re.M)
+    return {re.sub(r'[^\w\- ]', '', h.lower()).replace(' ', '-') for h in heads}
+
+
 def _top_level() -> set[str]:
     return {p.name for p in ROOT.iterdir() if not p.name.startswith('.')}
 
@@ -77,10 +84,13 @@ def test_readme_is_short() -> None:
 def test_every_relative_link_exists(doc: Path) -> None:
     missing = []
     for target in LINK.findall(doc.read_text()):
-        if re.match(r'^[a-z][a-z0-9+.\-]*:', target) or target.startswith('#'):
-            continue                                   # https:, mailto:, an anchor in the same file
-        path = target.split('#', 1)[0]
-        if not (doc.parent / path).exists():
+        if re.match(r'^[a-z][a-z0-9+.\-]*:', target):
+            continue                                   # https:, mailto:
+        if target.startswith('#'):
+            target = doc.name + target                 # an anchor in the same file
+        path, _, anchor = target.partition('#')
+        dest = doc.parent / path
+        if not dest.exists() or (anchor and dest.suffix == '.md' and anchor not in heading_anchors(dest.read_text())):
             missing.append(target)
     assert not missing, f'{doc.relative_to(ROOT)}: links to nothing: {missing}'
 
@@ -105,6 +115,8 @@ def test_the_path_check_can_fail() -> None:
     assert path_exists('tests/test_config.py', top) is False
     assert path_exists('no_such_module.py', top) is False
     assert path_exists('/isac/scenario', top) is None and path_exists('bits/s/Hz', top) is None
+    assert {'isac-mission', 'tools-in-tools', 'with-a-full-ros-2-install'} <= heading_anchors(
+        '## `isac mission`\n## Tools in `tools/`\n## With a full ROS 2 install\n')
 
 
 def test_metrics_doc_lists_every_field_with_its_unit() -> None:
