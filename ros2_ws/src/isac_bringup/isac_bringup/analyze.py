@@ -3,8 +3,9 @@
 The bag is read with rosbags' AnyReader using only the message definitions stored in it,
 so bags from other machines or versions open without this project's types. DIR defaults
 to the bag's parent directory (``isac mission --out DIR`` records ``DIR/bag``). Writes
-``DIR/figures/*.png`` then ``DIR/metrics.json`` (last, atomically: a metrics.json exists
-only for a finished analysis). A bag left unclosed by a killed recorder is analysed from
+``DIR/figures/*.csv`` (every plotted series), the figures drawn from those CSVs alone
+(``DIR/figures/*.png|pdf|svg``, ``flight.gif``; ``isac figures DIR`` redraws them), then
+``DIR/metrics.json`` (last, atomically: a metrics.json exists only for a finished analysis). A bag left unclosed by a killed recorder is analysed from
 its flushed part (repaired into a temporary copy; the original is not modified).
 
 Exit codes: 0 done (possibly with ``warnings`` in metrics.json and nulls for what the bag
@@ -188,12 +189,13 @@ def analyze(bag: Path, out: Path, force: bool = False) -> dict[str, Any]:
     metrics = compute(data)
     metrics['bag'] = str(bag.resolve())
     add_provenance(metrics, bag)
+    # every plotted series to CSV first, then the figures from those CSVs alone (as `isac figures`)
+    from .figure_data import write_figure_data
+    data_files = write_figure_data(data, metrics, in_force, out / 'figures')
     from .plots import make_figures  # matplotlib only once the input is known to be good
-    figures = make_figures(data, metrics, out / 'figures')
-    from .animation import mission_figures
-    figures += mission_figures(in_force, data, metrics, out / 'figures')   # beam_map.png, flight.gif
+    figures = make_figures(out / 'figures', warnings=metrics['warnings'])
     metrics['figures'] = [str(p.relative_to(out)) for p in figures if p.suffix == '.png']
-    metrics['data_files'] = [str(p.relative_to(out)) for p in sorted((out / 'figures').glob('*.csv'))]
+    metrics['data_files'] = sorted(str(p.relative_to(out)) for p in data_files)
     metrics['units'] = units_map()
     _write_json_atomic(out / 'metrics.json', metrics)
     return metrics

@@ -12,6 +12,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'mission': ('isac_bringup.mission', 'plan, fly and record a mission; write metrics and figures'),
     'beamform': ('isac_beamformer.cli', 'solve the beamforming of one slot at one position'),
     'analyze': ('isac_bringup.analyze', 'metrics.json and figures from a recorded mission bag'),
+    'figures': ('isac_bringup.figures', 'redraw a mission\'s figures from its CSVs alone (--style paper)'),
     'sweep': ('isac_bringup.sweep', 'average rate vs sensing threshold over schemes (paper Fig. 9)'),
     'study': ('isac_bringup.study', 'Monte-Carlo over disturbance seeds: schemes x beam modes, table + figures'),
     'compare': ('isac_bringup.compare', 'paper Figs. 5, 6, 8 from several mission runs'),

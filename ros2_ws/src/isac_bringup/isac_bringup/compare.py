@@ -42,6 +42,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     ap.add_argument('runs', nargs='+', metavar='RUN',
                     help='mission output directories, bag directories or .mcap/.db3 files')
     ap.add_argument('--out', default='out/compare', help='output directory (figures/, comparison.json, results.md)')
+    ap.add_argument('--style', choices=('default', 'paper'), default='default',
+                    help='figure style (isac_bringup.plots): paper draws no titles')
     args = ap.parse_args(argv)
     from isac_bringup.analyze import AnalysisError, load_mission
     from isac_bringup.bag_io import BagError, bag_directory
@@ -68,7 +70,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     out = Path(args.out)
     try:
         (out / 'figures').mkdir(parents=True, exist_ok=True)
-        files = draw(runs, out / 'figures')
+        files = draw(runs, out / 'figures', args.style)
         from isac_bringup.animation import compare_figures   # the runs' flights side by side (GIF)
         files += compare_figures([(bag_directory(Path(r)), d, m) for d, m, r, _ in runs], out / 'figures')
         table = [{k: m.get(k) for k in HEADLINE} | {'run': r, 'beam_mode': bm} for _, m, r, bm in runs]
@@ -86,12 +88,13 @@ def main(argv: Optional[list[str]] = None) -> int:
     return 0
 
 
-def draw(runs: list[tuple[Any, dict, str, Optional[str]]], outdir: Path) -> list[Path]:
-    """The comparison figures of ``runs`` (data, metrics, name, beam mode) into ``outdir``."""
+def draw(runs: list[tuple[Any, dict, str, Optional[str]]], outdir: Path, style_name: str = 'default') -> list[Path]:
+    """The comparison figures of ``runs`` (data, metrics, name, beam mode) into ``outdir``
+    (``style_name`` ``paper``: without titles)."""
     import matplotlib.pyplot as plt
 
     from isac_bringup.metrics import FIG8_POINT, actual_margins, fig8_targets, mission_time, time_alignment, to_dbm
-    from isac_bringup.plots import COLUMN_W, PALETTE, SCHEME_STYLE, save, style, write_csv
+    from isac_bringup.plots import COLUMN_W, PALETTE, SCHEME_STYLE, save, set_title, style, write_csv
     extra = [PALETTE['purple'], PALETTE['sky'], PALETTE['orange'], PALETTE['black']]
     order = sorted(range(len(runs)), key=lambda i: (DRAW_ORDER.get(runs[i][1].get('scheme'), 3), i))
     styles = {}
@@ -127,12 +130,12 @@ def draw(runs: list[tuple[Any, dict, str, Optional[str]]], outdir: Path) -> list
     def map_done(fig: Any, ax: Any, title: str, cols: dict[str, Any], csv_name: str, png_name: str) -> list[Path]:
         """A trajectory map: the scene, the title, the legend below; its data (CSV) and files."""
         scene(ax)
-        ax.set_title(title)
+        set_title(ax, title)
         fig.legend(loc='outside lower center', ncol=3, frameon=False)
         write_csv(outdir / csv_name, cols)
         return save(fig, outdir / png_name)
 
-    with style():
+    with style(style_name):
         # Fig. 5: planned trajectories
         fig, ax = plt.subplots(figsize=(COLUMN_W, 3.4))
         cols: dict[str, Any] = {}
@@ -179,7 +182,7 @@ def draw(runs: list[tuple[Any, dict, str, Optional[str]]], outdir: Path) -> list
         ax.set_xlabel('mission time [s]')
         ax.set_ylabel('received beam-pattern gain [dBm]')
         where = (f'target {target[0]} at ({target[1][0]:g}, {target[1][1]:g}) m' if target is not None else 'target')
-        ax.set_title(f'Gain at {where},\nnearest the Fig. 8 point ({FIG8_POINT[0]:g}, {FIG8_POINT[1]:g}) m '
+        set_title(ax, f'Gain at {where},\nnearest the Fig. 8 point ({FIG8_POINT[0]:g}, {FIG8_POINT[1]:g}) m '
                      '(paper Fig. 8)')
         ax.legend(loc='best', frameon=True, framealpha=0.8)
         write_csv(outdir / 'fig8_beam_pattern_gain.csv', cols)
@@ -201,7 +204,7 @@ def draw(runs: list[tuple[Any, dict, str, Optional[str]]], outdir: Path) -> list
         ax.axhline(0.0, color=PALETTE['black'], lw=0.8, label='$\\Theta_{th}$ (0 dB)')
         ax.set_xlabel('mission time [s]')
         ax.set_ylabel('worst-target margin [dB]')
-        ax.set_title('Worst-target sensing margin (shaded: below $\\Theta_{th}$)')
+        set_title(ax, 'Worst-target sensing margin (shaded: below $\\Theta_{th}$)')
         ax.legend(loc='best', frameon=True, framealpha=0.8)
         write_csv(outdir / 'worst_margin.csv', cols)
         made += save(fig, outdir / 'worst_margin.png')

@@ -1,31 +1,39 @@
-"""The figures of one recorded mission (matplotlib, Agg; no display needed).
+"""The figures' one style, and the figures of one recorded mission drawn from its CSVs
+(matplotlib, Agg; no display needed).
 
-Every figure is written as PNG (300 dpi), PDF and SVG, sized for one column of a
-two-column paper (3.5 in wide), in the Okabe-Ito colour-blind-safe palette with markers,
-and every plotted series is written next to it as CSV (``<figure>*.csv``, one header
-line naming each column with its unit) so it can be redrawn. Users and targets are
-numbered from 0, as in metrics.json. Time axes are mission time (s from plan start) with
-the slot boundaries drawn as thin grey lines.
+Style (every figure of the project: mission, compare, sweep, study): Okabe-Ito colour-blind-safe
+palette with a marker per series, 8 pt text, constrained layout, one column of a two-column
+paper wide (3.5 in; the beam map two columns, 7.16 in), written by :func:`save` as PNG
+(300 dpi), PDF and SVG with TrueType (Type 42) fonts in the PDF (no Type 3: journals'
+checkers refuse them) and text kept as text in the SVG; heat maps are rasterized inside the
+PDF and SVG (at 300 dpi). ``style('paper')`` draws the same figures without titles (the
+caption is the paper's); panel labels that say which instant a panel shows stay.
+
+The mission figures are drawn only from the CSVs of ``OUT/figures`` (written by
+:func:`isac_bringup.figure_data.write_figure_data`), by ``isac analyze``/``isac mission``
+and by ``isac figures OUT`` alike. Users and targets are numbered from 0, as in metrics.json.
+Time axes are mission time (s from plan start) with the slot boundaries drawn as thin grey lines.
 
 - ``trajectory``: planned and actual trajectories, users, targets, start, goal, the
   paper's Fig. 8 point and the worst target (paper Figs. 5 and 6).
 - ``sensing_margin``: the worst-target margin min_j 10 log10(Theta_r,j / Theta_j^th) over
   time, actual and planned, the envelope of every target's margin, the violation
-  intervals shaded and labelled with their targets.
+  intervals shaded and labelled with their targets, the worst point annotated below it.
 - ``beam_gain``: received beam-pattern gain at the target nearest the Fig. 8 point
   (500, 600) m, actual and planned, with Theta_th (paper Fig. 8).
 - ``user_rates``: weighted sum rate in flight and along the plan (the series whose mean is
   ``planned_avg_rate``), and every user's rate as a heat map (a zero-rate user is a row of
   the lowest colour and is labelled).
 - ``tracking_error``: |actual - planned| in mm on a log axis.
+- ``beam_map``: the eq. (12) gain on the ground at the worst-margin instant (first, named)
+  and three others; ``flight.gif`` the same over the flight (:mod:`isac_bringup.animation`).
 A figure whose data is missing is skipped (metrics.json's warnings say what is missing).
 """
 from __future__ import annotations
 
-import csv
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import matplotlib
 
@@ -33,70 +41,83 @@ matplotlib.use('Agg')  # headless: set before pyplot is imported
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .metrics import (FIG8_POINT, MissionData, actual_margins, mission_time, planned_gain_series,  # noqa: E402
-                      planned_margins, planned_rate_series, to_dbm, tracking_error)
+from .figure_data import FigureData, write_csv  # noqa: E402,F401 - write_csv: the figures' CSV writer
+from .metrics import FIG8_POINT  # noqa: E402
 
 # Okabe & Ito (2008): distinguishable with every common colour-vision deficiency
 PALETTE = {'black': '#000000', 'orange': '#E69F00', 'sky': '#56B4E9', 'green': '#009E73',
            'yellow': '#F0E442', 'blue': '#0072B2', 'vermillion': '#D55E00', 'purple': '#CC79A7'}
 SCHEME_STYLE = {'P0': (PALETTE['vermillion'], 'o', '-'), 'P1': (PALETTE['blue'], 's', '--'),
                 'P2': (PALETTE['green'], '^', '-.')}
-COLUMN_W = 3.5      # in: one column of a two-column paper
+COLUMN_W = 3.5          # in: one column of a two-column paper (IEEE)
+TWO_COLUMN_W = 7.16     # in: both columns
 FORMATS = ('png', 'pdf', 'svg')
+DPI = 300               # PNG, and the rasterized heat maps inside PDF/SVG
+STYLES = ('default', 'paper')
 ACTUAL, PLANNED, LIMIT = PALETTE['blue'], PALETTE['orange'], PALETTE['vermillion']
+FONTS = {'pdf.fonttype': 42, 'ps.fonttype': 42,   # TrueType in PDF/PS, never Type 3
+         'svg.fonttype': 'none'}                   # SVG text stays text
 STYLE = {'font.size': 8, 'axes.titlesize': 8, 'axes.labelsize': 8, 'legend.fontsize': 7,
          'xtick.labelsize': 7, 'ytick.labelsize': 7, 'lines.linewidth': 1.0, 'lines.markersize': 3.5,
          'axes.grid': True, 'grid.alpha': 0.3, 'figure.constrained_layout.use': True,
-         'svg.fonttype': 'none'}   # constrained layout: one draw per file (a tight bbox draws twice)
+         'savefig.dpi': DPI, **FONTS}   # constrained layout: one draw per file (a tight bbox draws twice)
+_current = ['default']
 
 
 @contextmanager
-def style() -> Iterator[None]:
-    with plt.rc_context(STYLE):
-        yield
+def style(name: str | None = None) -> Iterator[None]:
+    """The figures' rcParams; under ``'paper'`` :func:`set_title`/:func:`suptitle` draw nothing.
+    Without a name, the style in force (``default`` outside any)."""
+    name = _current[0] if name is None else name
+    if name not in STYLES:
+        raise ValueError(f'unknown figure style {name!r} (one of {", ".join(STYLES)})')
+    before = _current[0]
+    _current[0] = name
+    try:
+        with plt.rc_context(STYLE):
+            yield
+    finally:
+        _current[0] = before
+
+
+def titled() -> bool:
+    """Whether the current style draws titles (not under ``paper``)."""
+    return _current[0] != 'paper'
+
+
+def set_title(ax: Any, text: str, **kw: Any) -> None:
+    if titled():
+        ax.set_title(text, **kw)
+
+
+def suptitle(fig: Any, text: str, **kw: Any) -> None:
+    if titled():
+        fig.suptitle(text, **kw)
 
 
 def save(fig: Any, path: Path) -> list[Path]:
-    """``path`` (.png) and its .pdf and .svg; returns all three."""
+    """``path`` (.png) and its .pdf and .svg (Type 42 fonts, 300 dpi); closes ``fig``; returns all three."""
     out = []
-    for ext in FORMATS:
-        p = path.with_suffix('.' + ext)
-        fig.savefig(p, dpi=300 if ext == 'png' else None)
-        out.append(p)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with plt.rc_context(FONTS):   # also for callers drawing outside style()
+        for ext in FORMATS:
+            p = path.with_suffix('.' + ext)
+            fig.savefig(p, dpi=DPI)
+            out.append(p)
     plt.close(fig)
     return out
 
 
-def write_csv(path: Path, columns: dict[str, Any]) -> Path:
-    """Equal-length columns (shorter ones padded empty) with a header naming each column."""
-    cols = {k: np.asarray(v).ravel() if np.ndim(v) else np.asarray([v]) for k, v in columns.items()}
-    n = max((len(v) for v in cols.values()), default=0)
-    with open(path, 'w', newline='') as fh:
-        w = csv.writer(fh)
-        w.writerow(list(cols))
-        for i in range(n):
-            w.writerow([_cell(v[i]) if i < len(v) else '' for v in cols.values()])
-    return path
-
-
-def _cell(x: Any) -> str:
-    if isinstance(x, (float, np.floating)):
-        return '' if not np.isfinite(x) else format(float(x), '.10g')
-    return str(x.item() if isinstance(x, np.generic) else x)
-
-
-def _title(m: dict[str, Any], what: str) -> str:
-    scheme = m.get('scheme') or '?'
-    th = m.get('theta_th_dbm')
-    th_s = f', $\\Theta_{{th}}$ = {th:.1f} dBm' if isinstance(th, float) else ''
+def _title(fd: FigureData, what: str) -> str:
+    scheme = fd.notes.get('scheme') or '?'
+    th = fd.note('theta_th_dbm')
+    th_s = f', $\\Theta_{{th}}$ = {th:.1f} dBm' if th is not None else ''
     return f'{what} ({scheme}{th_s})'
 
 
-def slot_lines(ax: Any, data: MissionData) -> None:
+def slot_lines(ax: Any, fd: FigureData) -> None:
     """Thin grey lines at the slot boundaries (plan time = mission time)."""
-    if data.schedule is None or not len(data.schedule['start']):
-        return
-    for t in np.r_[data.schedule['start'], data.schedule['end'][-1:]]:
+    for t in fd.slot_edges():
         ax.axvline(t, color='0.6', lw=0.4, ls=':', zorder=0)
 
 
@@ -104,222 +125,231 @@ def _every(n: int) -> int:
     return max(1, n // 12)
 
 
-def trajectory(data: MissionData, m: dict[str, Any], path: Path) -> list[Path]:
-    if data.waypoints is None and data.odometry is None:
-        return []
-    scn = data.scenario
-    with style():
-        fig, ax = plt.subplots(figsize=(COLUMN_W, 3.4))
-        if data.waypoints is not None:
-            p = data.waypoints['position']
-            ax.plot(p[:, 0], p[:, 1], ls='--', color=PLANNED, marker='o', markevery=_every(len(p)),
-                    label='planned', zorder=2)
-            write_csv(path.with_name('trajectory_planned.csv'),
-                      {'t_s': data.waypoints['t'], 'x_m': p[:, 0], 'y_m': p[:, 1], 'z_m': p[:, 2]})
-        if data.odometry is not None:
-            q = data.odometry.values['position']
-            t0 = float(m['time_alignment']['plan_start_sim_time_s'])
-            ax.plot(q[:, 0], q[:, 1], ls='-', color=ACTUAL, marker='x', markevery=_every(len(q)),
-                    label='actual', zorder=3)
-            write_csv(path.with_name('trajectory_actual.csv'),
-                      {'t_s': mission_time(data.odometry.stamp_s, t0), 'x_m': q[:, 0], 'y_m': q[:, 1],
-                       'z_m': q[:, 2]})
-        if scn is not None:
-            u, tg = scn['users'], scn['targets']
-            if len(u):
-                ax.scatter(u[:, 0], u[:, 1], marker='^', s=22, color=PALETTE['green'], label='users', zorder=4)
-                for k, (x, y) in enumerate(u[:, :2]):
-                    ax.annotate(f'u{k}', (x, y), xytext=(2, 2), textcoords='offset points', fontsize=6)
-            if len(tg):
-                ax.scatter(tg[:, 0], tg[:, 1], marker='+', s=14, color=PALETTE['black'], lw=0.7,
-                           label='targets', zorder=4)
-                w = (m.get('worst_target') or {}).get('index')
-                if w is not None and w < len(tg):
-                    ax.scatter([tg[w, 0]], [tg[w, 1]], marker='o', s=40, facecolors='none',
-                               edgecolors=LIMIT, label=f'worst target {w}', zorder=5)
-            ax.scatter([FIG8_POINT[0]], [FIG8_POINT[1]], marker='D', s=18, facecolors='none',
-                       edgecolors=PALETTE['purple'], label=f'Fig. 8 point ({FIG8_POINT[0]:g}, {FIG8_POINT[1]:g})',
-                       zorder=5)
-            ax.scatter(*scn['start'][:2], marker='s', s=22, color=PALETTE['black'], label='start', zorder=5)
-            ax.scatter(*scn['goal'][:2], marker='*', s=45, color=PALETTE['black'], label='goal', zorder=5)
-        ax.set_xlabel('x [m]')
-        ax.set_ylabel('y [m]')
-        ax.set_aspect('equal', adjustable='datalim')
-        # below the axes: a closed trajectory leaves no free corner inside them
-        fig.legend(loc='outside lower center', ncol=3, frameon=False)
-        ax.set_title(_title(m, 'Trajectories'))
-        return save(fig, path)
+def trajectory(fd: FigureData) -> Any:
+    plan, flown = fd.table('trajectory_planned.csv'), fd.table('trajectory_actual.csv')
+    if plan is None and flown is None:
+        return None
+    fig, ax = plt.subplots(figsize=(COLUMN_W, 3.4))
+    if plan is not None:
+        ax.plot(plan['x_m'], plan['y_m'], ls='--', color=PLANNED, marker='o', markevery=_every(len(plan['x_m'])),
+                label='planned', zorder=2)
+    if flown is not None:
+        ax.plot(flown['x_m'], flown['y_m'], ls='-', color=ACTUAL, marker='x', markevery=_every(len(flown['x_m'])),
+                label='actual', zorder=3)
+    if fd.table('scene.csv') is not None:
+        u, tg = fd.points('user'), fd.points('target')
+        if len(u):
+            ax.scatter(u[:, 0], u[:, 1], marker='^', s=22, color=PALETTE['green'], label='users', zorder=4)
+            for k, (x, y) in enumerate(u[:, :2]):
+                ax.annotate(f'u{k}', (x, y), xytext=(2, 2), textcoords='offset points', fontsize=6)
+        if len(tg):
+            ax.scatter(tg[:, 0], tg[:, 1], marker='+', s=14, color=PALETTE['black'], lw=0.7,
+                       label='targets', zorder=4)
+            w = fd.note('worst_target_index')
+            if w is not None and int(w) < len(tg):
+                w = int(w)
+                ax.scatter([tg[w, 0]], [tg[w, 1]], marker='o', s=40, facecolors='none',
+                           edgecolors=LIMIT, label=f'worst target {w}', zorder=5)
+        ax.scatter([FIG8_POINT[0]], [FIG8_POINT[1]], marker='D', s=18, facecolors='none',
+                   edgecolors=PALETTE['purple'], label=f'Fig. 8 point ({FIG8_POINT[0]:g}, {FIG8_POINT[1]:g})',
+                   zorder=5)
+        for kind, mk, s in (('start', 's', 22), ('goal', '*', 45)):
+            p = fd.points(kind)
+            if len(p):
+                ax.scatter(p[:1, 0], p[:1, 1], marker=mk, s=s, color=PALETTE['black'], label=kind, zorder=5)
+    ax.set_xlabel('x [m]')
+    ax.set_ylabel('y [m]')
+    ax.set_aspect('equal', adjustable='datalim')
+    # below the axes: a closed trajectory leaves no free corner inside them
+    fig.legend(loc='outside lower center', ncol=3, frameon=False)
+    set_title(ax, _title(fd, 'Trajectories'))
+    return fig
 
 
-def sensing_margin(data: MissionData, m: dict[str, Any], t0: float, path: Path) -> list[Path]:
-    am = actual_margins(data, t0)
-    if am is None:
-        return []
-    t, mar = am
-    worst = mar.min(axis=1)
-    wj = mar.argmin(axis=1)
-    cols: dict[str, Any] = {'t_s': t, 'worst_margin_db': worst, 'worst_target': wj,
-                            'violated': (worst < 0).astype(int)}
-    for j in range(mar.shape[1]):
-        cols[f'margin_db_target_{j}'] = mar[:, j]
-    write_csv(path.with_name('sensing_margin.csv'), cols)
-    pm = planned_margins(data)
-    intervals = m.get('violation_intervals') or []
-    write_csv(path.with_name('sensing_violations.csv'), {
-        'start_s': [iv['start_s'] for iv in intervals], 'end_s': [iv['end_s'] for iv in intervals],
-        'targets': [' '.join(str(j) for j in iv['targets']) for iv in intervals],
-        'min_margin_db': [iv['min_margin_db'] for iv in intervals],
-        'in_plan': [iv.get('in_plan') for iv in intervals]})
-    with style():
-        fig, ax = plt.subplots(figsize=(COLUMN_W, 2.5))
-        slot_lines(ax, data)
-        ax.fill_between(t, mar.min(axis=1), mar.max(axis=1), color=PALETTE['sky'], alpha=0.25, lw=0,
-                        label=f'envelope, {mar.shape[1]} targets')
-        for iv in intervals:
-            ax.axvspan(iv['start_s'], iv['end_s'], color=LIMIT, alpha=0.18, lw=0)
-        if intervals:
-            ax.plot([], [], color=LIMIT, alpha=0.4, lw=4, label='below $\\Theta_{th}$ in flight')
-        if pm is not None:
-            tp, mp, method = pm
-            pw = mp.min(axis=1)
-            write_csv(path.with_name('sensing_margin_planned.csv'),
-                      {'t_s': tp, 'planned_worst_margin_db': pw, 'planned_worst_target': mp.argmin(axis=1),
-                       **{f'planned_margin_db_target_{j}': mp[:, j] for j in range(mp.shape[1])}})
-            ax.plot(tp, pw, color=PLANNED, ls='--', marker='s', markevery=_every(len(tp)),
-                    label='worst, planned' + (' (slot design)' if method == 'slot_design' else ''))
-        ax.plot(t, worst, color=ACTUAL, marker='o', markevery=_every(len(t)), label='worst, actual')
-        ax.axhline(0.0, color=PALETTE['black'], lw=0.8, label='$\\Theta_{th}$ (0 dB)')
-        w = m.get('worst_target') or {}
-        if w.get('time_s') is not None:
-            ax.annotate(f"target {w['index']}: {w['margin_db']:+.2f} dB\nat t = {w['time_s']:.2f} s",
-                        (w['time_s'], w['margin_db']), xytext=(10, 6), textcoords='offset points', fontsize=6,
-                        va='bottom', ha='left', arrowprops={'arrowstyle': '-', 'lw': 0.5},
-                        bbox={'boxstyle': 'round,pad=0.2', 'fc': 'white', 'ec': 'none', 'alpha': 0.8})
-        lo, hi = ax.get_ylim()
-        for iv in intervals:
-            ax.text(0.5 * (iv['start_s'] + iv['end_s']), hi, 'T' + ','.join(str(j) for j in iv['targets']),
-                    ha='center', va='bottom', fontsize=5.5, color=LIMIT, clip_on=False)
-        ax.set_xlabel('mission time [s]')
-        ax.set_ylabel('gain margin [dB]')
-        fig.legend(loc='outside lower center', ncol=2, frameon=False)
-        ax.set_title(_title(m, 'Worst-target sensing margin'), pad=9)
-        return save(fig, path)
+def sensing_margin(fd: FigureData) -> Any:
+    tab = fd.table('sensing_margin.csv')
+    if tab is None or not len(tab['t_s']):
+        return None
+    t, worst, mar = tab['t_s'], tab['worst_margin_db'], fd.columns('sensing_margin.csv', 'margin_db_target_')
+    viol = fd.text('sensing_violations.csv') or {'start_s': [], 'end_s': [], 'targets': []}
+    intervals = [(float(a), float(b), s.split()) for a, b, s in zip(viol['start_s'], viol['end_s'], viol['targets'])]
+    fig, ax = plt.subplots(figsize=(COLUMN_W, 2.5))
+    slot_lines(ax, fd)
+    ax.fill_between(t, mar.min(axis=1), mar.max(axis=1), color=PALETTE['sky'], alpha=0.25, lw=0,
+                    label=f'envelope, {mar.shape[1]} targets')
+    for a, b, _ in intervals:
+        ax.axvspan(a, b, color=LIMIT, alpha=0.18, lw=0)
+    if intervals:
+        ax.plot([], [], color=LIMIT, alpha=0.4, lw=4, label='below $\\Theta_{th}$ in flight')
+    plan = fd.table('sensing_margin_planned.csv')
+    if plan is not None:
+        tp = plan['t_s']
+        design = fd.notes.get('planned_gain_method') == 'slot_design'
+        ax.plot(tp, plan['planned_worst_margin_db'], color=PLANNED, ls='--', marker='s', markevery=_every(len(tp)),
+                label='worst, planned' + (' (slot design)' if design else ''))
+    ax.plot(t, worst, color=ACTUAL, marker='o', markevery=_every(len(t)), label='worst, actual', gid='worst-actual')
+    ax.axhline(0.0, color=PALETTE['black'], lw=0.8, label='$\\Theta_{th}$ (0 dB)')
+    lo, hi = ax.get_ylim()
+    wt, wm, wj = fd.note('worst_target_time_s'), fd.note('worst_target_margin_db'), fd.note('worst_target_index')
+    if wt is not None and wm is not None and wj is not None:
+        # the worst point is the curve's minimum: its note goes below it, in room made under the
+        # curve, so it covers no part of it (on the side of the axis with more room)
+        ax.set_ylim(lo - 0.45 * (hi - lo), hi)
+        right = wt > 0.5 * (t.min() + t.max())
+        ax.annotate(f'target {int(wj)}: {wm:+.2f} dB at t = {wt:.2f} s', (wt, wm), xytext=(0, -9),
+                    textcoords='offset points', fontsize=6, va='top', ha='right' if right else 'left',
+                    arrowprops={'arrowstyle': '-', 'lw': 0.5}, gid='worst-note',
+                    bbox={'boxstyle': 'round,pad=0.2', 'fc': 'white', 'ec': 'none', 'alpha': 0.8})
+    for a, b, js in intervals:
+        ax.text(0.5 * (a + b), 1.0, 'T' + ','.join(js), transform=ax.get_xaxis_transform(),
+                ha='center', va='bottom', fontsize=5.5, color=LIMIT, clip_on=False)
+    ax.set_xlabel('mission time [s]')
+    ax.set_ylabel('gain margin [dB]')
+    fig.legend(loc='outside lower center', ncol=2, frameon=False)
+    set_title(ax, _title(fd, 'Worst-target sensing margin'), pad=9)
+    return fig
 
 
-def beam_gain(data: MissionData, m: dict[str, Any], t0: float, path: Path) -> list[Path]:
-    g = data.gains
-    if g is None or not len(g):
-        return []
-    j = m.get('fig8_target')
-    if j is None or j >= g.values['gains'].shape[1]:
-        j = int(np.argmin(g.values['gains'].min(axis=0)))  # no scenario: the weakest target
-    t = mission_time(g.stamp_s, t0)
-    gd = to_dbm(g.values['gains'][:, j])
-    thd = to_dbm(g.values['thresholds'][:, j])
-    write_csv(path.with_name('beam_gain.csv'), {'t_s': t, f'gain_dbm_target_{j}': gd, 'threshold_dbm': thd})
-    pos = ''
-    if data.scenario is not None and j < len(data.scenario['targets']):
-        x, y = data.scenario['targets'][j, :2]
-        pos = f' at ({x:g}, {y:g}) m'
-    with style():
-        fig, ax = plt.subplots(figsize=(COLUMN_W, 2.4))
-        slot_lines(ax, data)
-        pg = planned_gain_series(data)
-        if pg is not None and pg[1].shape[1] > j:
-            tp, gp, method = pg
-            write_csv(path.with_name('beam_gain_planned.csv'), {'t_s': tp, f'planned_gain_dbm_target_{j}': to_dbm(gp[:, j])})
-            ax.plot(tp, to_dbm(gp[:, j]), color=PLANNED, ls='--', marker='s', markevery=_every(len(tp)),
-                    label='planned' + (' (slot design points)' if method == 'slot_design' else ''))
-        ax.plot(t, gd, color=ACTUAL, marker='o', markevery=_every(len(t)), label='actual')
-        ax.plot(t, thd, color=PALETTE['black'], lw=0.8, label='$\\Theta_{th}$')
-        ax.set_xlabel('mission time [s]')
-        ax.set_ylabel('received beam-pattern gain [dBm]')
-        ax.legend(loc='best', frameon=True, framealpha=0.8)
-        tied = m.get('fig8_tied_targets') or []
-        tie = f'; tied: {", ".join(str(k) for k in tied)}' if len(tied) > 1 else ''
-        ax.set_title(_title(m, f'Gain at target {j}{pos}') +
-                     f'\nnearest the Fig. 8 point ({FIG8_POINT[0]:g}, {FIG8_POINT[1]:g}) m{tie}')
-        return save(fig, path)
+def beam_gain(fd: FigureData) -> Any:
+    tab = fd.table('beam_gain.csv')
+    if tab is None or not len(tab['t_s']):
+        return None
+    key = next(k for k in tab if k.startswith('gain_dbm_target_'))
+    j = int(key.rsplit('_', 1)[1])
+    t, gd, thd = tab['t_s'], tab[key], tab['threshold_dbm']
+    tg = fd.points('target')
+    pos = f' at ({tg[j, 0]:g}, {tg[j, 1]:g}) m' if j < len(tg) else ''
+    fig, ax = plt.subplots(figsize=(COLUMN_W, 2.4))
+    slot_lines(ax, fd)
+    plan = fd.table('beam_gain_planned.csv')
+    if plan is not None:
+        design = fd.notes.get('planned_gain_method') == 'slot_design'
+        ax.plot(plan['t_s'], plan[f'planned_gain_dbm_target_{j}'], color=PLANNED, ls='--', marker='s',
+                markevery=_every(len(plan['t_s'])), label='planned' + (' (slot design points)' if design else ''))
+    ax.plot(t, gd, color=ACTUAL, marker='o', markevery=_every(len(t)), label='actual')
+    ax.plot(t, thd, color=PALETTE['black'], lw=0.8, label='$\\Theta_{th}$')
+    ax.set_xlabel('mission time [s]')
+    ax.set_ylabel('received beam-pattern gain [dBm]')
+    ax.legend(loc='best', frameon=True, framealpha=0.8)
+    tied = fd.note_ints('fig8_tied_targets')
+    tie = f'; tied: {", ".join(str(k) for k in tied)}' if len(tied) > 1 else ''
+    set_title(ax, _title(fd, f'Gain at target {j}{pos}') +
+              f'\nnearest the Fig. 8 point ({FIG8_POINT[0]:g}, {FIG8_POINT[1]:g}) m{tie}')
+    return fig
 
 
-def user_rates(data: MissionData, m: dict[str, Any], t0: float, path: Path) -> list[Path]:
-    r = data.rates
-    if r is None or not len(r):
-        return []
-    t = mission_time(r.stamp_s, t0)
-    ur = r.values['user_rates']
-    write_csv(path.with_name('user_rates.csv'),
-              {'t_s': t, 'weighted_sum_rate_bps_hz': r.values['wsr'],
-               **{f'rate_bps_hz_user_{k}': ur[:, k] for k in range(ur.shape[1])}})
-    prs = planned_rate_series(data)
-    with style():
-        fig, (ax, hm) = plt.subplots(2, 1, figsize=(COLUMN_W, 3.6), sharex=True,
-                                     gridspec_kw={'height_ratios': [1.2, 1.0]})
-        slot_lines(ax, data)
-        ra = m.get('actual_avg_rate')
-        ax.plot(t, r.values['wsr'], color=ACTUAL, marker='o', markevery=_every(len(t)),
-                label='actual' + (f', $R_{{ave}}$ = {ra:.2f}' if ra is not None else ''))
-        if prs is not None:
-            tp, wp, urp, method = prs
-            cols = {'t_s': tp, 'planned_weighted_sum_rate_bps_hz': wp}
-            if urp is not None and urp.ndim == 2:
-                cols.update({f'planned_rate_bps_hz_user_{k}': urp[:, k] for k in range(urp.shape[1])})
-            write_csv(path.with_name('user_rates_planned.csv'), cols)
-            rp = m.get('planned_avg_rate')
-            ax.plot(tp, wp, color=PLANNED, ls='--', marker='s', markevery=_every(len(tp)),
-                    label='planned along the plan' + (f', $R_{{ave}}$ = {rp:.2f}' if rp is not None else ''))
-        ax.set_ylabel('weighted sum rate\n[bits/s/Hz]')
-        ax.legend(loc='lower center', bbox_to_anchor=(0.5, 1.0), ncol=1, frameon=False)   # above: no data hidden
-        fig.suptitle(_title(m, 'Rates'), fontsize=8)
-        edges = np.r_[t[0], 0.5 * (t[1:] + t[:-1]), t[-1]] if len(t) > 1 else np.array([t[0], t[0] + 1])
-        im = hm.pcolormesh(edges, np.arange(ur.shape[1] + 1) - 0.5, ur.T, cmap='viridis', shading='flat',
-                           vmin=0.0)
-        hm.set_yticks(range(ur.shape[1]))
-        zero = set(m.get('zero_rate_users') or [])
-        hm.set_yticklabels([f'{k}' + (' (zero)' if k in zero else '') for k in range(ur.shape[1])])
-        hm.set_ylabel('user (0-based)')
-        hm.grid(False)
-        hm.set_xlabel('mission time [s]')
-        # one colour bar beside both panels (lower half): their time axes keep the same width
-        cb = fig.colorbar(im, ax=[ax, hm], shrink=0.45, anchor=(0.0, 0.0), pad=0.02)
-        cb.set_label('rate [bits/s/Hz]')
-        return save(fig, path)
+def user_rates(fd: FigureData) -> Any:
+    tab = fd.table('user_rates.csv')
+    if tab is None or not len(tab['t_s']):
+        return None
+    t, ur = tab['t_s'], fd.columns('user_rates.csv', 'rate_bps_hz_user_')
+    fig, (ax, hm) = plt.subplots(2, 1, figsize=(COLUMN_W, 3.6), sharex=True,
+                                 gridspec_kw={'height_ratios': [1.2, 1.0]})
+    slot_lines(ax, fd)
+    ra, rp = fd.note('actual_avg_rate'), fd.note('planned_avg_rate')
+    ax.plot(t, tab['weighted_sum_rate_bps_hz'], color=ACTUAL, marker='o', markevery=_every(len(t)),
+            label='actual' + (f', $R_{{ave}}$ = {ra:.2f}' if ra is not None else ''))
+    plan = fd.table('user_rates_planned.csv')
+    if plan is not None:
+        ax.plot(plan['t_s'], plan['planned_weighted_sum_rate_bps_hz'], color=PLANNED, ls='--', marker='s',
+                markevery=_every(len(plan['t_s'])),
+                label='planned along the plan' + (f', $R_{{ave}}$ = {rp:.2f}' if rp is not None else ''))
+    ax.set_ylabel('weighted sum rate\n[bits/s/Hz]')
+    ax.legend(loc='lower center', bbox_to_anchor=(0.5, 1.0), ncol=1, frameon=False)   # above: no data hidden
+    suptitle(fig, _title(fd, 'Rates'), fontsize=8)
+    edges = np.r_[t[0], 0.5 * (t[1:] + t[:-1]), t[-1]] if len(t) > 1 else np.array([t[0], t[0] + 1])
+    # rasterized: one image inside the PDF/SVG, not a vector path per cell
+    im = hm.pcolormesh(edges, np.arange(ur.shape[1] + 1) - 0.5, ur.T, cmap='viridis', shading='flat',
+                       vmin=0.0, rasterized=True)
+    hm.set_yticks(range(ur.shape[1]))
+    zero = set(fd.note_ints('zero_rate_users'))
+    hm.set_yticklabels([f'{k}' + (' (zero)' if k in zero else '') for k in range(ur.shape[1])])
+    hm.set_ylabel('user (0-based)')
+    hm.grid(False)
+    hm.set_xlabel('mission time [s]')
+    # one colour bar beside both panels (lower half): their time axes keep the same width
+    cb = fig.colorbar(im, ax=[ax, hm], shrink=0.45, anchor=(0.0, 0.0), pad=0.02)
+    cb.set_label('rate [bits/s/Hz]')
+    return fig
 
 
-def tracking(data: MissionData, m: dict[str, Any], t0: float, path: Path) -> list[Path]:
-    err = tracking_error(data, t0)
-    if err is None:
-        return []
-    mm = err[1] * 1e3
-    write_csv(path.with_name('tracking_error.csv'), {'t_s': err[0], 'error_mm': mm})
+def tracking(fd: FigureData) -> Any:
+    tab = fd.table('tracking_error.csv')
+    if tab is None or not len(tab['t_s']):
+        return None
+    t, mm = tab['t_s'], tab['error_mm']
     positive = mm[mm > 0]
     # exact zeros cannot sit on a log axis: they are drawn at a floor a decade below the
     # smallest non-zero error (or 1e-6 mm), and the legend says so
     floor = float(positive.min()) / 10 if positive.size else 1e-6
-    with style():
-        fig, ax = plt.subplots(figsize=(COLUMN_W, 2.3))
-        slot_lines(ax, data)
-        ax.semilogy(err[0], np.maximum(mm, floor), color=ACTUAL, marker='o',
-                    markevery=_every(len(mm)), label='|actual - planned|')
-        if (mm <= 0).any():
-            ax.axhline(floor, color='0.5', lw=0.6, ls=':', label=f'exact zeros drawn at {floor:.2g} mm')
-        ax.set_xlabel('mission time [s]')
-        ax.set_ylabel('tracking error [mm]')
-        ax.legend(loc='best', frameon=True, framealpha=0.8)
-        rms, mx = m.get('tracking_rms_error_m'), m.get('tracking_max_error_m')
-        stats = f'\nRMS {rms * 1e3:.3g} mm, max {mx * 1e3:.3g} mm' if rms is not None and mx is not None else ''
-        ax.set_title(_title(m, 'Tracking error') + stats)
-        return save(fig, path)
+    fig, ax = plt.subplots(figsize=(COLUMN_W, 2.3))
+    slot_lines(ax, fd)
+    ax.semilogy(t, np.maximum(mm, floor), color=ACTUAL, marker='o', markevery=_every(len(mm)),
+                label='|actual - planned|')
+    if (mm <= 0).any():
+        ax.axhline(floor, color='0.5', lw=0.6, ls=':', label=f'exact zeros drawn at {floor:.2g} mm')
+    ax.set_xlabel('mission time [s]')
+    ax.set_ylabel('tracking error [mm]')
+    ax.legend(loc='best', frameon=True, framealpha=0.8)
+    rms, mx = fd.note('tracking_rms_error_m'), fd.note('tracking_max_error_m')
+    stats = f'\nRMS {rms * 1e3:.3g} mm, max {mx * 1e3:.3g} mm' if rms is not None and mx is not None else ''
+    set_title(ax, _title(fd, 'Tracking error') + stats)
+    return fig
 
 
-def make_figures(data: MissionData, metrics: dict[str, Any], outdir: Path) -> list[Path]:
-    """Write every figure the data allows into ``outdir`` (PNG, PDF, SVG, CSV data);
-    returns the figure files."""
-    outdir.mkdir(parents=True, exist_ok=True)
-    t0 = float(metrics['time_alignment']['plan_start_sim_time_s'])
-    made = [*trajectory(data, metrics, outdir / 'trajectory.png'),
-            *sensing_margin(data, metrics, t0, outdir / 'sensing_margin.png'),
-            *beam_gain(data, metrics, t0, outdir / 'beam_gain.png'),
-            *user_rates(data, metrics, t0, outdir / 'user_rates.png'),
-            *tracking(data, metrics, t0, outdir / 'tracking_error.png')]
+def _beam_map(fd: FigureData) -> Any:
+    from .animation import beam_map_drawing, view_of_figure_data
+    view = view_of_figure_data(fd)
+    return None if view is None else beam_map_drawing(view)
+
+
+FIGURES: dict[str, Callable[[FigureData], Any]] = {
+    'trajectory': trajectory, 'sensing_margin': sensing_margin, 'beam_gain': beam_gain,
+    'user_rates': user_rates, 'tracking_error': tracking, 'beam_map': _beam_map}
+
+
+# inconsistent data (a hand-edited CSV, a bag whose topics disagree): that figure is skipped
+DATA_ERRORS = (ValueError, KeyError, IndexError, StopIteration)
+
+
+def draw_figures(figdir: Path, style_name: str = 'default', warnings: list[str] | None = None) -> dict[str, Any]:
+    """Figure name -> matplotlib Figure (open; the caller closes it) of every figure the CSVs
+    in ``figdir`` allow, drawn from them alone; a figure the data cannot make is skipped
+    with a line in ``warnings``."""
+    fd = FigureData(figdir)
+    out: dict[str, Any] = {}
+    with style(style_name):
+        for name, draw in FIGURES.items():
+            before = set(plt.get_fignums())
+            try:
+                fig = draw(fd)
+            except DATA_ERRORS as exc:
+                for num in set(plt.get_fignums()) - before:   # the half-drawn figure
+                    plt.close(num)
+                (warnings if warnings is not None else []).append(
+                    f'figure {name} not drawn: {type(exc).__name__}: {exc}')
+                continue
+            if fig is not None:
+                out[name] = fig
+    return out
+
+
+def make_figures(figdir: Path, style_name: str = 'default', animate: bool = True,
+                 warnings: list[str] | None = None, into: Path | None = None) -> list[Path]:
+    """Draw every figure from the CSVs in ``figdir`` and write it as PNG, PDF and SVG (and
+    ``flight.gif`` when ``animate``) into ``into`` (default ``figdir``); returns the files written."""
+    into = figdir if into is None else into
+    made: list[Path] = []
+    with style(style_name):   # savefig under the same rcParams as the drawing
+        for name, fig in draw_figures(figdir, style_name, warnings).items():
+            made += save(fig, into / f'{name}.png')
+        if animate:
+            from .animation import flight_animation, view_of_figure_data
+            try:
+                view = view_of_figure_data(FigureData(figdir))
+                if view is not None:
+                    made.append(flight_animation([view], into / 'flight.gif'))
+            except DATA_ERRORS as exc:
+                (warnings if warnings is not None else []).append(
+                    f'flight.gif not drawn: {type(exc).__name__}: {exc}')
     return made
