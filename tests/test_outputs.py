@@ -125,9 +125,10 @@ def test_every_figure_has_pdf_svg_and_its_data(run):
         assert p.with_suffix('.pdf').read_bytes()[:5] == b'%PDF-'
         assert b'<svg' in p.with_suffix('.svg').read_bytes()[:2000]
         assert any(f.startswith(png[:-4]) for f in m['data_files']), png
+    shared = {'figures/figure_notes.csv': 'key', 'figures/scene.csv': 'kind', 'figures/beam_map_beams.csv': 'slot'}
     for f in m['data_files']:
         header = (d / f).read_text().splitlines()[0].split(',')
-        assert header[0] in ('t_s', 'start_s'), (f, header)
+        assert header[0] == shared.get(f, header[0]) and (f in shared or header[0] in ('t_s', 'start_s')), (f, header)
     # tracking error in mm (the synthetic flight is D0 + D1 sin(.) m off the plan)
     e = np.array([float(x['error_mm']) for x in rows(d / 'figures' / 'tracking_error.csv')])
     assert e.max() == pytest.approx((syn.D0 + syn.D1) * 1e3, rel=1e-3)

@@ -39,7 +39,7 @@ from isac_common.units import w_to_dbm  # noqa: E402
 from . import beam_map as bm  # noqa: E402
 from .figure_data import FigureData  # noqa: E402
 from .metrics import MissionData, mission_time  # noqa: E402
-from .plots import TWO_COLUMN_W, save, style, suptitle  # noqa: E402
+from .figstyle import TWO_COLUMN_W, save, style, suptitle  # noqa: E402
 
 MAX_FRAME_STEP_S = 0.5
 GIF_FPS = 4

@@ -1,13 +1,7 @@
-"""The figures' one style, and the figures of one recorded mission drawn from its CSVs
-(matplotlib, Agg; no display needed).
+"""The figures of one recorded mission, drawn from its CSVs (matplotlib, Agg; no display needed).
 
-Style (every figure of the project: mission, compare, sweep, study): Okabe-Ito colour-blind-safe
-palette with a marker per series, 8 pt text, constrained layout, one column of a two-column
-paper wide (3.5 in; the beam map two columns, 7.16 in), written by :func:`save` as PNG
-(300 dpi), PDF and SVG with TrueType (Type 42) fonts in the PDF (no Type 3: journals'
-checkers refuse them) and text kept as text in the SVG; heat maps are rasterized inside the
-PDF and SVG (at 300 dpi). ``style('paper')`` draws the same figures without titles (the
-caption is the paper's); panel labels that say which instant a panel shows stay.
+The style (:mod:`isac_bringup.figstyle`): one column (3.5 in) wide, the beam map two
+(7.16 in); PNG 300 dpi, PDF with Type 42 fonts, SVG; ``paper`` draws no titles.
 
 The mission figures are drawn only from the CSVs of ``OUT/figures`` (written by
 :func:`isac_bringup.figure_data.write_figure_data`), by ``isac analyze``/``isac mission``
@@ -31,9 +25,8 @@ A figure whose data is missing is skipped (metrics.json's warnings say what is m
 """
 from __future__ import annotations
 
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable
 
 import matplotlib
 
@@ -41,71 +34,10 @@ matplotlib.use('Agg')  # headless: set before pyplot is imported
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .figstyle import (ACTUAL, COLUMN_W, DPI, FORMATS, LIMIT, PALETTE, PLANNED, SCHEME_STYLE,  # noqa: E402,F401
+                       STYLES, TWO_COLUMN_W, save, set_title, style, suptitle)   # (re-exported: plots' users)
 from .figure_data import FigureData, write_csv  # noqa: E402,F401 - write_csv: the figures' CSV writer
 from .metrics import FIG8_POINT  # noqa: E402
-
-# Okabe & Ito (2008): distinguishable with every common colour-vision deficiency
-PALETTE = {'black': '#000000', 'orange': '#E69F00', 'sky': '#56B4E9', 'green': '#009E73',
-           'yellow': '#F0E442', 'blue': '#0072B2', 'vermillion': '#D55E00', 'purple': '#CC79A7'}
-SCHEME_STYLE = {'P0': (PALETTE['vermillion'], 'o', '-'), 'P1': (PALETTE['blue'], 's', '--'),
-                'P2': (PALETTE['green'], '^', '-.')}
-COLUMN_W = 3.5          # in: one column of a two-column paper (IEEE)
-TWO_COLUMN_W = 7.16     # in: both columns
-FORMATS = ('png', 'pdf', 'svg')
-DPI = 300               # PNG, and the rasterized heat maps inside PDF/SVG
-STYLES = ('default', 'paper')
-ACTUAL, PLANNED, LIMIT = PALETTE['blue'], PALETTE['orange'], PALETTE['vermillion']
-FONTS = {'pdf.fonttype': 42, 'ps.fonttype': 42,   # TrueType in PDF/PS, never Type 3
-         'svg.fonttype': 'none'}                   # SVG text stays text
-STYLE = {'font.size': 8, 'axes.titlesize': 8, 'axes.labelsize': 8, 'legend.fontsize': 7,
-         'xtick.labelsize': 7, 'ytick.labelsize': 7, 'lines.linewidth': 1.0, 'lines.markersize': 3.5,
-         'axes.grid': True, 'grid.alpha': 0.3, 'figure.constrained_layout.use': True,
-         'savefig.dpi': DPI, **FONTS}   # constrained layout: one draw per file (a tight bbox draws twice)
-_current = ['default']
-
-
-@contextmanager
-def style(name: str | None = None) -> Iterator[None]:
-    """The figures' rcParams; under ``'paper'`` :func:`set_title`/:func:`suptitle` draw nothing.
-    Without a name, the style in force (``default`` outside any)."""
-    name = _current[0] if name is None else name
-    if name not in STYLES:
-        raise ValueError(f'unknown figure style {name!r} (one of {", ".join(STYLES)})')
-    before = _current[0]
-    _current[0] = name
-    try:
-        with plt.rc_context(STYLE):
-            yield
-    finally:
-        _current[0] = before
-
-
-def titled() -> bool:
-    """Whether the current style draws titles (not under ``paper``)."""
-    return _current[0] != 'paper'
-
-
-def set_title(ax: Any, text: str, **kw: Any) -> None:
-    if titled():
-        ax.set_title(text, **kw)
-
-
-def suptitle(fig: Any, text: str, **kw: Any) -> None:
-    if titled():
-        fig.suptitle(text, **kw)
-
-
-def save(fig: Any, path: Path) -> list[Path]:
-    """``path`` (.png) and its .pdf and .svg (Type 42 fonts, 300 dpi); closes ``fig``; returns all three."""
-    out = []
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with plt.rc_context(FONTS):   # also for callers drawing outside style()
-        for ext in FORMATS:
-            p = path.with_suffix('.' + ext)
-            fig.savefig(p, dpi=DPI)
-            out.append(p)
-    plt.close(fig)
-    return out
 
 
 def _title(fd: FigureData, what: str) -> str:

@@ -91,4 +91,5 @@ def test_beam_map_figure_is_not_blank(view, tmp_path):
     png = np.asarray(Image.open(path).convert('RGB'), dtype=int)
     assert png.std() > 20 and len(np.unique(png.reshape(-1, 3), axis=0)) > 200
     times = an.chosen_times(view)
-    assert len(times) == 4 and times[-1] == pytest.approx(4.0 + 0.001, abs=0.02)   # the worst margin
+    assert len(times) == 4 and times[0] == pytest.approx(4.0 + 0.001, abs=0.02)   # the worst margin first
+    assert path.with_suffix('.pdf').is_file() and path.with_suffix('.svg').is_file()
