@@ -42,8 +42,9 @@ def main(argv: Optional[list[str]] = None) -> int:
     ap.add_argument('runs', nargs='+', metavar='RUN',
                     help='mission output directories, bag directories or .mcap/.db3 files')
     ap.add_argument('--out', default='out/compare', help='output directory (figures/, comparison.json, results.md)')
-    ap.add_argument('--style', choices=('default', 'paper'), default='default',
-                    help='figure style (isac_bringup.plots): paper draws no titles')
+    from isac_bringup.figstyle import STYLES
+    ap.add_argument('--style', choices=STYLES, default='default',
+                    help='figure style (isac_bringup.figstyle): paper draws no titles')
     args = ap.parse_args(argv)
     from isac_bringup.analyze import AnalysisError, load_mission
     from isac_bringup.bag_io import BagError, bag_directory

@@ -1,7 +1,7 @@
-"""``isac figures OUT [--style paper] [--into DIR]``: redraw every figure of an analysed mission
-from its CSVs alone (``OUT/figures/*.csv``, written by ``isac analyze``/``isac mission``); the
-bag is not read and may be gone. The same drawing as the analysis (:mod:`isac_bringup.plots`):
-PNG (300 dpi), PDF (Type 42 fonts) and SVG of each figure, and ``flight.gif``.
+"""`isac figures OUT [--style paper] [--into DIR]`: redraw every figure of an analysed mission
+from its CSVs alone (OUT/figures/*.csv, written by `isac analyze` and `isac mission`); the
+bag is not read and may be gone. The same drawing as the analysis (isac_bringup.plots):
+PNG (300 dpi), PDF (Type 42 fonts) and SVG of each figure, and flight.gif.
 
 ``--style paper``: no titles (the paper's caption says it), widths one column (3.5 in) or,
 for the beam map, two columns (7.16 in). Written over the figures in ``OUT/figures`` unless
@@ -29,10 +29,11 @@ def main(argv: list[str] | None = None) -> int:
         '\nExit codes: 0 done, 2 bad input (OUT missing or without figure data), 1 not written.'))
     ap.add_argument('out', type=Path, metavar='OUT',
                     help='a mission output directory (holding figures/*.csv) or its figures/ directory')
-    from .plots import STYLES
+    from .figstyle import STYLES
     ap.add_argument('--style', choices=STYLES, default='default',
                     help='paper: no titles, one-column (3.5 in) or two-column (7.16 in) widths')
-    ap.add_argument('--into', type=Path, default=None, help='write the figures here (default: OUT/figures)')
+    ap.add_argument('--into', type=Path, default=None, metavar='DIR',
+                    help='write the figures here (default: OUT/figures)')
     ap.add_argument('--no-animation', action='store_true', help='skip flight.gif')
     args = ap.parse_args(argv)
     if not args.out.exists():
