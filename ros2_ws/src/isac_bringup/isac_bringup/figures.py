@@ -40,8 +40,8 @@ def main(argv: list[str] | None = None) -> int:
         return fail('isac figures', f'{args.out} does not exist', USAGE_ERROR)
     figdir = figures_dir(args.out)
     if not (figdir / NOTES).is_file():
-        return fail('isac figures', f'{args.out} holds no figure data ({figdir / NOTES} missing: '
-                    f'analyse the bag first with isac analyze)', USAGE_ERROR)
+        return fail('isac figures', f'{args.out} holds no figure data ({figdir / NOTES} missing): '
+                    f'analyse its bag first (isac analyze BAG --force redoes an older analysis)', USAGE_ERROR)
     from .plots import make_figures
     warnings: list[str] = []
     try:
