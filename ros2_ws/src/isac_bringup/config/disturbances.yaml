@@ -33,3 +33,8 @@ profiles:
     odom_pos_std_m: 0.5
     odom_vel_std_mps: 0.25
     motor_tau_s: 0.05
+  storm:
+    description: wind about 15 % above the gale's, stronger and faster gusts, clean odometry, no motor lag (more than a quick P2 plan leaves its rotors)
+    wind_force_n: [14.0, -10.0]
+    gust_std_n: 6.0
+    gust_tau_s: 1.0

@@ -523,7 +523,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument('--out', default=None, help='output directory (default out/mission-SCHEME-TIME)')
     ap.add_argument('--seed', type=int, default=0, help='seed of the plant disturbances (if enabled)')
     ap.add_argument('--disturbance', default=None, metavar='NAME|FILE',
-                    help='disturbance profile of the plant (calm, breeze, gusty, gale: '
+                    help='disturbance profile of the plant (calm, breeze, gusty, gale, storm: '
                          'config/disturbances.yaml) or a YAML file of one profile; overrides --params '
                          '(default: none, the params file\'s)')
     ap.add_argument('--online', action='store_true',

@@ -126,7 +126,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     ap.add_argument('--beam-modes', nargs='+', default=['planned'], choices=['planned', 'online'],
                     help='beams in force in flight')
     ap.add_argument('--disturbance', nargs='+', default=['gale'], metavar='NAME|FILE',
-                    help='disturbance profiles (config/disturbances.yaml: calm, breeze, gusty, gale) or '
+                    help='disturbance profiles (config/disturbances.yaml: calm, breeze, gusty, gale, storm) or '
                          'YAML files of one profile; default gale')
     seeds = ap.add_mutually_exclusive_group()
     seeds.add_argument('--seeds', nargs='+', type=int, default=None, help='disturbance seeds (default 0..N-1)')

@@ -32,6 +32,16 @@ def test_shipped_profiles_set_every_plant_disturbance_parameter():
     assert np.hypot(*gale['wind_force_n']) > np.hypot(*breeze['wind_force_n']) and gale['motor_tau_s'] > 0
 
 
+def test_storm_profile_is_the_measured_wind_of_issue_27():
+    """storm: exactly the plant parameters of the measurement it names (wind [14, -10] N, gusts
+    6 N / 1 s), and nothing else: no odometry noise, no motor lag."""
+    storm = dp.load_profiles(CONFIG / 'disturbances.yaml')['storm'].plant_params()
+    assert storm == {'wind_force_n': [14.0, -10.0], 'gust_std_n': 6.0, 'gust_tau_s': 1.0,
+                     'odom_pos_std_m': 0.0, 'odom_vel_std_mps': 0.0, 'motor_tau_s': 0.0}
+    gale = dp.resolve('gale').plant_params()
+    assert np.hypot(*storm['wind_force_n']) > np.hypot(*gale['wind_force_n'])
+
+
 def test_profile_and_seed_fix_the_disturbance_sequence():
     from uav_dynamics_sim.disturbances import DisturbanceProcess
     gale = dp.resolve('gale')
