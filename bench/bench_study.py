@@ -65,7 +65,8 @@ def direct_mission(tmp: Path, seed: int) -> float:
         wall = time.monotonic() - t0
     finally:
         sock.close()
-    if code != 0:
+    from isac_common.cliargs import FLIGHT_VIOLATIONS
+    if code not in (0, FLIGHT_VIOLATIONS):   # 3: flown, a flight bound missed (a result, timed alike)
         raise SystemExit(f'bench_study: direct mission failed (exit {code}); see {tmp / "direct.log"}')
     return wall
 
@@ -76,7 +77,7 @@ def dask_run(tmp: Path, workers: int, seeds: list[int], commit: str) -> dict:
     t0 = time.monotonic()
     rows = runner.run(configs(seeds, commit))
     wall = time.monotonic() - t0
-    bad = [r for r in rows if r['status'] != 'ok']
+    bad = [r for r in rows if r['status'] == 'failed']
     if bad:
         raise SystemExit(f'bench_study: {len(bad)} cells failed: {bad[0]["message"]}')
     mission_walls = [json.loads((Path(r['dir']) / 'cell.json').read_text())['mission_wall_s'] for r in rows]

@@ -25,10 +25,14 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([ISAC, 'analyze', *args], capture_output=True, text=True, timeout=600, cwd=ROOT)
 
 
-@pytest.mark.parametrize('t0', [1.0, 3.0], ids=['plan-start-1s', 'plan-start-3s'])
-def test_metrics_match_closed_form(tmp_path, t0):
+# flight bounds of the run (params.yaml): the shipped ones, or loose enough for the synthetic flight
+LOOSE = {'flight_tolerance_m': 2.5, 'max_below_threshold_fraction': 0.6, 'max_saturation_fraction': 0.05}
+
+
+@pytest.mark.parametrize('t0,bounds', [(1.0, None), (3.0, LOOSE)], ids=['plan-start-1s', 'plan-start-3s-loose'])
+def test_metrics_match_closed_form(tmp_path, t0, bounds):
     bag = syn.write_bag(tmp_path / 'bag', t0=t0)
-    params = syn.write_params(tmp_path, seed=7, beam_mode='online')
+    params = syn.write_params(tmp_path, seed=7, beam_mode='online', bounds=bounds)
     out = tmp_path / 'out'
     assert analyze.main([str(bag), '--out', str(out), '--quiet']) == 0
     m = json.loads((out / 'metrics.json').read_text())
@@ -57,6 +61,15 @@ def test_metrics_match_closed_form(tmp_path, t0):
     # the only warning: target 0's violation on (T/2, T), said with its worst margin
     assert len(m['warnings']) == 1 and 'worst target 0' in m['warnings'][0], m['warnings']
     assert m['message_counts']['/uav/odometry'] == 2001
+    # the verdict, against the run's bounds: the flight ends D0 = 2 m off, T/2 = 10 s of its T = 20 s
+    # below threshold, rotors never saturated
+    tol, below, sat = (2.5, 0.6 * syn.T, 0.05 * syn.T) if bounds else (1.0, 0.01 * syn.T, 0.05 * syn.T)
+    v = m['verdict']
+    assert {n: (b['measured'], b['allowed'], b['held']) for n, b in v['bounds'].items()} == {
+        'final_position_error': (syn.D0, tol, syn.D0 <= tol),
+        'time_below_threshold': (pytest.approx(syn.T / 2), pytest.approx(below), syn.T / 2 <= below),
+        'rotor_saturation': (0.0, pytest.approx(sat), True)}
+    assert v['held'] is bool(bounds) and v['status'] == ('done' if bounds else 'completed with violations')
     for name in FIGURES:
         png = out / 'figures' / f'{name}.png'
         assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and png.stat().st_size > 5000, name

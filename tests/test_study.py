@@ -119,7 +119,8 @@ def test_study_through_a_scheduler_survives_a_killed_worker_and_resumes(tmp_path
             return missions + missions[0].children(recursive=True) if missions and len(missions[0].children()) >= 6 \
                 else None
         tree = _wait(mission_tree, 300, 'the mission of the first cell with its six node processes')
-        assert not any(ln.startswith(f'[study] {victim_cell}: ok') for ln in lines)
+        assert not any(ln.startswith((f'[study] {victim_cell}: ok', f'[study] {victim_cell}: violations'))
+                       for ln in lines)
         os.kill(victim_pid, signal.SIGKILL)
         # nothing of the killed worker's mission outlives it: the mission notices its parent is gone
         # and stops its graph, the nodes (sessions of their own) do not outlive the mission
@@ -145,7 +146,8 @@ def test_study_through_a_scheduler_survives_a_killed_worker_and_resumes(tmp_path
     assert f'its previous worker {victim_addr} was lost' in starts[1], starts
     rows = list(csv.DictReader(open(out / 'study.csv')))
     assert sorted(int(r['seed']) for r in rows) == [0, 1, 2, 3]
-    assert all(r['status'] == 'ok' for r in rows), rows
+    # flown cells: bounds held (ok) or missed (violations: a result, not a failure), as their metrics say
+    assert all(r['status'] == ('ok' if metrics(r['dir'])['verdict']['held'] else 'violations') for r in rows), rows
     assert len({r['key'] for r in rows}) == 4 and len({r['dir'] for r in rows}) == 4
     # every cell's result present once: four cell directories, nothing partial left behind
     assert sorted(p.name for p in (out / 'cells').iterdir()) == sorted(Path(r['dir']).name for r in rows)
@@ -159,16 +161,17 @@ def test_study_through_a_scheduler_survives_a_killed_worker_and_resumes(tmp_path
         plant = plant_params(cell)   # each cell flew its own seed with the breeze profile
         assert plant['seed'] == int(r['seed']) and plant['wind_force_n'] == [3.0, 2.0]
         info = json.loads((cell / 'cell.json').read_text())
-        assert info['status'] == 'ok' and info['key'] == r['key']
+        assert info['status'] == r['status'] and info['key'] == r['key']
         if cell.name == victim_cell:
             assert info['worker'] != victim_addr
-        assert log.count(f'[study] {cell.name}: ok') == 1
+        assert log.count(f'[study] {cell.name}: {r["status"]}') == 1
     # seeds matter: the four flights are not all the same
     assert len({float(r['actual_avg_rate']) for r in rows} | {float(r['tracking_max_error_m']) for r in rows}) > 1
     for fig in ('study_box.png', 'study_scatter.png'):
         assert (out / fig).stat().st_size > 1000
     summary = json.loads((out / 'study.json').read_text())['summary']
-    assert len(summary) == 1 and summary[0]['ok'] == 4
+    violations = sum(r['status'] == 'violations' for r in rows)
+    assert len(summary) == 1 and (summary[0]['ok'], summary[0]['violations']) == (4 - violations, violations)
     assert summary[0]['actual_avg_rate']['max'] == max(float(r['actual_avg_rate']) for r in rows)
 
     # a rerun reuses all cells

@@ -64,17 +64,20 @@ def test_sweep_on_the_embedded_cluster_matches_direct_missions_and_resumes(tmp_p
         stdout, _ = sweep.communicate()
         raise AssertionError(f'the sweep did not finish within {SWEEP_DEADLINE_S} s:\n{stdout[-4000:]}') from None
     assert sweep.returncode == 0, stdout[-4000:]
-    assert codes == [0, 0, 0, 0], [open(str(tmp_path / f'direct{t}') + '.log').read()[-2000:] for t in THETAS]
+    # 0 done, 3 flown but a flight bound missed (a result of the cell, not a failure)
+    assert set(codes) <= {0, 3}, [open(str(tmp_path / f'direct{t}') + '.log').read()[-2000:] for t in THETAS]
 
     assert 'embedded LocalCluster (2 worker processes)' in stdout and 'dashboard http://127.0.0.1:' in stdout
     domains = stdout.split('ROS domains [')[1].split(']')[0].split(',')
     assert len(domains) == 2 and len(set(domains)) == 2   # each worker process in its own domain
     rows = list(csv.DictReader(open(out / 'sweep.csv')))
     assert [(r['scheme'], float(r['theta_th_dbm'])) for r in rows] == [('P0', float(t)) for t in THETAS]
-    assert all(r['status'] == 'ok' for r in rows), rows
     compared_flown = 0
-    for r, theta in zip(rows, THETAS):
+    for r, theta, code in zip(rows, THETAS, codes):
         cell, ref = metrics(r['dir']), metrics(tmp_path / f'direct{theta}')
+        # the same flight, the same verdict: a cell has violations exactly when its direct mission exits 3
+        assert r['status'] == {0: 'ok', 3: 'violations'}[code], (theta, r, code)
+        assert r['verdict'] == ('held' if code == 0 else 'violated') and cell['verdict'] == ref['verdict']
         for key in PLANNED:
             assert cell[key] == ref[key], (theta, key, cell[key], ref[key])
         if complete_recording(cell) and complete_recording(ref):
@@ -90,7 +93,7 @@ def test_sweep_on_the_embedded_cluster_matches_direct_missions_and_resumes(tmp_p
             plant = plant_params(d)
             assert plant['seed'] == int(SEED) and plant['wind_force_n'] == [3.0, 2.0] and plant['gust_std_n'] == 1.5
         info = json.loads(open(os.path.join(r['dir'], 'cell.json')).read())
-        assert info['key'] == r['key'] and info['status'] == 'ok' and info['config']['seed'] == int(SEED)
+        assert info['key'] == r['key'] and info['status'] == r['status'] and info['config']['seed'] == int(SEED)
     print(f'flown metrics compared bit for bit in {compared_flown} of {len(rows)} cells (the others: a bag '
           'ended early on this loaded machine)')
     assert (out / 'sweep.png').stat().st_size > 1000

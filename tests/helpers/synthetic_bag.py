@@ -241,11 +241,16 @@ def write_bag(path: Path, t0: float = 1.0, topics: set[str] | None = None,
     return path
 
 
-def write_params(out_dir: Path, seed: int = 7, beam_mode: str = 'online') -> Path:
+def write_params(out_dir: Path, seed: int = 7, beam_mode: str = 'online', bounds: dict | None = None) -> Path:
     """A params.yaml next to the bag, as ``isac mission`` writes it (only the keys the
-    analysis reads for provenance)."""
+    analysis reads: provenance, and the flight verdict's bounds: the shipped ones, or
+    ``bounds`` over them)."""
     import yaml
+    from isac_bringup.paths import mission_params_path
+    from isac_bringup.verdict import SECTION
+    verdict = yaml.safe_load(mission_params_path().read_text())[SECTION]['ros__parameters']
     p = Path(out_dir) / 'params.yaml'
     p.write_text(yaml.safe_dump({'plant': {'ros__parameters': {'seed': seed}},
-                                 'isac_beamformer': {'ros__parameters': {'beam_mode': beam_mode}}}))
+                                 'isac_beamformer': {'ros__parameters': {'beam_mode': beam_mode}},
+                                 SECTION: {'ros__parameters': {**verdict, **(bounds or {})}}}))
     return p

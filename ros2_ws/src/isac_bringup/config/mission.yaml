@@ -3,6 +3,8 @@
 # `isac mission --params FILE` merges a file of the same layout over this one; unknown nodes or
 # keys and wrong types are refused. Each node's own declared defaults equal these values
 # (tests/test_architecture.py::test_node_defaults_equal_the_mission_config reads them from the source).
+# `isac_mission` is no node's: the entry script's own section (its flight verdict's bounds), read
+# by `isac mission` and `isac analyze`.
 planner:
   ros__parameters:
     scheme: P2                    # P0 (model-free [15]), P1 (3-DoF, eq. 13), P2 (6-DoF, eq. 36); --scheme sets it
@@ -76,3 +78,10 @@ visualizer:
 recorder:
   ros__parameters:
     storage: mcap                 # mcap or sqlite3
+isac_mission:
+  ros__parameters:
+    # the flight verdict of `isac mission` (isac_bringup.verdict): "done" (exit 0) only when every
+    # bound holds, else "completed with violations" (exit 3); metrics.json `verdict` says which
+    flight_tolerance_m: 1.0             # final position error allowed [m]; >= the planner's terminal_tol_m (0.5 m)
+    max_below_threshold_fraction: 0.01  # time with a target below its sensing threshold, of the horizon
+    max_saturation_fraction: 0.05       # time with a rotor clamped to its range, of the flight

@@ -9,7 +9,8 @@ to the bag's parent directory (``isac mission --out DIR`` records ``DIR/bag``). 
 its flushed part (repaired into a temporary copy; the original is not modified).
 
 Exit codes: 0 done (possibly with ``warnings`` in metrics.json and nulls for what the bag
-lacks), 2 bad input (missing path, not a bag, unreadable bag, no mission topics, an
+lacks; a flight that missed its bounds too: ``verdict`` in metrics.json and the headline say
+so, the exit code of the analysis does not), 2 bad input (missing path, not a bag, unreadable bag, no mission topics, an
 existing metrics.json without ``--force``), 1 the output could not be written.
 Metric definitions and the time convention: :mod:`isac_bringup.metrics`.
 """
@@ -189,6 +190,7 @@ def analyze(bag: Path, out: Path, force: bool = False) -> dict[str, Any]:
     metrics = compute(data)
     metrics['bag'] = str(bag.resolve())
     add_provenance(metrics, bag)
+    add_verdict(metrics, bag)
     # every plotted series to CSV first, then the figures from those CSVs alone (as `isac figures`)
     from .figure_data import write_figure_data
     data_files = write_figure_data(data, metrics, in_force, out / 'figures')
@@ -237,6 +239,16 @@ def add_provenance(metrics: dict[str, Any], bag: Path) -> None:
     prov['analysed_at_utc'] = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')
 
 
+def add_verdict(metrics: dict[str, Any], bag: Path) -> None:
+    """``metrics['verdict']``: the flight judged against the bounds of the run's params.yaml
+    next to the bag (``isac_mission`` section), else against the defaults (with a warning)."""
+    from .verdict import bounds_of_run, judge
+    bounds, note = bounds_of_run(Path(bag).resolve().parent / 'params.yaml')
+    if note:
+        metrics['warnings'].append(note)
+    metrics['verdict'] = judge(metrics, bounds)
+
+
 def _write_json_atomic(path: Path, obj: Any) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix('.json.tmp')
@@ -272,6 +284,8 @@ def _headline(m: dict[str, Any]) -> Iterable[str]:
            f"iterations, {p.get('phase') or 'n/a'})  flight wall {f(m['flight_wall_time_s'], '.1f')} s")
     if p.get('message'):
         yield f"planner: {p['message']}"   # its warnings (e.g. sensing only at the waypoints) belong here
+    from .verdict import describe
+    yield f"flight verdict: {describe(m['verdict'])}"
 
 
 def main(argv: list[str] | None = None) -> int:

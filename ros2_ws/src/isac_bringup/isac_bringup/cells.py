@@ -40,6 +40,7 @@ from distributed import WorkerPlugin, get_worker
 
 from isac_bringup.domains import reserve_domain
 from isac_bringup.lifeline import PARENT_PID_ENV
+from isac_common.cliargs import FLIGHT_VIOLATIONS
 
 DOMAIN_IDS = range(102, 232)     # graph tests use 1..101
 CELL_EVENT_TOPIC = 'isac-cell'   # worker -> client: a cell started (progress)
@@ -47,6 +48,19 @@ REPO_ROOT = Path(__file__).resolve().parents[4]
 # a mission past its own --timeout by this much is stopped by the worker [s]; SIGTERM to SIGKILL [s]
 MISSION_DEADLINE_GRACE_S = 180.0
 MISSION_STOP_GRACE_S = 120.0
+
+
+FLOWN = ('ok', 'violations')   # statuses of a cell whose mission flew to the end (metrics.json written)
+
+
+def flown_status(metrics_file: Path) -> tuple[str, str]:
+    """(status, message) of a flown cell from its metrics.json verdict: ok, or violations with
+    the verdict line (each missed bound, measured vs allowed)."""
+    from isac_bringup.verdict import describe
+    verdict = json.loads(Path(metrics_file).read_text()).get('verdict')
+    if verdict is None or verdict['held']:
+        return 'ok', ''
+    return 'violations', describe(verdict)
 
 
 def source_commit() -> str:
@@ -260,8 +274,9 @@ def run_cell(config: CellConfig) -> dict[str, Any]:
             wall = time.monotonic() - t0
             out.mkdir(exist_ok=True)
             shutil.copy(log, out / 'mission.log')
-            if code == 0 and (out / 'metrics.json').is_file():
-                status, message = 'ok', ''
+            if code in (0, FLIGHT_VIOLATIONS) and (out / 'metrics.json').is_file():
+                # flown to the end: held its bounds (ok), or not (violations, a result, not a failure)
+                status, message = flown_status(out / 'metrics.json')
             else:
                 status = 'failed'
                 message = overdue or ''

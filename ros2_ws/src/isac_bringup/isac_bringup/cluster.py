@@ -11,6 +11,10 @@
 - Results: each task returns the mission's output directory as bytes; it is unpacked under
   ``OUT/cells/NAME`` (atomically: a partial directory is renamed into place), with
   ``cell.json`` (key, configuration, worker, domain, attempts, wall times) beside it.
+- Flight verdicts: a mission that flew to the end but missed a bound of its flight verdict
+  (exit 3) is a finished cell with status ``violations`` (reused like an ``ok`` one, never
+  retried: the same configuration flies the same flight); rows carry ``verdict`` (held /
+  violated) also when reused.
 - Failures: a failed cell (mission failed, task raised, or Dask gave up after lost workers)
   is submitted once more, preferring the other workers; if that fails too it is reported
   (its FAILED and logs are kept under its directory, and the next run tries it again).
@@ -30,7 +34,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
-from isac_bringup.cells import CELL_EVENT_TOPIC, CellConfig, RosDomainPlugin, run_cell, unpack, worker_domain
+from isac_bringup.cells import CELL_EVENT_TOPIC, FLOWN, CellConfig, RosDomainPlugin, run_cell, unpack, worker_domain
 
 CELL_FILE = 'cell.json'
 THREAD_CAPS = ('OMP_NUM_THREADS', 'MKL_NUM_THREADS', 'OPENBLAS_NUM_THREADS')
@@ -50,7 +54,7 @@ def cached(config: CellConfig, cell_dir: Path) -> Optional[dict]:
         info = json.loads(meta.read_text())
     except (OSError, ValueError):
         return None
-    return info if info.get('key') == config.key and info.get('status') == 'ok' else None
+    return info if info.get('key') == config.key and info.get('status') in FLOWN else None
 
 
 class CellRunner:
@@ -68,7 +72,7 @@ class CellRunner:
         self.cluster: Any = None
         self.events: queue.Queue = queue.Queue()
         self.running: dict[str, dict] = {}    # name -> start event
-        self.counts = {'done': 0, 'failed': 0, 'cached': 0}
+        self.counts = {'done': 0, 'violations': 0, 'failed': 0, 'cached': 0}
         self.total = 0
 
     # -- cluster -------------------------------------------------------------------------------
@@ -124,10 +128,10 @@ class CellRunner:
 
     # -- progress --------------------------------------------------------------------------------
     def _tally(self) -> str:
-        queued = self.total - self.counts['done'] - self.counts['failed'] - self.counts['cached'] - len(self.running)
-        return (f'{self.counts["done"] + self.counts["cached"]}/{self.total} done '
-                f'({self.counts["cached"]} reused), {len(self.running)} running, {self.counts["failed"]} failed, '
-                f'{max(queued, 0)} queued')
+        queued = self.total - sum(self.counts.values()) - len(self.running)
+        return (f'{self.counts["done"] + self.counts["violations"] + self.counts["cached"]}/{self.total} done '
+                f'({self.counts["cached"]} reused, {self.counts["violations"]} with violations), '
+                f'{len(self.running)} running, {self.counts["failed"]} failed, {max(queued, 0)} queued')
 
     def _drain_events(self) -> None:
         while True:
@@ -180,7 +184,10 @@ class CellRunner:
         if (cell_dir / 'metrics.json').is_file():
             metrics = json.loads((cell_dir / 'metrics.json').read_text())
         wall = info.get('mission_wall_s')
+        verdict = (metrics or {}).get('verdict')
         return {'name': config.name, 'key': config.key, 'status': status, 'dir': str(cell_dir),
+                # the flight verdict, also of a reused cell: held, violated, or None (not flown)
+                'verdict': None if verdict is None else ('held' if verdict['held'] else 'violated'),
                 'wall_s': round(wall, 1) if status != 'cached' and wall is not None else 0.0,
                 'attempts': info.get('attempts', 0) if status != 'cached' else 0,
                 'worker': info.get('worker'), 'message': info.get('message', ''), 'metrics': metrics,
@@ -244,7 +251,7 @@ class CellRunner:
                 res['client_wall_s'] = time.monotonic() - t_submit
                 self._drain_events()
                 start = self.running.pop(config.name, None)
-                if res['status'] != 'ok' and attempt == 1:
+                if res['status'] not in FLOWN and attempt == 1:
                     failed_on = res.get('worker') or (start or {}).get('worker')
                     others = [w for w in self.workers() if w != failed_on]
                     self.say(f'{config.name}: failed on {failed_on} ({res.get("message")}); retrying once'
@@ -252,12 +259,12 @@ class CellRunner:
                     pending[self._submit(config, 2, others)] = (config, 2, time.monotonic())
                     continue
                 cell_dir = self._write(config, res, attempt)
-                status = 'ok' if res['status'] == 'ok' else 'failed'
-                self.counts['done' if status == 'ok' else 'failed'] += 1
+                status = res['status'] if res['status'] in FLOWN else 'failed'
+                self.counts[{'ok': 'done'}.get(status, status)] += 1
                 row = self._row(config, cell_dir, json.loads((cell_dir / CELL_FILE).read_text()), status)
                 rows[config.name] = row
                 wall = res.get('mission_wall_s')
-                self.say(f'{config.name}: {status}' + (f' ({res.get("message")})' if status == 'failed' else '')
+                self.say(f'{config.name}: {status}' + (f' ({res.get("message")})' if status != 'ok' else '')
                          + (f' in {wall:.1f} s' if wall else '') + f' on {res.get("worker")}'
                          + (f' (attempt {attempt})' if attempt > 1 else '') + f'; {self._tally()}')
                 if on_row:
@@ -325,7 +332,10 @@ def write_csv(path: Path, rows: list[dict], fields: Sequence[str]) -> None:
 
 
 def report_written(say: Callable[[str], None], written: Sequence[Path], rows: list[dict]) -> int:
-    """Say what was written and how many cells are ok; the exit code (1 if any cell failed)."""
-    failed = [r for r in rows if r['status'] == 'failed']
-    say(f'wrote {", ".join(str(p) for p in written)}; {len(rows) - len(failed)} of {len(rows)} cells ok')
+    """Say what was written and how many cells held their flight bounds, missed them (flown,
+    reported apart) or failed; the exit code (1 if any cell failed; a violation is a result)."""
+    failed = sum(r['status'] == 'failed' for r in rows)
+    violated = sum(r.get('verdict') == 'violated' for r in rows)
+    say(f'wrote {", ".join(str(p) for p in written)}; of {len(rows)} cells {len(rows) - failed - violated} ok, '
+        f'{violated} completed with violations, {failed} failed')
     return 1 if failed else 0

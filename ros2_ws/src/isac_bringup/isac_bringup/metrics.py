@@ -47,6 +47,8 @@ import numpy as np
 from isac_common.simtime import SIM_TIME_OFFSET_S
 from isac_common.units import ratio_db, w_to_dbm
 
+from .verdict import fields as verdict_fields
+
 DEFAULT_T0_S = SIM_TIME_OFFSET_S   # sim time of plan start unless the bag says otherwise
 FIG8_POINT = (500.0, 600.0)  # the paper's Fig. 8 target: the one nearest this point [m]
 SCHEMA_VERSION = 2
@@ -136,6 +138,7 @@ FIELDS: dict[str, tuple[str, str]] = {
     'provenance.params_file': ('path', 'that params.yaml'),
     'provenance.seed': ('1', 'seed of the plant disturbances'),
     'provenance.beam_mode': ('text', 'beams in force in flight: planned or online'),
+    **verdict_fields(),   # `verdict.*`: the flight judged against its bounds (isac_bringup.verdict)
     'plan_feasible': ('bool', 'the flown plan passed the planner\'s acceptance test (false: planner phase failed, '
                       'flown with --fly-infeasible; null: no final planner status)'),
     'provenance.planner.phase': ('text', 'last planner phase (done, failed, ...)'),

@@ -5,7 +5,8 @@ Processes (own names, own logs in OUT/logs/): recorder, isac_beamformer, sensing
 plant, planner. The entry script waits until all are discovered, shows progress (planner
 phase / iteration / R_ave; flight sim time / horizon), waits for `/uav/flight_status`
 complete, stops the graph in order (recorder last, so the bag holds everything), then
-writes OUT/metrics.json and OUT/figures/. If any process dies, or on SIGINT/SIGTERM, the
+writes OUT/metrics.json and OUT/figures/ and judges the flight against its bounds
+(isac_bringup.verdict): "done" (exit 0), or "completed with violations: ..." (exit 3). If any process dies, or on SIGINT/SIGTERM, the
 others are stopped, the bag is closed, and the exit code is non-zero; OUT/FAILED then says
 why (a complete run has OUT/metrics.json and no FAILED).
 """
@@ -266,6 +267,11 @@ class Mission:
         defaults = _load_yaml(config_dir() / 'mission.yaml', 'default params file')
         override = _load_yaml(Path(a.params), 'params file') if a.params else {}
         params = merge_params(defaults, override, a.params or '')
+        from isac_bringup.verdict import VerdictError, bounds_from_params
+        try:   # the flight verdict's bounds, refused before anything starts
+            self.bounds = bounds_from_params(params, f'params file {a.params}' if a.params else 'default params')
+        except VerdictError as exc:
+            raise MissionError(str(exc))
         if a.beam_mode is not None:
             params['isac_beamformer']['ros__parameters']['beam_mode'] = a.beam_mode
         params['planner']['ros__parameters']['scheme'] = a.scheme
@@ -295,7 +301,7 @@ class Mission:
         (self.out / 'logs').mkdir(parents=True, exist_ok=True)
         scenario_file = self.out / 'scenario.yaml'
         scenario_file.write_text(yaml.safe_dump(scn.to_dict(), sort_keys=False))
-        for node in params:
+        for node in NODES:   # not the mission's own section (isac_mission)
             params[node]['ros__parameters']['scenario'] = str(scenario_file.resolve())
         params['recorder']['ros__parameters']['output'] = str((self.out / 'bag').resolve())
         self.params_file = self.out / 'params.yaml'
@@ -500,18 +506,38 @@ class Mission:
         # wall times have one source: metrics.json (planner clock and bag receive times)
         if self.args.no_analysis:
             self.say(f'bag: {self.out / "bag"} (analysis skipped)')
-            return 0
+            return self.conclude(watcher)
         from isac_bringup import analyze
         code = analyze.main([str(self.out / 'bag'), '--out', str(self.out)])
         if code != 0:
             raise MissionError(f'analysis of {self.out / "bag"} failed (exit {code})', code=1)
-        self.say(f'done: {self.out / "metrics.json"}, figures in {self.out / "figures"}')
-        return 0
+        return self.conclude(watcher)
+
+    def conclude(self, watcher: Watcher) -> int:
+        """The flight verdict (isac_bringup.verdict): exit 0 done, 3 completed with violations.
+        From metrics.json; with --no-analysis from the plant's completion report alone (final
+        error, saturation: the same numbers metrics.json would carry), sensing not judged."""
+        from isac_bringup.verdict import PLANT_BOUNDS, describe, judge
+        from isac_common.cliargs import FLIGHT_VIOLATIONS
+        if self.args.no_analysis:
+            f = watcher.flight
+            verdict = judge({'final_position_error_m': f.final_position_error_m,
+                             'saturation_time_s': f.saturation_time_s,
+                             'horizon_s': f.horizon_s or self.scenario.horizon_s}, self.bounds, only=PLANT_BOUNDS)
+            where = f'bag {self.out / "bag"}; `isac analyze {self.out}` judges the sensing bound too'
+        else:
+            import json
+            verdict = json.loads((self.out / 'metrics.json').read_text())['verdict']
+            where = f'{self.out / "metrics.json"}, figures in {self.out / "figures"}'
+        self.say(f'{describe(verdict)}: {where}')
+        return 0 if verdict['held'] else FLIGHT_VIOLATIONS
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     ap = ArgumentParser(prog='isac mission', description=__doc__.split('\n\n')[0] + (
-        '\nExit codes: 0 done, 2 bad input (nothing started), 1 the run failed (OUT/FAILED says why).'))
+        '\nExit codes: 0 done, 2 bad input (nothing started), 1 the run failed (OUT/FAILED says why), '
+        '3 completed with violations (flown to the end, a bound of the flight verdict missed: '
+        'metrics.json verdict).'))
     ap.add_argument('--scheme', default='P2', choices=SCHEMES, help='P0 (model-free benchmark), P1 (3-DoF), P2 (6-DoF)')
     ap.add_argument('--scenario', default='paper', help='shipped name (paper, quick) or scenario YAML')
     ap.add_argument('--params', default=None,

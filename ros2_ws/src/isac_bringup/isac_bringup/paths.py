@@ -11,3 +11,8 @@ def config_dir() -> Path:
         return Path(get_package_share_directory('isac_bringup')) / 'config'
     except Exception:  # running from the source tree
         return Path(__file__).resolve().parents[1] / 'config'
+
+
+def mission_params_path() -> Path:
+    """The default params of every mission (one YAML, ``node_name: ros__parameters:``)."""
+    return config_dir() / 'mission.yaml'

@@ -8,7 +8,9 @@ cell is reproducible. Per cell: the flown (actual) R_ave, the time any target is
 threshold, the minimum gain margin, the final and the maximum tracking error. Writes
 OUT/study.csv (one row per cell), OUT/study.json (cells + per-group summary),
 OUT/study_box.png (box plots per scheme and beam mode) and OUT/study_scatter.png (rate vs
-time below threshold). Finished cells are reused, failed ones retried once, then reported.
+time below threshold). A cell whose flight missed a bound of its verdict (isac_bringup.verdict)
+is counted apart (`violations` per group, column `verdict`) and marked in both figures.
+Finished cells are reused, failed ones retried once, then reported.
 """
 from __future__ import annotations
 
@@ -28,7 +30,7 @@ from isac_bringup.sweep import check_mission_inputs, resolve_disturbance
 
 METRICS = ('planned_avg_rate', 'actual_avg_rate', 'time_below_threshold_s', 'min_gain_margin_db',
            'final_position_error_m', 'tracking_max_error_m', 'tracking_rms_error_m')
-FIELDS = ['scheme', 'beam_mode', 'disturbance', 'seed', 'theta_th_dbm', 'status', *METRICS, 'wall_s',
+FIELDS = ['scheme', 'beam_mode', 'disturbance', 'seed', 'theta_th_dbm', 'status', 'verdict', *METRICS, 'wall_s',
           'attempts', 'worker', 'dir', 'key', 'message']
 # what the figures show: (metric, axis label)
 PANELS = (('actual_avg_rate', 'actual R_ave [bits/s/Hz]'), ('time_below_threshold_s', 'time below threshold [s]'),
@@ -43,6 +45,7 @@ def table_row(r: dict) -> dict:
     m = r['metrics'] or {}
     lab = r['labels']
     return {**lab, 'theta_th_dbm': m.get('theta_th_dbm', lab.get('theta_th_dbm')), 'status': r['status'],
+            'verdict': r.get('verdict'),
             **{k: m.get(k) for k in METRICS}, 'wall_s': r['wall_s'], 'attempts': r['attempts'],
             'worker': r['worker'], 'dir': r['dir'], 'key': r['key'], 'message': r['message']}
 
@@ -52,15 +55,26 @@ def group_label(row: dict, profiles: int) -> str:
     return f'{base} {row["disturbance"]}' if profiles > 1 else base
 
 
+def flown(rows: list[dict]) -> list[dict]:
+    """Cells whose mission flew to the end (held its flight bounds or not): they have metrics."""
+    return [r for r in rows if r['status'] in ('ok', 'cached', 'violations')]
+
+
+def violated(rows: list[dict]) -> list[dict]:
+    """Flown cells that missed a bound of their flight verdict."""
+    return [r for r in rows if r.get('verdict') == 'violated']
+
+
 def summary(rows: list[dict]) -> list[dict]:
-    """Per (scheme, beam mode, profile): cells ok, and median / mean / min / max of each metric."""
+    """Per (scheme, beam mode, profile): cells ok (flown, bounds held), cells with violations
+    (flown, a bound missed), and median / mean / min / max of each metric over every flown cell."""
     out = []
     keys = sorted({(r['scheme'], r['beam_mode'], r['disturbance']) for r in rows})
     for scheme, beam, prof in keys:
         rs = [r for r in rows if (r['scheme'], r['beam_mode'], r['disturbance']) == (scheme, beam, prof)]
-        ok = [r for r in rs if r['status'] in ('ok', 'cached')]
+        ok = flown(rs)
         s: dict[str, Any] = {'scheme': scheme, 'beam_mode': beam, 'disturbance': prof, 'cells': len(rs),
-                             'ok': len(ok)}
+                             'ok': len(ok) - len(violated(rs)), 'violations': len(violated(rs))}
         for k in METRICS:
             v = np.array([r[k] for r in ok if r[k] is not None], float)
             s[k] = ({'median': float(np.median(v)), 'mean': float(v.mean()), 'min': float(v.min()),
@@ -73,7 +87,7 @@ def plot_box(rows: list[dict], path: Path) -> None:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    ok = [r for r in rows if r['status'] in ('ok', 'cached')]
+    ok = flown(rows)
     n_prof = len({r['disturbance'] for r in rows})
     groups = sorted({group_label(r, n_prof) for r in ok})
     fig, axes = plt.subplots(1, len(PANELS), figsize=(4.2 * len(PANELS), 4.2))
@@ -83,6 +97,13 @@ def plot_box(rows: list[dict], path: Path) -> None:
         if keep:
             ax.boxplot([d for _, d in keep], showmeans=True)
             ax.set_xticks(range(1, len(keep) + 1), [g for g, _ in keep], rotation=30, ha='right', fontsize=8)
+            # cells that missed their flight bounds, marked on their box
+            bad = [(i + 1, r[key]) for i, (g, _) in enumerate(keep) for r in violated(ok)
+                   if group_label(r, n_prof) == g and r[key] is not None]
+            if bad:
+                ax.plot(*zip(*bad), 'x', color='#d62728', ms=8, mew=1.8, linestyle='none',
+                        label='completed with violations')
+                ax.legend(fontsize=7, loc='best')
         ax.set_title(label, fontsize=9)
         ax.grid(alpha=0.3)
     seeds = len({r['seed'] for r in rows})
@@ -96,8 +117,7 @@ def plot_scatter(rows: list[dict], path: Path) -> None:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    ok = [r for r in rows if r['status'] in ('ok', 'cached') and r['actual_avg_rate'] is not None
-          and r['time_below_threshold_s'] is not None]
+    ok = [r for r in flown(rows) if r['actual_avg_rate'] is not None and r['time_below_threshold_s'] is not None]
     n_prof = len({r['disturbance'] for r in rows})
     fig, ax = plt.subplots(figsize=(7, 4.8))
     from isac_bringup.plots import PALETTE
@@ -106,6 +126,10 @@ def plot_scatter(rows: list[dict], path: Path) -> None:
         rs = [r for r in ok if group_label(r, n_prof) == g]
         ax.scatter([r['time_below_threshold_s'] for r in rs], [r['actual_avg_rate'] for r in rs], label=g,
                    alpha=0.75, s=28, color=colours[n % len(colours)], marker=markers[n % len(markers)])
+    bad = violated(ok)
+    if bad:   # ringed: flown, but a bound of the flight verdict missed
+        ax.scatter([r['time_below_threshold_s'] for r in bad], [r['actual_avg_rate'] for r in bad], s=110,
+                   facecolors='none', edgecolors='#d62728', linewidths=1.5, label='completed with violations')
     ax.set_xlabel('time below the sensing threshold [s]')
     ax.set_ylabel('actual average weighted sum rate [bits/s/Hz]')
     ax.set_title('Rate vs time below threshold, one point per seed')
@@ -187,7 +211,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     plot_box(rows, out / 'study_box.png')
     plot_scatter(rows, out / 'study_scatter.png')
     for s in summ:
-        say(f'{s["scheme"]} {s["beam_mode"]} {s["disturbance"]}: {s["ok"]}/{s["cells"]} ok; median [min, max] '
+        say(f'{s["scheme"]} {s["beam_mode"]} {s["disturbance"]}: {s["ok"]}/{s["cells"]} ok, {s["violations"]} '
+            f'completed with violations; median [min, max] over the flown cells '
             f'R_ave {_fmt(s["actual_avg_rate"])}, below threshold {_fmt(s["time_below_threshold_s"])} s, '
             f'final error {_fmt(s["final_position_error_m"])} m, max tracking error '
             f'{_fmt(s["tracking_max_error_m"])} m')

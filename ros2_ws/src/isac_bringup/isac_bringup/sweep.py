@@ -4,7 +4,9 @@ ROS domain (embedded LocalCluster by default, any cluster with --scheduler).
 
 Resumable: a cell whose directory holds metrics.json and the same key (full configuration,
 commit and seed) is not recomputed; a failed cell is retried once on another worker, then
-reported. Writes OUT/sweep.csv, OUT/sweep.json and OUT/sweep.png (+ .pdf, .svg).
+reported. A cell whose flight missed a bound of its verdict (isac_bringup.verdict) has status
+`violations` (column `verdict`: violated, also when reused) and is ringed in the figure.
+Writes OUT/sweep.csv, OUT/sweep.json and OUT/sweep.png (+ .pdf, .svg).
 """
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ from isac_bringup.cluster import (CellRunner, InputError, add_cluster_args, clie
                                   report_written, write_csv)
 
 DEFAULT_THRESHOLDS_DBM = (-40.0, -30.0, -25.0, -20.0, -15.0, -10.0)   # Fig. 9 up to where plans fail
-FIELDS = ['scheme', 'theta_th_dbm', 'status', 'planned_avg_rate', 'actual_avg_rate', 'min_gain_margin_db',
+FIELDS = ['scheme', 'theta_th_dbm', 'status', 'verdict', 'planned_avg_rate', 'actual_avg_rate', 'min_gain_margin_db',
           'time_below_threshold_s', 'tracking_rms_error_m', 'wall_s', 'dir', 'message', 'disturbance', 'seed',
           'attempts', 'worker', 'key']
 
@@ -30,7 +32,9 @@ def cell_name(scheme: str, theta_dbm: float) -> str:
 
 
 def _report(row: dict) -> None:
-    print(f'[sweep] {row["scheme"]} {row["theta_th_dbm"]:+.1f} dBm: {row["status"]} planned '
+    print(f'[sweep] {row["scheme"]} {row["theta_th_dbm"]:+.1f} dBm: {row["status"]}'
+          + (' (completed with violations)' if row['status'] == 'cached' and row['verdict'] == 'violated' else '')
+          + ' planned '
           f'{row.get("planned_avg_rate")} actual {row.get("actual_avg_rate")} ({row["wall_s"]} s)', flush=True)
 
 
@@ -45,6 +49,7 @@ def _rates(m: Optional[dict]) -> dict:
 def table_row(r: dict) -> dict:
     lab = r['labels']
     return {'scheme': lab['scheme'], 'theta_th_dbm': lab['theta_th_dbm'], 'status': r['status'],
+            'verdict': r.get('verdict'),
             **_rates(r['metrics']), 'wall_s': r['wall_s'], 'dir': r['dir'], 'message': r['message'],
             'disturbance': lab['disturbance'], 'seed': lab['seed'], 'attempts': r['attempts'],
             'worker': r['worker'], 'key': r['key']}
@@ -74,6 +79,11 @@ def plot(rows: list[dict], path: Path) -> None:
         if bad:
             ax.plot([r['theta_th_dbm'] for r in bad], [r.get('planned_avg_rate') or 0.0 for r in bad], 'x',
                     color='k', ms=8, mew=1.5, linestyle='none', label='threshold not met (infeasible)')
+        # flown, but the flight missed a bound of its verdict (isac_bringup.verdict): ringed
+        missed = [r for r in rows if r.get('verdict') == 'violated' and r.get('actual_avg_rate') is not None]
+        if missed:
+            ax.plot([r['theta_th_dbm'] for r in missed], [r['actual_avg_rate'] for r in missed], 'o', mfc='none',
+                    color='#d62728', ms=11, mew=1.5, linestyle='none', label='flight completed with violations')
         ax.set_xlabel('gain threshold $\\Theta_{th}$ [dBm]')
         ax.set_ylabel('$R_{ave}$ [bits/s/Hz]')
         ax.set_title('Average rate vs sensing threshold (paper Fig. 9)')
@@ -84,10 +94,12 @@ def plot(rows: list[dict], path: Path) -> None:
 def check_mission_inputs(params: Optional[dict], source: str) -> None:
     """Refuse, before any cell runs, a params override `isac mission` would refuse."""
     from isac_bringup.mission import MissionError, _load_yaml, merge_params
-    from isac_bringup.paths import config_dir
+    from isac_bringup.paths import mission_params_path
+    from isac_bringup.verdict import VerdictError, bounds_from_params
     try:
-        merge_params(_load_yaml(config_dir() / 'mission.yaml', 'default params file'), params or {}, source)
-    except MissionError as exc:
+        merged = merge_params(_load_yaml(mission_params_path(), 'default params file'), params or {}, source)
+        bounds_from_params(merged, f'params file {source}' if source else 'default params')
+    except (MissionError, VerdictError) as exc:
         raise InputError(str(exc))
 
 
@@ -103,7 +115,8 @@ def resolve_disturbance(spec: Optional[str]) -> Optional[dict]:
 
 def main(argv: Optional[list[str]] = None) -> int:
     ap = ArgumentParser(prog='isac sweep', description=__doc__.split('\n\n')[0] + (
-        '\nExit codes: 0 every cell ok, 2 bad input (nothing started), 1 a cell or the cluster failed.'))
+        '\nExit codes: 0 every cell flown (ok, or completed with violations: reported apart), 2 bad input '
+        '(nothing started), 1 a cell or the cluster failed.'))
     ap.add_argument('--schemes', nargs='+', default=['P0', 'P1', 'P2'], choices=['P0', 'P1', 'P2'],
                     help='schemes to run')
     ap.add_argument('--theta-th-dbm', nargs='+', type=float, default=list(DEFAULT_THRESHOLDS_DBM),

@@ -5,7 +5,8 @@
 - Errors are one line on stderr, ``isac <sub>: error: <what>``.
 - Exit codes: 0 success, :data:`USAGE_ERROR` (2) for bad input (options, paths, files the
   user named), :data:`RUNTIME_ERROR` (1) for a run that failed (a process died, a solver
-  gave up, a graph did not answer).
+  gave up, a graph did not answer), :data:`FLIGHT_VIOLATIONS` (3) for a mission that flew to
+  the end but missed a bound of its flight verdict (``isac_bringup.verdict``).
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from typing import Any, NoReturn
 
 USAGE_ERROR = 2
 RUNTIME_ERROR = 1
+FLIGHT_VIOLATIONS = 3   # `isac mission`: completed with violations (metrics.json `verdict`)
 
 
 def _show(default: Any) -> str:
