@@ -63,6 +63,17 @@ def test_quick_mission_end_to_end(quick_mission):
         assert count('/uav/control') == 1000 and count('/isac/beamforming') == 10
         wp = last_message(reader, '/isac/plan/waypoints')
         sched = last_message(reader, '/isac/plan/beamforming')
+        flight = last_message(reader, '/uav/flight_status')
+    # the flight met its bounds (the shipped ones: 1 m, 1 % of T below threshold, 5 % saturated):
+    # done, exit 0, every bound held, measured as the plant reported it
+    verdict = metrics['verdict']
+    horizon = metrics['horizon_s']
+    assert verdict['held'] is True and verdict['status'] == 'done' and '[mission] done: ' in r.stdout
+    assert {n: b['allowed'] for n, b in verdict['bounds'].items()} == pytest.approx(
+        {'final_position_error': 1.0, 'time_below_threshold': 0.01 * horizon, 'rotor_saturation': 0.05 * horizon})
+    assert all(b['held'] and b['measured'] <= b['allowed'] for b in verdict['bounds'].values()), verdict
+    assert verdict['bounds']['final_position_error']['measured'] == flight.final_position_error_m
+    assert verdict['bounds']['rotor_saturation']['measured'] == flight.saturation_time_s
     # The planned rate metric against its definition, recomputed here with the test's own (11):
     # the weighted sum rate at every planned waypoint with the beams of the slot in force there,
     # trapezoid-integrated over the waypoint grid, divided by T.

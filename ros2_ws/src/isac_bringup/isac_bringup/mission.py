@@ -6,8 +6,8 @@ plant, planner. The entry script waits until all are discovered, shows progress 
 phase / iteration / R_ave; flight sim time / horizon), waits for `/uav/flight_status`
 complete, stops the graph in order (recorder last, so the bag holds everything), then
 writes OUT/metrics.json and OUT/figures/ and judges the flight against its bounds
-(isac_bringup.verdict): "done" (exit 0), or "completed with violations: ..." (exit 3). If any process dies, or on SIGINT/SIGTERM, the
-others are stopped, the bag is closed, and the exit code is non-zero; OUT/FAILED then says
+(isac_bringup.verdict): "done" (exit 0), or "completed with violations: ..." (exit 3).
+If any process dies, or on SIGINT/SIGTERM, the others are stopped, the bag is closed, and the exit code is non-zero; OUT/FAILED then says
 why (a complete run has OUT/metrics.json and no FAILED).
 """
 from __future__ import annotations

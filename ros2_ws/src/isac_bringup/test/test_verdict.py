@@ -127,3 +127,22 @@ def test_study_counts_violation_cells_apart_from_the_ok_ones():
     assert report_written(said.append, [], rows) == 1   # a failed cell fails the study; a violation does not
     assert said[-1].endswith('of 5 cells 2 ok, 2 completed with violations, 1 failed')
     assert report_written(said.append, [], rows[:4]) == 0
+
+
+def _svg_text(draw, rows, path) -> str:
+    import matplotlib
+    with matplotlib.rc_context({'svg.fonttype': 'none'}):   # text kept as text in the SVG
+        draw(rows, path)
+    return path.with_suffix('.svg').read_text()
+
+
+def test_study_and_sweep_figures_mark_the_violation_cells(tmp_path):
+    from isac_bringup import study, sweep
+    rows = [_row(0, 'ok', 'held', 0.4), _row(1, 'violations', 'violated', 40.0)]
+    for r in rows:
+        r.update(actual_avg_rate=20.0 + r['seed'], time_below_threshold_s=0.1 * r['seed'],
+                 planned_avg_rate=25.0, theta_th_dbm=-40.0 + r['seed'], min_gain_margin_db=1.0)
+    label = 'completed with violations'
+    for draw in (study.plot_box, study.plot_scatter, sweep.plot):
+        assert label in _svg_text(draw, rows, tmp_path / f'{draw.__module__}_{draw.__name__}.png'), draw
+    assert label not in _svg_text(study.plot_scatter, rows[:1], tmp_path / 'held_only.png')
