@@ -10,9 +10,11 @@ plant's lock-step mode waits for them, which makes online runs machine-independe
 What one request may cost is bounded (the node's limit parameters, isac_common.limits): the
 position count and a scenario override's sizes are checked before anything is built; a
 request runs at most ``max_request_s`` (checked between slot chunks, the pool is terminated);
-at most ``max_concurrent_requests`` run at once (the service is in a reentrant callback group
-of its own, so a second client is served while a long request runs; one more gets a "busy"
-error at once). Every message taken from the graph is validated (isac_common.validation):
+at most ``max_concurrent_requests`` run at once, ``max_queued_requests`` more wait in FIFO order
+of arrival (isac_beamformer.request_queue: the service callback is a coroutine that waits on a
+future completed by the queue's own solver threads, so no executor thread is held by a request);
+beyond the queue a request is answered "busy" at once, and one that waited longer than
+``max_queue_wait_s`` is answered "busy" with the wait it had. Every message taken from the graph is validated (isac_common.validation):
 a bad one is logged once per topic and dropped.
 """
 from __future__ import annotations
@@ -24,12 +26,14 @@ from typing import Any
 
 import numpy as np
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
+from rclpy.task import Future
 
 from isac_beamformer import slot_solver
 from isac_beamformer.conversions import beams_from_msg, scenario_from_msg, slot_to_msg
+from isac_beamformer.request_queue import RequestQueue, Ticket
 from isac_common import topics, validation
 from isac_common.accel import blas_threads
 from isac_common.errors import InputError
@@ -52,7 +56,7 @@ def validate_request(req: Any, num_antennas: int, num_users: int, limits: Limits
     return ''
 
 
-MAX_CONCURRENT = 3   # executor threads for the service (max_concurrent_requests is at most this)
+MAX_CONCURRENT = 3   # solver threads (max_concurrent_requests is at most this: each runs `workers` processes)
 
 
 class BeamformerNode(Node):
@@ -78,8 +82,15 @@ class BeamformerNode(Node):
             description='limit: wall seconds one service request may run; checked between slot chunks, '
                         'then the request gets an error response and its workers are stopped', read_only=True))
         self.declare_parameter('max_concurrent_requests', 2, ParameterDescriptor(
-            description=f'limit: service requests solved at once (1..{MAX_CONCURRENT}); one more is '
-                        'answered "busy" at once', read_only=True))
+            description=f'limit: service requests solved at once (1..{MAX_CONCURRENT}); more wait in the '
+                        'queue (max_queued_requests)', read_only=True))
+        self.declare_parameter('max_queued_requests', 8, ParameterDescriptor(
+            description='limit: service requests waiting (FIFO, in order of arrival) for a solver; one more '
+                        'is answered "busy" at once', read_only=True,
+            integer_range=[IntegerRange(from_value=0, to_value=1024, step=1)]))
+        self.declare_parameter('max_queue_wait_s', 600.0, ParameterDescriptor(
+            description='limit: seconds a request may wait in the queue; then it is answered "busy" with the '
+                        'wait it had', read_only=True))
         self.declare_parameter('allow_scenario_override', True, ParameterDescriptor(
             description='accept a scenario inside a service request (within the limits)', read_only=True))
         try:
@@ -87,12 +98,15 @@ class BeamformerNode(Node):
             self.scenario = load_scenario(self.get_parameter('scenario').value, limits=self.limits)
             self.max_request_s = float(self.get_parameter('max_request_s').value)
             concurrent = int(self.get_parameter('max_concurrent_requests').value)
-            if not 1 <= concurrent <= MAX_CONCURRENT or not self.max_request_s > 0:
-                raise InputError(f'max_concurrent_requests must be in 1..{MAX_CONCURRENT} and '
-                                 'max_request_s > 0')
+            queued = int(self.get_parameter('max_queued_requests').value)
+            max_wait_s = float(self.get_parameter('max_queue_wait_s').value)
+            if not 1 <= concurrent <= MAX_CONCURRENT or not self.max_request_s > 0 or not max_wait_s > 0:
+                raise InputError(f'max_concurrent_requests must be in 1..{MAX_CONCURRENT}, '
+                                 'max_request_s > 0 and max_queue_wait_s > 0')
         except InputError as exc:
             raise SystemExit(f'isac_beamformer: {exc}')
-        self.requests = threading.BoundedSemaphore(concurrent)
+        self.queue = RequestQueue(self.run_ticket, self.reply, concurrent=concurrent, queued=queued,
+                                  max_wait_s=max_wait_s)
         self.stopping = threading.Event()
         self.drops = validation.DropLog(self.get_logger())
         mode = self.get_parameter('beam_mode').value
@@ -105,7 +119,7 @@ class BeamformerNode(Node):
         self.profile: ControlProfile | None = None
         self.last_slot_published = -1
         self.last_odometry: Odometry | None = None
-        # reentrant: a second client is served while a long request runs (bounded by the semaphore)
+        # reentrant: a request waiting for its solver (a suspended coroutine) holds no thread
         self.service_group = ReentrantCallbackGroup()
         self.flight_group = MutuallyExclusiveCallbackGroup()
         self.create_service(SolveBeamforming, topics.SOLVE_BEAMFORMING, self.on_solve,
@@ -132,51 +146,77 @@ class BeamformerNode(Node):
 
     def on_shutdown(self) -> None:
         self.stopping.set()   # a running request stops at its next check
+        self.queue.close()    # waiting ones are answered 'shutting down'
 
     # -- service -------------------------------------------------------------------------
-    def on_solve(self, req: SolveBeamforming.Request, resp: SolveBeamforming.Response):
-        if not self.requests.acquire(blocking=False):
-            resp.success = False
-            resp.message = (f'busy: {self.get_parameter("max_concurrent_requests").value} requests are '
-                            'being solved (limit max_concurrent_requests); try again later')
+    async def on_solve(self, req: SolveBeamforming.Request, resp: SolveBeamforming.Response):
+        """Checked at once (a bad request is not queued); then queued (request_queue) and
+        answered when a solver thread has solved it: the coroutine waits on a future, so no
+        executor thread is held while the request waits or is solved."""
+        t0 = time.monotonic()
+        try:
+            job = self.prepare(req)
+        except InputError as exc:
+            resp.success, resp.message = False, str(exc)
+            self.get_logger().warning(f'solve request rejected: {resp.message}')
+            return resp
+        done = Future(executor=self.executor)
+        done.add_done_callback(lambda _f: None)   # a done callback wakes the executor: this task resumes
+        job.update(req=req, resp=resp, done=done)
+        ticket = self.queue.submit(job)
+        if isinstance(ticket, str):
+            resp.success, resp.message = False, ticket
             self.drops.drop(topics.SOLVE_BEAMFORMING + ' (busy)', resp.message)
             return resp
-        try:
-            return self.solve(req, resp)
-        finally:
-            self.requests.release()
+        running, waiting = self.queue.state()
+        self.get_logger().info(f'solve request #{ticket.number} admitted ({len(req.positions)} positions, '
+                               f'{time.monotonic() - t0:.3f} s to check): {running} solving, {waiting} waiting')
+        return await done
 
-    def solve(self, req: SolveBeamforming.Request, resp: SolveBeamforming.Response):
-        t0 = time.monotonic()
-        scn = self.scenario
-        reason = ''
+    def reply(self, ticket: Ticket, message: str) -> None:
+        """Answer a queued request without solving it (its wait ran out, or shutdown)."""
+        resp = ticket.job['resp']
+        resp.success, resp.message = False, message
+        self.get_logger().warning(f'solve request #{ticket.number}: {message}')
+        ticket.job['done'].set_result(resp)
+
+    def run_ticket(self, ticket: Ticket) -> None:
+        """A solver thread: solve a request and complete its future (whatever the solver did)."""
+        job = ticket.job
         try:
-            # sizes first: nothing is built from a request over the limits
-            self.limits.check('max_positions_per_request', 'positions', len(req.positions))
-            if req.scenario.num_antennas > 0:
-                if not self.get_parameter('allow_scenario_override').value:
-                    raise InputError('scenario overrides are refused (parameter allow_scenario_override)')
-                validation.scenario_sizes(req.scenario, self.limits)
-                try:
-                    scn = scenario_from_msg(req.scenario, self.scenario, limits=self.limits)
-                except InputError as exc:
-                    raise InputError(f'invalid scenario override: {exc}') from None
-            validation.solve_request(req, scn.num_antennas, scn.num_users, self.limits)
-        except InputError as exc:
-            reason = str(exc)
-        if reason:
-            resp.success = False
-            resp.message = reason
-            self.get_logger().warning(f'solve request rejected: {reason}')
-            return resp
+            resp = self.solve(ticket, **{k: job[k] for k in ('scn', 'positions', 'warm', 'resp', 'req')})
+        except Exception as exc:  # the service must answer, whatever the solver did
+            resp = job['resp']
+            resp.success, resp.message = False, f'solver error: {type(exc).__name__}: {exc}'
+            self.get_logger().error(resp.message)
+        job['done'].set_result(resp)
+
+    def prepare(self, req: SolveBeamforming.Request) -> dict:
+        """The scenario, positions and warm starts of a request, or InputError (sizes first:
+        nothing is built from a request over the limits)."""
+        scn = self.scenario
+        self.limits.check('max_positions_per_request', 'positions', len(req.positions))
+        if req.scenario.num_antennas > 0:
+            if not self.get_parameter('allow_scenario_override').value:
+                raise InputError('scenario overrides are refused (parameter allow_scenario_override)')
+            validation.scenario_sizes(req.scenario, self.limits)
+            try:
+                scn = scenario_from_msg(req.scenario, self.scenario, limits=self.limits)
+            except InputError as exc:
+                raise InputError(f'invalid scenario override: {exc}') from None
+        validation.solve_request(req, scn.num_antennas, scn.num_users, self.limits)
         positions = np.array([[p.x, p.y] for p in req.positions])
         pps = max(1, int(req.positions_per_slot))
         if pps > 1:   # slot paths (P, K, 2): slot-integrated beams
             positions = positions.reshape(-1, pps, 2)
-        self.get_logger().info(f'solving {len(req.positions)} positions ({len(positions)} slots)')
-        warm = None
-        if req.warm_start:
-            warm = [beams_from_msg(ws) if ws.w_real else None for ws in req.warm_start]
+        warm = [beams_from_msg(ws) if ws.w_real else None for ws in req.warm_start] if req.warm_start else None
+        return dict(scn=scn, positions=positions, warm=warm)
+
+    def solve(self, ticket: Ticket, scn: Any, positions: np.ndarray, warm: Any,
+              resp: SolveBeamforming.Response, req: SolveBeamforming.Request) -> SolveBeamforming.Response:
+        t0 = time.monotonic()
+        self.get_logger().info(f'solve request #{ticket.number}: solving {len(req.positions)} positions '
+                               f'({len(positions)} slots) after {ticket.waited_s:.1f} s in the queue')
         deadline = t0 + self.max_request_s
         try:
             results = slot_solver.solve_schedule(
@@ -188,12 +228,7 @@ class BeamformerNode(Node):
             resp.message = ('shutting down' if self.stopping.is_set() else
                             f'request stopped after {time.monotonic() - t0:.1f} s: over the limit '
                             f'max_request_s = {self.max_request_s:g} ({len(positions)} positions)')
-            self.get_logger().warning(f'solve: {resp.message}')
-            return resp
-        except Exception as exc:  # the service must answer, whatever the solver did
-            resp.success = False
-            resp.message = f'solver error: {type(exc).__name__}: {exc}'
-            self.get_logger().error(resp.message)
+            self.get_logger().warning(f'solve request #{ticket.number}: {resp.message}')
             return resp
         starts = list(req.slot_start_s) or [0.0] * len(results)
         ends = list(req.slot_end_s) or [0.0] * len(results)
@@ -206,7 +241,7 @@ class BeamformerNode(Node):
         resp.message = (f'{len(results)} slots in {time.monotonic() - t0:.2f} s' if not bad else
                         f'{len(bad)} of {len(results)} slots not optimal: ' +
                         '; '.join(f'slot {i}: {results[i].status} {results[i].message}' for i in bad[:5]))
-        self.get_logger().info(f'solve: {resp.message}')
+        self.get_logger().info(f'solve request #{ticket.number}: {resp.message}')
         return resp
 
     # -- beams in force ------------------------------------------------------------------
@@ -330,10 +365,10 @@ class BeamformerNode(Node):
 def main(args: list[str] | None = None) -> None:
     # One OpenBLAS thread: the node is one of several processes on the machine's cores, and
     # OpenBLAS's busy-waiting threads made an in-process slot solve ~7x dearer in CPU there
-    # (isac_common.accel.blas_threads).  One executor thread for the flight group, the rest for
-    # concurrent service requests.
+    # (isac_common.accel.blas_threads).  One executor thread for the flight group, one for the
+    # service (its callbacks only check and queue: the solver threads are the queue's own).
     with blas_threads(1):
-        run_node(BeamformerNode, threads=MAX_CONCURRENT + 1, args=args)
+        run_node(BeamformerNode, threads=2, args=args)
 
 
 if __name__ == '__main__':

@@ -3,7 +3,10 @@ on ``~/plan`` (std_srvs/Trigger), asking the beamformer service for the per-slot
 
 Planning runs in a worker thread; the beamformer is called with ``call_async`` and the
 worker waits on the future, so the executor keeps spinning (no deadlock) and status
-messages flow while the solver works. Progress on ``/isac/planner/status`` at every outer
+messages flow while the solver works.  An answer "busy" (the service's queue is full, or the
+request waited over its max_queue_wait_s) is retried after 1 s, doubling to 8 s, each retry a
+status (phase ``beamforming``), until ``call_timeout_s`` from the first call; then the plan
+fails with the last busy answer as its reason. Progress on ``/isac/planner/status`` at every outer
 and inner iteration; at the end the latched plan: ``/isac/plan/control_profile`` first,
 then ``/isac/plan/waypoints`` (same header stamp: the plant pairs them),
 ``/isac/plan/path`` and ``/isac/plan/beamforming``.
@@ -29,6 +32,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from isac_beamformer.conversions import scenario_to_msg
+from isac_beamformer.request_queue import backoff_delays, is_busy
 from isac_common import topics, validation
 from isac_common.qos import qos_for
 from isac_common.errors import InputError
@@ -43,7 +47,7 @@ from isac_planner.conversions import (as_published, control_profile_msg, path_ms
                                       status_msg, waypoints_msg)
 from isac_planner.options import PlannerOptions
 from isac_planner.replan_session import ReplanReport, ReplanSession, ReplanSettings, check_planner_config
-from isac_planner.results import failed_progress, final_progress
+from isac_planner.results import failed_progress, final_progress, retry_progress
 
 
 class BeamformerUnavailable(RuntimeError):
@@ -61,7 +65,8 @@ class PlannerNode(Node):
             description='beams from /isac_beamformer/solve (else the library in-process)'))
         d('service_timeout_s', 60.0, ParameterDescriptor(
             description='wait this long for the beamformer service before failing'))
-        d('call_timeout_s', 900.0, ParameterDescriptor(description='timeout of one solve call'))
+        d('call_timeout_s', 900.0, ParameterDescriptor(
+            description='deadline of one beamforming step through the service, "busy" retries included'))
         o = PlannerOptions()      # node defaults = the library's defaults (one home)
         d('max_outer_iterations', o.max_outer_iterations, ParameterDescriptor(description='cap on Algorithm 1 iterations'))
         d('rel_gain_tol', float(o.rel_gain_tol), ParameterDescriptor(
@@ -114,6 +119,7 @@ class PlannerNode(Node):
         self._planning_lock = threading.Lock()
         self.stop_event = threading.Event()
         self.result = None
+        self.run_started = time.monotonic()   # of the planning run in progress (status elapsed_s)
         msg = scenario_to_msg(self.scenario)
         msg.header.stamp = self.get_clock().now().to_msg()
         self.scenario_pub.publish(msg)
@@ -206,23 +212,47 @@ class PlannerNode(Node):
             if not self.client.wait_for_service(timeout_sec=timeout):
                 raise BeamformerUnavailable(
                     f'beamformer service /isac_beamformer/solve not available within {timeout:.0f} s')
-        done = threading.Event()
-        future = self.client.call_async(solve_request(positions, warm_starts, self.scenario,
-                                                      self.options().gain_margin))
-        future.add_done_callback(lambda _f: done.set())
+        request = solve_request(positions, warm_starts, self.scenario, self.options().gain_margin)
         timeout = float(self.get_parameter('call_timeout_s').value)
-        while not done.wait(0.5):
-            timeout -= 0.5
-            if self.stop_event.is_set() or timeout <= 0:
-                self.client.remove_pending_request(future)
-                raise BeamformerUnavailable('beamformer call timed out' if timeout <= 0 else 'shutting down')
-        resp = future.result()
-        if resp is None:
-            raise BeamformerUnavailable('beamformer call failed (no response)')
+        first = time.monotonic()
+        deadline = first + timeout
+        delays = backoff_delays()
+        retries = 0
+        while True:
+            resp = self.call_once(request, deadline)
+            if not is_busy(resp.message):
+                break
+            delay = next(delays)
+            waited = time.monotonic() - first
+            if time.monotonic() + delay > deadline:
+                raise BeamformerUnavailable(
+                    f'beamformer busy: gave up after {retries} retries in {waited:.0f} s (call_timeout_s = '
+                    f'{timeout:g}): {resp.message}')
+            retries += 1
+            text = f'beamformer busy: retry {retries} in {delay:g} s ({waited:.0f} s of call_timeout_s = {timeout:g}): {resp.message}'
+            self.publish_progress(retry_progress(str(self.get_parameter('scheme').value), text,
+                                                 time.monotonic() - self.run_started))
+            if self.stop_event.wait(delay):
+                raise BeamformerUnavailable('shutting down')
         try:   # the answer comes from the graph: validated before the planner computes with it
             return slots_from_response(resp, len(positions), self.scenario, self.limits)
         except InputError as exc:
             raise BeamformerUnavailable(f'beamformer answer refused: {exc}') from None
+
+    def call_once(self, request: Any, deadline: float) -> Any:
+        """One call of the service, waited for until ``deadline`` (monotonic) or shutdown."""
+        done = threading.Event()
+        future = self.client.call_async(request)
+        future.add_done_callback(lambda _f: done.set())
+        while not done.wait(0.5):
+            if self.stop_event.is_set() or time.monotonic() > deadline:
+                self.client.remove_pending_request(future)
+                raise BeamformerUnavailable('shutting down' if self.stop_event.is_set() else
+                                            'beamformer call timed out')
+        resp = future.result()
+        if resp is None:
+            raise BeamformerUnavailable('beamformer call failed (no response)')
+        return resp
 
     # -- planning -----------------------------------------------------------------------
     def run(self) -> None:
@@ -234,7 +264,7 @@ class PlannerNode(Node):
     def _run(self) -> None:
         from isac_planner.planner import plan
         scheme = self.get_parameter('scheme').value
-        t0 = time.monotonic()
+        t0 = self.run_started = time.monotonic()
         beamform = self.beamform_via_service if self.get_parameter('use_beamformer_service').value else None
         try:
             res = plan(self.scenario, scheme, self.options(), beamform=beamform,

@@ -163,6 +163,13 @@ def failed_progress(scheme: str, message: str, elapsed_s: float) -> PlannerProgr
                            max_constraint_violation=float('nan'), elapsed_s=elapsed_s, message=message)
 
 
+def retry_progress(scheme: str, message: str, elapsed_s: float) -> PlannerProgress:
+    """The progress report of a beamformer call that was answered "busy" and will be retried."""
+    return PlannerProgress(scheme=scheme, phase='beamforming', outer=0, inner=0, avg_rate=float('nan'),
+                           penalty=0.0, max_constraint_violation=float('nan'), elapsed_s=elapsed_s,
+                           message=message)
+
+
 def final_progress(res: PlanResult, scheme: str, elapsed_s: float) -> PlannerProgress:
     """The last progress report of a published plan: phase 'done' when it passes its acceptance
     test, else 'failed' with :data:`INFEASIBLE_PLAN_PREFIX`; the violation is the largest of the
