@@ -35,13 +35,14 @@ class GraphError(AssertionError):
 class Proc:
     """One process of the graph with its captured output."""
 
-    def __init__(self, name: str, cmd: list[str], env: dict[str, str], cwd: Path):
+    def __init__(self, name: str, cmd: list[str], env: dict[str, str], cwd: Path, stdin: bool = False):
         self.name = name
         self.cmd = cmd
         self._lines: dict[str, list[str]] = {'stdout': [], 'stderr': []}
         self._cond = threading.Condition()
         self.popen = subprocess.Popen(
             cmd, env=env, cwd=str(cwd), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+            stdin=subprocess.PIPE if stdin else None,
             text=True, bufsize=1, start_new_session=True)
         self._threads = [threading.Thread(target=self._pump, args=(s,), daemon=True)
                          for s in ('stdout', 'stderr')]
@@ -55,6 +56,11 @@ class Proc:
                 self._lines[stream].append(line)
                 self._cond.notify_all()
         pipe.close()
+
+    def send(self, line: str) -> None:
+        """One line to the process's stdin (started with ``stdin=True``)."""
+        self.popen.stdin.write(line + '\n')
+        self.popen.stdin.flush()
 
     def output(self, stream: str = 'all') -> str:
         with self._cond:
@@ -141,7 +147,7 @@ class Graph:
     def start(self, name: str, cmd: list[str], *, params: dict[str, Any] | None = None,
               node_name: str | None = None, ready_nodes: Iterable[str] = (),
               ready_topics: Iterable[str] = (), ready_services: Iterable[str] = (),  # published topics
-              timeout: float = 90.0, ros_args: bool = True) -> Proc:
+              timeout: float = 90.0, ros_args: bool = True, stdin: bool = False) -> Proc:
         cmd = list(cmd)
         if ros_args and (params or node_name):
             cmd += ['--ros-args']
@@ -149,7 +155,7 @@ class Graph:
                 cmd += ['-r', f'__node:={node_name}']
             if params:
                 cmd += ['--params-file', str(write_params(self.tmpdir, node_name or '/**', params))]
-        proc = Proc(name, cmd, isac_env(), ROOT)
+        proc = Proc(name, cmd, isac_env(), ROOT, stdin=stdin)
         self.procs[name] = proc
         self.wait_ready(proc, ready_nodes, ready_topics, ready_services, timeout)
         return proc
