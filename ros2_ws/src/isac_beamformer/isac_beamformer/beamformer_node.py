@@ -33,7 +33,7 @@ from rclpy.task import Future
 
 from isac_beamformer import slot_solver
 from isac_beamformer.conversions import beams_from_msg, scenario_from_msg, slot_to_msg
-from isac_beamformer.request_queue import RequestQueue, Ticket
+from isac_beamformer.request_queue import MAX_CONCURRENT, RequestQueue, Ticket, check_service_limits
 from isac_common import topics, validation
 from isac_common.accel import blas_threads
 from isac_common.errors import InputError
@@ -54,9 +54,6 @@ def validate_request(req: Any, num_antennas: int, num_users: int, limits: Limits
     except InputError as exc:
         return str(exc)
     return ''
-
-
-MAX_CONCURRENT = 3   # solver threads (max_concurrent_requests is at most this: each runs `workers` processes)
 
 
 class BeamformerNode(Node):
@@ -100,10 +97,8 @@ class BeamformerNode(Node):
             concurrent = int(self.get_parameter('max_concurrent_requests').value)
             queued = int(self.get_parameter('max_queued_requests').value)
             max_wait_s = float(self.get_parameter('max_queue_wait_s').value)
-            if not 1 <= concurrent <= MAX_CONCURRENT or not self.max_request_s > 0 or not max_wait_s > 0:
-                raise InputError(f'max_concurrent_requests must be in 1..{MAX_CONCURRENT}, '
-                                 'max_request_s > 0 and max_queue_wait_s > 0')
-        except InputError as exc:
+            check_service_limits(concurrent, queued, max_wait_s, self.max_request_s)
+        except (InputError, ValueError) as exc:
             raise SystemExit(f'isac_beamformer: {exc}')
         self.queue = RequestQueue(self.run_ticket, self.reply, concurrent=concurrent, queued=queued,
                                   max_wait_s=max_wait_s)

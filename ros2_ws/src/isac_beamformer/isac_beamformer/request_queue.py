@@ -19,9 +19,24 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator
 
-__all__ = ['BUSY', 'is_busy', 'Ticket', 'RequestQueue', 'backoff_delays']
+__all__ = ['BUSY', 'MAX_CONCURRENT', 'is_busy', 'check_service_limits', 'Ticket', 'RequestQueue', 'backoff_delays']
 
 BUSY = 'busy'
+MAX_CONCURRENT = 3   # solver threads at most (max_concurrent_requests): each runs `workers` processes
+
+
+def check_service_limits(concurrent: int, queued: int, max_wait_s: float, max_request_s: float) -> None:
+    """ValueError naming the first of the service's concurrency parameters that cannot work (the
+    node at start, ``isac mission`` before it starts anything)."""
+    def number(v: object) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and v == v and abs(v) != float('inf')
+    if not (isinstance(concurrent, int) and not isinstance(concurrent, bool) and 1 <= concurrent <= MAX_CONCURRENT):
+        raise ValueError(f'max_concurrent_requests must be an integer in 1..{MAX_CONCURRENT}, not {concurrent!r}')
+    if not (isinstance(queued, int) and not isinstance(queued, bool) and 0 <= queued <= 1024):
+        raise ValueError(f'max_queued_requests must be an integer in 0..1024, not {queued!r}')
+    for name, v in (('max_queue_wait_s', max_wait_s), ('max_request_s', max_request_s)):
+        if not (number(v) and v > 0):
+            raise ValueError(f'{name} must be a finite number > 0, not {v!r}')
 
 
 def is_busy(message: str) -> bool:

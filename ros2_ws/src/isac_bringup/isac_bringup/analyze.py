@@ -25,7 +25,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from isac_common import topics
-from isac_common.cliargs import RUNTIME_ERROR, USAGE_ERROR, ArgumentParser, fail
+from isac_common.cliargs import RUNTIME_ERROR, USAGE_ERROR, ArgumentParser, fail, output_dir_error
 
 from .bag_io import BagError, bag_directory, check_bag, open_reader, repair, storage_file
 from .metrics import MissionData, Series, compute, units_map
@@ -285,6 +285,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--force', action='store_true', help='replace an existing OUT/metrics.json')
     parser.add_argument('--quiet', action='store_true', help='do not print the headline numbers')
     args = parser.parse_args(argv)
+    if args.out is not None and output_dir_error(args.out):
+        return fail('isac analyze', output_dir_error(args.out), USAGE_ERROR)
     out = args.out if args.out is not None else bag_directory(args.bag).resolve().parent
     try:
         metrics = analyze(args.bag, out, force=args.force)

@@ -213,6 +213,16 @@ def _worker_address() -> str:
         return f'local:{os.getpid()}'
 
 
+def environment_probe() -> dict[str, str]:
+    """Where this process imports the project from and at which commit: run once on the
+    scheduler and on every worker before a study submits its cells (cluster.cluster_problem).
+    Unpickling this function imports isac_bringup, so a process that cannot import the project
+    fails right there, with the missing module named."""
+    import isac_bringup
+    return {'package': str(Path(isac_bringup.__file__).resolve().parent), 'commit': source_commit(),
+            'host': socket.gethostname()}
+
+
 def run_cell(config: CellConfig) -> dict[str, Any]:
     """The Dask task: run the cell's mission in this worker's ROS domain; return its status,
     timings and its whole output directory (metrics.json, FAILED, logs, bag, figures) packed."""

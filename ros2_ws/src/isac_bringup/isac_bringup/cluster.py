@@ -30,7 +30,8 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
-from isac_bringup.cells import CELL_EVENT_TOPIC, CellConfig, RosDomainPlugin, run_cell, unpack, worker_domain
+from isac_bringup.cells import (CELL_EVENT_TOPIC, CellConfig, RosDomainPlugin, environment_probe, run_cell, unpack,
+                                worker_domain)
 
 CELL_FILE = 'cell.json'
 THREAD_CAPS = ('OMP_NUM_THREADS', 'MKL_NUM_THREADS', 'OPENBLAS_NUM_THREADS')
@@ -77,6 +78,10 @@ class CellRunner:
         if self.scheduler:
             self.client = Client(self.scheduler, timeout='60s')
             where = f'scheduler {self.scheduler}'
+            problem = cluster_problem(self.client, commit or 'unknown', self.scheduler)
+            if problem:
+                self.close()
+                raise InputError(problem)
         else:
             n = self.jobs or os.cpu_count() or 1
             n = max(1, min(n, n_cells))
@@ -264,6 +269,38 @@ class CellRunner:
                     on_row(row)
 
 
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f'{type(exc).__name__}: {text[-1] if text else ""}'.rstrip(': ')
+
+
+def cluster_problem(client: Any, commit: str, address: str) -> str:
+    """Why the scheduler at ``address`` or one of its workers cannot run this project's cells at
+    ``commit`` (it cannot import the project, or has another commit), or ''.  Checked once,
+    before any cell is submitted (a scheduler started outside the workspace otherwise fails every
+    cell with "Error during deserialization of the task graph")."""
+    def other(found: str) -> bool:
+        return commit != 'unknown' and found != commit
+    try:
+        info = client.run_on_scheduler(environment_probe)
+    except Exception as exc:
+        return (f'the Dask scheduler {address} cannot import the project ({_first_line(exc)}); start it '
+                'inside the workspace: ./isac exec dask scheduler')
+    if other(info['commit']):
+        return (f'the Dask scheduler {address} runs the project at commit {info["commit"][:12]} '
+                f'({info["package"]}), the client at {commit[:12]}: restart it from the same commit')
+    bad = []
+    for worker, res in sorted(client.run(environment_probe, on_error='return').items()):
+        if isinstance(res, BaseException):
+            bad.append(f'{worker} cannot import the project ({_first_line(res)})')
+        elif other(res['commit']):
+            bad.append(f'{worker} runs commit {res["commit"][:12]} ({res["package"]})')
+    if bad:
+        return (f'Dask workers of {address}: {"; ".join(bad)}; the client is at commit {commit[:12]}: start '
+                'every worker inside the workspace at that commit (./isac exec dask worker ADDR)')
+    return ''
+
+
 # -- what sweep and study share: options and inputs -------------------------------------------------
 def add_cluster_args(ap: Any) -> None:
     ap.add_argument('--scheduler', default=None, metavar='tcp://HOST:PORT',
@@ -286,10 +323,17 @@ def load_inputs(args: Any) -> tuple[dict, Optional[dict]]:
     from isac_common.errors import InputError as FileInputError
     from isac_common.files import read_mapping
     from isac_common.scenario import ScenarioError, load_scenario
+    import math
+    from isac_common.cliargs import output_dir_error
+    from uav_dynamics_sim.disturbances import MAX_SEED
     if args.jobs is not None and args.jobs < 1:
         raise InputError('--jobs must be >= 1')
-    if not args.timeout > 0:
-        raise InputError('--timeout must be > 0')
+    if not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise InputError('--timeout must be a finite number of seconds > 0')
+    if getattr(args, 'seed', None) is not None and not 0 <= args.seed <= MAX_SEED:
+        raise InputError(f'--seed must be in 0..{MAX_SEED}, not {args.seed}')
+    if output_dir_error(args.out):
+        raise InputError(output_dir_error(args.out))
     try:
         scenario = load_scenario(args.scenario).to_dict()
     except (ScenarioError, FileInputError, OSError) as exc:

@@ -21,7 +21,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from isac_common.cliargs import RUNTIME_ERROR, USAGE_ERROR, ArgumentParser, fail
+from isac_common.cliargs import RUNTIME_ERROR, USAGE_ERROR, ArgumentParser, fail, output_dir_error
 
 HEADLINE = ('scheme', 'theta_th_dbm', 'planned_avg_rate', 'actual_avg_rate', 'planned_min_margin_db',
             'min_gain_margin_db', 'time_below_threshold_s', 'tracking_rms_error_m', 'tracking_max_error_m',
@@ -46,6 +46,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     ap.add_argument('--style', choices=STYLES, default='default',
                     help='figure style (isac_bringup.figstyle): paper draws no titles')
     args = ap.parse_args(argv)
+    if output_dir_error(args.out):
+        return fail('isac compare', output_dir_error(args.out), USAGE_ERROR)
     from isac_bringup.analyze import AnalysisError, load_mission
     from isac_bringup.bag_io import BagError, bag_directory
     from isac_bringup.metrics import compute

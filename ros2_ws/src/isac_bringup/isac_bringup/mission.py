@@ -28,7 +28,7 @@ import yaml
 from isac_common import topics
 from isac_common.qos import qos_for, qos_of_kind
 from isac_common.simtime import plan_time
-from isac_common.cliargs import ArgumentParser
+from isac_common.cliargs import ArgumentParser, output_dir_error
 from isac_common.units import dbm_to_w
 
 from .lifeline import PARENT_PID_ENV, ParentWatch, expected_parent, preexec_die_with_parent
@@ -111,6 +111,64 @@ def merge_params(defaults: dict, override: dict, source: str) -> dict:
                                    f'{type(known[key]).__name__}, got {value!r}')
             known[key] = float(value) if isinstance(known[key], float) else value
     return merged
+
+
+def user_params(override: dict, node: str) -> dict:
+    """The parameters a user's params file sets for ``node`` (empty without a file)."""
+    body = override.get(node) if isinstance(override, dict) else None
+    return body.get('ros__parameters', {}) if isinstance(body, dict) else {}
+
+
+def explicit_value(option: str, given: Any, override: dict, node: str, key: str) -> Any:
+    """The value of a parameter that an option and the params file may both set: the option's
+    when given, else the file's, else None (the defaults file's stays); both given and
+    different is refused (no option's default ever replaces what the user wrote)."""
+    written = user_params(override, node)
+    if given is not None and key in written and written[key] != given:
+        raise MissionError(f'{option} {given} conflicts with {node}.{key}: {written[key]!r} in the params file '
+                           '(give one of them)')
+    return given if given is not None else written.get(key)
+
+
+def check_node_params(params: dict) -> None:
+    """Every node's parameters through the node's own validators (the ones it runs at start),
+    so a bad value is refused here, before any process is started."""
+    from isac_beamformer.request_queue import check_service_limits
+    from isac_common.errors import InputError
+    from isac_common.limits import Limits
+    from isac_planner.options import PlannerOptions
+    from isac_planner.replan_session import ReplanSettings, check_planner_config
+    from uav_dynamics_sim.controller import TrackerGains
+    from uav_dynamics_sim.disturbances import Disturbances
+
+    # a parameter the defaults file leaves out has the node's declared default (the same sources)
+    fallback = {'planner': {'workers': PlannerOptions().beamform_workers,
+                            **{name: default for name, default, _ in ReplanSettings.parameters()}},
+                'plant': {name: default for name, default, _ in TrackerGains.parameters()}}
+
+    def getter(node: str) -> Any:
+        values = {**fallback.get(node, {}), **params[node]['ros__parameters']}
+        return lambda name: values[name]
+    node = 'plant'
+    try:
+        plant = getter('plant')
+        Disturbances.from_params(plant)
+        TrackerGains.from_params(plant, float(plant('control_rate_hz')))
+        node = 'planner'
+        planner = getter('planner')
+        PlannerOptions.from_params(planner)
+        check_planner_config(planner('scheme'), planner('replan'), ReplanSettings.from_params(planner))
+        node = 'isac_beamformer'
+        bf = getter('isac_beamformer')
+        check_service_limits(*(bf(k) if k in params[node]['ros__parameters'] else d for k, d in (
+            ('max_concurrent_requests', 2), ('max_queued_requests', 8), ('max_queue_wait_s', 600.0),
+            ('max_request_s', 900.0))))
+        for name, body in params.items():
+            node = name
+            limits = {k: v for k, v in body['ros__parameters'].items() if k in Limits.__dataclass_fields__}
+            Limits(**limits)
+    except (ValueError, TypeError, InputError) as exc:
+        raise MissionError(f'parameter of {node}: {exc}') from None
 
 
 # -- processes -------------------------------------------------------------------------------
@@ -238,7 +296,7 @@ class Watcher:
 class Mission:
     def __init__(self, args: argparse.Namespace) -> None:
         self.args = args
-        self.out = Path(args.out)
+        self.out = Path(args.out) if args.out is not None else None   # default: set by prepare (the scheme)
         self.children: dict[str, Child] = {}
         self.interrupted: Optional[int] = None
         self.parent_lost: Optional[int] = None    # pid of the parent process, once it is gone
@@ -252,8 +310,8 @@ class Mission:
     def prepare(self) -> None:
         from isac_common.scenario import ScenarioError, load_scenario
         a = self.args
-        if a.scheme not in SCHEMES:
-            raise MissionError(f'--scheme must be one of {", ".join(SCHEMES)}, not {a.scheme!r}')
+        if not (math.isfinite(a.timeout) and a.timeout > 0):
+            raise MissionError(f'--timeout must be a finite number of seconds > 0, not {a.timeout:g}')
         try:
             scn = load_scenario(a.scenario)
             if a.theta_th_dbm is not None:
@@ -266,28 +324,43 @@ class Mission:
         defaults = _load_yaml(config_dir() / 'mission.yaml', 'default params file')
         override = _load_yaml(Path(a.params), 'params file') if a.params else {}
         params = merge_params(defaults, override, a.params or '')
-        if a.beam_mode is not None:
-            params['isac_beamformer']['ros__parameters']['beam_mode'] = a.beam_mode
-        params['planner']['ros__parameters']['scheme'] = a.scheme
+        # an option sets its parameter only when given; what the params file says stays otherwise
+        for option, given, node, key in (('--beam-mode', a.beam_mode, 'isac_beamformer', 'beam_mode'),
+                                         ('--scheme', a.scheme, 'planner', 'scheme'),
+                                         ('--seed', a.seed, 'plant', 'seed'),
+                                         ('--storage', a.storage, 'recorder', 'storage')):
+            value = explicit_value(option, given, override, node, key)
+            if value is not None:
+                params[node]['ros__parameters'][key] = value
+        a.scheme = params['planner']['ros__parameters']['scheme']
+        if a.scheme not in SCHEMES:
+            raise MissionError(f'planner.scheme must be one of {", ".join(SCHEMES)}, not {a.scheme!r}')
+        if self.out is None:
+            self.out = Path(f'out/mission-{a.scheme}-{time.strftime("%Y%m%d-%H%M%S")}')
+            a.out = str(self.out)
+        if output_dir_error(self.out):
+            raise MissionError(output_dir_error(self.out))
         if getattr(a, 'online', False):
             # the online mission: real time (1 sim s per wall s), no lock-step, receding-horizon replans
             if a.scheme == 'P0':
                 raise MissionError('--online replans a dynamic plan: use --scheme P1 or P2 (P0 has no model)')
-            params['plant']['ros__parameters'].update(real_time_factor=1.0, lock_step=False)
-            params['planner']['ros__parameters']['replan'] = 'receding'
+            for node, key, value in (('plant', 'real_time_factor', 1.0), ('plant', 'lock_step', False),
+                                     ('planner', 'replan', 'receding')):
+                params[node]['ros__parameters'][key] = explicit_value('--online sets', value, override, node, key)
             if 'gain_margin' not in override.get('planner', {}).get('ros__parameters', {}):
                 from isac_planner.options import ONLINE_GAIN_MARGIN
                 params['planner']['ros__parameters']['gain_margin'] = ONLINE_GAIN_MARGIN
-        params['plant']['ros__parameters']['seed'] = int(a.seed)
         if getattr(a, 'disturbance', None):
             # a named profile (config/disturbances.yaml) sets every plant disturbance parameter
             from isac_bringup.disturbances import DisturbanceError, resolve
             try:
-                params['plant']['ros__parameters'].update(resolve(a.disturbance).plant_params())
+                profile = resolve(a.disturbance).plant_params()
             except DisturbanceError as exc:
                 raise MissionError(str(exc))
-        if a.storage is not None:
-            params['recorder']['ros__parameters']['storage'] = a.storage
+            for key, value in profile.items():
+                explicit_value(f'--disturbance {a.disturbance} sets', value, override, 'plant', key)
+            params['plant']['ros__parameters'].update(profile)
+        check_node_params(params)
         self.check_feasible_thresholds()
         self.choose_domain()
         if self.out.exists() and any(self.out.iterdir()):
@@ -512,7 +585,9 @@ class Mission:
 def parse_args(argv: list[str]) -> argparse.Namespace:
     ap = ArgumentParser(prog='isac mission', description=__doc__.split('\n\n')[0] + (
         '\nExit codes: 0 done, 2 bad input (nothing started), 1 the run failed (OUT/FAILED says why).'))
-    ap.add_argument('--scheme', default='P2', choices=SCHEMES, help='P0 (model-free benchmark), P1 (3-DoF), P2 (6-DoF)')
+    ap.add_argument('--scheme', default=None, choices=SCHEMES,
+                    help="P0 (model-free benchmark), P1 (3-DoF), P2 (6-DoF) (default: the params file's "
+                         'planner.scheme, else P2)')
     ap.add_argument('--scenario', default='paper', help='shipped name (paper, quick) or scenario YAML')
     ap.add_argument('--params', default=None,
                     help='ROS params YAML merged over the scheme defaults (default: none, the defaults only)')
@@ -521,11 +596,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument('--beam-mode', choices=('planned', 'online'), default=None,
                     help='beams in force in flight (default: planned, as in the paper)')
     ap.add_argument('--out', default=None, help='output directory (default out/mission-SCHEME-TIME)')
-    ap.add_argument('--seed', type=int, default=0, help='seed of the plant disturbances (if enabled)')
+    ap.add_argument('--seed', type=int, default=None,
+                    help="seed of the plant disturbances, 0..2^63-1 (default: the params file's plant.seed, else 0)")
     ap.add_argument('--disturbance', default=None, metavar='NAME|FILE',
                     help='disturbance profile of the plant (calm, breeze, gusty, gale: '
-                         'config/disturbances.yaml) or a YAML file of one profile; overrides --params '
-                         '(default: none, the params file\'s)')
+                         'config/disturbances.yaml) or a YAML file of one profile; a params file that sets one '
+                         'of its values otherwise is refused (default: none, the params file\'s)')
     ap.add_argument('--online', action='store_true',
                     help='the online mission: real time (real_time_factor 1, no lock-step) with receding-horizon '
                          'replanning from odometry (planner replan receding; P1/P2)')
@@ -538,8 +614,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument('--fly-infeasible', action='store_true',
                     help='fly a plan that fails the planner\'s acceptance test (default: stop with FAILED)')
     args = ap.parse_args(argv)
-    if args.out is None:
-        args.out = f'out/mission-{args.scheme}-{time.strftime("%Y%m%d-%H%M%S")}'
+    from uav_dynamics_sim.disturbances import MAX_SEED
+    if args.seed is not None and not 0 <= args.seed <= MAX_SEED:
+        ap.error(f'--seed must be in 0..{MAX_SEED}, not {args.seed}')
     return args
 
 

@@ -145,12 +145,14 @@ def main(argv: Optional[list[str]] = None) -> int:
             raise InputError('no seeds (--num-seeds must be >= 1)')
         if len(set(seed_list)) != len(seed_list):
             raise InputError('--seeds must be distinct')
-        if any(s < 0 for s in seed_list):
-            raise InputError('--seeds must be >= 0')
+        from uav_dynamics_sim.disturbances import MAX_SEED
+        if any(not 0 <= s <= MAX_SEED for s in seed_list):
+            raise InputError(f'--seeds must be in 0..{MAX_SEED}')
         if args.theta_th_dbm is not None and not math.isfinite(args.theta_th_dbm):
             raise InputError('--theta-th-dbm must be a finite number')
         scenario, params = load_inputs(args)
-        check_mission_inputs(params, args.params or '')
+        check_mission_inputs(params, args.params or '', schemes=args.schemes, seeds=seed_list,
+                             beam_modes=args.beam_modes)
         profiles = [resolve_disturbance(d) for d in args.disturbance]
         if len({p['name'] for p in profiles}) != len(profiles):
             raise InputError('--disturbance: profile names must be distinct')
@@ -177,6 +179,9 @@ def main(argv: Optional[list[str]] = None) -> int:
     runner = CellRunner('study', out, scheduler=args.scheduler, jobs=args.jobs, say=say)
     try:
         results = runner.run(configs)
+    except InputError as exc:   # the scheduler or a worker cannot run the project: nothing submitted
+        print(f'isac study: error: {exc}', file=sys.stderr)
+        return 2
     except OSError as exc:
         print(f'isac study: error: {exc}', file=sys.stderr)
         return 1

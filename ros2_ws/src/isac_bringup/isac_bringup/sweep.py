@@ -12,7 +12,7 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Optional, Sequence
 
 from isac_bringup.cells import CellConfig
 from isac_common.cliargs import ArgumentParser
@@ -81,12 +81,22 @@ def plot(rows: list[dict], path: Path) -> None:
         save(fig, path)
 
 
-def check_mission_inputs(params: Optional[dict], source: str) -> None:
-    """Refuse, before any cell runs, a params override `isac mission` would refuse."""
-    from isac_bringup.mission import MissionError, _load_yaml, merge_params
+def check_mission_inputs(params: Optional[dict], source: str, schemes: Sequence[str] = (),
+                         seeds: Sequence[int] = (), beam_modes: Sequence[Optional[str]] = ()) -> None:
+    """Refuse, before any cell runs, a params override `isac mission` would refuse with the
+    cells' options (--scheme, --seed, --beam-mode: a params file setting them otherwise is a
+    conflict) and parameter values the nodes would refuse."""
+    from isac_bringup.mission import MissionError, _load_yaml, check_node_params, explicit_value, merge_params
     from isac_bringup.paths import config_dir
     try:
-        merge_params(_load_yaml(config_dir() / 'mission.yaml', 'default params file'), params or {}, source)
+        merged = merge_params(_load_yaml(config_dir() / 'mission.yaml', 'default params file'), params or {}, source)
+        for option, values, node, key in (('--scheme', schemes, 'planner', 'scheme'), ('--seed', seeds, 'plant', 'seed'),
+                                          ('--beam-mode', beam_modes, 'isac_beamformer', 'beam_mode')):
+            for v in values:
+                explicit_value(option, v, params or {}, node, key)
+        for scheme in schemes or [merged['planner']['ros__parameters']['scheme']]:
+            merged['planner']['ros__parameters']['scheme'] = scheme
+            check_node_params(merged)
     except MissionError as exc:
         raise InputError(str(exc))
 
@@ -115,7 +125,7 @@ def main(argv: Optional[list[str]] = None) -> int:
                     help='beams in force in flight (default: planned, as in the paper)')
     ap.add_argument('--disturbance', default=None, metavar='NAME|FILE',
                     help='disturbance profile of every mission (config/disturbances.yaml); default none')
-    ap.add_argument('--seed', type=int, default=0, help='seed of the plant disturbances')
+    ap.add_argument('--seed', type=int, default=0, help='seed of the plant disturbances (0..2^63-1)')
     ap.add_argument('--out', default='out/sweep', help='output directory (cells/, sweep.csv, sweep.json, sweep.png)')
     add_cluster_args(ap)
     args = ap.parse_args(argv)
@@ -123,7 +133,8 @@ def main(argv: Optional[list[str]] = None) -> int:
         if not all(math.isfinite(t) for t in args.theta_th_dbm):
             raise InputError('--theta-th-dbm must be finite numbers')
         scenario, params = load_inputs(args)
-        check_mission_inputs(params, args.params or '')
+        check_mission_inputs(params, args.params or '', schemes=args.schemes, seeds=[args.seed],
+                             beam_modes=[args.beam_mode] if args.beam_mode else [])
         disturbance = resolve_disturbance(args.disturbance)
     except InputError as exc:
         print(f'isac sweep: error: {exc}', file=sys.stderr)
@@ -142,6 +153,9 @@ def main(argv: Optional[list[str]] = None) -> int:
     runner = CellRunner('sweep', out, scheduler=args.scheduler, jobs=args.jobs, say=say)
     try:
         results = runner.run(configs, on_row=lambda r: _report(table_row(r)))
+    except InputError as exc:   # the scheduler or a worker cannot run the project: nothing submitted
+        print(f'isac sweep: error: {exc}', file=sys.stderr)
+        return 2
     except OSError as exc:   # scheduler unreachable, output not writable
         print(f'isac sweep: error: {exc}', file=sys.stderr)
         return 1

@@ -7,7 +7,7 @@ import yaml
 
 from isac_bringup import disturbances as dp
 from isac_bringup.cells import CellConfig, pack, unpack
-from isac_bringup.mission import Mission, main as mission_main, parse_args
+from isac_bringup.mission import Mission, MissionError, main as mission_main, parse_args
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 
@@ -77,13 +77,17 @@ def test_mission_disturbance_option_writes_the_profile_into_the_plant_params(tmp
     assert plant['seed'] == 7
     for key in dp.PLANT_KEYS:
         assert plant[key] == pytest.approx(gale[key]), key
-    # the profile overrides a params file's disturbance values
+    # a params file that sets a value of the profile otherwise: two explicit values, refused
     p = tmp_path / 'p.yaml'
     p.write_text(yaml.safe_dump({'plant': {'ros__parameters': {'gust_std_n': 0.5}}}))
     args = parse_args(['--scenario', 'quick', '--params', str(p), '--disturbance', 'calm', '--out', str(tmp_path / 'n')])
-    Mission(args).prepare()
-    plant = yaml.safe_load((tmp_path / 'n' / 'params.yaml').read_text())['plant']['ros__parameters']
-    assert plant['gust_std_n'] == 0.0
+    with pytest.raises(MissionError, match=r'--disturbance calm sets 0.0 conflicts with plant.gust_std_n: 0.5'):
+        Mission(args).prepare()
+    assert not (tmp_path / 'n').exists()
+    # the same value in both: no conflict
+    p.write_text(yaml.safe_dump({'plant': {'ros__parameters': {'gust_std_n': 0.0}}}))
+    Mission(parse_args(['--scenario', 'quick', '--params', str(p), '--disturbance', 'calm',
+                        '--out', str(tmp_path / 'n')])).prepare()
 
 
 def test_mission_refuses_an_unknown_profile(tmp_path, capsys):

@@ -46,6 +46,21 @@ class ArgumentParser(argparse.ArgumentParser):
         sys.exit(USAGE_ERROR)
 
 
+def output_dir_error(path: Any, option: str = '--out') -> str:
+    """Why ``path`` cannot be (or become) an output directory, or ''.  Checked before any work:
+    a file there (or in place of one of its parents) would otherwise surface as a
+    NotADirectoryError once the run is over."""
+    from pathlib import Path
+    p = Path(path)
+    for q in (p, *p.parents):
+        if q.exists():
+            if not q.is_dir():
+                what = '' if q == p else f' (its parent {q} is a file)'
+                return f'{option} {p} is not a directory{what}; choose another {option}'
+            return ''
+    return ''
+
+
 def fail(prog: str, message: str, code: int = RUNTIME_ERROR) -> int:
     """Print ``prog: error: message`` on stderr; returns ``code`` for ``return fail(...)``."""
     print(f'{prog}: error: {message}', file=sys.stderr, flush=True)

@@ -19,7 +19,10 @@ import numpy as np
 
 from isac_common.vehicle import dataclass_from_mapping
 
-__all__ = ['Disturbances', 'DisturbanceProcess']
+__all__ = ['MAX_SEED', 'Disturbances', 'DisturbanceProcess']
+
+
+MAX_SEED = 2 ** 63 - 1   # a ROS integer parameter (int64); numpy's generators take no negative seed
 
 
 @dataclass(frozen=True)
@@ -57,8 +60,8 @@ class Disturbances:
             object.__setattr__(self, f.name, float(v))
         if not self.gust_tau_s > 0:
             raise ValueError("disturbance 'gust_tau_s': must be > 0")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
-            raise ValueError(f"disturbance 'seed': expected an integer, got {self.seed!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed <= MAX_SEED:
+            raise ValueError(f"disturbance 'seed': expected an integer in 0..{MAX_SEED}, got {self.seed!r}")
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> 'Disturbances':
