@@ -1,0 +1,131 @@
+"""Bad input is refused before anything starts: every `isac` command here exits 2 with one line
+on stderr naming what is wrong, and nothing was started (a mission's nodes write their logs
+into OUT/logs, a sweep's or study's cells into OUT/cells: neither exists afterwards)."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from graph import ISAC, ROOT
+
+
+def run(args: list[str], cwd: Path, timeout: float = 120.0, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([ISAC, *args], cwd=str(cwd), capture_output=True, text=True, timeout=timeout,
+                          env=env or dict(os.environ, ISAC_BOOTSTRAP_QUIET='1'))
+
+
+def one_line(r: subprocess.CompletedProcess, prog: str, *words: str) -> str:
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2, (r.returncode, r.stdout[-2000:], r.stderr[-2000:])
+    assert len(lines) == 1 and lines[0].startswith(f'isac {prog}: error: '), r.stderr
+    assert 'Traceback' not in r.stdout + r.stderr
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    return lines[0]
+
+
+def params_file(tmp_path: Path, body: dict) -> str:
+    p = tmp_path / 'params.yaml'
+    p.write_text(yaml.safe_dump(body))
+    return str(p)
+
+
+MISSION_CASES = {
+    'negative seed': (['--seed', '-1'], ['--seed', '-1']),
+    'negative timeout': (['--timeout', '-5'], ['--timeout', '-5']),
+    'nan timeout': (['--timeout', 'nan'], ['--timeout']),
+    'seed in the params file': ([], ['plant', 'seed', '-1']),
+    'option and params file disagree': (['--seed', '3'], ['--seed 3', 'plant.seed: 11']),
+    'scheme disagrees': (['--scheme', 'P1'], ['--scheme P1', 'planner.scheme']),
+    'queue size': ([], ['isac_beamformer', 'max_queued_requests']),
+    'planner iterations': ([], ['planner', 'max_outer_iterations']),
+}
+PARAMS = {
+    'seed in the params file': {'plant': {'ros__parameters': {'seed': -1}}},
+    'option and params file disagree': {'plant': {'ros__parameters': {'seed': 11}}},
+    'scheme disagrees': {'planner': {'ros__parameters': {'scheme': 'P2'}}},
+    'queue size': {'isac_beamformer': {'ros__parameters': {'max_queued_requests': -4}}},
+    'planner iterations': {'planner': {'ros__parameters': {'max_outer_iterations': 0}}},
+}
+
+
+@pytest.mark.parametrize('case', list(MISSION_CASES))
+def test_mission_refuses_bad_input_before_starting_anything(tmp_path, case):
+    args, words = MISSION_CASES[case]
+    out = tmp_path / 'out'
+    extra = ['--params', params_file(tmp_path, PARAMS[case])] if case in PARAMS else []
+    r = run(['mission', '--scenario', 'quick', '--out', str(out), *args, *extra], tmp_path)
+    one_line(r, 'mission', *words)
+    assert not out.exists(), 'the mission created its output (its nodes log there)'
+
+
+def test_mission_refuses_an_out_that_is_a_file(tmp_path):
+    f = tmp_path / 'taken'
+    f.write_text('mine\n')
+    for out in (f, f / 'sub'):
+        one_line(run(['mission', '--scenario', 'quick', '--out', str(out)], tmp_path), 'mission',
+                 str(out), 'not a directory')
+    assert f.read_text() == 'mine\n'
+
+
+@pytest.mark.parametrize('command', ['analyze', 'compare'])
+def test_analyze_and_compare_refuse_an_out_that_is_a_file_or_a_missing_run(tmp_path, command):
+    f = tmp_path / 'taken'
+    f.write_text('mine\n')
+    one_line(run([command, str(tmp_path / 'missing'), '--out', str(tmp_path / 'o')], tmp_path), command,
+             str(tmp_path / 'missing'))
+    one_line(run([command, str(f), '--out', str(tmp_path / 'o')], tmp_path), command, str(f))
+    one_line(run([command, str(tmp_path / 'missing'), '--out', str(f)], tmp_path), command, '--out', 'not a directory')
+    assert f.read_text() == 'mine\n' and not (tmp_path / 'o').exists()
+
+
+@pytest.mark.parametrize('command,args,words', [
+    ('sweep', ['--seed', '-1'], ['--seed']),
+    ('sweep', ['--timeout', 'inf'], ['--timeout']),
+    ('study', ['--seeds', '2', '-3'], ['--seeds']),
+    ('study', ['--num-seeds', '0'], ['--num-seeds']),
+])
+def test_sweep_and_study_refuse_bad_options_before_any_cell(tmp_path, command, args, words):
+    out = tmp_path / 'out'
+    one_line(run([command, '--scenario', 'quick', '--out', str(out), *args], tmp_path), command, *words)
+    assert not out.exists()
+
+
+def test_study_refuses_a_params_file_that_contradicts_its_seeds(tmp_path):
+    out = tmp_path / 'out'
+    p = params_file(tmp_path, {'plant': {'ros__parameters': {'seed': 11}}})
+    one_line(run(['study', '--scenario', 'quick', '--seeds', '3', '--params', p, '--out', str(out)], tmp_path),
+             'study', '--seed 3', 'plant.seed: 11')
+    assert not out.exists()
+
+
+def test_sweep_refuses_a_scheduler_that_cannot_import_the_project(tmp_path):
+    # a scheduler started outside the workspace environment (the venv's dask, no sourced install)
+    env = {'PATH': '/usr/bin:/bin', 'HOME': os.environ.get('HOME', '/tmp')}
+    sched_file = tmp_path / 'scheduler.json'
+    dask = ROOT / '.venv' / 'bin' / 'dask'
+    with open(tmp_path / 'scheduler.log', 'w') as log:
+        sched = subprocess.Popen([str(dask), 'scheduler', '--host', '127.0.0.1', '--port', '0',
+                                  '--dashboard-address', '127.0.0.1:0', '--scheduler-file', str(sched_file)],
+                                 stdout=log, stderr=subprocess.STDOUT, env=env, cwd=str(tmp_path))
+    try:
+        deadline = time.monotonic() + 120.0
+        while not (sched_file.is_file() and sched_file.stat().st_size > 0):
+            assert sched.poll() is None and time.monotonic() < deadline, (tmp_path / 'scheduler.log').read_text()
+            time.sleep(0.2)
+        address = json.loads(sched_file.read_text())['address']
+        out = tmp_path / 'out'
+        # no worker joins this scheduler: without the check the sweep would wait for one for ever
+        r = run(['sweep', '--scheduler', address, '--scenario', 'quick', '--schemes', 'P1', '--theta-th-dbm',
+                 '-25', '--out', str(out)], tmp_path, timeout=300.0)
+        one_line(r, 'sweep', address, "No module named 'isac_bringup'", './isac exec dask scheduler')
+        assert not list((out / 'cells').glob('*')), 'a cell was run'
+    finally:
+        sched.terminate()
+        sched.wait(30)
