@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import signal
+import threading
 import time
 
 import psutil
@@ -108,3 +109,50 @@ def test_twelve_requests_two_busy_ten_solved_in_fifo_order(graph, test_node):
     # the node still serves
     r = solve(test_node, [(450.0, 525.0)])
     assert r.success and len(r.slots) == 1, r.message
+
+
+def test_planner_retries_a_busy_beamformer_with_backoff_then_fails_with_the_reason(graph, test_node):
+    import re
+    from isac_msgs.msg import PlannerStatus
+    from isac_msgs.srv import SolveBeamforming
+    from std_srvs.srv import Trigger
+    from geometry_msgs.msg import Point
+    bf = start_beamformer(graph, max_concurrent_requests=1, max_queued_requests=0)
+    # the one solver held (its pool stopped): every planner call is answered busy at once
+    client = test_node.node.create_client(SolveBeamforming, '/isac_beamformer/solve')
+    assert client.wait_for_service(timeout_sec=30.0)
+    holder = client.call_async(SolveBeamforming.Request(
+        positions=[Point(x=400.0 + 0.25 * i, y=525.0, z=100.0) for i in range(HOLDER_POSITIONS)]))
+    workers = wait_until(lambda: pool_workers(bf.popen.pid) if len(pool_workers(bf.popen.pid)) >= 2 else None,
+                         'the held request\'s worker pool')
+    for p in workers:
+        p.send_signal(signal.SIGSTOP)
+    try:
+        status = test_node.collect(PlannerStatus, '/isac/planner/status', qos=100)
+        planner = graph.run_node('planner', 'isac_planner', 'planner', node_name='planner',
+                                 params={'scenario': 'quick', 'scheme': 'P0', 'autostart': False,
+                                         'call_timeout_s': 6.0},
+                                 ready_nodes=['planner'], ready_services=['/planner/plan'], timeout=120.0)
+        test_node.wait_for_publishers('/isac/planner/status', timeout=60.0)
+        assert test_node.call(Trigger, '/planner/plan', Trigger.Request()).success
+        seen = []
+        failed = test_node.next(status, 120.0, 'failed status',
+                                lambda m: seen.append(m) is None and m.phase == 'failed')
+    finally:
+        for p in workers:
+            p.send_signal(signal.SIGCONT)
+    retries = [m for m in seen if m.phase == 'beamforming' and m.message.startswith('beamformer busy: retry')]
+    assert retries, [m.message for m in seen]
+    delays = [float(re.match(r'beamformer busy: retry (\d+) in ([\d.]+) s', m.message).group(2)) for m in retries]
+    assert delays == [1.0, 2.0, 4.0, 8.0, 8.0, 8.0][:len(delays)], delays     # 1 s doubling to 8 s
+    assert all('max_queued_requests = 0' in m.message for m in retries)
+    assert f'gave up after {len(retries)} retries' in failed.message and 'call_timeout_s = 6' in failed.message, \
+        failed.message
+    assert planner.returncode is None
+    # the held request completes once continued, and the node serves
+    done = threading.Event()
+    holder.add_done_callback(lambda _f: done.set())
+    assert done.wait(300.0) and holder.result().success, holder.result()
+    test_node.node.destroy_client(client)
+    r = solve(test_node, [(450.0, 525.0)])
+    assert r.success, r.message
