@@ -34,11 +34,17 @@ class Recorder:
             assert self.cond.wait_for(predicate, 60.0), (self.started, self.finished, self.replies)
 
 
-def test_fifo_behind_one_solver_and_busy_beyond_the_queue():
+def held(queued: int, max_wait_s: float = 600.0):
+    """A queue with one solver, held by job 0 (until ``rec.gate`` is set)."""
     rec = Recorder()
-    q = RequestQueue(rec.run, rec.reply, concurrent=1, queued=3, max_wait_s=600.0)
+    q = RequestQueue(rec.run, rec.reply, concurrent=1, queued=queued, max_wait_s=max_wait_s)
     first = q.submit(0)
-    rec.wait(lambda: rec.started == [0])          # the solver holds job 0
+    rec.wait(lambda: rec.started == [0])
+    return rec, q, first
+
+
+def test_fifo_behind_one_solver_and_busy_beyond_the_queue():
+    rec, q, first = held(3)                        # the solver holds job 0
     answers = [q.submit(i) for i in range(1, 6)]  # 3 fit in the queue, 2 do not
     assert [a.job for a in answers[:3]] == [1, 2, 3]
     assert all(isinstance(a, str) and is_busy(a) for a in answers[3:]), answers
@@ -70,10 +76,7 @@ def test_two_solvers_start_in_arrival_order():
 
 
 def test_a_request_waiting_too_long_is_answered_busy_with_its_wait():
-    rec = Recorder()
-    q = RequestQueue(rec.run, rec.reply, concurrent=1, queued=2, max_wait_s=0.2)
-    q.submit(0)
-    rec.wait(lambda: rec.started == [0])
+    rec, q, _ = held(2, max_wait_s=0.2)
     q.submit(1)
     q.submit(2)
     rec.wait(lambda: len(rec.replies) == 2)       # the watch thread answers them while 0 still runs
@@ -89,10 +92,7 @@ def test_a_request_waiting_too_long_is_answered_busy_with_its_wait():
 
 
 def test_close_answers_the_waiting_requests():
-    rec = Recorder()
-    q = RequestQueue(rec.run, rec.reply, concurrent=1, queued=2, max_wait_s=600.0)
-    q.submit(0)
-    rec.wait(lambda: rec.started == [0])
+    rec, q, _ = held(2)
     q.submit(1)
     q.close()
     assert rec.replies[1][0] == 'shutting down'
