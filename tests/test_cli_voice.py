@@ -113,8 +113,8 @@ def test_error_paths_exit_codes_and_format(tmp_path):
         (('mission', '--scheme', 'P9', '--out', str(tmp_path / 'never')), 2, 'isac mission: error:'),
         (('run',), 2, 'isac run: error:'),
         (('run', 'no_such_pkg', 'x'), 2, 'isac run: error:'),
-        # a failed run, not bad input: the output directory cannot be created
-        (('analyze', str(partial), '--out', str(blocker / 'out')), 1, 'isac analyze: error:'),
+        # bad input, refused before the bag is read: the output directory cannot be created
+        (('analyze', str(partial), '--out', str(blocker / 'out')), 2, 'isac analyze: error:'),
     ]
     with ThreadPoolExecutor(4) as pool:
         results = list(pool.map(lambda c: _isac(*c[0]), cases))
