@@ -45,6 +45,9 @@ MISSION_CASES = {
     'scheme disagrees': (['--scheme', 'P1'], ['--scheme P1', 'planner.scheme']),
     'queue size': ([], ['isac_beamformer', 'max_queued_requests']),
     'planner iterations': ([], ['planner', 'max_outer_iterations']),
+    'plant pacing': ([], ['plant', 'real_time_factor']),
+    'plant physics rate': ([], ['plant', 'physics_rate_hz']),
+    'bag storage': ([], ['recorder', 'storage', 'zip']),
 }
 PARAMS = {
     'seed in the params file': {'plant': {'ros__parameters': {'seed': -1}}},
@@ -52,6 +55,9 @@ PARAMS = {
     'scheme disagrees': {'planner': {'ros__parameters': {'scheme': 'P2'}}},
     'queue size': {'isac_beamformer': {'ros__parameters': {'max_queued_requests': -4}}},
     'planner iterations': {'planner': {'ros__parameters': {'max_outer_iterations': 0}}},
+    'plant pacing': {'plant': {'ros__parameters': {'real_time_factor': -1.0}}},
+    'plant physics rate': {'plant': {'ros__parameters': {'physics_rate_hz': 0.0}}},
+    'bag storage': {'recorder': {'ros__parameters': {'storage': 'zip'}}},
 }
 
 

@@ -130,9 +130,10 @@ def explicit_value(option: str, given: Any, override: dict, node: str, key: str)
     return given if given is not None else written.get(key)
 
 
-def check_node_params(params: dict) -> None:
+def check_node_params(params: dict, scenario: Any = None) -> None:
     """Every node's parameters through the node's own validators (the ones it runs at start),
-    so a bad value is refused here, before any process is started."""
+    so a bad value is refused here, before any process is started (with ``scenario``, also the
+    plant's physics and control rates against its vehicle)."""
     from isac_beamformer.request_queue import check_service_limits
     from isac_common.errors import InputError
     from isac_common.limits import Limits
@@ -154,6 +155,13 @@ def check_node_params(params: dict) -> None:
         plant = getter('plant')
         Disturbances.from_params(plant)
         TrackerGains.from_params(plant, float(plant('control_rate_hz')))
+        rtf = plant('real_time_factor')
+        if isinstance(rtf, bool) or not isinstance(rtf, (int, float)) or not rtf >= 0 or not math.isfinite(rtf):
+            raise ValueError(f'real_time_factor must be a finite number >= 0, not {rtf!r}')
+        if scenario is not None:
+            import numpy as np
+            from uav_dynamics_sim.plant import PlantSimulator
+            PlantSimulator(np.zeros(10), scenario.vehicle_params(), None, physics_rate_hz=float(plant('physics_rate_hz')))
         node = 'planner'
         planner = getter('planner')
         PlannerOptions.from_params(planner)
@@ -163,6 +171,11 @@ def check_node_params(params: dict) -> None:
         check_service_limits(*(bf(k) if k in params[node]['ros__parameters'] else d for k, d in (
             ('max_concurrent_requests', 2), ('max_queued_requests', 8), ('max_queue_wait_s', 600.0),
             ('max_request_s', 900.0))))
+        node = 'recorder'
+        from .bag_io import STORAGES
+        if params['recorder']['ros__parameters'].get('storage', 'mcap') not in STORAGES:
+            raise ValueError(f'storage must be one of {", ".join(STORAGES)}, not '
+                             f'{params["recorder"]["ros__parameters"]["storage"]!r}')
         for name, body in params.items():
             node = name
             limits = {k: v for k, v in body['ros__parameters'].items() if k in Limits.__dataclass_fields__}
@@ -360,7 +373,7 @@ class Mission:
             for key, value in profile.items():
                 explicit_value(f'--disturbance {a.disturbance} sets', value, override, 'plant', key)
             params['plant']['ros__parameters'].update(profile)
-        check_node_params(params)
+        check_node_params(params, scn)
         self.check_feasible_thresholds()
         self.choose_domain()
         if self.out.exists() and any(self.out.iterdir()):
