@@ -117,8 +117,9 @@ def test_planner_retries_a_busy_beamformer_with_backoff_then_fails_with_the_reas
     from isac_msgs.srv import SolveBeamforming
     from std_srvs.srv import Trigger
     from geometry_msgs.msg import Point
-    bf = start_beamformer(graph, max_concurrent_requests=1, max_queued_requests=0)
-    # the one solver held (its pool stopped): every planner call is answered busy at once
+    # one solver, one place in the queue, 2 s of waiting: the planner's calls wait their 2 s behind
+    # the held request and are answered busy with their wait (the node's max_queue_wait_s path)
+    bf = start_beamformer(graph, max_concurrent_requests=1, max_queued_requests=1, max_queue_wait_s=2.0)
     client = test_node.node.create_client(SolveBeamforming, '/isac_beamformer/solve')
     assert client.wait_for_service(timeout_sec=30.0)
     holder = client.call_async(SolveBeamforming.Request(
@@ -131,7 +132,7 @@ def test_planner_retries_a_busy_beamformer_with_backoff_then_fails_with_the_reas
         status = test_node.collect(PlannerStatus, '/isac/planner/status', qos=100)
         planner = graph.run_node('planner', 'isac_planner', 'planner', node_name='planner',
                                  params={'scenario': 'quick', 'scheme': 'P0', 'autostart': False,
-                                         'call_timeout_s': 6.0},
+                                         'call_timeout_s': 8.0},
                                  ready_nodes=['planner'], ready_services=['/planner/plan'], timeout=120.0)
         test_node.wait_for_publishers('/isac/planner/status', timeout=60.0)
         assert test_node.call(Trigger, '/planner/plan', Trigger.Request()).success
@@ -145,8 +146,12 @@ def test_planner_retries_a_busy_beamformer_with_backoff_then_fails_with_the_reas
     assert retries, [m.message for m in seen]
     delays = [float(re.match(r'beamformer busy: retry (\d+) in ([\d.]+) s', m.message).group(2)) for m in retries]
     assert delays == [1.0, 2.0, 4.0, 8.0, 8.0, 8.0][:len(delays)], delays     # 1 s doubling to 8 s
-    assert all('max_queued_requests = 0' in m.message for m in retries)
-    assert f'gave up after {len(retries)} retries' in failed.message and 'call_timeout_s = 6' in failed.message, \
+    assert all(re.search(r'waited [\d.]+ s in the queue, over the limit max_queue_wait_s = 2', m.message)
+               for m in retries), [m.message for m in retries]
+    # the deadline ends it either before a retry (gave up) or during one (timed out): both say why
+    n = len(retries)
+    assert (f'gave up after {n} retries' in failed.message and 'call_timeout_s = 8' in failed.message) or \
+        (f'timed out (call_timeout_s) after {n} busy retries' in failed.message and 'max_queue_wait_s' in failed.message), \
         failed.message
     assert planner.returncode is None
     # the held request completes once continued, and the node serves

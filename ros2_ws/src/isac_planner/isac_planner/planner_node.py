@@ -217,11 +217,16 @@ class PlannerNode(Node):
         first = time.monotonic()
         deadline = first + timeout
         delays = backoff_delays()
-        retries = 0
+        retries, busy = 0, ''
         while True:
-            resp = self.call_once(request, deadline)
+            try:
+                resp = self.call_once(request, deadline)
+            except BeamformerUnavailable as exc:   # the deadline passed during a retry: say why it was one
+                raise BeamformerUnavailable(f'{exc} after {retries} busy retries (last: {busy})' if busy
+                                            else str(exc)) from None
             if not is_busy(resp.message):
                 break
+            busy = resp.message
             delay = next(delays)
             waited = time.monotonic() - first
             if time.monotonic() + delay > deadline:
@@ -248,7 +253,7 @@ class PlannerNode(Node):
             if self.stop_event.is_set() or time.monotonic() > deadline:
                 self.client.remove_pending_request(future)
                 raise BeamformerUnavailable('shutting down' if self.stop_event.is_set() else
-                                            'beamformer call timed out')
+                                            'beamformer call timed out (call_timeout_s)')
         resp = future.result()
         if resp is None:
             raise BeamformerUnavailable('beamformer call failed (no response)')
