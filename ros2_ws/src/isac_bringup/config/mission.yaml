@@ -32,6 +32,7 @@ isac_beamformer:
     max_sca_iterations: 60
     max_slot_sca_iterations: 12   # SCA iterations of one slot-path solve (a warm start resumes)
     online_beam_position: slot    # online: beams over the predicted slot path (slot) or the measured point (start)
+    max_request_s: 900.0          # a request still running then is stopped (error answer, workers terminated)
     max_concurrent_requests: 2    # service requests solved at once (1..3)
     max_queued_requests: 8        # more wait FIFO behind them; one more is answered "busy" at once
     max_queue_wait_s: 600.0       # a request waiting longer is answered "busy" (the planner retries: 1 s doubling to 8 s)

@@ -168,9 +168,8 @@ def check_node_params(params: dict, scenario: Any = None) -> None:
         check_planner_config(planner('scheme'), planner('replan'), ReplanSettings.from_params(planner))
         node = 'isac_beamformer'
         bf = getter('isac_beamformer')
-        check_service_limits(*(bf(k) if k in params[node]['ros__parameters'] else d for k, d in (
-            ('max_concurrent_requests', 2), ('max_queued_requests', 8), ('max_queue_wait_s', 600.0),
-            ('max_request_s', 900.0))))
+        check_service_limits(bf('max_concurrent_requests'), bf('max_queued_requests'), bf('max_queue_wait_s'),
+                             bf('max_request_s'))
         node = 'recorder'
         from .bag_io import STORAGES
         if params['recorder']['ros__parameters'].get('storage', 'mcap') not in STORAGES:
