@@ -35,6 +35,8 @@ from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
+from isac_common.msgdefs import ensure_type, find_msg_file, share_dirs  # noqa: F401 (re-exported)
+
 ROS_DISTRO = 'kilted'   # the distribution of the message definitions (rosbags' Kilted store)
 STORAGES: dict[str, StoragePlugin] = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 _MCAP_MAGIC = b'\x89MCAP0\r\n'
@@ -45,64 +47,12 @@ class BagError(Exception):
 
 
 # --------------------------------------------------------------------------- typestore
-def _share_dirs() -> list[Path]:
-    """``share`` directories of every prefix on AMENT_PREFIX_PATH (the ament index)."""
-    return [Path(p) / 'share' for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
-
-
-def find_msg_file(msgtype: str) -> Path | None:
-    """The installed ``.msg`` file of ``pkg/msg/Name`` (or ``pkg/Name``), if any."""
-    parts = msgtype.split('/')
-    if len(parts) not in (2, 3):
-        return None
-    pkg, name = parts[0], parts[-1]
-    for share in _share_dirs():
-        path = share / pkg / 'msg' / f'{name}.msg'
-        if path.is_file():
-            return path
-    return None
-
-
-def ensure_type(ts: Typestore, msgtype: str) -> bool:
-    """Register ``msgtype`` and its dependencies from the installed ``.msg`` files unless the
-    store already knows it. Returns False if the type cannot be found."""
-    if msgtype in ts.fielddefs:
-        return True
-    pending, types = [msgtype], {}
-    while pending:
-        name = pending.pop()
-        if name in ts.fielddefs or name in types:
-            continue
-        path = find_msg_file(name)
-        if path is None:
-            return False
-        parsed = get_types_from_msg(path.read_text(), name)
-        types.update(parsed)
-        # Nested fields name their types; queue those the store does not have yet.
-        for _, fdef in parsed[name][1]:
-            for ref in _referenced_types(fdef):
-                if ref not in ts.fielddefs and ref not in types:
-                    pending.append(ref)
-    ts.register(types)
-    return msgtype in ts.fielddefs
-
-
-def _referenced_types(fdef: object) -> Iterator[str]:
-    """Message type names referenced by a rosbags field definition tuple."""
-    if isinstance(fdef, tuple):
-        for item in fdef:
-            if isinstance(item, str) and '/msg/' in item:
-                yield item
-            elif isinstance(item, tuple):
-                yield from _referenced_types(item)
-
-
 def load_typestore(packages: Iterable[str] = ('isac_msgs',)) -> Typestore:
     """Kilted typestore plus every installed ``.msg`` of ``packages`` (ament index)."""
     ts = get_typestore(Stores.ROS2_KILTED)
     for pkg in packages:
         found = False
-        for share in _share_dirs():
+        for share in share_dirs():
             msg_dir = share / pkg / 'msg'
             if msg_dir.is_dir():
                 found = True

@@ -28,6 +28,16 @@ BEAM_PATTERN_GAIN = '/isac/sensing/beam_pattern_gain'
 COMM_RATES = '/isac/comm/rates'
 MARKERS = '/isac/markers'
 
+# Channels of the live view's Foxglove WebSocket server (isac_live; not ROS topics): besides every
+# topic above with its ROS 2 schema, the scene and paths (foxglove.SceneUpdate), the vehicle pose
+# (foxglove.FrameTransform) and plottable JSON channels.
+LIVE_SCENE = '/isac/live/scene'
+LIVE_PATHS = '/isac/live/paths'
+LIVE_TF = '/isac/live/tf'
+LIVE_PLANNER_PROGRESS = '/isac/live/planner_progress'
+LIVE_SENSING_MARGIN = '/isac/live/sensing_margin'
+LIVE_STATUS = '/isac/live/status'
+
 SOLVE_BEAMFORMING = '/isac_beamformer/solve'
 SOLVE_BEAMFORMING_TYPE = 'isac_msgs/srv/SolveBeamforming'
 
@@ -60,6 +70,10 @@ MISSION_TOPICS: tuple[Topic, ...] = (
     Topic(COMM_RATES, 'isac_msgs/msg/CommRates', RELIABLE),
 )
 BY_NAME: dict[str, Topic] = {t.name: t for t in MISSION_TOPICS}
+# The visualizer's scene (isac_bringup; latched with a deeper writer history, isac_common.qos.SCENE_QOS).
+MARKERS_TOPIC = Topic(MARKERS, 'visualization_msgs/msg/MarkerArray', LATCHED)
+# Every topic the product publishes (what the live view serves with its ROS 2 schema).
+PRODUCT_TOPICS: tuple[Topic, ...] = MISSION_TOPICS + (MARKERS_TOPIC,)
 
 
 def register(topic: Topic) -> None:
