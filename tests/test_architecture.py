@@ -19,7 +19,7 @@ from isac_common import topics
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / 'ros2_ws' / 'src'
-PACKAGES = ('isac_common', 'uav_dynamics_sim', 'isac_beamformer', 'isac_planner', 'isac_bringup')
+PACKAGES = ('isac_common', 'uav_dynamics_sim', 'isac_beamformer', 'isac_planner', 'isac_bringup', 'isac_live')
 
 
 def _modules(pkg: str) -> dict[str, Path]:
@@ -189,6 +189,7 @@ NODE_MODULES = {
     'sensing_monitor': SRC / 'isac_beamformer' / 'isac_beamformer' / 'sensing_monitor_node.py',
     'recorder': SRC / 'isac_bringup' / 'isac_bringup' / 'recorder_node.py',
     'visualizer': SRC / 'isac_bringup' / 'isac_bringup' / 'visualizer_node.py',
+    'live': SRC / 'isac_live' / 'isac_live' / 'live_node.py',
 }
 
 

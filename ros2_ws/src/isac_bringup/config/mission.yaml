@@ -89,3 +89,12 @@ isac_mission:
     flight_tolerance_m: 1.0             # final position error allowed [m]; >= the planner's terminal_tol_m (0.5 m)
     max_below_threshold_fraction: 0.01  # time with a target below its sensing threshold, of the horizon
     max_saturation_fraction: 0.05       # time with a rotor clamped to its range, of the flight
+live:                             # isac mission --live (isac_live live; docs/CONTRACTS.md "isac_live")
+  ros__parameters:
+    port: 8765                    # WebSocket port; --port sets it (0: a free one, printed)
+    host: 127.0.0.1               # address to listen on (0.0.0.0: every interface)
+    namespace: ''                 # the graph's namespace ('' = topics at /)
+    message_backlog_size: 1024    # foxglove-sdk's queue per client; a client that does not read loses the oldest
+    queue_depth: 4096             # queue between the ROS callbacks and the forwarder; full: the oldest dropped
+    scene_period_s: 0.1           # sim s between scene / path updates
+    status_period_s: 1.0          # wall s between /isac/live/status samples

@@ -10,6 +10,7 @@ from isac_common.cliargs import RUNTIME_ERROR, USAGE_ERROR, fail
 # name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'mission': ('isac_bringup.mission', 'plan, fly and record a mission; write metrics and figures'),
+    'live': ('isac_bringup.live', 'serve a running graph to Foxglove over WebSocket (live view)'),
     'beamform': ('isac_beamformer.cli', 'solve the beamforming of one slot at one position'),
     'analyze': ('isac_bringup.analyze', 'metrics.json and figures from a recorded mission bag'),
     'figures': ('isac_bringup.figures', 'redraw a mission\'s figures from its CSVs alone (--style paper)'),

@@ -44,6 +44,7 @@ EXECUTABLES = {
     'visualizer': ('isac_bringup', 'visualizer'),   # /isac/markers (RViz/Foxglove), recorded
     'plant': ('uav_dynamics_sim', 'plant'),
     'planner': ('isac_planner', 'planner'),
+    'live': ('isac_live', 'live'),   # --live: the graph served to Foxglove (isac_bringup.live)
 }
 # Parameters the mission sets itself (not in the defaults files).
 MISSION_SET = {'scenario', 'output'}
@@ -378,6 +379,18 @@ class Mission:
             for key, value in profile.items():
                 explicit_value(f'--disturbance {a.disturbance} sets', value, override, 'plant', key)
             params['plant']['ros__parameters'].update(profile)
+        if a.port is not None and not a.live:
+            raise MissionError('--port is the live view\'s: use it with --live')
+        if a.live:
+            live = params['live']['ros__parameters']
+            port = explicit_value('--port', a.port, override, 'live', 'port')
+            if port is not None:
+                live['port'] = port
+            from .live import port_problem
+            problem = port_problem(int(live['port']), live['host'])
+            if problem:
+                raise MissionError(problem)
+            a.port = live['port']
         check_node_params(params, scn)
         self.check_feasible_thresholds()
         self.choose_domain()
@@ -477,6 +490,18 @@ class Mission:
                 raise MissionError(f'nodes not discovered within {timeout:.0f} s: {", ".join(missing)}', code=1)
             self.sleep(0.1)
 
+    def wait_live_url(self, timeout: float) -> str:
+        """The live node's ``ws://HOST:PORT`` as it prints it (the port it took, with --port 0)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            self.check_children()
+            for line in list(self.children['live'].tail):
+                if line.startswith('live: serving '):
+                    return line.split()[2]
+            if time.monotonic() > deadline:
+                raise MissionError(f'the live node did not start serving within {timeout:.0f} s', code=1)
+            self.sleep(0.05)
+
     def sleep(self, s: float) -> None:
         if self.interrupted is not None:
             raise KeyboardInterrupt
@@ -492,10 +517,15 @@ class Mission:
         timings: dict[str, float] = {}
         try:
             # the recorder first: everything after it is in the bag (latched topics anyway)
-            for name in ('recorder', 'isac_beamformer', 'sensing_monitor', 'visualizer', 'plant'):
+            graph = ['recorder', 'isac_beamformer', 'sensing_monitor', 'visualizer', 'plant']
+            if self.args.live:
+                graph.append('live')
+            for name in graph:
                 self.start(name)
-            self.wait_discovered(watcher, ['recorder', 'isac_beamformer', 'sensing_monitor', 'visualizer', 'plant'], 60.0)
+            self.wait_discovered(watcher, graph, 60.0)
             self.check_graph_alone(watcher, set(self.children))
+            if self.args.live:
+                self.say(f'live view: {self.wait_live_url(60.0)} (Foxglove: Open connection -> Foxglove WebSocket)')
             self.say(f'graph up ({time.monotonic() - t0:.1f} s): recorder, isac_beamformer, sensing_monitor, '
                      f'plant; starting the planner ({self.args.scheme}, beams {self.beam_mode})')
             t_plan = time.monotonic()
@@ -574,12 +604,17 @@ class Mission:
             return
         self.stopped = True
         # in order: the producers first, the recorder last so that the bag is complete
-        for name in ('planner', 'plant', 'sensing_monitor', 'isac_beamformer', 'visualizer', 'recorder'):
+        for name in ('planner', 'plant', 'sensing_monitor', 'isac_beamformer', 'visualizer', 'live', 'recorder'):
             c = self.children.get(name)
             if c is not None:
                 code = c.stop(sigint_timeout=30.0 if name == 'recorder' else 10.0)
                 if code not in (0, None) and name == 'recorder':
                     self.say(f'warning: recorder exited with {code}; see {self.out}/logs/recorder.log')
+        live = self.children.get('live')
+        if live is not None:
+            for line in list(live.tail)[-5:]:
+                if line.startswith('live status '):
+                    self.say(line)   # the live view's counters (drops included): docs/CONTRACTS.md
         rec = self.children.get('recorder')
         if rec is not None:
             for line in list(rec.tail)[-25:]:
@@ -646,6 +681,11 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument('--domain', default=None, metavar='N|auto',
                     help="ROS domain of the mission's graph (default: ROS_DOMAIN_ID); auto: a free one, "
                          'printed, so that missions on one machine never cross')
+    ap.add_argument('--live', action='store_true',
+                    help='serve the graph to Foxglove over WebSocket while it flies (the isac_live node; '
+                         'the address is printed)')
+    ap.add_argument('--port', type=int, default=None,
+                    help='port of --live (default 8765; 0: a free one, printed)')
     ap.add_argument('--storage', choices=('mcap', 'sqlite3'), default=None, help='bag storage (default mcap)')
     ap.add_argument('--timeout', type=float, default=3600.0, help='wall-time limit of the mission [s]')
     ap.add_argument('--no-analysis', action='store_true', help='record only; skip metrics and figures')

@@ -72,3 +72,10 @@ def definition_text(msgtype: str, ts: Typestore | None = None) -> str:
     if not ensure_type(ts, msgtype):
         raise KeyError(f'message type {msgtype} is not installed (no .msg file in AMENT_PREFIX_PATH)')
     return ts.generate_msgdef(msgtype, ros_version=2)[0]
+
+
+def message_class(msgtype: str) -> type:
+    """The generated Python class of ``pkg/msg/Type`` (imports the package's ``msg`` module)."""
+    from importlib import import_module
+    pkg, _, name = msgtype.split('/')
+    return getattr(import_module(f'{pkg}.msg'), name)

@@ -1,0 +1,1 @@
+"""isac_live: the running graph served to Foxglove over WebSocket."""
