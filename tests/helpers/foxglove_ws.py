@@ -177,3 +177,23 @@ def schema_bytes(channel: dict) -> bytes:
     return channel['schema'].encode()
 
 
+
+
+def ros2msg_typestore(name: str, text: str) -> Any:
+    """A rosbags typestore holding only what a ``ros2msg`` schema advertises: the type's fields,
+    then each dependency after a line of 80 '=' and ``MSG: pkg/Type``."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    def full(n: str) -> str:
+        parts = n.strip().split('/')
+        return n.strip() if len(parts) == 3 else f'{parts[0]}/msg/{parts[-1]}'
+
+    ts, types = get_typestore(Stores.EMPTY), {}
+    blocks = text.split('\n' + '=' * 80 + '\n')
+    types.update(get_types_from_msg(blocks[0], full(name)))
+    for block in blocks[1:]:
+        head, _, body = block.partition('\n')
+        assert head.startswith('MSG: '), head
+        types.update(get_types_from_msg(body, full(head[5:])))
+    ts.register(types)
+    return ts

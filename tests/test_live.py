@@ -1,0 +1,215 @@
+"""`isac mission --live --port 0` on the quick scenario (P0, the cheapest plan that flies), seen
+from outside by Foxglove WebSocket clients written to the protocol (tests/helpers/foxglove_ws.py,
+subprotocol foxglove.sdk.v1; no foxglove-sdk in the test): the ROS 2 channels decode with the
+advertised ``ros2msg`` text through rosbags, the Foxglove-schema channels with the advertised
+protobuf FileDescriptorSet (tests/helpers/protobuf_wire.py), all on sim time; a client that
+subscribes to everything and stops reading leaves the flight's pace (sim s per wall s, from the
+bag) as in a control mission without a client, loses messages (a gap in what it finally gets)
+and the server counts the overflow; the control run counts none."""
+from __future__ import annotations
+
+import json
+import queue
+import re
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from foxglove_ws import FoxgloveClient, ros2msg_typestore, schema_bytes
+from graph import isac_env
+from mission_run import FAST, ISAC
+from protobuf_wire import Descriptors
+
+SIM_START_S = 1.0          # plan time 0 (README: "a stamp s is plan time s - 1.0")
+WALL_EPOCH_NS = 10**18     # log times above this are wall clock (2001 onwards), not sim time
+BACKLOG = 64               # the SDK's per-client queue in these runs: a stalled client overflows it soon
+
+
+class Mission:
+    """`isac mission --live --port 0` in the background; its stdout lines as they come."""
+
+    def __init__(self, tmp: Path, name: str) -> None:
+        params = {**FAST, 'live': {'ros__parameters': {'message_backlog_size': BACKLOG}}}
+        pf = tmp / f'{name}.yaml'
+        pf.write_text(yaml.safe_dump(params))
+        self.out = tmp / name
+        self.proc = subprocess.Popen(
+            [ISAC, 'mission', '--scenario', 'quick', '--scheme', 'P0', '--params', str(pf), '--out', str(self.out),
+             '--domain', 'auto', '--live', '--port', '0', '--no-analysis', '--timeout', '900'],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=isac_env())
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.seen: list[str] = []
+        threading.Thread(target=self._pump, daemon=True).start()
+
+    def _pump(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.put(line.rstrip('\n'))
+
+    def wait_line(self, pattern: str, timeout: float = 600.0) -> re.Match:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                line = self.lines.get(timeout=1.0)
+            except queue.Empty:
+                assert self.proc.poll() is None or not self.lines.empty(), '\n'.join(self.seen[-30:])
+                continue
+            self.seen.append(line)
+            m = re.search(pattern, line)
+            if m:
+                return m
+        raise AssertionError(f'no line matching {pattern!r}:\n' + '\n'.join(self.seen[-30:]))
+
+    def finish(self) -> dict:
+        """Wait for a clean end; the live node's counters as the mission echoes them."""
+        status = self.wait_line(r'\[mission\] live status (\{.*\})')
+        assert self.proc.wait(timeout=300) == 0, '\n'.join(self.seen[-30:])
+        return json.loads(status.group(1))
+
+
+def flight_pace(bag: Path) -> float:
+    """Sim seconds per wall second of the recorded flight: odometry header stamps (sim) against
+    the recorder's receive times (wall)."""
+    from rosbags.highlevel import AnyReader
+    sim, wall = [], []
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == '/uav/odometry']
+        for conn, t, raw in reader.messages(connections=conns):
+            s = reader.deserialize(raw, conn.msgtype).header.stamp
+            sim.append(s.sec + 1e-9 * s.nanosec)
+            wall.append(1e-9 * t)
+    assert len(sim) > 100
+    return (sim[-1] - sim[0]) / (wall[-1] - wall[0])
+
+
+def bag_odometry_stamps(bag: Path) -> list[int]:
+    from rosbags.highlevel import AnyReader
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == '/uav/odometry']
+        return sorted(s.sec * 10**9 + s.nanosec for s in
+                      (reader.deserialize(raw, c.msgtype).header.stamp for c, _, raw in reader.messages(connections=conns)))
+
+
+def _decode_cdr(channel: dict, payload: bytes):
+    assert channel['encoding'] == 'cdr' and channel['schemaEncoding'] == 'ros2msg', channel
+    ts = ros2msg_typestore(channel['schemaName'], channel['schema'])
+    return ts.deserialize_cdr(payload, channel['schemaName'])
+
+
+def _sim_ns(stamp: dict) -> int:
+    return int(stamp.get('seconds', 0)) * 10**9 + int(stamp.get('nanos', 0))
+
+
+def test_live_view_serves_the_flight_on_sim_time_and_a_stalled_client_never_slows_it(tmp_path):
+    scn = yaml.safe_load((Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src' / 'isac_common' / 'isac_common'
+                          / 'scenarios' / 'quick.yaml').read_text())
+    horizon_ns = int(scn['horizon_s'] * 1e9)
+
+    # --- run 1: a stalled client (subscribes to everything, never reads) and a reading one ---
+    run = Mission(tmp_path, 'clients')
+    m = run.wait_line(r'\[mission\] live view: ws://127\.0\.0\.1:(\d+)')
+    port = int(m.group(1))
+    assert port != 0
+    stalled = FoxgloveClient('127.0.0.1', port, rcvbuf=4096)
+    stalled.connect()
+    stalled.wait_channels(['/uav/odometry', '/isac/live/scene', '/isac/live/tf', '/isac/live/status'], 60)
+    stalled.subscribe(sorted(c['topic'] for c in stalled.channels.values()))
+
+    reader = FoxgloveClient('127.0.0.1', port)
+    reader.connect()
+    reader.sock.settimeout(600.0)     # planning comes first: minutes on a loaded machine
+    want = ['/uav/odometry', '/isac/live/scene', '/isac/live/tf', '/isac/live/sensing_margin']
+    reader.wait_channels(want, 60)
+    subs = reader.subscribe(want)
+    odo, scenes, tfs, margins = [], [], [], []
+    scene_types = Descriptors(schema_bytes(reader.channel('/isac/live/scene')))
+    tf_types = Descriptors(schema_bytes(reader.channel('/isac/live/tf')))
+    deadline = time.monotonic() + 900
+    while not (len(odo) >= 50 and any('users' in s for s in scenes) and len(tfs) >= 50 and margins):
+        assert time.monotonic() < deadline, (len(odo), len(scenes), len(tfs), len(margins))
+        got = reader.poll()
+        if got is None:
+            continue
+        topic, ch = reader.topic_of(got.subscription), reader.channels[reader.subscriptions[got.subscription]]
+        assert got.log_time_ns > WALL_EPOCH_NS      # log time: the wall clock at publish (SDK default)
+        if topic == '/uav/odometry':
+            odo.append(_decode_cdr(ch, got.payload))
+        elif topic == '/isac/live/scene':
+            assert ch['encoding'] == 'protobuf' and ch['schemaName'] == 'foxglove.SceneUpdate'
+            scenes.append({e['id']: e for e in scene_types.decode('foxglove.SceneUpdate', got.payload)['entities']})
+        elif topic == '/isac/live/tf':
+            assert ch['encoding'] == 'protobuf' and ch['schemaName'] == 'foxglove.FrameTransform'
+            tfs.append(tf_types.decode('foxglove.FrameTransform', got.payload))
+        else:
+            assert ch['encoding'] == 'json' and ch['schemaEncoding'] == 'jsonschema'
+            margins.append(json.loads(got.payload))
+    reader.close()   # a client that goes away mid-flight
+
+    # odometry: the CDR as the graph carries it, on sim time within the flight
+    for o in odo:
+        t = o.header.stamp.sec * 10**9 + o.header.stamp.nanosec
+        assert SIM_START_S * 1e9 <= t <= SIM_START_S * 1e9 + horizon_ns + 10**8
+        assert o.header.frame_id == 'map'
+    stamps = [o.header.stamp.sec * 10**9 + o.header.stamp.nanosec for o in odo]
+    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+    # the pose transform: map -> base_link, sim time, the odometry's positions
+    by_stamp = {o.header.stamp.sec * 10**9 + o.header.stamp.nanosec: o for o in odo}
+    matched = 0
+    for tf in tfs:
+        assert tf['parent_frame_id'] == 'map' and tf['child_frame_id'] == 'base_link'
+        t = _sim_ns(tf['timestamp'])
+        assert SIM_START_S * 1e9 <= t <= SIM_START_S * 1e9 + horizon_ns + 10**8
+        if t in by_stamp:
+            p = by_stamp[t].pose.pose.position
+            assert [tf['translation'].get(k, 0.0) for k in 'xyz'] == pytest.approx([p.x, p.y, p.z])
+            matched += 1
+    assert matched >= 10
+    # the scene: one sphere per user at the scenario's positions, one cube per target, sim-time stamps
+    scene = next(s for s in reversed(scenes) if 'users' in s)
+    users = [(s['pose']['position'].get('x', 0.0), s['pose']['position'].get('y', 0.0))
+             for s in scene['users']['spheres']]
+    assert users == pytest.approx([tuple(u) for u in scn['users']])
+    assert len(scene['targets']['cubes']) == len(scn['targets'])
+    for e in scene.values():
+        assert e['frame_id'] == 'map'
+        assert SIM_START_S * 1e9 <= _sim_ns(e['timestamp']) <= SIM_START_S * 1e9 + horizon_ns + 10**8
+    if 'beams' in scene:   # a line from the UAV to every user and target
+        assert len(scene['beams']['lines'][0]['points']) == 2 * (len(scn['users']) + len(scn['targets']))
+    for mg in margins:
+        t = mg['header']['stamp']['sec'] * 10**9 + mg['header']['stamp']['nsec']
+        assert SIM_START_S * 1e9 <= t <= SIM_START_S * 1e9 + horizon_ns + 10**8
+        assert mg['min_margin_db'] == pytest.approx(min(mg['margins_db']), abs=1e-6)
+
+    status_clients = run.finish()
+    assert status_clients['client_overflows'] > 0, status_clients
+    # what the stalled client finally gets (kernel buffers, then the SDK's queue on close) has a
+    # hole in the odometry: the messages dropped in between
+    received = []
+    stalled.sock.settimeout(10.0)
+    try:
+        while True:
+            got = stalled.poll()
+            if got is not None and stalled.topic_of(got.subscription) == '/uav/odometry':
+                s = _decode_cdr(stalled.channel('/uav/odometry'), got.payload).header.stamp
+                received.append(s.sec * 10**9 + s.nanosec)
+    except (ConnectionError, OSError):
+        pass
+    stalled.close()
+    in_bag = bag_odometry_stamps(run.out / 'bag')
+    assert received and set(received) <= set(in_bag)
+    span = [t for t in in_bag if min(received) <= t <= max(received)]
+    assert len(received) < len(span), (len(received), len(span))
+    pace_clients = flight_pace(run.out / 'bag')
+
+    # --- run 2: the control, no client -------------------------------------------------------
+    control = Mission(tmp_path, 'control')
+    control.wait_line(r'\[mission\] live view: ws://')
+    status_control = control.finish()
+    assert status_control['client_overflows'] == 0 and status_control['clients'] == 0, status_control
+    pace_control = flight_pace(control.out / 'bag')
+    print(f'flight pace (sim s / wall s): stalled client {pace_clients:.3f}, control {pace_control:.3f}; '
+          f'live status with clients {status_clients}, control {status_control}')
+    assert pace_clients == pytest.approx(pace_control, rel=0.15)
