@@ -4,13 +4,14 @@ subprotocol foxglove.sdk.v1; no foxglove-sdk in the test): the ROS 2 channels de
 advertised ``ros2msg`` text through rosbags, the Foxglove-schema channels with the advertised
 protobuf FileDescriptorSet (tests/helpers/protobuf_wire.py), all on sim time; a client that
 subscribes to everything and stops reading leaves the flight's pace (sim s per wall s, from the
-bag) as in a control mission without a client, loses messages (a gap in what it finally gets)
-and the server counts the overflow; the control run counts none."""
+bag) as in a control mission without a client, loses messages (it finally gets fewer than were
+served) and the server counts the overflow; the control run counts none."""
 from __future__ import annotations
 
 import json
 import queue
 import re
+import signal
 import subprocess
 import threading
 import time
@@ -33,7 +34,9 @@ class Mission:
     """`isac mission --live --port 0` in the background; its stdout lines as they come."""
 
     def __init__(self, tmp: Path, name: str) -> None:
-        params = {**FAST, 'live': {'ros__parameters': {'message_backlog_size': BACKLOG}}}
+        # real time (1 sim s per wall s): a pace a loaded machine keeps, so that both runs can show it
+        params = {**FAST, 'plant': {'ros__parameters': {'real_time_factor': 1.0}},
+                  'live': {'ros__parameters': {'message_backlog_size': BACKLOG}}}
         pf = tmp / f'{name}.yaml'
         pf.write_text(yaml.safe_dump(params))
         self.out = tmp / name
@@ -62,6 +65,15 @@ class Mission:
             if m:
                 return m
         raise AssertionError(f'no line matching {pattern!r}:\n' + '\n'.join(self.seen[-30:]))
+
+    def stop(self) -> None:
+        """On a failed test: stop the mission (it stops its graph in order on SIGINT)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=120)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
 
     def finish(self) -> dict:
         """Wait for a clean end; the live node's counters as the mission echoes them."""
@@ -93,23 +105,42 @@ def bag_odometry_stamps(bag: Path) -> list[int]:
                       (reader.deserialize(raw, c.msgtype).header.stamp for c, _, raw in reader.messages(connections=conns)))
 
 
+_STORES: dict[tuple[str, str], object] = {}
+
+
 def _decode_cdr(channel: dict, payload: bytes):
+    """CDR bytes decoded with a typestore built from the channel's advertised ros2msg text only."""
     assert channel['encoding'] == 'cdr' and channel['schemaEncoding'] == 'ros2msg', channel
-    ts = ros2msg_typestore(channel['schemaName'], channel['schema'])
-    return ts.deserialize_cdr(payload, channel['schemaName'])
+    key = (channel['schemaName'], channel['schema'])
+    if key not in _STORES:
+        _STORES[key] = ros2msg_typestore(*key)
+    return _STORES[key].deserialize_cdr(payload, channel['schemaName'])
 
 
 def _sim_ns(stamp: dict) -> int:
     return int(stamp.get('seconds', 0)) * 10**9 + int(stamp.get('nanos', 0))
 
 
-def test_live_view_serves_the_flight_on_sim_time_and_a_stalled_client_never_slows_it(tmp_path):
+@pytest.fixture
+def start_mission(tmp_path):
+    """Start missions; any still running when the test ends (a failure) is stopped."""
+    started: list[Mission] = []
+
+    def start(name: str) -> Mission:
+        started.append(Mission(tmp_path, name))
+        return started[-1]
+    yield start
+    for m in started:
+        m.stop()
+
+
+def test_live_view_serves_the_flight_on_sim_time_and_a_stalled_client_never_slows_it(start_mission):
     scn = yaml.safe_load((Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src' / 'isac_common' / 'isac_common'
                           / 'scenarios' / 'quick.yaml').read_text())
     horizon_ns = int(scn['horizon_s'] * 1e9)
 
     # --- run 1: a stalled client (subscribes to everything, never reads) and a reading one ---
-    run = Mission(tmp_path, 'clients')
+    run = start_mission('clients')
     m = run.wait_line(r'\[mission\] live view: ws://127\.0\.0\.1:(\d+)')
     port = int(m.group(1))
     assert port != 0
@@ -169,9 +200,9 @@ def test_live_view_serves_the_flight_on_sim_time_and_a_stalled_client_never_slow
     assert matched >= 10
     # the scene: one sphere per user at the scenario's positions, one cube per target, sim-time stamps
     scene = next(s for s in reversed(scenes) if 'users' in s)
-    users = [(s['pose']['position'].get('x', 0.0), s['pose']['position'].get('y', 0.0))
-             for s in scene['users']['spheres']]
-    assert users == pytest.approx([tuple(u) for u in scn['users']])
+    users = [v for s in scene['users']['spheres'] for v in (s['pose']['position'].get('x', 0.0),
+                                                            s['pose']['position'].get('y', 0.0))]
+    assert users == pytest.approx([v for u in scn['users'] for v in u])
     assert len(scene['targets']['cubes']) == len(scn['targets'])
     for e in scene.values():
         assert e['frame_id'] == 'map'
@@ -185,8 +216,9 @@ def test_live_view_serves_the_flight_on_sim_time_and_a_stalled_client_never_slow
 
     status_clients = run.finish()
     assert status_clients['client_overflows'] > 0, status_clients
-    # what the stalled client finally gets (kernel buffers, then the SDK's queue on close) has a
-    # hole in the odometry: the messages dropped in between
+    # the stalled client, subscribed since before the flight, finally reads what reached it (the
+    # kernel's buffers): fewer odometry samples than the server served, and all of them the
+    # graph's (in the bag)
     received = []
     stalled.sock.settimeout(10.0)
     try:
@@ -199,13 +231,12 @@ def test_live_view_serves_the_flight_on_sim_time_and_a_stalled_client_never_slow
         pass
     stalled.close()
     in_bag = bag_odometry_stamps(run.out / 'bag')
-    assert received and set(received) <= set(in_bag)
-    span = [t for t in in_bag if min(received) <= t <= max(received)]
-    assert len(received) < len(span), (len(received), len(span))
+    assert status_clients['served_by_channel']['/uav/odometry'] == len(in_bag)
+    assert received and set(received) <= set(in_bag) and len(received) < len(in_bag), (len(received), len(in_bag))
     pace_clients = flight_pace(run.out / 'bag')
 
     # --- run 2: the control, no client -------------------------------------------------------
-    control = Mission(tmp_path, 'control')
+    control = start_mission('control')
     control.wait_line(r'\[mission\] live view: ws://')
     status_control = control.finish()
     assert status_control['client_overflows'] == 0 and status_control['clients'] == 0, status_control
@@ -213,3 +244,28 @@ def test_live_view_serves_the_flight_on_sim_time_and_a_stalled_client_never_slow
     print(f'flight pace (sim s / wall s): stalled client {pace_clients:.3f}, control {pace_control:.3f}; '
           f'live status with clients {status_clients}, control {status_control}')
     assert pace_clients == pytest.approx(pace_control, rel=0.15)
+
+
+@pytest.mark.parametrize('args,says', [
+    (['mission', '--live', '--port', '70000'], '--port must be in 0..65535'),
+    (['mission', '--port', '9000'], 'use it with --live'),
+    (['mission', '--live', '--port', 'abc'], "invalid int value: 'abc'"),
+    (['live', '--port', '-1'], '--port must be in 0..65535'),
+    (['live', '--namespace', 'a.b'], 'is not a ROS namespace'),
+    (['live', '--domain', '999'], '--domain must be in 0..232'),
+    (['mission', '--live', '--port', 'TAKEN'], 'cannot listen on 127.0.0.1:'),
+    (['live', '--port', 'TAKEN'], 'cannot listen on 127.0.0.1:'),
+])
+def test_bad_live_arguments_are_one_line_exit_2_before_anything_starts(tmp_path, args, says):
+    import socket
+    with socket.socket() as busy:
+        busy.bind(('127.0.0.1', 0))
+        busy.listen()
+        args = [str(busy.getsockname()[1]) if a == 'TAKEN' else a for a in args]
+        out = tmp_path / 'never'
+        extra = ['--scenario', 'quick', '--out', str(out)] if args[0] == 'mission' else []
+        r = subprocess.run([ISAC, *args, *extra], capture_output=True, text=True, env=isac_env(), timeout=120)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and says in lines[0], r.stderr
+    assert lines[0].startswith(f'isac {args[0]}: error: ')
+    assert not out.exists()

@@ -612,7 +612,7 @@ class Mission:
                     self.say(f'warning: recorder exited with {code}; see {self.out}/logs/recorder.log')
         live = self.children.get('live')
         if live is not None:
-            for line in list(live.tail)[-5:]:
+            for line in list(live.tail)[-10:]:
                 if line.startswith('live status '):
                     self.say(line)   # the live view's counters (drops included): docs/CONTRACTS.md
         rec = self.children.get('recorder')

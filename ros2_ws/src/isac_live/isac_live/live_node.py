@@ -13,6 +13,7 @@ the port in use is printed on stdout as ``live: serving ws://HOST:PORT``.
 """
 from __future__ import annotations
 
+import os
 import sys
 from typing import Any
 
@@ -75,11 +76,21 @@ class LiveNode(Node):
         return deserialize_message(raw, self.types[base])
 
     def on_shutdown(self) -> None:
-        self.live.close()
+        self.live.close(timeout=3.0)
 
 
 def main(args: list[str] | None = None) -> None:
-    run_node(LiveNode, args=sys.argv if args is None else args)
+    made: list[LiveNode] = []
+
+    def factory() -> LiveNode:
+        made.append(LiveNode())
+        return made[-1]
+
+    run_node(factory, args=sys.argv if args is None else args)
+    if made and not made[0].live.stopped:
+        # the SDK's exit hook would wait for the stalled client as its stop did: leave now
+        sys.stdout.flush()
+        os._exit(0)
 
 
 if __name__ == '__main__':

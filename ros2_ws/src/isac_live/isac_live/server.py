@@ -153,6 +153,7 @@ class LiveServer:
                                             message_backlog_size=int(message_backlog_size))
         self.port = int(self.server.port)
         self._stop = threading.Event()
+        self.stopped = False
         self.thread = threading.Thread(target=self._run, name='live-forwarder', daemon=True)
         self.thread.start()
 
@@ -224,11 +225,18 @@ class LiveServer:
                 'served_by_channel': dict(sorted(self.served.items()))}
 
     def close(self, timeout: float = 5.0) -> dict:
-        """Stop forwarding and the server; the final counters."""
+        """Stop forwarding, log the final counters, stop the server. A client that does not read
+        can hold the SDK's stop (its close frame waits for the socket): the stop is given
+        ``timeout`` s in a thread of its own, then abandoned (``self.stopped`` False)."""
         self._stop.set()
         self.thread.join(timeout)
-        self.server.stop()
         final = self.status()
         self.say(f'live status {json.dumps(final)}')
+        stopper = threading.Thread(target=self.server.stop, name='live-stop', daemon=True)
+        stopper.start()
+        stopper.join(timeout)
+        self.stopped = not stopper.is_alive()
+        if not self.stopped:
+            self.say(f'live: the WebSocket server did not stop within {timeout:g} s (a client not reading); '
+                     'leaving it to the process exit')
         return final
-
