@@ -178,17 +178,18 @@ class LiveView:
     last_scene_ns: Optional[int] = None
     latest: dict = field(default_factory=dict)         # derived channel -> its last message (replay)
 
-    def handlers(self) -> dict[str, Callable[[Any], list]]:
-        return {topics.SCENARIO: self._scenario, topics.PLAN_PATH: self._plan, topics.ODOMETRY: self._odometry,
-                topics.COMM_RATES: self._rates, topics.BEAM_PATTERN_GAIN: self._gain,
-                topics.PLANNER_STATUS: self._status, topics.CLOCK: self._clock}
+    def __post_init__(self) -> None:
+        self._handlers: dict[str, Callable[[Any], list]] = {
+            topics.SCENARIO: self._scenario, topics.PLAN_PATH: self._plan, topics.ODOMETRY: self._odometry,
+            topics.COMM_RATES: self._rates, topics.BEAM_PATTERN_GAIN: self._gain,
+            topics.PLANNER_STATUS: self._status, topics.CLOCK: self._clock}
 
     def inputs(self) -> tuple[str, ...]:
         """The topics whose decoded messages :meth:`on_message` takes."""
-        return tuple(self.handlers())
+        return tuple(self._handlers)
 
     def on_message(self, topic: str, msg: Any) -> list[tuple[str, Any]]:
-        out = self.handlers()[topic](msg)
+        out = self._handlers[topic](msg)
         for channel, m in out:
             self.latest[channel] = m
         return out

@@ -121,6 +121,7 @@ class LiveServer:
         self.reports = setup_sdk_logging(say)
         self.outbox = Outbox(queue_depth)
         self.view = LiveView(scene_period_s=scene_period_s)
+        self.inputs = frozenset(self.view.inputs())
         self.base = {served: base for served, base, _, _ in product}
         self.latched = {served for served, _, _, kind in product if kind == topics.LATCHED}
         self.last_raw: dict[str, bytes] = {}
@@ -190,7 +191,7 @@ class LiveServer:
         if served in self.latched:
             self.last_raw[served] = raw
         base = self.base[served]
-        if base not in self.view.handlers():
+        if base not in self.inputs:
             return
         try:
             derived = self.view.on_message(base, self.decode(base, raw))
