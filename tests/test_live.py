@@ -207,8 +207,17 @@ def test_live_view_serves_the_flight_on_sim_time_and_a_stalled_client_never_slow
     for e in scene.values():
         assert e['frame_id'] == 'map'
         assert SIM_START_S * 1e9 <= _sim_ns(e['timestamp']) <= SIM_START_S * 1e9 + horizon_ns + 10**8
-    if 'beams' in scene:   # a line from the UAV to every user and target
-        assert len(scene['beams']['lines'][0]['points']) == 2 * (len(scn['users']) + len(scn['targets']))
+    # in flight: a line from the UAV to every user and target, and the UAV where its pose transform says
+    beams = scene['beams']['lines'][0]['points']
+    assert len(beams) == 2 * (len(scn['users']) + len(scn['targets']))
+    uav = scene['uav']['cubes'][0]['pose']['position']
+    assert [beams[0].get(k, 0.0) for k in 'xyz'] == pytest.approx([uav.get(k, 0.0) for k in 'xyz'])
+    assert [beams[1].get(k, 0.0) for k in 'xy'] == pytest.approx(scn['users'][0])
+    flown_scenes = [s for s in scenes if 'uav' in s and _sim_ns(s['uav']['timestamp']) in by_stamp]
+    assert flown_scenes, 'no scene at a received odometry stamp'
+    for s in flown_scenes:   # the UAV drawn at the odometry of the scene's own stamp
+        p = by_stamp[_sim_ns(s['uav']['timestamp'])].pose.pose.position
+        assert [s['uav']['cubes'][0]['pose']['position'].get(k, 0.0) for k in 'xyz'] == pytest.approx([p.x, p.y, p.z])
     for mg in margins:
         t = mg['header']['stamp']['sec'] * 10**9 + mg['header']['stamp']['nsec']
         assert SIM_START_S * 1e9 <= t <= SIM_START_S * 1e9 + horizon_ns + 10**8
