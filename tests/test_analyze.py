@@ -40,7 +40,7 @@ def test_metrics_match_closed_form(tmp_path, t0, bounds):
     assert prov['seed'] == 7 and prov['beam_mode'] == 'online'
     assert prov['params_sha256'] == hashlib.sha256(params.read_bytes()).hexdigest()
     assert prov['planner']['outer_iterations'] == 1 and prov['planner']['phase'] == 'done'
-    assert len(prov['scenario_sha256']) == 64 and prov['git_commit']
+    assert len(prov['scenario_sha256']) == 64 and prov['analysed_commit']
     for key, want in syn.EXPECTED.items():
         assert m[key] == pytest.approx(want, abs=1e-3), key
     assert m['time_alignment']['plan_start_sim_time_s'] == pytest.approx(t0)

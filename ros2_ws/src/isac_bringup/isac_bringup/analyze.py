@@ -28,7 +28,7 @@ import numpy as np
 from isac_common import topics
 from isac_common.cliargs import RUNTIME_ERROR, USAGE_ERROR, ArgumentParser, fail, output_dir_error
 
-from .bag_io import BagError, bag_directory, check_bag, open_reader, repair, storage_file
+from .bag_io import BagError, bag_directory, bag_metadata, check_bag, open_reader, repair, storage_file
 from .metrics import MissionData, Series, compute, units_map
 
 MISSION_INPUTS = (topics.SCENARIO, topics.PLAN_WAYPOINTS, topics.PLAN_BEAMFORMING, topics.ODOMETRY,
@@ -186,10 +186,12 @@ def analyze(bag: Path, out: Path, force: bool = False) -> dict[str, Any]:
         data = load_mission(source)
         from .beam_map import read_beams_in_force
         in_force = read_beams_in_force(source)   # the beams flown, for the beam map and the animation
+        from .provenance import RECORD
+        flown = bag_metadata(source, RECORD)     # the provenance the bag carries (None: older bags)
     data.warnings[:0] = notes
     metrics = compute(data)
     metrics['bag'] = str(bag.resolve())
-    add_provenance(metrics, bag)
+    add_provenance(metrics, bag, flown)
     add_verdict(metrics, bag)
     # every plotted series to CSV first, then the figures from those CSVs alone (as `isac figures`)
     from .figure_data import write_figure_data
@@ -203,17 +205,19 @@ def analyze(bag: Path, out: Path, force: bool = False) -> dict[str, Any]:
     return metrics
 
 
-def add_provenance(metrics: dict[str, Any], bag: Path) -> None:
-    """Commit, params digest, seed and beam mode (from the run's params.yaml next to the
-    bag, as ``isac mission`` writes it) into ``metrics['provenance']``."""
+def add_provenance(metrics: dict[str, Any], bag: Path, flown: dict[str, str] | None = None) -> None:
+    """The commits of the flying code (the bag's provenance record ``flown``) and of the analysing
+    code, with a warning when they differ; params digest, seed and beam mode (from the run's
+    params.yaml next to the bag, as ``isac mission`` writes it) into ``metrics['provenance']``."""
     import datetime
     import hashlib
+    from . import provenance
     prov = metrics.setdefault('provenance', {})
-    try:
-        from .cells import source_commit, tree_dirty
-        prov['git_commit'], prov['git_dirty'] = source_commit(), tree_dirty()
-    except ImportError:
-        prov['git_commit'], prov['git_dirty'] = 'unknown', None
+    commits, differs = provenance.compare(flown, *provenance.code_state())
+    prov.update(commits)
+    prov['recorded'] = dict(flown or {})
+    if differs:   # (a bag without a record, from before records: flown_commit and code_differs null)
+        metrics['warnings'].append(differs)
     params_file = Path(bag).resolve().parent / 'params.yaml'
     prov.update({'params_file': None, 'params_sha256': None, 'seed': None, 'beam_mode': None})
     if params_file.is_file():

@@ -8,6 +8,16 @@ Type definitions
     the full definition (with all dependencies) of every recorded type in the bag, so any
     rosbag2 reader decodes it without this project installed.
 
+Metadata and attachments
+    A :class:`BagWriter` may carry named metadata maps (string -> string) and attachments
+    (files). MCAP: Metadata and Attachment records in the file (written at the start, indexed
+    in the summary at close: :mod:`isac_bringup.mcap_records`); sqlite3: the attachments are
+    files beside the ``.db3`` in the bag directory, named in ``custom_data``
+    (``isac.attachments``, comma-separated). Either way each metadata map is also the JSON value
+    of ``custom_data[name]`` in metadata.yaml (and in the rosbag2 metadata stored inside the
+    bag, which agrees with metadata.yaml: ``ros_distro: kilted`` in both). :func:`attach`
+    adds attachments to a closed bag (metrics.json once the mission is analysed).
+
 Durability
     rosbags keeps an MCAP chunk (up to 1 MiB) in memory and commits SQLite only on close.
     :meth:`BagWriter.flush` closes the pending MCAP chunk and flushes the file (or commits
@@ -19,6 +29,7 @@ Durability
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import sqlite3
@@ -36,6 +47,8 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from isac_common.msgdefs import ensure_type, find_msg_file, share_dirs  # noqa: F401 (re-exported)
+from . import mcap_records
+from .mcap_records import Attachment
 
 ROS_DISTRO = 'kilted'   # the distribution of the message definitions (rosbags' Kilted store)
 STORAGES: dict[str, StoragePlugin] = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
@@ -89,6 +102,8 @@ class BagWriter:
     storage: str = 'mcap'
     typestore: Typestore = field(default_factory=load_typestore)
     counts: dict[str, int] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)   # record name -> map
+    attachments: list[Attachment] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.path = Path(self.path)
@@ -98,11 +113,34 @@ class BagWriter:
             raise BagError(f'output {self.path} exists already; choose a new bag directory')
         if not self.path.parent.is_dir():
             raise BagError(f'parent directory of output {self.path} does not exist')
+        for att in self.attachments:
+            if self.storage == 'sqlite3' and att.name in _RESERVED_NAMES or Path(att.name).name != att.name:
+                raise BagError(f'attachment name {att.name!r} not allowed (a plain file name, not '
+                               f'{", ".join(sorted(_RESERVED_NAMES))})')
         self._writer = Writer(self.path, version=9, storage_plugin=STORAGES[self.storage])
         self._connections: dict[str, object] = {}
 
     def __enter__(self) -> 'BagWriter':
         self._writer.__enter__()
+        for name, values in self.metadata.items():
+            self._writer.set_custom_data(name, json.dumps(values, sort_keys=True))
+        storage = self._writer.storage
+        if self.storage == 'mcap':
+            # after the header, before the first chunk: on disk with the first flush
+            written = mcap_records.write_records(storage.bio, self.metadata, self.attachments)
+        else:
+            written = []
+            for att in self.attachments:
+                _write_atomic(self.path / att.name, att.data)
+            if self.attachments:
+                self._writer.set_custom_data(ATTACHMENTS_KEY, ','.join(a.name for a in self.attachments))
+        close = storage.close
+
+        def close_with_records(version: int, metadata: str) -> None:
+            close(version, metadata.replace('ros_distro: rosbags', f'ros_distro: {ROS_DISTRO}'))
+            if written:
+                mcap_records.index_records(storage.path, written)
+        storage.close = close_with_records
         self._sync()  # the MCAP header sits in a Python buffer until the first flush
         return self
 
@@ -156,6 +194,72 @@ class BagWriter:
             os.fsync(storage.bio.fileno())
         elif hasattr(storage, 'conn'):
             storage.conn.commit()
+
+
+ATTACHMENTS_KEY = 'isac.attachments'   # custom_data of a sqlite3 bag: its attachment files
+_RESERVED_NAMES = {'metadata.yaml'}
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f'.{path.name}.tmp')
+    with open(tmp, 'wb') as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _bag_info(bag: Path) -> dict:
+    import yaml
+    check_bag(bag)
+    try:
+        return yaml.safe_load((Path(bag) / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
+        raise BagError(f'{bag}/metadata.yaml is not a rosbag2 metadata file ({exc})') from None
+
+
+def bag_metadata(bag: Path, name: str) -> dict[str, str] | None:
+    """The metadata map ``name`` a :class:`BagWriter` stored in ``bag`` (None: the bag has none)."""
+    raw = (_bag_info(bag).get('custom_data') or {}).get(name)
+    try:
+        values = json.loads(raw) if isinstance(raw, str) else None
+    except ValueError:
+        return None
+    return {str(k): str(v) for k, v in values.items()} if isinstance(values, dict) else None
+
+
+def attach(bag: Path, attachments: Sequence[Attachment]) -> None:
+    """Add attachments to the closed bag ``bag``. MCAP: a new complete file replaces the old one
+    atomically; sqlite3: files beside the .db3, named in metadata.yaml and in the .db3's own
+    metadata (one transaction)."""
+    import yaml
+    bag = Path(bag)
+    info = _bag_info(bag)
+    src = storage_file(bag)
+    if src is None:
+        raise BagError(f'{bag}: no .mcap or .db3 storage file')
+    if src.suffix == '.mcap':
+        try:
+            mcap_records.append_records(src, attachments=attachments)
+        except mcap_records.McapError as exc:
+            raise BagError(f'{src}: {exc}') from None
+        return
+    for att in attachments:
+        if att.name in _RESERVED_NAMES or Path(att.name).name != att.name:
+            raise BagError(f'attachment name {att.name!r} not allowed')
+        _write_atomic(bag / att.name, att.data)
+    custom = dict(info.get('custom_data') or {})
+    names = [n for n in custom.get(ATTACHMENTS_KEY, '').split(',') if n]
+    custom[ATTACHMENTS_KEY] = ','.join(names + [a.name for a in attachments if a.name not in names])
+    info['custom_data'] = custom
+    conn = sqlite3.connect(str(src))
+    try:
+        with conn:
+            conn.execute('UPDATE metadata SET metadata = ?', (yaml.safe_dump(info, sort_keys=False).strip(),))
+    finally:
+        conn.close()
+    _write_atomic(bag / 'metadata.yaml', yaml.safe_dump({'rosbag2_bagfile_information': info},
+                                                        sort_keys=False).encode())
 
 
 def _set_ros_distro(metadata: Path) -> None:
@@ -226,6 +330,8 @@ class RepairedData:
     schemas: dict[str, tuple[str, str]] = field(default_factory=dict)   # type -> (encoding, def)
     topics: dict[str, tuple[str, list[Qos]]] = field(default_factory=dict)  # topic -> (type, qos)
     messages: list[tuple[str, int, bytes]] = field(default_factory=list)  # (topic, t_ns, data)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)    # MCAP metadata records
+    attachments: list[Attachment] = field(default_factory=list)          # MCAP attachments
     truncated_bytes: int = 0
 
 
@@ -314,7 +420,19 @@ def _scan_mcap(path: Path) -> RepairedData:
             inner = _Buf(body[:size])
             for iop, irec in _mcap_records(inner):
                 handle(iop, irec, depth + 1)
-        # everything else (indexes, statistics, metadata, footer) is rebuilt by the writer
+        elif op == 0x09:    # attachment: log time, create time, name, media type, data, crc
+            log_time, _create = rec.u64(), rec.u64()
+            name, media_type = rec.string(), rec.string()
+            out.attachments.append(Attachment(name, rec.take(rec.u64()), media_type, log_time))
+        elif op == 0x0C:    # metadata: name, map (rosbags writes its own 'rosbag2' record again)
+            name, mbuf = rec.string(), _Buf(rec.take(rec.u32()))
+            values = {}
+            while mbuf.left():
+                key = mbuf.string()
+                values[key] = mbuf.string()
+            if name != 'rosbag2':
+                out.metadata[name] = values
+        # everything else (indexes, statistics, footer) is rebuilt by the writer
 
     complete = False
     for op, rec in _mcap_records(top):
@@ -379,7 +497,7 @@ def repair(bag: Path, out: Path | None = None, storage: str | None = None) -> tu
             raise BagError(f'{bag}: definition encoding {enc!r} of {name} not supported')
         types.update(get_types_from_msg(text, name))
     ts.register(types)
-    writer = BagWriter(out, storage, typestore=ts)
+    writer = BagWriter(out, storage, typestore=ts, metadata=data.metadata, attachments=data.attachments)
     with writer:
         for topic, (typ, qos) in data.topics.items():
             writer.add_topic(topic, typ, qos)

@@ -41,10 +41,10 @@ from distributed import WorkerPlugin, get_worker
 from isac_bringup.domains import reserve_domain
 from isac_bringup.lifeline import PARENT_PID_ENV
 from isac_common.cliargs import FLIGHT_VIOLATIONS
+from isac_bringup.provenance import REPO_ROOT, source_commit, tree_dirty  # noqa: F401 (one home: provenance)
 
 DOMAIN_IDS = range(102, 232)     # graph tests use 1..101
 CELL_EVENT_TOPIC = 'isac-cell'   # worker -> client: a cell started (progress)
-REPO_ROOT = Path(__file__).resolve().parents[4]
 # a mission past its own --timeout by this much is stopped by the worker [s]; SIGTERM to SIGKILL [s]
 MISSION_DEADLINE_GRACE_S = 180.0
 MISSION_STOP_GRACE_S = 120.0
@@ -61,34 +61,6 @@ def flown_status(metrics_file: Path) -> tuple[str, str]:
     if verdict is None or verdict['held']:
         return 'ok', ''
     return 'violations', describe(verdict)
-
-
-def source_commit() -> str:
-    """The commit this source tree is at: ``ISAC_SOURCE_COMMIT`` if set (a tree without .git,
-    e.g. a container image built from a commit), else ``git rev-parse HEAD``; 'unknown' if
-    neither is available."""
-    env = os.environ.get('ISAC_SOURCE_COMMIT')
-    if env:
-        return env
-    try:
-        r = subprocess.run(['git', '-C', str(REPO_ROOT), 'rev-parse', 'HEAD'], capture_output=True, text=True,
-                           timeout=30)
-    except (OSError, subprocess.TimeoutExpired):
-        return 'unknown'
-    return r.stdout.strip() if r.returncode == 0 and r.stdout.strip() else 'unknown'
-
-
-def tree_dirty() -> Optional[bool]:
-    """Whether tracked files differ from the commit (None: not a git tree). Not part of the
-    cell key: uncommitted edits are the user's responsibility, and the client warns."""
-    if os.environ.get('ISAC_SOURCE_COMMIT'):
-        return None
-    try:
-        r = subprocess.run(['git', '-C', str(REPO_ROOT), 'status', '--porcelain', '--untracked-files=no'],
-                           capture_output=True, text=True, timeout=30)
-    except (OSError, subprocess.TimeoutExpired):
-        return None
-    return bool(r.stdout.strip()) if r.returncode == 0 else None
 
 
 @dataclass(frozen=True)

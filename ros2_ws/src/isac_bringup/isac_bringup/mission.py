@@ -16,6 +16,7 @@ import argparse
 import collections
 import math
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -47,7 +48,7 @@ EXECUTABLES = {
     'live': ('isac_live', 'live'),   # --live: the graph served to Foxglove (isac_bringup.live)
 }
 # Parameters the mission sets itself (not in the defaults files).
-MISSION_SET = {'scenario', 'output'}
+MISSION_SET = {'scenario', 'output', 'provenance'}
 
 
 def graph_conflicts(node_names: list[str], ours: tuple[str, ...], started: set[str]) -> list[str]:
@@ -402,8 +403,15 @@ class Mission:
         for node in NODES:   # not the mission's own section (isac_mission)
             params[node]['ros__parameters']['scenario'] = str(scenario_file.resolve())
         params['recorder']['ros__parameters']['output'] = str((self.out / 'bag').resolve())
+        provenance_file = self.out / 'provenance.yaml'   # the recorder stores it in the bag
+        params['recorder']['ros__parameters']['provenance'] = str(provenance_file.resolve())
         self.params_file = self.out / 'params.yaml'
         self.params_file.write_text(yaml.safe_dump(params, sort_keys=False))
+        from . import provenance
+        record = provenance.mission_record('isac mission ' + shlex.join(a.argv), scn.name, scenario_file,
+                                           self.params_file, params['plant']['ros__parameters'].get('seed', 0),
+                                           getattr(a, 'disturbance', None))
+        provenance.write_request(provenance_file, record, [scenario_file, self.params_file])
         self.beam_mode = params['isac_beamformer']['ros__parameters']['beam_mode']
 
     def choose_domain(self) -> None:
@@ -631,6 +639,12 @@ class Mission:
         code = analyze.main([str(self.out / 'bag'), '--out', str(self.out)])
         if code != 0:
             raise MissionError(f'analysis of {self.out / "bag"} failed (exit {code})', code=1)
+        from .bag_io import Attachment, BagError, attach
+        try:   # the bag carries its result
+            attach(self.out / 'bag', [Attachment('metrics.json', (self.out / 'metrics.json').read_bytes(),
+                                                 'application/json')])
+        except (BagError, OSError) as exc:
+            self.say(f'warning: metrics.json not attached to the bag: {exc}')
         return self.conclude(watcher)
 
     def conclude(self, watcher: Watcher) -> int:
@@ -695,6 +709,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     from uav_dynamics_sim.disturbances import MAX_SEED
     if args.seed is not None and not 0 <= args.seed <= MAX_SEED:
         ap.error(f'--seed must be in 0..{MAX_SEED}, not {args.seed}')
+    args.argv = list(argv)   # the bag's provenance names the command line
     return args
 
 

@@ -20,6 +20,11 @@ Parameters
         without end cannot make the recorder subscribe without end).
     check_messages: drop messages whose bytes do not deserialize as the topic's type
         (default true: a hostile publisher's garbage would make the bag unreadable).
+    provenance (string): a provenance request file (``isac mission`` writes OUT/provenance.yaml:
+        the record and the files to attach; :mod:`isac_bringup.provenance`). Default '': the
+        recorder's own record (commit, dirty flag, command line, package versions). Stored as
+        the MCAP metadata record ``isac.provenance`` and attachments (sqlite3: files beside the
+        .db3, named in metadata.yaml) and in metadata.yaml's ``custom_data``.
     check_content: also drop mission messages that fail their validator
         (isac_common.validation: NaN odometry, beams of the wrong size or with NaN,
         unflyable plans), so the bag stays analysable (default true).
@@ -69,7 +74,7 @@ from rclpy.serialization import deserialize_message
 from isac_common import topics, validation
 from rclpy.signals import SignalHandlerOptions
 
-from .bag_io import STORAGES, BagError, BagWriter, ensure_type
+from .bag_io import STORAGES, Attachment, BagError, BagWriter, ensure_type
 from .recorder import (BEST_EFFORT, DEFAULT_INCLUDE_REGEX, LATCHED, MISSION_TOPICS, Recorder,
                        TopicPlan, discovered_plans, initial_plans, summary_line)
 
@@ -127,7 +132,11 @@ class RecorderNode(Node):
         self.declare_parameter('check_content', True, d(
             description='drop mission messages that fail their validator (NaN, wrong sizes, unflyable plans)',
             read_only=True))
+        self.declare_parameter('provenance', '', d(
+            description="provenance request file (record + files to attach); '': the recorder's own record",
+            read_only=True))
         p = self.get_parameter
+        self.provenance_file = str(p('provenance').value)
         self.output = Path(p('output').value) if p('output').value else None
         self.storage = str(p('storage').value)
         self.wanted = set(p('topics').value)
@@ -229,6 +238,17 @@ class RecorderNode(Node):
             self.get_logger().info(f'recording discovered topic {plan.topic} [{plan.msgtype}]')
 
 
+def bag_provenance(request_file: str) -> tuple[dict[str, dict[str, str]], list[Attachment]]:
+    """The metadata record and attachments of the bag (isac_bringup.provenance)."""
+    import shlex
+    from . import provenance
+    if request_file:
+        record, files = provenance.read_request(Path(request_file))
+    else:
+        record, files = provenance.base_record(shlex.join(sys.argv)), []
+    return {provenance.RECORD: record}, [Attachment(name, data, media) for name, data, media in files]
+
+
 class _Stop:
     """Set by signal handlers and the parent watch; the spin loop polls it."""
 
@@ -268,8 +288,9 @@ def main(args: list[str] | None = None) -> int:
     writer: BagWriter | None = None
     try:
         node.validate()
-        writer = BagWriter(node.output, node.storage)
-    except BagError as exc:
+        metadata, attachments = bag_provenance(node.provenance_file)
+        writer = BagWriter(node.output, node.storage, metadata=metadata, attachments=attachments)
+    except (BagError, ValueError) as exc:
         log.error(str(exc))
         print(f'recorder: error: {exc}', file=sys.stderr)
         node.destroy_node()

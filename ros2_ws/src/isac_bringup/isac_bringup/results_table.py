@@ -101,8 +101,11 @@ def render(metrics: list[dict], command: Optional[str] = None, title: Optional[s
         cells = [str(scenario), str(scheme), str(beams or 'planned'), th_s, str(len(ms))]
         cells += [_cell([g(m) for m in ms], fmt) for _, g, fmt in COLUMNS]
         lines.append('| ' + ' | '.join(cells) + ' |')
-    commits = sorted({(m.get('provenance') or {}).get('git_commit') or 'unknown' for m in metrics})
-    dirty = any((m.get('provenance') or {}).get('git_dirty') for m in metrics)
+    # the code that flew (older metrics.json: the analysing commit, which was the flying one)
+    prov = [m.get('provenance') or {} for m in metrics]
+    commits = sorted({p.get('flown_commit') or p.get('analysed_commit') or p.get('git_commit') or 'unknown'
+                      for p in prov})
+    dirty = any(p.get('flown_dirty') or p.get('git_dirty') for p in prov)
     when = datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')
     lines += ['', f'{len(metrics)} runs; commit(s) {", ".join(c[:12] for c in commits)}'
               + (' (with uncommitted changes)' if dirty else '') + f'; written {when}'

@@ -106,6 +106,14 @@ class PlannerNode(Node):
         self.create_service(Trigger, '~/plan', self.on_plan_request, callback_group=self.group)
         self.replan = ReplanSession(self.scenario, settings, self.options)
         self.drops = validation.DropLog(self.get_logger())     # bad messages: logged once a topic, dropped
+        # PlannerStatus headers on sim time (docs/CONTRACTS.md): the latest /clock; before the plant's
+        # clock starts, the clock's start (sim time SIM_TIME_OFFSET_S = plan time 0: planning precedes t = 0)
+        from builtin_interfaces.msg import Time
+        from rosgraph_msgs.msg import Clock
+        from isac_common.simtime import stamp_ns
+        start = stamp_ns(0.0)
+        self.sim_stamp = Time(sec=start // 1_000_000_000, nanosec=start % 1_000_000_000)
+        self.create_subscription(Clock, topics.CLOCK, self.on_clock, qos_for(topics.CLOCK))
         self.replan_thread: Optional[threading.Thread] = None
         if self.replan_mode == 'receding':
             from nav_msgs.msg import Odometry
@@ -131,6 +139,9 @@ class PlannerNode(Node):
         self.stop_event.set()   # a waiting beamformer call gives up
         self.replan.wake()
 
+    def on_clock(self, msg: Any) -> None:
+        self.sim_stamp = msg.clock   # one reference assignment: the worker threads read it as it is
+
     # -- receding-horizon replanning (replan_session) -------------------------------------------
     def on_odometry(self, msg: Any) -> None:
         from isac_common.simtime import plan_time
@@ -150,7 +161,7 @@ class PlannerNode(Node):
     def report_replan(self, r: ReplanReport) -> None:
         self.status_pub.publish(replan_status_msg(str(self.get_parameter('scheme').value), r.revision, r.first_slot,
                                                   r.latency_s, r.outcome, r.counts, r.message,
-                                                  self.get_clock().now().to_msg()))
+                                                  self.sim_stamp))
         # two call sites: rclpy fixes a call site's severity on its first call (a second severity from
         # the same line raises "Logger severity cannot be changed between calls", which killed the
         # replan thread at its first non-adopted replan)
@@ -187,7 +198,7 @@ class PlannerNode(Node):
         return PlannerOptions.from_params(lambda name: self.get_parameter(name).value)
 
     def publish_progress(self, p: Any) -> None:
-        self.status_pub.publish(status_msg(as_published(p), self.get_clock().now().to_msg()))
+        self.status_pub.publish(status_msg(as_published(p), self.sim_stamp))
         line = progress_line(p)
         if line is not None:
             self.get_logger().info(line)
