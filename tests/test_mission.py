@@ -129,6 +129,85 @@ def test_mission_beam_map_and_animation(quick_mission):
     assert png.std() > 20 and len(np.unique(png.reshape(-1, 3), axis=0)) > 200   # not blank
 
 
+def test_mission_bag_carries_its_provenance(quick_mission):
+    """The MCAP metadata record and the attachments, read with the mcap library (indexed and
+    linear), against what the mission wrote and what git says here; metrics.json names the commit."""
+    import hashlib
+    import numpy
+    from bag_records import RECORD, bag_info, custom_record, git_dirty, git_head, mcap_records
+    mission, _ = quick_mission
+    meta, atts = mcap_records(mission / 'bag')
+    rec = meta[RECORD]
+    assert rec == custom_record(mission / 'bag')     # the same map in metadata.yaml
+    head = git_head()
+    assert rec['flown_commit'] == head and rec['flown_dirty'] == str(git_dirty()).lower()
+    assert rec['command_line'].startswith('isac mission ') and '--scenario quick' in rec['command_line']
+    assert rec['scenario'] == 'quick' and rec['seed'] == '0'
+    assert rec['world_profile'] == 'static' and rec['disturbance_profile'] == 'params'
+    assert rec['version.numpy'] == numpy.__version__ and rec['ros_distro'] == 'kilted'
+    for name in ('scenario.yaml', 'params.yaml', 'metrics.json'):
+        assert atts[name] == (mission / name).read_bytes(), name
+    assert rec['scenario_sha256'] == hashlib.sha256(atts['scenario.yaml']).hexdigest()
+    assert rec['params_sha256'] == hashlib.sha256(atts['params.yaml']).hexdigest()
+    # the rosbag2 metadata inside the MCAP and metadata.yaml agree (kilted, not 'rosbags')
+    inner = yaml.safe_load(meta['rosbag2']['serialized_metadata'])
+    assert inner == bag_info(mission / 'bag') and inner['ros_distro'] == 'kilted'
+    prov = json.loads((mission / 'metrics.json').read_text())['provenance']
+    assert prov['flown_commit'] == prov['analysed_commit'] == head
+    # PlannerStatus on sim time: the clock's start (1 s) while planning, never a wall time
+    from scene_check import decode
+    stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+              for m in decode(mission / 'bag', ['/isac/planner/status'])['/isac/planner/status']]
+    assert stamps and all(1.0 <= t <= 1.0 + 11.0 for t in stamps), stamps[:5]
+
+
+def test_analysis_at_another_commit_names_both(quick_mission, tmp_path):
+    """The bag flown at HEAD, analysed by code that says it is at HEAD~1 (ISAC_SOURCE_COMMIT, the
+    product's override for a tree without .git): metrics.json names both, and the analysis says so."""
+    import subprocess as sp
+    from bag_records import git_head
+    mission, _ = quick_mission
+    other = sp.run(['git', '-C', str(ROOT), 'rev-parse', 'HEAD~1'], capture_output=True, text=True,
+                   check=True).stdout.strip()
+    env = dict(isac_env(), ISAC_SOURCE_COMMIT=other)
+    r = sp.run([ISAC, 'analyze', str(mission / 'bag'), '--out', str(tmp_path)], capture_output=True, text=True,
+               env=env, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    m = json.loads((tmp_path / 'metrics.json').read_text())
+    prov = m['provenance']
+    assert prov['flown_commit'] == git_head() and prov['analysed_commit'] == other
+    assert prov['code_differs'] is True
+    said = [w for w in m['warnings'] if 'differs from the code that flew' in w]
+    assert said and git_head()[:12] in said[0] and other[:12] in said[0]
+    assert 'differs from the code that flew' in r.stderr
+
+
+def test_foxglove_layout_series_plot_on_the_bag(quick_mission, tmp_path):
+    """Every plot series of docs/foxglove/isac-mission.json evaluated on the bag with the series' own
+    timestamp rule: the sensing margin, every user rate and the speed give >= 100 points inside the
+    bag's time range (header stamps would give none: sim time, decades before the log times); the
+    shipped file is what `isac layout` writes."""
+    from bag_records import bag_info
+    from foxglove_paths import plot_series, series_points
+    mission, _ = quick_mission
+    layout = json.loads((ROOT / 'docs' / 'foxglove' / 'isac-mission.json').read_text())
+    info = bag_info(mission / 'bag')
+    t0 = info['starting_time']['nanoseconds_since_epoch']
+    t1 = t0 + info['duration']['nanoseconds']
+    (mcap,) = list((mission / 'bag').glob('*.mcap'))
+    counts = {s['value']: series_points(mcap, s, t0, t1) for _p, _t, s in plot_series(layout)}
+    wanted = (['/isac/sensing/beam_pattern_gain.min_margin_db', '/uav/odometry.twist.twist.linear.@norm']
+              + [f'/isac/comm/rates.user_rates[{m}]' for m in range(8)])
+    for path in wanted:
+        assert counts.get(path, 0) >= 100, (path, counts.get(path))
+    assert all(n >= 1 for n in counts.values()), counts
+    as_header = dict(value='/isac/sensing/beam_pattern_gain.min_margin_db', timestampMethod='headerStamp')
+    assert series_points(mcap, as_header, t0, t1) == 0
+    r = run_isac('layout', str(tmp_path / 'layout.json'), timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / 'layout.json').read_text() == (ROOT / 'docs' / 'foxglove' / 'isac-mission.json').read_text()
+
+
 def test_killed_plant_fails_the_mission_and_keeps_the_bag(tmp_path, test_node, graph):   # graph: cleanup
     out = tmp_path / 'killed'
     params = dict(FAST)
@@ -163,6 +242,9 @@ def test_killed_plant_fails_the_mission_and_keeps_the_bag(tmp_path, test_node, g
     assert proc.returncode != 0
     assert 'process plant died' in stderr
     assert (out / 'FAILED').exists() and not (out / 'metrics.json').exists()
+    from bag_records import RECORD, mcap_records
+    meta, atts = mcap_records(out / 'bag')   # the failed run's bag still says where it came from
+    assert RECORD in meta and set(atts) == {'scenario.yaml', 'params.yaml'}
     from rosbags.highlevel import AnyReader
     with AnyReader([out / 'bag']) as reader:
         odo = [c for c in reader.connections if c.topic == '/uav/odometry']

@@ -167,7 +167,10 @@ def test_records_every_topic_and_decodes_from_the_bag_alone(graph, test_node, tm
     early = samples(7)['/isac/scenario'][1]
     early_pub = test_node.publisher(type(early), '/isac/scenario', latched_qos())
     early_pub.publish(early)
-    proc = start_recorder(graph, bag, storage=storage)
+    # sigint: a provenance request (record + files to attach, as `isac mission` writes it);
+    # sigterm: none (the recorder's own record)
+    request, attached = provenance_request(tmp_path) if stop_signal == signal.SIGINT else ('', {})
+    proc = start_recorder(graph, bag, storage=storage, provenance=request)
     sent, pubs = publish_all(test_node, proc, 7, before={'/isac/scenario': early_pub})
     proc.signal(stop_signal)
     assert proc.wait_exit(15) == 0
@@ -178,6 +181,54 @@ def test_records_every_topic_and_decodes_from_the_bag_alone(graph, test_node, tm
     assert (bag / f'bag.{"mcap" if storage == "mcap" else "db3"}').is_file()
     for pub in pubs.values():
         test_node.node.destroy_publisher(pub)
+    check_provenance(bag, storage, attached, own=not request)
+
+
+def provenance_request(tmp_path: Path) -> tuple[str, dict[str, bytes]]:
+    """A request file naming two files to attach, and those files' bytes."""
+    import yaml
+    files = {'scenario.yaml': b'name: test\n', 'params.yaml': b'recorder: {ros__parameters: {}}\n'}
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+    request = tmp_path / 'provenance.yaml'
+    request.write_text(yaml.safe_dump({'record': {'flown_commit': 'c0ffee', 'seed': '7'},
+                                       'attach': [str(tmp_path / n) for n in files]}))
+    return str(request), files
+
+
+def check_provenance(bag: Path, storage: str, attached: dict[str, bytes], own: bool) -> None:
+    """The record and attachments read back (mcap library / metadata.yaml and the files beside the
+    .db3), then a late attachment (metrics.json) added to the closed bag: still readable, and named."""
+    from bag_records import RECORD, bag_info, custom_record, git_head, mcap_records, sqlite_attachments
+    from isac_bringup.bag_io import Attachment, attach
+    record = custom_record(bag)
+    if own:   # the recorder's own record: this tree's commit (git asked here) and its command line
+        assert record['flown_commit'] == git_head() and 'recorder' in record['command_line']
+    else:
+        assert record == {'flown_commit': 'c0ffee', 'seed': '7'}
+    if storage == 'mcap':
+        meta, atts = mcap_records(bag)
+        assert meta[RECORD] == record and atts == attached
+        inner = yaml_load(meta['rosbag2']['serialized_metadata'])
+        assert inner == bag_info(bag) and inner['ros_distro'] == 'kilted'
+    else:
+        assert (sqlite_attachments(bag) if attached else {}) == attached
+        assert bag_info(bag)['ros_distro'] == 'kilted'
+    late = b'{"result": 1}\n'
+    attach(bag, [Attachment('metrics.json', late, 'application/json')])
+    got = mcap_records(bag)[1] if storage == 'mcap' else sqlite_attachments(bag)
+    assert got == {**attached, 'metrics.json': late}
+    read_bag(bag)   # rosbags still opens and decodes it
+    if storage == 'sqlite3':   # the .db3's own metadata names it too
+        import sqlite3
+        (db,) = bag.glob('*.db3')
+        (text,) = sqlite3.connect(str(db)).execute('SELECT metadata FROM metadata').fetchone()
+        assert yaml_load(text)['custom_data']['isac.attachments'].split(',')[-1] == 'metrics.json'
+
+
+def yaml_load(text: str):
+    import yaml
+    return yaml.safe_load(text)
 
 
 def test_a_burst_on_a_latched_topic_is_recorded_whole(graph, test_node, tmp_path):
@@ -240,7 +291,8 @@ def test_sigkill_loses_at_most_the_unflushed_tail_and_repairs(graph, test_node, 
     from isac_msgs.msg import CommRates
     from isac_bringup.bag_io import BagError, _scan_mcap, check_bag as check_bag_dir, repair
     bag = tmp_path / 'bag'
-    proc = start_recorder(graph, bag, flush_period_s=0.2)
+    request, attached = provenance_request(tmp_path)
+    proc = start_recorder(graph, bag, flush_period_s=0.2, provenance=request)
     # depth >= messages: a KEEP_LAST(10) writer overwrites unacknowledged samples in a burst
     pub = test_node.publisher(CommRates, '/isac/comm/rates', 100)
     wait_matched(pub)
@@ -265,6 +317,11 @@ def test_sigkill_loses_at_most_the_unflushed_tail_and_repairs(graph, test_node, 
     for m, d in zip(sent, content['/isac/comm/rates'][1]):
         assert_same(m, d)
     test_node.node.destroy_publisher(pub)
+    # the provenance written at the bag's start survives the kill and the repair
+    from bag_records import RECORD, custom_record, mcap_records
+    meta, atts = mcap_records(out)
+    assert meta[RECORD] == custom_record(out) == {'flown_commit': 'c0ffee', 'seed': '7'}
+    assert atts == attached
 
 
 def test_other_node_crash_and_parent_death_still_close_the_bag(graph, test_node, tmp_path):

@@ -17,6 +17,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'sweep': ('isac_bringup.sweep', 'average rate vs sensing threshold over schemes (paper Fig. 9)'),
     'study': ('isac_bringup.study', 'Monte-Carlo over disturbance seeds: schemes x beam modes, table + figures'),
     'compare': ('isac_bringup.compare', 'paper Figs. 5, 6, 8 from several mission runs'),
+    'layout': ('isac_bringup.foxglove_layout', 'write the Foxglove layout (plots on receive time: bags and live)'),
     'table': ('isac_bringup.results_table', 'markdown results table (mean and spread) from runs\' metrics.json'),
     'topic': ('isac_bringup.ros2cli.topic', 'list, echo, hz, info topics, pub messages (as ros2 topic)'),
     'service': ('isac_bringup.ros2cli.service', 'list services, call one with a YAML request (as ros2 service)'),
