@@ -114,9 +114,7 @@ class BagWriter:
         if not self.path.parent.is_dir():
             raise BagError(f'parent directory of output {self.path} does not exist')
         for att in self.attachments:
-            if self.storage == 'sqlite3' and att.name in _RESERVED_NAMES or Path(att.name).name != att.name:
-                raise BagError(f'attachment name {att.name!r} not allowed (a plain file name, not '
-                               f'{", ".join(sorted(_RESERVED_NAMES))})')
+            _check_attachment_name(att.name)
         self._writer = Writer(self.path, version=9, storage_plugin=STORAGES[self.storage])
         self._connections: dict[str, object] = {}
 
@@ -200,6 +198,13 @@ ATTACHMENTS_KEY = 'isac.attachments'   # custom_data of a sqlite3 bag: its attac
 _RESERVED_NAMES = {'metadata.yaml'}
 
 
+def _check_attachment_name(name: str) -> None:
+    """A plain file name (sqlite3 bags keep attachments as files beside the .db3)."""
+    if not name or name in _RESERVED_NAMES or Path(name).name != name or name.startswith('.'):
+        raise BagError(f'attachment name {name!r} not allowed (a plain file name, not '
+                       f'{", ".join(sorted(_RESERVED_NAMES))})')
+
+
 def _write_atomic(path: Path, data: bytes) -> None:
     tmp = path.with_name(f'.{path.name}.tmp')
     with open(tmp, 'wb') as f:
@@ -245,8 +250,7 @@ def attach(bag: Path, attachments: Sequence[Attachment]) -> None:
             raise BagError(f'{src}: {exc}') from None
         return
     for att in attachments:
-        if att.name in _RESERVED_NAMES or Path(att.name).name != att.name:
-            raise BagError(f'attachment name {att.name!r} not allowed')
+        _check_attachment_name(att.name)
         _write_atomic(bag / att.name, att.data)
     custom = dict(info.get('custom_data') or {})
     names = [n for n in custom.get(ATTACHMENTS_KEY, '').split(',') if n]

@@ -87,6 +87,16 @@ def test_mission_disturbance_option_writes_the_profile_into_the_plant_params(tmp
     assert plant['seed'] == 7
     for key in dp.PLANT_KEYS:
         assert plant[key] == pytest.approx(gale[key]), key
+    # the provenance the recorder will store names the profile, the seed and the files it attaches
+    import hashlib
+    request = yaml.safe_load((out / 'provenance.yaml').read_text())
+    record = request['record']
+    assert (record['disturbance_profile'], record['seed'], record['scenario']) == ('gale', '7', 'quick')
+    assert record['params_sha256'] == hashlib.sha256((out / 'params.yaml').read_bytes()).hexdigest()
+    assert '--disturbance gale' in record['command_line']
+    assert request['attach'] == [str((out / n).resolve()) for n in ('scenario.yaml', 'params.yaml')]
+    assert yaml.safe_load((out / 'params.yaml').read_text())['recorder']['ros__parameters']['provenance'] == \
+        str((out / 'provenance.yaml').resolve())
     # a params file that sets a value of the profile otherwise: two explicit values, refused
     p = tmp_path / 'p.yaml'
     p.write_text(yaml.safe_dump({'plant': {'ros__parameters': {'gust_std_n': 0.5}}}))
