@@ -134,13 +134,14 @@ def test_mission_bag_carries_its_provenance(quick_mission):
     linear), against what the mission wrote and what git says here; metrics.json names the commit."""
     import hashlib
     import numpy
-    from bag_records import RECORD, bag_info, custom_record, git_dirty, git_head, mcap_records
+    from bag_records import RECORD, bag_info, custom_record, git_diff_sha256, git_dirty, git_head, mcap_records
     mission, _ = quick_mission
     meta, atts = mcap_records(mission / 'bag')
     rec = meta[RECORD]
     assert rec == custom_record(mission / 'bag')     # the same map in metadata.yaml
     head = git_head()
     assert rec['flown_commit'] == head and rec['flown_dirty'] == str(git_dirty()).lower()
+    assert rec['flown_diff_sha256'] == git_diff_sha256()
     assert rec['command_line'].startswith('isac mission ') and '--scenario quick' in rec['command_line']
     assert rec['scenario'] == 'quick' and rec['seed'] == '0'
     assert rec['world_profile'] == 'static' and rec['disturbance_profile'] == 'params'
@@ -154,6 +155,8 @@ def test_mission_bag_carries_its_provenance(quick_mission):
     assert inner == bag_info(mission / 'bag') and inner['ros_distro'] == 'kilted'
     prov = json.loads((mission / 'metrics.json').read_text())['provenance']
     assert prov['flown_commit'] == prov['analysed_commit'] == head
+    assert prov['code_differs'] is False   # the tree that flew analysed it (dirty or not: same diff)
+    assert not [w for w in json.loads((mission / 'metrics.json').read_text())['warnings'] if 'code that flew' in w]
     # PlannerStatus on sim time: the clock's start (1 s) while planning, never a wall time
     from scene_check import decode
     stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec

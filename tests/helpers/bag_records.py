@@ -24,6 +24,12 @@ def git_dirty() -> bool:
                                capture_output=True, text=True, check=True).stdout.strip())
 
 
+def git_diff_sha256() -> str:
+    import hashlib
+    diff = subprocess.run(['git', '-C', str(ROOT), 'diff', 'HEAD', '--binary'], capture_output=True, check=True).stdout
+    return hashlib.sha256(diff).hexdigest()
+
+
 def bag_info(bag: Path) -> dict:
     return yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
 

@@ -180,6 +180,7 @@ def append_records(path: Path, metadata: Mapping[str, Mapping[str, str]] = {},
     records = _summary_records(data, summary_start, offset_start)
     fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', dir=path.parent)
     try:
+        os.chmod(tmp, os.stat(path).st_mode & 0o7777)   # the bag file keeps its permissions
         with os.fdopen(fd, 'wb') as f:
             f.write(memoryview(data)[:data_end])
             written = write_records(f, metadata, attachments)

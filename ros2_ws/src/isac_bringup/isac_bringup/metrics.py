@@ -135,8 +135,9 @@ FIELDS: dict[str, tuple[str, str]] = {
     'provenance.flown_dirty': ('bool', 'tracked files of the flying tree differed from that commit'),
     'provenance.analysed_commit': ('text', 'source commit of the analysing code (isac analyze)'),
     'provenance.analysed_dirty': ('bool', 'tracked files of the analysing tree differed from that commit'),
-    'provenance.code_differs': ('bool', 'analysing code is not the code that flew (other commit or a dirty tree; '
-                                'a warning says how); null: unknown'),
+    'provenance.analysed_diff_sha256': ('sha256', 'digest of the analysing tree\'s uncommitted changes (git diff HEAD)'),
+    'provenance.code_differs': ('bool', 'analysing code is not the code that flew (other commit, or other uncommitted '
+                                'changes: diff digests differ; a warning says how); null: unknown'),
     'provenance.recorded.*': ('text', 'the bag\'s provenance record isac.provenance (isac_bringup.provenance)'),
     'provenance.scenario_sha256': ('sha256', 'digest of the recorded /isac/scenario message content'),
     'provenance.params_sha256': ('sha256', 'digest of the run\'s params.yaml (all node parameters)'),

@@ -6,6 +6,7 @@ Keys (all values strings):
 
     flown_commit, flown_dirty   the source commit of the code that flew and whether tracked files
                                 differed from it ('true' / 'false' / 'unknown')
+    flown_diff_sha256           SHA-256 of those uncommitted changes (``git diff HEAD``; 'unknown')
     command_line                the command that started the recording (``isac mission ...``)
     version.<dist>              Python distributions of the run (rclpy wheel, numerics, rosbags, ...)
     ros_distro                  the ROS 2 distribution of the wheels and message definitions
@@ -75,9 +76,22 @@ def tree_dirty() -> Optional[bool]:
     return bool(r.stdout.strip()) if r.returncode == 0 else None
 
 
-def code_state() -> tuple[str, Optional[bool]]:
-    """(commit, dirty) of this source tree."""
-    return source_commit(), tree_dirty()
+def tree_diff_sha256() -> Optional[str]:
+    """SHA-256 of the uncommitted changes to tracked files (``git diff HEAD --binary``): two dirty
+    trees at one commit run the same code iff these agree (None: not a git tree)."""
+    if os.environ.get('ISAC_SOURCE_COMMIT'):
+        return None
+    try:
+        r = subprocess.run(['git', '-C', str(REPO_ROOT), 'diff', 'HEAD', '--binary'], capture_output=True,
+                           timeout=60)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return hashlib.sha256(r.stdout).hexdigest() if r.returncode == 0 else None
+
+
+def code_state() -> tuple[str, Optional[bool], Optional[str]]:
+    """(commit, dirty, digest of the uncommitted changes) of this source tree."""
+    return source_commit(), tree_dirty(), tree_diff_sha256()
 
 
 def versions() -> dict[str, str]:
@@ -99,9 +113,10 @@ def sha256_file(path: Path) -> str:
 def base_record(command_line: str) -> dict[str, str]:
     """What any recording knows: code state, command line, versions, start time."""
     from .bag_io import ROS_DISTRO
-    commit, dirty = code_state()
+    commit, dirty, diff = code_state()
     now = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')
-    return {'flown_commit': commit, 'flown_dirty': _flag(dirty), 'command_line': command_line,
+    return {'flown_commit': commit, 'flown_dirty': _flag(dirty), 'flown_diff_sha256': diff or 'unknown',
+            'command_line': command_line,
             'ros_distro': ROS_DISTRO, 'recorded_at_utc': now, **versions()}
 
 
@@ -147,23 +162,34 @@ def read_request(path: Path) -> tuple[dict[str, str], list[tuple[str, bytes, str
     return {str(k): str(v) for k, v in body['record'].items()}, files
 
 
-def compare(record: Optional[Mapping[str, str]], analysed_commit: str,
-            analysed_dirty: Optional[bool]) -> tuple[dict[str, Any], Optional[str]]:
+def compare(record: Optional[Mapping[str, str]], analysed_commit: str, analysed_dirty: Optional[bool],
+            analysed_diff: Optional[str]) -> tuple[dict[str, Any], Optional[str]]:
     """The commits of metrics.json's provenance and a warning when the analysing code is not the
-    code that flew (another commit, or either tree dirty; None: same code or unknown)."""
-    flown = (record or {}).get('flown_commit')
-    flown_dirty = {'true': True, 'false': False}.get((record or {}).get('flown_dirty', ''))
+    code that flew: another commit, or other uncommitted changes at the same commit (None: the
+    same code, or unknown)."""
+    rec = record or {}
+    flown = rec.get('flown_commit')
+    flown_dirty = {'true': True, 'false': False}.get(rec.get('flown_dirty', ''))
     out: dict[str, Any] = {'flown_commit': flown, 'flown_dirty': flown_dirty,
-                           'analysed_commit': analysed_commit, 'analysed_dirty': analysed_dirty}
+                           'analysed_commit': analysed_commit, 'analysed_dirty': analysed_dirty,
+                           'analysed_diff_sha256': analysed_diff}
     if flown is None or 'unknown' in (flown, analysed_commit):
         out['code_differs'] = None
         return out, None
-    out['code_differs'] = flown != analysed_commit or bool(flown_dirty) or bool(analysed_dirty)
     if flown != analysed_commit:
-        why = f'the bag was flown at commit {flown[:12]} and is analysed at {analysed_commit[:12]}'
-    elif flown_dirty or analysed_dirty:
-        which = ' and '.join(w for w, d in (('flying', flown_dirty), ('analysing', analysed_dirty)) if d)
-        why = f'commit {flown[:12]} with uncommitted changes in the {which} tree'
-    else:
+        out['code_differs'] = True
+        return out, (f'the analysing code differs from the code that flew: the bag was flown at commit '
+                     f'{flown[:12]} and is analysed at {analysed_commit[:12]}')
+    if not flown_dirty and not analysed_dirty:
+        out['code_differs'] = False
         return out, None
-    return out, f'the analysing code differs from the code that flew: {why}'
+    flown_diff = rec.get('flown_diff_sha256')
+    if flown_diff in (None, 'unknown') or analysed_diff is None:
+        out['code_differs'] = None      # dirty, and no digest to tell whether the changes agree
+        return out, (f'commit {flown[:12]} with uncommitted changes: whether the analysing code is the code '
+                     'that flew is unknown')
+    out['code_differs'] = flown_diff != analysed_diff
+    if not out['code_differs']:
+        return out, None
+    return out, (f'the analysing code differs from the code that flew: commit {flown[:12]} with other '
+                 'uncommitted changes (git diff HEAD digests differ)')
