@@ -136,8 +136,10 @@ class BagWriter:
 
         def close_with_records(version: int, metadata: str) -> None:
             close(version, metadata.replace('ros_distro: rosbags', f'ros_distro: {ROS_DISTRO}'))
-            if written:
+            try:
                 mcap_records.index_records(storage.path, written)
+            except mcap_records.McapError as exc:   # raised before any change: records stay, unindexed
+                print(f'bag_io: warning: {storage.path}: records not indexed: {exc}', file=sys.stderr)
         storage.close = close_with_records
         self._sync()  # the MCAP header sits in a Python buffer until the first flush
         return self

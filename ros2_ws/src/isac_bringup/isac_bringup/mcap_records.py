@@ -100,26 +100,31 @@ def _put(f: BinaryIO, rec: bytes, index_op: int, tail: bytes) -> Written:
 
 
 # --------------------------------------------------------------------------- summary
-def _footer(data: bytes) -> tuple[int, int]:
-    if len(data) < len(MAGIC) * 2 + _FOOTER_LEN or not data.startswith(MAGIC) or not data.endswith(MAGIC):
+def _tail(f: BinaryIO) -> tuple[int, int, list[tuple[int, bytes]]]:
+    """(summary_start, summary_offset_start, summary records) of the finished MCAP file ``f``,
+    read from its end (the data section is not read)."""
+    size = f.seek(0, os.SEEK_END)
+    if size < len(MAGIC) * 2 + _FOOTER_LEN:
+        raise McapError('not a complete MCAP file (too short)')
+    f.seek(0)
+    head = f.read(len(MAGIC))
+    f.seek(size - len(MAGIC) - _FOOTER_LEN)
+    tail = f.read(_FOOTER_LEN + len(MAGIC))
+    if head != MAGIC or tail[-len(MAGIC):] != MAGIC:
         raise McapError('not a complete MCAP file (no footer: was its writer killed?)')
-    pos = len(data) - len(MAGIC) - _FOOTER_LEN
-    op, length = struct.unpack_from('<BQ', data, pos)
+    op, length, summary_start, summary_offset_start, _crc = struct.unpack_from('<BQQQI', tail)
     if op != OP_FOOTER or length != 20:
         raise McapError('MCAP footer not found')
-    summary_start, summary_offset_start, _crc = struct.unpack_from('<QQI', data, pos + 9)
-    if summary_start == 0:
-        raise McapError('MCAP file without a summary section')
-    return summary_start, summary_offset_start
-
-
-def _summary_records(data: bytes, start: int, end: int) -> list[tuple[int, bytes]]:
-    out, pos = [], start
-    while pos < end:
-        op, length = struct.unpack_from('<BQ', data, pos)
-        out.append((op, data[pos + 9:pos + 9 + length]))
+    if summary_start == 0 or not summary_start <= summary_offset_start <= size:
+        raise McapError('MCAP file without a (valid) summary section')
+    f.seek(summary_start)
+    summary = f.read(summary_offset_start - summary_start)
+    records, pos = [], 0
+    while pos < len(summary):
+        op, length = struct.unpack_from('<BQ', summary, pos)
+        records.append((op, summary[pos + 9:pos + 9 + length]))
         pos += 9 + length
-    return out
+    return summary_start, summary_offset_start, records
 
 
 def _summary(records: list[tuple[int, bytes]], added: list[Written], summary_start: int) -> bytes:
@@ -156,10 +161,9 @@ def index_records(path: Path, written: list[Written]) -> None:
     killed writer, which ``bag_io.repair`` recovers (records included)."""
     if not written:
         return
-    data = Path(path).read_bytes()
-    summary_start, offset_start = _footer(data)
-    summary = _summary(_summary_records(data, summary_start, offset_start), written, summary_start)
     with open(path, 'r+b') as f:
+        summary_start, _offset_start, records = _tail(f)   # McapError before anything is changed
+        summary = _summary(records, written, summary_start)
         f.seek(summary_start)
         f.truncate()
         f.write(summary)
@@ -172,23 +176,30 @@ def append_records(path: Path, metadata: Mapping[str, Mapping[str, str]] = {},
     """Add records to the finished MCAP file ``path``: a new complete file (the data section,
     the records, a new Data End and summary) replaces it atomically."""
     path = Path(path)
-    data = path.read_bytes()
-    summary_start, offset_start = _footer(data)
-    data_end = summary_start - _DATA_END_LEN
-    if data_end < len(MAGIC) or data[data_end] != OP_DATA_END:
-        raise McapError(f'{path}: no Data End record before the summary')
-    records = _summary_records(data, summary_start, offset_start)
-    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', dir=path.parent)
-    try:
-        os.chmod(tmp, os.stat(path).st_mode & 0o7777)   # the bag file keeps its permissions
-        with os.fdopen(fd, 'wb') as f:
-            f.write(memoryview(data)[:data_end])
-            written = write_records(f, metadata, attachments)
-            f.write(_record(OP_DATA_END, struct.pack('<I', 0)))   # data section CRC not computed (0)
-            f.write(_summary(records, written, f.tell()))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with open(path, 'rb') as src:
+        summary_start, _offset_start, records = _tail(src)
+        data_end = summary_start - _DATA_END_LEN
+        src.seek(data_end)
+        if data_end < len(MAGIC) or src.read(1)[0] != OP_DATA_END:
+            raise McapError(f'{path}: no Data End record before the summary')
+        fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', dir=path.parent)
+        try:
+            os.chmod(tmp, os.stat(path).st_mode & 0o7777)   # the bag file keeps its permissions
+            with os.fdopen(fd, 'wb') as f:
+                src.seek(0)
+                left = data_end
+                while left:
+                    block = src.read(min(left, 1 << 22))
+                    if not block:
+                        raise McapError(f'{path}: shorter than its summary says')
+                    f.write(block)
+                    left -= len(block)
+                written = write_records(f, metadata, attachments)
+                f.write(_record(OP_DATA_END, struct.pack('<I', 0)))   # data section CRC not computed (0)
+                f.write(_summary(records, written, f.tell()))
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
