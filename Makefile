@@ -10,8 +10,9 @@ mission: setup
 
 # The suite runs in TEST_PROCS parallel pytest processes (pytest-xdist), each with its own ROS
 # domain (tests/conftest.py); a module's tests stay in one process, in file order (--dist
-# loadfile). TEST_PROCS=0 runs everything in this one process.
-TEST_PROCS ?= 3
+# loadfile). Default: one per core (more processes than cores only make every wait longer).
+# TEST_PROCS=0 runs everything in this one process.
+TEST_PROCS ?= $(shell nproc)
 test: setup
 	./isac exec python -m pytest -n $(TEST_PROCS) --dist loadfile $(PYTEST_ARGS)
 

@@ -40,6 +40,27 @@ def _rotor_sq(vp, x, u):
     return np.column_stack([(S + u3 - 2 * u2) / 4, (S - u3 + 2 * u1) / 4, (S + u3 + 2 * u2) / 4, (S - u3 - 2 * u1) / 4])
 
 
+def fine_gain_ratios(scn, res, xf, slot) -> np.ndarray:
+    """Theta_r,j / Theta_j^th (12) at every fine point (rows, in the order of ``xf``), each slot's
+    planned beams held over the whole slot (both ends)."""
+    W, G = stack_beams(res.beams)
+    out = np.empty((len(xf), scn.num_targets))
+    for n in range(scn.num_slots):
+        at = slot == n
+        k = int(np.sum(at))
+        out[at] = channel.beam_pattern_gains(xf[at, :2], np.broadcast_to(W[n], (k,) + W[n].shape),
+                                             np.broadcast_to(G[n], (k,) + G[n].shape), scn) / scn.gain_thresholds_w
+    return out
+
+
+def assert_gains_held(scn, res, xf, slot) -> float:
+    """(12) >= Theta_j^th at every fine point with the planned beams; returns the worst ratio."""
+    r = fine_gain_ratios(scn, res, xf, slot)
+    k = int(np.argmin(r.min(axis=1)))
+    assert np.all(r >= 1.0), (int(slot[k]), float(r.min()))
+    return float(r.min())
+
+
 def assert_flyable(scn, res, path_tol_m: float = 0.05):
     """Every check of the module docstring; the fine path passes within ``path_tol_m`` of every
     published grid point and waypoint (the acceptance's 0.05 m by default)."""
@@ -56,12 +77,7 @@ def assert_flyable(scn, res, path_tol_m: float = 0.05):
     assert tilt.max() < 75.0
     assert np.linalg.norm(xf[:, 2:4], axis=1).max() <= scn.v_max * (1 + 1e-4)
     assert np.linalg.norm(xf[-1, :2] - scn.goal) <= 0.5
-    W, G = stack_beams(res.beams)
-    for n in range(scn.num_slots):
-        p = xf[slot == n, :2]
-        g = channel.beam_pattern_gains(p, np.broadcast_to(W[n], (len(p),) + W[n].shape),
-                                       np.broadcast_to(G[n], (len(p),) + G[n].shape), scn)
-        assert np.all(g >= scn.gain_thresholds_w[None, :]), (n, float(np.min(g / scn.gain_thresholds_w)))
+    assert_gains_held(scn, res, xf, slot)
     # within path_tol_m of the published trajectory at every published grid point and waypoint
     K = res.info['steps_per_slot']
     step = n_per // K

@@ -16,7 +16,7 @@ from isac_common.scenario import load_scenario
 from isac_common.units import ratio_db
 from uav_dynamics_sim.models import ThreeDofModel
 
-from flyable import _fine_states, assert_flyable
+from flyable import _fine_states, assert_flyable, assert_gains_held
 from isac_planner import PenaltyOptions, PlannerOptions, plan
 from isac_planner.acceptance import _unreachable_note
 
@@ -101,6 +101,9 @@ def test_p1_plan_is_accepted_on_a_finer_grid(quick):
     xf, slot, n_per = _fine_states(quick, res, model)
     assert np.linalg.norm(xf[:, 2:4], axis=1).max() <= quick.v_max * (1 + 1e-4)
     assert np.linalg.norm(xf[-1, :2] - quick.goal) <= 0.5
+    # the gain (12) at every 1 ms point with the planned beams, and the plan's own figure for it
+    worst = assert_gains_held(quick, res, xf, slot)
+    assert res.constraints.min_gain_margin_db == pytest.approx(10 * np.log10(worst), abs=1e-3)
     K = res.info['steps_per_slot']
     pub = res.trajectory.position
     for n in range(quick.num_slots):

@@ -8,6 +8,7 @@ from isac_beamformer import channel
 
 from isac_planner import PenaltyOptions, PlannerOptions, plan
 from isac_planner.trajectory import stack_beams
+from acceptance_rules import RULES, refuse
 from quick_plans import (OPTS, check_plan_meets_every_constraint, check_rate_history_and_progress,
                          planned, quick_scenario)
 
@@ -78,3 +79,10 @@ def test_same_inputs_same_plan_bit_for_bit(scn):
     np.testing.assert_array_equal(Wa, Wb)
     np.testing.assert_array_equal(Ga, Gb)
     assert a.avg_rate == b.avg_rate and a.message == b.message and a.nit == b.nit
+
+
+@pytest.mark.parametrize('rule', RULES['P1'])
+def test_acceptance_refuses_the_p1_plan_changed_to_break_one_rule(rule):
+    """The quick P1 plan with one change per acceptance rule (acceptance_rules.py): refused for
+    that rule alone, with the excess the independent DOP853 re-integration gives."""
+    refuse('P1', rule)

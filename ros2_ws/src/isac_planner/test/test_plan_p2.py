@@ -3,6 +3,7 @@ the rate history, flyability and the open-loop replay by an independent integrat
 P0 and P1 are in test_plan.py; quick_plans.py plans each once per test process."""
 import pytest
 
+from acceptance_rules import RULES, refuse
 from flyable import assert_flyable
 from quick_plans import check_plan_meets_every_constraint, check_rate_history_and_progress, planned, quick_scenario
 
@@ -34,3 +35,11 @@ def test_p2_plan_at_a_high_threshold_is_flyable():
     scn = quick_scenario(-25.0)
     check_plan_meets_every_constraint(scn, 'P2', -25.0)
     assert_flyable(scn, planned('P2', -25.0)[0])
+
+
+@pytest.mark.parametrize('rule', RULES['P2'])
+def test_acceptance_refuses_the_p2_plan_changed_to_break_one_rule(rule):
+    """The quick P2 plan with one change per acceptance rule (acceptance_rules.py, the rotor
+    envelope included): refused for that rule alone, with the excess the independent DOP853
+    re-integration gives."""
+    refuse('P2', rule)
