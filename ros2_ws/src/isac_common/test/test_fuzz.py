@@ -4,7 +4,10 @@ out is the project's own InputError; what is accepted satisfies what the validat
 
 Messages are duck-typed (the validators read attributes only), with field values drawn from
 the domain of each field's ROS type (uint32 counts, float64 with NaN/inf, lists of any
-length), which is what a subscriber can receive."""
+length), which is what a subscriber can receive.
+
+Profiles (conftest.py): ``fast`` (default, CI) 100 examples per test, ``HYPOTHESIS_PROFILE=deep``
+10,000. The sensing-task requests of issue 29 are not fuzzed: no such request exists yet."""
 from __future__ import annotations
 
 import math
@@ -22,7 +25,8 @@ from isac_common.files import parse_mapping, read_mapping
 from isac_common.limits import Limits
 from isac_common.scenario import Scenario, load_scenario, scenario_from_dict
 
-FUZZ = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# the example count is the profile's (conftest.py: fast 100, HYPOTHESIS_PROFILE=deep 10,000)
+FUZZ = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow])
 SMALL = Limits(max_antennas=8, max_users=8, max_targets=16, max_slots=16, max_positions_per_request=16)
 
 floats = st.floats(allow_nan=True, allow_infinity=True)
@@ -228,3 +232,61 @@ def test_drop_log_admits_a_valid_message_and_drops_a_bad_one_with_one_log_line()
         assert drops.admit('/uav/odometry', validation.odometry_position, bad) is validation.DROPPED
     assert drops.counts == {'/uav/odometry': 3} and len(lines) == 1 and 'position' in lines[0]
     assert validation.DROPPED is not None        # a validator's None is a value, not a drop
+
+
+# -- the params merge (`isac mission --params FILE` over config/mission.yaml) ---------------
+def _mission_defaults() -> dict:
+    from isac_bringup.paths import config_dir
+    return read_mapping(config_dir() / 'mission.yaml')
+
+
+MISSION_DEFAULTS = _mission_defaults()
+NODES = sorted(MISSION_DEFAULTS)
+PARAM_KEYS = sorted({k for v in MISSION_DEFAULTS.values() for k in v['ros__parameters']} | {'scenario', 'bogus'})
+param_values = st.one_of(leaves, st.lists(st.one_of(floats, st.integers(), st.text(max_size=4)), max_size=4))
+
+
+@st.composite
+def params_files(draw):
+    """A params file as parsed: mostly well-shaped (known nodes and keys, values of any type), at
+    times a wrong shape at any level."""
+    if draw(st.integers(0, 9)) == 0:
+        return draw(structures)
+    nodes = draw(st.lists(st.one_of(st.sampled_from(NODES), st.text(max_size=6)), max_size=4))
+    out = {}
+    for node in nodes:
+        if draw(st.integers(0, 9)) == 0:
+            out[node] = draw(structures)
+        else:
+            out[node] = {'ros__parameters': draw(st.dictionaries(st.sampled_from(PARAM_KEYS), param_values,
+                                                                 max_size=6))}
+    return out
+
+
+@FUZZ
+@given(params_files())
+def test_params_merge(override):
+    from isac_bringup.mission import MissionError, merge_params
+    try:
+        merged = merge_params(MISSION_DEFAULTS, override, 'fuzz.yaml')
+    except MissionError as exc:
+        assert str(exc) and '\n' not in str(exc) and 'fuzz.yaml' in str(exc)
+        return
+    # accepted: the defaults' nodes and keys exactly, each value of its default's type (a float
+    # default takes an int as a float), the file's value where it gave one, the default elsewhere
+    assert set(merged) == set(MISSION_DEFAULTS)
+    for node, body in MISSION_DEFAULTS.items():
+        given_ = override.get(node, {}).get('ros__parameters', {})
+        for key, default in body['ros__parameters'].items():
+            value = merged[node]['ros__parameters'][key]
+            if key in given_:
+                assert value == given_[key] and (not isinstance(default, float) or isinstance(value, float))
+            else:
+                assert value == default
+            if isinstance(default, bool) or isinstance(value, bool):
+                assert type(value) is type(default)
+            elif isinstance(default, float):
+                assert isinstance(value, float)
+            elif not isinstance(default, list):
+                assert type(value) is type(default), (node, key, value, default)
+        assert set(merged[node]['ros__parameters']) == set(body['ros__parameters'])
