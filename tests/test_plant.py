@@ -67,6 +67,7 @@ def test_plant_flies_a_plan_with_feedforward(graph, test_node):
     start_plant(graph)
     odom = test_node.collect(Odometry, '/uav/odometry', qos=_all_samples_qos())
     status = test_node.collect(FlightStatus, '/uav/flight_status', qos=latched_qos())
+    test_node.wait_for_publishers('/uav/odometry')   # volatile: the t = 0 sample needs a matched reader
     pub_p = test_node.publisher(ControlProfile, '/isac/plan/control_profile', latched_qos())
     pub_w = test_node.publisher(Waypoints, '/isac/plan/waypoints', latched_qos())
     pub_p.publish(prof)
@@ -169,9 +170,8 @@ def _profile_solve_ivp(prof, t_eval):
 
 @pytest.mark.parametrize('profile_first', [True, False], ids=['profile-first', 'waypoints-first'])
 def test_feedforward_flight_in_either_delivery_order(graph, test_node, profile_first):
-    """Latched topics have no order across topics: waypoints 0.3 s before their profile must
+    """Latched topics have no order across topics: either one taken by the plant before the other is sent must
     still give the feed-forward flight (log line, and odometry on the profile's own trajectory)."""
-    import time
     from isac_common import topics
     from isac_msgs.msg import ControlProfile, FlightStatus, Waypoints
     from nav_msgs.msg import Odometry
@@ -179,11 +179,14 @@ def test_feedforward_flight_in_either_delivery_order(graph, test_node, profile_f
     proc = start_plant(graph)
     odom = test_node.collect(Odometry, topics.ODOMETRY, qos=_all_samples_qos())
     status = test_node.collect(FlightStatus, topics.FLIGHT_STATUS, qos=latched_qos())
+    test_node.wait_for_publishers(topics.ODOMETRY)   # volatile: the t = 0 sample needs a matched reader
     pub_p = test_node.publisher(ControlProfile, topics.PLAN_CONTROL_PROFILE, latched_qos())
     pub_w = test_node.publisher(Waypoints, topics.PLAN_WAYPOINTS, latched_qos())   # destroyed by the fixture
     first, second = ((pub_p, prof), (pub_w, wp)) if profile_first else ((pub_w, wp), (pub_p, prof))
     first[0].publish(first[1])
-    time.sleep(0.3)
+    # the second only once the plant has taken the first (its log line), not after a guessed time
+    proc.wait_for_output('control profile received; waiting for its plan' if profile_first
+                         else 'plan received; waiting for its control profile', timeout=60.0)
     second[0].publish(second[1])
     proc.wait_for_output('with 6-DoF feed-forward', timeout=60.0)
     done = test_node.next(status, 120.0, 'complete status', lambda m: m.state == 'complete')

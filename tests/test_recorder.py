@@ -280,7 +280,20 @@ def test_other_node_crash_and_parent_death_still_close_the_bag(graph, test_node,
     graph.expected_exit['talker'] = (-signal.SIGKILL,)
     talker.signal(signal.SIGKILL)
     assert talker.wait_exit(10) == -signal.SIGKILL
-    time.sleep(1.0)  # let the recorder live on through a few discovery rounds
+    # the recorder lives on after the crash: a message sent after it reaches the bag on disk
+    from isac_bringup.bag_io import _scan_mcap
+    from isac_msgs.msg import CommRates
+    mcap = bag / 'bag.mcap'
+
+    def on_disk() -> int:
+        return len(_scan_mcap(mcap).messages) if mcap.exists() else 0
+    _wait_until(lambda: on_disk() > 0, 15, 'nothing of the talker flushed to disk')
+    before = on_disk()
+    after_crash = test_node.publisher(CommRates, '/isac/comm/rates', 10)
+    wait_matched(after_crash)
+    after_crash.publish(CommRates(weighted_sum_rate=-1.0, slot=999_999))
+    _wait_until(lambda: on_disk() > before, 15, 'the recorder recorded nothing after the talker crashed')
+    test_node.node.destroy_publisher(after_crash)
     # the recorder process: the shell's child (`isac run` execs the node)
     kids = subprocess.run(['pgrep', '-P', str(parent.popen.pid)], capture_output=True, text=True).stdout.split()
     assert len(kids) == 1, kids
@@ -294,7 +307,8 @@ def test_other_node_crash_and_parent_death_still_close_the_bag(graph, test_node,
     # loaded machine stays listed until its 20 s lease runs out; a fresh clone saw that).
     _wait_until(lambda: not _running(recorder_pid), 30, 'recorder process still running')
     content = read_bag(bag)
-    assert len(content['/isac/comm/rates'][1]) >= 1
+    assert len(content['/isac/comm/rates'][1]) >= 2
+    assert content['/isac/comm/rates'][1][-1].slot == 999_999          # the one sent after the crash
     assert content['/uav/flight_status'][1][0].message == 'talker'
 
 

@@ -31,20 +31,28 @@ WATCHER = textwrap.dedent('''
         open(sys.argv[1], 'w').write(f'lost {pid}')
         done.set()
     ParentWatch(lost)
+    open(sys.argv[1] + '.armed', 'w').close()      # the parent to watch is recorded: the test may kill it
     done.wait(120)
 ''')
 
 
-def _gone(pid: int, timeout: float) -> bool:
+def _until(condition, timeout: float) -> bool:
+    """Whether ``condition()`` became true within ``timeout`` s (polled every 50 ms)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        try:
-            if psutil.Process(pid).status() == psutil.STATUS_ZOMBIE:
-                return True
-        except psutil.NoSuchProcess:
+        if condition():
             return True
         time.sleep(0.05)
     return False
+
+
+def _gone(pid: int, timeout: float) -> bool:
+    def gone() -> bool:
+        try:
+            return psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
+        except psutil.NoSuchProcess:
+            return True
+    return _until(gone, timeout)
 
 
 def test_children_do_not_outlive_a_killed_parent(tmp_path):
@@ -55,7 +63,9 @@ def test_children_do_not_outlive_a_killed_parent(tmp_path):
     try:
         node, watcher = (int(x) for x in parent.stdout.readline().split())
         assert psutil.Process(node).ppid() == parent.pid and psutil.Process(watcher).ppid() == parent.pid
-        time.sleep(0.5)   # both children are running (the watcher's first check has passed)
+        # the node child is armed once Popen returned (preexec runs before exec); the watcher says so
+        armed = tmp_path / 'lost.txt.armed'
+        assert _until(armed.exists, 60), 'the watcher never armed its ParentWatch'
         assert not report.exists()
         os.kill(parent.pid, signal.SIGKILL)
         parent.wait(10)

@@ -123,6 +123,8 @@ class PlantNode(Node):
                 self.get_logger().warning('control profile ignored: already flying/flown a plan')
             elif completes:
                 self.try_start()
+            elif self.plan.state == 'waiting':
+                self.get_logger().info('control profile received; waiting for its plan')
 
     def on_waypoints(self, msg: Waypoints) -> None:
         reason = validate_waypoints(msg) if msg.revision > 0 or self.plan.state == 'waiting' else ''
