@@ -119,16 +119,20 @@ def test_bag_info_and_replay_into_a_fresh_recorder(graph, test_node, tmp_path):
     # bag play --rate 2 into a fresh recorder (the plant is stopped: its latched status
     # would reach the new recorder too)
     assert graph.procs['plant'].stop() == 0
-    rec_b = start_recorder(graph, 'recorder_b', b)
+    # The player waits for a subscriber on every topic (--wait-for-subscribers 1): its offers are
+    # read from the graph before recorder B exists, so it cannot have played and exited meanwhile.
     play = graph.start('play', [ISAC, 'bag', 'play', str(a), '--rate', '2', '--wait-for-subscribers', '1'],
                        ros_args=False)
     offered = {}
-    while play.returncode is None and len(offered) < 2:   # the player's offers, seen in the graph
+    deadline = time.monotonic() + 120.0
+    while len(offered) < 2:   # the player's offers, seen in the graph
+        assert play.returncode is None and time.monotonic() < deadline, (offered, play.output())
         for topic in ('/isac/scenario', '/uav/flight_status'):
             for i in test_node.node.get_publishers_info_by_topic(topic):
                 if i.node_name.startswith('_isac_cli_player'):
                     offered[topic] = i.qos_profile.durability
         time.sleep(0.05)
+    rec_b = start_recorder(graph, 'recorder_b', b)
     assert play.wait_exit(120.0) == 0, play.output()
     play.join_output()
     assert re.search(rf'played {sum(map(len, data.values()))} messages on {len(types)} topics',
@@ -143,40 +147,30 @@ def test_bag_info_and_replay_into_a_fresh_recorder(graph, test_node, tmp_path):
     assert rec_b.stop() == 0
     diffs = differences(a, b, best_effort=('/clock',))    # /clock is best effort: may drop
     assert diffs == [], (diffs, play.output())
-    # Relative timing at --rate 2: receive times in B against log times in A lie on a line of
-    # slope 1/2.  A's messages come in two clusters (the samples at the start; the flight,
-    # ~600 messages in half a second at real_time_factor 5, ~10 s later), and inside the flight
-    # the transport's millisecond jitter dwarfs the spacing; so the slope is the median over the
-    # long baselines only (message pairs at least a fifth of A's span apart), where a stall of
-    # the player or the recorder moves a slope by its length over seconds.
-    _, _, stamps_b = read_bag(b)
-    paired = [tp for tp in sorted(stamps) if tp != '/clock']   # best effort: counts may differ
-    xa = np.array([t * 1e-9 for tp in paired for t in stamps[tp]])
-    yb = np.array([t * 1e-9 for tp in paired for t in stamps_b[tp]])
-    dx, dy = xa[None, :] - xa[:, None], yb[None, :] - yb[:, None]
-    long = dx >= 0.2 * (xa.max() - xa.min())
-    assert long.sum() >= 1000, long.sum()    # both clusters are in the bag
-    slope = float(np.median(dy[long] / dx[long]))
-    # 0.5 +- 0.1: rate 1 (slope 1) or rate 4 (0.25) are far outside
-    assert slope == pytest.approx(0.5, abs=0.1), (slope, span_a, long.sum())
+    # --rate 2 in wall time, load-proof: the player slept until the last message's target, so it
+    # took at least half of A's span (a loaded machine only makes it longer). The schedule itself
+    # (relative timing divided by the rate) is checked exactly with an injected clock in
+    # test_play_schedule_divides_the_recorded_timing_by_the_rate.
+    all_t = sorted(t for ts in stamps.values() for t in ts)
+    took = float(re.search(r'messages on \d+ topics in ([0-9.]+) s', play.output('stdout')).group(1))
+    assert took >= (all_t[-1] - all_t[0]) * 1e-9 / 2 - 1e-3, (took, span_a)
 
     # A late joiner gets the replayed latched scenario (transient_local), while the
     # player is still busy with the flight part of the bag.
+    # The player plays in timestamp order: once a replayed odometry sample is here, the scenario
+    # (the bag's first message) is out, and a subscriber created now joins late.
+    from nav_msgs.msg import Odometry
+    replayed = test_node.collect(Odometry, '/uav/odometry', qos=5000)
     late = graph.start('play_late', [ISAC, 'bag', 'play', str(a), '--topics', '/isac/scenario', '/uav/odometry'],
                        ros_args=False)
-    deadline = time.monotonic() + 30.0
-    while not any(i.node_name.startswith('_isac_cli_player')
-                  for i in test_node.node.get_publishers_info_by_topic('/isac/scenario')):
-        assert time.monotonic() < deadline and late.returncode is None, late.output()
-        time.sleep(0.05)
-    time.sleep(1.5)   # discovery (1 s) is over: the scenario, first in the bag, is out
+    test_node.next(replayed, 60.0, 'a replayed odometry sample')
+    assert late.returncode is None, 'the player ended before the late joiner subscribed'
     got = test_node.wait_for_message(Scenario, '/isac/scenario', timeout=10.0, qos=latched_qos())
     assert got == samples(0)['/isac/scenario'][1]
     assert late.wait_exit(60.0) == 0, late.output()
 
     # --topics: one topic only, at rate 4, into a raw test subscriber: the recorded bytes
     import queue
-    from nav_msgs.msg import Odometry
     raw: queue.Queue = queue.Queue()
     sub = test_node.node.create_subscription(Odometry, '/uav/odometry', raw.put, 5000, raw=True)
     play2 = graph.start('play2', [ISAC, 'bag', 'play', str(a), '--topics', '/uav/odometry', '--rate', '4',
@@ -209,3 +203,44 @@ def test_bag_errors_are_one_line_and_nonzero(tmp_path):
     for (cmd, expect), res in zip(cases.items(), results):
         lines = res.stderr.strip().splitlines()
         assert res.returncode != 0 and len(lines) == 1 and expect in lines[0], (cmd, res.stderr)
+
+
+def test_play_schedule_divides_the_recorded_timing_by_the_rate(test_node, tmp_path):
+    """The player's pass over a bag (the synthetic mission bag: receive times at half the mission's
+    speed) with an injected clock: every message is published at exactly (t_i - t_0) / rate after
+    the start, in timestamp order, whatever the machine's load."""
+    from isac_bringup.bag_io import open_reader
+    from isac_bringup.ros2cli.bag import _play_once
+    from isac_bringup.ros2cli.msgyaml import get_interface
+    from synthetic_bag import write_bag
+    bag = tmp_path / 'synthetic'
+    write_bag(bag)
+    for rate in (2.0, 0.5):
+        now = [100.0]
+        published: list = []
+
+        class Timed:   # a real publisher (on a scratch topic), its publish times on the injected clock
+            def __init__(self, pub):
+                self.pub = pub
+
+            def publish(self, raw):
+                published.append(now[0])
+                self.pub.publish(raw)
+
+        def sleep(dt):
+            assert dt > 0
+            now[0] += dt
+        reader = open_reader(bag)
+        try:
+            pubs = {c.id: Timed(test_node.publisher(get_interface(c.msgtype, 'msg'), f'/schedule_test{c.topic}', 10))
+                    for c in reader.connections}
+            counts = {c.topic: 0 for c in reader.connections}
+            _play_once(reader, list(reader.connections), pubs, counts, rate, clock=lambda: now[0], sleep=sleep)
+            stamps = sorted(t for _c, t, _r in reader.messages())
+        finally:
+            reader.close()
+        expect = 100.0 + (np.array(stamps) - stamps[0]) * 1e-9 / rate
+        assert sum(counts.values()) == len(stamps) == len(published)
+        np.testing.assert_allclose(published, expect, rtol=0, atol=1e-9)
+        for p in pubs.values():
+            test_node.node.destroy_publisher(p.pub)

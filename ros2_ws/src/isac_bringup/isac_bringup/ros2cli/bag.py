@@ -21,7 +21,7 @@ import datetime
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import yaml
 
@@ -244,17 +244,19 @@ def _await_subscribers(node: Any, pubs: dict[str, Any], spin_time: float, at_lea
 
 
 def _play_once(reader: Any, conns: list[Any], pubs: dict[int, Any], counts: dict[str, int],
-               rate: float) -> None:
-    """One pass over the bag in timestamp order, sleeping to keep relative timing / rate."""
-    start_wall = time.monotonic()
+               rate: float, clock: Callable[[], float] = time.monotonic,
+               sleep: Callable[[float], None] = time.sleep) -> None:
+    """One pass over the bag in timestamp order, sleeping to keep relative timing / rate
+    (``clock`` / ``sleep``: the time source, injected by the test of the schedule)."""
+    start_wall = clock()
     first_ns = None
     for conn, stamp, raw in reader.messages(connections=conns):
         if first_ns is None:
             first_ns = stamp
         target = start_wall + (stamp - first_ns) * 1e-9 / rate
-        delay = target - time.monotonic()
+        delay = target - clock()
         if delay > 0:
-            time.sleep(delay)
+            sleep(delay)
         pubs[conn.id].publish(bytes(raw))
         counts[conn.topic] += 1
 
