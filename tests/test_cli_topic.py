@@ -161,13 +161,13 @@ def test_echo_and_hz_during_a_real_time_flight(live, test_node, solved_slot):
     pub_beams = test_node.publisher(SlotBeamforming, '/isac/beamforming', 50)
     pub_plan = test_node.publisher(Waypoints, '/isac/plan/waypoints', latched_qos())
     try:
-        _fly_and_measure(live, test_node, scn, pub_beams, pub_plan, configured, solved_slot)
+        _fly_and_measure(live, test_node, scn, pub_beams, pub_plan, solved_slot)
     finally:   # a latched plan left behind would reach later tests' subscribers
         test_node.node.destroy_publisher(pub_plan)
         test_node.node.destroy_publisher(pub_beams)
 
 
-def _fly_and_measure(live, test_node, scn, pub_beams, pub_plan, configured: float, slot: Any) -> None:
+def _fly_and_measure(live, test_node, scn, pub_beams, pub_plan, slot: Any) -> None:
     from isac_bringup.ros2cli.msgyaml import set_message_fields
     from isac_msgs.msg import BeamPatternGain, FlightStatus, SlotBeamforming
     test_node.wait_for_subscribers('/isac/beamforming', 2)   # monitor + plant
@@ -219,18 +219,20 @@ def _fly_and_measure(live, test_node, scn, pub_beams, pub_plan, configured: floa
     assert st['state'] in ('flying', 'complete') and st['header']['frame_id'] == 'map'
 
     # hz: its output on a live stream. The measured value is the machine's (a loaded machine runs
-    # the plant slower than real time and delivers in bursts), so it is only bounded here; the
-    # arithmetic is tested deterministically in isac_bringup/test/test_rate_meter.py.
-    hz.wait_for_output('average rate:', timeout=20.0)
-    deadline = time.monotonic() + 15.0
-    while hz.output('stdout').count('average rate:') < 3 and time.monotonic() < deadline:
-        time.sleep(0.2)
+    # the plant slower than real time and delivers in bursts), so no figure of it is asserted;
+    # each report's own arithmetic is (the average period lies between the min and max periods
+    # of the same window), and the exact arithmetic in isac_bringup/test/test_rate_meter.py.
+    hz.wait_for_output('window: 200', timeout=120.0)       # a full 200-message window counted
     assert hz.stop() == 0
-    rates = [float(r) for r in re.findall(r'average rate: ([0-9.]+)', hz.output('stdout'))]
-    assert len(rates) >= 3, hz.output()
-    assert re.search(r'\tmin: [0-9.]+s max: [0-9.]+s std dev: [0-9.]+s window: \d+', hz.output('stdout'))
-    assert all(0.0 < r < 10 * configured for r in rates), f'hz {rates} vs configured {configured} Hz'
-    assert max(int(n) for n in re.findall(r'window: (\d+)', hz.output('stdout'))) == 200   # >= 200 messages counted
+    reports = re.findall(r'average rate: ([0-9.]+)\n\tmin: ([0-9.]+)s max: ([0-9.]+)s std dev: ([0-9.]+)s '
+                         r'window: (\d+)', hz.output('stdout'))
+    assert reports, hz.output()
+    for rate, lo, hi, _std, n in reports:
+        rate, lo, hi = float(rate), float(lo), float(hi)
+        assert rate > 0 and 2 <= int(n) <= 200, reports
+        # printed to 3 decimals: the bounds with the rounding of each figure
+        assert 1.0 / (hi + 5e-4) - 5e-4 <= rate <= 1.0 / max(lo - 5e-4, 1e-9) + 5e-4, (rate, lo, hi)
+    assert max(int(r[4]) for r in reports) == 200
     test_node.next(flying, 30.0, 'complete status', lambda m: m.state == 'complete')
 
 
