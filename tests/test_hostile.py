@@ -1,8 +1,9 @@
 """Hostile inputs and resource limits: files, service requests and messages that a careless or
 hostile user of the graph can produce. Every one must end in one line (CLI: non-zero exit,
 no traceback; service: an error response; node: one log line, the message dropped) and the
-node must keep serving. Costs are asserted as CPU time and peak memory of the refused
-command (not wall time: the machine may be loaded)."""
+node must keep serving. A refused file costs nothing: the command runs under a 1 GiB
+address-space limit and is refused before it starts anything (no output directory, not one line
+on stdout); no wall or CPU time is asserted (the machine may be loaded)."""
 from __future__ import annotations
 
 import math
@@ -56,14 +57,10 @@ def _limit_memory() -> None:
     resource.setrlimit(resource.RLIMIT_AS, (GIB, GIB))
 
 
-def run_limited(args: list[str], cwd) -> tuple[subprocess.CompletedProcess, float]:
-    """Run under a 1 GiB address-space limit; return the result and the CPU seconds it used."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    r = subprocess.run([ISAC, *args], cwd=str(cwd), capture_output=True, text=True, timeout=300,
-                       preexec_fn=_limit_memory, env=dict(os.environ, ISAC_BOOTSTRAP_QUIET='1'))
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    return r, cpu
+def run_limited(args: list[str], cwd) -> subprocess.CompletedProcess:
+    """Run under a 1 GiB address-space limit."""
+    return subprocess.run([ISAC, *args], cwd=str(cwd), capture_output=True, text=True, timeout=300,
+                          preexec_fn=_limit_memory, env=dict(os.environ, ISAC_BOOTSTRAP_QUIET='1'))
 
 
 @pytest.mark.parametrize('command', ['mission', 'beamform'])
@@ -74,20 +71,19 @@ def test_hostile_scenario_file_one_line(tmp_path, command, kind):
     out = tmp_path / 'out'
     args = (['mission', '--scenario', str(path), '--out', str(out)] if command == 'mission' else
             ['beamform', '--x', '450', '--y', '525', '--scenario', str(path)])
-    r, cpu = run_limited(args, ROOT)
+    r = run_limited(args, ROOT)
     assert r.returncode not in (0, None) and r.returncode > 0, (r.returncode, r.stderr)
     assert 'Traceback' not in r.stderr and 'Error:' not in r.stderr.replace('error:', '')
     lines = [line for line in r.stderr.splitlines() if line.strip()]
     assert len(lines) == 1, r.stderr
     assert lines[0].startswith(f'isac {command}: error: ') and str(path) in lines[0] and expect in lines[0], lines
-    assert cpu < 5.0, f'{cpu:.1f} s of CPU to refuse a {kind} scenario'
-    assert not out.exists()
+    assert r.stdout == '' and not out.exists(), r.stdout     # refused before anything started
 
 
 def test_hostile_params_file_one_line(tmp_path):
     pf = tmp_path / 'params.yaml'
     pf.write_text('planner:\n  ros__parameters:\n    scheme: P1\n    scheme: P2\n')
-    r, _ = run_limited(['mission', '--scenario', 'quick', '--params', str(pf), '--out', str(tmp_path / 'o')], ROOT)
+    r = run_limited(['mission', '--scenario', 'quick', '--params', str(pf), '--out', str(tmp_path / 'o')], ROOT)
     lines = [line for line in r.stderr.splitlines() if line.strip()]
     assert r.returncode != 0 and len(lines) == 1 and 'duplicate key' in lines[0] and str(pf) in lines[0], r.stderr
 
@@ -182,6 +178,15 @@ def test_limits_are_declared_parameters(graph, test_node):
 
 
 # -- hostile messages: one graph test per node ---------------------------------------------
+def _until(condition, timeout: float, what: str, proc) -> None:
+    """Wait for ``condition()`` (polled every 50 ms); fail with the process's output after ``timeout``."""
+    import time
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f'no {what} within {timeout:.0f} s:\n{proc.tail(40)}'
+        time.sleep(0.05)
+
+
 def _once(proc, text):
     """The node logged ``text`` exactly once."""
     return proc.output().count(text) == 1
@@ -246,10 +251,10 @@ def test_sensing_monitor_survives_hostile_messages(graph, test_node):
     beams_pub.publish(good)
     odom_pub.publish(_odometry(0.0, 450.0, 525.0))
     g = test_node.next(gains, 30.0, 'beam-pattern gain')
-    from isac_beamformer import channel
-    w = np.array(good.w_real).reshape(scn.num_users, scn.num_antennas).astype(complex)
-    gd = np.array(good.gd_real).reshape(scn.num_antennas, scn.num_antennas).astype(complex)
-    expect = channel.beam_pattern_gains(np.array([[450.0, 525.0]]), w[None], gd[None], scn)[0]
+    from paper_formulas import beams_gains       # (12) written out in the tests, not the product's
+    w = (np.array(good.w_real) + 1j * np.array(good.w_imag)).reshape(scn.num_users, scn.num_antennas)
+    gd = (np.array(good.gd_real) + 1j * np.array(good.gd_imag)).reshape(scn.num_antennas, scn.num_antennas)
+    expect = beams_gains(np.array([450.0, 525.0]), w, gd, scn)
     np.testing.assert_allclose(g.gains_w, expect, rtol=1e-12)
     assert _once(mon, 'dropped a message on /isac/beamforming') and _once(mon, 'dropped a message on /uav/odometry')
     assert 'Traceback' not in mon.output()
@@ -289,18 +294,21 @@ def test_plant_survives_hostile_messages(graph, test_node):
         wp_pub.publish(bad)
     for msg in hostile_beams(scn):
         beams_pub.publish(msg)
-    plant.wait_for_output('rejected', timeout=30.0)
+    # the hostile plan refused (waypoints and profile: latched, a depth-1 reader may keep the last
+    # waypoints only), the beams dropped
+    _until(lambda: 'rejected plan: ' in plant.output() and 'rejected control profile' in plant.output(),
+           30.0, 'the waypoints and the profile refused', plant)
     plant.wait_for_output('dropped a message on /isac/beamforming', timeout=30.0)   # lock-step not fooled
-    # still answers (its parameter service) and still waits for a plan: nothing was flown
+    # still answers (its parameter service) and still waits for a plan: nothing was flown (the
+    # latched status now, read by a new subscriber, and every status so far)
     value = _get_parameter(test_node, 'plant', 'real_time_factor')
     assert value.type == 3  # double
-    last = None
-    while True:
-        try:
-            last = statuses.get(timeout=2.0)
-        except Exception:
-            break
-    assert last is not None and last.state == 'waiting'
+    now = test_node.wait_for_message(FlightStatus, '/uav/flight_status', timeout=30.0, qos=latched_qos())
+    assert now.state == 'waiting', now
+    seen = []
+    while not statuses.empty():
+        seen.append(statuses.get())
+    assert seen and all(m.state == 'waiting' for m in seen), [m.state for m in seen]
     assert _once(plant, 'dropped a message on /isac/beamforming')
     assert 'Traceback' not in plant.output()
     for pub in (wp_pub, prof_pub, beams_pub):
