@@ -154,9 +154,10 @@ def test_existing_metrics_need_force_and_the_mcap_path_is_accepted(run, tmp_path
 def test_planned_rate_and_margins_along_the_plan_with_beams(tmp_path):
     """With beams in the bag the planned rate and margins are eq. (11) and (12) along the
     planned waypoints with the beams of the slot in force, here recomputed from the
-    closed-form plan and the slot table of the synthetic bag."""
-    from isac_beamformer import channel
+    closed-form plan and the slot table of the synthetic bag, with the tests' own formulas
+    (tests/helpers/paper_formulas.py, not isac_beamformer.channel)."""
     from isac_common.scenario import load_scenario
+    from paper_formulas import beams_gains, paper_rates
     bag = syn.write_bag(tmp_path / 'bag', beams=True, topics={
         '/isac/scenario', '/isac/plan/waypoints', '/isac/plan/beamforming', '/isac/comm/rates', '/uav/flight_status'})
     out = tmp_path / 'out'
@@ -174,9 +175,8 @@ def test_planned_rate_and_margins_along_the_plan_with_beams(tmp_path):
     for n, (a, b, _w) in enumerate(syn.SLOTS):
         k = (t >= a) & ((t < b) | (n == len(syn.SLOTS) - 1))
         W, G = syn.synthetic_beams(n)
-        Wk, Gk = np.repeat(W[None], k.sum(), 0), np.repeat(G[None], k.sum(), 0)
-        wsr[k] = channel.weighted_sum_rate(pos[k], Wk, Gk, scn)
-        gains[k] = channel.beam_pattern_gains(pos[k], Wk, Gk, scn)
+        wsr[k] = [scn.user_weights @ paper_rates(p, W, G, scn) for p in pos[k]]
+        gains[k] = [beams_gains(p, W, G, scn) for p in pos[k]]
     want = float(np.sum(0.5 * (wsr[1:] + wsr[:-1]) * np.diff(t)) / syn.T)
     assert m['planned_avg_rate'] == pytest.approx(want, rel=1e-9)
     r = rows(out / 'figures' / 'user_rates_planned.csv')

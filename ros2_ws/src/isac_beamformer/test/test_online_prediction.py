@@ -1,12 +1,13 @@
 """The online beamformer's slot path: feed-forward prediction (uav_dynamics_sim.predict) from a
-measured state with the plan's control of the slot held, compared with the planner's rollout of
-the same plan (a different code path: uav_dynamics_sim.integrate.rollout, compiled kernels)."""
+measured state with the plan's control of the slot held, compared with the same flight integrated
+independently (scipy's DOP853 at rtol 1e-11 on the model's equations; the prediction is RK4 at
+Ts / K)."""
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 
 from isac_common.scenario import load_scenario
 from uav_dynamics_sim.conversions import euler_to_quaternion
-from uav_dynamics_sim.integrate import rollout
 from uav_dynamics_sim.models import SixDofModel, ThreeDofModel
 from uav_dynamics_sim.predict import predict_positions, quaternion_to_euler, state_from_measurement
 
@@ -20,18 +21,26 @@ K = 50
 ])
 def test_prediction_from_the_state_at_a_slot_start_is_the_planned_slot_path(model_cls, x0, controls) -> None:
     model = model_cls(SCN.vehicle_params())
-    ro = rollout(model, np.asarray(x0, float), np.asarray(controls, float), SCN.slot_duration_s, K)
+    Ts = SCN.slot_duration_s
+
+    def fly(x, u):   # DOP853 through one slot with its control held, sampled on the K + 1 grid times
+        sol = solve_ivp(lambda _t, y: model.f(y, np.asarray(u, float)), (0.0, Ts), np.asarray(x, float),
+                        method='DOP853', t_eval=np.linspace(0.0, Ts, K + 1), rtol=1e-11, atol=1e-10)
+        assert sol.success
+        return sol.y.T
     # "measure" the state at the start of slot 1 as odometry carries it (euler angles via a quaternion)
-    x1 = ro.x[K]
+    x1 = fly(x0, controls[0])[-1]
     if model.nx == 10:
         e = quaternion_to_euler(*euler_to_quaternion(*x1[4:7]))
         np.testing.assert_allclose(e, x1[4:7], atol=1e-12)
         meas = state_from_measurement(10, x1[:2], x1[2:4], e, x1[7:10])
     else:
         meas = state_from_measurement(4, x1[:2], x1[2:4])
-    path = predict_positions(model, meas, np.asarray(controls[1], float), SCN.slot_duration_s / K, K)
+    path = predict_positions(model, meas, np.asarray(controls[1], float), Ts / K, K)
     assert path.shape == (K + 1, 2)
-    np.testing.assert_allclose(path, ro.x[K:2 * K + 1, :2], rtol=0, atol=1e-8)
+    truth = fly(x1, controls[1])[:, :2]
+    err = float(np.abs(path - truth).max())
+    assert err < 1e-7, err        # measured 5e-10 (RK4 at Ts / K); a wrong control, state or step is metres off
 
 
 def test_prediction_rejects_a_diverging_rollout() -> None:

@@ -54,6 +54,20 @@ def _f13(scn, u, a_ext=(0.0, 0.0)):
     return f
 
 
+def _dop853_grid(scn, x0, controls, K, a_ext=(0.0, 0.0)):
+    """Positions of (13) (DOP853, rtol 1e-10) at the K + 1 grid times of every slot, the slot's
+    control held: (len(controls) K + 1, 2)."""
+    Ts = scn.slot_duration_s
+    x, out = np.asarray(x0, float), [np.asarray(x0, float)[:2]]
+    for u in controls:
+        sol = solve_ivp(_f13(scn, u, a_ext), (0.0, Ts), x, method='DOP853', t_eval=np.linspace(0.0, Ts, K + 1),
+                        rtol=1e-10, atol=1e-9)
+        assert sol.success
+        out.extend(sol.y.T[1:, :2])
+        x = sol.y[:, -1]
+    return np.array(out)
+
+
 def _independent_check(scn, x_pred, controls, beams, target, a_ext=(0.0, 0.0)):
     """Re-integrate with DOP853 every 1 ms; every constraint at every point; returns |p(end) - target|."""
     Ts = scn.slot_duration_s
@@ -244,10 +258,11 @@ def test_window_plan_under_an_estimated_wind(setup):
     rec = rc.revision_result(new, model, scn)
     tr = rec.trajectory
     u_pt = np.vstack([new.controls[np.repeat(np.arange(len(new.controls)), K)], new.controls[-1:]])
-    np.testing.assert_allclose(tr.acceleration, model.f(tr.state, u_pt)[:, 2:4], atol=1e-12)
-    # the path itself is the one flown in the wind
-    xs = rollout(model.with_external_accel(a), x_pred, new.controls, scn.slot_duration_s, K).x
-    np.testing.assert_allclose(tr.position, xs[:, :2], atol=1e-9)
+    # the vehicle's own acceleration: (13) written out here, without the wind, at the revision's states
+    own = np.array([_f13(scn, u)(0.0, x)[2:4] for x, u in zip(tr.state, u_pt)])
+    np.testing.assert_allclose(tr.acceleration, own, rtol=0, atol=1e-9)
+    # the path itself is the one flown in the wind: DOP853 of (13) with the force, on the grid
+    np.testing.assert_allclose(tr.position, _dop853_grid(scn, x_pred, new.controls, K, a), rtol=0, atol=1e-5)
 
 
 @pytest.fixture(scope='module')

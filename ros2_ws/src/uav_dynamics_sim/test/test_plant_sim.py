@@ -67,8 +67,25 @@ def test_feedforward_tracks_open_loop_trajectory_within_1cm(open_loop_plan):
     log = simulate_tracking(P2_X0, 10.0, plan, params=params, feedforward=ff)
     assert np.abs(log.correction).max() > 0.0        # the corrections are really active
     assert log.position_error.max() < 0.01
-    # and against the fine open-loop truth itself
-    assert np.hypot(*(log.x[:, :2] - ro.x[:, :2]).T).max() < 0.01
+    # and against the open-loop truth itself: the controls integrated independently (DOP853)
+    truth = _open_loop_dop853(params, U, 0.5, log.t)
+    assert np.hypot(*(log.x[:, :2] - truth[:, :2]).T).max() < 0.01
+
+
+def _open_loop_dop853(params, U, slot_s: float, t: np.ndarray) -> np.ndarray:
+    """The 6-DoF model's flight under the slot controls ``U`` from P2_X0 (scipy DOP853, rtol
+    1e-10, the model's equations only), sampled at the times ``t`` (within the plan)."""
+    model = SixDofModel(params)
+    x, out = np.asarray(P2_X0, float), np.empty((len(t), model.nx))
+    for n, u in enumerate(U):
+        a, b = n * slot_s, (n + 1) * slot_s
+        k = (t >= a - 1e-12) & ((t < b - 1e-12) | (n == len(U) - 1))
+        sol = solve_ivp(lambda _t, y: model.f(y, u), (a, b), x, method='DOP853', dense_output=True,
+                        rtol=1e-10, atol=1e-9)
+        assert sol.success
+        out[k] = sol.sol(t[k]).T
+        x = sol.y[:, -1]
+    return out
 
 
 def test_feedforward_rejects_initial_offset(open_loop_plan):
