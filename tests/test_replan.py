@@ -1,11 +1,14 @@
 """Graph test of receding-horizon replanning (planner ``replan: receding``): a strong constant wind
 pushes the vehicle off its plan on the quick scenario (P1).
 
-One plan, two plants flying it at the same time in real time (real_time_factor 1, no lock-step)
-with the same wind and seed: ``plant`` follows the planner's revisions (the planner replans from
-its odometry), ``plant_ol`` (its topics remapped under /ol) flies the initial plan only
-(``follow_revisions`` false, the open-loop reference).  The second replan attempt is made to miss
-its deadline (test parameters ``replan_extra_delay_s`` = 2 slots / ``replan_delay_attempt`` = 2).
+One plan, two plants flying it at the same time at half real time (real_time_factor 0.5, no
+lock-step: a replan has two wall seconds per slot of plan time) with the same wind and seed:
+``plant`` follows the planner's revisions (the planner replans from its odometry), ``plant_ol``
+(its topics remapped under /ol) flies the initial plan only (``follow_revisions`` false, the
+open-loop reference).  The second replan attempt is made to miss its deadline (test parameters
+``replan_extra_delay_s`` = 2 slots of plan time / ``replan_delay_attempt`` = 2): it is held until
+the vehicle is two slots further, so it is late on any machine, and its lateness is asserted in
+plan time (the vehicle's time in its report), not as a wall-clock latency.
 
 Checked: the plan revision increases; every revision the plant adopts is adopted at its own first
 slot's start boundary (FlightStatus adoption record; none later); the late replan is counted
@@ -15,7 +18,8 @@ auto = estimate for P1) as the plant's force / mass; the replanning flight ends 
 the open-loop flight, by at least half. Both plants fly with an integrator cap of 3 m/s^2
 (``tracker.i_pos_limit``), below the wind's push: the mission's 8 m/s^2 holds this wind open loop
 (0.037 m), and the test is of what replanning adds where the tracker alone cannot (measured
-0.022 m against 0.260 m; before the tracker retune 0.029-0.035 m against 0.397 m).
+0.046 m against 0.260 m with the plan-time hold, whose late replan also skips the next boundary;
+0.022 m with the former wall-clock delay; before the tracker retune 0.029-0.035 m against 0.397 m).
 """
 import re
 
@@ -37,7 +41,7 @@ def test_receding_replans_adopted_at_boundaries_late_one_dropped_and_wind_reject
     waypoints = test_node.collect(Waypoints, '/isac/plan/waypoints', qos=latched_qos())
     flight = test_node.collect(FlightStatus, '/uav/flight_status', qos=latched_qos())
     flight_ol = test_node.collect(FlightStatus, '/ol/uav/flight_status', qos=latched_qos())
-    plant_params = {'scenario': 'quick', 'real_time_factor': 1.0, 'lock_step': False,
+    plant_params = {'scenario': 'quick', 'real_time_factor': 0.5, 'lock_step': False,
                     'wind_force_n': WIND, 'seed': 3, 'profile_wait_s': 30.0,
                     # a tracker whose integrator cannot hold this wind (the mission's cap, 8 m/s^2, can)
                     'tracker.i_pos_limit': I_POS_LIMIT}
@@ -74,9 +78,13 @@ def test_receding_replans_adopted_at_boundaries_late_one_dropped_and_wind_reject
     outcomes = [(m.replan_first_slot, m.replan_outcome) for m in replans]
     assert len(replans) >= 3, outcomes
     late = replans[1]                                     # the delayed attempt
-    assert late.replan_outcome == 'late' and late.replan_latency_s >= 2.0 * Ts, outcomes
+    assert late.replan_outcome == 'late', outcomes
     assert late.replans_late >= 1
     late_slot = late.replan_first_slot
+    # held two slots of plan time past its measurement (in slot late_slot - 1): the vehicle was
+    # at least one slot past the boundary it was for
+    at = float(re.search(r'vehicle at t = ([-\d.]+) s', late.message).group(1))
+    assert at >= (late_slot + 1) * Ts - 1e-6, (at, late_slot, late.message)
     adopted = [m for m in replans if m.replan_outcome == 'adopted']
     assert len(adopted) >= 1, outcomes
     revs = [m.revision for m in adopted]

@@ -24,7 +24,7 @@ planner:
     replan_prediction: tracking   # next-boundary state: tracking (plan in force + present tracking error) or model
     replan_sqp_maxiter: 10        # SLSQP iterations of one replan
     replan_deadline_margin_s: 0.05  # publish a replan only this long (plan time) before its boundary, else drop
-    replan_extra_delay_s: 0.0     # TEST PARAMETER: added to a replan before its deadline check (forces late ones)
+    replan_extra_delay_s: 0.0     # TEST PARAMETER: a replan held until this much plan time has passed (forces late ones)
     replan_delay_attempt: 0       # TEST PARAMETER: ... only to the n-th replan attempt (0: every replan)
 isac_beamformer:
   ros__parameters:

@@ -66,8 +66,9 @@ class ReplanSettings:
                                       "that explains the last slot's odometry: the window plan and its "
                                       'feed-forward counter the wind), none (the nominal model), auto (estimate '
                                       'for P1, none for P2: a 6-DoF profile carries no external force)')
-    extra_delay_s: float = _param(0.0, 'TEST PARAMETER: wall seconds added to every replan before its deadline '
-                                       'check (forces late replans); 0 in missions')
+    extra_delay_s: float = _param(0.0, 'TEST PARAMETER: hold a replan before its deadline check until the '
+                                       "vehicle's plan time is this many seconds past its measurement (forces "
+                                       'late replans whatever the machine speed); 0 in missions')
     delay_attempt: int = _param(0, 'TEST PARAMETER: apply replan_extra_delay_s only to the n-th replan attempt '
                                    '(1-based; 0: to every replan)')
 
@@ -263,7 +264,7 @@ class ReplanSession:
         res = replan_window(scn, self.model, pif, self.nominal, x_pred, first, cfg.horizon_slots, opts,
                             external_accel=a_ext, tail=self.tail)
         if cfg.extra_delay_s > 0 and cfg.delay_attempt in (0, attempt):
-            stop.wait(cfg.extra_delay_s)
+            self._hold_until(t_meas + cfg.extra_delay_s, stop)
         latency = time.monotonic() - t0
         if not res.success:
             report(self._record(first, latency, 'failed', res.message))
@@ -279,6 +280,14 @@ class ReplanSession:
         report(self._record(first, latency, 'adopted', f'revision {res.plan.revision} from slot {first}: R_ave(window) '
                             f'{res.avg_rate:.4f}, terminal error {res.terminal_error_m:.3f} m ({res.terminal}), '
                             f'{res.nit} SQP iterations' + wind))
+
+    def _hold_until(self, t_plan: float, stop: threading.Event) -> None:
+        """Wait until the vehicle's plan time reaches ``t_plan`` (or the horizon is over, or stop):
+        the injected delay of ``extra_delay_s``, in plan time so that it is the same on any machine."""
+        with self._cv:
+            while (not stop.is_set() and self.odom_slot < self.scn.num_slots
+                   and (self.odom is None or self.odom[1] < t_plan)):
+                self._cv.wait(0.05)
 
     def _record(self, first: int, latency: float, outcome: str, message: str) -> ReplanReport:
         self.counts[outcome] += 1
