@@ -16,7 +16,8 @@ TEST_PROCS ?= $(shell nproc)
 test: setup
 	./isac exec python -m pytest -n $(TEST_PROCS) --dist loadfile $(PYTEST_ARGS)
 
-# Sweeps and studies as a whole (several missions on a Dask cluster; not in `make test`).
+# Sweeps and studies as a whole (several missions on a Dask cluster; not in `make test`, which runs
+# a one-cell sweep and study: tests/test_cells_tiny.py).
 test-cluster: setup
 	./isac exec python -m pytest -m cluster tests/test_study.py tests/test_sweep.py $(PYTEST_ARGS)
 

@@ -69,6 +69,7 @@ def graph(test_node, tmp_path):
 # start first, so that no long module begins last and runs alone. Every other module keeps its
 # collection order after them. Only the order changes, never what runs.
 _LONGEST_FIRST = (   # module totals of a `pytest --durations=0` run, longest first (2026-12-18)
+    'tests/test_cells_tiny.py',         # two cheap missions behind two LocalClusters (2026-12-22)
     'tests/test_hostile.py',
     'tests/test_mission.py',
     'ros2_ws/src/isac_beamformer/test/test_slot_solver.py',
