@@ -111,6 +111,10 @@ def merge_params(defaults: dict, override: dict, source: str) -> dict:
             if not _same_type(known[key], value):
                 raise MissionError(f'params file {source}: {node}.{key} must be of type '
                                    f'{type(known[key]).__name__}, got {value!r}')
+            if isinstance(known[key], float) and isinstance(value, int) and abs(value) > sys.float_info.max:
+                # an integer literal beyond any float (YAML reads 1 followed by 400 zeros as an int)
+                raise MissionError(f'params file {source}: {node}.{key} must be a float, got an integer of '
+                                   f'{len(str(abs(value)))} digits (beyond the largest float)')
             known[key] = float(value) if isinstance(known[key], float) else value
     return merged
 

@@ -17,7 +17,7 @@ from types import SimpleNamespace as NS
 
 import numpy as np
 import yaml
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, example, given, settings, strategies as st
 
 from isac_common import validation
 from isac_common.errors import InputError
@@ -265,6 +265,9 @@ def params_files(draw):
 
 @FUZZ
 @given(params_files())
+# found by the deep profile (346th example): an int literal beyond any float for a float parameter
+# ended in an OverflowError traceback, not a one-line refusal
+@example({'plant': {'ros__parameters': {'control_rate_hz': 10**400}}})
 def test_params_merge(override):
     from isac_bringup.mission import MissionError, merge_params
     try:
@@ -290,3 +293,19 @@ def test_params_merge(override):
             elif not isinstance(default, list):
                 assert type(value) is type(default), (node, key, value, default)
         assert set(merged[node]['ros__parameters']) == set(body['ros__parameters'])
+
+
+def test_params_merge_refuses_an_integer_beyond_any_float_in_one_line():
+    """Regression (the deep profile): `control_rate_hz: 1000...0` (401 digits) in a params file."""
+    from isac_bringup.mission import MissionError, merge_params
+    try:
+        merge_params(MISSION_DEFAULTS, {'plant': {'ros__parameters': {'control_rate_hz': 10**400}}}, 'p.yaml')
+    except MissionError as exc:
+        assert str(exc) == ('params file p.yaml: plant.control_rate_hz must be a float, got an integer of 401 digits '
+                            '(beyond the largest float)')
+    else:
+        raise AssertionError('an integer beyond any float was merged')
+    # the largest float-sized integer is still a float parameter's value
+    big = int(1e300)
+    assert merge_params(MISSION_DEFAULTS, {'plant': {'ros__parameters': {'control_rate_hz': big}}},
+                        'p.yaml')['plant']['ros__parameters']['control_rate_hz'] == 1e300
