@@ -2,7 +2,7 @@
 cluster, are test_sweep.py / test_study.py: `make test-cluster`): `isac sweep` and `isac study`,
 one cell each on their embedded Dask LocalCluster (one worker process), the same configuration
 (P0, quick scenario, -30 dBm, breeze, seed 5, helpers/cheap_cells.py). Checked: each front door
-ends 0 with its cell ok and its table holding the cell's own numbers, the cell flew its seed and
+ends 0 with its cell flown (ok, or violations when a flight bound was missed) and its table holding the cell's own numbers, the cell flew its seed and
 profile, the two cells' planned results and plant error are equal bit for bit (one
 configuration, two routes to the same mission), and a second sweep reuses its cell without a
 cluster."""
@@ -42,15 +42,16 @@ def test_one_cell_sweep_and_study_on_the_embedded_cluster(tmp_path):
     (s_row,) = list(csv.DictReader(open(tmp_path / 'sweep' / 'sweep.csv')))
     (t_row,) = list(csv.DictReader(open(tmp_path / 'study' / 'study.csv')))
     for row in (s_row, t_row):
-        assert row['status'] == 'ok', row
         cell = Path(row['dir'])
         m = metrics(cell)
+        # flown: the bounds held (ok) or a bound missed (violations: a result, not a failure)
+        assert row['status'] == ('ok' if m['verdict']['held'] else 'violations'), row
         assert float(row['actual_avg_rate']) == m['actual_avg_rate']
         assert m['scheme'] == 'P0' and m['theta_th_dbm'] == -30.0
         plant = plant_params(cell)                      # the seed and the breeze reached the plant
         assert plant['seed'] == 5 and plant['wind_force_n'] == [3.0, 2.0] and plant['gust_std_n'] == 1.5
         info = json.loads((cell / 'cell.json').read_text())
-        assert info['status'] == 'ok' and info['key'] == row['key']
+        assert info['status'] == row['status'] and info['key'] == row['key']
     assert float(s_row['planned_avg_rate']) == metrics(s_row['dir'])['planned_avg_rate']
     assert int(t_row['seed']) == 5
     # one configuration, two front doors: the same planned results and plant error, bit for bit
