@@ -10,12 +10,14 @@ mission: setup
 
 # The suite runs in TEST_PROCS parallel pytest processes (pytest-xdist), each with its own ROS
 # domain (tests/conftest.py); a module's tests stay in one process, in file order (--dist
-# loadfile). TEST_PROCS=0 runs everything in this one process.
-TEST_PROCS ?= 3
+# loadfile). Default: one per core (more processes than cores only make every wait longer).
+# TEST_PROCS=0 runs everything in this one process.
+TEST_PROCS ?= $(shell nproc)
 test: setup
 	./isac exec python -m pytest -n $(TEST_PROCS) --dist loadfile $(PYTEST_ARGS)
 
-# Sweeps and studies as a whole (several missions on a Dask cluster; not in `make test`).
+# Sweeps and studies as a whole (several missions on a Dask cluster; not in `make test`, which runs
+# a one-cell sweep and study: tests/test_cells_tiny.py).
 test-cluster: setup
 	./isac exec python -m pytest -m cluster tests/test_study.py tests/test_sweep.py $(PYTEST_ARGS)
 
