@@ -17,6 +17,8 @@ planner:
     sqp_maxiter: 60               # SLSQP iterations per Algorithm 3 call
     beam_position: slot           # slot beams over the whole slot grid (slot), or at: start (the paper), mid, end
     gain_margin: 0.002            # planned sensing margin: Theta_r >= (1 + m) Theta_th (acceptance: Theta_th); --online: 0.12
+    plan_rotor_fraction: 0.8      # authority headroom: planned xi_i^2 <= 0.8 xi_max^2 (acceptance: xi_max^2); 1: none
+    plan_max_tilt_deg: 50.0       # authority headroom: planned tilt (P2) / attack angle (P1) [deg]; 90: none
     replan: 'off'                 # off (the paper: fly the plan) or receding (replan from odometry; --online)
     replan_every_slots: 1         # replan at every K-th slot boundary
     replan_horizon_slots: 10      # window H of a replan [slots]

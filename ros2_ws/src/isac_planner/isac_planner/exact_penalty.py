@@ -35,18 +35,23 @@ from .trajectory import Evaluation, TrajectoryProblem
 
 
 class ControlScaler:
-    """Maps physical controls (P, nu) to O(1) NLP variables and gives the box (41)."""
+    """Maps physical controls (P, nu) to O(1) NLP variables and gives the box (41).
+
+    ``u_lo``, ``u_hi``: the box the planner plans in (P1: chi <= the planning envelope's
+    ``chi_hi``); ``box_lo``, ``box_hi``: the physical box (41) the acceptance test checks."""
 
     def __init__(self, model: Any, opts: PlannerOptions, P: int) -> None:
         self.P, self.nu = P, model.nu
         if model.name == '6dof':
             self.scale = np.asarray(opts.six_dof_control_scale, dtype=float)
             lo, hi = np.asarray(model.control_lower), np.asarray(model.control_upper)
+            self.box_lo, self.box_hi = lo, hi
         else:
             chi_max = float(model.control_upper[0])
             self.scale = np.array([chi_max, 1.0])
             lo = np.array([0.0, -opts.three_dof_delta_box])
-            hi = np.array([chi_max, opts.three_dof_delta_box])
+            self.box_lo, self.box_hi = lo, np.array([chi_max, opts.three_dof_delta_box])
+            hi = np.array([opts.envelope(model.params).chi_hi, opts.three_dof_delta_box])
         self.lo = np.tile(lo / self.scale, P)
         self.hi = np.tile(hi / self.scale, P)
         self.u_lo, self.u_hi = lo, hi
@@ -70,8 +75,8 @@ class ControlScaler:
 def check_plan(prob: TrajectoryProblem, u: np.ndarray, opts: PlannerOptions, scaler: ControlScaler,
                slot_info: Optional[list] = None) -> Acceptance:
     """The acceptance test of a plan (Algorithm 2 step 6): :func:`isac_planner.acceptance.accept`
-    on the finer re-integration, with the box (41) of ``scaler``."""
-    return accept(prob, u, opts, scaler.u_lo, scaler.u_hi, slot_info)
+    on the finer re-integration, with the physical box (41) of ``scaler`` (not the planning one)."""
+    return accept(prob, u, opts, scaler.box_lo, scaler.box_hi, slot_info)
 
 
 @dataclass
@@ -138,9 +143,9 @@ def algorithm3(prob: TrajectoryProblem, scaler: ControlScaler, u: np.ndarray, va
 
 
 def _working_set(prob: TrajectoryProblem, ev: Evaluation, opts: PlannerOptions,
-                 gain_set: set, speed_set: set, rotor_set: set) -> None:
-    """Add the worst grid point per (slot, target) / per slot / per (slot, rotor, side) that is near
-    or beyond its bound."""
+                 gain_set: set, speed_set: set, rotor_set: set, tilt_set: set) -> None:
+    """Add the worst grid point per (slot, target) / per slot / per (slot, rotor, side) / per slot
+    (the planning tilt limit, as the mean xi_i^2) that is near or beyond its bound."""
     P, K1 = prob.P, prob.K + 1
     ratio = np.where(prob.tmask[None, :], ev.gains / prob.th, np.inf).reshape(P, K1, -1)
     kmin = np.argmin(ratio, axis=1)                        # (P, J)
@@ -167,6 +172,12 @@ def _working_set(prob: TrajectoryProblem, ev: Evaluation, opts: PlannerOptions,
                     rotor_set.add((n * K1 + int(khi[n, i]), i, 1))
                 if r[n, klo[n, i], i] < prob.s_lo + band:
                     rotor_set.add((n * K1 + int(klo[n, i]), i, -1))
+        if prob.mean_hi is not None:
+            m = r.mean(axis=2)                                              # (P, K1)
+            kt = np.argmax(m, axis=1)
+            for n in range(P):
+                if m[n, kt[n]] > prob.mean_hi - band:
+                    tilt_set.add(n * K1 + int(kt[n]))
 
 
 class _Stalled(Exception):
@@ -187,6 +198,7 @@ def polish(prob: TrajectoryProblem, scaler: ControlScaler, u: np.ndarray, opts: 
     gain_set: set = set()
     speed_set: set = set()
     rotor_set: set = set()
+    tilt_set: set = set()
     u = scaler.clip_u(u)
     chk_u = check_plan(prob, u, opts, scaler, slot_info)
     n_it = 0
@@ -206,7 +218,7 @@ def polish(prob: TrajectoryProblem, scaler: ControlScaler, u: np.ndarray, opts: 
     nu = prob.model.nu
     for rnd in range(opts.polish_rounds):
         ev = prob.evaluate(u)
-        _working_set(prob, ev, opts, gain_set, speed_set, rotor_set)
+        _working_set(prob, ev, opts, gain_set, speed_set, rotor_set, tilt_set)
         gl = sorted(gain_set)
         gk = np.array([g[0] for g in gl], dtype=int)
         gj = np.array([g[1] for g in gl], dtype=int)
@@ -215,6 +227,7 @@ def polish(prob: TrajectoryProblem, scaler: ControlScaler, u: np.ndarray, opts: 
         rk = np.array([q[0] for q in rl], dtype=int)
         ri = np.array([q[1] for q in rl], dtype=int)
         rs = np.array([q[2] for q in rl], dtype=float)
+        tk = np.array(sorted(tilt_set), dtype=int)
 
         def fun(z):
             f, g = prob.objective(scaler.to_u(z))
@@ -230,6 +243,8 @@ def polish(prob: TrajectoryProblem, scaler: ControlScaler, u: np.ndarray, opts: 
             if len(rk):
                 sv = e.rotor_sq[rk, ri]
                 out.append(np.where(rs > 0, prob.s_hi - sv, sv - prob.s_lo) / prob.s_h)
+            if len(tk):
+                out.append((prob.mean_hi - np.mean(e.rotor_sq[tk], axis=1)) / prob.s_h)
             return np.concatenate(out)
 
         def cons_jac(z):
@@ -250,6 +265,8 @@ def polish(prob: TrajectoryProblem, scaler: ControlScaler, u: np.ndarray, opts: 
                 for q in range(len(rk)):       # direct dependence on the slot's own control
                     J[q, slot[q] * nu:(slot[q] + 1) * nu] += prob.rotor_du[ri[q]]
                 rows.append(rs[:, None] * -J / prob.s_h)
+            if len(tk):      # the mean xi_i^2 depends on (roll, pitch) alone (trajectory.py)
+                rows.append(-np.einsum('kd,kdc->kc', e.rotor_dx[tk], S[prob.idx[tk], 4:6]) / prob.s_h)
             return np.vstack(rows) * zscale[None, :]
 
         track = dict(best=np.inf, best_z=None, since=0, it=0)

@@ -50,19 +50,21 @@ INIT_ROTOR_BAND = 0.1     # the initial fits keep xi_i^2 this many hover units i
 ROTOR_WEIGHT = 30.0       # residual per hover unit of envelope violation (position residuals are metres)
 
 
-def _rotor_bounds(model: Any) -> tuple[float, float, float]:
+def _rotor_bounds(model: Any, opts: PlannerOptions) -> tuple[float, float, float]:
+    """(lower, upper, xi_h^2): the planning envelope's rotor range shrunk by INIT_ROTOR_BAND."""
     vp = model.params
     sh = vp.hover_rotor_speed_squared
-    return vp.min_rotor_speed_squared + INIT_ROTOR_BAND * sh, vp.max_rotor_speed_squared - INIT_ROTOR_BAND * sh, sh
+    top = min(opts.envelope(vp).rotor_hi, vp.max_rotor_speed_squared)
+    return vp.min_rotor_speed_squared + INIT_ROTOR_BAND * sh, top - INIT_ROTOR_BAND * sh, sh
 
 
-def _three_dof_inversion(scn: Scenario, model: Any, t_mid: np.ndarray) -> np.ndarray:
-    """(chi, delta) per slot that realise the reference acceleration plus drag in (13)."""
+def _three_dof_inversion(scn: Scenario, model: Any, t_mid: np.ndarray, chi_hi: float) -> np.ndarray:
+    """(chi, delta) per slot that realise the reference acceleration plus drag in (13), chi <= chi_hi."""
     x0 = np.asarray(scn.initial_state_3dof, float)
     _, vel, acc = hermite_reference(scn, x0[2:4], t_mid)
     p = model.params
     req = acc + p.k_d * np.abs(vel) * vel / p.mass
-    chi = np.clip(np.arctan(np.linalg.norm(req, axis=1) / p.g), 0.05, p.chi_max)
+    chi = np.clip(np.arctan(np.linalg.norm(req, axis=1) / p.g), 0.05, chi_hi)
     delta = np.unwrap(np.arctan2(req[:, 1], req[:, 0]))
     return np.column_stack([chi, delta])
 
@@ -86,8 +88,8 @@ def _attitude_for(acc: np.ndarray, vel: np.ndarray, yaw: float, model: Any, max_
 
 
 def _attitude_feedback_6dof(model: Any, x0: np.ndarray, ref: np.ndarray, vel_ref: np.ndarray, acc_ref: np.ndarray,
-                            P: int, K: int, Ts: float, scaler: ControlScaler, max_tilt: float = np.radians(40.0)
-                            ) -> np.ndarray:
+                            P: int, K: int, Ts: float, scaler: ControlScaler, opts: PlannerOptions,
+                            max_tilt: float = np.radians(40.0)) -> np.ndarray:
     """Slot by slot: the attitude that a PD law on the reference asks for (desired acceleration ->
     roll/pitch through (36), yaw held at its initial value), reached dead-beat over two slots: the
     torques of slots n and n+1 are fitted (6-variable least squares on the rollout) so that the
@@ -98,7 +100,7 @@ def _attitude_feedback_6dof(model: Any, x0: np.ndarray, ref: np.ndarray, vel_ref
     u = np.zeros((P, nu))
     x = np.asarray(x0, float).copy()
     lo, hi = scaler.lo[:nu], scaler.hi[:nu]
-    s_lo, s_hi, s_h = _rotor_bounds(model)
+    s_lo, s_hi, s_h = _rotor_bounds(model, opts)
     vp = model.params
     b = np.array([vp.arm_length * vp.k_p / vp.i_xx, vp.arm_length * vp.k_p / vp.i_yy, vp.k_m / vp.i_zz])
     wn = 0.5                                          # PD bandwidth of the position loop [rad/s]
@@ -146,9 +148,9 @@ def initial_controls(scn: Scenario, model: Any, x0: np.ndarray, steps_per_slot: 
     ref, vel_ref, acc_ref = hermite_reference(scn, np.asarray(x0[2:4], float), t)
     scaler = ControlScaler(model, opts, P)
     if model.name == '3dof':
-        u0 = _three_dof_inversion(scn, model, (np.arange(P) + 0.5) * Ts)
+        u0 = _three_dof_inversion(scn, model, (np.arange(P) + 0.5) * Ts, opts.envelope(model.params).chi_hi)
     else:
-        u0 = _attitude_feedback_6dof(model, x0, ref, vel_ref, acc_ref, P, K, Ts, scaler)
+        u0 = _attitude_feedback_6dof(model, x0, ref, vel_ref, acc_ref, P, K, Ts, scaler, opts)
     sub = np.arange(K // 2, P * K + 1, max(1, K // 5))        # every fifth of a slot
     w_term = 10.0
     vcap = 0.97 * scn.v_max
@@ -156,7 +158,7 @@ def initial_controls(scn: Scenario, model: Any, x0: np.ndarray, steps_per_slot: 
 
     six = model.name == '6dof'
     if six:
-        s_lo, s_hi, s_h = _rotor_bounds(model)
+        s_lo, s_hi, s_h = _rotor_bounds(model, opts)
     slot_sub = np.minimum(sub // K, P - 1)      # the control acting at (just before) each sub point
 
     def resid_jac(z):

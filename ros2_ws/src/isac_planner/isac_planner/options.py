@@ -17,6 +17,7 @@ speed violation (|v| - V_max) / V_max, terminal Omega (45) divided by ``terminal
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Optional
 
@@ -26,6 +27,58 @@ from typing import Any, Callable, Optional
 # tracking error at the points where (12) binds (bench/gain_sensitivity.py; docs/STUDIES.md, the
 # gale study: no planned rate cost at -25 dBm). The paper's missions plan with the default.
 ONLINE_GAIN_MARGIN = 0.12
+
+# Authority headroom (issue 27): the planner plans inside a planning envelope below the physical
+# one, so that the plant's tracker keeps authority for feedback (a plan on the physical envelope
+# leaves none: the quick P2 plan at 68780f0 peaked at 1.9995 x hover, 60 deg tilt, and a wind 15 %
+# above the gale tipped its flight 47.7 m off p_F).  Defaults measured with bench/headroom_cost.py
+# (planned-rate cost in the planner README).  The acceptance test checks the physical envelope.
+PLAN_ROTOR_FRACTION = 0.8      # planned xi_i^2 <= 0.8 xi_max^2: each rotor keeps 20 % of its thrust
+PLAN_MAX_TILT_DEG = 50.0       # planned tilt acos(cos roll cos pitch) (P2) and attack angle chi (P1)
+
+
+def check_headroom(rotor_fraction: float, max_tilt_deg: float) -> None:
+    """One-line ValueError unless 0 < rotor_fraction <= 1 and 0 < max_tilt_deg <= 90."""
+    if not 0.0 < rotor_fraction <= 1.0:
+        raise ValueError(f'plan_rotor_fraction must be in (0, 1], got {rotor_fraction!r}')
+    if not 0.0 < max_tilt_deg <= 90.0:
+        raise ValueError(f'plan_max_tilt_deg must be in (0, 90], got {max_tilt_deg!r}')
+
+
+@dataclass(frozen=True)
+class PlanningEnvelope:
+    """The vehicle envelope the planner plans in (authority headroom), in the model's units.
+
+    - ``rotor_hi``: each rotor's xi_i^2 <= rotor_fraction * xi_max^2 (P2);
+    - ``mean_rotor_hi``: the tilt limit of P2 as a bound on the mean rotor speed squared: with the
+      lift (20), (xi_1^2 + ... + xi_4^2) / 4 = xi_h^2 / (cos(roll) cos(pitch)), so tilt <= t_max
+      iff the mean <= xi_h^2 / cos(t_max) (inf for t_max = 90 deg: no bound);
+    - ``chi_hi``: P1's attack angle chi <= min(chi_max, t_max, acos(1 / (rotor_fraction *
+      max_thrust_to_weight))): the lift of (13) is m g / cos(chi), so the thrust fraction bounds chi
+      too (P1 flights are flown by the rotors of the 6-DoF plant).
+    Physical = rotor_fraction 1 and t_max 90 deg: rotor_hi = xi_max^2, chi_hi = chi_max, mean unbounded.
+    """
+
+    rotor_fraction: float
+    max_tilt_rad: float
+    rotor_hi: float            # [rad^2/s^2]
+    mean_rotor_hi: float       # [rad^2/s^2]
+    chi_hi: float              # [rad]
+
+    @classmethod
+    def of(cls, vehicle: Any, rotor_fraction: float, max_tilt_deg: float) -> 'PlanningEnvelope':
+        check_headroom(rotor_fraction, max_tilt_deg)
+        tilt = math.radians(max_tilt_deg)
+        mean_hi = vehicle.hover_rotor_speed_squared / math.cos(tilt) if max_tilt_deg < 90.0 else math.inf
+        thrust = rotor_fraction * vehicle.max_thrust_to_weight
+        if not thrust > 1.0:
+            raise ValueError(f'plan_rotor_fraction {rotor_fraction!r} x max_thrust_to_weight '
+                             f'{vehicle.max_thrust_to_weight!r} must be > 1 (the planned vehicle must lift itself)')
+        chi_thrust = math.acos(1.0 / thrust)
+        return cls(rotor_fraction=float(rotor_fraction), max_tilt_rad=tilt,
+                   rotor_hi=float(rotor_fraction * vehicle.max_rotor_speed_squared), mean_rotor_hi=float(mean_hi),
+                   chi_hi=float(min(vehicle.chi_max, tilt, chi_thrust)))
+
 
 @dataclass(frozen=True)
 class PenaltyOptions:
@@ -92,6 +145,10 @@ class PlannerOptions:
     # test's finer integration (between the planning grid points) stays inside too
     gain_margin: float = 2e-3                # penalty and polish ask Theta_r >= (1 + gain_margin) Theta^th
     rotor_margin: float = 2e-3               # ... and xi_i^2 within [xi_min^2, xi_max^2] shrunk by this many xi_h^2
+    # --- authority headroom (the planning envelope, :class:`PlanningEnvelope`): the plan leaves the
+    # tracker this much of the vehicle for feedback; the acceptance test checks the physical envelope
+    plan_rotor_fraction: float = PLAN_ROTOR_FRACTION     # planned xi_i^2 <= this * xi_max^2 (P2; P1: thrust)
+    plan_max_tilt_deg: float = PLAN_MAX_TILT_DEG         # planned tilt (P2) / attack angle chi (P1) <= this
     # --- acceptance of a plan (isac_planner.acceptance: Algorithm 2 step 6 and the final report)
     acceptance_refine: int = 10              # re-integrate with a step this many times finer than the plan's
     max_deviation_m: float = 0.05            # fine vs published positions at every planning grid point
@@ -119,17 +176,29 @@ class PlannerOptions:
             raise ValueError('acceptance_refine must be >= 2 (a finer step than the plan\'s)')
         if self.rel_gain_tol is None and self.abs_gain_tol is None:
             raise ValueError('give rel_gain_tol or abs_gain_tol')
+        check_headroom(self.plan_rotor_fraction, self.plan_max_tilt_deg)
 
     @classmethod
     def from_params(cls, value: Callable[[str], Any]) -> 'PlannerOptions':
         """The planner node's options from a parameter getter: ``max_outer_iterations``,
         ``rel_gain_tol``, ``abs_gain_tol`` (0: off), ``sqp_maxiter``, ``beam_position``, ``workers``,
-        ``gain_margin`` (the node declares them with this class's defaults); the rest are the defaults."""
+        ``gain_margin``, ``plan_rotor_fraction``, ``plan_max_tilt_deg`` (the node declares them with
+        this class's defaults); the rest are the defaults."""
         abs_tol = float(value('abs_gain_tol'))
         return cls(max_outer_iterations=int(value('max_outer_iterations')), rel_gain_tol=float(value('rel_gain_tol')),
                    abs_gain_tol=abs_tol if abs_tol > 0 else None, sqp_maxiter=int(value('sqp_maxiter')),
                    beam_position=str(value('beam_position')), beamform_workers=int(value('workers')),
-                   gain_margin=float(value('gain_margin')))
+                   gain_margin=float(value('gain_margin')),
+                   plan_rotor_fraction=float(value('plan_rotor_fraction')),
+                   plan_max_tilt_deg=float(value('plan_max_tilt_deg')))
+
+    def without_headroom(self) -> 'PlannerOptions':
+        """These options with the planning envelope opened to the physical one (no headroom)."""
+        return self.replace(plan_rotor_fraction=1.0, plan_max_tilt_deg=90.0)
+
+    def envelope(self, vehicle: Any) -> 'PlanningEnvelope':
+        """The planning envelope of these options for ``vehicle`` (a VehicleParams)."""
+        return PlanningEnvelope.of(vehicle, self.plan_rotor_fraction, self.plan_max_tilt_deg)
 
     def replace(self, **kw) -> 'PlannerOptions':
         return dataclasses.replace(self, **kw)

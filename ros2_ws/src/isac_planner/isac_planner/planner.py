@@ -123,7 +123,8 @@ class DynamicScheme:
 
     def problem(self, beams: list) -> TrajectoryProblem:
         return TrajectoryProblem(self.scn, self.model, self.x0, beams, self.K, self.opts.penalty,
-                                 rotor_margin=self.opts.rotor_margin, gain_margin=self.opts.gain_margin)
+                                 rotor_margin=self.opts.rotor_margin, gain_margin=self.opts.gain_margin,
+                                 envelope=self.opts.envelope(self.model.params))
 
     def evaluate(self, prob: TrajectoryProblem, u: np.ndarray) -> tuple[bool, float, float]:
         chk = check_plan(prob, u, self.opts, self.scaler, prob.beams)

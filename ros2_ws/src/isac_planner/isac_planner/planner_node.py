@@ -80,6 +80,12 @@ class PlannerNode(Node):
         d('gain_margin', float(o.gain_margin), ParameterDescriptor(
             description='relative sensing margin planned (trajectory and beams): Theta_r >= (1 + m) Theta_th; '
                         'acceptance still asks Theta_th (isac mission --online: 0.12)'))
+        d('plan_rotor_fraction', float(o.plan_rotor_fraction), ParameterDescriptor(
+            description='authority headroom: the plan keeps every rotor at xi_i^2 <= this x xi_max^2 (P2; '
+                        'P1: the attack angle\'s thrust); acceptance checks the physical xi_max^2 (1: no headroom)'))
+        d('plan_max_tilt_deg', float(o.plan_max_tilt_deg), ParameterDescriptor(
+            description='authority headroom: the plan keeps the tilt (P2) / attack angle chi (P1) below this '
+                        '[deg]; acceptance checks the physical envelope (90: no headroom)'))
         d('workers', o.beamform_workers, ParameterDescriptor(
             description='beamforming processes (in-process mode, use_beamformer_service false)'))
         d('replan', 'off', ParameterDescriptor(
@@ -94,6 +100,7 @@ class PlannerNode(Node):
             self.replan_mode = str(pv('replan'))
             settings = ReplanSettings.from_params(pv)
             check_planner_config(pv('scheme'), self.replan_mode, settings)
+            self.options().envelope(self.scenario.vehicle_params())      # bad headroom: refused at start
         except (InputError, ValueError) as exc:
             raise SystemExit(f'planner: {exc}')
         self.group = ReentrantCallbackGroup()

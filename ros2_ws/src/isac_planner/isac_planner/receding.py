@@ -173,11 +173,12 @@ def estimate_external_accel(t: np.ndarray, states: np.ndarray, params: Any) -> O
 
 
 def compensate_controls(model: Any, controls: np.ndarray, a_from: Optional[np.ndarray],
-                        a_to: Optional[np.ndarray]) -> np.ndarray:
+                        a_to: Optional[np.ndarray], chi_hi: Optional[float] = None) -> np.ndarray:
     """Controls of (13) that give the same acceleration under the external acceleration ``a_to``
     as ``controls`` give under ``a_from`` (so a rollout from the same state flies the same path):
     g tan(chi') (cos delta', sin delta') = g tan(chi) (cos delta, sin delta) + a_from - a_to, with
-    chi' clipped to [0, chi_max] and delta' the nearest angle to delta.  A 6-DoF model (controls:
+    chi' clipped to [0, chi_hi] (default chi_max; a revision passes its planning envelope's) and
+    delta' the nearest angle to delta.  A 6-DoF model (controls:
     torques (34), no such closed form) and a_from = a_to keep the controls as they are."""
     u = np.asarray(controls, dtype=float)
     a0 = np.zeros(2) if a_from is None else np.asarray(a_from, float)
@@ -187,7 +188,8 @@ def compensate_controls(model: Any, controls: np.ndarray, a_from: Optional[np.nd
     g = model.params.g
     chi, delta = u[:, 0], u[:, 1]
     b = g * np.tan(chi)[:, None] * np.column_stack([np.cos(delta), np.sin(delta)]) + (a0 - a1)[None, :]
-    chi_new = np.clip(np.arctan(np.hypot(b[:, 0], b[:, 1]) / g), model.control_lower[0], model.control_upper[0])
+    top = model.control_upper[0] if chi_hi is None else chi_hi
+    chi_new = np.clip(np.arctan(np.hypot(b[:, 0], b[:, 1]) / g), model.control_lower[0], top)
     d = np.arctan2(b[:, 1], b[:, 0])
     delta_new = delta + (d - delta + np.pi) % (2.0 * np.pi) - np.pi
     return np.column_stack([chi_new, delta_new])
@@ -406,7 +408,7 @@ def window_problem(scn: Scenario, model: Any, nominal_states: np.ndarray, x_pred
     att_target = (np.asarray(nominal_states[end, 4:], float)
                   if rejoin_velocity and (kind == 'rejoin' or attitude_path is not None) else None)
     prob = WindowProblem(wscn, model, x_pred, list(beams)[:hw], K, opts.penalty, rotor_margin=opts.rotor_margin,
-                         gain_margin=opts.gain_margin, v_target=v_target, velocity_scale_mps=velocity_scale_mps,
+                         gain_margin=opts.gain_margin, envelope=opts.envelope(model.params), v_target=v_target, velocity_scale_mps=velocity_scale_mps,
                          attitude_target=att_target, attitude_path=attitude_path, attitude_weight=attitude_weight)
     return prob, kind
 
@@ -447,7 +449,8 @@ def _replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states:
     off = first_slot - plan.first_slot
     a_ext = None if external_accel is None else np.asarray(external_accel, float).reshape(2).copy()
     wmodel = model if a_ext is None else model.with_external_accel(a_ext)
-    carried = compensate_controls(model, plan.controls[off:], plan.external_accel, a_ext)
+    carried = compensate_controls(model, plan.controls[off:], plan.external_accel, a_ext,
+                                  opts.envelope(model.params).chi_hi)
     path = None
     if tail_tracker is not None and attitude_weight > 0:
         path = tail_tracker.path(model, first_slot, min(int(horizon_slots), scn.num_slots - first_slot),

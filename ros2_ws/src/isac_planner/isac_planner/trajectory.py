@@ -36,7 +36,7 @@ from uav_dynamics_sim.integrate import Rollout, rollout, rollout_with_sensitivit
 
 from ._sens import adjoint_gradient
 from .fast_channel import SlotChannel
-from .options import PenaltyOptions
+from .options import PenaltyOptions, PlanningEnvelope
 
 
 def stack_beams(beams: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
@@ -87,7 +87,8 @@ class TrajectoryProblem:
 
     def __init__(self, scn: Scenario, model: Any, x0: np.ndarray, beams: Sequence[Any],
                  steps_per_slot: int, penalty: Optional[PenaltyOptions] = None,
-                 rotor_margin: float = 0.0, gain_margin: float = 0.0) -> None:
+                 rotor_margin: float = 0.0, gain_margin: float = 0.0,
+                 envelope: Optional[PlanningEnvelope] = None) -> None:
         self.scn = scn
         self.model = model
         self.x0 = np.asarray(x0, dtype=float).copy()
@@ -118,12 +119,19 @@ class TrajectoryProblem:
         self.gain_margin = float(gain_margin)     # Gamma's sensing part asks Theta_r >= (1 + margin) Theta^th
         self.goal = np.asarray(scn.goal, dtype=float)
         self.vmax = float(scn.v_max)
-        # rotor envelope (6-DoF): bounds on xi_i^2, tightened by rotor_margin hover units
+        # rotor envelope (6-DoF): bounds on xi_i^2, the planning envelope's (``envelope``; None: the
+        # physical one), tightened by rotor_margin hover units; the planning tilt limit as a bound
+        # on the mean xi_i^2 (PlanningEnvelope), None when it does not bound
         self.rotor = model.name == '6dof'
         vp = model.params
+        self.envelope = envelope
         self.s_h = float(vp.hover_rotor_speed_squared)
         self.s_lo = float(vp.min_rotor_speed_squared) + rotor_margin * self.s_h
-        self.s_hi = float(vp.max_rotor_speed_squared) - rotor_margin * self.s_h
+        s_top = float(vp.max_rotor_speed_squared) if envelope is None else min(envelope.rotor_hi, vp.max_rotor_speed_squared)
+        self.s_hi = s_top - rotor_margin * self.s_h
+        self.mean_hi: Optional[float] = None
+        if self.rotor and envelope is not None and envelope.mean_rotor_hi < s_top:
+            self.mean_hi = float(envelope.mean_rotor_hi) - rotor_margin * self.s_h
         self.rotor_du: Optional[np.ndarray] = None    # d xi^2 / du (4, nu), set by evaluate
         self._cache: dict = {}
 
@@ -208,6 +216,10 @@ class TrajectoryProblem:
             Gam_r = float(self.wq @ np.sum(h_hi * h_hi + h_lo * h_lo, axis=1))
             hr_sum = float(self.wq @ np.sum(h_hi + h_lo, axis=1))
             hr_diff = h_hi - h_lo
+            if self.mean_hi is not None:     # planning tilt limit: mean xi_i^2 <= xi_h^2 / cos(t_max)
+                h_t = np.maximum(0.0, (np.mean(ev.rotor_sq, axis=1) - self.mean_hi) / self.s_h - c)
+                Gam_r += float(self.wq @ (h_t * h_t))
+                hr_sum += float(self.wq @ h_t)
         e = ev.x[-1, :2] - self.goal
         L2 = pen.terminal_scale_m ** 2
         Om = float(e @ e) / L2
@@ -226,6 +238,10 @@ class TrajectoryProblem:
             if self.rotor:
                 dG_ds = 2.0 * self.wq[:, None] * hr_diff / self.s_h                 # (pts, 4)
                 dsum = np.sum(dG_ds, axis=1)
+                if self.mean_hi is not None:
+                    # the mean xi_i^2 depends on (roll, pitch) alone (the mixing rows of u sum to 0),
+                    # with d mean / d (roll, pitch) = rotor_dx, the same as each rotor's
+                    dsum = dsum + 2.0 * self.wq * h_t / self.s_h
                 np.add.at(gx_G[:, 4], self.idx, dsum * ev.rotor_dx[:, 0])
                 np.add.at(gx_G[:, 5], self.idx, dsum * ev.rotor_dx[:, 1])
                 np.add.at(gu_G, self.slot_of_point, dG_ds @ self.rotor_du)

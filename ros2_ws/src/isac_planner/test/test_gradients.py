@@ -4,8 +4,9 @@ The beams are a fixed, simple but physical schedule (random communication beams 
 sensing covariance, power-normalised to P_max); the gain thresholds are set to the 60 % quantile
 of the gains along the rolled-out trajectory so that the sensing part of Gamma (44) is active, the
 speed bound is lowered so that the speed part is active, the rotor envelope (6-DoF) is narrowed to
-the 30-70 % quantiles of xi_i^2 so that both of its sides are active, and varsigma = 0.05 keeps the
-relaxation varsigma^epsilon O below the violations.
+the 30-70 % quantiles of xi_i^2 so that both of its sides are active (with ``tilt``, the planning
+envelope's tilt limit too, as a bound on the mean xi_i^2 at its median), and varsigma = 0.05 keeps
+the relaxation varsigma^epsilon O below the violations.
 """
 import dataclasses
 
@@ -15,7 +16,7 @@ import pytest
 from isac_common.scenario import load_scenario
 from uav_dynamics_sim.models import SixDofModel, ThreeDofModel
 
-from isac_planner.options import PenaltyOptions
+from isac_planner.options import PenaltyOptions, PlanningEnvelope
 from isac_planner.trajectory import TrajectoryProblem
 
 
@@ -30,7 +31,7 @@ def _beams(scn, rng):
     return [(W[p], G[p]) for p in range(P)]
 
 
-def _problem(scheme, seed):
+def _problem(scheme, seed, tilt=False):
     rng = np.random.default_rng(seed)
     scn = load_scenario('quick')
     beams = _beams(scn, rng)
@@ -54,12 +55,17 @@ def _problem(scheme, seed):
         model = SixDofModel(dataclasses.replace(
             vp, max_thrust_to_weight=max(1.01, float(np.quantile(s, 0.7) / vp.hover_rotor_speed_squared)),
             min_rotor_speed_squared=max(0.0, float(np.quantile(s, 0.3)))))
-    return TrajectoryProblem(scn2, model, x0, beams, K, pen, rotor_margin=1e-3), u
+    env = None
+    if tilt:
+        env = PlanningEnvelope(rotor_fraction=1.0, max_tilt_rad=1.0, rotor_hi=model.params.max_rotor_speed_squared,
+                               mean_rotor_hi=float(np.median(np.mean(s, axis=1))), chi_hi=model.params.chi_max)
+    return TrajectoryProblem(scn2, model, x0, beams, K, pen, rotor_margin=1e-3, envelope=env), u
 
 
-@pytest.mark.parametrize('scheme,seed', [('P1', 3), ('P1', 4), ('P2', 5), ('P2', 6)])
-def test_penalised_gradient_matches_central_fd(scheme, seed):
-    prob, u = _problem(scheme, seed)
+@pytest.mark.parametrize('scheme,seed,tilt', [('P1', 3, False), ('P1', 4, False), ('P2', 5, False),
+                                               ('P2', 6, False), ('P2', 7, True)])
+def test_penalised_gradient_matches_central_fd(scheme, seed, tilt):
+    prob, u = _problem(scheme, seed, tilt)
     vs, mu = 0.05, 100.0
     f, gu, gvs, t = prob.penalized(u, vs, mu)
     # every penalty term active (the rotor envelope too, for the 6-DoF model)
@@ -68,6 +74,9 @@ def test_penalised_gradient_matches_central_fd(scheme, seed):
         assert t['Gamma_rotor'] > 0
         s = prob.evaluate(u).rotor_sq
         assert np.any(s > prob.s_hi) and np.any(s < prob.s_lo)
+        if tilt:       # the planning tilt limit is active on part of the grid
+            m = np.mean(s, axis=1)
+            assert prob.mean_hi is not None and np.any(m > prob.mean_hi) and np.any(m < prob.mean_hi)
     w = vs ** -prob.penalty.kappa
     assert w * t['Gamma'] > 1e-3 * abs(t['Q'])
     rng = np.random.default_rng(seed + 100)
