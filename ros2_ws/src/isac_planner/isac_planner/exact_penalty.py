@@ -338,10 +338,12 @@ def solve_trajectory(prob: TrajectoryProblem, u0: np.ndarray, opts: PlannerOptio
         total_it += nit
         rounds += 1
         r_after = prob.evaluate(u, sensitivities=False).avg_rate
-        # Early exit from the mu loop (our addition): the plan already passes the acceptance test and
+        # Early exit from the mu loop (our addition): the plan already passes the acceptance test, is
+        # inside the planning envelope (the relaxation varsigma^epsilon O of (44) lets it out by up to
+        # 1e-2 xi_h^2 at varsigma = 0.1: measured 0.2 deg above the tilt limit on the quick P2 plan) and
         # the round changed R_ave by less than penalty_rate_tol (relative): more rounds only shrink varsigma.
         settled = (rounds >= 2 and abs(r_after - r_before) <= opts.penalty_rate_tol * max(abs(r_after), 1e-12)
-                   and check_plan(prob, u, opts, scaler, slot_info).ok)
+                   and prob.envelope_excess(u) <= 0.0 and check_plan(prob, u, opts, scaler, slot_info).ok)
         if (not settled and vs > pen.varsigma_min and mu < pen.mu_max
                 and rounds < pen.max_penalty_rounds):                                       # step 2
             mu *= pen.mu_growth                                                            # step 3

@@ -279,6 +279,21 @@ class TrajectoryProblem:
         return -ev.avg_rate, adjoint_gradient(ev.ro.A_k, ev.ro.B_k, ev.ro.slot_of_step, gx, self.P)
 
     # ------------------------------------------------------------------ constraint checks
+    def envelope_excess(self, controls: np.ndarray) -> float:
+        """Largest excess of xi_i^2 (each rotor) and of their mean (the tilt limit) over the planning
+        envelope's bounds (not shrunk by rotor_margin) on the slot grids, in hover units xi_h^2;
+        0 inside it, for a 3-DoF model (its planning box is a bound of the NLP) or where the envelope
+        is the physical one (the acceptance test's to check)."""
+        if not self.rotor or self.envelope is None:
+            return 0.0
+        rsq = self.evaluate_values(controls).rotor_sq
+        ex = -np.inf
+        if self.envelope.rotor_hi < self.model.params.max_rotor_speed_squared:
+            ex = float(np.max(rsq) - self.envelope.rotor_hi)
+        if self.mean_hi is not None:
+            ex = max(ex, float(np.max(np.mean(rsq, axis=1)) - self.envelope.mean_rotor_hi))
+        return max(0.0, ex / self.s_h)
+
     def violation_summary(self, ev: Evaluation) -> dict:
         """Worst relative gain shortfall, speed excess, rotor-envelope excess (hover units, against
         the untightened bounds), terminal error over the whole grid."""
