@@ -59,13 +59,18 @@ def test_node_parameters_are_the_settings_defaults():
 
 def test_planner_options_from_the_node_parameters():
     node = {'max_outer_iterations': 3, 'rel_gain_tol': 0.01, 'abs_gain_tol': 0.0, 'sqp_maxiter': 20,
-            'beam_position': 'start', 'workers': 4, 'gain_margin': 0.12}
+            'beam_position': 'start', 'workers': 4, 'gain_margin': 0.12, 'plan_rotor_fraction': 0.9,
+            'plan_max_tilt_deg': 40.0}
     o = PlannerOptions.from_params(node.__getitem__)
     assert (o.max_outer_iterations, o.rel_gain_tol, o.abs_gain_tol, o.sqp_maxiter, o.beam_position,
-            o.beamform_workers, o.gain_margin) == (3, 0.01, None, 20, 'start', 4, 0.12)   # abs_gain_tol 0: off
+            o.beamform_workers, o.gain_margin, o.plan_rotor_fraction, o.plan_max_tilt_deg) == (
+        3, 0.01, None, 20, 'start', 4, 0.12, 0.9, 40.0)   # abs_gain_tol 0: off
     assert PlannerOptions.from_params({**node, 'abs_gain_tol': 0.5}.__getitem__).abs_gain_tol == 0.5
     assert o.replace(max_outer_iterations=6, rel_gain_tol=1e-3, sqp_maxiter=60, beam_position='slot',
-                     beamform_workers=2, gain_margin=2e-3) == PlannerOptions()   # the rest: the defaults
+                     beamform_workers=2, gain_margin=2e-3, plan_rotor_fraction=0.8,
+                     plan_max_tilt_deg=50.0) == PlannerOptions()   # the rest: the defaults
+    with pytest.raises(ValueError, match='plan_rotor_fraction'):     # bad headroom: one line
+        PlannerOptions.from_params({**node, 'plan_rotor_fraction': 1.5}.__getitem__)
 
 
 def test_progress_as_the_node_reports_and_logs_it():
