@@ -7,6 +7,8 @@ import yaml
 
 from mission_run import fast_params, last_message, run_isac  # noqa: E402
 
+FLIGHT_VIOLATIONS = 3   # isac mission's exit code when the flight misses a bound (docs/CLI.md)
+
 
 def unreachable_goal_scenario(tmp_path):
     """The quick scenario cut to 3 s (3 slots): p_F is 100 m away and the 3-DoF start flies
@@ -40,12 +42,15 @@ def test_infeasible_plan_fails_the_mission_with_its_reason(tmp_path):
 
 
 def test_fly_infeasible_flies_and_marks_the_plan(tmp_path):
-    """--fly-infeasible flies the same plan to the end (exit 0) and metrics.json says it was infeasible."""
+    """--fly-infeasible flies the same plan to the end and metrics.json says it was infeasible; the
+    flight misses p_F by ~97 m, so the flight verdict ends it 'completed with violations' (exit 3),
+    never done and never FAILED."""
     out = tmp_path / 'flown'
     r = run_isac('mission', '--scenario', unreachable_goal_scenario(tmp_path), '--scheme', 'P1',
                  '--params', fast_params(tmp_path), '--out', str(out), '--fly-infeasible')
-    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert r.returncode == FLIGHT_VIOLATIONS, r.stdout[-3000:] + r.stderr[-3000:]
     assert '--fly-infeasible' in r.stdout and 'flight complete' in r.stdout
+    assert 'completed with violations: final position error' in r.stdout
     assert not (out / 'FAILED').exists()
     metrics = json.loads((out / 'metrics.json').read_text())
     assert metrics['plan_feasible'] is False

@@ -84,60 +84,57 @@ def summary(rows: list[dict]) -> list[dict]:
 
 
 def plot_box(rows: list[dict], path: Path) -> None:
-    import matplotlib
-    matplotlib.use('Agg')
+    """Box plots of the PANELS metrics per configuration (the figures' one style, two columns wide)."""
     import matplotlib.pyplot as plt
+    from isac_bringup.figstyle import PALETTE, TWO_COLUMN_W, save, style, suptitle
     ok = flown(rows)
     n_prof = len({r['disturbance'] for r in rows})
     groups = sorted({group_label(r, n_prof) for r in ok})
-    fig, axes = plt.subplots(1, len(PANELS), figsize=(4.2 * len(PANELS), 4.2))
-    for ax, (key, label) in zip(axes, PANELS):
-        data = [[r[key] for r in ok if group_label(r, n_prof) == g and r[key] is not None] for g in groups]
-        keep = [(g, d) for g, d in zip(groups, data) if d]
-        if keep:
-            ax.boxplot([d for _, d in keep], showmeans=True)
-            ax.set_xticks(range(1, len(keep) + 1), [g for g, _ in keep], rotation=30, ha='right', fontsize=8)
-            # cells that missed their flight bounds, marked on their box
-            bad = [(i + 1, r[key]) for i, (g, _) in enumerate(keep) for r in violated(ok)
-                   if group_label(r, n_prof) == g and r[key] is not None]
-            if bad:
-                ax.plot(*zip(*bad), 'x', color='#d62728', ms=8, mew=1.8, linestyle='none',
-                        label='completed with violations')
-                ax.legend(fontsize=7, loc='best')
-        ax.set_title(label, fontsize=9)
-        ax.grid(alpha=0.3)
-    seeds = len({r['seed'] for r in rows})
-    fig.suptitle(f'Monte-Carlo over {seeds} disturbance seeds ({", ".join(sorted({r["disturbance"] for r in rows}))})')
-    fig.tight_layout()
-    from isac_bringup.plots import save
-    save(fig, path)   # PNG + PDF + SVG
+    with style():
+        fig, axes = plt.subplots(1, len(PANELS), figsize=(TWO_COLUMN_W, 2.6))
+        for ax, (key, label) in zip(axes, PANELS):
+            data = [[r[key] for r in ok if group_label(r, n_prof) == g and r[key] is not None] for g in groups]
+            keep = [(g, d) for g, d in zip(groups, data) if d]
+            if keep:
+                ax.boxplot([d for _, d in keep], showmeans=True)
+                ax.set_xticks(range(1, len(keep) + 1), [g for g, _ in keep], rotation=30, ha='right')
+                # cells that missed their flight bounds, marked on their box
+                bad = [(i + 1, r[key]) for i, (g, _) in enumerate(keep) for r in violated(ok)
+                       if group_label(r, n_prof) == g and r[key] is not None]
+                if bad:
+                    ax.plot(*zip(*bad), 'x', color=PALETTE['vermillion'], ms=6, mew=1.5, linestyle='none',
+                            label='completed with violations')
+                    ax.legend(loc='best')
+            ax.set_ylabel(label)   # the panel's quantity is its axis label: it stays under the paper style
+        seeds = len({r['seed'] for r in rows})
+        suptitle(fig, f'Monte-Carlo over {seeds} disturbance seeds '
+                      f'({", ".join(sorted({r["disturbance"] for r in rows}))})')
+        save(fig, path)   # PNG + PDF + SVG
 
 
 def plot_scatter(rows: list[dict], path: Path) -> None:
-    import matplotlib
-    matplotlib.use('Agg')
+    """Rate against time below threshold, one point per cell (the figures' one style, one column)."""
     import matplotlib.pyplot as plt
+    from isac_bringup.figstyle import COLUMN_W, PALETTE, save, set_title, style
     ok = [r for r in flown(rows) if r['actual_avg_rate'] is not None and r['time_below_threshold_s'] is not None]
     n_prof = len({r['disturbance'] for r in rows})
-    fig, ax = plt.subplots(figsize=(7, 4.8))
-    from isac_bringup.plots import PALETTE
     colours, markers = list(PALETTE.values())[1:], 'osD^vPX*'   # colour-blind safe, and a marker each
-    for n, g in enumerate(sorted({group_label(r, n_prof) for r in ok})):
-        rs = [r for r in ok if group_label(r, n_prof) == g]
-        ax.scatter([r['time_below_threshold_s'] for r in rs], [r['actual_avg_rate'] for r in rs], label=g,
-                   alpha=0.75, s=28, color=colours[n % len(colours)], marker=markers[n % len(markers)])
-    bad = violated(ok)
-    if bad:   # ringed: flown, but a bound of the flight verdict missed
-        ax.scatter([r['time_below_threshold_s'] for r in bad], [r['actual_avg_rate'] for r in bad], s=110,
-                   facecolors='none', edgecolors='#d62728', linewidths=1.5, label='completed with violations')
-    ax.set_xlabel('time below the sensing threshold [s]')
-    ax.set_ylabel('actual average weighted sum rate [bits/s/Hz]')
-    ax.set_title('Rate vs time below threshold, one point per seed')
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    from isac_bringup.plots import save
-    save(fig, path)   # PNG + PDF + SVG
+    with style():
+        fig, ax = plt.subplots(figsize=(COLUMN_W, 2.8))
+        for n, g in enumerate(sorted({group_label(r, n_prof) for r in ok})):
+            rs = [r for r in ok if group_label(r, n_prof) == g]
+            ax.scatter([r['time_below_threshold_s'] for r in rs], [r['actual_avg_rate'] for r in rs], label=g,
+                       alpha=0.75, s=14, color=colours[n % len(colours)], marker=markers[n % len(markers)])
+        bad = violated(ok)
+        if bad:   # ringed: flown, but a bound of the flight verdict missed
+            ax.scatter([r['time_below_threshold_s'] for r in bad], [r['actual_avg_rate'] for r in bad], s=60,
+                       facecolors='none', edgecolors=PALETTE['vermillion'], linewidths=1.2,
+                       label='completed with violations')
+        ax.set_xlabel('time below the sensing threshold [s]')
+        ax.set_ylabel('actual $R_{ave}$ [bits/s/Hz]')
+        set_title(ax, 'Rate vs time below threshold, one point per seed')
+        ax.legend()
+        save(fig, path)   # PNG + PDF + SVG
 
 
 def _fmt(s: Optional[dict]) -> str:
