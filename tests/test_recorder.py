@@ -348,8 +348,13 @@ def test_other_node_crash_and_parent_death_still_close_the_bag(graph, test_node,
     before = on_disk()
     after_crash = test_node.publisher(CommRates, '/isac/comm/rates', 10)
     wait_matched(after_crash)
-    after_crash.publish(CommRates(weighted_sum_rate=-1.0, slot=999_999))
-    _wait_until(lambda: on_disk() > before, 15, 'the recorder recorded nothing after the talker crashed')
+
+    def sent_and_on_disk() -> bool:
+        # published again on every poll: one sample may be lost to discovery of the new publisher
+        # on a loaded machine; what is tested is that the recorder still records after the crash
+        after_crash.publish(CommRates(weighted_sum_rate=-1.0, slot=999_999))
+        return on_disk() > before
+    _wait_until(sent_and_on_disk, 30, 'the recorder recorded nothing after the talker crashed')
     test_node.node.destroy_publisher(after_crash)
     # the recorder process: the shell's child (`isac run` execs the node)
     kids = subprocess.run(['pgrep', '-P', str(parent.popen.pid)], capture_output=True, text=True).stdout.split()
