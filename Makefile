@@ -1,6 +1,6 @@
 # The two commands: `make mission` (plan, fly and record the paper's P2 mission) and
 # `make test` (the whole suite). Both bootstrap through `make setup` (idempotent).
-.PHONY: setup mission test test-cluster bench clean paper sweep ci-fresh
+.PHONY: setup mission test test-cluster bench soak clean paper sweep ci-fresh
 
 setup:
 	@tools/bootstrap.sh
@@ -27,6 +27,13 @@ ci-fresh:
 
 bench: setup
 	./isac exec python bench/run_all.py
+
+# Back-to-back quick missions for SOAK_MINUTES beside a long-lived beamformer and Dask worker:
+# growth of RSS, fds, threads per mission, leftovers, every bag decoded (docs/BENCHMARKS.md "Soak").
+SOAK_MINUTES ?= 60
+SOAK_OUT ?= out/soak-$(shell date +%Y%m%d-%H%M%S)
+soak: setup
+	./isac exec python bench/soak.py --minutes $(SOAK_MINUTES) --out $(SOAK_OUT)
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log .venv .venv-lock
