@@ -371,7 +371,8 @@ def parse_args(argv: list[str]) -> Any:
     ap = ArgumentParser(prog='soak', description=__doc__.split('\n\n')[0])
     ap.add_argument('--minutes', type=float, default=60.0, help='start missions for this long [min]')
     ap.add_argument('--out', required=True, help='output directory (new or empty)')
-    ap.add_argument('--warmup', type=int, default=1, help='mission boundaries left out of the slopes')
+    ap.add_argument('--warmup', type=int, default=len(CYCLE),
+                    help='mission boundaries left out of the slopes (one-off allocations of the first cycle)')
     ap.add_argument('--request-interval', type=float, default=2.0, help='pause between beamformer requests [s]')
     ap.add_argument('--task-interval', type=float, default=2.0, help='pause between Dask tasks [s]')
     ap.add_argument('--mission-timeout', type=float, default=900.0, help='--timeout of each mission [s]')
@@ -390,6 +391,7 @@ def parse_args(argv: list[str]) -> Any:
 def main(argv: Optional[list[str]] = None) -> int:
     a = parse_args(sys.argv[1:] if argv is None else argv)
     base = Path(a.out).resolve()
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')   # as the tests and cells: no LAN traffic
     (base / 'missions').mkdir(parents=True, exist_ok=True)
     params = base / 'cheap.yaml'
     params.write_text(yaml.safe_dump(CHEAP_PARAMS))
