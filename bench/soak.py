@@ -111,7 +111,7 @@ def unheld_segments(names: set[str]) -> list[str]:
 def shm_port_domain(group: str) -> Optional[int]:
     """ROS domain of a Fast DDS port segment (fastdds_portN, N = 7400 + 250 domain + offset), else None."""
     m = re.fullmatch(r'fast(?:dds|rtps)_port(\d+)', group)
-    return (int(m.group(1)) - 7400) // 250 if m else None
+    return (int(m.group(1)) - 7400) // 250 if m and int(m.group(1)) >= 7400 else None
 
 
 def domain_held(domain: int) -> bool:

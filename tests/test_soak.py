@@ -64,6 +64,7 @@ def test_unheld_segments_sees_a_released_lock(tmp_path):
             f.unlink(missing_ok=True)
     assert soak.shm_group('sem.fastdds_port7663_mutex') == 'fastdds_port7663'
     assert soak.shm_port_domain('fastdds_port7663') == 1 and soak.shm_port_domain(name) is None
+    assert soak.shm_port_domain('fastdds_port7014') is None   # below domain 0's ports
 
 
 def test_domain_held_follows_the_reservation():
