@@ -261,7 +261,7 @@ def dask_serve(client: Any, stats: dict, stop: threading.Event, interval: float)
 
 # -- missions ------------------------------------------------------------------------------------
 def run_mission(index: int, kind: str, options: list[str], action: Optional[str], base: Path,
-                params: Path, timeout: float) -> dict[str, Any]:
+                params: Path, timeout: float, kill: str = 'alternate') -> dict[str, Any]:
     """One `isac mission` (quick scenario, --domain auto, own TMPDIR), with its mid-flight action;
     returns what happened and the leftovers right after it exited."""
     out = base / f'{index:03d}-{kind}'
@@ -274,7 +274,9 @@ def run_mission(index: int, kind: str, options: list[str], action: Optional[str]
            '--domain', 'auto', '--no-analysis', '--timeout', str(timeout), *options]
     log = base / f'{index:03d}-{kind}.log'
     t0 = time.monotonic()
-    target = KILL_TARGETS[(index // len(CYCLE)) % len(KILL_TARGETS)] if action == 'kill' else None
+    target = None
+    if action == 'kill':
+        target = KILL_TARGETS[(index // len(CYCLE)) % len(KILL_TARGETS)] if kill == 'alternate' else kill
     acted = ''
     with open(log, 'w') as fh:
         proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=dict(os.environ, TMPDIR=str(tmp)))
@@ -302,8 +304,11 @@ def run_mission(index: int, kind: str, options: list[str], action: Optional[str]
     text = log.read_text(errors='replace')
     m = re.search(r'^\[mission\] ROS domain (\d+) ', text, re.M)
     domain = int(m.group(1)) if m else None
-    new_shm = shm_entries() - shm_before
-    left_shm = unheld_segments(new_shm)
+    # the leftovers first, right after the exit (the bag check takes seconds)
+    left_shm = unheld_segments(shm_entries() - shm_before)
+    left = {'left_shm': len(left_shm), 'left_shm_in_domain': sum(shm_port_domain(g) == domain for g in left_shm),
+            'left_shm_names': left_shm[:20], 'left_domain_reservation': bool(domain is not None and domain_held(domain)),
+            'left_tmp': len(os.listdir(tmp)), 'orphans': len(pids_mentioning(str(out)))}
     failed = (out / 'FAILED').read_text().strip() if (out / 'FAILED').exists() else ''
     expected = next(c[3] for c in CYCLE if c[0] == kind)
     why = ''
@@ -311,15 +316,13 @@ def run_mission(index: int, kind: str, options: list[str], action: Optional[str]
         why = f'exit {code}, expected {expected}'
     elif action == 'kill' and f'process {target} died' not in failed:
         why = f'FAILED does not name the killed {target}: {failed!r}'
+    elif action == 'sigint' and 'interrupted by SIGINT' not in failed:
+        why = f'FAILED does not say the SIGINT: {failed!r}'
     elif action and not acted:
         why = 'the flight ended before the mid-flight action'
     return {'index': index, 'kind': kind, 'exit_code': code, 'as_expected': not why, 'why': why, 'action': acted,
             'wall_s': round(wall, 1), 'domain': domain, 'failed': failed.splitlines()[0] if failed else '',
-            **{f'bag_{k}': v for k, v in check_bag(out / 'bag').items()},
-            'left_shm': len(left_shm), 'left_shm_in_domain': sum(shm_port_domain(g) == domain for g in left_shm),
-            'left_shm_names': left_shm[:20],
-            'left_domain_reservation': bool(domain is not None and domain_held(domain)),
-            'left_tmp': len(os.listdir(tmp)), 'orphans': len(pids_mentioning(str(out)))}
+            **left, **{f'bag_{k}': v for k, v in check_bag(out / 'bag').items()}}
 
 
 def sample(boundary: int, procs: dict[str, int], client: BeamformerClient, bf_domain: int) -> dict[str, Any]:
@@ -375,6 +378,8 @@ def parse_args(argv: list[str]) -> Any:
                     help='mission boundaries left out of the slopes (one-off allocations of the first cycle)')
     ap.add_argument('--request-interval', type=float, default=2.0, help='pause between beamformer requests [s]')
     ap.add_argument('--task-interval', type=float, default=2.0, help='pause between Dask tasks [s]')
+    ap.add_argument('--kill', choices=('alternate', *KILL_TARGETS), default='alternate',
+                    help='the node SIGKILLed in the killed mission (alternate: the plant, then the beamformer, ...)')
     ap.add_argument('--mission-timeout', type=float, default=900.0, help='--timeout of each mission [s]')
     a = ap.parse_args(argv)
     for name in ('minutes', 'request_interval', 'task_interval', 'mission_timeout'):
@@ -431,7 +436,7 @@ def main(argv: Optional[list[str]] = None) -> int:
         index = 0
         while time.monotonic() < end:
             kind, options, action, _ = CYCLE[index % len(CYCLE)]
-            m = run_mission(index, kind, options, action, base / 'missions', params, a.mission_timeout)
+            m = run_mission(index, kind, options, action, base / 'missions', params, a.mission_timeout, a.kill)
             missions.append(m)
             if beamformer.poll() is not None:
                 raise RuntimeError(f'the beamformer exited ({beamformer.returncode}) during mission {index}')
