@@ -17,6 +17,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/CommRates.msg"
   "msg/ControlInput.msg"
   "msg/FlightStatus.msg"
+  "msg/DisturbanceEstimate.msg"
   "srv/SolveBeamforming.srv"
   DEPENDENCIES std_msgs geometry_msgs
 )

@@ -28,6 +28,10 @@ planner:
     replan_deadline_margin_s: 0.05  # publish a replan only this long (plan time) before its boundary, else drop
     replan_extra_delay_s: 0.0     # TEST PARAMETER: a replan held until this much plan time has passed (forces late ones)
     replan_delay_attempt: 0       # TEST PARAMETER: ... only to the n-th replan attempt (0: every replan)
+    observer_publish_every: 10    # /uav/disturbance_estimate every n-th odometry sample (10 Hz; 0: never)
+    observer_force_rate_std_n: 6.0  # disturbance observer: random-walk intensity of the force [N/sqrt(s)]
+    observer_velocity_std_mps: 0.25  # ... odometry velocity noise std [m/s] (the gale's)
+    observer_accel_std_mps2: 0.05   # ... white model error of the vehicle's own acceleration [m/s^2]
 isac_beamformer:
   ros__parameters:
     beam_mode: planned            # planned (the paper) or online (re-solved at the measured position)

@@ -23,6 +23,7 @@ CLOCK = '/clock'
 ODOMETRY = '/uav/odometry'
 CONTROL = '/uav/control'
 FLIGHT_STATUS = '/uav/flight_status'
+DISTURBANCE_ESTIMATE = '/uav/disturbance_estimate'
 BEAMFORMING = '/isac/beamforming'
 BEAM_PATTERN_GAIN = '/isac/sensing/beam_pattern_gain'
 COMM_RATES = '/isac/comm/rates'
@@ -65,6 +66,7 @@ MISSION_TOPICS: tuple[Topic, ...] = (
     Topic(ODOMETRY, 'nav_msgs/msg/Odometry', RELIABLE),
     Topic(CONTROL, 'isac_msgs/msg/ControlInput', RELIABLE),
     Topic(FLIGHT_STATUS, 'isac_msgs/msg/FlightStatus', LATCHED),
+    Topic(DISTURBANCE_ESTIMATE, 'isac_msgs/msg/DisturbanceEstimate', RELIABLE),
     Topic(BEAMFORMING, 'isac_msgs/msg/SlotBeamforming', RELIABLE),
     Topic(BEAM_PATTERN_GAIN, 'isac_msgs/msg/BeamPatternGain', RELIABLE),
     Topic(COMM_RATES, 'isac_msgs/msg/CommRates', RELIABLE),

@@ -24,7 +24,8 @@ import numpy as np
 from .errors import InputError
 from .limits import DEFAULT_LIMITS, LimitError, Limits
 
-__all__ = ['MessageError', 'DropLog', 'DROPPED', 'finite', 'odometry_position', 'slot_beams',
+__all__ = ['MessageError', 'DropLog', 'DROPPED', 'finite', 'odometry_position', 'odometry_state',
+           'applied_control', 'slot_beams',
            'beamforming_schedule', 'solve_request', 'solve_response', 'scenario_sizes',
            'waypoints', 'control_profile', 'CONTROL_MODELS']
 
@@ -87,6 +88,31 @@ def odometry_position(msg: Any) -> tuple[float, float]:
     _stamp_ok('header.stamp', header.stamp)
     x, y, _ = _point('pose.pose.position', pose.position)
     return x, y
+
+
+def odometry_state(msg: Any) -> tuple[float, float]:
+    """:func:`odometry_position`, and the orientation and twist finite (the state (33) of a
+    disturbance observer's sample); returns (x, y)."""
+    xy = odometry_position(msg)
+    try:
+        o, tw = msg.pose.pose.orientation, msg.twist.twist
+        finite('pose.pose.orientation', (o.x, o.y, o.z, o.w))
+        finite('twist.twist', (tw.linear.x, tw.linear.y, tw.angular.x, tw.angular.y, tw.angular.z))
+    except AttributeError:
+        raise MessageError('not an odometry message', field='twist') from None
+    return xy
+
+
+def applied_control(msg: Any) -> list[float]:
+    """The (u1, u2, u3) of an isac_msgs/ControlInput of model ``6dof`` (34), all finite."""
+    try:
+        model, values = msg.model, msg.values
+    except AttributeError:
+        raise MessageError('not a control message', field='values') from None
+    if model != '6dof' or len(values) != 3:
+        raise MessageError(f'expected model 6dof with 3 values, got {model!r} with {len(values)}', field='values')
+    finite('values', list(values))
+    return [float(v) for v in values]
 
 
 def slot_beams(msg: Any, num_antennas: int | None = None, num_users: int | None = None,

@@ -1,5 +1,5 @@
 """A PlanResult as the latched plan messages, the beamformer service's request and answer, and a
-measured state from odometry (no rclpy import)."""
+measured state from odometry, the disturbance estimate (no rclpy import)."""
 from __future__ import annotations
 
 from typing import Any, Optional
@@ -147,3 +147,16 @@ def state_from_odometry(nx: int, odom: Any) -> np.ndarray:
     return state_from_measurement(nx, [p.x, p.y], [tw.linear.x, tw.linear.y],
                                   quaternion_to_euler(o.x, o.y, o.z, o.w),
                                   [tw.angular.x, tw.angular.y, tw.angular.z])
+
+
+def disturbance_estimate_msg(est: Any, stamp: Any) -> Any:
+    """isac_msgs/DisturbanceEstimate of a :class:`uav_dynamics_sim.disturbance_observer.ForceEstimate`
+    (the odometry sample's ``stamp``): the horizontal force and its 2 x 2 covariance in the x, y
+    block of the 3 x 3 one; z is not estimated (0, variance -1)."""
+    from geometry_msgs.msg import Vector3
+    from isac_msgs.msg import DisturbanceEstimate
+    f, a, c = est.force_n, est.accel_mps2, est.covariance_n2
+    cov = [float(c[0, 0]), float(c[0, 1]), 0.0, float(c[1, 0]), float(c[1, 1]), 0.0, 0.0, 0.0, -1.0]
+    m = DisturbanceEstimate(force=Vector3(x=float(f[0]), y=float(f[1]), z=0.0), force_covariance=cov,
+                            acceleration=Vector3(x=float(a[0]), y=float(a[1]), z=0.0), samples=int(est.samples))
+    return _stamped(m, stamp)

@@ -16,6 +16,13 @@ thread (:mod:`isac_planner.replan_session`: boundaries, prediction, deadline, ou
 problem :mod:`isac_planner.receding`) replans from the odometry on ``/uav/odometry`` and publishes
 each revision in time on the latched plan topics; each replan's latency and outcome is a
 PlannerStatus (phase ``replanning``).  The replan thread never blocks the executor.
+
+Disturbance estimate (every mission, replanning or not): the odometry and the applied control
+(``/uav/control``) feed the disturbance observer of the replan session
+(:mod:`uav_dynamics_sim.disturbance_observer`); every ``observer_publish_every``-th odometry sample
+its estimate (force [N] with covariance) goes out on ``/uav/disturbance_estimate``.  The planner
+owns it because it is an estimate from the *measured* state and the applied control (what the
+plant publishes, never its internal truth) and the replanner is its consumer.
 """
 from __future__ import annotations
 
@@ -38,16 +45,17 @@ from isac_common.qos import qos_for
 from isac_common.errors import InputError
 from isac_common.limits import declare_limits
 from isac_common.scenario import load_scenario
-from isac_msgs.msg import (BeamformingSchedule, ControlProfile, PlannerStatus, Scenario as ScenarioMsg,
-                           Waypoints)
+from isac_msgs.msg import (BeamformingSchedule, ControlInput, ControlProfile, DisturbanceEstimate, PlannerStatus,
+                           Scenario as ScenarioMsg, Waypoints)
 from isac_msgs.srv import SolveBeamforming
 from isac_common.node_runtime import run_node
-from isac_planner.conversions import (as_published, control_profile_msg, path_msg, progress_line,
-                                      replan_status_msg, schedule_msg, slots_from_response, solve_request,
+from isac_planner.conversions import (as_published, control_profile_msg, disturbance_estimate_msg, path_msg,
+                                      progress_line, replan_status_msg, schedule_msg, slots_from_response, solve_request,
                                       status_msg, waypoints_msg)
 from isac_planner.options import PlannerOptions
 from isac_planner.replan_session import ReplanReport, ReplanSession, ReplanSettings, check_planner_config
 from isac_planner.results import failed_progress, final_progress, retry_progress
+from uav_dynamics_sim.disturbance_observer import DEFAULTS as OBSERVER_DEFAULTS, ObserverSettings
 
 
 class BeamformerUnavailable(RuntimeError):
@@ -93,6 +101,16 @@ class PlannerNode(Node):
                         'replan_every_slots slot boundaries; P1/P2)', read_only=True))
         for name, default, text in ReplanSettings.parameters():     # replan_*: one home, replan_session
             d(name, default, ParameterDescriptor(description=text, read_only=True))
+        ob = OBSERVER_DEFAULTS
+        d('observer_publish_every', 10, ParameterDescriptor(
+            description='publish the disturbance estimate every n-th odometry sample (0: never)', read_only=True))
+        d('observer_force_rate_std_n', ob.force_rate_std_n, ParameterDescriptor(
+            description='disturbance observer: random-walk intensity of the force [N/sqrt(s)]', read_only=True))
+        d('observer_velocity_std_mps', ob.velocity_std_mps, ParameterDescriptor(
+            description='disturbance observer: odometry velocity noise std [m/s]', read_only=True))
+        d('observer_accel_std_mps2', ob.accel_std_mps2, ParameterDescriptor(
+            description="disturbance observer: white model error of the vehicle's own acceleration [m/s^2]",
+            read_only=True))
         pv = lambda name: self.get_parameter(name).value  # noqa: E731
         try:
             self.limits = declare_limits(self)
@@ -101,6 +119,12 @@ class PlannerNode(Node):
             settings = ReplanSettings.from_params(pv)
             check_planner_config(pv('scheme'), self.replan_mode, settings)
             self.options().envelope(self.scenario.vehicle_params())      # bad headroom: refused at start
+            observer = ObserverSettings(force_rate_std_n=float(pv('observer_force_rate_std_n')),
+                                        velocity_std_mps=float(pv('observer_velocity_std_mps')),
+                                        accel_std_mps2=float(pv('observer_accel_std_mps2')))
+            self.observer_every = int(pv('observer_publish_every'))
+            if self.observer_every < 0:
+                raise ValueError('observer_publish_every must be >= 0')
         except (InputError, ValueError) as exc:
             raise SystemExit(f'planner: {exc}')
         self.group = ReentrantCallbackGroup()
@@ -111,7 +135,8 @@ class PlannerNode(Node):
         self.schedule_pub = pub(BeamformingSchedule, topics.PLAN_BEAMFORMING)
         self.client = self.create_client(SolveBeamforming, topics.SOLVE_BEAMFORMING, callback_group=self.group)
         self.create_service(Trigger, '~/plan', self.on_plan_request, callback_group=self.group)
-        self.replan = ReplanSession(self.scenario, settings, self.options)
+        self.replan = ReplanSession(self.scenario, settings, self.options, observer)
+        self.estimate_pub = pub(DisturbanceEstimate, topics.DISTURBANCE_ESTIMATE)
         self.drops = validation.DropLog(self.get_logger())     # bad messages: logged once a topic, dropped
         # PlannerStatus headers on sim time (docs/CONTRACTS.md): the latest /clock; before the plant's
         # clock starts, the clock's start (sim time SIM_TIME_OFFSET_S = plan time 0: planning precedes t = 0)
@@ -122,11 +147,14 @@ class PlannerNode(Node):
         self.sim_stamp = Time(sec=start // 1_000_000_000, nanosec=start % 1_000_000_000)
         self.create_subscription(Clock, topics.CLOCK, self.on_clock, qos_for(topics.CLOCK))
         self.replan_thread: Optional[threading.Thread] = None
-        if self.replan_mode == 'receding':
-            from nav_msgs.msg import Odometry
-            from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-            self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, qos_for(topics.ODOMETRY),
-                                     callback_group=MutuallyExclusiveCallbackGroup())
+        # odometry + applied control: the disturbance observer (always) and the replan session
+        from nav_msgs.msg import Odometry
+        from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+        flight = MutuallyExclusiveCallbackGroup()     # one at a time: the observer's samples in order
+        self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, qos_for(topics.ODOMETRY),
+                                 callback_group=flight)
+        self.create_subscription(ControlInput, topics.CONTROL, self.on_control, qos_for(topics.CONTROL),
+                                 callback_group=flight)
         # The planning run in progress (None: idle).  It ends when the run publishes its last
         # status, not when its thread ends: a client that sees 'failed' or 'done' and asks again at
         # once is not told 'already planning'.  Only the run itself clears it (end_planning).
@@ -152,9 +180,20 @@ class PlannerNode(Node):
     # -- receding-horizon replanning (replan_session) -------------------------------------------
     def on_odometry(self, msg: Any) -> None:
         from isac_common.simtime import plan_time
-        if self.drops.admit(topics.ODOMETRY, validation.odometry_position, msg) is validation.DROPPED:
+        if self.drops.admit(topics.ODOMETRY, validation.odometry_state, msg) is validation.DROPPED:
             return
+        before = self.replan.observer.samples
         self.replan.observe(msg, plan_time(msg.header.stamp))
+        n = self.replan.observer.samples
+        if self.observer_every and n != before and n % self.observer_every == 0:
+            est = self.replan.force_estimate()
+            if est is not None:
+                self.estimate_pub.publish(disturbance_estimate_msg(est, msg.header.stamp))
+
+    def on_control(self, msg: Any) -> None:
+        u = self.drops.admit(topics.CONTROL, validation.applied_control, msg)
+        if u is not validation.DROPPED:
+            self.replan.observe_control(u)
 
     def start_replanning(self, res: Any) -> None:
         self.replan.begin(res)

@@ -20,8 +20,8 @@ plan in force) solves the *window problem* on the H_w = min(H, P - f) slots f ..
   (``terminal_tol_m``) as it does (38e).
 
 Disturbance (beyond the paper): the window's model may carry a constant external horizontal
-acceleration a_ext (``external_accel``; the wind force / mass estimated from the odometry by
-:func:`estimate_external_accel`), on the translational rows of (13) / (36)
+acceleration a_ext (``external_accel``; the wind force / mass estimated from the odometry by the
+disturbance observer, :mod:`uav_dynamics_sim.disturbance_observer`), on the translational rows of (13) / (36)
 (``uav_dynamics_sim._equations.P_AX_EXT``): the window plan then knows the wind it flies in.  The
 plan in force's controls are first carried over to it (:func:`compensate_controls`, 3-DoF: the
 same acceleration of (13) under the new a_ext), so the warm start and the tail fly the same path
@@ -59,7 +59,7 @@ from .options import PenaltyOptions, PlannerOptions
 from .trajectory import TrajectoryProblem
 
 __all__ = ['PlanInForce', 'WindowProblem', 'WindowResult', 'TailTracker', 'initial_plan_in_force', 'predict_state',
-           'predict_tracking', 'estimate_external_accel', 'compensate_controls', 'tail_tracker', 'window_problem',
+           'predict_tracking', 'predict_boundary', 'compensate_controls', 'tail_tracker', 'window_problem',
            'window_options', 'replan_window', 'revision_result']
 
 
@@ -151,25 +151,24 @@ def predict_tracking(model: Any, plan: PlanInForce, x_meas: np.ndarray, t_meas: 
     return at(t_target) + err
 
 
-def estimate_external_accel(t: np.ndarray, states: np.ndarray, params: Any) -> Optional[np.ndarray]:
-    """The constant external horizontal acceleration a_ext (x, y) [m/s^2] that explains measured
-    6-DoF states (33) ``states`` (N, 10) at times ``t`` (N,): the velocity change over the span
-    minus what the vehicle's own translational rows of (36) give along it (lift at the measured
-    attitude, drag at the measured velocity; trapezoid rule on the samples), per second,
-
-        a_ext = (v(t_N) - v(t_1) - int h_v(x(t)) dt) / (t_N - t_1).
-
-    The integral form differentiates nothing (the noise of one velocity sample enters divided by
-    the span).  None with fewer than 2 samples or a span of zero."""
-    from uav_dynamics_sim.models import SixDofModel
-    t = np.asarray(t, dtype=float).reshape(-1)
-    x = np.asarray(states, dtype=float)
-    if len(t) < 2 or not t[-1] > t[0]:
-        return None
-    own = SixDofModel(params).f(x, np.zeros((len(t), 3)))[:, 2:4]   # translational rows: u-free
-    integral = np.sum(0.5 * (own[1:] + own[:-1]) * np.diff(t)[:, None], axis=0)
-    a = (x[-1, 2:4] - x[0, 2:4] - integral) / (t[-1] - t[0])
-    return a if np.all(np.isfinite(a)) else None
+def predict_boundary(model: Any, plan: PlanInForce, x_meas: np.ndarray, t_meas: float, t_target: float,
+                     Ts: float, K: int, prediction: str = 'tracking', dt: float = 0.01,
+                     external_accel: Optional[np.ndarray] = None) -> np.ndarray:
+    """The state predicted at the next slot boundary ``t_target`` from the measurement ``x_meas``
+    at ``t_meas``: ``prediction`` 'tracking' (:func:`predict_tracking`: no dynamics integrated, the
+    present tracking error held) or 'model' (:func:`predict_state`: the model rolled out with the
+    plan in force's control of the slot held, no feedback).  The model rollout carries the
+    estimated external acceleration ``external_accel`` (the disturbance observer's force / mass,
+    x, y [m/s^2]) when given, else the one the plan in force was planned with: the plan's controls
+    are the vehicle's own (a revision's feed-forward is p'' - a_ext, :func:`revision_result`), the
+    wind adds what is estimated now."""
+    if prediction == 'model':
+        m = model.with_external_accel(external_accel) if external_accel is not None else plan.model_of(model)
+        slot = int(np.floor(t_target / Ts + 1e-9)) - 1
+        return predict_state(m, x_meas, plan.slot_controls(slot), t_target - t_meas, dt)
+    if prediction != 'tracking':
+        raise ValueError(f"prediction must be 'tracking' or 'model', not {prediction!r}")
+    return predict_tracking(model, plan, x_meas, t_meas, t_target, Ts, K)
 
 
 def compensate_controls(model: Any, controls: np.ndarray, a_from: Optional[np.ndarray],

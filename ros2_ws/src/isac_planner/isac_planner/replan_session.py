@@ -11,12 +11,18 @@ tracking error, or 'model', the model rolled out from the measurement), the wind
 tau_{s+1}.  A late replan is dropped (the plan in force stays) and counted, as is a failed one.
 No replan once fewer than ``min_window_slots`` slots would remain after the boundary.
 
-Disturbance (``disturbance``): 'estimate' keeps the odometry of the last slot and gives the window
-problem the constant external acceleration that explains it
-(:func:`isac_planner.receding.estimate_external_accel`: the wind force / mass), so the window plan
-and its feed-forward counter the wind; 'none' plans with the nominal model; 'auto' (default) is
-'estimate' for P1 and 'none' for P2 (a 6-DoF control profile carries no external force, so the
-plant's reference -- its rollout of the profile -- would not be the planned path).
+Disturbance: the session owns the mission's disturbance observer
+(:class:`uav_dynamics_sim.disturbance_observer.DisturbanceObserver`, fed every odometry sample and
+the latest applied control; the planner node publishes its estimate on
+``/uav/disturbance_estimate``).  It lives here, in the planner, because its input is the *measured*
+state and the applied control -- what the plant publishes -- not the plant's internal truth, and
+its one consumer is the replanner.  ``disturbance``: 'estimate' gives the window problem the
+estimated force / mass as a constant external acceleration, so the window plan and its
+feed-forward counter the wind; 'none' plans with the nominal model; 'auto' (default) is 'estimate'
+for P1 and 'none' for P2 (a 6-DoF control profile carries no external force, so the plant's
+reference -- its rollout of the profile -- would not be the planned path).  The prediction of the
+next boundary state (``prediction`` 'model') integrates the dynamics with the estimated force
+unless ``disturbance`` is 'none' (P2 'auto' included: the prediction is the planner's own).
 """
 from __future__ import annotations
 
@@ -24,7 +30,6 @@ import math
 import threading
 import time
 import traceback
-from collections import deque
 from dataclasses import dataclass, field, fields
 from typing import Any, Callable, Optional
 
@@ -62,10 +67,11 @@ class ReplanSettings:
     deadline_margin_s: float = _param(0.05, 'a replan is published only if the vehicle is at least this long '
                                             '(plan time) before the boundary it is for; else dropped and counted '
                                             'late')
-    disturbance: str = _param('auto', 'external force in the window model: estimate (the constant acceleration '
-                                      "that explains the last slot's odometry: the window plan and its "
-                                      'feed-forward counter the wind), none (the nominal model), auto (estimate '
-                                      'for P1, none for P2: a 6-DoF profile carries no external force)')
+    disturbance: str = _param('auto', 'external force in the window model: estimate (the disturbance '
+                                      "observer's force / mass: the window plan and its feed-forward counter "
+                                      'the wind), none (the nominal model), auto (estimate for P1, none for P2: '
+                                      'a 6-DoF profile carries no external force); the model prediction of the '
+                                      'next boundary uses the estimate unless none')
     extra_delay_s: float = _param(0.0, 'TEST PARAMETER: hold a replan before its deadline check until the '
                                        "vehicle's plan time is this many seconds past its measurement (forces "
                                        'late replans whatever the machine speed); 0 in missions')
@@ -142,16 +148,20 @@ class ReplanSession:
     loop in a thread of its own; ``publish(record)`` puts a revision on the plan topics,
     ``report(ReplanReport)`` tells the graph, ``debug(text)`` takes a failed replan's traceback."""
 
-    def __init__(self, scn: Scenario, settings: ReplanSettings, options: Callable[[], PlannerOptions]) -> None:
+    def __init__(self, scn: Scenario, settings: ReplanSettings, options: Callable[[], PlannerOptions],
+                 observer_settings: Any = None) -> None:
+        from uav_dynamics_sim.disturbance_observer import DEFAULTS, DisturbanceObserver
         self.scn, self.settings, self.options = scn, settings, options
+        self.observer = DisturbanceObserver(scn.vehicle_params(), observer_settings or DEFAULTS)
+        self._observer_start: Optional[float] = None     # plan time of the observer's first sample
+        self.control: Optional[np.ndarray] = None        # the latest applied control (u1, u2, u3)
         self._cv = threading.Condition()
         self.odom: Any = None                 # latest odometry (message, plan time)
         self.odom_slot = -1                   # slot of the latest odometry sample (P once the horizon is over)
         self.counts = dict(adopted=0, late=0, failed=0)
         self.attempts = 0                     # replans started
         self.plan_in_force: Any = None
-        self.estimate = False                 # estimate the external acceleration (begin: settings + scheme)
-        self._hist: deque = deque()           # (plan time, 6-DoF state) of the recent odometry, for it
+        self.estimate = False                 # plan windows with the estimate (begin: settings + scheme)
         self.external_accel: Optional[np.ndarray] = None   # the latest estimate (None: none yet)
         self.tail: Any = None                 # 6-DoF: receding.TailTracker of revision 0 (begin)
 
@@ -165,29 +175,52 @@ class ReplanSession:
             if self.odom is not None and t < self.odom[1]:
                 return
             self.odom = (msg, t)
-            if self.estimate:
-                self._remember(msg, t)
+            self._observe_force(msg, t)
             s = slot_of(t, scn.slot_duration_s, scn.num_slots) if t < scn.horizon_s - 1e-9 else scn.num_slots
             if s > self.odom_slot:
                 self.odom_slot = s
                 self._cv.notify_all()
 
-    def _remember(self, msg: Any, t: float) -> None:
-        """Keep the 6-DoF state of ``msg`` (two slots of history: the estimate takes the last one)."""
+    def observe_control(self, values: Any) -> None:
+        """The applied control (u1, u2, u3) of a (validated) /uav/control message: held for the
+        observer's next samples (it matters only when a rotor saturates; the plant publishes the
+        control of a period with the odometry at its end, so this may be one period old)."""
+        u = np.asarray(values, dtype=float).reshape(-1)
+        if u.shape == (3,) and np.all(np.isfinite(u)):
+            with self._cv:
+                self.control = u
+
+    def _observe_force(self, msg: Any, t: float) -> None:
+        """Feed the disturbance observer one odometry sample (under the lock); a sample that is no
+        finite 6-DoF state is left out of it (the bookkeeping above still counts it)."""
         from .conversions import state_from_odometry
-        self._hist.append((t, state_from_odometry(10, msg)))
-        while self._hist and self._hist[0][0] < t - 2.0 * self.scn.slot_duration_s:
-            self._hist.popleft()
+        try:
+            x = state_from_odometry(10, msg)
+        except (AttributeError, TypeError, ValueError):
+            return
+        if not np.all(np.isfinite(x)):
+            return
+        if self._observer_start is None:
+            self._observer_start = t
+        self.observer.update(t, x, self.control)
+
+    def force_estimate(self) -> Any:
+        """The observer's present estimate (``ForceEstimate``; None before the first sample)."""
+        with self._cv:
+            return self.observer.estimate()
 
     def disturbance_estimate(self, t_meas: float) -> Optional[np.ndarray]:
-        """The external acceleration over the last slot before ``t_meas`` (None without history)."""
-        from .receding import estimate_external_accel
-        with self._cv:
-            span = [(t, x) for t, x in self._hist if t_meas - self.scn.slot_duration_s - 1e-9 <= t <= t_meas + 1e-9]
-        if len(span) < 2 or span[-1][0] - span[0][0] < 0.5 * self.scn.slot_duration_s:
+        """The estimated external acceleration (force / mass) [m/s^2] at the latest odometry, or
+        None: with ``disturbance`` 'none', or before the observer has seen half a slot of odometry
+        (its prior, zero force with a wide covariance, is no estimate)."""
+        if self.settings.disturbance == 'none':
             return None
-        return estimate_external_accel(np.array([t for t, _ in span]), np.array([x for _, x in span]),
-                                       self.scn.vehicle_params())
+        with self._cv:
+            est = self.observer.estimate()
+            start = self._observer_start
+        if est is None or start is None or est.t - start < 0.5 * self.scn.slot_duration_s - 1e-9:
+            return None
+        return est.accel_mps2
 
     def plan_time(self) -> float:
         with self._cv:
@@ -242,23 +275,19 @@ class ReplanSession:
                     publish: Callable[[Any], None], report: Callable[[ReplanReport], None]) -> None:
         """One replan for the boundary tau_first (module docstring); publishes or drops it."""
         from .conversions import state_from_odometry
-        from .receding import predict_state, predict_tracking, replan_window, revision_result, window_options
+        from .receding import predict_boundary, replan_window, revision_result, window_options
         t0 = time.monotonic()
         self.attempts += 1
         attempt, scn, cfg, pif = self.attempts, self.scn, self.settings, self.plan_in_force
         Ts = scn.slot_duration_s
         tau = first * Ts
         x_meas = state_from_odometry(self.model.nx, odom)
-        if cfg.prediction == 'model':
-            x_pred = predict_state(pif.model_of(self.model), x_meas, pif.slot_controls(first - 1), tau - t_meas,
-                                   float(scn.vehicle_params().integration_step_s))
-        else:
-            x_pred = predict_tracking(self.model, pif, x_meas, t_meas, tau, Ts, self.K)
+        a_obs = self.disturbance_estimate(t_meas)
+        x_pred = predict_boundary(self.model, pif, x_meas, t_meas, tau, Ts, self.K, cfg.prediction,
+                                  float(scn.vehicle_params().integration_step_s), a_obs)
         a_ext = None
         if self.estimate:
-            a_ext = self.disturbance_estimate(t_meas)
-            if a_ext is None:                 # no slot of odometry yet: keep what the plan in force has
-                a_ext = pif.external_accel
+            a_ext = a_obs if a_obs is not None else pif.external_accel   # none yet: the plan in force's
             self.external_accel = a_ext
         opts = window_options(self.options(), cfg.sqp_maxiter)
         res = replan_window(scn, self.model, pif, self.nominal, x_pred, first, cfg.horizon_slots, opts,

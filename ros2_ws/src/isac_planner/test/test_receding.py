@@ -198,27 +198,43 @@ def test_predict_tracking_keeps_the_present_tracking_error(setup):
 WIND_N = np.array([14.0, -10.0])          # the graph test's wind force on the 3 kg vehicle
 
 
-def test_external_acceleration_estimated_from_a_plant_flight(scn):
-    """The plant (uav_dynamics_sim, saturated 6-DoF (36) at 1 kHz) flies 1 s under a constant wind
-    force with a tilted hover command; the estimate from its states at the 100 Hz control times
-    is the wind force / mass (the plant's own term), to the trapezoid rule's error."""
+def test_boundary_prediction_with_the_observers_estimate_is_closer_to_the_plant(scn):
+    """The plant (saturated 6-DoF (36) at 1 kHz) flies a held torque command under a constant wind
+    force; the disturbance observer takes its states over the first slot; the 'model' prediction of
+    the state at the next boundary (one slot later) from the state at the end of the first slot,
+    with the estimate, lands within 2 cm of where the plant is then, and at least 20x closer than
+    without it (the wind-free model drifts by about a t^2 / 2, a = wind / mass: 2.4 m)."""
+    from uav_dynamics_sim.disturbance_observer import DisturbanceObserver
     from uav_dynamics_sim.disturbances import Disturbances
+    from uav_dynamics_sim.models import SixDofModel
     from uav_dynamics_sim.plant import PlantSimulator
-    vp = scn.vehicle_params()
+    vp, Ts, K = scn.vehicle_params(), scn.slot_duration_s, steps_per_slot(scn)
     x0 = np.array([450.0, 525.0, 8.0, -5.0, 0.1, -0.15, 0.3, 0.0, 0.0, 0.0])
+    u = np.array([20.0, -15.0, 0.0])
     sim = PlantSimulator(x0, vp, None, Disturbances(wind_force_n=tuple(WIND_N)))
-    t, xs = [sim.t], [sim.x.copy()]
-    for _ in range(100):
-        sim.step(u_override=(20.0, -15.0, 0.0))
-        t.append(sim.t)
-        xs.append(sim.x.copy())
-    a = rc.estimate_external_accel(np.array(t), np.array(xs), vp)
-    np.testing.assert_allclose(a, WIND_N / vp.mass, atol=2e-3)
-    # calm: no external acceleration
-    calm = PlantSimulator(x0, vp, None)
-    ys = [calm.x.copy()] + [calm.step(u_override=(20.0, -15.0, 0.0)) for _ in range(100)]
-    np.testing.assert_allclose(rc.estimate_external_accel(np.array(t), np.array(ys), vp), 0.0, atol=2e-3)
-    assert rc.estimate_external_accel(np.array(t[:1]), np.array(xs[:1]), vp) is None
+    obs = DisturbanceObserver(vp)
+    obs.update(sim.t, sim.x, u)
+    while sim.t < Ts - 1e-9:
+        sim.step(u_override=u)
+        obs.update(sim.t, sim.x, u)
+    t_meas, x_meas = sim.t, sim.x.copy()
+    while sim.t < 2 * Ts - 1e-9:
+        sim.step(u_override=u)
+    truth = sim.x
+    model = SixDofModel(vp)
+    plan = rc.PlanInForce('P2', 0, 0, x0, np.tile(u, (scn.num_slots, 1)), [None] * scn.num_slots)
+    dt = float(vp.integration_step_s)
+    a_est = obs.estimate().accel_mps2
+    with_est = rc.predict_boundary(model, plan, x_meas, t_meas, 2 * Ts, Ts, K, 'model', dt, a_est)
+    without = rc.predict_boundary(model, plan, x_meas, t_meas, 2 * Ts, Ts, K, 'model', dt, None)
+    e_with = np.linalg.norm(with_est[:2] - truth[:2])
+    e_without = np.linalg.norm(without[:2] - truth[:2])
+    assert e_without > 0.7 * 0.5 * np.linalg.norm(WIND_N) / vp.mass * Ts ** 2   # a t^2/2, less the drag's share
+    assert e_with < 0.02 and e_with < e_without / 20, (e_with, e_without)
+    np.testing.assert_allclose(with_est[2:4], truth[2:4], atol=0.02)
+    # 'tracking' integrates no dynamics: the estimate does not enter
+    np.testing.assert_array_equal(rc.predict_boundary(model, plan, x_meas, t_meas, 2 * Ts, Ts, K, 'tracking', dt, a_est),
+                                  rc.predict_tracking(model, plan, x_meas, t_meas, 2 * Ts, Ts, K))
 
 
 def test_compensated_controls_fly_the_same_path_under_the_wind(setup):

@@ -155,10 +155,11 @@ def _dynamic_plan(scn, scheme):
                            controls=np.zeros((scn.num_slots, model.nu)), beams=[None] * scn.num_slots)
 
 
-def test_wind_estimated_from_the_plants_odometry_over_the_last_slot(scn):
-    """'auto' estimates for P1 (not for P2, 'none' never): the plant flies under a constant wind
-    force, its odometry messages go through observe(); the estimate over the last slot is the
-    force / mass."""
+def test_wind_estimated_from_the_plants_odometry_by_the_sessions_observer(scn):
+    """The plant flies under a constant wind force, its odometry and control messages go through
+    observe() / observe_control(): the session's disturbance observer estimates the configured
+    force / mass (the plant's own term) after 1.3 slots; it is planned with for P1 'auto' only
+    (``estimate``), used by the prediction unless 'none', and no estimate before half a slot."""
     pytest.importorskip('nav_msgs.msg')
     from uav_dynamics_sim.conversions import odometry_msg, stamp
     from uav_dynamics_sim.disturbances import Disturbances
@@ -171,17 +172,53 @@ def test_wind_estimated_from_the_plants_odometry_over_the_last_slot(scn):
     for scheme, d in (('P1', 'auto'), ('P2', 'auto'), ('P1', 'none')):
         sessions[scheme, d] = ReplanSession(scn, ReplanSettings(disturbance=d), PlannerOptions)
         sessions[scheme, d].begin(_dynamic_plan(scn, scheme))
+    early = ReplanSession(scn, ReplanSettings(), PlannerOptions)
     n = int(round(1.3 * Ts / sim.period))
-    for _ in range(n + 1):
+    u = (-10.0, 25.0, 0.0)
+    for k in range(n + 1):
         odom = odometry_msg(sim.x, stamp(sim.t), scn.altitude)
         for ss in sessions.values():
             ss.observe(odom, sim.t)
-        sim.step(u_override=(-10.0, 25.0, 0.0))
+            ss.observe_control(u)
+        if sim.t < 0.3 * Ts:
+            early.observe(odom, sim.t)
+        sim.step(u_override=u)
     p1 = sessions['P1', 'auto']
     assert p1.estimate and not sessions['P2', 'auto'].estimate and not sessions['P1', 'none'].estimate
-    np.testing.assert_allclose(p1.disturbance_estimate(1.3 * Ts), wind / vp.mass, atol=5e-3)
-    assert p1.disturbance_estimate(0.2 * Ts) is None                 # less than half a slot of odometry
+    np.testing.assert_allclose(p1.disturbance_estimate(1.3 * Ts), wind / vp.mass, atol=0.02)
+    np.testing.assert_allclose(sessions['P2', 'auto'].disturbance_estimate(1.3 * Ts), wind / vp.mass, atol=0.02)
+    est = p1.force_estimate()
+    np.testing.assert_allclose(est.force_n, wind, atol=0.06)
+    assert est.samples == n + 1 and est.std_n.max() < 3.0
+    assert early.disturbance_estimate(0.3 * Ts) is None              # less than half a slot of odometry
     assert sessions['P1', 'none'].disturbance_estimate(1.3 * Ts) is None
+
+
+def test_disturbance_estimate_message_and_the_observers_input_validators():
+    """The published message carries the force, its covariance in the x, y block (z: not
+    estimated, variance -1) and force / mass; odometry with a NaN twist and a control that is not
+    a 6-DoF one are refused (the node drops them before the observer)."""
+    pytest.importorskip('isac_msgs.msg')
+    from isac_common import validation
+    from isac_msgs.msg import ControlInput
+    from isac_planner.conversions import disturbance_estimate_msg
+    from uav_dynamics_sim.conversions import control_msg, odometry_msg, stamp
+    from uav_dynamics_sim.disturbance_observer import ForceEstimate
+    est = ForceEstimate(t=2.0, force_n=np.array([12.0, -9.0]), covariance_n2=np.array([[4.0, 0.5], [0.5, 9.0]]),
+                        accel_mps2=np.array([4.0, -3.0]), samples=201)
+    m = disturbance_estimate_msg(est, stamp(2.0))
+    assert (m.force.x, m.force.y, m.force.z) == (12.0, -9.0, 0.0) and m.samples == 201
+    assert list(m.force_covariance) == [4.0, 0.5, 0.0, 0.5, 9.0, 0.0, 0.0, 0.0, -1.0]
+    assert (m.acceleration.x, m.acceleration.y) == (4.0, -3.0) and m.header.frame_id == 'map'
+    odom = odometry_msg(np.arange(10.0), stamp(1.0), 100.0)
+    assert validation.odometry_state(odom) == (0.0, 1.0)
+    odom.twist.twist.linear.y = float('nan')
+    with pytest.raises(validation.MessageError, match='twist'):
+        validation.odometry_state(odom)
+    assert validation.applied_control(control_msg(np.array([1.0, 2.0, 3.0]), np.zeros(4), False, stamp(1.0))) \
+        == [1.0, 2.0, 3.0]
+    with pytest.raises(validation.MessageError, match='6dof'):
+        validation.applied_control(ControlInput(model='3dof', values=[0.1, 0.2]))
 
 
 def test_beamformer_request_and_a_short_answer_refused(scn):
