@@ -92,6 +92,29 @@ def test_quick_mission_end_to_end(quick_mission):
     assert t[-1] - t[0] == pytest.approx(scn.horizon_s)
 
 
+def test_mission_bag_records_the_disturbance_estimate(quick_mission):
+    """The planner's disturbance observer on the calm quick flight: /uav/disturbance_estimate is in
+    the bag at every 10th odometry sample the planner took (it reads the newest sample, LATEST_QOS:
+    on a loaded machine it skips some), stamped in order and current (the last within 2 s of the
+    flight's end, T = 10 s), and -- no wind configured -- every estimate after the first second is
+    below 0.5 N with a positive x, y variance, z not estimated (0, variance -1)."""
+    from rosbags.highlevel import AnyReader
+    out, _ = quick_mission
+    with AnyReader([out / 'bag']) as reader:
+        conns = [c for c in reader.connections if c.topic == '/uav/disturbance_estimate']
+        assert conns and conns[0].msgtype == 'isac_msgs/msg/DisturbanceEstimate'
+        msgs = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=conns)]
+    assert len(msgs) >= 5
+    t = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in msgs]) - 1.0   # plan time
+    assert np.all(np.diff(t) > 0) and 0.0 <= t[0] and 8.0 <= t[-1] <= 10.0 + 1e-9
+    assert [m.samples for m in msgs] == list(range(10, 10 * len(msgs) + 1, 10))
+    late = [m for m, tt in zip(msgs, t) if tt >= 1.0]
+    assert late and max(np.hypot(m.force.x, m.force.y) for m in late) < 0.5
+    for m in msgs:
+        c = np.array(m.force_covariance).reshape(3, 3)
+        assert m.force.z == 0.0 and c[2, 2] == -1.0 and c[0, 0] > 0 and c[1, 1] > 0
+
+
 def test_mission_bag_markers_follow_the_recorded_gains(quick_mission):
     """The bag's /isac/markers (decoded with mcap_ros2): one scene per slot at least, marker
     positions = the scenario, target colours = the recorded gains, the ground grid = eq. (12)

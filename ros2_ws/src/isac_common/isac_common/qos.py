@@ -18,6 +18,15 @@ SCENE_DEPTH = 50
 SCENE_QOS = QoSProfile(depth=SCENE_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
 
+# A reader of a reliable stream that wants the newest sample, not a backlog: KEEP_LAST 1 on the
+# reader (the writer keeps its STREAM_QOS; compatible).  The planner's odometry and control (its
+# disturbance observer and replan trigger): at the plant's 200 samples/s (real_time_factor 2, two
+# topics) on a loaded machine the planner fell behind -- 650 of 1001 odometry samples processed when
+# the flight ended, the estimate 3.5 s of plan time late; a skipped sample only lengthens the
+# observer's step.
+LATEST_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+
 _BY_KIND = {LATCHED: LATCHED_QOS, RELIABLE: STREAM_QOS, BEST_EFFORT: CLOCK_QOS}
 
 

@@ -20,7 +20,9 @@ PlannerStatus (phase ``replanning``).  The replan thread never blocks the execut
 Disturbance estimate (every mission, replanning or not): the odometry and the applied control
 (``/uav/control``) feed the disturbance observer of the replan session
 (:mod:`uav_dynamics_sim.disturbance_observer`); every ``observer_publish_every``-th odometry sample
-its estimate (force [N] with covariance) goes out on ``/uav/disturbance_estimate``.  The planner
+its estimate (force [N] with covariance) goes out on ``/uav/disturbance_estimate``.  Both are
+read with ``isac_common.qos.LATEST_QOS`` (the newest sample: on a loaded machine the planner skips
+samples rather than lag the flight).  The planner
 owns it because it is an estimate from the *measured* state and the applied control (what the
 plant publishes, never its internal truth) and the replanner is its consumer.
 """
@@ -41,7 +43,7 @@ from std_srvs.srv import Trigger
 from isac_beamformer.conversions import scenario_to_msg
 from isac_beamformer.request_queue import backoff_delays, is_busy
 from isac_common import topics, validation
-from isac_common.qos import qos_for
+from isac_common.qos import LATEST_QOS, qos_for
 from isac_common.errors import InputError
 from isac_common.limits import declare_limits
 from isac_common.scenario import load_scenario
@@ -150,11 +152,10 @@ class PlannerNode(Node):
         # odometry + applied control: the disturbance observer (always) and the replan session
         from nav_msgs.msg import Odometry
         from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-        flight = MutuallyExclusiveCallbackGroup()     # one at a time: the observer's samples in order
-        self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, qos_for(topics.ODOMETRY),
-                                 callback_group=flight)
-        self.create_subscription(ControlInput, topics.CONTROL, self.on_control, qos_for(topics.CONTROL),
-                                 callback_group=flight)
+        # one at a time (the observer's samples in order); the newest sample, not a backlog (LATEST_QOS)
+        flight = MutuallyExclusiveCallbackGroup()
+        self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, LATEST_QOS, callback_group=flight)
+        self.create_subscription(ControlInput, topics.CONTROL, self.on_control, LATEST_QOS, callback_group=flight)
         # The planning run in progress (None: idle).  It ends when the run publishes its last
         # status, not when its thread ends: a client that sees 'failed' or 'done' and asks again at
         # once is not told 'already planning'.  Only the run itself clears it (end_planning).

@@ -54,6 +54,7 @@ import numpy as np
 
 from isac_common.vehicle import VehicleParams
 
+from . import _equations as eq
 from .models import SaturatedSixDofModel
 
 __all__ = ['ObserverSettings', 'DEFAULTS', 'ForceEstimate', 'DisturbanceObserver']
@@ -103,6 +104,9 @@ class DisturbanceObserver:
         self.params = params if params is not None else VehicleParams()
         self.settings = settings
         self.model = SaturatedSixDofModel(self.params)     # the plant's rows of (36), no external term
+        self._p = self.model.p
+        self._eye4 = np.eye(4)
+        self._q = np.diag([settings.accel_std_mps2 ** 2] * 2 + [settings.force_rate_std_n ** 2] * 2)   # per second
         self.mass = float(self.params.mass)
         self.reset()
 
@@ -115,13 +119,14 @@ class DisturbanceObserver:
         self.samples = 0
 
     def _own_accel(self, x: np.ndarray, v: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(h_v, d h_v / d v diagonal) at the state x with velocity v (drag is per axis)."""
-        xs = x.copy()
-        xs[2:4] = v
-        a = self.model.f(xs, u)[2:4]
+        """(h_v, d h_v / d v diagonal) at the state x with velocity v (drag is per axis): the
+        plant's rows ``_equations.eq6_accel_plant`` on scalars (the model's vectorised ``f`` costs
+        ~10x more per sample, and the node runs this at the odometry rate)."""
+        ax, ay = eq.eq6_accel_plant(float(v[0]), float(v[1]), *(float(c) for c in x[4:10]),
+                                    float(u[0]), float(u[1]), float(u[2]), self._p)[:2]
         p = self.params
-        dadv = -2.0 * np.array([p.k_dx * abs(v[0]), p.k_dy * abs(v[1])]) / self.mass
-        return a, dadv
+        return (np.array([float(ax), float(ay)]),
+                np.array([-2.0 * p.k_dx * abs(float(v[0])), -2.0 * p.k_dy * abs(float(v[1]))]) / self.mass)
 
     def update(self, t: float, x: Sequence[float], u: Optional[Sequence[float]] = None) -> None:
         """One odometry sample: ``x`` the measured state (33) at plan time ``t``; ``u`` the control
@@ -151,16 +156,18 @@ class DisturbanceObserver:
         v_e = v + dt * (a1 + F / self.mass)
         a2, d2 = self._own_accel(x, v_e, uu)
         v_p = v + 0.5 * dt * (a1 + a2) + dt * F / self.mass
-        A = np.eye(4)
+        A = self._eye4.copy()
         A[0, 0] += dt * 0.5 * (d1[0] + d2[0])
         A[1, 1] += dt * 0.5 * (d1[1] + d2[1])
         A[0, 2] = A[1, 3] = dt / self.mass
-        Q = np.diag([cfg.accel_std_mps2 ** 2 * dt] * 2 + [cfg.force_rate_std_n ** 2 * dt] * 2)
         s_p = np.concatenate([v_p, F])
-        P_p = A @ self.P @ A.T + Q
-        # correct with the measured velocity (H = [I 0])
-        S = P_p[:2, :2] + np.eye(2) * cfg.velocity_std_mps ** 2
-        K = np.linalg.solve(S, P_p[:2, :]).T          # (4, 2): P_p H^T S^-1 (S symmetric)
+        P_p = A @ self.P @ A.T + self._q * dt
+        # correct with the measured velocity (H = [I 0]); S is 2 x 2: its inverse written out
+        r2 = cfg.velocity_std_mps ** 2
+        a, b, c = P_p[0, 0] + r2, P_p[0, 1], P_p[1, 1] + r2
+        det = a * c - b * b
+        S_inv = np.array([[c, -b], [-b, a]]) / det
+        K = P_p[:, :2] @ S_inv                        # (4, 2): P_p H^T S^-1
         self.s = s_p + K @ (x[2:4] - v_p)
         P = P_p - K @ P_p[:2, :]
         self.P = 0.5 * (P + P.T)
