@@ -50,7 +50,7 @@ def _node_cmd(g: Graph, package: str, exe: str, node_name: str, params: dict) ->
 def live(test_node, tmp_path_factory):
     """beamformer + sensing_monitor + plant (real time), started together; exit codes
     checked after the module (clean stop on SIGINT)."""
-    from isac_msgs.msg import PlannerStatus, Scenario
+    from isac_msgs.msg import DisturbanceEstimate, PlannerStatus, Scenario
     from nav_msgs.msg import Path
     g = Graph(test_node, tmp_path_factory.mktemp('cli_topic'))
     specs = {
@@ -66,7 +66,8 @@ def live(test_node, tmp_path_factory):
     # Test-local stand-ins for the planner's topics, so the whole contract table is live.
     pubs = [test_node.publisher(Scenario, '/isac/scenario', latched_qos()),
             test_node.publisher(PlannerStatus, '/isac/planner/status', 10),
-            test_node.publisher(Path, '/isac/plan/path', latched_qos())]
+            test_node.publisher(Path, '/isac/plan/path', latched_qos()),
+            test_node.publisher(DisturbanceEstimate, '/uav/disturbance_estimate', 10)]
     try:
         for name, (*_, ready) in specs.items():
             g.wait_ready(g.procs[name], ready.get('nodes', ()), ready.get('topics', ()),
