@@ -132,6 +132,8 @@ def fly(scn, res, dist: Disturbances, settings: ReplanSettings | None, late_atte
             # the odometry sample the plant publishes at this time (conversions.sample_msgs: the
             # true state; the odometry noise is the tracker's measurement)
             odom = odometry_msg(sim.x, stamp(t_rel), scn.altitude)
+            if sim.last_output is not None:       # /uav/control: the control applied up to now
+                session.observe_control(sim.last_applied)
             session.observe(odom, t_rel)
             s = session.odom_slot
             if s > done_slot and s < P:
