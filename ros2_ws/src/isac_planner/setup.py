@@ -24,5 +24,11 @@ setup(
         'console_scripts': [
             'planner = isac_planner.planner_node:main',
         ],
+        # the schemes of Algorithm 1 (isac_planner.schemes); another distribution adds its own the same way
+        'isac.schemes': [
+            'P0 = isac_planner.schemes.p0:SPEC',
+            'P1 = isac_planner.schemes.p1:SPEC',
+            'P2 = isac_planner.schemes.p2:SPEC',
+        ],
     },
 )

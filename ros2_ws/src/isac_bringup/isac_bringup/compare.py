@@ -26,7 +26,6 @@ from isac_common.cliargs import RUNTIME_ERROR, USAGE_ERROR, ArgumentParser, fail
 HEADLINE = ('scheme', 'theta_th_dbm', 'planned_avg_rate', 'actual_avg_rate', 'planned_min_margin_db',
             'min_gain_margin_db', 'time_below_threshold_s', 'tracking_rms_error_m', 'tracking_max_error_m',
             'final_position_error_m', 'max_speed_mps', 'planning_wall_time_s', 'flight_wall_time_s')
-DRAW_ORDER = {'P2': 0, 'P1': 1, 'P0': 2}   # bottom to top
 
 
 def _label(m: dict, run: str, beam_mode: Optional[str]) -> str:
@@ -97,14 +96,15 @@ def draw(runs: list[tuple[Any, dict, str, Optional[str]]], outdir: Path, style_n
     import matplotlib.pyplot as plt
 
     from isac_bringup.metrics import FIG8_POINT, actual_margins, fig8_targets, mission_time, time_alignment, to_dbm
-    from isac_bringup.plots import COLUMN_W, PALETTE, SCHEME_STYLE, save, set_title, style, write_csv
+    from isac_bringup.plots import (COLUMN_W, PALETTE, save, scheme_draw_order, scheme_style, set_title, style,
+                                    write_csv)
     extra = [PALETTE['purple'], PALETTE['sky'], PALETTE['orange'], PALETTE['black']]
-    order = sorted(range(len(runs)), key=lambda i: (DRAW_ORDER.get(runs[i][1].get('scheme'), 3), i))
+    order = sorted(range(len(runs)), key=lambda i: (scheme_draw_order(runs[i][1].get('scheme')), i))
     styles = {}
     seen: set = set()
     for n, i in enumerate(order):
         scheme = runs[i][1].get('scheme')
-        c, mk, ls = SCHEME_STYLE.get(scheme, (extra[n % len(extra)], 'D', ':'))
+        c, mk, ls = scheme_style(scheme) or (extra[n % len(extra)], 'D', ':')
         if runs[i][3] == 'online' or (scheme, runs[i][3]) in seen:   # a second run of a scheme: its own look
             c, mk, ls = extra[n % len(extra)], 'vDPX'[n % 4], ':'
         seen.add((scheme, runs[i][3]))

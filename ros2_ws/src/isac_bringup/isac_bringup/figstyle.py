@@ -23,8 +23,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 # Okabe & Ito (2008): distinguishable with every common colour-vision deficiency
 PALETTE = {'black': '#000000', 'orange': '#E69F00', 'sky': '#56B4E9', 'green': '#009E73',
            'yellow': '#F0E442', 'blue': '#0072B2', 'vermillion': '#D55E00', 'purple': '#CC79A7'}
-SCHEME_STYLE = {'P0': (PALETTE['vermillion'], 'o', '-'), 'P1': (PALETTE['blue'], 's', '--'),
-                'P2': (PALETTE['green'], '^', '-.')}
 COLUMN_W = 3.5          # in: one column of a two-column paper (IEEE)
 TWO_COLUMN_W = 7.16     # in: both columns
 FORMATS = ('png', 'pdf', 'svg')
@@ -54,6 +52,38 @@ def style(name: str | None = None) -> Iterator[None]:
             yield
     finally:
         _current[0] = before
+
+
+def _scheme_spec(name: Any) -> Any:
+    """The spec of an installed scheme, or None (a run of a scheme not installed here, or whose plugin
+    fails to load, is still drawn: in a look of its own)."""
+    from isac_planner import schemes
+    try:
+        return schemes.get(name) if isinstance(name, str) else None
+    except schemes.SchemeError:
+        return None
+
+
+def scheme_style(name: Any) -> tuple[str, str, str] | None:
+    """(colour, marker, line style) of scheme ``name`` from its spec's plot style (a colour named
+    there is one of :data:`PALETTE`), or None for a scheme not installed."""
+    spec = _scheme_spec(name)
+    if spec is None:
+        return None
+    st = spec.style
+    return PALETTE.get(st.colour, st.colour), st.marker, st.linestyle
+
+
+def scheme_label(name: Any) -> str:
+    """The legend label of scheme ``name`` (its spec's; the name itself if not installed)."""
+    spec = _scheme_spec(name)
+    return spec.style.label if spec is not None else str(name)
+
+
+def scheme_draw_order(name: Any, missing: int = 1000) -> int:
+    """Where a run of scheme ``name`` is drawn in a comparison: lower first (at the bottom)."""
+    spec = _scheme_spec(name)
+    return spec.style.draw_order if spec is not None else missing
 
 
 def titled() -> bool:

@@ -30,13 +30,14 @@ import yaml
 from isac_common import topics
 from isac_common.qos import qos_for, qos_of_kind
 from isac_common.simtime import plan_time
-from isac_common.cliargs import ArgumentParser, output_dir_error
+from isac_common.cliargs import ArgumentParser, checked, output_dir_error
 from isac_common.units import dbm_to_w
+
+from isac_planner import schemes
 
 from .lifeline import PARENT_PID_ENV, ParentWatch, expected_parent, preexec_die_with_parent
 from .paths import config_dir
 
-SCHEMES = ('P0', 'P1', 'P2')
 NODES = ('recorder', 'isac_beamformer', 'sensing_monitor', 'visualizer', 'plant', 'planner')
 EXECUTABLES = {
     'recorder': ('isac_bringup', 'recorder'),
@@ -357,8 +358,10 @@ class Mission:
             if value is not None:
                 params[node]['ros__parameters'][key] = value
         a.scheme = params['planner']['ros__parameters']['scheme']
-        if a.scheme not in SCHEMES:
-            raise MissionError(f'planner.scheme must be one of {", ".join(SCHEMES)}, not {a.scheme!r}')
+        try:
+            spec = schemes.get(a.scheme)
+        except schemes.SchemeError as exc:
+            raise MissionError(f'planner.scheme: {exc}')
         if self.out is None:
             self.out = Path(f'out/mission-{a.scheme}-{time.strftime("%Y%m%d-%H%M%S")}')
             a.out = str(self.out)
@@ -366,8 +369,9 @@ class Mission:
             raise MissionError(output_dir_error(self.out))
         if getattr(a, 'online', False):
             # the online mission: real time (1 sim s per wall s), no lock-step, receding-horizon replans
-            if a.scheme == 'P0':
-                raise MissionError('--online replans a dynamic plan: use --scheme P1 or P2 (P0 has no model)')
+            if spec.replan is None:
+                able = ' or '.join(s.name for s in schemes.specs(strict=False) if s.replan is not None)
+                raise MissionError(f'--online replans a dynamic plan: use --scheme {able} ({a.scheme} cannot replan)')
             for node, key, value in (('plant', 'real_time_factor', 1.0), ('plant', 'lock_step', False),
                                      ('planner', 'replan', 'receding')):
                 params[node]['ros__parameters'][key] = explicit_value('--online sets', value, override, node, key)
@@ -676,9 +680,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         '\nExit codes: 0 done, 2 bad input (nothing started), 1 the run failed (OUT/FAILED says why), '
         '3 completed with violations (flown to the end, a bound of the flight verdict missed: '
         'metrics.json verdict).'))
-    ap.add_argument('--scheme', default=None, choices=SCHEMES,
-                    help="P0 (model-free benchmark), P1 (3-DoF), P2 (6-DoF) (default: the params file's "
-                         'planner.scheme, else P2)')
+    ap.add_argument('--scheme', default=None, choices=schemes.names(), type=checked(schemes.check_name),
+                    help="the Algorithm 1 scheme, a plugin of isac_planner.schemes (default: the params file's "
+                         f'planner.scheme, else {schemes.DEFAULT_SCHEME})')
     ap.add_argument('--scenario', default='paper', help='shipped name (paper, quick) or scenario YAML')
     ap.add_argument('--params', default=None,
                     help='ROS params YAML merged over the scheme defaults (default: none, the defaults only)')
@@ -695,7 +699,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                          'of its values otherwise is refused (default: none, the params file\'s)')
     ap.add_argument('--online', action='store_true',
                     help='the online mission: real time (real_time_factor 1, no lock-step) with receding-horizon '
-                         'replanning from odometry (planner replan receding; P1/P2)')
+                         'replanning from odometry (planner replan receding; a scheme that replans)')
     ap.add_argument('--domain', default=None, metavar='N|auto',
                     help="ROS domain of the mission's graph (default: ROS_DOMAIN_ID); auto: a free one, "
                          'printed, so that missions on one machine never cross')

@@ -23,7 +23,8 @@ from typing import Any, Optional
 import numpy as np
 
 from isac_bringup.cells import CellConfig
-from isac_common.cliargs import ArgumentParser
+from isac_common.cliargs import ArgumentParser, checked
+from isac_planner import schemes
 from isac_bringup.cluster import (CellRunner, InputError, add_cluster_args, client_commit, load_inputs,
                                   report_written, write_csv)
 from isac_bringup.sweep import check_mission_inputs, resolve_disturbance
@@ -143,7 +144,8 @@ def _fmt(s: Optional[dict]) -> str:
 
 def main(argv: Optional[list[str]] = None) -> int:
     ap = ArgumentParser(prog='isac study', description=__doc__.split('\n\n')[0])
-    ap.add_argument('--schemes', nargs='+', default=['P1', 'P2'], choices=['P0', 'P1', 'P2'], help='schemes to run')
+    ap.add_argument('--schemes', nargs='+', default=None, choices=schemes.names(), type=checked(schemes.check_name),
+                    help='schemes to run (plugins: isac_planner.schemes; default: every scheme with a vehicle model)')
     ap.add_argument('--beam-modes', nargs='+', default=['planned'], choices=['planned', 'online'],
                     help='beams in force in flight')
     ap.add_argument('--disturbance', nargs='+', default=['gale'], metavar='NAME|FILE',
@@ -160,6 +162,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     ap.add_argument('--out', default='out/study', help='output directory')
     add_cluster_args(ap)
     args = ap.parse_args(argv)
+    if args.schemes is None:     # disturbance studies fly a vehicle model's plan (a model-free one is no flight)
+        args.schemes = [s.name for s in schemes.specs(strict=False) if s.model is not None]
     try:
         seed_list = list(args.seeds) if args.seeds is not None else list(range(args.num_seeds))
         if not seed_list:

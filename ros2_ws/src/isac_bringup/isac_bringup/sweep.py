@@ -17,7 +17,8 @@ from pathlib import Path
 from typing import Any, Optional, Sequence
 
 from isac_bringup.cells import CellConfig
-from isac_common.cliargs import ArgumentParser
+from isac_common.cliargs import ArgumentParser, checked
+from isac_planner import schemes
 from isac_bringup.cluster import (CellRunner, InputError, add_cluster_args, client_commit, load_inputs,
                                   report_written, write_csv)
 
@@ -59,7 +60,7 @@ def plot(rows: list[dict], path: Path) -> None:
     """Fig. 9 in the figures' conventions (isac_bringup.plots): PNG + PDF + SVG, one column wide."""
     import matplotlib.pyplot as plt
 
-    from isac_bringup.plots import COLUMN_W, SCHEME_STYLE, save, style
+    from isac_bringup.plots import COLUMN_W, save, scheme_label, scheme_style, style
     with style():
         fig, ax = plt.subplots(figsize=(COLUMN_W, 2.8))
         for scheme in sorted({r['scheme'] for r in rows}):
@@ -67,11 +68,12 @@ def plot(rows: list[dict], path: Path) -> None:
                         key=lambda r: r['theta_th_dbm'])
             if not rs:
                 continue
-            color, marker, _ls = SCHEME_STYLE.get(scheme, ('k', 'D', ':'))
+            color, marker, _ls = scheme_style(scheme) or ('k', 'D', ':')
+            label = scheme_label(scheme)
             th = [r['theta_th_dbm'] for r in rs]
-            ax.plot(th, [r['planned_avg_rate'] for r in rs], '-', marker=marker, color=color, label=f'{scheme} planned')
+            ax.plot(th, [r['planned_avg_rate'] for r in rs], '-', marker=marker, color=color, label=f'{label} planned')
             ax.plot(th, [r['actual_avg_rate'] for r in rs], '--', marker=marker, mfc='none', color=color,
-                    label=f'{scheme} actual')
+                    label=f'{label} actual')
         # infeasible cells are marked, not dropped: the plan misses the threshold somewhere (margin < 0)
         # or the cell has no plan at all (drawn on the axis)
         bad = [r for r in rows if r.get('planned_avg_rate') is None
@@ -127,8 +129,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     ap = ArgumentParser(prog='isac sweep', description=__doc__.split('\n\n')[0] + (
         '\nExit codes: 0 every cell flown (ok, or completed with violations: reported apart), 2 bad input '
         '(nothing started), 1 a cell or the cluster failed.'))
-    ap.add_argument('--schemes', nargs='+', default=['P0', 'P1', 'P2'], choices=['P0', 'P1', 'P2'],
-                    help='schemes to run')
+    ap.add_argument('--schemes', nargs='+', default=list(schemes.names()), choices=schemes.names(),
+                    type=checked(schemes.check_name), help='schemes to run (plugins: isac_planner.schemes)')
     ap.add_argument('--theta-th-dbm', nargs='+', type=float, default=list(DEFAULT_THRESHOLDS_DBM),
                     help='gain thresholds Theta_th to sweep [dBm]')
     ap.add_argument('--scenario', default='paper', help='shipped name (paper, quick) or scenario YAML')

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any, NoReturn
+from typing import Any, Callable, NoReturn
 
 USAGE_ERROR = 2
 RUNTIME_ERROR = 1
@@ -46,6 +46,18 @@ class ArgumentParser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         print(f'{self.prog}: error: {message} (see {self.prog} --help)', file=sys.stderr)
         sys.exit(USAGE_ERROR)
+
+
+def checked(check: Callable[[str], Any]) -> Callable[[str], Any]:
+    """An argparse ``type`` from a function that raises ValueError with a one-line message: the
+    error line says that message (argparse's own would say only "invalid <name> value")."""
+    def convert(text: str) -> Any:
+        try:
+            return check(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    convert.__name__ = getattr(check, '__name__', 'value')
+    return convert
 
 
 def output_dir_error(path: Any, option: str = '--out') -> str:

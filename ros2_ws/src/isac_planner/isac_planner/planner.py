@@ -1,9 +1,11 @@
 """The ``plan`` entry point and the dynamic schemes (P1, P2) of Algorithm 1.
 
-Schemes: 'P2' (6-DoF model (36), controls (34)), 'P1' (3-DoF model (13), controls (chi, delta)),
-'P0' (model-free benchmark of [15], :mod:`isac_planner.p0`).  The loop itself (beamforming, the
+Schemes are plugins (:mod:`isac_planner.schemes`: one spec per scheme, found by entry point);
+:func:`plan` runs the Algorithm 1 scheme its spec builds.  The loop itself (beamforming, the
 scheme's trajectory step, acceptance of the iterate, stop test, NaN guard) is
 :func:`isac_planner.algorithm1.run`; a dynamic scheme's pieces are:
+
+:class:`DynamicScheme` is the scheme of every spec with a vehicle model:
 
 - variables: the controls (P, nu) of (39); initial controls from :func:`isac_planner.initial.initial_controls`;
 - beam positions (``beam_position``): the slot's whole RK4 grid ('slot', default: slot-integrated
@@ -27,31 +29,23 @@ from isac_common.accel import blas_threads
 from isac_common.scenario import Scenario, load_scenario
 from isac_common.units import ratio_db
 from uav_dynamics_sim.integrate import rollout
-from uav_dynamics_sim.models import SixDofModel, ThreeDofModel
 
-from . import algorithm1
+from . import algorithm1, schemes
 from .acceptance import Acceptance
 from .algorithm1 import steps_per_slot
 from .beams import Beamformer, library_beamformer
 from .exact_penalty import ControlScaler, check_plan, solve_trajectory
 from .initial import initial_controls
 from .options import PlannerOptions
-from .p0 import P0Scheme
 from .results import ConstraintReport, FineTrajectory, PlanResult, ProgressCallback, emit, status_and_message
 from .trajectory import TrajectoryProblem
 
-SCHEMES = ('P0', 'P1', 'P2')
-
-__all__ = ['plan', 'SCHEMES', 'steps_per_slot', 'make_model', 'beam_positions', 'DynamicScheme']
+__all__ = ['plan', 'steps_per_slot', 'make_model', 'beam_positions', 'DynamicScheme']
 
 
 def make_model(scn: Scenario, scheme: str) -> tuple[Any, np.ndarray]:
-    """(model, initial state (38d)) of a scheme."""
-    if scheme == 'P2':
-        return SixDofModel(scn.vehicle_params()), np.asarray(scn.initial_state_6dof, float)
-    if scheme == 'P1':
-        return ThreeDofModel(scn.vehicle_params()), np.asarray(scn.initial_state_3dof, float)
-    raise ValueError(f'scheme {scheme!r} has no dynamic model')
+    """(model, initial state (38d)) of a scheme (its spec's vehicle model; SchemeError if it has none)."""
+    return schemes.get(scheme).vehicle(scn)
 
 
 def beam_positions(x: np.ndarray, P: int, K: int, where: str) -> np.ndarray:
@@ -92,13 +86,15 @@ def fine_trajectory(model: Any, x: np.ndarray, t: np.ndarray, u_of_point: np.nda
 
 
 class DynamicScheme:
-    """P1 / P2 for :func:`isac_planner.algorithm1.run`: controls as variables, Algorithm 2 as the step."""
+    """A scheme with a vehicle model (P1, P2, ...) for :func:`isac_planner.algorithm1.run`: controls
+    as variables, Algorithm 2 as the step; ``scheme``: its spec or name."""
 
     gain_check = None
 
-    def __init__(self, scn: Scenario, scheme: str, opts: PlannerOptions) -> None:
-        self.scn, self.name, self.opts = scn, scheme, opts
-        self.model, self.x0 = make_model(scn, scheme)
+    def __init__(self, scn: Scenario, scheme: 'str | schemes.SchemeSpec', opts: PlannerOptions) -> None:
+        spec = scheme if isinstance(scheme, schemes.SchemeSpec) else schemes.get(scheme)
+        self.scn, self.name, self.opts = scn, spec.name, opts
+        self.model, self.x0 = spec.vehicle(scn)
         self.P, self.K = scn.num_slots, steps_per_slot(scn)
         self.Ts = scn.slot_duration_s
         self.scaler = ControlScaler(self.model, opts, self.P)
@@ -160,9 +156,10 @@ class DynamicScheme:
                                     violations=[v for v in chk.violations]))
 
 
-def plan(scenario: Scenario | str, scheme: str = 'P2', options: Optional[PlannerOptions] = None,
+def plan(scenario: Scenario | str, scheme: str = schemes.DEFAULT_SCHEME, options: Optional[PlannerOptions] = None,
          beamform: Optional[Beamformer] = None, on_progress: Optional[ProgressCallback] = None) -> PlanResult:
-    """Plan the mission of ``scenario`` with ``scheme`` in {'P0', 'P1', 'P2'} (Algorithm 1).
+    """Plan the mission of ``scenario`` with the scheme named ``scheme`` (Algorithm 1; the schemes:
+    :func:`isac_planner.schemes.names`, an unknown name is a :class:`~isac_planner.schemes.SchemeError`).
 
     ``beamform(positions (P, 2), warm_starts) -> list of slot results`` (default: the
     ``isac_beamformer.slot_solver`` library); ``on_progress(PlannerProgress)`` is called at every
@@ -171,11 +168,10 @@ def plan(scenario: Scenario | str, scheme: str = 'P2', options: Optional[Planner
     algebra of the initial fit is 10-75x faster so on a shared 2-core machine).
     """
     scn = load_scenario(scenario) if isinstance(scenario, str) else scenario
-    if scheme not in SCHEMES:
-        raise ValueError(f'scheme must be one of {SCHEMES}, got {scheme!r}')
+    spec = schemes.get(scheme)
     opts = options or PlannerOptions()
     bf = beamform or library_beamformer(scn, opts.beamform_workers, gain_margin=opts.gain_margin)
-    sch = P0Scheme(scn, opts) if scheme == 'P0' else DynamicScheme(scn, scheme, opts)
+    sch = spec.build(scn, opts)
     with blas_threads(1):      # busy-waiting OpenBLAS threads on shared cores: isac_common.accel
         out = algorithm1.run(sch, scn, opts, bf, on_progress)
         res = sch.result(out, on_progress)

@@ -1,4 +1,4 @@
-"""The planner node: runs Algorithm 1 for the configured scheme (P0 / P1 / P2) on start and
+"""The planner node: runs Algorithm 1 for the configured scheme (a plugin: isac_planner.schemes) on start and
 on ``~/plan`` (std_srvs/Trigger), asking the beamformer service for the per-slot beams.
 
 Planning runs in a worker thread; the beamformer is called with ``call_async`` and the
@@ -45,6 +45,7 @@ from isac_common.node_runtime import run_node
 from isac_planner.conversions import (as_published, control_profile_msg, path_msg, progress_line,
                                       replan_status_msg, schedule_msg, slots_from_response, solve_request,
                                       status_msg, waypoints_msg)
+from isac_planner import schemes
 from isac_planner.options import PlannerOptions
 from isac_planner.replan_session import ReplanReport, ReplanSession, ReplanSettings, check_planner_config
 from isac_planner.results import failed_progress, final_progress, retry_progress
@@ -59,7 +60,8 @@ class PlannerNode(Node):
         super().__init__('planner')
         d = self.declare_parameter
         d('scenario', 'paper', ParameterDescriptor(description='scenario name or YAML path', read_only=True))
-        d('scheme', 'P2', ParameterDescriptor(description='P0 (model-free [15]), P1 (3-DoF), P2 (6-DoF)'))
+        d('scheme', schemes.DEFAULT_SCHEME, ParameterDescriptor(
+            description=f'the Algorithm 1 scheme, a plugin of entry point group {schemes.GROUP}: {", ".join(schemes.names())}'))
         d('autostart', True, ParameterDescriptor(description='plan once on start'))
         d('use_beamformer_service', True, ParameterDescriptor(
             description='beams from /isac_beamformer/solve (else the library in-process)'))

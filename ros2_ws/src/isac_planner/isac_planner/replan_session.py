@@ -14,9 +14,10 @@ No replan once fewer than ``min_window_slots`` slots would remain after the boun
 Disturbance (``disturbance``): 'estimate' keeps the odometry of the last slot and gives the window
 problem the constant external acceleration that explains it
 (:func:`isac_planner.receding.estimate_external_accel`: the wind force / mass), so the window plan
-and its feed-forward counter the wind; 'none' plans with the nominal model; 'auto' (default) is
-'estimate' for P1 and 'none' for P2 (a 6-DoF control profile carries no external force, so the
-plant's reference -- its rollout of the profile -- would not be the planned path).
+and its feed-forward counter the wind; 'none' plans with the nominal model; 'auto' (default) is what the
+scheme's spec says (:class:`isac_planner.schemes.ReplanSupport`: 'estimate' for P1, 'none' for P2 --
+a 6-DoF control profile carries no external force, so the plant's reference, its rollout of the
+profile, would not be the planned path).
 """
 from __future__ import annotations
 
@@ -33,12 +34,11 @@ import numpy as np
 from isac_common.scenario import Scenario
 from isac_common.simtime import slot_of
 
+from . import schemes
 from .options import PlannerOptions
 
 __all__ = ['ReplanSettings', 'check_planner_config', 'replan_action', 'late_reason', 'ReplanReport',
            'ReplanSession']
-
-SCHEMES = ('P0', 'P1', 'P2')
 
 
 def _param(default: Any, text: str) -> Any:
@@ -85,19 +85,20 @@ class ReplanSettings:
 
 def check_planner_config(scheme: str, replan: str, settings: ReplanSettings) -> None:
     """ValueError naming the first parameter of the planner that cannot work."""
-    if scheme not in SCHEMES:
-        raise ValueError(f'scheme must be P0, P1 or P2, not {scheme!r}')
+    spec = schemes.get(scheme)          # SchemeError (a ValueError): unknown, or its plugin fails to load
     if replan not in ('off', 'receding'):
         raise ValueError(f"replan must be 'off' or 'receding', not {replan!r}")
     if settings.prediction not in ('tracking', 'model'):
         raise ValueError("replan_prediction must be 'tracking' or 'model'")
-    if replan == 'receding' and scheme == 'P0':
-        raise ValueError('replan receding needs a dynamic scheme (P1 or P2), not P0')
+    if replan == 'receding' and spec.replan is None:
+        able = ' or '.join(s.name for s in schemes.specs(strict=False) if s.replan is not None)
+        raise ValueError(f'replan receding needs a dynamic scheme ({able}), not {scheme}')
     if settings.disturbance not in ('auto', 'estimate', 'none'):
         raise ValueError("replan_disturbance must be 'auto', 'estimate' or 'none'")
-    if replan == 'receding' and scheme == 'P2' and settings.disturbance == 'estimate':
-        raise ValueError('replan_disturbance estimate needs P1: a 6-DoF control profile carries no external '
-                         "force, the plant's reference would not be the planned path (use auto or none)")
+    if replan == 'receding' and settings.disturbance == 'estimate' and spec.replan.estimate_refused:
+        able = ' or '.join(s.name for s in schemes.specs(strict=False)
+                        if s.replan is not None and not s.replan.estimate_refused)
+        raise ValueError(f'replan_disturbance estimate needs {able}: {spec.replan.estimate_refused}')
     for name in ('every_slots', 'horizon_slots', 'sqp_maxiter', 'min_window_slots'):
         if getattr(settings, name) < 1:
             raise ValueError(f'replan_{name} must be >= 1')
@@ -201,17 +202,17 @@ class ReplanSession:
     def begin(self, res: Any) -> None:
         """Revision 0 in force: the published plan (a P1 / P2 PlanResult)."""
         from .algorithm1 import steps_per_slot
-        from .planner import make_model
         from .receding import initial_plan_in_force, tail_tracker
         self.plan_in_force = initial_plan_in_force(res)
-        self.model, _ = make_model(self.scn, res.scheme)
+        spec = schemes.get(res.scheme)
+        self.model, _ = spec.vehicle(self.scn)
         self.K = steps_per_slot(self.scn)
         self.nominal = self.plan_in_force.boundary_states(self.model, self.scn.slot_duration_s, self.K)
         d = self.settings.disturbance
-        self.estimate = d == 'estimate' or (d == 'auto' and self.model.name == '3dof')
+        self.estimate = d == 'estimate' or (d == 'auto' and spec.replan.auto_disturbance == 'estimate')
         # 6-DoF: revisions' tails fly back onto revision 0 (receding.TailTracker), not its torques open loop
         self.tail = (tail_tracker(self.model, self.plan_in_force, self.scn.slot_duration_s, self.K)
-                     if self.model.nx == 10 else None)
+                     if spec.replan.tail_tracker else None)
 
     def loop(self, stop: threading.Event, publish: Callable[[Any], None], report: Callable[[ReplanReport], None],
              debug: Callable[[str], None]) -> None:

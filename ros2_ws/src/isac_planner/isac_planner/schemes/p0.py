@@ -25,11 +25,16 @@ from isac_beamformer import channel
 from isac_common.scenario import Scenario
 from isac_common.units import ratio_db
 
-from .algorithm1 import steps_per_slot
-from .initial import hermite_reference
-from .options import PlannerOptions
-from .results import ConstraintReport, FineTrajectory, PlanResult, ProgressCallback, status_and_message
-from .trajectory import stack_beams, trapezoid_weights
+from . import PlotStyle, SchemeSpec
+
+from ..algorithm1 import steps_per_slot
+from ..initial import hermite_reference
+from ..options import PlannerOptions
+from ..results import ConstraintReport, FineTrajectory, PlanResult, ProgressCallback, status_and_message
+from ..trajectory import stack_beams, trapezoid_weights
+
+
+NAME = 'P0'
 
 
 class P0Problem:
@@ -120,7 +125,7 @@ class P0Scheme:
     """P0 for :func:`isac_planner.algorithm1.run`: the waypoints q_0 .. q_P as variables, the
     waypoint problem (SLSQP with exact gradients) as the trajectory step."""
 
-    name = 'P0'
+    name = NAME
     gain_check = [0]        # (22a) holds at the waypoints: the slot's first grid point
 
     def __init__(self, scn: Scenario, opts: PlannerOptions) -> None:
@@ -184,12 +189,18 @@ class P0Scheme:
             start_error_m=float(np.linalg.norm(q[0] - scn.start)),
             speed_ok=seg_speed <= scn.v_max * (1 + opts.speed_rel_tol), gain_ok=ratio_w >= 1 - opts.gain_rel_tol,
             terminal_ok=True, controls_ok=True, waypoint_min_gain_margin_db=float(ratio_db(ratio_w, 1.0)))
-        status, msg = status_and_message(out.status, rep, out.nit, opts.max_outer_iterations, scheme_note='P0 ')
+        status, msg = status_and_message(out.status, rep, out.nit, opts.max_outer_iterations, scheme_note=f'{self.name} ')
         if rep.min_gain_margin_rel < 0:
             msg += (f' (sensing (22a) holds at the waypoints only: {rep.min_gain_margin_db:.3g} dB between '
                     f'waypoints at t = {rep.worst_gain_time_s:.3f} s)')
-        return PlanResult(status=status, success=rep.feasible, message=msg, nit=out.nit, scheme='P0', model='none',
+        return PlanResult(status=status, success=rep.feasible, message=msg, nit=out.nit, scheme=self.name, model='none',
                           controls=np.zeros((P, 0)), slot_times=np.arange(P + 1) * Ts,
                           initial_state=np.concatenate([scn.start, traj.velocity[0]]), trajectory=traj,
                           beams=list(best.beams), avg_rate=float(best.rate), avg_rate_history=out.history,
                           timings=out.timings, constraints=rep, waypoints=q, info=dict(log=out.log, steps_per_slot=K))
+
+
+SPEC = SchemeSpec(
+    name=NAME, description='model-free benchmark [15]: waypoints, no vehicle model', model=None, initial_state=None,
+    build=P0Scheme, replan=None,     # no model to replan with
+    style=PlotStyle(colour='vermillion', marker='o', linestyle='-', label=NAME, draw_order=2))
