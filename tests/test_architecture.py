@@ -216,7 +216,8 @@ def _table_defaults(node: str) -> dict:
     """Defaults a node declares from a parameter table in a loop (not literals in its module)."""
     if node == 'planner':
         from isac_planner.replan_session import ReplanSettings
-        return {name: default for name, default, _ in ReplanSettings.parameters()}
+        from isac_planner.schemes import DEFAULT_SCHEME
+        return {'scheme': DEFAULT_SCHEME, **{name: default for name, default, _ in ReplanSettings.parameters()}}
     if node == 'plant':
         from uav_dynamics_sim.controller import TrackerGains
         return {name: default for name, default, _ in TrackerGains.parameters()}
@@ -234,3 +235,24 @@ def test_node_defaults_equal_the_mission_config() -> None:
             if key in declared and declared[key] != value:
                 diffs.append(f'{node}.{key}: node declares {declared[key]!r}, mission.yaml has {value!r}')
     assert not diffs, '\n'.join(diffs)
+
+
+def test_scheme_names_written_only_in_their_spec_modules() -> None:
+    """No product module branches on or lists a scheme by name: a string literal equal to an
+    installed scheme's name appears only in that scheme's module (its spec) and, for the one
+    default, in isac_planner/schemes/__init__.py (DEFAULT_SCHEME; mission.yaml equals it)."""
+    from isac_planner import schemes
+    names = set(schemes.names())
+    homes = {Path(sys.modules[schemes.get(n).build.__module__].__file__).resolve(): n for n in names}
+    default_home = Path(schemes.__file__).resolve()
+    found = []
+    for pkg in PACKAGES:
+        for f in (SRC / pkg / pkg).rglob('*.py'):
+            for node in ast.walk(ast.parse(f.read_text(), str(f))):
+                if not (isinstance(node, ast.Constant) and node.value in names):
+                    continue
+                ok = homes.get(f.resolve()) == node.value or (f.resolve() == default_home
+                                                               and node.value == schemes.DEFAULT_SCHEME)
+                if not ok:
+                    found.append(f'{f.relative_to(ROOT)}:{node.lineno}: {node.value!r}')
+    assert not found, 'scheme names outside their spec modules:\n' + '\n'.join(found)

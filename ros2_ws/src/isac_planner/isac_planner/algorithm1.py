@@ -1,8 +1,8 @@
 """Algorithm 1 (alternating beamforming (P2.2) / trajectory step), written once for every scheme.
 
-A scheme (P1/P2 in :mod:`isac_planner.planner`, P0 in :mod:`isac_planner.p0`) supplies its
-variables and its trajectory step through the :class:`Scheme` interface; this loop owns what is
-common:
+A scheme (built by its spec, :mod:`isac_planner.schemes`: P1/P2 as
+:class:`isac_planner.planner.DynamicScheme`, P0 in :mod:`isac_planner.schemes.p0`) supplies its
+variables and its trajectory step through the :class:`Scheme` interface; this loop owns what is common:
 
 1. beamforming at the scheme's slot positions with the previous beams as warm start, per slot kept
    only where they do not lower the slot's integrated rate (:func:`isac_planner.beams.select_per_slot`);
