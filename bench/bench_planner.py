@@ -34,7 +34,7 @@ import numpy as np  # noqa: E402
 
 from isac_beamformer import channel  # noqa: E402
 from isac_common.scenario import load_scenario  # noqa: E402
-from isac_planner import PenaltyOptions, PlannerOptions, plan  # noqa: E402
+from isac_planner import PenaltyOptions, PlannerOptions, plan, schemes  # noqa: E402
 from isac_planner.fast_channel import SlotChannel  # noqa: E402
 from isac_planner.planner import steps_per_slot  # noqa: E402
 
@@ -95,7 +95,7 @@ def reference_planner(commit: str):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--scenario', default='paper')
-    ap.add_argument('--schemes', nargs='+', default=['P0', 'P1', 'P2'])
+    ap.add_argument('--schemes', nargs='+', default=list(schemes.names()), choices=schemes.names())
     ap.add_argument('--max-outer', type=int, default=PlannerOptions().max_outer_iterations)
     ap.add_argument('--sqp-maxiter', type=int, default=PlannerOptions().sqp_maxiter)
     ap.add_argument('--penalty-rounds', type=int, default=PenaltyOptions().max_penalty_rounds)
