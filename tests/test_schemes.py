@@ -147,3 +147,21 @@ def test_planning_with_a_scheme_of_another_distribution_runs_its_callable(toy_en
     assert out['broken'] == ("scheme 'BROKEN': its plugin toy_broken_scheme:SPEC failed to load: "
                              'ImportError: toy_broken_scheme needs a library that is not installed')
     assert out['p1_still'] == 'P1'
+
+
+def test_the_figures_draw_the_products_schemes_in_their_spec_styles(tmp_path: Path) -> None:
+    from isac_bringup.figstyle import scheme_draw_order, scheme_label, scheme_style
+    from isac_bringup.sweep import plot
+    # the look the figures had before the styles moved into the specs (Okabe-Ito hex codes)
+    assert scheme_style('P0') == ('#D55E00', 'o', '-')
+    assert scheme_style('P1') == ('#0072B2', 's', '--')
+    assert scheme_style('P2') == ('#009E73', '^', '-.')
+    assert scheme_style('OLD') is None and scheme_label('OLD') == 'OLD'    # a run of a scheme not installed here
+    assert scheme_draw_order('P2') < scheme_draw_order('P1') < scheme_draw_order('P0') < scheme_draw_order('OLD')
+    rows = [dict(scheme=s, theta_th_dbm=t, planned_avg_rate=r, actual_avg_rate=r - 0.5, min_gain_margin_db=0.1)
+            for s, r0 in (('P0', 20.0), ('P1', 25.0), ('OLD', 22.0)) for t, r in ((-30.0, r0), (-20.0, r0 - 2))]
+    plot(rows, tmp_path / 'fig9.png')
+    svg = (tmp_path / 'fig9.svg').read_text().lower()
+    assert '#d55e00' in svg and '#0072b2' in svg and '#009e73' not in svg      # P0, P1 drawn; no P2 row
+    for text in ('P0 planned', 'P1 actual', 'OLD planned'):
+        assert text in (tmp_path / 'fig9.svg').read_text(), text

@@ -96,8 +96,8 @@ def draw(runs: list[tuple[Any, dict, str, Optional[str]]], outdir: Path, style_n
     import matplotlib.pyplot as plt
 
     from isac_bringup.metrics import FIG8_POINT, actual_margins, fig8_targets, mission_time, time_alignment, to_dbm
-    from isac_bringup.plots import (COLUMN_W, PALETTE, save, scheme_draw_order, scheme_style, set_title, style,
-                                    write_csv)
+    from isac_bringup.figstyle import scheme_draw_order, scheme_style
+    from isac_bringup.plots import COLUMN_W, PALETTE, save, set_title, style, write_csv
     extra = [PALETTE['purple'], PALETTE['sky'], PALETTE['orange'], PALETTE['black']]
     order = sorted(range(len(runs)), key=lambda i: (scheme_draw_order(runs[i][1].get('scheme')), i))
     styles = {}

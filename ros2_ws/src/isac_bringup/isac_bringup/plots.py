@@ -34,7 +34,7 @@ matplotlib.use('Agg')  # headless: set before pyplot is imported
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .figstyle import (ACTUAL, COLUMN_W, DPI, FORMATS, LIMIT, PALETTE, PLANNED, scheme_style,  # noqa: E402,F401
+from .figstyle import (ACTUAL, COLUMN_W, DPI, FORMATS, LIMIT, PALETTE, PLANNED,  # noqa: E402,F401
                        STYLES, TWO_COLUMN_W, save, set_title, style, suptitle)   # (re-exported: plots' users)
 from .figure_data import FigureData, write_csv  # noqa: E402,F401 - write_csv: the figures' CSV writer
 from .metrics import FIG8_POINT  # noqa: E402

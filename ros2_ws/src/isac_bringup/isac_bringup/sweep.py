@@ -60,7 +60,8 @@ def plot(rows: list[dict], path: Path) -> None:
     """Fig. 9 in the figures' conventions (isac_bringup.plots): PNG + PDF + SVG, one column wide."""
     import matplotlib.pyplot as plt
 
-    from isac_bringup.plots import COLUMN_W, save, scheme_label, scheme_style, style
+    from isac_bringup.figstyle import scheme_label, scheme_style
+    from isac_bringup.plots import COLUMN_W, save, style
     with style():
         fig, ax = plt.subplots(figsize=(COLUMN_W, 2.8))
         for scheme in sorted({r['scheme'] for r in rows}):
