@@ -18,8 +18,8 @@ the latest applied control; the planner node publishes its estimate on
 state and the applied control -- what the plant publishes -- not the plant's internal truth, and
 its one consumer is the replanner.  ``disturbance``: 'estimate' gives the window problem the
 estimated force / mass as a constant external acceleration, so the window plan and its
-feed-forward counter the wind; 'none' plans with the nominal model; 'auto' (default) is 'estimate'
-for P1 and 'none' for P2 (a 6-DoF control profile carries no external force, so the plant's
+feed-forward counter the wind; 'none' plans with the nominal model; 'auto' (default) is what the
+scheme's spec says (:class:`isac_planner.schemes.ReplanSupport`: 'estimate' for P1, 'none' for P2: a 6-DoF control profile carries no external force, so the plant's
 reference -- its rollout of the profile -- would not be the planned path).  The prediction of the
 next boundary state (``prediction`` 'model') integrates the dynamics with the estimated force
 unless ``disturbance`` is 'none' (P2 'auto' included: the prediction is the planner's own).
@@ -38,12 +38,11 @@ import numpy as np
 from isac_common.scenario import Scenario
 from isac_common.simtime import slot_of
 
+from . import schemes
 from .options import PlannerOptions
 
 __all__ = ['ReplanSettings', 'check_planner_config', 'replan_action', 'late_reason', 'ReplanReport',
            'ReplanSession']
-
-SCHEMES = ('P0', 'P1', 'P2')
 
 
 def _param(default: Any, text: str) -> Any:
@@ -91,19 +90,20 @@ class ReplanSettings:
 
 def check_planner_config(scheme: str, replan: str, settings: ReplanSettings) -> None:
     """ValueError naming the first parameter of the planner that cannot work."""
-    if scheme not in SCHEMES:
-        raise ValueError(f'scheme must be P0, P1 or P2, not {scheme!r}')
+    spec = schemes.get(scheme)          # SchemeError (a ValueError): unknown, or its plugin fails to load
     if replan not in ('off', 'receding'):
         raise ValueError(f"replan must be 'off' or 'receding', not {replan!r}")
     if settings.prediction not in ('tracking', 'model'):
         raise ValueError("replan_prediction must be 'tracking' or 'model'")
-    if replan == 'receding' and scheme == 'P0':
-        raise ValueError('replan receding needs a dynamic scheme (P1 or P2), not P0')
+    if replan == 'receding' and spec.replan is None:
+        able = ' or '.join(s.name for s in schemes.specs(strict=False) if s.replan is not None)
+        raise ValueError(f'replan receding needs a dynamic scheme ({able}), not {scheme}')
     if settings.disturbance not in ('auto', 'estimate', 'none'):
         raise ValueError("replan_disturbance must be 'auto', 'estimate' or 'none'")
-    if replan == 'receding' and scheme == 'P2' and settings.disturbance == 'estimate':
-        raise ValueError('replan_disturbance estimate needs P1: a 6-DoF control profile carries no external '
-                         "force, the plant's reference would not be the planned path (use auto or none)")
+    if replan == 'receding' and settings.disturbance == 'estimate' and spec.replan.estimate_refused:
+        able = ' or '.join(s.name for s in schemes.specs(strict=False)
+                        if s.replan is not None and not s.replan.estimate_refused)
+        raise ValueError(f'replan_disturbance estimate needs {able}: {spec.replan.estimate_refused}')
     for name in ('every_slots', 'horizon_slots', 'sqp_maxiter', 'min_window_slots'):
         if getattr(settings, name) < 1:
             raise ValueError(f'replan_{name} must be >= 1')
@@ -234,17 +234,17 @@ class ReplanSession:
     def begin(self, res: Any) -> None:
         """Revision 0 in force: the published plan (a P1 / P2 PlanResult)."""
         from .algorithm1 import steps_per_slot
-        from .planner import make_model
         from .receding import initial_plan_in_force, tail_tracker
         self.plan_in_force = initial_plan_in_force(res)
-        self.model, _ = make_model(self.scn, res.scheme)
+        spec = schemes.get(res.scheme)
+        self.model, _ = spec.vehicle(self.scn)
         self.K = steps_per_slot(self.scn)
         self.nominal = self.plan_in_force.boundary_states(self.model, self.scn.slot_duration_s, self.K)
         d = self.settings.disturbance
-        self.estimate = d == 'estimate' or (d == 'auto' and self.model.name == '3dof')
+        self.estimate = d == 'estimate' or (d == 'auto' and spec.replan.auto_disturbance == 'estimate')
         # 6-DoF: revisions' tails fly back onto revision 0 (receding.TailTracker), not its torques open loop
         self.tail = (tail_tracker(self.model, self.plan_in_force, self.scn.slot_duration_s, self.K)
-                     if self.model.nx == 10 else None)
+                     if spec.replan.tail_tracker else None)
 
     def loop(self, stop: threading.Event, publish: Callable[[Any], None], report: Callable[[ReplanReport], None],
              debug: Callable[[str], None]) -> None:
