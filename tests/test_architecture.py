@@ -130,7 +130,7 @@ def test_package_imports_in_isolation(pkg: str) -> None:
     assert loaded - {pkg} <= _declared_deps(pkg)
 
 
-_TOPIC_NAME = re.compile(r'/(?:isac|uav)/[a-z_/]+|/clock|/isac_beamformer/solve')
+_TOPIC_NAME = re.compile(r'/?(?:isac|uav)/[a-z_/]+|/clock|/?isac_beamformer/solve')
 
 
 def _docstrings(tree: ast.AST) -> set[int]:
@@ -177,7 +177,7 @@ def test_dbm_conversion_written_once() -> None:
 
 def test_documented_topic_table_matches_contract() -> None:
     doc = (ROOT / 'docs' / 'ARCHITECTURE.md').read_text()
-    rows = re.findall(r'^\| `(/[^`]+)` \| ([\w/]+) \| (\w+) \|$', doc, flags=re.M)
+    rows = re.findall(r'^\| `((?:clock|isac/|uav/)[^`]*)` \| ([\w/]+) \| (\w+) \|$', doc, flags=re.M)
     assert {(t.name, t.msgtype, t.kind) for t in topics.MISSION_TOPICS} == set(rows)
 
 

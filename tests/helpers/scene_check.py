@@ -67,17 +67,20 @@ def check_mission_scenes(mission: Path) -> None:
     from isac_bringup import beam_map as bm
     from isac_common import topics
     from isac_common.simtime import plan_time, slot_of
-    msgs = decode(mission / 'bag', [topics.MARKERS, topics.SCENARIO, topics.BEAM_PATTERN_GAIN, topics.BEAMFORMING])
-    scn = msgs[topics.SCENARIO][-1]
+    q = topics.qualified   # the mission flew at '/'
+    MARKERS, SCENARIO, GAIN, BEAMS = (q(t) for t in (topics.MARKERS, topics.SCENARIO, topics.BEAM_PATTERN_GAIN,
+                                                     topics.BEAMFORMING))
+    msgs = decode(mission / 'bag', [MARKERS, SCENARIO, GAIN, BEAMS])
+    scn = msgs[SCENARIO][-1]
     users = np.array([[p.x, p.y] for p in scn.users])
     targets = np.array([[p.x, p.y] for p in scn.targets])
-    gains = {(g.header.stamp.sec, g.header.stamp.nanosec): g for g in msgs[topics.BEAM_PATTERN_GAIN]}
+    gains = {(g.header.stamp.sec, g.header.stamp.nanosec): g for g in msgs[GAIN]}
     beams = {}
-    for b in msgs[topics.BEAMFORMING]:
+    for b in msgs[BEAMS]:
         n, m = b.num_antennas, b.num_users
         beams[b.slot] = ((np.array(b.w_real) + 1j * np.array(b.w_imag)).reshape(m, n),
                          (np.array(b.gd_real) + 1j * np.array(b.gd_imag)).reshape(n, n))
-    scenes = [a for a in msgs[topics.MARKERS] if any(mk.ns == 'beam_grid' for mk in a.markers)]
+    scenes = [a for a in msgs[MARKERS] if any(mk.ns == 'beam_grid' for mk in a.markers)]
     slot_s = scn.horizon_s / scn.num_slots
     # one scene per slot at least (the scene's stamp is the sim time of the sample it shows)
     slots = {slot_of(plan_time(a.markers[0].header.stamp), slot_s, scn.num_slots) for a in scenes}

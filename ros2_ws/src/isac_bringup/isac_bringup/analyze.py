@@ -31,6 +31,7 @@ from isac_common.cliargs import RUNTIME_ERROR, USAGE_ERROR, ArgumentParser, fail
 from .bag_io import BagError, bag_directory, bag_metadata, check_bag, open_reader, repair, storage_file
 from .metrics import MissionData, Series, compute, units_map
 
+# table names (isac_common.topics), qualified in the bag's namespace when read
 MISSION_INPUTS = (topics.SCENARIO, topics.PLAN_WAYPOINTS, topics.PLAN_BEAMFORMING, topics.ODOMETRY,
                   topics.COMM_RATES, topics.BEAM_PATTERN_GAIN, topics.FLIGHT_STATUS,
                   topics.PLANNER_STATUS)
@@ -58,15 +59,27 @@ def _stack(rows: list[Any], width: int | None = None) -> np.ndarray:
     return out
 
 
-def load_mission(bag: Path) -> MissionData:
-    """Read the mission topics of ``bag`` into arrays (raises BagError/AnalysisError)."""
+def namespace_of(bag: Path) -> str:
+    """The namespace of the bag's topics (its provenance record); AnalysisError if it names none."""
+    from .provenance import bag_namespace
+    try:
+        return bag_namespace(bag)
+    except ValueError as exc:
+        raise AnalysisError(str(exc)) from None
+
+
+def load_mission(bag: Path, namespace: str | None = None) -> MissionData:
+    """Read the mission topics of ``bag`` into arrays (raises BagError/AnalysisError); their names
+    qualified in ``namespace`` (default: the one the bag's provenance names, '/' for none)."""
+    ns = namespace_of(bag) if namespace is None else namespace
+    inputs = {topics.qualified(name, ns): name for name in MISSION_INPUTS}
     reader = open_reader(bag)
     data = MissionData()
     try:
-        conns = [c for c in reader.connections if c.topic in MISSION_INPUTS]
+        conns = [c for c in reader.connections if c.topic in inputs]
         data.counts = {c.topic: c.msgcount for c in reader.connections}
         if not conns:
-            raise AnalysisError(f'bag {bag} has none of the mission topics ({", ".join(MISSION_INPUTS)})')
+            raise AnalysisError(f'bag {bag} has none of the mission topics ({", ".join(inputs)})')
         odo: dict[str, list] = {'stamp': [], 'recv': [], 'pos': [], 'vel': []}
         rat: dict[str, list] = {'stamp': [], 'recv': [], 'wsr': [], 'ur': []}
         gai: dict[str, list] = {'stamp': [], 'recv': [], 'g': [], 'th': []}
@@ -76,7 +89,7 @@ def load_mission(bag: Path) -> MissionData:
             except Exception as exc:  # noqa: BLE001 - one bad message must not end the analysis
                 data.warnings.append(f'{conn.topic}: undecodable message skipped ({exc})')
                 continue
-            topic, recv = conn.topic, t_ns * 1e-9
+            topic, recv = inputs[conn.topic], t_ns * 1e-9   # the table's name
             if topic == topics.SCENARIO:
                 data.scenario = {
                     'name': msg.name, 'altitude': float(msg.altitude), 'v_max': float(msg.v_max),
@@ -183,9 +196,10 @@ def analyze(bag: Path, out: Path, force: bool = False) -> dict[str, Any]:
             source, _counts = repair(bag, Path(tmp) / 'repaired')
             notes.append(f'bag {bag} was not closed (recorder killed?): analysed its flushed part '
                          f'(repaired copy; original untouched)')
-        data = load_mission(source)
+        namespace = namespace_of(source)
+        data = load_mission(source, namespace)
         from .beam_map import read_beams_in_force
-        in_force = read_beams_in_force(source)   # the beams flown, for the beam map and the animation
+        in_force = read_beams_in_force(source, namespace)   # the beams flown, for the beam map and the animation
         from .provenance import RECORD
         flown = bag_metadata(source, RECORD)     # the provenance the bag carries (None: older bags)
     data.warnings[:0] = notes

@@ -154,17 +154,20 @@ def scenario_from_mission(d: Mapping[str, Any]) -> Scenario:
     }, source='bag')
 
 
-def read_beams_in_force(bag: Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-    """Slot -> (w (M, N), G_d (N, N)) of the beams in force in flight (``/isac/beamforming``;
-    with online beams they differ from the plan's). The last message of a slot wins; an
-    undecodable or malformed one is skipped. Empty if the bag has none."""
+def read_beams_in_force(bag: Path, namespace: str | None = None) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Slot -> (w (M, N), G_d (N, N)) of the beams in force in flight (``isac/beamforming`` in
+    ``namespace``, default the bag's own; with online beams they differ from the plan's). The
+    last message of a slot wins; an undecodable or malformed one is skipped. Empty if the bag has
+    none."""
     from isac_common import topics
 
     from .bag_io import open_reader
+    from .provenance import bag_namespace
+    name = topics.qualified(topics.BEAMFORMING, bag_namespace(Path(bag)) if namespace is None else namespace)
     out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     reader = open_reader(Path(bag))
     try:
-        conns = [c for c in reader.connections if c.topic == topics.BEAMFORMING]
+        conns = [c for c in reader.connections if c.topic == name]
         for conn, _t, raw in reader.messages(connections=conns):
             try:
                 m = reader.deserialize(raw, conn.msgtype)

@@ -22,6 +22,8 @@ from typing import Any
 from isac_common import topics
 from isac_common.cliargs import RUNTIME_ERROR, USAGE_ERROR, ArgumentParser, fail
 
+_q = topics.qualified   # the layout names the graph's topics at '/' (as bags recorded there do)
+
 TIMESTAMP_METHOD = 'receiveTime'
 DEFAULT_OUT = Path('docs/foxglove/isac-mission.json')
 
@@ -46,16 +48,16 @@ def _num_users() -> int:
 
 def plots() -> tuple[Plot, ...]:
     """The plots of the layout: sensing margin, user rates, speed, planning progress."""
-    users = tuple(Series(f'{topics.COMM_RATES}.user_rates[{m}]', f'R_{m}') for m in range(_num_users()))
+    users = tuple(Series(f'{_q(topics.COMM_RATES)}.user_rates[{m}]', f'R_{m}') for m in range(_num_users()))
     return (
         Plot('isacmargin', 'sensing margin min_j 10 log10(gain / threshold) [dB] (below 0: violated)',
-             (Series(f'{topics.BEAM_PATTERN_GAIN}.min_margin_db', 'min gain margin [dB]'),)),
+             (Series(f'{_q(topics.BEAM_PATTERN_GAIN)}.min_margin_db', 'min gain margin [dB]'),)),
         Plot('isacrates', 'user rates R_m and weighted sum rate [bits/s/Hz]',
-             users + (Series(f'{topics.COMM_RATES}.weighted_sum_rate', 'sum_m rho_m R_m'),)),
+             users + (Series(f'{_q(topics.COMM_RATES)}.weighted_sum_rate', 'sum_m rho_m R_m'),)),
         Plot('isacspeed', 'vehicle speed |v| [m/s]',
-             (Series(f'{topics.ODOMETRY}.twist.twist.linear.@norm', '|v| [m/s]'),)),
+             (Series(f'{_q(topics.ODOMETRY)}.twist.twist.linear.@norm', '|v| [m/s]'),)),
         Plot('isacplanner', 'planning: R_ave of the current iterate [bits/s/Hz]',
-             (Series(f'{topics.PLANNER_STATUS}.avg_rate', 'R_ave'),)),
+             (Series(f'{_q(topics.PLANNER_STATUS)}.avg_rate', 'R_ave'),)),
     )
 
 
@@ -77,10 +79,10 @@ def _scene() -> dict[str, Any]:
                         'fovy': 45, 'near': 0.5, 'far': 5000},
         'layers': {'grid': {'layerId': 'foxglove.Grid', 'visible': True, 'frameId': 'map', 'size': 1000,
                             'divisions': 20, 'position': [500, 450, -1], 'color': '#ffffff30'}},
-        'topics': {topics.MARKERS: {'visible': True},
-                   topics.ODOMETRY: {'visible': True, 'type': 'arrow', 'arrowScale': [20, 3, 3],
+        'topics': {_q(topics.MARKERS): {'visible': True},
+                   _q(topics.ODOMETRY): {'visible': True, 'type': 'arrow', 'arrowScale': [20, 3, 3],
                                      'color': '#ff5050ff'},
-                   topics.PLAN_PATH: {'visible': True, 'lineWidth': 1.5, 'gradient': ['#3080ffff', '#3080ffff']}},
+                   _q(topics.PLAN_PATH): {'visible': True, 'lineWidth': 1.5, 'gradient': ['#3080ffff', '#3080ffff']}},
     }
 
 
@@ -98,8 +100,8 @@ def layout() -> dict[str, Any]:
     for p in plots():
         config[f'Plot!{p.key}'] = _plot_config(p)
     config['StateTransitions!isacphase'] = {
-        'paths': [{'value': f'{topics.PLANNER_STATUS}.phase', 'timestampMethod': TIMESTAMP_METHOD}], 'isSynced': True}
-    config['RawMessages!isacstatus'] = {'topicPath': topics.PLANNER_STATUS, 'diffEnabled': False,
+        'paths': [{'value': f'{_q(topics.PLANNER_STATUS)}.phase', 'timestampMethod': TIMESTAMP_METHOD}], 'isSynced': True}
+    config['RawMessages!isacstatus'] = {'topicPath': _q(topics.PLANNER_STATUS), 'diffEnabled': False,
                                         'diffMethod': 'custom', 'diffTopicPath': '', 'showFullMessageForDiff': False,
                                         'expansion': 'all'}
     right = [k for k in config if k.startswith('Plot!')] + ['StateTransitions!isacphase', 'RawMessages!isacstatus']

@@ -5,18 +5,17 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import socket
 import sys
 from typing import Optional
 
 from isac_common.cliargs import USAGE_ERROR, ArgumentParser, fail
+from isac_common.topics import namespace_error
 
 from .domains import MAX_DOMAIN_ID
 
 DEFAULT_PORT = 8765       # Foxglove's usual WebSocket port
 DEFAULT_HOST = '127.0.0.1'
-_NAMESPACE = re.compile(r'(/?[A-Za-z_][A-Za-z0-9_]*)(/[A-Za-z_][A-Za-z0-9_]*)*/?')
 
 
 def port_problem(port: int, host: str = DEFAULT_HOST) -> Optional[str]:
@@ -61,8 +60,9 @@ def main(argv: Optional[list[str]] = None) -> int:
     args = parse_args(list(sys.argv[1:] if argv is None else argv))
     if args.domain is not None and not 0 <= args.domain <= MAX_DOMAIN_ID:
         return fail('isac live', f'--domain must be in 0..{MAX_DOMAIN_ID}, not {args.domain}', USAGE_ERROR)
-    if args.namespace and not _NAMESPACE.fullmatch(args.namespace):
-        return fail('isac live', f'--namespace {args.namespace!r} is not a ROS namespace (e.g. /uav1)', USAGE_ERROR)
+    if args.namespace and namespace_error(args.namespace):
+        return fail('isac live', f'--namespace {args.namespace!r} is not a ROS namespace (e.g. /uav1): '
+                    f'{namespace_error(args.namespace)}', USAGE_ERROR)
     problem = port_problem(args.port, args.host)
     if problem:
         return fail('isac live', problem, USAGE_ERROR)

@@ -51,9 +51,16 @@ EXECUTABLES = {
 MISSION_SET = {'scenario', 'output', 'provenance'}
 
 
+def node_name(name: str, namespace: str = topics.ROOT) -> str:
+    """The fully qualified name of the mission's node ``name`` in ``namespace`` (``/uav1/plant``)."""
+    return topics.qualified(name, namespace)
+
+
 def graph_conflicts(node_names: list[str], ours: tuple[str, ...], started: set[str]) -> list[str]:
-    """Names of the mission's nodes that another graph in the same ROS domain also uses: a node of
-    ``ours`` seen twice once this mission has started it, or seen at all before it has."""
+    """Fully qualified names of the mission's nodes that another graph in the same ROS domain also
+    uses: a node of ``ours`` seen twice once this mission has started it, or seen at all before it
+    has.  ``node_names``, ``ours`` and ``started`` are fully qualified (namespace + name): a graph
+    under another namespace is no conflict, its topics are its own."""
     counts = collections.Counter(node_names)
     return sorted(n for n in ours if counts[n] > (1 if n in started else 0))
 
@@ -64,6 +71,12 @@ class MissionError(Exception):
     def __init__(self, message: str, code: int = 2) -> None:
         super().__init__(message)
         self.code = code
+
+
+def namespaced_params(params: dict, namespace: str) -> dict:
+    """``params`` (node name -> ``ros__parameters``) keyed by the nodes' fully qualified names in
+    ``namespace``: what a node started there with ``--params-file`` reads."""
+    return {node_name(node, namespace): body for node, body in params.items()}
 
 
 def install_prefix() -> Path:
@@ -239,7 +252,7 @@ class Child:
 class Watcher:
     """A graph-watching node of the entry script: discovery, progress and the flight status."""
 
-    def __init__(self) -> None:
+    def __init__(self, namespace: str = topics.ROOT) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
@@ -248,7 +261,8 @@ class Watcher:
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context, args=[], signal_handler_options=rclpy.SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('isac_mission', context=self.context)
+        # in the graph's namespace: the table's relative names resolve to the graph's topics
+        self.node = rclpy.create_node('isac_mission', namespace=namespace, context=self.context)
         self.status: Any = None
         self.flight: Any = None
         self.sim_time = 0.0
@@ -303,7 +317,8 @@ class Watcher:
         return all(t >= t_end - 1e-6 for t in self.monitor_t.values())
 
     def nodes(self) -> set[str]:
-        return {n for n, _ in self.node.get_node_names_and_namespaces()}
+        """Fully qualified names of the nodes discovered in the domain."""
+        return set(self.node.get_fully_qualified_node_names())
 
     def close(self) -> None:
         self._stop = True
@@ -321,6 +336,7 @@ class Mission:
         self.parent_lost: Optional[int] = None    # pid of the parent process, once it is gone
         self.stopped = False
         self.domain_hold: Any = None              # socket holding the --domain auto reservation
+        self.namespace = topics.normalize_namespace(getattr(args, 'namespace', topics.ROOT))
 
     def say(self, text: str) -> None:
         print(f'[mission] {text}', flush=True)
@@ -411,6 +427,14 @@ class Mission:
         params['recorder']['ros__parameters']['provenance'] = str(provenance_file.resolve())
         self.params_file = self.out / 'params.yaml'
         self.params_file.write_text(yaml.safe_dump(params, sort_keys=False))
+        self.node_params_file = self.params_file
+        if self.namespace != topics.ROOT:
+            # a params file's node key matches the node's fully qualified name ('planner' is
+            # '/planner'): the nodes under the namespace read the same values under their own keys
+            # (params.yaml stays the run's record, as the analysis reads it)
+            self.node_params_file = self.out / 'params.namespaced.yaml'
+            self.node_params_file.write_text(yaml.safe_dump(namespaced_params(params, self.namespace),
+                                                            sort_keys=False))
         from . import provenance
         record = provenance.mission_record('isac mission ' + shlex.join(a.argv), scn.name, scenario_file,
                                            self.params_file, params['plant']['ros__parameters'].get('seed', 0),
@@ -448,7 +472,9 @@ class Mission:
         deadline = time.monotonic() + lease_s
         said = False
         while True:
-            clash = graph_conflicts([n for n, _ in watcher.node.get_node_names_and_namespaces()], NODES, started)
+            clash = graph_conflicts(watcher.node.get_fully_qualified_node_names(),
+                                    tuple(node_name(n, self.namespace) for n in NODES),
+                                    {node_name(n, self.namespace) for n in started})
             if not clash or time.monotonic() > deadline:
                 break
             if not said:
@@ -458,8 +484,8 @@ class Mission:
             self.sleep(0.5)
         if clash:
             raise MissionError(f'another ISAC graph runs in ROS domain {self.domain} (its nodes '
-                               f'{", ".join(clash)} are discovered there): run this mission with --domain auto '
-                               'or another ROS_DOMAIN_ID', code=1)
+                               f'{", ".join(clash)} are discovered there): run this mission with --domain auto, '
+                               'another ROS_DOMAIN_ID or another --namespace', code=1)
 
     def check_feasible_thresholds(self) -> None:
         """Refuse a threshold no beam can reach anywhere near the route, before starting."""
@@ -476,7 +502,11 @@ class Mission:
     def start(self, name: str) -> Child:
         pkg, exe = EXECUTABLES[name]
         cmd = [str(install_prefix() / pkg / 'lib' / pkg / exe), '--ros-args', '-r', f'__node:={name}',
-               '--params-file', str(self.params_file)]
+               '--params-file', str(self.node_params_file)]
+        if self.namespace != topics.ROOT:
+            # the graph's namespace; rclpy's time source (use_sim_time) follows the graph's clock
+            cmd[3:3] = ['-r', f'__ns:={self.namespace}',
+                        '-r', f'{topics.qualified(topics.CLOCK)}:={topics.qualified(topics.CLOCK, self.namespace)}']
         env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
         child = Child(name, cmd, self.out / 'logs' / f'{name}.log', env)
         self.children[name] = child
@@ -495,7 +525,8 @@ class Mission:
         deadline = time.monotonic() + timeout
         while True:
             self.check_children()
-            missing = [n for n in names if n not in watcher.nodes()]
+            found = watcher.nodes()
+            missing = [n for n in names if node_name(n, self.namespace) not in found]
             if not missing:
                 return
             if time.monotonic() > deadline:
@@ -525,7 +556,7 @@ class Mission:
         t0 = time.monotonic()
         if getattr(self.args, 'domain', None) is not None:
             self.say(f'ROS domain {self.domain} (export ROS_DOMAIN_ID={self.domain} to talk to this graph)')
-        watcher = Watcher()
+        watcher = Watcher(self.namespace)
         timings: dict[str, float] = {}
         try:
             # the recorder first: everything after it is in the bag (latched topics anyway)
@@ -699,6 +730,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument('--domain', default=None, metavar='N|auto',
                     help="ROS domain of the mission's graph (default: ROS_DOMAIN_ID); auto: a free one, "
                          'printed, so that missions on one machine never cross')
+    ap.add_argument('--namespace', default=topics.ROOT, metavar='NS',
+                    help="ROS namespace of every node and topic of the graph (e.g. uav1: /uav1/isac/scenario), so "
+                         'that missions under different namespaces share one ROS domain; the bag records its '
+                         "topics and names it (default: '/', topics at /isac/..., /uav/...)")
     ap.add_argument('--live', action='store_true',
                     help='serve the graph to Foxglove over WebSocket while it flies (the isac_live node; '
                          'the address is printed)')
@@ -710,6 +745,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument('--fly-infeasible', action='store_true',
                     help='fly a plan that fails the planner\'s acceptance test (default: stop with FAILED)')
     args = ap.parse_args(argv)
+    if topics.namespace_error(args.namespace):
+        ap.error(f'--namespace {args.namespace!r} is not a ROS namespace: {topics.namespace_error(args.namespace)}')
+    args.namespace = topics.normalize_namespace(args.namespace)
     from uav_dynamics_sim.disturbances import MAX_SEED
     if args.seed is not None and not 0 <= args.seed <= MAX_SEED:
         ap.error(f'--seed must be in 0..{MAX_SEED}, not {args.seed}')

@@ -17,6 +17,9 @@ Keys (all values strings):
     disturbance_profile         the plant disturbance profile: a name (config/disturbances.yaml),
                                 'file <path>', or 'params' (the plant values of params.yaml)
     recorded_at_utc             ISO 8601 start of the recording
+    namespace                   the recorder's ROS namespace, the graph's ('/' by default): the bag's
+                                topics are the table's names qualified in it (isac_common.topics);
+                                set by the recorder itself; a bag without it was recorded at '/'
 
 ``isac mission`` writes the request file the recorder reads (recorder parameter ``provenance``:
 the record plus the files to attach); a recorder started without one records a record of its
@@ -35,6 +38,7 @@ from typing import Any, Mapping, Optional
 import yaml
 
 RECORD = 'isac.provenance'
+NAMESPACE = 'namespace'   # record key: the graph's namespace (the recorder's own)
 REPO_ROOT = Path(__file__).resolve().parents[4]   # the source tree (symlink install)
 WORLD_PROFILE = 'static'      # users and targets do not move (the paper's world)
 # the distributions whose versions a run depends on (requirements.txt pins them)
@@ -104,6 +108,19 @@ def versions() -> dict[str, str]:
         except PackageNotFoundError:
             out[f'version.{dist}'] = 'not installed'
     return out
+
+
+def bag_namespace(bag: Path) -> str:
+    """The namespace a bag's topics were recorded in (its record's ``namespace``; '/' for a bag
+    without one); ValueError with one line for a record naming no valid namespace."""
+    from isac_common.topics import ROOT, normalize_namespace
+
+    from .bag_io import bag_metadata
+    record = bag_metadata(Path(bag), RECORD) or {}
+    try:
+        return normalize_namespace(record.get(NAMESPACE, ROOT))
+    except ValueError as exc:
+        raise ValueError(f'bag {bag}: provenance {NAMESPACE}: {exc}') from None
 
 
 def sha256_file(path: Path) -> str:

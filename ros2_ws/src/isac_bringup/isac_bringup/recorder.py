@@ -1,8 +1,9 @@
 """Recorder logic without rclpy: which topics to record, with which QoS, and the bag they
-go to. ``recorder_node.py`` wires this to raw rclpy subscriptions.
+go to. ``recorder_node.py`` wires this to raw rclpy subscriptions.  Topic names here are fully
+qualified: the table's relative names resolved in the recorder's namespace (the bag's names).
 
 QoS per topic (the contract of isac_common.topics)
-    - latched (``/isac/scenario``, ``/isac/plan/*``, ``/uav/flight_status``): RELIABLE +
+    - latched (``isac/scenario``, ``isac/plan/*``, ``uav/flight_status``): RELIABLE +
       TRANSIENT_LOCAL, so a recorder that starts late still receives the last message; the
       bag's ``offered_qos_profiles`` say depth 1, so a player re-latches them.  The reader
       itself keeps a deep queue: scenes and plan revisions come in bursts on latched topics, and
@@ -24,8 +25,18 @@ from isac_common.topics import BEST_EFFORT, LATCHED, RELIABLE
 
 from .bag_io import BagWriter, make_qos
 
-# The topic table of the contract (isac_common.topics): name -> (type, QoS kind).
-MISSION_TOPICS: dict[str, tuple[str, str]] = {t.name: (t.msgtype, t.kind) for t in topics.MISSION_TOPICS}
+
+
+def mission_topics(namespace: str = topics.ROOT) -> dict[str, tuple[str, str]]:
+    """The topic table of the contract (isac_common.topics) in ``namespace``: fully qualified
+    name -> (type, QoS kind)."""
+    return {topics.qualified(t.name, namespace): (t.msgtype, t.kind) for t in topics.MISSION_TOPICS}
+
+
+# The table in the root namespace: the names of every bag recorded there.
+MISSION_TOPICS: dict[str, tuple[str, str]] = mission_topics()
+# Matched against a discovered name relative to the recorder's namespace, with a leading '/'
+# (``/uav1/isac/x`` is ``/isac/x`` to a recorder in /uav1); names outside it never match.
 DEFAULT_INCLUDE_REGEX = r'^/(isac|uav)/'
 # Graph-internal topics never worth recording even if a regex matches them.
 _NEVER = {'/rosout', '/parameter_events'}
@@ -62,13 +73,20 @@ def kind_from_publishers(offers: Sequence[tuple[bool, bool]]) -> str:
     return RELIABLE
 
 
-def initial_plans(topics: Iterable[str]) -> tuple[list[TopicPlan], list[str]]:
-    """Plans for the requested topics whose type the contract fixes; the rest (returned
-    second) wait for discovery to learn their type."""
+def wanted_names(names: Iterable[str], namespace: str = topics.ROOT) -> set[str]:
+    """The fully qualified names of requested topics: a relative name (the table's) resolved in
+    the recorder's ``namespace``, as rclpy resolves it."""
+    return {topics.qualified(n, namespace) for n in names}
+
+
+def initial_plans(names: Iterable[str], namespace: str = topics.ROOT) -> tuple[list[TopicPlan], list[str]]:
+    """Plans for the requested topics (fully qualified) whose type the contract fixes in
+    ``namespace``; the rest (returned second) wait for discovery to learn their type."""
+    table = mission_topics(namespace)
     known, unknown = [], []
-    for name in topics:
-        if name in MISSION_TOPICS:
-            msgtype, kind = MISSION_TOPICS[name]
+    for name in names:
+        if name in table:
+            msgtype, kind = table[name]
             known.append(TopicPlan(name, msgtype, kind))
         else:
             unknown.append(name)
@@ -77,22 +95,26 @@ def initial_plans(topics: Iterable[str]) -> tuple[list[TopicPlan], list[str]]:
 
 def discovered_plans(graph: Iterable[tuple[str, Sequence[str]]], wanted: set[str],
                      include_regex: str, subscribed: set[str],
-                     offers: Callable[[str], Sequence[tuple[bool, bool]]]) -> list[TopicPlan]:
+                     offers: Callable[[str], Sequence[tuple[bool, bool]]],
+                     namespace: str = topics.ROOT) -> list[TopicPlan]:
     """New topics to subscribe from a graph snapshot ``[(name, [types])]``.
 
-    A topic is wanted if it is named in ``wanted`` or matches ``include_regex``; the type
-    is the contract's for table topics, else the first type the graph reports; ``offers``
+    A topic is wanted if it is named in ``wanted`` (fully qualified) or lies in ``namespace``
+    and matches ``include_regex`` there (another graph's namespace is not ours to record); the
+    type is the contract's for table topics, else the first type the graph reports; ``offers``
     maps a topic to its publishers' (reliable, transient_local) pairs.
     """
     pattern = re.compile(include_regex) if include_regex else None
+    table = mission_topics(namespace)
     plans = []
     for name, types in graph:
         if name in subscribed or name in _NEVER or not types:
             continue
-        if name not in wanted and not (pattern and pattern.search(name)):
+        inside = topics.relative(name, namespace)
+        if name not in wanted and not (pattern and inside is not None and pattern.search('/' + inside.lstrip('/'))):
             continue
-        if name in MISSION_TOPICS:
-            msgtype, kind = MISSION_TOPICS[name]
+        if name in table:
+            msgtype, kind = table[name]
         else:
             msgtype, kind = types[0], kind_from_publishers(offers(name))
         plans.append(TopicPlan(name, msgtype, kind))

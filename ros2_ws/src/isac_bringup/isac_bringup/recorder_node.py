@@ -1,17 +1,20 @@
 """``isac_bringup recorder``: records the mission topics into a rosbag2 bag.
 
     ./isac run isac_bringup recorder --ros-args -p output:=runs/x/bag [-p storage:=sqlite3]
-        [-p topics:="['/isac/scenario', ...]"] [-p include_regex:='^/(isac|uav)/']
+        [-p topics:="['isac/scenario', ...]"] [-p include_regex:='^/(isac|uav)/']
         [-p flush_period_s:=1.0] [-p discovery_period_s:=0.5] [-p use_sim_time:=false]
 
 Parameters
     output (string, required): bag directory; must not exist yet.
     storage: ``mcap`` (default) or ``sqlite3``.
-    topics: topics to record (default: the contract table of isac_common.topics).
+    topics: topics to record (default: the contract table of isac_common.topics). A relative
+        name is resolved in the node's namespace (``-r __ns:=/uav1``: ``/uav1/isac/scenario``),
+        as the bag then names it.
         Table topics are subscribed at start with the contract's type and QoS; other names
         are subscribed once discovery sees their type.
-    include_regex: also record any discovered topic matching it (default
-        ``^/(isac|uav)/``; empty string turns it off).
+    include_regex: also record any discovered topic of the node's namespace whose name there
+        (``/isac/x`` for ``/uav1/isac/x`` in ``/uav1``) matches it (default ``^/(isac|uav)/``;
+        empty string turns it off).
     discovery_period_s: how often the graph is polled for new topics.
     flush_period_s: how often the bag is made durable on disk.
     queue_depth: history depth of every subscription (latched ones too).
@@ -75,8 +78,8 @@ from isac_common import topics, validation
 from rclpy.signals import SignalHandlerOptions
 
 from .bag_io import STORAGES, Attachment, BagError, BagWriter, ensure_type
-from .recorder import (BEST_EFFORT, DEFAULT_INCLUDE_REGEX, LATCHED, MISSION_TOPICS, Recorder,
-                       TopicPlan, discovered_plans, initial_plans, summary_line)
+from .recorder import (BEST_EFFORT, DEFAULT_INCLUDE_REGEX, LATCHED, Recorder, TopicPlan, discovered_plans,
+                       initial_plans, summary_line, wanted_names)
 
 
 def _beams_schedule(msg: Any) -> None:
@@ -84,7 +87,7 @@ def _beams_schedule(msg: Any) -> None:
         validation.slot_beams(s, field=f'slots[{i}]')
 
 
-# Mission topics whose validators need no scenario: refused content is not recorded.
+# Mission topics (table names) whose validators need no scenario: refused content is not recorded.
 _CONTENT_CHECKS = {
     topics.ODOMETRY: validation.odometry_position,
     topics.BEAMFORMING: validation.slot_beams,
@@ -117,7 +120,8 @@ class RecorderNode(Node):
         d = ParameterDescriptor
         self.declare_parameter('output', '', d(description='bag directory (must not exist)', read_only=True))
         self.declare_parameter('storage', 'mcap', d(description='mcap or sqlite3', read_only=True))
-        self.declare_parameter('topics', list(MISSION_TOPICS), d(description='topics to record', read_only=True))
+        self.declare_parameter('topics', [t.name for t in topics.MISSION_TOPICS], d(
+            description='topics to record (relative names: in the node namespace)', read_only=True))
         self.declare_parameter('include_regex', DEFAULT_INCLUDE_REGEX,
                                d(description='also record discovered topics matching this', read_only=True))
         self.declare_parameter('discovery_period_s', 0.5, d(description='graph poll period [s]'))
@@ -139,7 +143,10 @@ class RecorderNode(Node):
         self.provenance_file = str(p('provenance').value)
         self.output = Path(p('output').value) if p('output').value else None
         self.storage = str(p('storage').value)
-        self.wanted = set(p('topics').value)
+        self.namespace = self.get_namespace()   # the graph's: `isac mission --namespace` starts us in it
+        self.wanted = wanted_names(p('topics').value, self.namespace)
+        self.content_checks = {topics.qualified(name, self.namespace): check
+                               for name, check in _CONTENT_CHECKS.items()}
         self.include_regex = str(p('include_regex').value)
         self.depth = int(p('queue_depth').value)
         self.flush_period = float(p('flush_period_s').value)
@@ -169,7 +176,7 @@ class RecorderNode(Node):
     def start(self, writer: BagWriter) -> None:
         """Subscribe the table topics now, the rest on discovery; start the timers."""
         self.recorder = Recorder(writer, self.flush_period)
-        known, _pending = initial_plans(sorted(self.wanted))
+        known, _pending = initial_plans(sorted(self.wanted), self.namespace)
         for plan in known:
             self._subscribe(plan)
         self.discover()
@@ -203,7 +210,7 @@ class RecorderNode(Node):
                 except Exception as exc:  # noqa: BLE001 - rmw raises RMWError (or TypeError) on bad CDR
                     self.drops.drop(topic, f'bytes do not deserialize as {plan.msgtype} ({type(exc).__name__})')
                     return
-                check = _CONTENT_CHECKS.get(topic) if self.check_content else None
+                check = self.content_checks.get(topic) if self.check_content else None
                 if check is not None and self.drops.admit(topic, check, msg) is validation.DROPPED:
                     return
             if self.recorder.record(topic, self._stamp(topic, info), data):
@@ -233,19 +240,22 @@ class RecorderNode(Node):
                      i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL)
                     for i in self.get_publishers_info_by_topic(topic)]
         for plan in discovered_plans(self.get_topic_names_and_types(), self.wanted, self.include_regex,
-                                     set(self._subs), offers):
+                                     set(self._subs), offers, self.namespace):
             self._subscribe(plan)
             self.get_logger().info(f'recording discovered topic {plan.topic} [{plan.msgtype}]')
 
 
-def bag_provenance(request_file: str) -> tuple[dict[str, dict[str, str]], list[Attachment]]:
-    """The metadata record and attachments of the bag (isac_bringup.provenance)."""
+def bag_provenance(request_file: str, namespace: str = topics.ROOT
+                   ) -> tuple[dict[str, dict[str, str]], list[Attachment]]:
+    """The metadata record and attachments of the bag (isac_bringup.provenance); the record names
+    the recorder's ``namespace``, in which the bag's topic names are qualified (analysis reads it)."""
     import shlex
     from . import provenance
     if request_file:
         record, files = provenance.read_request(Path(request_file))
     else:
         record, files = provenance.base_record(shlex.join(sys.argv)), []
+    record[provenance.NAMESPACE] = namespace
     return {provenance.RECORD: record}, [Attachment(name, data, media) for name, data, media in files]
 
 
@@ -288,7 +298,7 @@ def main(args: list[str] | None = None) -> int:
     writer: BagWriter | None = None
     try:
         node.validate()
-        metadata, attachments = bag_provenance(node.provenance_file)
+        metadata, attachments = bag_provenance(node.provenance_file, node.namespace)
         writer = BagWriter(node.output, node.storage, metadata=metadata, attachments=attachments)
     except (BagError, ValueError) as exc:
         log.error(str(exc))

@@ -54,10 +54,13 @@ class LiveNode(Node):
         self.declare_parameter('status_period_s', 1.0, d(description='wall time between /isac/live/status samples [s]',
                                                          read_only=True))
         p = lambda name: self.get_parameter(name).value   # noqa: E731
-        ns = str(p('namespace')).rstrip('/')
-        if ns and not ns.startswith('/'):
-            ns = '/' + ns
-        product = [(ns + t.name, t.name, t.msgtype, t.kind) for t in topics.PRODUCT_TOPICS]
+        # the graph's namespace: the parameter's, else the node's own (`isac mission --namespace`
+        # starts it under the graph's namespace)
+        try:
+            ns = topics.normalize_namespace(str(p('namespace')) or self.get_namespace())
+        except ValueError as exc:
+            raise SystemExit(f'live: error: parameter namespace: {exc}') from None
+        product = [(topics.qualified(t.name, ns), t.name, t.msgtype, t.kind) for t in topics.PRODUCT_TOPICS]
         self.types = {t.name: message_class(t.msgtype) for t in topics.PRODUCT_TOPICS}
         try:
             self.live = LiveServer(product, self.decode, _say, host=str(p('host')), port=int(p('port')),
@@ -70,7 +73,7 @@ class LiveNode(Node):
             self.create_subscription(self.types[_base], served, lambda raw, s=served: self.live.put(s, raw),
                                      qos_of_kind(kind), raw=True)
         _say(f'live: serving ws://{p("host")}:{self.live.port} ({len(product)} topics of the graph'
-             f'{" under " + ns if ns else ""} and the live channels)')
+             f'{" under " + ns if ns != topics.ROOT else ""} and the live channels)')
 
     def decode(self, base: str, raw: bytes) -> Any:
         return deserialize_message(raw, self.types[base])

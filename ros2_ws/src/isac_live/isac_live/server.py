@@ -127,8 +127,8 @@ class LiveServer:
         self.last_raw: dict[str, bytes] = {}
         self.raw = {served: foxglove.Channel(served, schema=ros2_schema(msgtype), message_encoding='cdr')
                     for served, _, msgtype, _ in product}
-        ns = namespace.rstrip('/')
-        self.derived_name = {t: ns + t for t in (topics.LIVE_SCENE, topics.LIVE_PATHS, topics.LIVE_TF,
+        ns = topics.normalize_namespace(namespace or topics.ROOT)
+        self.derived_name = {t: topics.qualified(t, ns) for t in (topics.LIVE_SCENE, topics.LIVE_PATHS, topics.LIVE_TF,
                                                 topics.LIVE_PLANNER_PROGRESS, topics.LIVE_SENSING_MARGIN,
                                                 topics.LIVE_STATUS)}
         d = self.derived_name

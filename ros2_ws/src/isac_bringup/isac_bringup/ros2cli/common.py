@@ -155,10 +155,27 @@ def full_node_names(node: Any) -> list[str]:
     return sorted(set(out))
 
 
-def normalize_name(name: str) -> str:
-    """A relative topic/service/node name is taken relative to ``/`` (our CLI node's
-    namespace), as ros2cli's expansion does."""
-    return name if name.startswith('/') else '/' + name
+def namespace_arg(text: str) -> str:
+    """argparse type of ``--namespace``: a ROS namespace, made absolute (bad: exit 2, one line)."""
+    from isac_common.topics import namespace_error, normalize_namespace
+    if namespace_error(text):
+        raise argparse.ArgumentTypeError(f'{text!r} is not a ROS namespace: {namespace_error(text)}')
+    return normalize_namespace(text)
+
+
+def add_namespace(parser: argparse.ArgumentParser) -> None:
+    """``--namespace NS``: relative names (``uav/odometry``, the table's) resolve in NS, as a
+    node of that graph resolves them (``isac mission --namespace``)."""
+    parser.add_argument('--namespace', type=namespace_arg, default='/', metavar='NS',
+                        help="(isac extension) namespace in which a relative name resolves, e.g. uav1: "
+                             "uav/odometry is /uav1/uav/odometry (default: '/', as ros2cli)")
+
+
+def normalize_name(name: str, namespace: str = '/') -> str:
+    """A relative topic/service/node name is taken relative to ``namespace`` (default ``/``, our
+    CLI node's namespace), as ros2cli's expansion does; an absolute one stays."""
+    from isac_common.topics import qualified
+    return qualified(name, namespace)
 
 
 # --------------------------------------------------------------------------- QoS

@@ -22,7 +22,7 @@ from typing import Any
 
 from isac_common.cliargs import USAGE_ERROR
 
-from .common import CliError, normalize_name
+from .common import CliError, add_namespace, normalize_name
 from .msgyaml import TypeNotFound, YamlMismatch, get_interface, parse_yaml, set_message_fields
 
 ACK_WAIT_S = 5.0
@@ -76,6 +76,7 @@ def add_parser(sub: Any) -> None:
                    help='Quality of service history setting to publish with (default: keep_last)')
     p.add_argument('--qos-depth', type=int, default=1, metavar='N',
                    help='Queue size setting to publish with (default: 1)')
+    add_namespace(p)
 
 
 def _qos(args: argparse.Namespace) -> Any:
@@ -126,7 +127,7 @@ def run(args: argparse.Namespace, ros_args: list[str]) -> int:
     from rclpy.qos import ReliabilityPolicy
 
     from .common import cli_node
-    topic = normalize_name(args.topic_name)
+    topic = normalize_name(args.topic_name, args.namespace)
     try:
         cls = get_interface(args.message_type, 'msg')
     except TypeNotFound as exc:

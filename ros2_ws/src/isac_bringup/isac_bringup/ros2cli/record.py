@@ -23,7 +23,7 @@ from typing import Any
 
 from isac_common.cliargs import USAGE_ERROR
 
-from .common import CliError, normalize_name
+from .common import CliError, add_namespace, normalize_name
 
 NODE_NAME = 'rosbag2_recorder'
 
@@ -41,6 +41,7 @@ def add_parser(sub: Any) -> None:
                    help='Storage identifier to be used (default: %(default)s)')
     p.add_argument('--use-sim-time', action='store_true',
                    help='Stamp messages with the ROS clock from /clock instead of the receive time')
+    add_namespace(p)   # the recorder runs in NS: --regex matches there, the bag names NS
 
 
 def _quoted(text: str) -> str:
@@ -50,7 +51,7 @@ def _quoted(text: str) -> str:
 
 def recorder_arguments(args: argparse.Namespace, ros_args: list[str]) -> tuple[Path, list[str]]:
     """The bag directory and the recorder's argv for ``args`` (raises CliError on bad input)."""
-    topics = [normalize_name(t) for t in args.topics]
+    topics = [normalize_name(t, args.namespace) for t in args.topics]
     if args.all and (topics or args.regex):
         raise CliError('give either topics, --all or --regex (with topics), not --all with others', USAGE_ERROR)
     if not (topics or args.all or args.regex):
@@ -72,6 +73,8 @@ def recorder_arguments(args: argparse.Namespace, ros_args: list[str]) -> tuple[P
             '-p', f'topics:={listed}', '-p', f'include_regex:={_quoted(regex)}']
     if args.use_sim_time:
         argv += ['-p', 'use_sim_time:=true']
+    if args.namespace != '/':
+        argv += ['-r', f'__ns:={args.namespace}']
     extra = list(ros_args[1:]) if ros_args[:1] == ['--ros-args'] else list(ros_args)
     return out, argv + extra
 

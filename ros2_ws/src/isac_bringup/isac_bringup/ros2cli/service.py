@@ -17,8 +17,8 @@ from typing import Any
 
 from isac_common.cliargs import ArgumentParser
 
-from .common import (CliError, add_spin_time, cli_node, is_hidden_name, normalize_name, run_verb,
-                     split_ros_args, wait_for_graph, print_names_and_types)
+from .common import (CliError, add_namespace, add_spin_time, cli_node, is_hidden_name, normalize_name,
+                     run_verb, split_ros_args, wait_for_graph, print_names_and_types)
 from .msgyaml import TypeNotFound, YamlMismatch, get_interface, message_from_yaml, message_to_yaml
 
 PROG = 'isac service'
@@ -34,6 +34,7 @@ def _parser() -> argparse.ArgumentParser:
     add_spin_time(ls)
     typ = sub.add_parser('type', help="Output a service's type")
     typ.add_argument('service_name')
+    add_namespace(typ)
     add_spin_time(typ, 5.0)
     call = sub.add_parser('call', help='Call a service')
     call.add_argument('service_name', help="Name of the ROS service to call (e.g. '/isac_beamformer/solve')")
@@ -47,6 +48,7 @@ def _parser() -> argparse.ArgumentParser:
                            '(default: %(default)s); ros2cli waits forever')
     call.add_argument('--response-timeout', type=float, default=None, metavar='S',
                       help='(isac extension) seconds to wait for the response (default: forever)')
+    add_namespace(call)
     return p
 
 
@@ -74,7 +76,7 @@ def _list(args: argparse.Namespace, ros_args: list[str]) -> int:
 
 
 def _type(args: argparse.Namespace, ros_args: list[str]) -> int:
-    service = normalize_name(args.service_name)
+    service = normalize_name(args.service_name, args.namespace)
     with cli_node('service', ros_args) as node:
         wait_for_graph(node, args.spin_time, until=lambda: bool(_types_of(node, service)))
         types = _types_of(node, service)
@@ -87,7 +89,7 @@ def _type(args: argparse.Namespace, ros_args: list[str]) -> int:
 
 def _call(args: argparse.Namespace, ros_args: list[str]) -> int:
     import rclpy
-    service = normalize_name(args.service_name)
+    service = normalize_name(args.service_name, args.namespace)
     try:
         srv = get_interface(args.service_type, 'srv')
     except TypeNotFound as exc:

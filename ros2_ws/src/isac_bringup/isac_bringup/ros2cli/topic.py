@@ -23,8 +23,8 @@ from typing import Any
 
 from isac_common.cliargs import ArgumentParser
 
-from .common import (CliError, add_qos_arguments, add_spin_time, choose_qos, cli_node, is_hidden_name,
-                     normalize_name, run_verb, spin_for, split_ros_args, type_of_topic, wait_for_graph,
+from .common import (CliError, add_namespace, add_qos_arguments, add_spin_time, choose_qos, cli_node,
+                     is_hidden_name, normalize_name, run_verb, spin_for, split_ros_args, type_of_topic, wait_for_graph,
                      wait_for_topic_type, print_names_and_types)
 from . import pub
 from .msgyaml import TypeNotFound, YamlMismatch, get_field, get_interface, message_to_yaml, value_to_text
@@ -46,7 +46,7 @@ def _parser() -> argparse.ArgumentParser:
     add_spin_time(ls)
 
     echo = sub.add_parser('echo', help='Output messages from a topic')
-    echo.add_argument('topic_name', help="Name of the ROS topic to listen to (e.g. '/uav/odometry')")
+    echo.add_argument('topic_name', help="Name of the ROS topic to listen to (e.g. '/uav/odometry'; relative: in --namespace)")
     echo.add_argument('message_type', nargs='?', help="Type of the ROS message (e.g. 'nav_msgs/msg/Odometry')")
     echo.add_argument('--once', action='store_true', help='Print the first message received and then exit')
     echo.add_argument('--field', default=None, help="Echo a selected field of a message; '.' selects sub-fields (default: the whole message)")
@@ -61,10 +61,11 @@ def _parser() -> argparse.ArgumentParser:
                       help='(isac extension) give up after S seconds without the requested message(s) '
                            '(default: wait until Ctrl-C)')
     add_qos_arguments(echo, 'subscription')
+    add_namespace(echo)
     add_spin_time(echo, 5.0)
 
     hz = sub.add_parser('hz', help='Print the average receiving rate to screen')
-    hz.add_argument('topic_name', help="Name of the ROS topic to listen to (e.g. '/uav/odometry')")
+    hz.add_argument('topic_name', help="Name of the ROS topic to listen to (e.g. '/uav/odometry'; relative: in --namespace)")
     hz.add_argument('--window', '-w', dest='window_size', type=int, default=DEFAULT_WINDOW_SIZE,
                     help='window size, in # of messages, for calculating rate (default: %(default)s)')
     hz.add_argument('--wall-time', action='store_true',
@@ -72,17 +73,20 @@ def _parser() -> argparse.ArgumentParser:
     hz.add_argument('--duration', type=float, default=None, metavar='S',
                     help='(isac extension) stop after S seconds of measuring (default: until Ctrl-C)')
     add_qos_arguments(hz, 'subscription')
+    add_namespace(hz)
     add_spin_time(hz, 5.0)
 
     info = sub.add_parser('info', help='Print information about a topic')
-    info.add_argument('topic_name', help="Name of the ROS topic to get info (e.g. '/uav/odometry')")
+    info.add_argument('topic_name', help="Name of the ROS topic to get info (e.g. '/uav/odometry'; relative: in --namespace)")
     info.add_argument('-v', '--verbose', action='store_true',
                       help='Prints detailed information like the node name, node namespace, '
                            'topic type, GUID and QoS profile of the publishers and subscribers')
+    add_namespace(info)
     add_spin_time(info, 5.0)
 
     typ = sub.add_parser('type', help='Print a topic\'s type')
     typ.add_argument('topic_name')
+    add_namespace(typ)
     add_spin_time(typ, 5.0)
     pub.add_parser(sub)
     return p
@@ -114,7 +118,7 @@ def _known_topic_types(node: Any, topic: str, spin_time: float) -> list[str]:
 
 
 def _type(args: argparse.Namespace, ros_args: list[str]) -> int:
-    topic = normalize_name(args.topic_name)
+    topic = normalize_name(args.topic_name, args.namespace)
     with cli_node('topic', ros_args) as node:
         types = _known_topic_types(node, topic, args.spin_time)
     for t in types:
@@ -133,7 +137,7 @@ def _message_class(node: Any, topic: str, given: str | None, spin_time: float) -
 
 def _echo(args: argparse.Namespace, ros_args: list[str]) -> int:
     import rclpy
-    topic = normalize_name(args.topic_name)
+    topic = normalize_name(args.topic_name, args.namespace)
     truncate = None if args.full_length else args.truncate_length
     if truncate is not None and truncate < 0:
         raise CliError('--truncate-length must be non-negative')
@@ -217,7 +221,7 @@ def _hz(args: argparse.Namespace, ros_args: list[str]) -> int:
     from rclpy.clock import Clock, ClockType
     if args.window_size < 1:
         raise CliError('--window must be a positive integer')
-    topic = normalize_name(args.topic_name)
+    topic = normalize_name(args.topic_name, args.namespace)
     with cli_node('hz', ros_args) as node:
         cls = _message_class(node, topic, None, args.spin_time)
         wait_for_graph(node, args.spin_time, until=lambda: bool(node.get_publishers_info_by_topic(topic)))
@@ -252,7 +256,7 @@ def _hz(args: argparse.Namespace, ros_args: list[str]) -> int:
 
 # --------------------------------------------------------------------------- info
 def _info(args: argparse.Namespace, ros_args: list[str]) -> int:
-    topic = normalize_name(args.topic_name)
+    topic = normalize_name(args.topic_name, args.namespace)
     with cli_node('topic', ros_args) as node:
         types = _known_topic_types(node, topic, args.spin_time)
         # The first endpoint found gives the type; the other participants' endpoints (and
