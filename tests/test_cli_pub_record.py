@@ -112,6 +112,38 @@ def test_bag_record_counts_what_was_published_and_sigint_closes_the_bag(tmp_path
     assert [(m.x, m.y, m.z) for t, m in got if t == '/cli_test/b'] == [(1.0, 2.0, 3.0)] * 3
 
 
+def test_namespace_resolves_relative_names_of_pub_and_record(tmp_path):
+    """--namespace NS: `topic pub` and `bag record` resolve a relative name in NS (as a node of a
+    graph under NS does); the root graph's topic of the same relative name is not recorded; the
+    bag names NS in its provenance (what `isac analyze` reads)."""
+    bag = tmp_path / 'rec'
+    rec = start('record', 'bag', 'record', '--namespace', 'cli_ns', '-o', str(bag), 'cli_test/a')
+    try:
+        rec.wait_for_output('recorder ready', timeout=120)
+        pa = isac('topic', 'pub', '--namespace', 'cli_ns', '-t', '4', '-r', '20', '-w', '1', '-p', '0', 'cli_test/a',
+                  'std_msgs/msg/String', '{data: inside}', timeout=180)
+        root = isac('topic', 'pub', '-t', '2', '-r', '20', '-w', '0', '-p', '0', 'cli_test/a',
+                    'std_msgs/msg/String', '{data: outside}', timeout=180)
+        assert pa.returncode == 0 and root.returncode == 0, pa.stderr + root.stderr
+        rec.signal(signal.SIGINT)
+        assert rec.wait_exit(60) == 0, rec.output()
+    finally:
+        rec.stop()
+    rec.join_output()
+    from mcap_ros2.reader import read_ros2_messages
+    (mcap,) = bag.glob('*.mcap')
+    got = [(m.channel.topic, m.ros_msg.data) for m in read_ros2_messages(str(mcap))]
+    assert got == [('/cli_ns/cli_test/a', 'inside')] * 4
+    from isac_bringup.bag_io import bag_metadata
+    from isac_bringup.provenance import RECORD
+    assert bag_metadata(bag, RECORD)['namespace'] == '/cli_ns'
+    for verb in (['topic', 'echo', 'x'], ['topic', 'pub', 'x', 'std_msgs/msg/String'], ['service', 'call', 'x', 'y'],
+                 ['bag', 'record', '-o', str(tmp_path / 'new'), 'x']):
+        r = isac(*verb, '--namespace', '1x')
+        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+        assert "--namespace: '1x' is not a ROS namespace" in r.stderr, r.stderr
+
+
 def test_bag_record_refuses_bad_input(tmp_path):
     (tmp_path / 'exists').mkdir()
     for args, expect in ((['-o', str(tmp_path / 'exists'), '/a'], 'already exists'),

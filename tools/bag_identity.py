@@ -22,6 +22,8 @@ user rates and attitude of the scene's stamp or, when those have not arrived yet
 received (visualizer_node._match): their text and colours depend on the arrival order of three
 topics, so two runs of one commit differ there (seen: 19 of 23 scenes, user-rate labels).
 The raw comparison is tests/helpers/bag_compare.read_bag (one reader of bags in the repository).
+A bag recorded under a namespace (``isac mission --namespace``) is compared by the names its topics
+have inside it: ``/uav1/uav/odometry`` against another bag's ``/uav/odometry``.
 """
 from __future__ import annotations
 
@@ -95,11 +97,26 @@ def masked(bag: Path) -> dict[str, list]:
     return out
 
 
+def _aside(bag: Path, by_topic: dict) -> dict:
+    """``by_topic`` keyed by the names the bag's graph would have at '/': a bag recorded under a
+    namespace (its provenance ``namespace``; isac mission --namespace) compares with the same
+    mission flown at '/', the namespace aside."""
+    from isac_bringup.provenance import bag_namespace
+    from isac_common.topics import qualified, relative
+    ns = bag_namespace(Path(bag))
+    out = {}
+    for topic, v in by_topic.items():
+        inside = relative(topic, ns)
+        out[qualified(inside) if inside is not None else topic] = v
+    return out
+
+
 def compare(a: Path, b: Path) -> dict[str, str]:
-    """topic -> verdict line (see the module docstring)."""
-    ta, ra, _ = read_bag(a)
-    tb, rb, _ = read_bag(b)
-    ma, mb = masked(a), masked(b)
+    """topic -> verdict line (see the module docstring); the topics named as at '/', whatever
+    namespace each bag was recorded in."""
+    (ta, ra, _), (tb, rb, _) = read_bag(a), read_bag(b)
+    ta, ra, tb, rb = _aside(a, ta), _aside(a, ra), _aside(b, tb), _aside(b, rb)
+    ma, mb = _aside(a, masked(a)), _aside(b, masked(b))
     verdict = {}
     for topic in sorted(set(ta) | set(tb)):
         if topic not in ta or topic not in tb:

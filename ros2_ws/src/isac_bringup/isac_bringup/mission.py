@@ -499,14 +499,18 @@ class Mission:
             raise MissionError(f'gain threshold {worst:.3g} W exceeds what any beam can deliver '
                                f'({bound:.3g} W with all {scn.p_max_w} W on one target from straight above)')
 
-    def start(self, name: str) -> Child:
+    def command(self, name: str) -> list[str]:
+        """The command line of the graph's node ``name``: its executable and ``--ros-args``."""
         pkg, exe = EXECUTABLES[name]
-        cmd = [str(install_prefix() / pkg / 'lib' / pkg / exe), '--ros-args', '-r', f'__node:={name}',
-               '--params-file', str(self.node_params_file)]
+        cmd = [str(install_prefix() / pkg / 'lib' / pkg / exe), '--ros-args', '-r', f'__node:={name}']
         if self.namespace != topics.ROOT:
             # the graph's namespace; rclpy's time source (use_sim_time) follows the graph's clock
-            cmd[3:3] = ['-r', f'__ns:={self.namespace}',
-                        '-r', f'{topics.qualified(topics.CLOCK)}:={topics.qualified(topics.CLOCK, self.namespace)}']
+            cmd += ['-r', f'__ns:={self.namespace}',
+                    '-r', f'{topics.qualified(topics.CLOCK)}:={topics.qualified(topics.CLOCK, self.namespace)}']
+        return cmd + ['--params-file', str(self.node_params_file)]
+
+    def start(self, name: str) -> Child:
+        cmd = self.command(name)
         env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
         child = Child(name, cmd, self.out / 'logs' / f'{name}.log', env)
         self.children[name] = child
@@ -556,6 +560,9 @@ class Mission:
         t0 = time.monotonic()
         if getattr(self.args, 'domain', None) is not None:
             self.say(f'ROS domain {self.domain} (export ROS_DOMAIN_ID={self.domain} to talk to this graph)')
+        if self.namespace != topics.ROOT:
+            self.say(f'namespace {self.namespace}: topics {topics.qualified(topics.SCENARIO, self.namespace)}, ... '
+                     f'(isac topic echo {topics.ODOMETRY} --namespace {self.namespace})')
         watcher = Watcher(self.namespace)
         timings: dict[str, float] = {}
         try:

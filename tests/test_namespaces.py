@@ -1,0 +1,109 @@
+"""Two missions side by side in ONE ROS domain under different namespaces (`isac mission
+--namespace`): both fly to the end, each bag holds only its own namespace's topics with every
+sample of its flight, and neither plant flew the other's plan (the two scenarios have different
+goals, so their plans end 41 m apart, and so do the two flights)."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+
+import numpy as np
+import yaml
+
+from cheap_cells import write_cheap_params
+from graph import isac_env
+from mission_run import ISAC
+
+GOAL_B = (540.0, 485.0)   # quick's goal is (550, 525): 41 m away, the same flight length roughly
+
+
+def _bag(path):
+    """{topic: [messages]} of a bag, decoded with its own definitions."""
+    from rosbags.highlevel import AnyReader
+    out: dict = {}
+    with AnyReader([path]) as reader:
+        for conn, _t, raw in reader.messages():
+            out.setdefault(conn.topic, []).append(reader.deserialize(raw, conn.msgtype))
+    return out
+
+
+def test_two_namespaced_missions_share_a_domain_without_crossing(tmp_path):
+    from isac_bringup.bag_io import bag_metadata
+    from isac_bringup.provenance import RECORD
+    from isac_common import topics
+    from isac_common.scenario import load_scenario
+    from isac_common.simtime import plan_time
+    quick = load_scenario('quick').to_dict()
+    other = dict(quick, name='quick_b', goal=list(GOAL_B))
+    scn_b = tmp_path / 'quick_b.yaml'
+    scn_b.write_text(yaml.safe_dump(other))
+    params = write_cheap_params(tmp_path)
+    domain = os.environ['ROS_DOMAIN_ID']   # the same domain for both, given explicitly
+    runs = {'/uav1': ('quick', quick['goal'], '11'), '/fleet/uav2': (str(scn_b), list(GOAL_B), '22')}
+    procs = {}
+    for ns, (scenario, _goal, seed) in runs.items():
+        out = tmp_path / ns.strip('/').replace('/', '_')
+        procs[ns] = (out, subprocess.Popen(
+            [ISAC, 'mission', '--scenario', scenario, '--scheme', 'P0', '--params', str(params), '--seed', seed,
+             '--namespace', ns, '--domain', domain, '--out', str(out)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=isac_env()))
+    results = {}
+    for ns, (out, proc) in procs.items():
+        try:
+            stdout, stderr = proc.communicate(timeout=1800)
+        except subprocess.TimeoutExpired:
+            for _o, p in procs.values():
+                p.kill()
+            raise
+        results[ns] = (out, proc.returncode, stdout, stderr)
+    for ns, (out, code, stdout, stderr) in results.items():
+        # 0 done, 3 flown to the end with a bound missed: either way the flight is complete
+        assert code in (0, 3), f'{ns}: exit {code}\n{stdout[-3000:]}\n{stderr[-3000:]}'
+
+    flights, plans = {}, {}
+    for ns, (out, _code, _stdout, _stderr) in results.items():
+        scenario, goal, _seed = runs[ns]
+        msgs = _bag(out / 'bag')
+        # only this graph's topics, every mission topic of the table among them
+        assert all(t.startswith(ns + '/') for t in msgs), (ns, sorted(msgs))
+        own = {ns + '/' + t.name for t in topics.MISSION_TOPICS}
+        assert own <= set(msgs) <= own | {ns + '/' + topics.MARKERS}, sorted(msgs)
+        assert bag_metadata(out / 'bag', RECORD)['namespace'] == ns
+        # every 100 Hz sample of the 10 s flight (plus t = 0) and one gain / rate per sample: as a
+        # mission flown alone records (tests/test_mission.py); a second plant's clock or odometry
+        # on the same names would add to these
+        n = {t: len(msgs.get(ns + '/' + t, [])) for t in (topics.ODOMETRY, topics.BEAM_PATTERN_GAIN,
+                                                         topics.COMM_RATES, topics.CONTROL, topics.BEAMFORMING)}
+        assert n == {topics.ODOMETRY: 1001, topics.BEAM_PATTERN_GAIN: 1001, topics.COMM_RATES: 1001,
+                     topics.CONTROL: 1000, topics.BEAMFORMING: 10}, (ns, n)
+        assert len(msgs[ns + '/' + topics.SCENARIO]) == 1
+        sc = msgs[ns + '/' + topics.SCENARIO][0]
+        assert (sc.goal.x, sc.goal.y) == tuple(goal)
+        wp_msg = msgs[ns + '/' + topics.PLAN_WAYPOINTS][-1]
+        wp = wp_msg.position[-1]
+        assert math.hypot(wp.x - goal[0], wp.y - goal[1]) < 1e-6      # the graph's own plan ends at its goal
+        plans[ns] = (np.array(wp_msg.t), np.array([(q.x, q.y) for q in wp_msg.position]))
+        flights[ns] = (np.array([plan_time(o.header.stamp) for o in msgs[ns + '/' + topics.ODOMETRY]]),
+                       np.array([(o.pose.pose.position.x, o.pose.pose.position.y)
+                                 for o in msgs[ns + '/' + topics.ODOMETRY]]))
+        # the analysis read the namespaced bag by itself (the provenance names the namespace)
+        m = json.loads((out / 'metrics.json').read_text())
+        assert m['scenario'] == ('quick' if scenario == 'quick' else 'quick_b') and m['scheme'] == 'P0'
+        assert m['message_counts'][ns + '/' + topics.ODOMETRY] == 1001
+
+    # the plans differ (their ends 41 m apart) and so do the flights, as the plans do: each ends
+    # nearer its own goal than the other graph's, and the two flights' ends lie apart as the two
+    # goals do. (P0's model-free plan is tracked loosely, its final error is 15-25 m, so the test
+    # compares the two flights rather than a flight with its plan.) A plant that flew the other
+    # graph's plan would end beside the other flight.
+    (a, b) = runs
+    goals = {ns: np.asarray(runs[ns][1], float) for ns in runs}
+    ends = {ns: flights[ns][1][-1] for ns in runs}
+    assert np.hypot(*(plans[a][1][-1] - plans[b][1][-1])) > 40.0
+    for ns, other in ((a, b), (b, a)):
+        own, far = np.hypot(*(ends[ns] - goals[ns])), np.hypot(*(ends[ns] - goals[other]))
+        assert own < 0.75 * far, (ns, ends[ns], own, far)
+    apart = (ends[a] - ends[b]) - (goals[a] - goals[b])
+    assert np.hypot(*apart) < 0.5 * np.hypot(*(goals[a] - goals[b])), (ends, goals)
