@@ -51,6 +51,8 @@ def path_exists(token: str, top: set[str]) -> bool | None:
         # a bare module or document name (`controller.py`): somewhere in the tree
         return _files_named(token) if re.fullmatch(r'[\w\-]+\.(py|md|sh)', token) else None
     if first in top:
+        if (ROOT / first).is_file():
+            return None   # nothing lies under a file: `isac/scenario` is a (relative) topic name, not a path
         return (ROOT / token).exists()
     if first in PACKAGES:
         if len(parts) == 3 and parts[1] in ('msg', 'srv') and '.' not in parts[2]:
@@ -115,6 +117,7 @@ def test_the_path_check_can_fail() -> None:
     assert path_exists('tests/test_config.py', top) is False
     assert path_exists('no_such_module.py', top) is False
     assert path_exists('/isac/scenario', top) is None and path_exists('bits/s/Hz', top) is None
+    assert path_exists('isac/scenario', top) is None and path_exists('tests/no_such/x.py', top) is False
     assert {'isac-mission', 'tools-in-tools', 'with-a-full-ros-2-install'} <= heading_anchors(
         '## `isac mission`\n## Tools in `tools/`\n## With a full ROS 2 install\n')
 
