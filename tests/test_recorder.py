@@ -205,7 +205,8 @@ def check_provenance(bag: Path, storage: str, attached: dict[str, bytes], own: b
     if own:   # the recorder's own record: this tree's commit (git asked here) and its command line
         assert record['flown_commit'] == git_head() and 'recorder' in record['command_line']
     else:
-        assert record == {'flown_commit': 'c0ffee', 'seed': '7'}
+        # the request's record, and the recorder's namespace (root: the recorder was started at /)
+        assert record == {'flown_commit': 'c0ffee', 'seed': '7', 'namespace': '/'}
     if storage == 'mcap':
         meta, atts = mcap_records(bag)
         assert meta[RECORD] == record and atts == attached
@@ -320,7 +321,7 @@ def test_sigkill_loses_at_most_the_unflushed_tail_and_repairs(graph, test_node, 
     # the provenance written at the bag's start survives the kill and the repair
     from bag_records import RECORD, custom_record, mcap_records
     meta, atts = mcap_records(out)
-    assert meta[RECORD] == custom_record(out) == {'flown_commit': 'c0ffee', 'seed': '7'}
+    assert meta[RECORD] == custom_record(out) == {'flown_commit': 'c0ffee', 'seed': '7', 'namespace': '/'}
     assert atts == attached
 
 
