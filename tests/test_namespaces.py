@@ -1,18 +1,21 @@
 """Two missions side by side in ONE ROS domain under different namespaces (`isac mission
 --namespace`): both fly to the end, each bag holds only its own namespace's topics with every
 sample of its flight, and neither plant flew the other's plan (the two scenarios have different
-goals, so their plans end 41 m apart, and so do the two flights)."""
+goals, so their plans end 41 m apart, and so do the two flights). One graph is served live
+(`--live`): its live view serves only its own namespace's topics."""
 from __future__ import annotations
 
 import json
 import math
 import os
+import re
 import subprocess
 
 import numpy as np
 import yaml
 
 from cheap_cells import write_cheap_params
+from foxglove_ws import FoxgloveClient
 from graph import isac_env
 from mission_run import ISAC
 
@@ -45,19 +48,40 @@ def test_two_namespaced_missions_share_a_domain_without_crossing(tmp_path):
     procs = {}
     for ns, (scenario, _goal, seed) in runs.items():
         out = tmp_path / ns.strip('/').replace('/', '_')
+        live = ['--live', '--port', '0'] if ns == '/uav1' else []   # the live view of one graph, below
         procs[ns] = (out, subprocess.Popen(
             [ISAC, 'mission', '--scenario', scenario, '--scheme', 'P0', '--params', str(params), '--seed', seed,
-             '--namespace', ns, '--domain', domain, '--out', str(out)],
+             '--namespace', ns, '--domain', domain, '--out', str(out), *live],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=isac_env()))
-    results = {}
-    for ns, (out, proc) in procs.items():
-        try:
+    try:
+        # the live view of /uav1 (started under the graph's namespace): every ROS channel it serves is
+        # /uav1's, and /uav1's odometry reaches a Foxglove client
+        out1, proc1 = procs['/uav1']
+        head = []
+        for line in proc1.stdout:
+            head.append(line)
+            url = re.search(r'\[mission\] live view: ws://127\.0\.0\.1:(\d+)', line)
+            if url:
+                break
+        assert url, ''.join(head)
+        client = FoxgloveClient('127.0.0.1', int(url.group(1)))
+        client.connect()
+        client.sock.settimeout(900.0)     # planning comes first: minutes on a loaded machine
+        client.wait_channels(['/uav1/uav/odometry', '/uav1/isac/live/scene'], 60)
+        assert all(c['topic'].startswith('/uav1/') for c in client.channels.values()), client.channels
+        client.subscribe(['/uav1/uav/odometry'])
+        got = None
+        while got is None:
+            got = client.poll()
+        client.close()
+        results = {}
+        for ns, (out, proc) in procs.items():
             stdout, stderr = proc.communicate(timeout=1800)
-        except subprocess.TimeoutExpired:
-            for _o, p in procs.values():
+            results[ns] = (out, proc.returncode, (''.join(head) if ns == '/uav1' else '') + stdout, stderr)
+    finally:
+        for _o, p in procs.values():
+            if p.poll() is None:
                 p.kill()
-            raise
-        results[ns] = (out, proc.returncode, stdout, stderr)
     for ns, (out, code, stdout, stderr) in results.items():
         # 0 done, 3 flown to the end with a bound missed: either way the flight is complete
         assert code in (0, 3), f'{ns}: exit {code}\n{stdout[-3000:]}\n{stderr[-3000:]}'
