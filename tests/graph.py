@@ -265,7 +265,12 @@ class TestNode:
     def publisher(self, msg_type: Any, topic: str, qos: Any = 10) -> Any:
         return self.node.create_publisher(msg_type, topic, qos)
 
+    def _resolved(self, topic: str) -> str:
+        """``topic`` as this node resolves it (a table name is relative: isac_common.topics)."""
+        return self.node.resolve_topic_name(topic)
+
     def _own_readers(self, topic: str) -> int:
+        topic = self._resolved(topic)
         return sum(1 for s in self.node.subscriptions if s.topic_name == topic)
 
     def wait_for_subscribers(self, topic: str, count: int = 1, timeout: float = 10.0) -> None:
@@ -274,6 +279,7 @@ class TestNode:
         cache.  The graph cache can know a reader before the writer has matched it, and a volatile
         message published in between is lost; this node's own readers are not counted."""
         deadline = time.monotonic() + timeout
+        topic = self._resolved(topic)
 
         def matched() -> bool:
             own = self._own_readers(topic)
@@ -291,6 +297,7 @@ class TestNode:
         nodes (the reader's own matching, ``get_publisher_count``): a volatile message published
         before the match is lost, whatever the graph cache already lists."""
         deadline = time.monotonic() + timeout
+        topic = self._resolved(topic)
         own = sum(1 for p in self.node.publishers if p.topic_name == topic)
         subs = [s for s in self.node.subscriptions if s.topic_name == topic]
         if not subs:
