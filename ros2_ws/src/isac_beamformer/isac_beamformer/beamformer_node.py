@@ -103,7 +103,7 @@ class BeamformerNode(Node):
         self.queue = RequestQueue(self.run_ticket, self.reply, concurrent=concurrent, queued=queued,
                                   max_wait_s=max_wait_s)
         self.stopping = threading.Event()
-        self.drops = validation.DropLog(self.get_logger())
+        self.drops = validation.DropLog(self.get_logger(), self.get_namespace())
         mode = self.get_parameter('beam_mode').value
         if mode not in ('planned', 'online'):
             raise SystemExit(f"isac_beamformer: beam_mode must be 'planned' or 'online', not {mode!r}")

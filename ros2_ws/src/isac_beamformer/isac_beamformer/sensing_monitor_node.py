@@ -45,7 +45,7 @@ class SensingMonitor(Node):
                 raise InputError('max_pending must be >= 1')
         except InputError as exc:
             raise SystemExit(f'sensing_monitor: {exc}')
-        self.drops = validation.DropLog(self.get_logger())
+        self.drops = validation.DropLog(self.get_logger(), self.get_namespace())
         self.beams: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.pending: collections.deque[Odometry] = collections.deque(
             maxlen=int(self.get_parameter('max_pending').value))

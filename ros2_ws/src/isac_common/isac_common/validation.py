@@ -304,13 +304,17 @@ class DropLog:
     ``drop(topic, exc)`` logs ``dropped a message on TOPIC: REASON (...)`` once per topic
     through ``logger.warning`` and counts every drop; ``counts`` is {topic: drops}.
     ``admit(topic, check, msg, ...)`` is a subscription's one call: the validator's value, or
-    :data:`DROPPED` (the message dropped) when it raised InputError."""
+    :data:`DROPPED` (the message dropped) when it raised InputError.  A table name (relative,
+    isac_common.topics) is logged and counted fully qualified in the node's ``namespace``."""
 
-    def __init__(self, logger: Any) -> None:
+    def __init__(self, logger: Any, namespace: str = '/') -> None:
         self.logger = logger
+        self.namespace = namespace
         self.counts: dict[str, int] = {}
 
     def drop(self, topic: str, exc: BaseException | str) -> None:
+        from .topics import qualified
+        topic = topic if topic.startswith('(') else qualified(topic, self.namespace)   # '(topics)': no name
         n = self.counts.get(topic, 0)
         self.counts[topic] = n + 1
         if n == 0:

@@ -112,7 +112,7 @@ class PlannerNode(Node):
         self.client = self.create_client(SolveBeamforming, topics.SOLVE_BEAMFORMING, callback_group=self.group)
         self.create_service(Trigger, '~/plan', self.on_plan_request, callback_group=self.group)
         self.replan = ReplanSession(self.scenario, settings, self.options)
-        self.drops = validation.DropLog(self.get_logger())     # bad messages: logged once a topic, dropped
+        self.drops = validation.DropLog(self.get_logger(), self.get_namespace())  # bad: logged once a topic
         # PlannerStatus headers on sim time (docs/CONTRACTS.md): the latest /clock; before the plant's
         # clock starts, the clock's start (sim time SIM_TIME_OFFSET_S = plan time 0: planning precedes t = 0)
         from builtin_interfaces.msg import Time

@@ -86,7 +86,7 @@ class PlantNode(Node):
         self.flight_thread: Optional[threading.Thread] = None
         self.stop_event = threading.Event()
         self.intake, self.adoptions = RevisionIntake(), Adoptions()
-        self.drops = validation.DropLog(self.get_logger())     # bad messages: logged once a topic, dropped
+        self.drops = validation.DropLog(self.get_logger(), self.get_namespace())  # bad: logged once a topic
         pub = lambda typ, name: self.create_publisher(typ, name, qos_for(name))  # noqa: E731
         self.clock_pub, self.odom_pub = pub(Clock, topics.CLOCK), pub(Odometry, topics.ODOMETRY)
         self.control_pub, self.status_pub = pub(ControlInput, topics.CONTROL), pub(FlightStatus, topics.FLIGHT_STATUS)
