@@ -23,6 +23,15 @@ for P1 and 'none' for P2 (a 6-DoF control profile carries no external force, so 
 reference -- its rollout of the profile -- would not be the planned path).  The prediction of the
 next boundary state (``prediction`` 'model') integrates the dynamics with the estimated force
 unless ``disturbance`` is 'none' (P2 'auto' included: the prediction is the planner's own).
+
+Rescue (:mod:`.rescue`): every odometry sample is compared with the plan in force at its plan time
+and the latest control's saturation; when :class:`.rescue.RescueTrigger` fires, the loop re-plans
+the *remainder* (slots f .. P-1, terminal condition p_F of (38e)) for the next boundary tau_f not
+yet entered, from the state predicted there from that measurement (with the disturbance
+estimate), before any routine window.  A rescue late for tau_f is tried once more for the next
+boundary, as long as that is at most two slots after the trigger's slot.  When p_F is farther
+than V_max times the time left (:func:`.rescue.unreachable_reason`) or the remainder problem has
+no acceptable solution, the outcome is 'infeasible' with the reason; the plan in force stays.
 """
 from __future__ import annotations
 
@@ -31,7 +40,7 @@ import threading
 import time
 import traceback
 from dataclasses import dataclass, field, fields
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
@@ -39,9 +48,10 @@ from isac_common.scenario import Scenario
 from isac_common.simtime import slot_of
 
 from .options import PlannerOptions
+from .rescue import PlanPath, RescueSettings, RescueTrigger, control_saturated, unreachable_reason
 
 __all__ = ['ReplanSettings', 'check_planner_config', 'replan_action', 'late_reason', 'ReplanReport',
-           'ReplanSession']
+           'ReplanSession', 'RescueSettings']
 
 SCHEMES = ('P0', 'P1', 'P2')
 
@@ -132,14 +142,19 @@ class ReplanReport:
 
     first_slot: int
     latency_s: float
-    outcome: str                       # 'adopted', 'late' or 'failed'
+    outcome: str                       # 'adopted', 'late' or 'failed'; rescue also 'triggered', 'infeasible'
     message: str
     revision: int                      # the revision in force after it
     counts: dict
+    kind: str = 'window'               # 'window' (routine, phase 'replanning') or 'rescue' (phase 'rescue')
+    trigger_slot: int = -1             # rescue: the slot the vehicle was in when the trigger fired
 
     @property
     def text(self) -> str:
-        return (f'replan for slot {self.first_slot}: {self.outcome} after {self.latency_s:.3f} s '
+        if self.kind == 'rescue' and self.outcome == 'triggered':
+            return f'rescue triggered in slot {self.trigger_slot}: {self.message}'
+        what = 'rescue re-plan' if self.kind == 'rescue' else 'replan'
+        return (f'{what} for slot {self.first_slot}: {self.outcome} after {self.latency_s:.3f} s '
                 f'({self.message})')
 
 
@@ -149,7 +164,7 @@ class ReplanSession:
     ``report(ReplanReport)`` tells the graph, ``debug(text)`` takes a failed replan's traceback."""
 
     def __init__(self, scn: Scenario, settings: ReplanSettings, options: Callable[[], PlannerOptions],
-                 observer_settings: Any = None) -> None:
+                 observer_settings: Any = None, rescue: Optional[RescueSettings] = None) -> None:
         from uav_dynamics_sim.disturbance_observer import DEFAULTS, DisturbanceObserver
         self.scn, self.settings, self.options = scn, settings, options
         self.observer = DisturbanceObserver(scn.vehicle_params(), observer_settings or DEFAULTS)
@@ -164,6 +179,14 @@ class ReplanSession:
         self.estimate = False                 # plan windows with the estimate (begin: settings + scheme)
         self.external_accel: Optional[np.ndarray] = None   # the latest estimate (None: none yet)
         self.tail: Any = None                 # 6-DoF: receding.TailTracker of revision 0 (begin)
+        self.rescue_settings = rescue or RescueSettings()
+        self.trigger = RescueTrigger(self.rescue_settings)
+        self.saturated = False                # the latest control sample reports saturation
+        self.path: Optional[PlanPath] = None  # the plan in force's path (begin; rescue trigger)
+        self.rescue_pending: Optional[tuple] = None   # (trigger slot, plan time, reason)
+        self.rescue_counts = dict(triggered=0, adopted=0, late=0, failed=0, infeasible=0)
+        self.rescue_events: list[dict] = []   # every trigger and outcome (tests, bench)
+        self._rearm_t = 0.0                   # plan time the trigger re-arms at after a rescue
 
     # -- the executor's side --------------------------------------------------------------------
     def observe(self, msg: Any, t: float) -> None:
@@ -175,34 +198,46 @@ class ReplanSession:
             if self.odom is not None and t < self.odom[1]:
                 return
             self.odom = (msg, t)
-            self._observe_force(msg, t)
+            x = self._observe_force(msg, t)
             s = slot_of(t, scn.slot_duration_s, scn.num_slots) if t < scn.horizon_s - 1e-9 else scn.num_slots
             if s > self.odom_slot:
                 self.odom_slot = s
                 self._cv.notify_all()
+            if x is not None and self.path is not None and s < scn.num_slots:
+                err = float(np.hypot(*(x[:2] - self.path.position(t))))
+                why = self.trigger.update(t, err, self.saturated)
+                if why and self.rescue_pending is None:
+                    self.rescue_pending = (s, t, why)
+                    self._cv.notify_all()
 
-    def observe_control(self, values: Any) -> None:
+    def observe_control(self, values: Any, rotor_speeds_squared: Sequence[float] = ()) -> None:
         """The applied control (u1, u2, u3) of a (validated) /uav/control message: held for the
         observer's next samples (it matters only when a rotor saturates; the plant publishes the
-        control of a period with the odometry at its end, so this may be one period old)."""
+        control of a period with the odometry at its end, so this may be one period old), and
+        whether a rotor is clamped (its rotors' xi_i^2: :func:`.rescue.control_saturated`) for the
+        rescue trigger's next sample."""
         u = np.asarray(values, dtype=float).reshape(-1)
         if u.shape == (3,) and np.all(np.isfinite(u)):
+            sat = control_saturated(rotor_speeds_squared, float(self.scn.vehicle_params().max_rotor_speed_squared))
             with self._cv:
                 self.control = u
+                self.saturated = sat
 
-    def _observe_force(self, msg: Any, t: float) -> None:
-        """Feed the disturbance observer one odometry sample (under the lock); a sample that is no
-        finite 6-DoF state is left out of it (the bookkeeping above still counts it)."""
+    def _observe_force(self, msg: Any, t: float) -> Optional[np.ndarray]:
+        """Feed the disturbance observer one odometry sample (under the lock) and return its state;
+        a sample that is no finite 6-DoF state is left out of it (None; the bookkeeping above
+        still counts it)."""
         from .conversions import state_from_odometry
         try:
             x = state_from_odometry(10, msg)
         except (AttributeError, TypeError, ValueError):
-            return
+            return None
         if not np.all(np.isfinite(x)):
-            return
+            return None
         if self._observer_start is None:
             self._observer_start = t
         self.observer.update(t, x, self.control)
+        return x
 
     def force_estimate(self) -> Any:
         """The observer's present estimate (``ForceEstimate``; None before the first sample)."""
@@ -245,21 +280,61 @@ class ReplanSession:
         # 6-DoF: revisions' tails fly back onto revision 0 (receding.TailTracker), not its torques open loop
         self.tail = (tail_tracker(self.model, self.plan_in_force, self.scn.slot_duration_s, self.K)
                      if self.model.nx == 10 else None)
+        path = self._rollout_path(self.plan_in_force)
+        with self._cv:
+            self.path = path
+
+    def _rollout_path(self, plan: Any) -> PlanPath:
+        """The plan's positions over plan time (its RK4 rollout, with its external acceleration)."""
+        from uav_dynamics_sim.integrate import rollout
+        Ts = self.scn.slot_duration_s
+        ro = rollout(plan.model_of(self.model), plan.x0, plan.controls, Ts, self.K)
+        return PlanPath(plan.first_slot * Ts + ro.t, ro.x[:, :2])
+
+    def _adopt(self, plan: Any) -> None:
+        """``plan`` (just published) is the plan in force: the trigger compares with it from its
+        first boundary on."""
+        ro = self._rollout_path(plan)
+        self.plan_in_force = plan
+        with self._cv:
+            self.path.splice(plan.first_slot * self.scn.slot_duration_s, ro.t, ro.p)
 
     def loop(self, stop: threading.Event, publish: Callable[[Any], None], report: Callable[[ReplanReport], None],
              debug: Callable[[str], None]) -> None:
         done = -1
         while not stop.is_set():
             with self._cv:
-                while not stop.is_set() and self.odom_slot <= done:
+                while not stop.is_set() and self.odom_slot <= done and self.rescue_pending is None:
                     self._cv.wait(0.5)
                 if stop.is_set():
                     return
                 s, (odom, t_meas) = self.odom_slot, self.odom
+                pending = self.rescue_pending
+            if pending is not None:      # priority over routine windows
+                try:
+                    self.rescue(pending, stop, publish, report)
+                except Exception as exc:  # as for a window: a failed rescue, never a dead thread
+                    debug(traceback.format_exc())
+                    try:
+                        report(self._rescue_record(pending[0], pending[0] + 1, 0.0, 'failed',
+                                                   f'{type(exc).__name__}: {exc}'))
+                    except Exception:
+                        debug(traceback.format_exc())
+                    self._rearm(pending[0] + 1)
+                with self._cv:     # cleared and re-armed at once (observe() fires under this lock)
+                    self.rescue_pending = None
+                    self.trigger.disarm(self._rearm_t)
+                    # routine windows resume at the next boundary entered (none for the rescue's own)
+                    done = max(done, self.odom_slot)
+                continue
+            if s >= self.scn.num_slots:
+                return
             done = s
             action = replan_action(s, self.scn.num_slots, self.settings)
             if action == 'stop':
-                return
+                if not self.rescue_settings.enabled or self.path is None:
+                    return
+                continue                 # a rescue may still come (the remainder down to one slot)
             if action == 'skip':
                 continue
             try:
@@ -302,13 +377,98 @@ class ReplanSession:
         if late:
             report(self._record(first, latency, 'late', late))
             return
+        with self._cv:
+            if self.rescue_pending is not None:     # a rescue fired meanwhile: it has priority
+                report(self._record(first, latency, 'late', 'a rescue re-plan was triggered during it: dropped'))
+                return
         publish(revision_result(res.plan, self.model, scn))
-        self.plan_in_force = res.plan
+        self._adopt(res.plan)
         wind = ('' if a_ext is None else
                 f', external acceleration ({float(a_ext[0]):.2f}, {float(a_ext[1]):.2f}) m/s^2')
         report(self._record(first, latency, 'adopted', f'revision {res.plan.revision} from slot {first}: R_ave(window) '
                             f'{res.avg_rate:.4f}, terminal error {res.terminal_error_m:.3f} m ({res.terminal}), '
                             f'{res.nit} SQP iterations' + wind))
+
+    def rescue(self, pending: tuple, stop: threading.Event, publish: Callable[[Any], None],
+               report: Callable[[ReplanReport], None]) -> None:
+        """One rescue re-plan of the remainder (module docstring) for the trigger ``pending``
+        (trigger slot, plan time, reason): for the next boundary not yet entered, once more for the
+        one after if late, never beyond the trigger slot + 2."""
+        s_trig, t_trig, why = pending
+        self.rescue_counts['triggered'] += 1
+        report(self._rescue_record(s_trig, s_trig + 1, 0.0, 'triggered', f'at t = {t_trig:.3f} s: {why}',
+                                   event=dict(t=t_trig, reason=why)))
+        t0 = time.monotonic()
+        P = self.scn.num_slots
+        tried = s_trig                              # a late attempt's boundary is not tried again
+        while not stop.is_set():
+            with self._cv:
+                odom, t_meas = self.odom
+                first = max(self.odom_slot, tried) + 1     # the next boundary not yet entered
+            tried = first
+            if first > s_trig + 2 or first >= P:
+                why = (f'no boundary left within two slots of the trigger (slot {s_trig}); the plan in force stays'
+                       if first < P else 'no slot left to re-plan; the plan in force stays')
+                report(self._rescue_record(s_trig, first, time.monotonic() - t0, 'late' if first < P else
+                                           'infeasible', why))
+                self._rearm(first)
+                return
+            outcome, message = self.rescue_once(first, odom, t_meas, publish)
+            latency = time.monotonic() - t0
+            if outcome != 'late':
+                report(self._rescue_record(s_trig, first, latency, outcome, message))
+                self._rearm(first)
+                return
+            if first + 1 > s_trig + 2:
+                report(self._rescue_record(s_trig, first, latency, 'late', message))
+                self._rearm(first)
+                return
+
+    def rescue_once(self, first: int, odom: Any, t_meas: float, publish: Callable[[Any], None]) -> tuple[str, str]:
+        """The remainder from the boundary tau_first: (outcome, message); publishes an adopted one."""
+        from .conversions import state_from_odometry
+        from .receding import predict_boundary, replan_window, revision_result, window_options
+        scn, cfg, pif = self.scn, self.settings, self.plan_in_force
+        Ts, P = scn.slot_duration_s, scn.num_slots
+        tau = first * Ts
+        x_meas = state_from_odometry(self.model.nx, odom)
+        a_obs = self.disturbance_estimate(t_meas)
+        x_pred = predict_boundary(self.model, pif, x_meas, t_meas, tau, Ts, self.K, cfg.prediction,
+                                  float(scn.vehicle_params().integration_step_s), a_obs)
+        opts = self.options()
+        far = unreachable_reason(x_pred[:2], scn.goal, scn.horizon_s - tau, scn.v_max, opts.terminal_tol_m)
+        if far:
+            return 'infeasible', f'remainder slots {first}-{P - 1} from the measured state: {far}'
+        a_ext = (a_obs if a_obs is not None else pif.external_accel) if self.estimate else None
+        res = replan_window(scn, self.model, pif, self.nominal, x_pred, first, P - first,
+                            window_options(opts, cfg.sqp_maxiter), external_accel=a_ext, tail=self.tail)
+        if not res.success:
+            return ('infeasible' if res.status == 3 else 'failed',
+                    f'the remainder problem has no acceptable solution: {res.message}')
+        late = late_reason(self.plan_time(), cfg.deadline_margin_s, first, Ts)
+        if late:
+            return 'late', late
+        if a_ext is not None:
+            self.external_accel = a_ext
+        publish(revision_result(res.plan, self.model, scn))
+        self._adopt(res.plan)
+        return 'adopted', (f'revision {res.plan.revision} from slot {first}: remainder R_ave {res.avg_rate:.4f}, '
+                           f'ends {res.terminal_error_m:.3f} m from p_F, {res.nit} SQP iterations')
+
+    def _rearm(self, first: int) -> None:
+        """The trigger may fire again ``holdoff_slots`` after the boundary tau_first (applied by
+        the loop when it clears the pending rescue)."""
+        self._rearm_t = (first + self.rescue_settings.holdoff_slots) * self.scn.slot_duration_s
+
+    def _rescue_record(self, trigger_slot: int, first: int, latency: float, outcome: str, message: str,
+                       event: Optional[dict] = None) -> ReplanReport:
+        if outcome != 'triggered':
+            self.rescue_counts[outcome] += 1
+        self.rescue_events.append(dict(event or {}, outcome=outcome, trigger_slot=trigger_slot, first_slot=first,
+                                       message=message))
+        rev = self.plan_in_force.revision if self.plan_in_force is not None else 0
+        return ReplanReport(first, latency, outcome, message, rev, dict(self.rescue_counts), kind='rescue',
+                            trigger_slot=trigger_slot)
 
     def _hold_until(self, t_plan: float, stop: threading.Event) -> None:
         """Wait until the vehicle's plan time reaches ``t_plan`` (or the horizon is over, or stop):
