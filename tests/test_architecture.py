@@ -216,7 +216,8 @@ def _table_defaults(node: str) -> dict:
     """Defaults a node declares from a parameter table in a loop (not literals in its module)."""
     if node == 'planner':
         from isac_planner.replan_session import ReplanSettings
-        return {name: default for name, default, _ in ReplanSettings.parameters()}
+        from isac_planner.rescue import RescueSettings
+        return {name: default for name, default, _ in ReplanSettings.parameters() + RescueSettings.parameters()}
     if node == 'plant':
         from uav_dynamics_sim.controller import TrackerGains
         return {name: default for name, default, _ in TrackerGains.parameters()}

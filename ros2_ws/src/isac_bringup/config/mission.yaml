@@ -28,6 +28,11 @@ planner:
     replan_deadline_margin_s: 0.05  # publish a replan only this long (plan time) before its boundary, else drop
     replan_extra_delay_s: 0.0     # TEST PARAMETER: a replan held until this much plan time has passed (forces late ones)
     replan_delay_attempt: 0       # TEST PARAMETER: ... only to the n-th replan attempt (0: every replan)
+    rescue_enabled: true          # replan receding: re-plan the remainder at once on a saturating / diverging flight
+    rescue_tracking_error_m: 3.0  # trigger: measured position this far from the plan in force [m] (storm worst 1.1 m)
+    rescue_saturation_s: 0.25     # trigger: a rotor clamped this long within the last rescue_window_s [s]
+    rescue_window_s: 0.5          # sliding window of the saturation trigger [s]
+    rescue_holdoff_slots: 1       # no new trigger until this many slots after a rescue's boundary
     observer_publish_every: 10    # /uav/disturbance_estimate every n-th odometry sample (10 Hz; 0: never)
     observer_force_rate_std_n: 6.0  # disturbance observer: random-walk intensity of the force [N/sqrt(s)]
     observer_velocity_std_mps: 0.25  # ... odometry velocity noise std [m/s] (the gale's)

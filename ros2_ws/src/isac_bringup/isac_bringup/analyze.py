@@ -137,6 +137,7 @@ def load_mission(bag: Path) -> MissionData:
                                             'converged': bool(msg.converged), 'message': str(msg.message),
                                             'max_constraint_violation': float(msg.max_constraint_violation),
                                             'replan_outcome': str(getattr(msg, 'replan_outcome', '')),
+                                            'replan_first_slot': int(getattr(msg, 'replan_first_slot', 0)),
                                             'replan_latency_s': float(getattr(msg, 'replan_latency_s', 0.0))})
     finally:
         reader.close()

@@ -128,6 +128,16 @@ FIELDS: dict[str, tuple[str, str]] = {
     'replan.latency_max_s': ('s', 'largest replan latency'),
     'replan.plant_adopted': ('count', 'plan revisions the plant switched to at their slot boundary'),
     'replan.plant_refused': ('count', 'plan revisions the plant refused (arrived after their boundary)'),
+    'rescue.triggered': ('count', 'rescue triggers: a saturating or diverging flight (PlannerStatus phase rescue)'),
+    'rescue.adopted': ('count', 'rescue re-plans of the remainder published for their boundary'),
+    'rescue.late': ('count', 'rescue re-plans that missed every boundary within two slots of their trigger'),
+    'rescue.failed': ('count', 'rescue re-plans that ended in an error'),
+    'rescue.infeasible': ('count', 'rescues whose remainder could not reach p_F (the goal unreachable in the time left, '
+                          'or no acceptable remainder plan)'),
+    'rescue.infeasible_reasons': ('text', 'the planner\'s reason of each infeasible rescue'),
+    'rescue.adoption_slots': ('slots', 'per adopted rescue: its first slot minus the trigger\'s slot (1: the next '
+                              'boundary; at most 2)'),
+    'rescue.latency_max_s': ('s', 'largest wall time of a rescue, trigger to outcome'),
     'planning_wall_time_s': ('s', 'planner wall time until the plan was published (PlannerStatus.elapsed_s)'),
     'flight_wall_time_s': ('s', 'wall time from first to last odometry sample (bag receive times)'),
     'wall_time_sources.*': ('text', 'where each wall time comes from'),
@@ -607,7 +617,7 @@ def _sensing(data: MissionData, m: dict[str, Any], t0: float, warn: list[str]) -
 def _replan(data: MissionData, m: dict[str, Any]) -> None:
     """Receding-horizon replanning: outcomes and latencies from the planner's replan statuses,
     adoptions from the plant's last FlightStatus."""
-    rep = [s for s in data.planner_status if s.get('replan_outcome')]
+    rep = [s for s in data.planner_status if s.get('replan_outcome') and s.get('phase') != 'rescue']
     lat = np.array([s['replan_latency_s'] for s in rep], float)
     last = data.flight_status[-1] if data.flight_status else {}
     adopted = last.get('adopted_revisions') or []
@@ -621,6 +631,17 @@ def _replan(data: MissionData, m: dict[str, Any]) -> None:
         'latency_max_s': _f(lat.max()) if lat.size else None,
         'plant_adopted': max(0, len(adopted) - 1) if adopted else 0,
         'plant_refused': int(last.get('revisions_refused', 0)),
+    }
+    res = [s for s in data.planner_status if s.get('phase') == 'rescue']
+    out = [s for s in res if s['replan_outcome'] != 'triggered']
+    m['rescue'] = {
+        **{k: sum(s['replan_outcome'] == k for s in res)
+           for k in ('triggered', 'adopted', 'late', 'failed', 'infeasible')},
+        'infeasible_reasons': [s['message'] for s in out if s['replan_outcome'] == 'infeasible'],
+        # the trigger's slot: PlannerStatus.outer_iteration of a rescue status
+        'adoption_slots': [int(s.get('replan_first_slot', 0)) - int(s.get('outer_iteration', 0))
+                           for s in out if s['replan_outcome'] == 'adopted'],
+        'latency_max_s': _f(max(s['replan_latency_s'] for s in out)) if out else None,
     }
 
 

@@ -51,6 +51,8 @@ def fields() -> dict[str, tuple[str, str]]:
     out = {'verdict.held': ('bool', 'the flight met every bound (isac mission: done, exit 0; else exit 3)'),
            'verdict.status': ('text', 'done, or completed with violations'),
            'verdict.not_judged': ('text', 'bounds not judged (none after an analysis)'),
+           'verdict.rescue_infeasible': ('text', "the planner's reasons of infeasible rescue re-plans (metrics "
+                                         '`rescue.infeasible_reasons`; the first one is named in the verdict line)'),
            'verdict.horizon_s': ('s', 'horizon T the time bounds are fractions of'),
            'verdict.parameters.flight_tolerance_m': ('m', f'{SECTION}.flight_tolerance_m the run flew with'),
            'verdict.parameters.max_below_threshold_fraction': ('1', f'{SECTION}.max_below_threshold_fraction'),
@@ -146,9 +148,12 @@ def judge(measured: Mapping[str, Any], bounds: FlightBounds, only: Optional[Iter
         held = value is not None and limit is not None and value <= limit
         rows[name] = {'measured': value, 'allowed': limit, 'unit': unit, 'held': held}
     held = all(r['held'] for r in rows.values())
+    rescue = measured.get('rescue') if isinstance(measured.get('rescue'), Mapping) else {}
     return {'held': held, 'status': 'done' if held else 'completed with violations',
             'bounds': rows, 'not_judged': [n for n in BOUNDS if n not in rows],
-            'parameters': asdict(bounds), 'horizon_s': measured.get('horizon_s')}
+            'parameters': asdict(bounds), 'horizon_s': measured.get('horizon_s'),
+            # the planner said the goal could no longer be reached (the bounds above judge the flight)
+            'rescue_infeasible': list(rescue.get('infeasible_reasons') or [])}
 
 
 def _amount(value: Optional[float], unit: str) -> str:
@@ -161,6 +166,8 @@ def describe(verdict: Mapping[str, Any]) -> str:
               f"{_amount(r['allowed'], r['unit'])}"
               for name, r in verdict['bounds'].items() if not r['held']]
     line = verdict['status'] + (': ' + '; '.join(broken) if broken else '')
+    for why in (verdict.get('rescue_infeasible') or [])[:1]:      # what the planner knew before the end
+        line += f'; rescue re-plan infeasible: {why}' if broken else f' (rescue re-plan infeasible: {why})'
     if verdict.get('not_judged'):
         line += f" ({', '.join(n.replace('_', ' ') for n in verdict['not_judged'])}: not judged)"
     return line

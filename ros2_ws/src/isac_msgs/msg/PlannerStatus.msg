@@ -3,6 +3,10 @@ std_msgs/Header header
 string scheme                     # "P0" / "P1" / "P2"
 string phase                      # "init" / "beamforming" / "trajectory" / "polish" / "publishing" / "done" / "failed";
                                   # "replanning" for one receding-horizon replan's outcome (fields below)
+                                  # "rescue" for a rescue re-plan's trigger or outcome (isac_planner.rescue):
+                                  # outer_iteration = the trigger's slot, replan_outcome 'triggered' /
+                                  # 'adopted' / 'late' / 'failed' / 'infeasible' (message: the reason), the
+                                  # counters below those of the rescues (failed includes infeasible)
 uint32 outer_iteration            # v in Algorithm 1
 uint32 inner_iteration            # o in Algorithm 2 (penalty round) or SQP iteration
 float64 avg_rate                  # R_ave [bits/s/Hz] of the current iterate

@@ -100,10 +100,16 @@ def progress_line(p: Any) -> Optional[str]:
 
 
 def replan_status_msg(scheme: str, revision: int, first_slot: int, latency_s: float, outcome: str,
-                      counts: dict, message: str, stamp: Any) -> Any:
-    """PlannerStatus of one receding-horizon replan (phase 'replanning')."""
+                      counts: dict, message: str, stamp: Any, kind: str = 'window', trigger_slot: int = -1) -> Any:
+    """PlannerStatus of one receding-horizon replan (phase 'replanning') or of a rescue's trigger
+    or outcome (``kind`` 'rescue': phase 'rescue', ``outer_iteration`` the trigger's slot, the
+    counters the rescue's: adopted, late, failed + infeasible)."""
     from isac_msgs.msg import PlannerStatus
-    m = PlannerStatus(scheme=scheme, phase='replanning', revision=int(revision), replan_first_slot=int(first_slot),
+    rescue = kind == 'rescue'
+    if rescue:
+        counts = dict(counts, failed=int(counts.get('failed', 0)) + int(counts.get('infeasible', 0)))
+    m = PlannerStatus(scheme=scheme, phase='rescue' if rescue else 'replanning', revision=int(revision),
+                      outer_iteration=max(int(trigger_slot), 0) if rescue else 0, replan_first_slot=int(first_slot),
                       replan_latency_s=float(latency_s), replan_outcome=outcome,
                       replans_adopted=int(counts.get('adopted', 0)), replans_late=int(counts.get('late', 0)),
                       replans_failed=int(counts.get('failed', 0)), converged=outcome == 'adopted',

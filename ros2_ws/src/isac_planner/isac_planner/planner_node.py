@@ -15,7 +15,10 @@ Receding-horizon replanning (``replan: receding``, P1/P2): once the plan is publ
 thread (:mod:`isac_planner.replan_session`: boundaries, prediction, deadline, outcomes; the window
 problem :mod:`isac_planner.receding`) replans from the odometry on ``/uav/odometry`` and publishes
 each revision in time on the latched plan topics; each replan's latency and outcome is a
-PlannerStatus (phase ``replanning``).  The replan thread never blocks the executor.
+PlannerStatus (phase ``replanning``).  The replan thread never blocks the executor.  A rescue
+re-plan of the remainder (:mod:`isac_planner.rescue`: a saturating or diverging flight, seen on
+the odometry and the rotors' speeds of ``/uav/control``) reports its trigger and outcome as a
+PlannerStatus of phase ``rescue`` (an unreachable goal: outcome ``infeasible`` with the reason).
 
 Disturbance estimate (every mission, replanning or not): the odometry and the applied control
 (``/uav/control``) feed the disturbance observer of the replan session
@@ -56,6 +59,7 @@ from isac_planner.conversions import (as_published, control_profile_msg, disturb
                                       status_msg, waypoints_msg)
 from isac_planner.options import PlannerOptions
 from isac_planner.replan_session import ReplanReport, ReplanSession, ReplanSettings, check_planner_config
+from isac_planner.rescue import RescueSettings
 from isac_planner.results import failed_progress, final_progress, retry_progress
 from uav_dynamics_sim.disturbance_observer import DEFAULTS as OBSERVER_DEFAULTS, ObserverSettings
 
@@ -103,6 +107,8 @@ class PlannerNode(Node):
                         'replan_every_slots slot boundaries; P1/P2)', read_only=True))
         for name, default, text in ReplanSettings.parameters():     # replan_*: one home, replan_session
             d(name, default, ParameterDescriptor(description=text, read_only=True))
+        for name, default, text in RescueSettings.parameters():     # rescue_*: one home, rescue
+            d(name, default, ParameterDescriptor(description=text, read_only=True))
         ob = OBSERVER_DEFAULTS
         d('observer_publish_every', 10, ParameterDescriptor(
             description='publish the disturbance estimate every n-th odometry sample (0: never)', read_only=True))
@@ -120,6 +126,7 @@ class PlannerNode(Node):
             self.replan_mode = str(pv('replan'))
             settings = ReplanSettings.from_params(pv)
             check_planner_config(pv('scheme'), self.replan_mode, settings)
+            rescue = RescueSettings.from_params(pv)
             self.options().envelope(self.scenario.vehicle_params())      # bad headroom: refused at start
             observer = ObserverSettings(force_rate_std_n=float(pv('observer_force_rate_std_n')),
                                         velocity_std_mps=float(pv('observer_velocity_std_mps')),
@@ -137,7 +144,7 @@ class PlannerNode(Node):
         self.schedule_pub = pub(BeamformingSchedule, topics.PLAN_BEAMFORMING)
         self.client = self.create_client(SolveBeamforming, topics.SOLVE_BEAMFORMING, callback_group=self.group)
         self.create_service(Trigger, '~/plan', self.on_plan_request, callback_group=self.group)
-        self.replan = ReplanSession(self.scenario, settings, self.options, observer)
+        self.replan = ReplanSession(self.scenario, settings, self.options, observer, rescue)
         self.estimate_pub = pub(DisturbanceEstimate, topics.DISTURBANCE_ESTIMATE)
         self.drops = validation.DropLog(self.get_logger())     # bad messages: logged once a topic, dropped
         # PlannerStatus headers on sim time (docs/CONTRACTS.md): the latest /clock; before the plant's
@@ -194,7 +201,8 @@ class PlannerNode(Node):
     def on_control(self, msg: Any) -> None:
         u = self.drops.admit(topics.CONTROL, validation.applied_control, msg)
         if u is not validation.DROPPED:
-            self.replan.observe_control(u)
+            # the rotors' xi_i^2 tell the rescue trigger a clamped rotor (rescue.control_saturated)
+            self.replan.observe_control(u, list(getattr(msg, 'rotor_speeds_squared', ())))
 
     def start_replanning(self, res: Any) -> None:
         self.replan.begin(res)
@@ -208,11 +216,11 @@ class PlannerNode(Node):
     def report_replan(self, r: ReplanReport) -> None:
         self.status_pub.publish(replan_status_msg(str(self.get_parameter('scheme').value), r.revision, r.first_slot,
                                                   r.latency_s, r.outcome, r.counts, r.message,
-                                                  self.sim_stamp))
+                                                  self.sim_stamp, r.kind, r.trigger_slot))
         # two call sites: rclpy fixes a call site's severity on its first call (a second severity from
         # the same line raises "Logger severity cannot be changed between calls", which killed the
         # replan thread at its first non-adopted replan)
-        if r.outcome == 'adopted':
+        if r.outcome in ('adopted', 'triggered'):
             self.get_logger().info(r.text)
         else:
             self.get_logger().warning(r.text)

@@ -283,3 +283,41 @@ def test_an_unreachable_goal_is_reported_infeasible_with_the_reason(p1):
     assert first.outcome == 'infeasible' and 'goal unreachable in the time left' in first.message, first.text
     assert published == [] and f.adoptions.adopted == [(0, 0.0)]
     assert session.rescue_counts['infeasible'] >= 1 and session.rescue_counts['adopted'] == 0
+
+
+def _metrics_of(reports):
+    """metrics.json's ``rescue`` entry and the verdict of a missed flight from the session's rescue
+    reports, as the node publishes them (PlannerStatus, conversions.replan_status_msg) and the
+    analysis records them (the fields isac_bringup.analyze reads)."""
+    from isac_bringup import metrics as mt, verdict as vd
+    from isac_planner.conversions import replan_status_msg
+    from uav_dynamics_sim.conversions import stamp
+    data = mt.MissionData()
+    for r in reports:
+        msg = replan_status_msg('P1', r.revision, r.first_slot, r.latency_s, r.outcome, r.counts, r.message,
+                                stamp(0.0), r.kind, r.trigger_slot)
+        data.planner_status.append({'phase': msg.phase, 'outer_iteration': int(msg.outer_iteration),
+                                    'message': msg.message, 'replan_outcome': msg.replan_outcome,
+                                    'replan_first_slot': int(msg.replan_first_slot),
+                                    'replan_latency_s': float(msg.replan_latency_s)})
+    m = {}
+    mt._replan(data, m)
+    m.update(final_position_error_m=40.0, time_below_threshold_s=0.0, saturation_time_s=0.0, horizon_s=10.0)
+    v = vd.judge(m, vd.default_bounds())
+    return m, v, vd.describe(v)
+
+
+def test_metrics_and_verdict_name_the_rescues(p1):
+    """An adopted rescue: metrics count it with its adoption latency in slots (1) and it is no
+    routine replan; an unreachable goal: metrics carry the reason and the verdict line names it."""
+    scn, _, _ = p1
+    _, _, reports, _ = _session_flight(p1, 3.3 * scn.slot_duration_s, np.array([4.0, -3.0]))
+    m, _, _ = _metrics_of(reports)
+    assert m['rescue']['triggered'] >= 1 and m['rescue']['adopted'] >= 1 and m['rescue']['adoption_slots'][0] == 1
+    assert m['replan']['adopted'] == 0 and m['replan']['enabled'] is False
+    _, _, reports, _ = _session_flight(p1, 7.5 * scn.slot_duration_s, np.array([400.0, 0.0]))
+    m, v, line = _metrics_of(reports)
+    assert m['rescue']['adopted'] == 0 and m['rescue']['infeasible'] >= 1
+    assert 'goal unreachable in the time left' in m['rescue']['infeasible_reasons'][0]
+    assert v['held'] is False and line.startswith('completed with violations: final position error 40 m')
+    assert 'rescue re-plan infeasible: remainder slots 8-9 from the measured state: goal unreachable' in line
