@@ -70,11 +70,15 @@ def test_receding_replans_adopted_at_boundaries_late_one_dropped_and_wind_reject
     assert final.state == 'complete' and final_ol.state == 'complete', (final.message, final_ol.message)
     planner.wait_for_output('replan for slot', timeout=30.0)
 
-    replans = []
+    replans, rescues = [], []
     while not status.empty():
         m = status.get()
-        if m.replan_outcome:
+        if m.phase == 'rescue':
+            rescues.append(m)
+        elif m.replan_outcome:
             replans.append(m)
+    # this wind leaves the plan 0.3-0.4 m behind, far below rescue_tracking_error_m: no rescue
+    assert rescues == [], [m.message for m in rescues]
     outcomes = [(m.replan_first_slot, m.replan_outcome) for m in replans]
     assert len(replans) >= 3, outcomes
     late = replans[1]                                     # the delayed attempt
@@ -123,3 +127,50 @@ def test_receding_replans_adopted_at_boundaries_late_one_dropped_and_wind_reject
           f'{final_ol.final_position_error_m:.3f} m; replans {outcomes}')
     assert final.final_position_error_m < 0.5 * final_ol.final_position_error_m, \
         (final.final_position_error_m, final_ol.final_position_error_m, outcomes)
+
+
+def test_rescue_replans_adopted_within_two_slots_of_their_trigger(graph, test_node):
+    """The rescue re-plan in the graph: the same wind and integrator cap (a steady 0.3-0.4 m lag),
+    no routine windows (``replan_min_window_slots`` 10), ``rescue_tracking_error_m`` 0.2 m so that
+    the lag triggers it.  Every rescue is adopted by the plant exactly at its first slot's boundary,
+    at most two slots after the slot it was triggered in (PlannerStatus phase rescue:
+    outer_iteration = the trigger's slot; FlightStatus: the adoption record)."""
+    from isac_common.scenario import load_scenario
+    from isac_msgs.msg import FlightStatus, PlannerStatus
+    scn = load_scenario('quick')
+    Ts = scn.slot_duration_s
+    status = test_node.collect(PlannerStatus, '/isac/planner/status', qos=500)
+    flight = test_node.collect(FlightStatus, '/uav/flight_status', qos=latched_qos())
+    graph.run_node('plant', 'uav_dynamics_sim', 'plant', node_name='plant',
+                   params={'scenario': 'quick', 'real_time_factor': 0.5, 'lock_step': False,
+                           'wind_force_n': WIND, 'seed': 3, 'profile_wait_s': 30.0,
+                           'tracker.i_pos_limit': I_POS_LIMIT},
+                   ready_nodes=['plant'], ready_topics=['/uav/flight_status'], timeout=90.0)
+    graph.run_node('planner', 'isac_planner', 'planner', node_name='planner',
+                   params={'scenario': 'quick', 'scheme': 'P1', 'use_beamformer_service': False,
+                           'max_outer_iterations': 1, 'sqp_maxiter': 30, 'workers': 1,
+                           'replan': 'receding', 'replan_min_window_slots': 10, 'replan_sqp_maxiter': 5,
+                           'rescue_tracking_error_m': 0.2},
+                   ready_nodes=['planner'], timeout=90.0)
+    done = test_node.next(status, 600.0, 'plan', lambda m: m.phase in ('done', 'failed'))
+    assert done.phase == 'done', done.message
+    final = test_node.next(flight, 120.0, 'complete flight', lambda m: m.state in ('complete', 'aborted'))
+    assert final.state == 'complete', final.message
+    rescues = []
+    while not status.empty():
+        m = status.get()
+        assert m.phase != 'replanning', m.message           # no routine window
+        if m.phase == 'rescue':
+            rescues.append(m)
+    text = [(m.outer_iteration, m.replan_first_slot, m.replan_outcome, m.message) for m in rescues]
+    print('rescues', text)
+    triggers = [m for m in rescues if m.replan_outcome == 'triggered']
+    adopted = [m for m in rescues if m.replan_outcome == 'adopted']
+    assert triggers and adopted, text
+    assert all(m.replan_outcome in ('triggered', 'adopted', 'late') for m in rescues), text
+    adoption = dict(zip(final.adopted_revisions, final.adoption_times_s))
+    for m in adopted:
+        assert 1 <= m.replan_first_slot - m.outer_iteration <= 2, text
+        assert adoption[m.revision] == pytest.approx(m.replan_first_slot * Ts, abs=1e-9), (m.revision, adoption)
+    print('rescue trigger -> adoption [slots]', [m.replan_first_slot - m.outer_iteration for m in adopted],
+          'latency [s]', [round(m.replan_latency_s, 3) for m in adopted])
