@@ -28,7 +28,7 @@ planner:
     replan_deadline_margin_s: 0.05  # publish a replan only this long (plan time) before its boundary, else drop
     replan_extra_delay_s: 0.0     # TEST PARAMETER: a replan held until this much plan time has passed (forces late ones)
     replan_delay_attempt: 0       # TEST PARAMETER: ... only to the n-th replan attempt (0: every replan)
-    rescue_enabled: true          # replan receding: re-plan the remainder at once on a saturating / diverging flight
+    rescue_mode: auto             # replan receding: re-plan the remainder on a saturating / diverging flight: on, off, auto (P1 only)
     rescue_tracking_error_m: 3.0  # trigger: measured position this far from the plan in force [m] (storm worst 1.1 m)
     rescue_saturation_s: 0.25     # trigger: a rotor clamped this long within the last rescue_window_s [s]
     rescue_window_s: 0.5          # sliding window of the saturation trigger [s]

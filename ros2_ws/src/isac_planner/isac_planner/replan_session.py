@@ -280,7 +280,8 @@ class ReplanSession:
         # 6-DoF: revisions' tails fly back onto revision 0 (receding.TailTracker), not its torques open loop
         self.tail = (tail_tracker(self.model, self.plan_in_force, self.scn.slot_duration_s, self.K)
                      if self.model.nx == 10 else None)
-        path = self._rollout_path(self.plan_in_force)
+        # the trigger compares with the plan in force only where the rescue is on (rescue_mode)
+        path = self._rollout_path(self.plan_in_force) if self.rescue_settings.active(res.scheme) else None
         with self._cv:
             self.path = path
 
@@ -294,10 +295,11 @@ class ReplanSession:
     def _adopt(self, plan: Any) -> None:
         """``plan`` (just published) is the plan in force: the trigger compares with it from its
         first boundary on."""
-        ro = self._rollout_path(plan)
+        ro = self._rollout_path(plan) if self.path is not None else None
         self.plan_in_force = plan
-        with self._cv:
-            self.path.splice(plan.first_slot * self.scn.slot_duration_s, ro.t, ro.p)
+        if ro is not None:
+            with self._cv:
+                self.path.splice(plan.first_slot * self.scn.slot_duration_s, ro.t, ro.p)
 
     def loop(self, stop: threading.Event, publish: Callable[[Any], None], report: Callable[[ReplanReport], None],
              debug: Callable[[str], None]) -> None:
@@ -332,7 +334,7 @@ class ReplanSession:
             done = s
             action = replan_action(s, self.scn.num_slots, self.settings)
             if action == 'stop':
-                if not self.rescue_settings.enabled or self.path is None:
+                if self.path is None:           # no rescue can come
                     return
                 continue                 # a rescue may still come (the remainder down to one slot)
             if action == 'skip':
@@ -407,10 +409,10 @@ class ReplanSession:
                 first = max(self.odom_slot, tried) + 1     # the next boundary not yet entered
             tried = first
             if first > s_trig + 2 or first >= P:
-                why = (f'no boundary left within two slots of the trigger (slot {s_trig}); the plan in force stays'
-                       if first < P else 'no slot left to re-plan; the plan in force stays')
-                report(self._rescue_record(s_trig, first, time.monotonic() - t0, 'late' if first < P else
-                                           'infeasible', why))
+                why = (f'no boundary left within two slots of the trigger (slot {s_trig})' if first < P else
+                       'no boundary left before the end of the mission')
+                report(self._rescue_record(s_trig, first, time.monotonic() - t0, 'late',
+                                           why + '; the plan in force stays'))
                 self._rearm(first)
                 return
             outcome, message = self.rescue_once(first, odom, t_meas, publish)

@@ -51,8 +51,9 @@ class RescueSettings:
     flight clamps a rotor 8.6 s of 10 (0.25 s of the last 0.5 s reached at 1.69 s) and ends 130 m
     off.  3 m is 2.7 x the storm's worst and 3 x the verdict's 1 m flight tolerance."""
 
-    enabled: bool = _param(True, 'rescue re-plan of the remainder on a saturating or diverging flight (with '
-                                 'replan receding)')
+    mode: str = _param('auto', 'rescue re-plan of the remainder on a saturating or diverging flight (with replan '
+                               'receding): on, off, or auto (P1 only: a P2 rescue from a displaced state made the '
+                               'flight diverge, docs/ARCHITECTURE.md)')
     tracking_error_m: float = _param(3.0, 'trigger: horizontal distance of the measured position from the plan '
                                           'in force above this [m]')
     saturation_s: float = _param(0.25, 'trigger: a rotor clamped (xi_i^2 at 0 or xi_max^2 on /uav/control) for '
@@ -83,6 +84,12 @@ class RescueSettings:
                              f'({self.window_s:g})')
         if self.holdoff_slots < 0:
             raise ValueError('rescue_holdoff_slots must be >= 0')
+        if self.mode not in ('auto', 'on', 'off'):
+            raise ValueError(f"rescue_mode must be 'auto', 'on' or 'off', not {self.mode!r}")
+
+    def active(self, scheme: str) -> bool:
+        """Whether a flight of ``scheme`` ('P1' / 'P2') is rescued: 'auto' rescues P1 only."""
+        return self.mode == 'on' or (self.mode == 'auto' and scheme == 'P1')
 
 
 def control_saturated(rotor_speeds_squared: Sequence[float], xi_max_sq: float, rel_tol: float = 1e-9) -> bool:
@@ -141,7 +148,7 @@ class RescueTrigger:
         self._last_t = t
         while self._sat and self._sat[0][1] <= t - cfg.window_s:
             self._sat.popleft()
-        if t < self.armed_from or not cfg.enabled:
+        if t < self.armed_from:
             return None
         why = []
         sat = self.saturated_time(t)

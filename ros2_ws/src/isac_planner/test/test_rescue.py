@@ -187,6 +187,8 @@ def test_saturated_sample_and_the_reachability_bound():
     assert unreachable_reason(np.array([0.0, 0.0]), np.array([60.0, 80.0]), 3.4, 30.0, 0.5) == ''
     with pytest.raises(ValueError, match='rescue_saturation_s'):
         RescueSettings(saturation_s=1.0, window_s=0.5).check()
+    with pytest.raises(ValueError, match='rescue_mode'):
+        RescueSettings(mode='sometimes').check()
 
 
 def test_node_parameters_are_the_rescue_defaults():
@@ -231,6 +233,16 @@ def _session_flight(p1, kick_at_s, kick_m, settings=ReplanSettings(min_window_sl
         session.wake()
         th.join(10.0)
     return f, session, [r for r in reports if r.kind == 'rescue'], published
+
+
+def test_p2_flights_are_not_rescued_by_default(p2):
+    """rescue_mode auto rescues P1 only: the same kick on the P2 flight triggers nothing, the
+    plant flies revision 0 and its tracker brings the vehicle back (0.03 m from p_F measured; with
+    rescue_mode on the adopted remainder clamped the rotors and ended 99 m off)."""
+    scn, _, _ = p2
+    f, session, reports, published = _session_flight(p2, 3.3 * scn.slot_duration_s, np.array([4.0, -3.0]))
+    assert reports == [] and published == [] and f.adoptions.adopted == [(0, 0.0)]
+    assert np.hypot(*(f.sim.x[:2] - scn.goal)) < 0.5
 
 
 def test_rescue_from_a_displaced_state_is_a_remainder_adopted_at_the_next_boundary(p1):
