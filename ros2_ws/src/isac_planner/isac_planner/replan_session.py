@@ -183,7 +183,7 @@ class ReplanSession:
         self.trigger = RescueTrigger(self.rescue_settings)
         self.saturated = False                # the latest control sample reports saturation
         self.path: Optional[PlanPath] = None  # the plan in force's path (begin; rescue trigger)
-        self.rescue_pending: Optional[tuple] = None   # (trigger slot, plan time, reason)
+        self.rescue_pending: Optional[tuple] = None   # (trigger slot, plan time, reason, monotonic time)
         self.rescue_counts = dict(triggered=0, adopted=0, late=0, failed=0, infeasible=0)
         self.rescue_events: list[dict] = []   # every trigger and outcome (tests, bench)
         self._rearm_t = 0.0                   # plan time the trigger re-arms at after a rescue
@@ -207,7 +207,7 @@ class ReplanSession:
                 err = float(np.hypot(*(x[:2] - self.path.position(t))))
                 why = self.trigger.update(t, err, self.saturated)
                 if why and self.rescue_pending is None:
-                    self.rescue_pending = (s, t, why)
+                    self.rescue_pending = (s, t, why, time.monotonic())
                     self._cv.notify_all()
 
     def observe_control(self, values: Any, rotor_speeds_squared: Sequence[float] = ()) -> None:
@@ -394,13 +394,13 @@ class ReplanSession:
     def rescue(self, pending: tuple, stop: threading.Event, publish: Callable[[Any], None],
                report: Callable[[ReplanReport], None]) -> None:
         """One rescue re-plan of the remainder (module docstring) for the trigger ``pending``
-        (trigger slot, plan time, reason): for the next boundary not yet entered, once more for the
-        one after if late, never beyond the trigger slot + 2."""
-        s_trig, t_trig, why = pending
+        (trigger slot, plan time, reason, wall time): for the next boundary not yet entered, once
+        more for the one after if late, never beyond the trigger slot + 2.  Latency: from the
+        trigger's sample (a routine replan running then delays the start)."""
+        s_trig, t_trig, why, t0 = pending
         self.rescue_counts['triggered'] += 1
         report(self._rescue_record(s_trig, s_trig + 1, 0.0, 'triggered', f'at t = {t_trig:.3f} s: {why}',
                                    event=dict(t=t_trig, reason=why)))
-        t0 = time.monotonic()
         P = self.scn.num_slots
         tried = s_trig                              # a late attempt's boundary is not tried again
         while not stop.is_set():
