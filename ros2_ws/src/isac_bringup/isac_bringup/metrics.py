@@ -131,9 +131,8 @@ FIELDS: dict[str, tuple[str, str]] = {
     'rescue.triggered': ('count', 'rescue triggers: a saturating or diverging flight (PlannerStatus phase rescue)'),
     'rescue.adopted': ('count', 'rescue re-plans of the remainder published for their boundary'),
     'rescue.late': ('count', 'rescue re-plans that missed every boundary within two slots of their trigger'),
-    'rescue.failed': ('count', 'rescue re-plans that ended in an error'),
-    'rescue.infeasible': ('count', 'rescues whose remainder could not reach p_F (the goal unreachable in the time left, '
-                          'or no acceptable remainder plan)'),
+    'rescue.failed': ('count', 'rescue re-plans without an acceptable remainder plan (capped iterations) or with an error'),
+    'rescue.infeasible': ('count', 'rescues whose goal p_F was unreachable in the time left (farther than V_max x time left)'),
     'rescue.infeasible_reasons': ('text', 'the planner\'s reason of each infeasible rescue'),
     'rescue.adoption_slots': ('slots', 'per adopted rescue: its first slot minus the trigger\'s slot (1: the next '
                               'boundary; at most 2)'),

@@ -30,8 +30,9 @@ the *remainder* (slots f .. P-1, terminal condition p_F of (38e)) for the next b
 yet entered, from the state predicted there from that measurement (with the disturbance
 estimate), before any routine window.  A rescue late for tau_f is tried once more for the next
 boundary, as long as that is at most two slots after the trigger's slot.  When p_F is farther
-than V_max times the time left (:func:`.rescue.unreachable_reason`) or the remainder problem has
-no acceptable solution, the outcome is 'infeasible' with the reason; the plan in force stays.
+than V_max times the time left (:func:`.rescue.unreachable_reason`) the outcome is 'infeasible'
+with the reason; a remainder solve without an acceptable plan (its iterations are capped: no
+proof that none exists) is 'failed'; either way the plan in force stays.
 """
 from __future__ import annotations
 
@@ -444,9 +445,9 @@ class ReplanSession:
         a_ext = (a_obs if a_obs is not None else pif.external_accel) if self.estimate else None
         res = replan_window(scn, self.model, pif, self.nominal, x_pred, first, P - first,
                             window_options(opts, cfg.sqp_maxiter), external_accel=a_ext, tail=self.tail)
-        if not res.success:
-            return ('infeasible' if res.status == 3 else 'failed',
-                    f'the remainder problem has no acceptable solution: {res.message}')
+        if not res.success:     # a capped solve proves nothing: failed, not infeasible
+            return 'failed', (f'no acceptable remainder plan within replan_sqp_maxiter {cfg.sqp_maxiter} '
+                              f'iterations: {res.message}')
         late = late_reason(self.plan_time(), cfg.deadline_margin_s, first, Ts)
         if late:
             return 'late', late
