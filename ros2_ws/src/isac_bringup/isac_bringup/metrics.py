@@ -134,7 +134,7 @@ FIELDS: dict[str, tuple[str, str]] = {
     'rescue.failed': ('count', 'rescue re-plans without an acceptable remainder plan (capped iterations) or with an error'),
     'rescue.infeasible': ('count', 'rescues whose goal p_F was unreachable in the time left (farther than V_max x time left)'),
     'rescue.infeasible_reasons': ('text', 'the planner\'s reason of each infeasible rescue'),
-    'rescue.adoption_slots': ('slots', 'per adopted rescue: its first slot minus the trigger\'s slot (1: the next '
+    'rescue.adoption_slots': ('count', 'per adopted rescue: its first slot minus the trigger\'s slot (1: the next '
                               'boundary; at most 2)'),
     'rescue.latency_max_s': ('s', 'largest wall time of a rescue, trigger to outcome'),
     'planning_wall_time_s': ('s', 'planner wall time until the plan was published (PlannerStatus.elapsed_s)'),
