@@ -333,3 +333,35 @@ def test_metrics_and_verdict_name_the_rescues(p1):
     assert 'goal unreachable in the time left' in m['rescue']['infeasible_reasons'][0]
     assert v['held'] is False and line.startswith('completed with violations: final position error 40 m')
     assert 'rescue re-plan infeasible: remainder slots 8-9 from the measured state: goal unreachable' in line
+
+
+def test_a_routine_window_finishing_after_a_trigger_is_dropped_for_the_rescue(p1):
+    """Priority: a routine window replan measured before a kick that ends once the kick's trigger
+    is pending is not published (reported 'late', the rescue's to come); the same replan without a
+    pending rescue (a second session fed the same samples, no kick) is adopted."""
+    scn, _, rec = p1
+    f = Flight(scn, rec, Disturbances())
+    sessions = [ReplanSession(scn, ReplanSettings(horizon_slots=3, sqp_maxiter=5), lambda: PlannerOptions())
+                for _ in range(2)]
+    for ss in sessions:
+        ss.begin(rec)
+    while f.t < 1.2 * scn.slot_duration_s:
+        odom = f.odometry()
+        for ss in sessions:
+            ss.observe_control(f.sim.last_applied, f.rotor_sq())
+            ss.observe(odom, f.t)
+        f.step()
+    odom, t = f.odometry(), f.t                           # the routine replan's measurement
+    for ss in sessions:
+        ss.observe(odom, t)
+    f.sim.x[:2] += 5.0                                    # a kick: the trigger fires at the next sample
+    f.step()
+    kicked, calm = sessions
+    kicked.observe(f.odometry(), f.t)
+    assert kicked.rescue_pending is not None and kicked.rescue_pending[0] == 1
+    assert calm.rescue_pending is None
+    for ss, outcome, n in ((calm, 'adopted', 1), (kicked, 'late', 0)):
+        published, reports = [], []
+        ss.replan_once(2, odom, t, threading.Event(), published.append, reports.append)
+        assert [r.outcome for r in reports] == [outcome] and len(published) == n, [r.text for r in reports]
+    assert 'rescue' in reports[0].message
