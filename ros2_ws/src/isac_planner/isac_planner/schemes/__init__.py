@@ -48,11 +48,13 @@ class ReplanSupport:
 
     ``auto_disturbance``: what ``replan_disturbance: auto`` means for it ('estimate' or 'none');
     ``estimate_refused``: why ``replan_disturbance: estimate`` cannot work for it ('' if it can);
-    ``tail_tracker``: revisions' tails fly back onto revision 0 (:func:`isac_planner.receding.tail_tracker`)."""
+    ``tail_tracker``: revisions' tails fly back onto revision 0 (:func:`isac_planner.receding.tail_tracker`);
+    ``auto_rescue``: whether ``rescue_mode: auto`` rescues its flights (:mod:`isac_planner.rescue`)."""
 
     auto_disturbance: str
     estimate_refused: str = ''
     tail_tracker: bool = False
+    auto_rescue: bool = False
 
 
 @dataclass(frozen=True)

@@ -20,5 +20,5 @@ SPEC = SchemeSpec(
     build=_build,
     # a 3-DoF waypoint plan is flown by the plant's tracker: an estimated wind force in the window model
     # is countered by the feed-forward
-    replan=ReplanSupport(auto_disturbance='estimate'),
+    replan=ReplanSupport(auto_disturbance='estimate', auto_rescue=True),
     style=PlotStyle(colour='blue', marker='s', linestyle='--', label=NAME, draw_order=1))

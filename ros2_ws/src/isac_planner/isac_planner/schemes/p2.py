@@ -20,6 +20,8 @@ SPEC = SchemeSpec(
     build=_build,
     replan=ReplanSupport(
         auto_disturbance='none', tail_tracker=True,
+        # auto_rescue off: a 6-DoF remainder starts from the plan's attitude while the vehicle is still
+        # manoeuvring back (measured: a 5 m kick rescued ended 99 m off, 0.03 m unrescued; docs/ARCHITECTURE.md, replanning)
         estimate_refused="a 6-DoF control profile carries no external force, the plant's reference would not be "
                          'the planned path (use auto or none)'),
     style=PlotStyle(colour='green', marker='^', linestyle='-.', label=NAME, draw_order=0))
