@@ -16,10 +16,10 @@ TEST_PROCS ?= $(shell nproc)
 test: setup
 	./isac exec python -m pytest -n $(TEST_PROCS) --dist loadfile $(PYTEST_ARGS)
 
-# Sweeps and studies as a whole (several missions on a Dask cluster; not in `make test`, which runs
-# a one-cell sweep and study: tests/test_cells_tiny.py).
+# Sweeps and studies (missions on a Dask cluster; not in `make test`: the one-cell sweep and study of
+# tests/test_cells_tiny.py alone cost ~200 s of the suite's 8-minute budget on 2 cores).
 test-cluster: setup
-	./isac exec python -m pytest -m cluster tests/test_study.py tests/test_sweep.py $(PYTEST_ARGS)
+	./isac exec python -m pytest -m cluster tests/test_cells_tiny.py tests/test_study.py tests/test_sweep.py $(PYTEST_ARGS)
 
 # `make test` in a fresh clone of HEAD with a fresh venv (what a new machine sees); see tools/ci-fresh.sh.
 ci-fresh:

@@ -69,9 +69,15 @@ def graph(test_node, tmp_path):
 # start first, so that no long module begins last and runs alone. Every other module keeps its
 # collection order after them. Only the order changes, never what runs.
 _LONGEST_FIRST = (   # module totals of a `pytest --durations=0` run, longest first (2026-12-18)
-    'tests/test_cells_tiny.py',         # two cheap missions behind two LocalClusters (2026-12-22)
+    'tests/test_cells_tiny.py',         # two cheap missions behind two LocalClusters (make test-cluster)
     'tests/test_hostile.py',
     'tests/test_mission.py',
+    'tests/test_namespaces.py',         # two missions at once, one of them served live (2026-12-22)
+    'tests/test_live.py',
+    'tests/test_mission_infeasible.py',
+    'tests/test_replan.py',
+    'tests/test_service_queue.py',
+    'tests/test_flight_verdict.py',
     'ros2_ws/src/isac_beamformer/test/test_slot_solver.py',
     'tests/test_analyze.py',
     'ros2_ws/src/isac_planner/test/test_acceptance.py',
@@ -79,7 +85,6 @@ _LONGEST_FIRST = (   # module totals of a `pytest --durations=0` run, longest fi
     'ros2_ws/src/isac_planner/test/test_plan.py',
     'ros2_ws/src/isac_planner/test/test_plan_p2.py',
     'tests/test_hostile_mission.py',
-    'tests/test_mission_infeasible.py',
     'tests/test_beamformer_node.py',
     'tests/test_cli_bag.py',
     'ros2_ws/src/isac_beamformer/test/test_slot_integrated.py',
@@ -88,7 +93,6 @@ _LONGEST_FIRST = (   # module totals of a `pytest --durations=0` run, longest fi
     'tests/test_planner_node.py',
     'tests/test_outputs.py',
     'tests/test_cli_pub_record.py',
-    'tests/test_replan.py',
     'ros2_ws/src/isac_common/test/test_fuzz.py',
     'tests/test_cli_voice.py',
     'ros2_ws/src/isac_bringup/test/test_animation.py',

@@ -1,5 +1,6 @@
-"""The smallest sweep and study inside `make test` (the whole ones, several missions on a Dask
-cluster, are test_sweep.py / test_study.py: `make test-cluster`): `isac sweep` and `isac study`,
+"""The smallest sweep and study (`make test-cluster`, ~200 s: over what the suite's 8-minute budget
+leaves on 2 cores; the whole ones, several missions on a Dask cluster, are test_sweep.py /
+test_study.py): `isac sweep` and `isac study`,
 one cell each on their embedded Dask LocalCluster (one worker process), the same configuration
 (P0, quick scenario, -30 dBm, breeze, seed 5, helpers/cheap_cells.py). Checked: each front door
 ends 0 with its cell flown (ok, or violations when a flight bound was missed) and its table holding the cell's own numbers, the cell flew its seed and
@@ -12,8 +13,12 @@ import subprocess
 import uuid
 from pathlib import Path
 
+import pytest
+
 from graph import ROOT, isac_env
 from helpers.cheap_cells import PLANNED, metrics, plant_params, write_cheap_params
+
+pytestmark = pytest.mark.cluster
 
 MISSION_TIMEOUT_S = 300       # one cheap mission: ~30 s idle, ~60 s on a loaded 2-core machine
 RUN_TIMEOUT_S = 900           # one cell and a LocalCluster, with room for a loaded machine
