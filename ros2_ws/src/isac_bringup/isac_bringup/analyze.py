@@ -1,10 +1,12 @@
-"""``isac analyze BAG [--out DIR] [--force]``: metrics.json and figures from a recorded mission bag.
+"""``isac analyze BAG [--out DIR] [--force] [--figure-formats LIST]``: metrics.json and figures
+from a recorded mission bag.
 
 The bag is read with rosbags' AnyReader using only the message definitions stored in it,
 so bags from other machines or versions open without this project's types. DIR defaults
 to the bag's parent directory (``isac mission --out DIR`` records ``DIR/bag``). Writes
 ``DIR/figures/*.csv`` (every plotted series), the figures drawn from those CSVs alone
-(``DIR/figures/*.png|pdf|svg``, ``flight.gif``; ``isac figures DIR`` redraws them), then
+(``DIR/figures/*.png|pdf|svg``, or only the formats of ``--figure-formats``, and ``flight.gif``;
+``isac figures DIR`` redraws them), then
 ``DIR/metrics.json`` (last, atomically: a metrics.json exists only for a finished analysis). A bag left unclosed by a killed recorder is analysed from
 its flushed part (repaired into a temporary copy; the original is not modified).
 
@@ -26,7 +28,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from isac_common import topics
-from isac_common.cliargs import RUNTIME_ERROR, USAGE_ERROR, ArgumentParser, fail, output_dir_error
+from isac_common.cliargs import RUNTIME_ERROR, USAGE_ERROR, ArgumentParser, checked, fail, output_dir_error
 
 from .bag_io import BagError, bag_directory, bag_metadata, check_bag, open_reader, repair, storage_file
 from .metrics import MissionData, Series, compute, units_map
@@ -176,9 +178,11 @@ def load_mission(bag: Path, namespace: str | None = None) -> MissionData:
     return data
 
 
-def analyze(bag: Path, out: Path, force: bool = False) -> dict[str, Any]:
+def analyze(bag: Path, out: Path, force: bool = False,
+            figure_formats: tuple[str, ...] | None = None) -> dict[str, Any]:
     """Metrics and figures of ``bag`` into ``out``; returns the metrics. Refuses to replace
-    an existing ``out/metrics.json`` unless ``force``."""
+    an existing ``out/metrics.json`` unless ``force``. ``figure_formats``: the figures' file
+    formats (default all of ``figstyle.FORMATS``; PNG always among them)."""
     bag = Path(bag)
     if not bag.exists():
         raise AnalysisError(f'bag {bag} does not exist')
@@ -212,7 +216,9 @@ def analyze(bag: Path, out: Path, force: bool = False) -> dict[str, Any]:
     from .figure_data import write_figure_data
     data_files = write_figure_data(data, metrics, in_force, out / 'figures')
     from .plots import make_figures  # matplotlib only once the input is known to be good
-    figures = make_figures(out / 'figures', warnings=metrics['warnings'])
+    from .figstyle import FORMATS
+    figures = make_figures(out / 'figures', warnings=metrics['warnings'],
+                           formats=FORMATS if figure_formats is None else figure_formats)
     metrics['figures'] = [str(p.relative_to(out)) for p in figures if p.suffix == '.png']
     metrics['data_files'] = sorted(str(p.relative_to(out)) for p in data_files)
     metrics['units'] = units_map()
@@ -317,12 +323,16 @@ def main(argv: list[str] | None = None) -> int:
                         help='output directory for metrics.json and figures/ (default: the bag\'s parent)')
     parser.add_argument('--force', action='store_true', help='replace an existing OUT/metrics.json')
     parser.add_argument('--quiet', action='store_true', help='do not print the headline numbers')
+    from .figstyle import FORMATS, parse_formats
+    parser.add_argument('--figure-formats', type=checked(parse_formats), default=FORMATS, metavar='LIST',
+                        help='comma-separated figure formats, a subset of png,pdf,svg holding png '
+                             '(default: png,pdf,svg)')
     args = parser.parse_args(argv)
     if args.out is not None and output_dir_error(args.out):
         return fail('isac analyze', output_dir_error(args.out), USAGE_ERROR)
     out = args.out if args.out is not None else bag_directory(args.bag).resolve().parent
     try:
-        metrics = analyze(args.bag, out, force=args.force)
+        metrics = analyze(args.bag, out, force=args.force, figure_formats=args.figure_formats)
     except (AnalysisError, BagError) as exc:
         return fail('isac analyze', str(exc), USAGE_ERROR)
     except OSError as exc:   # output not writable, disk full
@@ -332,7 +342,8 @@ def main(argv: list[str] | None = None) -> int:
             print(line)
         for w in metrics['warnings']:
             print(f'warning: {w}', file=sys.stderr)
-        print(f'wrote {out / "metrics.json"} and {len(metrics["figures"])} figures (PNG, PDF, SVG; data CSV) '
+        kinds = ', '.join(f.upper() for f in args.figure_formats)
+        print(f'wrote {out / "metrics.json"} and {len(metrics["figures"])} figures ({kinds}; data CSV) '
               f'in {out / "figures"}')
     return 0
 

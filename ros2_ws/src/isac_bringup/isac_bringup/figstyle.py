@@ -101,12 +101,30 @@ def suptitle(fig: Any, text: str, **kw: Any) -> None:
         fig.suptitle(text, **kw)
 
 
-def save(fig: Any, path: Path) -> list[Path]:
-    """``path`` (.png) and its .pdf and .svg (Type 42 fonts, 300 dpi); closes ``fig``; returns all three."""
+def parse_formats(text: str) -> tuple[str, ...]:
+    """The figure formats of a comma-separated list (``--figure-formats``), a subset of
+    :data:`FORMATS` that holds ``png`` (metrics.json ``figures`` and the README name the PNGs),
+    in :data:`FORMATS` order; ValueError with a one-line message otherwise."""
+    names = [t.strip().lower() for t in text.split(',')]
+    if not any(names):
+        raise ValueError(f'an empty list of figure formats; name some of {",".join(FORMATS)}')
+    unknown = [n for n in names if n not in FORMATS]
+    if unknown:
+        raise ValueError(f'unknown figure format {unknown[0]!r} (a comma-separated subset of '
+                         f'{",".join(FORMATS)})')
+    if 'png' not in names:
+        raise ValueError(f'figure formats {text!r} lack png: every figure is written as PNG '
+                         f'(metrics.json lists the PNGs), e.g. png,{",".join(names)}')
+    return tuple(f for f in FORMATS if f in names)
+
+
+def save(fig: Any, path: Path, formats: tuple[str, ...] = FORMATS) -> list[Path]:
+    """``path`` (.png) and, of ``formats`` (default all: :data:`FORMATS`), its .pdf and .svg
+    (Type 42 fonts, 300 dpi); closes ``fig``; returns the files written (the PNG first)."""
     out = []
     path.parent.mkdir(parents=True, exist_ok=True)
     with plt.rc_context(FONTS):   # also for callers drawing outside style()
-        for ext in FORMATS:
+        for ext in (f for f in FORMATS if f in formats):
             p = path.with_suffix('.' + ext)
             fig.savefig(p, dpi=DPI)
             out.append(p)

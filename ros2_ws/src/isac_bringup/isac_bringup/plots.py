@@ -267,14 +267,16 @@ def draw_figures(figdir: Path, style_name: str = 'default', warnings: list[str] 
 
 
 def make_figures(figdir: Path, style_name: str = 'default', animate: bool = True,
-                 warnings: list[str] | None = None, into: Path | None = None) -> list[Path]:
-    """Draw every figure from the CSVs in ``figdir`` and write it as PNG, PDF and SVG (and
-    ``flight.gif`` when ``animate``) into ``into`` (default ``figdir``); returns the files written."""
+                 warnings: list[str] | None = None, into: Path | None = None,
+                 formats: tuple[str, ...] = FORMATS) -> list[Path]:
+    """Draw every figure from the CSVs in ``figdir`` and write it in ``formats`` (default PNG, PDF
+    and SVG; see :func:`figstyle.parse_formats`) (and ``flight.gif`` when ``animate``) into ``into``
+    (default ``figdir``); returns the files written."""
     into = figdir if into is None else into
     made: list[Path] = []
     with style(style_name):   # savefig under the same rcParams as the drawing
         for name, fig in draw_figures(figdir, style_name, warnings).items():
-            made += save(fig, into / f'{name}.png')
+            made += save(fig, into / f'{name}.png', formats)
         if animate:
             from .animation import flight_animation, view_of_figure_data
             try:
