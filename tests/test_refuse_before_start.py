@@ -48,6 +48,9 @@ MISSION_CASES = {
     'plant pacing': ([], ['plant', 'real_time_factor']),
     'plant physics rate': ([], ['plant', 'physics_rate_hz']),
     'bag storage': ([], ['recorder', 'storage', 'zip']),
+    'figure format unknown': (['--figure-formats', 'png,jpg'], ['--figure-formats', "'jpg'"]),
+    'figure formats without png': (['--figure-formats', 'pdf'], ['--figure-formats', 'lack png']),
+    'figure formats empty': (['--figure-formats', ''], ['--figure-formats', 'empty']),
 }
 PARAMS = {
     'seed in the params file': {'plant': {'ros__parameters': {'seed': -1}}},
@@ -89,6 +92,15 @@ def test_analyze_and_compare_refuse_an_out_that_is_a_file_or_a_missing_run(tmp_p
     one_line(run([command, str(f), '--out', str(tmp_path / 'o')], tmp_path), command, str(f))
     one_line(run([command, str(tmp_path / 'missing'), '--out', str(f)], tmp_path), command, '--out', 'not a directory')
     assert f.read_text() == 'mine\n' and not (tmp_path / 'o').exists()
+
+
+def test_analyze_refuses_bad_figure_formats_before_reading_the_bag(tmp_path):
+    out = tmp_path / 'o'
+    for formats, word in (('png,jpg', "'jpg'"), ('pdf', 'lack png'), ('', 'empty')):
+        # the bag is missing too: the formats are refused first, by the option parser
+        one_line(run(['analyze', str(tmp_path / 'missing'), '--out', str(out), '--figure-formats', formats],
+                     tmp_path), 'analyze', '--figure-formats', word)
+    assert not out.exists()
 
 
 @pytest.mark.parametrize('command,args,words', [
