@@ -96,7 +96,7 @@ class CellConfig:
         (the worker may be another host: nothing is read from the client's file system)."""
         scn = workdir / 'scenario_in.yaml'
         scn.write_text(yaml.safe_dump(self.scenario, sort_keys=False))
-        # a cell's figures as PNG only (its PDF/SVG cost ~3/4 of the analysis' drawing CPU and no one
+        # a cell's figures as PNG only (its PDF/SVG are half the CPU of its analysis and no one
         # publishes a cell's figure; the sweep's and study's own figures are written in every format)
         args = ['--scheme', self.scheme, '--scenario', str(scn), '--seed', str(self.seed),
                 '--timeout', str(self.timeout_s), '--figure-formats', 'png']

@@ -145,6 +145,7 @@ def test_cell_mission_arguments_carry_the_inputs_as_files(tmp_path):
     assert yaml.safe_load(Path(opt['--scenario']).read_text()) == cfg.scenario
     assert yaml.safe_load(Path(opt['--params']).read_text()) == cfg.params
     assert dp.resolve(opt['--disturbance']).plant_params() == dp.resolve('gale').plant_params()
+    assert opt['--figure-formats'] == 'png'   # a cell's figures: PNG only (the study's own: every format)
 
 
 def test_pack_unpack_round_trip(tmp_path):
