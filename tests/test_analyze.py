@@ -19,6 +19,9 @@ import synthetic_bag as syn  # noqa: E402
 from isac_bringup import analyze  # noqa: E402
 
 FIGURES = ['trajectory', 'sensing_margin', 'beam_gain', 'user_rates', 'tracking_error']
+# tests about metrics, not figure files: PNG only (PDF and SVG cost ~5 s CPU an analysis;
+# test_metrics_match_closed_form keeps the default and checks all three formats)
+PNG_ONLY = ('--figure-formats', 'png')
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
@@ -83,8 +86,8 @@ def test_misaligned_plan_would_show_as_tracking_error(tmp_path):
     topics = {'/isac/scenario', '/isac/plan/waypoints', '/uav/odometry'}
     ok = syn.write_bag(tmp_path / 'ok', t0=1.0, topics=topics)
     lag = syn.write_bag(tmp_path / 'lag', t0=3.0, topics=topics)
-    assert analyze.main([str(ok), '--out', str(tmp_path / 'o1'), '--quiet']) == 0
-    assert analyze.main([str(lag), '--out', str(tmp_path / 'o2'), '--quiet']) == 0
+    assert analyze.main([str(ok), '--out', str(tmp_path / 'o1'), '--quiet'], *PNG_ONLY]) == 0
+    assert analyze.main([str(lag), '--out', str(tmp_path / 'o2'), '--quiet'], *PNG_ONLY]) == 0
     m1 = json.loads((tmp_path / 'o1' / 'metrics.json').read_text())
     m2 = json.loads((tmp_path / 'o2' / 'metrics.json').read_text())
     assert m1['tracking_rms_error_m'] == pytest.approx(syn.EXPECTED['tracking_rms_error_m'], abs=1e-3)
@@ -95,7 +98,7 @@ def test_misaligned_plan_would_show_as_tracking_error(tmp_path):
 def test_partial_bag_gives_nulls_and_warnings(tmp_path):
     bag = syn.write_bag(tmp_path / 'bag', topics={'/isac/scenario', '/uav/odometry'})
     out = tmp_path / 'out'
-    assert analyze.main([str(bag), '--out', str(out), '--quiet']) == 0
+    assert analyze.main([str(bag), '--out', str(out), '--quiet', *PNG_ONLY]) == 0
     m = json.loads((out / 'metrics.json').read_text())
     for key in ('planned_avg_rate', 'actual_avg_rate', 'min_gain_margin_db', 'tracking_rms_error_m',
                 'final_position_error_m', 'planning_wall_time_s', 'scheme'):
@@ -113,13 +116,13 @@ def test_partial_bag_gives_nulls_and_warnings(tmp_path):
 def test_sqlite_bag_and_unclosed_bag(tmp_path):
     from rosbags.rosbag2 import StoragePlugin
     bag = syn.write_bag(tmp_path / 'bag', storage=StoragePlugin.SQLITE3)
-    assert analyze.main([str(bag), '--out', str(tmp_path / 'o1'), '--quiet']) == 0
+    assert analyze.main([str(bag), '--out', str(tmp_path / 'o1'), '--quiet'], *PNG_ONLY]) == 0
     m = json.loads((tmp_path / 'o1' / 'metrics.json').read_text())
     assert m['tracking_rms_error_m'] == pytest.approx(syn.EXPECTED['tracking_rms_error_m'], abs=1e-3)
     # An MCAP bag whose writer never wrote metadata.yaml (recorder killed): repaired copy.
     mcap = syn.write_bag(tmp_path / 'killed')
     (mcap / 'metadata.yaml').unlink()
-    assert analyze.main([str(mcap), '--out', str(tmp_path / 'o2'), '--quiet']) == 0
+    assert analyze.main([str(mcap), '--out', str(tmp_path / 'o2'), '--quiet'], *PNG_ONLY]) == 0
     m2 = json.loads((tmp_path / 'o2' / 'metrics.json').read_text())
     assert m2['actual_avg_rate'] == pytest.approx(syn.EXPECTED['actual_avg_rate'], abs=1e-9)
     assert any('was not closed' in w for w in m2['warnings'])

@@ -196,7 +196,8 @@ def test_analysis_at_another_commit_names_both(quick_mission, tmp_path):
     other = sp.run(['git', '-C', str(ROOT), 'rev-parse', 'HEAD~1'], capture_output=True, text=True,
                    check=True).stdout.strip()
     env = dict(isac_env(), ISAC_SOURCE_COMMIT=other)
-    r = sp.run([ISAC, 'analyze', str(mission / 'bag'), '--out', str(tmp_path)], capture_output=True, text=True,
+    r = sp.run([ISAC, 'analyze', str(mission / 'bag'), '--out', str(tmp_path), '--figure-formats', 'png'],
+               capture_output=True, text=True,
                env=env, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     m = json.loads((tmp_path / 'metrics.json').read_text())

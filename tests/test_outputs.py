@@ -146,7 +146,7 @@ def test_existing_metrics_need_force_and_the_mcap_path_is_accepted(run, tmp_path
     out = tmp_path / 'again'
     out.mkdir()
     (out / 'metrics.json').write_text('{}')
-    assert analyze.main([str(mcap), '--out', str(out), '--force', '--quiet']) == 0
+    assert analyze.main([str(mcap), '--out', str(out), '--force', '--quiet', '--figure-formats', 'png']) == 0
     again = json.loads((out / 'metrics.json').read_text())
     assert again['worst_target']['index'] == 2 and again['bag'] == str((d / 'bag').resolve())
 
