@@ -86,8 +86,8 @@ def test_misaligned_plan_would_show_as_tracking_error(tmp_path):
     topics = {'/isac/scenario', '/isac/plan/waypoints', '/uav/odometry'}
     ok = syn.write_bag(tmp_path / 'ok', t0=1.0, topics=topics)
     lag = syn.write_bag(tmp_path / 'lag', t0=3.0, topics=topics)
-    assert analyze.main([str(ok), '--out', str(tmp_path / 'o1'), '--quiet'], *PNG_ONLY]) == 0
-    assert analyze.main([str(lag), '--out', str(tmp_path / 'o2'), '--quiet'], *PNG_ONLY]) == 0
+    assert analyze.main([str(ok), '--out', str(tmp_path / 'o1'), '--quiet', *PNG_ONLY]) == 0
+    assert analyze.main([str(lag), '--out', str(tmp_path / 'o2'), '--quiet', *PNG_ONLY]) == 0
     m1 = json.loads((tmp_path / 'o1' / 'metrics.json').read_text())
     m2 = json.loads((tmp_path / 'o2' / 'metrics.json').read_text())
     assert m1['tracking_rms_error_m'] == pytest.approx(syn.EXPECTED['tracking_rms_error_m'], abs=1e-3)
@@ -116,13 +116,13 @@ def test_partial_bag_gives_nulls_and_warnings(tmp_path):
 def test_sqlite_bag_and_unclosed_bag(tmp_path):
     from rosbags.rosbag2 import StoragePlugin
     bag = syn.write_bag(tmp_path / 'bag', storage=StoragePlugin.SQLITE3)
-    assert analyze.main([str(bag), '--out', str(tmp_path / 'o1'), '--quiet'], *PNG_ONLY]) == 0
+    assert analyze.main([str(bag), '--out', str(tmp_path / 'o1'), '--quiet', *PNG_ONLY]) == 0
     m = json.loads((tmp_path / 'o1' / 'metrics.json').read_text())
     assert m['tracking_rms_error_m'] == pytest.approx(syn.EXPECTED['tracking_rms_error_m'], abs=1e-3)
     # An MCAP bag whose writer never wrote metadata.yaml (recorder killed): repaired copy.
     mcap = syn.write_bag(tmp_path / 'killed')
     (mcap / 'metadata.yaml').unlink()
-    assert analyze.main([str(mcap), '--out', str(tmp_path / 'o2'), '--quiet'], *PNG_ONLY]) == 0
+    assert analyze.main([str(mcap), '--out', str(tmp_path / 'o2'), '--quiet', *PNG_ONLY]) == 0
     m2 = json.loads((tmp_path / 'o2' / 'metrics.json').read_text())
     assert m2['actual_avg_rate'] == pytest.approx(syn.EXPECTED['actual_avg_rate'], abs=1e-9)
     assert any('was not closed' in w for w in m2['warnings'])

@@ -118,8 +118,12 @@ def test_receding_replans_adopted_at_boundaries_late_one_dropped_and_wind_reject
     est = [np.array([float(e.group(1)), float(e.group(2))]) for e in est if e]
     assert est, [m.message for m in adopted]
     mass = scn.vehicle_params().mass
+    # within 0.5 m/s^2 (1.5 N, below the observer's claimed 1-sigma of ~2.4 N per axis): the
+    # planner reads odometry newest-sample-only (LATEST_QOS), so on a loaded machine the observer
+    # skips samples and its estimate is coarser (measured 0.21 m/s^2 off in a fresh-clone run at
+    # load ~3; ~0.01 idle). A replanner ignoring the estimate (0) or mis-signing it fails by ~3-5.
     for a in est:
-        np.testing.assert_allclose(a, np.array(WIND) / mass, atol=0.05)
+        np.testing.assert_allclose(a, np.array(WIND) / mass, atol=0.5)
     # Final error: the open-loop PID cannot hold this wind (5.8 m/s^2 beyond its integrator's
     # 3 m/s^2 cap: a steady lag); the replans' feed-forward counters the estimated wind and
     # the plant's bumpless switch hands the integrator's share over to it.

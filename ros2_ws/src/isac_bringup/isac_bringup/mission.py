@@ -468,19 +468,26 @@ class Mission:
                 raise MissionError(f'--domain must be in 0..{MAX_DOMAIN_ID}, not {self.domain}')
         os.environ['ROS_DOMAIN_ID'] = str(self.domain)   # the watcher and every child process
 
-    def check_graph_alone(self, watcher: 'Watcher', started: set[str], lease_s: float = 25.0) -> None:
+    def check_graph_alone(self, watcher: 'Watcher', started: set[str], lease_s: float = 25.0,
+                          settle_s: float = 2.0) -> None:
         """Refuse to run beside another mission graph in the same domain: their latched plans,
         odometry and beams would cross (a recorder would record both).  A killed process's nodes
         stay listed until its DDS participant's lease runs out (Fast DDS default 20 s), so a clash
-        is final only once it has outlived ``lease_s``."""
-        deadline = time.monotonic() + lease_s
+        is final only once it has outlived ``lease_s``.  No clash is final only after ``settle_s``
+        of discovery: "graph up" may have counted the other graph's node of a name as ours before
+        our own was discovered (seen once in a fresh-clone run: the clash went unnoticed)."""
+        now = time.monotonic()
+        deadline, settled = now + lease_s, now + settle_s
         said = False
         while True:
             clash = graph_conflicts(watcher.node.get_fully_qualified_node_names(),
                                     tuple(node_name(n, self.namespace) for n in NODES),
                                     {node_name(n, self.namespace) for n in started})
-            if not clash or time.monotonic() > deadline:
+            if (not clash and time.monotonic() >= settled) or (clash and time.monotonic() > deadline):
                 break
+            if not clash:
+                self.sleep(0.25)
+                continue
             if not said:
                 self.say(f'nodes {", ".join(clash)} of another graph are listed in ROS domain {self.domain}; '
                          f'waiting up to {lease_s:.0f} s in case they are a dead process\'s')
