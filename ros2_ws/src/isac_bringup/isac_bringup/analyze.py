@@ -28,7 +28,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from isac_common import topics
-from isac_common.cliargs import RUNTIME_ERROR, USAGE_ERROR, ArgumentParser, checked, fail, output_dir_error
+from isac_common.cliargs import RUNTIME_ERROR, USAGE_ERROR, ArgumentParser, fail, output_dir_error
 
 from .bag_io import BagError, bag_directory, bag_metadata, check_bag, open_reader, repair, storage_file
 from .metrics import MissionData, Series, compute, units_map
@@ -323,10 +323,8 @@ def main(argv: list[str] | None = None) -> int:
                         help='output directory for metrics.json and figures/ (default: the bag\'s parent)')
     parser.add_argument('--force', action='store_true', help='replace an existing OUT/metrics.json')
     parser.add_argument('--quiet', action='store_true', help='do not print the headline numbers')
-    from .figstyle import FORMATS, parse_formats
-    parser.add_argument('--figure-formats', type=checked(parse_formats), default=FORMATS, metavar='LIST',
-                        help='comma-separated figure formats, a subset of png,pdf,svg holding png '
-                             '(default: png,pdf,svg)')
+    from .figstyle import add_formats_argument
+    add_formats_argument(parser)
     args = parser.parse_args(argv)
     if args.out is not None and output_dir_error(args.out):
         return fail('isac analyze', output_dir_error(args.out), USAGE_ERROR)

@@ -118,6 +118,15 @@ def parse_formats(text: str) -> tuple[str, ...]:
     return tuple(f for f in FORMATS if f in names)
 
 
+def add_formats_argument(parser: Any, what: str = 'figure formats') -> None:
+    """``--figure-formats LIST`` (:func:`parse_formats`; default all of :data:`FORMATS`) on an
+    ``isac`` parser: the one declaration ``isac analyze`` and ``isac mission`` share."""
+    from isac_common.cliargs import checked
+    parser.add_argument('--figure-formats', type=checked(parse_formats), default=FORMATS, metavar='LIST',
+                        help=f'{what}: comma-separated subset of {",".join(FORMATS)} holding png '
+                             f'(default: {",".join(FORMATS)})')
+
+
 def save(fig: Any, path: Path, formats: tuple[str, ...] = FORMATS) -> list[Path]:
     """``path`` (.png) and, of ``formats`` (default all: :data:`FORMATS`), its .pdf and .svg
     (Type 42 fonts, 300 dpi); closes ``fig``; returns the files written (the PNG first)."""

@@ -689,9 +689,8 @@ class Mission:
             self.say(f'bag: {self.out / "bag"} (analysis skipped)')
             return self.conclude(watcher)
         from isac_bringup import analyze
-        formats = getattr(self.args, 'figure_formats', None)
-        code = analyze.main([str(self.out / 'bag'), '--out', str(self.out)]
-                            + (['--figure-formats', ','.join(formats)] if formats else []))
+        code = analyze.main([str(self.out / 'bag'), '--out', str(self.out),
+                             '--figure-formats', ','.join(self.args.figure_formats)])
         if code != 0:
             raise MissionError(f'analysis of {self.out / "bag"} failed (exit {code})', code=1)
         from .bag_io import Attachment, BagError, attach
@@ -762,10 +761,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument('--storage', choices=('mcap', 'sqlite3'), default=None, help='bag storage (default mcap)')
     ap.add_argument('--timeout', type=float, default=3600.0, help='wall-time limit of the mission [s]')
     ap.add_argument('--no-analysis', action='store_true', help='record only; skip metrics and figures')
-    from isac_bringup.figstyle import FORMATS, parse_formats
-    ap.add_argument('--figure-formats', type=checked(parse_formats), default=FORMATS, metavar='LIST',
-                    help='the analysis\'s figure formats: comma-separated subset of png,pdf,svg holding png '
-                         '(default: png,pdf,svg)')
+    from isac_bringup.figstyle import add_formats_argument
+    add_formats_argument(ap, "the analysis's figure formats")
     ap.add_argument('--fly-infeasible', action='store_true',
                     help='fly a plan that fails the planner\'s acceptance test (default: stop with FAILED)')
     args = ap.parse_args(argv)
