@@ -24,7 +24,8 @@ def test_every_name_of_the_table_is_relative() -> None:
     assert {topics.qualified(t.name) for t in topics.MISSION_TOPICS} == {
         '/isac/scenario', '/isac/planner/status', '/isac/plan/control_profile', '/isac/plan/waypoints',
         '/isac/plan/path', '/isac/plan/beamforming', '/clock', '/uav/odometry', '/uav/control',
-        '/uav/flight_status', '/uav/disturbance_estimate', '/isac/beamforming', '/isac/sensing/beam_pattern_gain', '/isac/comm/rates'}
+        '/uav/flight_status', '/uav/disturbance_estimate', '/isac/beamforming', '/isac/sensing/beam_pattern_gain', '/isac/comm/rates',
+        '/isac/world/users', '/isac/users', '/isac/sensing/tasks'}
     assert topics.qualified(topics.SOLVE_BEAMFORMING) == '/isac_beamformer/solve'
 
 
@@ -74,7 +75,7 @@ def test_invalid_namespaces(text: str, why: str) -> None:
 def test_the_recorder_plans_only_its_namespace() -> None:
     from isac_bringup.recorder import DEFAULT_INCLUDE_REGEX, discovered_plans, initial_plans, wanted_names
     wanted = wanted_names([t.name for t in topics.MISSION_TOPICS], '/uav1')
-    assert '/uav1/isac/scenario' in wanted and '/uav1/clock' in wanted and len(wanted) == len(topics.MISSION_TOPICS) == 14
+    assert '/uav1/isac/scenario' in wanted and '/uav1/clock' in wanted and len(wanted) == len(topics.MISSION_TOPICS) == 17
     known, unknown = initial_plans(sorted(wanted), '/uav1')
     assert {p.topic for p in known} == wanted and unknown == []
     graph = [('/isac/scenario', ['isac_msgs/msg/Scenario']), ('/uav2/isac/scenario', ['isac_msgs/msg/Scenario']),

@@ -5,6 +5,7 @@ find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(geometry_msgs REQUIRED)
+find_package(builtin_interfaces REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Scenario.msg"
@@ -18,8 +19,15 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ControlInput.msg"
   "msg/FlightStatus.msg"
   "msg/DisturbanceEstimate.msg"
+  "msg/UserReport.msg"
+  "msg/UserReports.msg"
+  "msg/UserPositions.msg"
+  "msg/SensingTask.msg"
+  "msg/SensingTasks.msg"
   "srv/SolveBeamforming.srv"
-  DEPENDENCIES std_msgs geometry_msgs
+  "srv/AddSensingTask.srv"
+  "srv/RemoveSensingTask.srv"
+  DEPENDENCIES builtin_interfaces std_msgs geometry_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -45,6 +45,11 @@ BEAMFORMING = 'isac/beamforming'
 BEAM_PATTERN_GAIN = 'isac/sensing/beam_pattern_gain'
 COMM_RATES = 'isac/comm/rates'
 MARKERS = 'isac/markers'
+# A world that changes (issue 26): ground truth (measurement only), the users' reports as the UAV
+# receives them (what the planner and beamformer see), and the active sensing tasks (planner-owned).
+WORLD_USERS = 'isac/world/users'
+USER_REPORTS = 'isac/users'
+SENSING_TASKS = 'isac/sensing/tasks'
 
 # Channels of the live view's Foxglove WebSocket server (isac_live; not ROS topics): besides every
 # topic above with its ROS 2 schema, the scene and paths (foxglove.SceneUpdate), the vehicle pose
@@ -58,6 +63,10 @@ LIVE_STATUS = 'isac/live/status'
 
 SOLVE_BEAMFORMING = 'isac_beamformer/solve'
 SOLVE_BEAMFORMING_TYPE = 'isac_msgs/srv/SolveBeamforming'
+ADD_SENSING_TASK = 'isac/sensing/add_task'
+ADD_SENSING_TASK_TYPE = 'isac_msgs/srv/AddSensingTask'
+REMOVE_SENSING_TASK = 'isac/sensing/remove_task'
+REMOVE_SENSING_TASK_TYPE = 'isac_msgs/srv/RemoveSensingTask'
 
 # Queue depth of the reliable streams: deep enough that a loaded machine drops nothing.
 STREAM_DEPTH = 1000
@@ -87,6 +96,9 @@ MISSION_TOPICS: tuple[Topic, ...] = (
     Topic(BEAMFORMING, 'isac_msgs/msg/SlotBeamforming', RELIABLE),
     Topic(BEAM_PATTERN_GAIN, 'isac_msgs/msg/BeamPatternGain', RELIABLE),
     Topic(COMM_RATES, 'isac_msgs/msg/CommRates', RELIABLE),
+    Topic(WORLD_USERS, 'isac_msgs/msg/UserPositions', RELIABLE),
+    Topic(USER_REPORTS, 'isac_msgs/msg/UserReports', RELIABLE),
+    Topic(SENSING_TASKS, 'isac_msgs/msg/SensingTasks', LATCHED),
 )
 BY_NAME: dict[str, Topic] = {t.name: t for t in MISSION_TOPICS}
 # The visualizer's scene (isac_bringup; latched with a deeper writer history, isac_common.qos.SCENE_QOS).
