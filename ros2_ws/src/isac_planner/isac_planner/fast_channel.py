@@ -24,6 +24,7 @@ back to :mod:`isac_beamformer.channel` on repeated beams; the numbers agree to r
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -69,6 +70,8 @@ def _rates_kernel(pos, slot, users, Wre, Wim, hq, z, a, sqrtb0, noise, want_grad
     g_m = sqrt(beta0) d^(-a/2) b(d), A_mi = g_m^H w_i, T_m = sum_i |A_mi|^2 + g_m^H G_d g_m,
     R_m = log2(T_m - |A_mm|^2 + sigma^2 + |A_mm|^2) - log2(T_m - |A_mm|^2 + sigma^2).
 
+    ``users`` (U, M, 2): the users' positions, one set for every slot (U = 1, the paper) or one set
+    per slot (U = P: users that move, slot s uses users[s]).
     ``Wre``, ``Wim`` (P, N, M): the beams w_i[n] = W[s, i, n] transposed, real and imaginary
     parts.  The sums A_mi = sum_n conj(b_n) w_i[n] run over n in the outer loop and over the beams
     i in the inner one: the M sums are independent (instruction-level parallelism instead of one
@@ -76,7 +79,8 @@ def _rates_kernel(pos, slot, users, Wre, Wim, hq, z, a, sqrtb0, noise, want_grad
     the same.
     """
     K = pos.shape[0]
-    M = users.shape[0]
+    M = users.shape[1]
+    per_slot = users.shape[0] > 1
     N = Wre.shape[1]
     pr = np.empty(N)                  # conj(x)^n = conj(b_n): real and imaginary parts
     pim = np.empty(N)
@@ -86,8 +90,9 @@ def _rates_kernel(pos, slot, users, Wre, Wim, hq, z, a, sqrtb0, noise, want_grad
     ani = np.empty(M)
     for k in range(K):
         s = slot[k]
+        u = s if per_slot else 0
         for m in range(M):
-            dx, dy, d, th = _slant(pos[k, 0], pos[k, 1], users[m, 0], users[m, 1], z)
+            dx, dy, d, th = _slant(pos[k, 0], pos[k, 1], users[u, m, 0], users[u, m, 1], z)
             y = complex(math.cos(th), -math.sin(th))
             p = 1.0 + 0j
             pr[0] = 1.0
@@ -242,7 +247,11 @@ class SlotChannel:
     Toeplitz coefficients of G_d and of S = sum_m w_m w_m^H + G_d are computed once here.
     """
 
-    def __init__(self, scn: Scenario, W: np.ndarray, Gd: np.ndarray, use_numba: bool = True) -> None:
+    def __init__(self, scn: Scenario, W: np.ndarray, Gd: np.ndarray, use_numba: bool = True,
+                 slot_users: np.ndarray | None = None, slot_user_weights: np.ndarray | None = None) -> None:
+        """``slot_users`` (P, M, 2) / ``slot_user_weights`` (P, M): users that move (beyond the
+        paper): slot s's rates (11) at slot_users[s], weighted by slot_user_weights[s] (0: the
+        user is absent in that slot); None: the scenario's users and weights in every slot."""
         self.scn = scn
         self.W = np.ascontiguousarray(W, dtype=complex)
         self.Gd = np.ascontiguousarray(Gd, dtype=complex)
@@ -253,7 +262,19 @@ class SlotChannel:
         self.Wre, self.Wim = np.ascontiguousarray(Wt.real), np.ascontiguousarray(Wt.imag)
         self.hq = np.ascontiguousarray(toeplitz_coefficients(self.Gd))
         self.hs = np.ascontiguousarray(toeplitz_coefficients(channel._sensing_cov(self.W, self.Gd)))
-        self.users = np.ascontiguousarray(scn.users, dtype=float)
+        P, M = self.W.shape[0], self.W.shape[1]
+        if slot_users is None:
+            self.users = np.ascontiguousarray(np.asarray(scn.users, dtype=float)[None])   # (1, M, 2)
+        else:
+            self.users = np.ascontiguousarray(slot_users, dtype=float)
+            if self.users.shape != (P, M, 2) or not np.all(np.isfinite(self.users)):
+                raise ValueError(f'SlotChannel: slot_users must be finite ({P}, {M}, 2), got {self.users.shape}')
+        self.slot_weights = None
+        if slot_user_weights is not None:
+            sw = np.ascontiguousarray(slot_user_weights, dtype=float)
+            if sw.shape != (P, M) or not np.all(np.isfinite(sw)) or np.any(sw < 0):
+                raise ValueError(f'SlotChannel: slot_user_weights must be finite >= 0 ({P}, {M}), got {sw.shape}')
+            self.slot_weights = sw
         self.targets = np.ascontiguousarray(scn.targets, dtype=float)
 
     def _args(self, pos: np.ndarray, slot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -268,13 +289,30 @@ class SlotChannel:
     def _rates(self, pos: np.ndarray, slot: np.ndarray, want_grad: bool) -> tuple[np.ndarray, np.ndarray]:
         p, s = self._args(pos, slot)
         if not self.compiled:
-            return channel.user_rates_and_gradients(p, self.W[s], self.Gd[s], self.scn)
-        scn, K, M = self.scn, p.shape[0], self.users.shape[0]
+            if self.users.shape[0] == 1:
+                return channel.user_rates_and_gradients(p, self.W[s], self.Gd[s], self.scn)
+            return self._rates_reference_per_slot(p, s)
+        scn, K, M = self.scn, p.shape[0], self.users.shape[1]
         rates = np.empty((K, M))
         grad = np.empty((K, M, 2) if want_grad else (0, 0, 2))
         _rates_jit(p, s, self.users, self.Wre, self.Wim, self.hq, float(scn.altitude), float(scn.path_loss_exponent),
                    float(np.sqrt(scn.beta0)), float(scn.noise_power_w), want_grad, rates, grad)
         return rates, grad
+
+    def _rates_reference_per_slot(self, p: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The reference model (isac_beamformer.channel) slot by slot with that slot's users."""
+        M = self.users.shape[1]
+        rates, grad = np.empty((p.shape[0], M)), np.empty((p.shape[0], M, 2))
+        for u in np.unique(s):
+            sel = s == u
+            scn_u = dataclasses.replace(self.scn, users=self.users[u])
+            rates[sel], grad[sel] = channel.user_rates_and_gradients(p[sel], self.W[s[sel]], self.Gd[s[sel]], scn_u)
+        return rates, grad
+
+    def _weights(self, s: np.ndarray) -> np.ndarray:
+        """(K, M) rate weights of the points' slots (only with per-slot weights)."""
+        assert self.slot_weights is not None
+        return self.slot_weights[s]
 
     def user_rates_and_gradients(self, pos: np.ndarray, slot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """R_m of eq. (11) (K, M) and dR_m/d(x, y) (K, M, 2); as ``channel.user_rates_and_gradients``."""
@@ -288,11 +326,16 @@ class SlotChannel:
     def weighted_sum_rate_and_gradient(self, pos: np.ndarray, slot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """sum_m rho_m R_m (K,) and its (x, y) gradient (K, 2) (objective of (P2.2n))."""
         r, dr = self.user_rates_and_gradients(pos, slot)
+        if self.slot_weights is not None:
+            w = self._weights(self._args(pos, slot)[1])
+            return np.einsum('km,km->k', r, w), np.einsum('kmi,km->ki', dr, w)
         w = self.scn.user_weights
         return r @ w, np.einsum('...mi,m->...i', dr, w)
 
     def weighted_sum_rate(self, pos: np.ndarray, slot: np.ndarray) -> np.ndarray:
         """sum_m rho_m R_m (K,) without its gradient (the same numbers)."""
+        if self.slot_weights is not None:
+            return np.einsum('km,km->k', self.user_rates(pos, slot), self._weights(self._args(pos, slot)[1]))
         return self.user_rates(pos, slot) @ self.scn.user_weights
 
     def _gains(self, pos: np.ndarray, slot: np.ndarray, want_grad: bool) -> tuple[np.ndarray, np.ndarray]:

@@ -115,3 +115,41 @@ def test_fallback_dispatch_and_bad_indices():
             fc.beam_pattern_gains_and_gradients(pos, np.full(20, 3))
         with pytest.raises(ValueError, match='pos and slot lengths differ'):
             fc.user_rates_and_gradients(pos, np.zeros(19, dtype=int))
+
+
+@pytest.mark.parametrize('use_numba', [True, False])
+def test_users_that_move_per_slot_match_the_reference_at_each_slots_users(use_numba):
+    """Per-slot users (P, M, 2) and weights (P, M): slot s's rates, gradients and weighted sum equal the
+    reference model evaluated with the scenario's users replaced by slot s's (users that walk ~20 m,
+    one absent user of weight 0); gradients also against central finite differences."""
+    import dataclasses
+    scn = load_scenario('quick')
+    rng = np.random.default_rng(7)
+    P, M = 4, scn.num_users
+    W, Gd = _beams(scn, P, rng, 'low_rank')
+    users = scn.users[None] + rng.normal(0.0, 20.0, (P, M, 2))
+    weights = np.tile(np.asarray(scn.user_weights, float), (P, 1))
+    weights[2, 0] = 0.0
+    ch = SlotChannel(scn, W, Gd, use_numba=use_numba, slot_users=users, slot_user_weights=weights)
+    pos = scn.users.mean(axis=0) + rng.uniform(-150.0, 150.0, (3 * P, 2))
+    slot = np.repeat(np.arange(P), 3)
+    r, dr = ch.user_rates_and_gradients(pos, slot)
+    wsr, dwsr = ch.weighted_sum_rate_and_gradient(pos, slot)
+    for s in range(P):
+        sel = slot == s
+        scn_s = dataclasses.replace(scn, users=users[s])
+        rr, drr = channel.user_rates_and_gradients(pos[sel], W[slot[sel]], Gd[slot[sel]], scn_s)
+        _close(r[sel], rr, f'rates slot {s}', atol=RATE_ATOL)
+        _close(dr[sel], drr, f'rate gradients slot {s}')
+        np.testing.assert_allclose(wsr[sel], rr @ weights[s], rtol=1e-10, atol=1e-12)
+    assert not np.allclose(r, SlotChannel(scn, W, Gd, use_numba=use_numba).user_rates(pos, slot))
+    h = 1e-4
+    for i in range(2):
+        e = np.zeros(2)
+        e[i] = h
+        fd = (ch.weighted_sum_rate(pos + e, slot) - ch.weighted_sum_rate(pos - e, slot)) / (2 * h)
+        np.testing.assert_allclose(dwsr[:, i], fd, rtol=1e-5, atol=1e-9)
+    with pytest.raises(ValueError, match='slot_users'):
+        SlotChannel(scn, W, Gd, slot_users=users[:2])
+    with pytest.raises(ValueError, match='slot_user_weights'):
+        SlotChannel(scn, W, Gd, slot_users=users, slot_user_weights=-weights)
