@@ -10,6 +10,7 @@ import math
 import os
 import re
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import yaml
@@ -19,6 +20,7 @@ from foxglove_ws import FoxgloveClient
 from graph import isac_env
 from mission_run import ISAC
 
+ROOT_LAYOUT = Path(__file__).resolve().parents[1] / 'docs' / 'foxglove' / 'isac-mission.json'
 GOAL_B = (540.0, 485.0)   # quick's goal is (550, 525): 41 m away, the same flight length roughly
 
 
@@ -131,3 +133,30 @@ def test_two_namespaced_missions_share_a_domain_without_crossing(tmp_path):
         assert own < 0.75 * far, (ns, ends[ns], own, far)
     apart = (ends[a] - ends[b]) - (goals[a] - goals[b])
     assert np.hypot(*apart) < 0.5 * np.hypot(*(goals[a] - goals[b])), (ends, goals)
+
+    # the Foxglove layout of a namespaced graph (`isac layout --namespace`) plots that graph's bag:
+    # every series names /uav1's topics and the margin, rates and speed give >= 100 points in the
+    # bag's time range; the root layout names none of them
+    from bag_records import bag_info
+    from foxglove_paths import plot_series, series_points
+    from mission_run import run_isac
+    out1 = results['/uav1'][0]
+    info = bag_info(out1 / 'bag')
+    t0 = info['starting_time']['nanoseconds_since_epoch']
+    t1 = t0 + info['duration']['nanoseconds']
+    (mcap,) = list((out1 / 'bag').glob('*.mcap'))
+    for ns in ('/uav1', 'uav1'):
+        r = run_isac('layout', str(tmp_path / 'layout.json'), '--namespace', ns, timeout=120)
+        assert r.returncode == 0, r.stderr
+        layout = json.loads((tmp_path / 'layout.json').read_text())
+        series = [s for _p, _t, s in plot_series(layout)]
+        assert series and all(s['value'].startswith('/uav1/') for s in series), series
+        counts = {s['value']: series_points(mcap, s, t0, t1) for s in series}
+        for path in (['/uav1/isac/sensing/beam_pattern_gain.min_margin_db', '/uav1/uav/odometry.twist.twist.linear.@norm']
+                     + [f'/uav1/isac/comm/rates.user_rates[{m}]' for m in range(8)]):
+            assert counts.get(path, 0) >= 100, (path, counts.get(path))
+    root = json.loads(ROOT_LAYOUT.read_text())
+    assert all(series_points(mcap, s, t0, t1) == 0 for _p, _t, s in plot_series(root))
+    bad = run_isac('layout', str(tmp_path / 'bad.json'), '--namespace', '/uav/x', timeout=120)
+    assert bad.returncode == 2 and not (tmp_path / 'bad.json').exists(), bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1, bad.stderr

@@ -10,7 +10,9 @@ Time base: every plot orders its points by ``receiveTime``: in a bag that is the
 recorder's receive time, wall clock), in a live connection the arrival time; both exist in both.
 The messages' header stamps are sim time (1 s at plan time 0), which lands decades away from a
 bag's wall-clock timeline, so no series uses ``headerStamp``. The topics are the product's ROS
-topics (isac_common.topics) under the same names in a bag and in a live view. No rclpy import.
+topics (isac_common.topics) under the same names in a bag and in a live view, qualified in the
+graph's namespace (``--namespace uav1``: ``/uav1/uav/odometry``; default ``/``, the shipped copy).
+No rclpy import.
 """
 from __future__ import annotations
 
@@ -22,7 +24,6 @@ from typing import Any
 from isac_common import topics
 from isac_common.cliargs import RUNTIME_ERROR, USAGE_ERROR, ArgumentParser, fail
 
-_q = topics.qualified   # the layout names the graph's topics at '/' (as bags recorded there do)
 
 TIMESTAMP_METHOD = 'receiveTime'
 DEFAULT_OUT = Path('docs/foxglove/isac-mission.json')
@@ -41,13 +42,19 @@ class Plot:
     series: tuple[Series, ...]
 
 
+def _qualify(namespace: str):
+    """name -> its fully qualified name in ``namespace`` (the layout names what the bag records)."""
+    return lambda name: topics.qualified(name, namespace)
+
+
 def _num_users() -> int:
     from isac_common.scenario import load_scenario
     return load_scenario('paper').num_users    # the shipped scenarios (paper, quick) share the users
 
 
-def plots() -> tuple[Plot, ...]:
+def plots(namespace: str = topics.ROOT) -> tuple[Plot, ...]:
     """The plots of the layout: sensing margin, user rates, speed, planning progress."""
+    _q = _qualify(namespace)
     users = tuple(Series(f'{_q(topics.COMM_RATES)}.user_rates[{m}]', f'R_{m}') for m in range(_num_users()))
     return (
         Plot('isacmargin', 'sensing margin min_j 10 log10(gain / threshold) [dB] (below 0: violated)',
@@ -69,8 +76,9 @@ def _plot_config(p: Plot) -> dict[str, Any]:
             'isSynced': True}
 
 
-def _scene() -> dict[str, Any]:
-    """3D panel: the scene (/isac/markers), the vehicle (odometry arrow), the planned path; frame map."""
+def _scene(namespace: str) -> dict[str, Any]:
+    """3D panel: the scene (isac/markers), the vehicle (odometry arrow), the planned path; frame map."""
+    _q = _qualify(namespace)
     return {
         'followTf': 'map', 'followMode': 'follow-none',
         'scene': {'enableStats': False, 'backgroundColor': '#20232a'},
@@ -94,10 +102,11 @@ def _column(ids: list[str]) -> Any:
             'splitPercentage': round(100 / len(ids), 1)}
 
 
-def layout() -> dict[str, Any]:
-    """The layout JSON (Foxglove app format)."""
-    config: dict[str, Any] = {'3D!isacscene': _scene()}
-    for p in plots():
+def layout(namespace: str = topics.ROOT) -> dict[str, Any]:
+    """The layout JSON (Foxglove app format) of the graph in ``namespace``."""
+    _q = _qualify(namespace)
+    config: dict[str, Any] = {'3D!isacscene': _scene(namespace)}
+    for p in plots(namespace):
         config[f'Plot!{p.key}'] = _plot_config(p)
     config['StateTransitions!isacphase'] = {
         'paths': [{'value': f'{_q(topics.PLANNER_STATUS)}.phase', 'timestampMethod': TIMESTAMP_METHOD}], 'isSynced': True}
@@ -110,8 +119,8 @@ def layout() -> dict[str, Any]:
                        'splitPercentage': 55}}
 
 
-def render() -> str:
-    return json.dumps(layout(), indent=2) + '\n'
+def render(namespace: str = topics.ROOT) -> str:
+    return json.dumps(layout(namespace), indent=2) + '\n'
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -119,12 +128,17 @@ def main(argv: list[str] | None = None) -> int:
         'write the Foxglove layout of a mission (3D scene, sensing margin, user rates, speed, planner) as JSON '
         '(Foxglove: Layouts > Import from file); the shipped copy is docs/foxglove/isac-mission.json'))
     ap.add_argument('out', type=Path, help='output file (a directory: OUT/isac-mission.json)')
+    ap.add_argument('--namespace', default=topics.ROOT, metavar='NS',
+                    help="the graph's ROS namespace, as given to `isac mission --namespace` (default '/')")
     args = ap.parse_args(argv)
+    why = topics.namespace_error(args.namespace)
+    if why:
+        return fail('isac layout', f'--namespace {args.namespace!r} is not a ROS namespace: {why}', USAGE_ERROR)
     out = args.out / DEFAULT_OUT.name if args.out.is_dir() else args.out
     if not out.parent.is_dir():
         return fail('isac layout', f'directory {out.parent} does not exist', USAGE_ERROR)
     try:
-        out.write_text(render())
+        out.write_text(render(args.namespace))
     except OSError as exc:
         return fail('isac layout', str(exc), RUNTIME_ERROR)
     print(f'wrote {out}')
