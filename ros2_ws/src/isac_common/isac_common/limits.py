@@ -43,6 +43,7 @@ class Limits:
     max_positions_per_request: int = 4096   # slot-integrated requests: P slots x (K + 1) grid points
     max_rk4_steps_per_slot: int = 10_000
     max_horizon_s: float = 3600.0
+    max_track_waypoints: int = 10_000         # waypoints of one user's track in a scenario
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -91,6 +92,7 @@ DESCRIPTIONS = {
     'max_positions_per_request': 'limit: positions in one /isac_beamformer/solve request',
     'max_rk4_steps_per_slot': 'limit: RK4 steps per slot (slot duration / vehicle.integration_step_s)',
     'max_horizon_s': 'limit: mission horizon T [s]',
+    'max_track_waypoints': 'limit: waypoints of one user track (scenario user_tracks)',
 }
 
 

@@ -14,6 +14,9 @@ YAML conventions (physical units, dB where the paper quotes dB):
 - ``gain_threshold_dbm`` or ``gain_thresholds_w``: Theta_j^th, a scalar for all targets or a
   per-target list.
 - ``vehicle``: a mapping handed to ``isac_common.vehicle.VehicleParams.from_dict``.
+- ``user_tracks`` (optional, beyond the paper): one entry per user, ``{waypoints: [[t, x, y], ...]}``
+  (times strictly increasing, held constant outside) or ``{velocity: [vx, vy]}`` (from the user's
+  position at t = 0); :mod:`isac_common.world` flies them (world profile ``static`` only).
 """
 from __future__ import annotations
 
@@ -89,6 +92,7 @@ class Scenario:
     vehicle: VehicleParams
     initial_state_3dof: np.ndarray
     initial_state_6dof: np.ndarray
+    user_tracks: tuple = ()   # () or one isac_common.world track per user (the scenario's own world)
     source: str = field(default='', compare=False)
 
     @property
@@ -136,6 +140,7 @@ class Scenario:
             'num_slots': self.num_slots, 'vehicle': _vehicle_to_dict(self.vehicle),
             'initial_state_3dof': self.initial_state_3dof.tolist(),
             'initial_state_6dof': self.initial_state_6dof.tolist(),
+            **({'user_tracks': [t.to_dict() for t in self.user_tracks]} if self.user_tracks else {}),
         }
 
 
@@ -143,7 +148,7 @@ _ALLOWED = {
     'name', 'altitude', 'num_antennas', 'p_max_w', 'beta0', 'beta0_db', 'noise_power_w',
     'noise_power_dbm', 'path_loss_exponent', 'v_max', 'users', 'user_weights', 'targets',
     'gain_thresholds_w', 'gain_threshold_dbm', 'start', 'goal', 'horizon_s', 'num_slots',
-    'vehicle', 'initial_state_3dof', 'initial_state_6dof',
+    'vehicle', 'initial_state_3dof', 'initial_state_6dof', 'user_tracks',
 }
 
 
@@ -314,6 +319,7 @@ def _scenario_from_dict(d: Mapping[str, Any], source: str, limits: Limits) -> Sc
         return _array(d[key], key, (n,))
 
     horizon = _float(d, 'horizon_s', positive=True)
+    tracks = _user_tracks(d.get('user_tracks'), users, limits) if 'user_tracks' in d else ()
     return Scenario(
         name=name,
         altitude=_float(d, 'altitude', positive=True),
@@ -329,8 +335,32 @@ def _scenario_from_dict(d: Mapping[str, Any], source: str, limits: Limits) -> Sc
         vehicle=vehicle,
         initial_state_3dof=vec('initial_state_3dof', 4),
         initial_state_6dof=vec('initial_state_6dof', 10),
+        user_tracks=tracks,
         source=source,
     )
+
+
+def _user_tracks(raw: Any, users: np.ndarray, limits: Limits) -> tuple:
+    """One track per user (isac_common.world), sizes checked before any array is built."""
+    from .world import track_from_entry
+    key = 'user_tracks'
+    if not isinstance(raw, (list, tuple)):
+        raise ScenarioError(key, f'expected a list of one track per user, got {type(raw).__name__}')
+    if len(raw) != users.shape[0]:
+        raise ScenarioError(key, f'{len(raw)} tracks for {users.shape[0]} users')
+    out = []
+    for i, entry in enumerate(raw):
+        wp = entry.get('waypoints') if isinstance(entry, Mapping) else None
+        if isinstance(wp, (list, tuple)):
+            try:
+                limits.check('max_track_waypoints', f'{key}[{i}].waypoints', len(wp))
+            except LimitError as exc:
+                raise ScenarioError(exc.field, exc.detail) from None
+        try:
+            out.append(track_from_entry(entry, users[i]))
+        except ValueError as exc:
+            raise ScenarioError(f'{key}[{i}]', str(exc)) from None
+    return tuple(out)
 
 
 def shipped_scenarios() -> list[str]:
