@@ -13,6 +13,7 @@
   <exec_depend>isac_beamformer</exec_depend>
   <exec_depend>isac_planner</exec_depend>
   <exec_depend>uav_dynamics_sim</exec_depend>
+  <exec_depend>isac_world</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>

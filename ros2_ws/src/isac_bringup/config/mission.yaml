@@ -85,6 +85,15 @@ plant:
 sensing_monitor:
   ros__parameters:
     max_pending: 2000
+isac_world:                       # the world node (isac_world): ground truth and the users' reports
+  ros__parameters:
+    world: static                 # world profile (isac_common/config/worlds.yaml); --world sets it
+    seed: 0                       # the mission seed (--seed sets it, as plant.seed); streams world.tracks / world.reports
+    report_period_s: 0.5          # user reports received every 0.5 s (2 Hz)
+    report_latency_s: 0.3         # a report is the truth 0.3 s before its receipt ...
+    report_noise_m: 2.0           # ... plus Gaussian noise, std 2 m per axis (covariance noise^2 I)
+    report_dropout: 0.0           # probability that one user's report of a tick is lost
+    truth_rate_hz: 10.0           # ground truth on isac/world/users [Hz]
 visualizer:
   ros__parameters:
     update_period_s: 0.5           # sim s between /isac/markers scenes within a slot (every slot and plan too)

@@ -2,7 +2,7 @@
 replacement), then analyse the bag.
 
 Processes (own names, own logs in OUT/logs/): recorder, isac_beamformer, sensing_monitor, visualizer,
-plant, planner. The entry script waits until all are discovered, shows progress (planner
+isac_world, plant, planner. The entry script waits until all are discovered, shows progress (planner
 phase / iteration / R_ave; flight sim time / horizon), waits for `/uav/flight_status`
 complete, stops the graph in order (recorder last, so the bag holds everything), then
 writes OUT/metrics.json and OUT/figures/ and judges the flight against its bounds
@@ -38,12 +38,13 @@ from isac_planner import schemes
 from .lifeline import PARENT_PID_ENV, ParentWatch, expected_parent, preexec_die_with_parent
 from .paths import config_dir
 
-NODES = ('recorder', 'isac_beamformer', 'sensing_monitor', 'visualizer', 'plant', 'planner')
+NODES = ('recorder', 'isac_beamformer', 'sensing_monitor', 'visualizer', 'isac_world', 'plant', 'planner')
 EXECUTABLES = {
     'recorder': ('isac_bringup', 'recorder'),
     'isac_beamformer': ('isac_beamformer', 'beamformer'),
     'sensing_monitor': ('isac_beamformer', 'sensing_monitor'),
     'visualizer': ('isac_bringup', 'visualizer'),   # /isac/markers (RViz/Foxglove), recorded
+    'isac_world': ('isac_world', 'world'),          # ground truth of the users and their reports
     'plant': ('uav_dynamics_sim', 'plant'),
     'planner': ('isac_planner', 'planner'),
     'live': ('isac_live', 'live'),   # --live: the graph served to Foxglove (isac_bringup.live)
@@ -191,6 +192,16 @@ def check_node_params(params: dict, scenario: Any = None) -> None:
         bf = getter('isac_beamformer')
         check_service_limits(bf('max_concurrent_requests'), bf('max_queued_requests'), bf('max_queue_wait_s'),
                              bf('max_request_s'))
+        node = 'isac_world'
+        from isac_common.reports import model_from_params
+        world = getter('isac_world')
+        model_from_params(world)
+        rate = world('truth_rate_hz')
+        if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
+            raise ValueError(f'truth_rate_hz must be a finite number > 0, not {rate!r}')
+        if scenario is not None:   # the profile and the scenario's own tracks (refused together)
+            from isac_common.world import build_world
+            build_world(scenario, world('world'), world('seed'))
         node = 'recorder'
         from .bag_io import STORAGES
         if params['recorder']['ros__parameters'].get('storage', 'mcap') not in STORAGES:
@@ -369,10 +380,15 @@ class Mission:
         for option, given, node, key in (('--beam-mode', a.beam_mode, 'isac_beamformer', 'beam_mode'),
                                          ('--scheme', a.scheme, 'planner', 'scheme'),
                                          ('--seed', a.seed, 'plant', 'seed'),
+                                         ('--seed', a.seed, 'isac_world', 'seed'),
+                                         ('--world', a.world, 'isac_world', 'world'),
                                          ('--storage', a.storage, 'recorder', 'storage')):
             value = explicit_value(option, given, override, node, key)
             if value is not None:
                 params[node]['ros__parameters'][key] = value
+        if 'seed' not in user_params(override, 'isac_world'):
+            # one mission seed: the world's streams follow the plant's seed (option or params file)
+            params['isac_world']['ros__parameters']['seed'] = params['plant']['ros__parameters']['seed']
         a.scheme = params['planner']['ros__parameters']['scheme']
         try:
             spec = schemes.get(a.scheme)
@@ -442,9 +458,11 @@ class Mission:
         from . import provenance
         record = provenance.mission_record('isac mission ' + shlex.join(a.argv), scn.name, scenario_file,
                                            self.params_file, params['plant']['ros__parameters'].get('seed', 0),
-                                           getattr(a, 'disturbance', None))
+                                           getattr(a, 'disturbance', None),
+                                           params['isac_world']['ros__parameters']['world'])
         provenance.write_request(provenance_file, record, [scenario_file, self.params_file])
         self.beam_mode = params['isac_beamformer']['ros__parameters']['beam_mode']
+        self.world = params['isac_world']['ros__parameters']['world']
 
     def choose_domain(self) -> None:
         """--domain N: the mission's ROS domain; auto: a free one, held for the mission's lifetime
@@ -578,7 +596,7 @@ class Mission:
         timings: dict[str, float] = {}
         try:
             # the recorder first: everything after it is in the bag (latched topics anyway)
-            graph = ['recorder', 'isac_beamformer', 'sensing_monitor', 'visualizer', 'plant']
+            graph = ['recorder', 'isac_beamformer', 'sensing_monitor', 'visualizer', 'isac_world', 'plant']
             if self.args.live:
                 graph.append('live')
             for name in graph:
@@ -588,7 +606,7 @@ class Mission:
             if self.args.live:
                 self.say(f'live view: {self.wait_live_url(60.0)} (Foxglove: Open connection -> Foxglove WebSocket)')
             self.say(f'graph up ({time.monotonic() - t0:.1f} s): recorder, isac_beamformer, sensing_monitor, '
-                     f'plant; starting the planner ({self.args.scheme}, beams {self.beam_mode})')
+                     f'visualizer, isac_world ({self.world}), plant; starting the planner ({self.args.scheme}, beams {self.beam_mode})')
             t_plan = time.monotonic()
             self.start('planner')
             deadline = t0 + self.args.timeout
@@ -665,7 +683,8 @@ class Mission:
             return
         self.stopped = True
         # in order: the producers first, the recorder last so that the bag is complete
-        for name in ('planner', 'plant', 'sensing_monitor', 'isac_beamformer', 'visualizer', 'live', 'recorder'):
+        for name in ('planner', 'plant', 'isac_world', 'sensing_monitor', 'isac_beamformer', 'visualizer', 'live',
+                     'recorder'):
             c = self.children.get(name)
             if c is not None:
                 code = c.stop(sigint_timeout=30.0 if name == 'recorder' else 10.0)
@@ -738,7 +757,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                     help='beams in force in flight (default: planned, as in the paper)')
     ap.add_argument('--out', default=None, help='output directory (default out/mission-SCHEME-TIME)')
     ap.add_argument('--seed', type=int, default=None,
-                    help="seed of the plant disturbances, 0..2^63-1 (default: the params file's plant.seed, else 0)")
+                    help='the mission seed, 0..2^63-1: the plant disturbances and the world (tracks, reports), each its '
+                         "own stream (isac_common.seeds) (default: the params file's plant.seed, else 0)")
+    from isac_common.world import world_names
+    ap.add_argument('--world', default=None, choices=world_names(), metavar='NAME',
+                    help='world profile: ' + ', '.join(world_names()) + ' (isac_common/config/worlds.yaml; '
+                         "default: the params file's isac_world.world, else static, the paper)")
     ap.add_argument('--disturbance', default=None, metavar='NAME|FILE',
                     help='disturbance profile of the plant (calm, breeze, gusty, gale, storm: '
                          'config/disturbances.yaml) or a YAML file of one profile; a params file that sets one '

@@ -12,8 +12,9 @@ Keys (all values strings):
     ros_distro                  the ROS 2 distribution of the wheels and message definitions
     scenario, scenario_sha256   scenario name and SHA-256 of the scenario.yaml flown (attached)
     params_sha256               SHA-256 of the params.yaml of every node (attached)
-    seed                        seed of the plant disturbances
-    world_profile               the world the vehicle flies in ('static': no moving users/targets)
+    seed                        the mission seed (plant disturbances and world: isac_common.seeds)
+    world_profile               the world profile the users move in (isac_world.world; 'static': the
+                                paper's, nothing moves; isac_common/config/worlds.yaml)
     disturbance_profile         the plant disturbance profile: a name (config/disturbances.yaml),
                                 'file <path>', or 'params' (the plant values of params.yaml)
     recorded_at_utc             ISO 8601 start of the recording
@@ -40,7 +41,7 @@ import yaml
 RECORD = 'isac.provenance'
 NAMESPACE = 'namespace'   # record key: the graph's namespace (the recorder's own)
 REPO_ROOT = Path(__file__).resolve().parents[4]   # the source tree (symlink install)
-WORLD_PROFILE = 'static'      # users and targets do not move (the paper's world)
+WORLD_PROFILE = 'static'      # a record without a world of its own: users and targets do not move (the paper's)
 # the distributions whose versions a run depends on (requirements.txt pins them)
 DISTRIBUTIONS = ('ros-rclpy', 'rosbags', 'numpy', 'scipy', 'cvxpy', 'clarabel', 'numba', 'matplotlib',
                  'foxglove-sdk', 'isac_bringup', 'isac_planner', 'isac_beamformer', 'uav_dynamics_sim',
@@ -138,7 +139,7 @@ def base_record(command_line: str) -> dict[str, str]:
 
 
 def mission_record(command_line: str, scenario_name: str, scenario_file: Path, params_file: Path,
-                   seed: int, disturbance: Optional[str]) -> dict[str, str]:
+                   seed: int, disturbance: Optional[str], world: str = WORLD_PROFILE) -> dict[str, str]:
     """The record of one ``isac mission`` run (its inputs as written into OUT)."""
     if not disturbance:
         profile = 'params'
@@ -147,7 +148,7 @@ def mission_record(command_line: str, scenario_name: str, scenario_file: Path, p
     else:
         profile = disturbance
     return {**base_record(command_line), 'scenario': scenario_name, 'scenario_sha256': sha256_file(scenario_file),
-            'params_sha256': sha256_file(params_file), 'seed': str(int(seed)), 'world_profile': WORLD_PROFILE,
+            'params_sha256': sha256_file(params_file), 'seed': str(int(seed)), 'world_profile': str(world),
             'disturbance_profile': profile}
 
 

@@ -1,0 +1,24 @@
+from setuptools import find_packages, setup
+
+package_name = 'isac_world'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='isac-ros2 developers',
+    maintainer_email='dev@isac-ros2.example.org',
+    description='The world node: ground truth of the ground users on sim time and their position reports.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'world = isac_world.world_node:main',
+        ],
+    },
+)
