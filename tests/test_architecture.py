@@ -19,7 +19,8 @@ from isac_common import topics
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / 'ros2_ws' / 'src'
-PACKAGES = ('isac_common', 'uav_dynamics_sim', 'isac_beamformer', 'isac_planner', 'isac_bringup', 'isac_live')
+PACKAGES = ('isac_common', 'uav_dynamics_sim', 'isac_beamformer', 'isac_planner', 'isac_world', 'isac_bringup',
+            'isac_live')
 
 
 def _modules(pkg: str) -> dict[str, Path]:
@@ -190,6 +191,7 @@ NODE_MODULES = {
     'recorder': SRC / 'isac_bringup' / 'isac_bringup' / 'recorder_node.py',
     'visualizer': SRC / 'isac_bringup' / 'isac_bringup' / 'visualizer_node.py',
     'live': SRC / 'isac_live' / 'isac_live' / 'live_node.py',
+    'isac_world': SRC / 'isac_world' / 'isac_world' / 'world_node.py',
 }
 
 

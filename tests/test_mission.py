@@ -115,6 +115,32 @@ def test_mission_bag_records_the_disturbance_estimate(quick_mission):
         assert m.force.z == 0.0 and c[2, 2] == -1.0 and c[0, 0] > 0 and c[1, 1] > 0
 
 
+def test_static_world_publishes_the_scenario_users_unchanged(quick_mission):
+    """The default world (static, the paper's): the world node's truth is the scenario's users at
+    every 10 Hz tick of the flight, still and present; their reports (2 Hz, 0.3 s late, 2 m noise)
+    scatter around those positions."""
+    from rosbags.highlevel import AnyReader
+    from isac_common.scenario import load_scenario
+    users = load_scenario('quick').users
+    out, _ = quick_mission
+    with AnyReader([out / 'bag']) as reader:
+        def msgs(topic):
+            conns = [c for c in reader.connections if c.topic == topic]
+            return [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=conns)]
+        truth, reports = msgs('/isac/world/users'), msgs('/isac/users')
+    assert len(truth) >= 100 and len(reports) >= 20
+    for m in truth:
+        assert np.array_equal([[q.x, q.y] for q in m.positions], users) and all(m.present)
+        assert all(q.x == q.y == 0.0 for q in m.velocities)
+    err = np.array([[r.position.x - users[r.user_id][0], r.position.y - users[r.user_id][1]]
+                    for m in reports for r in m.reports])
+    assert len(err) == 8 * len(reports)
+    n = len(err)
+    assert np.all(np.abs(err.mean(axis=0)) < 4 * 2.0 / np.sqrt(n))          # unbiased (4 sigma)
+    assert np.all(np.abs(err.std(axis=0) - 2.0) < 4 * 2.0 / np.sqrt(2 * n))  # 2 m per axis (4 sigma)
+    assert all(np.allclose(r.covariance, [4.0, 0.0, 0.0, 4.0]) for m in reports for r in m.reports)
+
+
 def test_mission_bag_markers_follow_the_recorded_gains(quick_mission):
     """The bag's /isac/markers (decoded with mcap_ros2): one scene per slot at least, marker
     positions = the scenario, target colours = the recorded gains, the ground grid = eq. (12)

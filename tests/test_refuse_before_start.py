@@ -51,6 +51,11 @@ MISSION_CASES = {
     'figure format unknown': (['--figure-formats', 'png,jpg'], ['--figure-formats', "'jpg'"]),
     'figure formats without png': (['--figure-formats', 'pdf'], ['--figure-formats', 'lack png']),
     'figure formats empty': (['--figure-formats', ''], ['--figure-formats', 'empty']),
+    'world unknown': (['--world', 'moon'], ['--world', "'moon'"]),
+    'world unknown in the params file': ([], ['isac_world', "'moon'"]),
+    'world option and params file disagree': (['--world', 'walk'], ['--world walk', 'isac_world.world']),
+    'report noise': ([], ['isac_world', 'noise_m']),
+    'truth rate': ([], ['isac_world', 'truth_rate_hz']),
 }
 PARAMS = {
     'seed in the params file': {'plant': {'ros__parameters': {'seed': -1}}},
@@ -61,6 +66,10 @@ PARAMS = {
     'plant pacing': {'plant': {'ros__parameters': {'real_time_factor': -1.0}}},
     'plant physics rate': {'plant': {'ros__parameters': {'physics_rate_hz': 0.0}}},
     'bag storage': {'recorder': {'ros__parameters': {'storage': 'zip'}}},
+    'world unknown in the params file': {'isac_world': {'ros__parameters': {'world': 'moon'}}},
+    'world option and params file disagree': {'isac_world': {'ros__parameters': {'world': 'drive'}}},
+    'report noise': {'isac_world': {'ros__parameters': {'report_noise_m': -1.0}}},
+    'truth rate': {'isac_world': {'ros__parameters': {'truth_rate_hz': 0.0}}},
 }
 
 
@@ -72,6 +81,23 @@ def test_mission_refuses_bad_input_before_starting_anything(tmp_path, case):
     r = run(['mission', '--scenario', 'quick', '--out', str(out), *args, *extra], tmp_path)
     one_line(r, 'mission', *words)
     assert not out.exists(), 'the mission created its output (its nodes log there)'
+
+
+def test_mission_refuses_scenario_tracks_that_go_back_or_meet_a_moving_world(tmp_path):
+    from isac_common.scenario import load_scenario
+    d = load_scenario('quick').to_dict()
+    d['user_tracks'] = [{'velocity': [1.0, 0.0]} for _ in range(8)]
+    ok = tmp_path / 'tracks.yaml'
+    ok.write_text(yaml.safe_dump(d))
+    out = tmp_path / 'out'
+    one_line(run(['mission', '--scenario', str(ok), '--world', 'walk', '--out', str(out)], tmp_path), 'mission',
+             'user_tracks', "'walk'")
+    d['user_tracks'] = [{'waypoints': [[0.0, 1.0, 2.0], [2.0, 1.0, 2.0], [1.0, 3.0, 3.0]]} for _ in range(8)]
+    back = tmp_path / 'back.yaml'
+    back.write_text(yaml.safe_dump(d))
+    one_line(run(['mission', '--scenario', str(back), '--out', str(out)], tmp_path), 'mission',
+             str(back), "'user_tracks[0]'", 'strictly increasing')
+    assert not out.exists()
 
 
 def test_mission_refuses_an_out_that_is_a_file(tmp_path):
