@@ -20,7 +20,7 @@ def test_isac_definitions_hash_like_rosidl():
     ts = load_typestore()
     msg_dir = find_msg_file('isac_msgs/msg/Scenario').parent
     jsons = sorted(msg_dir.glob('*.json'))
-    assert len(jsons) == 11
+    assert len(jsons) == 16
     for path in jsons:
         name = f'isac_msgs/msg/{path.stem}'
         want = [h['hash_string'] for h in json.loads(path.read_text())['type_hashes']
@@ -97,7 +97,7 @@ def test_topic_selection():
     assert [(p.topic, p.msgtype, p.kind) for p in plans] == [
         ('/my/topic', 'std_msgs/msg/String', LATCHED), ('/isac/new', 'std_msgs/msg/Int32', LATCHED)]
     assert discovered_plans(graph, set(), '', set(), lambda t: []) == []
-    assert len(MISSION_TOPICS) == 14
+    assert len(MISSION_TOPICS) == 17
 
 
 def test_summary_line():
