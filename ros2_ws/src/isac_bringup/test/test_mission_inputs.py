@@ -52,3 +52,20 @@ def test_the_default_out_names_the_scheme_of_the_params_file(tmp_path, monkeypat
     m = Mission(parse_args(['--scenario', 'quick', '--params', 'p.yaml']))
     m.prepare()
     assert m.out.name.startswith('mission-P1-') and (m.out / 'params.yaml').is_file()
+
+
+def test_the_world_node_takes_the_mission_seed_and_world(tmp_path):
+    """One mission seed: --seed (or the params file's plant.seed) is the world node's too, unless the
+    params file gives the world its own; --world sets isac_world.world; the provenance names it."""
+    world = lambda p: p['isac_world']['ros__parameters']  # noqa: E731
+    p = prepared(tmp_path, ['--seed', '1234', '--world', 'drive'])
+    assert (world(p)['seed'], world(p)['world']) == (1234, 'drive') and p['plant']['ros__parameters']['seed'] == 1234
+    assert world(prepared(tmp_path, [], {'plant': {'ros__parameters': {'seed': 11}}}))['seed'] == 11
+    with pytest.raises(MissionError, match='--seed 2 conflicts with isac_world.seed: 5'):
+        prepared(tmp_path, ['--seed', '2'], {'isac_world': {'ros__parameters': {'seed': 5}}})
+    own = prepared(tmp_path, [], {'isac_world': {'ros__parameters': {'seed': 5}}})
+    assert world(own)['seed'] == 5 and own['plant']['ros__parameters']['seed'] == 0
+    assert world(prepared(tmp_path, []))['world'] == 'static'       # the paper's world by default
+    out = tmp_path / 'prov'
+    Mission(parse_args(['--scenario', 'quick', '--out', str(out), '--world', 'churn'])).prepare()
+    assert yaml.safe_load((out / 'provenance.yaml').read_text())['record']['world_profile'] == 'churn'
