@@ -301,3 +301,21 @@ def test_nan_track_in_a_file_is_one_line(tmp_path) -> None:
     with pytest.raises(ScenarioError) as exc:
         load_scenario(p)
     assert str(p) in str(exc.value) and '\n' not in str(exc.value)
+
+
+def test_the_documented_profile_table_states_the_shipped_numbers() -> None:
+    """docs/STUDIES.md "World profiles" repeats worlds.yaml's numbers for the reader: they agree."""
+    from pathlib import Path
+    doc = (Path(__file__).resolve().parents[4] / 'docs' / 'STUDIES.md').read_text()
+    rows = {line.split('|')[1].strip().strip('`'): line for line in doc.splitlines()
+            if line.startswith('| `') and line.split('|')[1].strip().strip('`') in ('walk', 'drive', 'churn')}
+    p = {n: pr.values for n, pr in load_world_profiles().items()}
+    assert f"speed {p['walk']['speed_mps']:g} m/s, interval {p['walk']['heading_interval_s']:g} s, " \
+           f"margin {p['walk']['margin_m']:g} m" in rows['walk']
+    assert f"{p['drive']['speed_min_mps']:g}-{p['drive']['speed_max_mps']:g} m/s, margin {p['drive']['margin_m']:g} m" \
+        in rows['drive']
+    assert f"mean present {p['churn']['mean_present_s']:g} s, mean absent {p['churn']['mean_absent_s']:g} s, " \
+           f"min absent {p['churn']['min_absent_s']:g} s" in rows['churn']
+    m = ReportModel()
+    assert f'every {m.period_s:g} s' in doc and f'the truth {m.latency_s:g} s before receipt' in doc \
+        and f'{m.noise_m:g} m per axis' in doc
