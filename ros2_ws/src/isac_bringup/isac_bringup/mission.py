@@ -196,6 +196,8 @@ def check_node_params(params: dict, scenario: Any = None) -> None:
         from isac_common.reports import model_from_params
         world = getter('isac_world')
         model_from_params(world)
+        from isac_common.seeds import stream
+        stream(world('seed'), 'world.reports')   # the seed's range, as the node checks it
         rate = world('truth_rate_hz')
         if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
             raise ValueError(f'truth_rate_hz must be a finite number > 0, not {rate!r}')

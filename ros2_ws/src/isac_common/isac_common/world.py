@@ -143,8 +143,8 @@ ALWAYS = Presence()
 
 class World:
     """M users: a track and a presence each. Every query takes a time ``t`` (float) or an array of
-    T times: ``positions(t)`` is (M, 2) or (T, M, 2); ``velocities`` the same; ``present`` (M,) or
-    (T, M) booleans."""
+    times of any shape S: ``positions(t)`` is (M, 2) or S + (M, 2) (e.g. (P, K+1, M, 2) for P slots of
+    K+1 path points); ``velocities`` the same; ``present`` (M,) or S + (M,) booleans."""
 
     def __init__(self, tracks: Sequence[Track], presence: Optional[Sequence[Presence]] = None,
                  profile: str = DEFAULT_WORLD, seed: int = 0) -> None:
