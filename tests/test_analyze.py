@@ -187,3 +187,57 @@ def test_samples_received_out_of_order_give_the_same_metrics(tmp_path):
                 'actual_avg_rate', 'time_below_threshold_s', 'min_gain_margin_db', 'max_speed_mps'):
         assert got[key] == pytest.approx(want[key], rel=1e-12, abs=1e-12), key
     assert want['final_position_error_odometry_m'] == pytest.approx(syn.D0, abs=1e-6)
+
+
+def test_actual_rates_are_taken_at_the_true_user_positions(tmp_path):
+    """A bag with the ground truth isac/world/users (users moving at constant velocities, user 1
+    leaving at 12 s): the actual rates are (11) of the beams in force at every odometry sample with
+    the users where the truth puts them then (recomputed here with the test's own formulas and the
+    synthetic world's closed-form tracks), not /isac/comm/rates (the monitor's, kept as
+    monitor_avg_rate); user_rates_true.csv is the per-user series. The same bag without the truth
+    analyses as before (the comm rates)."""
+    import dataclasses
+    import csv
+    from paper_formulas import paper_rates
+    bag = syn.write_bag(tmp_path / 'bag', beams=True, world=True)
+    out = tmp_path / 'out'
+    assert analyze.main([str(bag), '--out', str(out), '--quiet', *PNG_ONLY]) == 0
+    m = json.loads((out / 'metrics.json').read_text())
+    assert m['actual_rate_positions'] == 'true'
+    assert m['monitor_avg_rate'] == pytest.approx(2.5, abs=1e-9)
+    # reference: the same odometry samples the bag holds, the plan's beams of their slot
+    from isac_bringup.metrics import _scenario_object
+    data = analyze.load_mission(bag, '/')
+    scn = _scenario_object(data.scenario)
+    t = data.odometry.stamp_s - 1.0
+    pos = data.odometry.values['position'][:, :2]
+    starts = np.array([a for a, _b, _w in syn.SLOTS])
+    wsr, ur = np.empty(len(t)), np.empty((len(t), 2))
+    for k, (tk, p) in enumerate(zip(t, pos)):
+        n = int(np.searchsorted(starts, tk + 1e-9, side='right') - 1)
+        w, gd = syn.synthetic_beams(n)
+        xy, present = syn.true_users(tk)
+        r = paper_rates(p, w, gd, dataclasses.replace(scn, users=xy)) * present
+        ur[k], wsr[k] = r, float(r @ scn.user_weights)
+    trap = lambda y: float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)) / syn.T)  # noqa: E731
+    assert m['actual_avg_rate'] == pytest.approx(trap(wsr), rel=1e-9)
+    assert m['actual_user_avg_rates'] == pytest.approx([trap(ur[:, 0]), trap(ur[:, 1])], rel=1e-9)
+    assert abs(m['actual_avg_rate'] - 2.5) > 0.1     # not the monitor's series
+    # at the scenario's (take-off) positions the rates differ: the users' motion matters here
+    static = np.array([float(paper_rates(p, *syn.synthetic_beams(int(np.searchsorted(starts, tk + 1e-9, 'right') - 1)),
+                                         scn) @ scn.user_weights) for tk, p in zip(t[::50], pos[::50])])
+    assert np.max(np.abs(static - wsr[::50])) > 1e-3
+    with open(out / 'figures' / 'user_rates_true.csv') as f:
+        rows = list(csv.reader(f))
+    head, body = rows[0], np.array(rows[1:], float)
+    col = {h.split(' ')[0].split('[')[0]: i for i, h in enumerate(head)}
+    got = body[:, [i for h, i in col.items() if h.startswith('rate_bps_hz_user_')]]
+    np.testing.assert_allclose(got, ur, rtol=1e-6, atol=1e-9)
+    late = body[:, 0] >= syn.WORLD_LEAVE_S
+    assert np.all(got[late, 1] == 0) and np.all(got[~late, 1] > 0)
+    # the same bag without the ground truth: the comm rates, as before
+    old = syn.write_bag(tmp_path / 'old', beams=True)
+    assert analyze.main([str(old), '--out', str(tmp_path / 'out_old'), '--quiet', *PNG_ONLY]) == 0
+    m_old = json.loads((tmp_path / 'out_old' / 'metrics.json').read_text())
+    assert m_old['actual_rate_positions'] == 'scenario'
+    assert m_old['actual_avg_rate'] == pytest.approx(2.5, abs=1e-9)

@@ -134,9 +134,22 @@ class _Defaulting(dict):
         return make
 
 
+# ``world=True``: the ground truth isac/world/users at 10 Hz: user m at USERS0[m] + WORLD_V[m] t,
+# user 1 leaves at WORLD_LEAVE_S (present false from then on)
+USERS0 = np.array([[400.0, 500.0], [600.0, 700.0]])
+WORLD_V = np.array([[3.0, 1.0], [-2.0, -4.0]])
+WORLD_LEAVE_S = 12.0
+
+
+def true_users(t: float) -> tuple[np.ndarray, np.ndarray]:
+    """The synthetic world's users at mission time t: positions (2, 2), present (2,)."""
+    return USERS0 + WORLD_V * t, np.array([True, t < WORLD_LEAVE_S - 1e-9])
+
+
 def write_bag(path: Path, t0: float = 1.0, topics: set[str] | None = None,
               storage: StoragePlugin = StoragePlugin.MCAP,
-              dip: tuple[int, float, float, float] | None = None, beams: bool = False) -> Path:
+              dip: tuple[int, float, float, float] | None = None, beams: bool = False,
+              world: bool = False) -> Path:
     """The synthetic mission bag at ``path``; ``topics`` limits what is written."""
     ts = typestore()
     M = _Defaulting(ts.types)
@@ -162,7 +175,7 @@ def write_bag(path: Path, t0: float = 1.0, topics: set[str] | None = None,
     scn = M['isac_msgs/msg/Scenario'](
         header=hdr(-1.0), name='synthetic', altitude=ALTITUDE, num_antennas=8, p_max_w=1.0, beta0=1e-4,
         noise_power_w=1e-12, path_loss_exponent=2.0, v_max=40.0,
-        users=[pt(400, 500), pt(600, 700)], user_weights=f64([0.5, 0.5]), targets=targets,
+        users=[pt(*u) for u in USERS0], user_weights=f64([0.5, 0.5]), targets=targets,
         gain_thresholds_w=f64([TH] * 3), start=pt(*start, ALTITUDE), goal=pt(*goal, ALTITUDE),
         horizon_s=T, num_slots=len(SLOTS))
     out.append((wall(-2.0), '/isac/scenario', 'isac_msgs/msg/Scenario', scn))
@@ -227,6 +240,14 @@ def write_bag(path: Path, t0: float = 1.0, topics: set[str] | None = None,
             min_margin_db=10 * math.log10(min(g) / TH), violated=min(g) < TH, slot=0)
         out.append((wall(t) + 1, '/isac/comm/rates', 'isac_msgs/msg/CommRates', rates))
         out.append((wall(t) + 2, '/isac/sensing/beam_pattern_gain', 'isac_msgs/msg/BeamPatternGain', gains))
+    if world:
+        for t in np.round(np.arange(0, 201) * 0.1, 10):
+            xy, present = true_users(t)
+            msg = M['isac_msgs/msg/UserPositions'](
+                header=hdr(t), user_ids=np.array([0, 1], dtype=np.uint32), present=np.array(present, dtype=bool),
+                positions=[pt(*p) for p in xy], velocities=[Vector3(x=float(v[0]), y=float(v[1]), z=0.0)
+                                                            for v in WORLD_V])
+            out.append((wall(t) + 4, '/isac/world/users', 'isac_msgs/msg/UserPositions', msg))
     out.append((wall(T) + 3, '/uav/flight_status', 'isac_msgs/msg/FlightStatus', status('complete', T, D0)))
 
     if topics is not None:

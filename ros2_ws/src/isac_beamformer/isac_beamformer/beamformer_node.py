@@ -3,7 +3,11 @@ given positions) and, in flight, the beams in force on ``/isac/beamforming``.
 
 beam_mode ``planned`` (the paper): the beams of the latched plan ``/isac/plan/beamforming``.
 beam_mode ``online`` (beyond the paper): re-solved at the measured position from
-``/uav/odometry`` at each slot start, warm-started from the planned slot.
+``/uav/odometry`` at each slot start, warm-started from the planned slot, for the slot's world
+(:meth:`BeamformerNode.slot_world`): the users where their reports on ``isac/users`` predict
+them at the slot (isac_common.user_prediction; absent users get no beam; the scenario's users
+until a report arrives) and the slot's sensing points (:meth:`BeamformerNode.slot_targets`).
+The service honours a request's per-slot users and targets (SolveBeamforming's slot_* fields).
 A slot's beams are published once, when the first odometry sample inside it arrives; the
 plant's lock-step mode waits for them, which makes online runs machine-independent.
 
@@ -31,8 +35,8 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.node import Node
 from rclpy.task import Future
 
-from isac_beamformer import slot_solver
-from isac_beamformer.conversions import beams_from_msg, scenario_from_msg, slot_to_msg
+from isac_beamformer import slot_solver, world_solve
+from isac_beamformer.conversions import beams_from_msg, scenario_from_msg, slot_to_msg, slot_worlds_from_request
 from isac_beamformer.request_queue import MAX_CONCURRENT, RequestQueue, Ticket, check_service_limits
 from isac_common import topics, validation
 from isac_common.accel import blas_threads
@@ -40,10 +44,12 @@ from isac_common.errors import InputError
 from isac_common.limits import DEFAULT_LIMITS, Limits, declare_limits
 from isac_common.qos import qos_for
 from isac_common.scenario import load_scenario
-from isac_msgs.msg import BeamformingSchedule, ControlProfile, SlotBeamforming
+from isac_common.slot_world import SlotWorld
+from isac_common.user_prediction import DEFAULT_ACCEL_PSD, DEFAULT_INITIAL_SPEED_STD, UserPredictor
+from isac_msgs.msg import BeamformingSchedule, ControlProfile, SlotBeamforming, UserReports
 from isac_msgs.srv import SolveBeamforming
 from isac_common.node_runtime import run_node
-from isac_common.simtime import plan_time, slot_of
+from isac_common.simtime import SIM_TIME_OFFSET_S, plan_time, slot_of
 
 
 
@@ -90,6 +96,12 @@ class BeamformerNode(Node):
                         'wait it had', read_only=True))
         self.declare_parameter('allow_scenario_override', True, ParameterDescriptor(
             description='accept a scenario inside a service request (within the limits)', read_only=True))
+        self.declare_parameter('user_accel_psd', DEFAULT_ACCEL_PSD, ParameterDescriptor(
+            description='online beams: white-acceleration spectral density q [m^2/s^3] per axis of the '
+                        'users\' constant-velocity Kalman filters (isac_common.user_prediction)', read_only=True))
+        self.declare_parameter('user_initial_speed_std', DEFAULT_INITIAL_SPEED_STD, ParameterDescriptor(
+            description='online beams: prior std [m/s] of each velocity component of a new user track',
+            read_only=True))
         try:
             self.limits = declare_limits(self)
             self.scenario = load_scenario(self.get_parameter('scenario').value, limits=self.limits)
@@ -98,6 +110,9 @@ class BeamformerNode(Node):
             queued = int(self.get_parameter('max_queued_requests').value)
             max_wait_s = float(self.get_parameter('max_queue_wait_s').value)
             check_service_limits(concurrent, queued, max_wait_s, self.max_request_s)
+            self.users = UserPredictor(self.scenario.num_users,
+                                       accel_psd=float(self.get_parameter('user_accel_psd').value),
+                                       initial_speed_std=float(self.get_parameter('user_initial_speed_std').value))
         except (InputError, ValueError) as exc:
             raise SystemExit(f'isac_beamformer: {exc}')
         self.queue = RequestQueue(self.run_ticket, self.reply, concurrent=concurrent, queued=queued,
@@ -126,6 +141,9 @@ class BeamformerNode(Node):
                                  callback_group=self.flight_group)
         self.create_subscription(ControlProfile, topics.PLAN_CONTROL_PROFILE, self.on_profile,
                                  qos_for(topics.PLAN_CONTROL_PROFILE), callback_group=self.flight_group)
+        # the users as the UAV hears them (never the ground truth isac/world/users)
+        self.create_subscription(UserReports, topics.USER_REPORTS, self.on_user_reports,
+                                 qos_for(topics.USER_REPORTS), callback_group=self.flight_group)
         self.get_logger().info(f'isac_beamformer ready: scenario {self.scenario.name}, '
                                f'N={self.scenario.num_antennas}, M={self.scenario.num_users}, '
                                f'J={self.scenario.num_targets}, beam_mode {mode}')
@@ -179,7 +197,7 @@ class BeamformerNode(Node):
         """A solver thread: solve a request and complete its future (whatever the solver did)."""
         job = ticket.job
         try:
-            resp = self.solve(ticket, **{k: job[k] for k in ('scn', 'positions', 'warm', 'resp', 'req')})
+            resp = self.solve(ticket, **{k: job[k] for k in ('scn', 'positions', 'warm', 'resp', 'req', 'worlds')})
         except Exception as exc:  # the service must answer, whatever the solver did
             resp = job['resp']
             resp.success, resp.message = False, f'solver error: {type(exc).__name__}: {exc}'
@@ -205,17 +223,19 @@ class BeamformerNode(Node):
         if pps > 1:   # slot paths (P, K, 2): slot-integrated beams
             positions = positions.reshape(-1, pps, 2)
         warm = [beams_from_msg(ws) if ws.w_real else None for ws in req.warm_start] if req.warm_start else None
-        return dict(scn=scn, positions=positions, warm=warm)
+        worlds = slot_worlds_from_request(req, scn)   # None: the scenario's users and targets everywhere
+        return dict(scn=scn, positions=positions, warm=warm, worlds=worlds)
 
     def solve(self, ticket: Ticket, scn: Any, positions: np.ndarray, warm: Any,
-              resp: SolveBeamforming.Response, req: SolveBeamforming.Request) -> SolveBeamforming.Response:
+              resp: SolveBeamforming.Response, req: SolveBeamforming.Request,
+              worlds: list[SlotWorld] | None = None) -> SolveBeamforming.Response:
         t0 = time.monotonic()
         self.get_logger().info(f'solve request #{ticket.number}: solving {len(req.positions)} positions '
                                f'({len(positions)} slots) after {ticket.waited_s:.1f} s in the queue')
         deadline = t0 + self.max_request_s
         try:
-            results = slot_solver.solve_schedule(
-                scn, positions, warm_starts=warm, workers=int(self.get_parameter('workers').value),
+            results = world_solve.solve_world_schedule(
+                scn, positions, worlds, warm_starts=warm, workers=int(self.get_parameter('workers').value),
                 options=self.solver_options(req.gain_margin),
                 should_stop=lambda: self.stopping.is_set() or time.monotonic() > deadline)
         except slot_solver.SolveCancelled:
@@ -279,7 +299,8 @@ class BeamformerNode(Node):
             return
         planned = self.planned_slot(slot)
         if self.get_parameter('beam_mode').value == 'online':
-            out = self.solve_online(slot, pos, planned, msg, (slot + 1) * dur - plan_time(msg.header.stamp))
+            out = self.solve_online(slot, pos, planned, msg, (slot + 1) * dur - plan_time(msg.header.stamp),
+                                    t_plan=plan_time(msg.header.stamp))
         else:
             out = copy.deepcopy(planned)
             out.status = 'planned'
@@ -314,6 +335,42 @@ class BeamformerNode(Node):
             return
         self.profile = msg
 
+    def on_user_reports(self, msg: UserReports) -> None:
+        reports = self.drops.admit(topics.USER_REPORTS, validation.user_reports, msg, self.scenario.num_users,
+                                   self.limits)
+        if reports is validation.DROPPED:
+            return
+        first = not self.users.has_reports
+        for uid, present, t_sim, xy, cov in reports:   # plan time: the slots' clock
+            self.users.update(uid, present, t_sim - SIM_TIME_OFFSET_S, xy, cov)
+        if first and self.users.has_reports:
+            self.get_logger().info('user reports received: online beams for the users\' predicted positions')
+
+    def slot_users(self, t_plan: float) -> tuple[np.ndarray, np.ndarray]:
+        """(positions (M, 2), weights (M,), 0 = absent) of the users at plan time ``t_plan``: their
+        reports' constant-velocity prediction; the scenario's users until a report arrives."""
+        scn = self.scenario
+        if not self.users.has_reports:
+            return scn.users, scn.user_weights
+        pos, present = self.users.positions_at(t_plan, scn.users)
+        return pos, np.where(present, scn.user_weights, 0.0)
+
+    def slot_targets(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
+        """(points (J, 2), thresholds (J,) [W]) to sense in ``slot``: the scenario's targets."""
+        return self.scenario.targets, self.scenario.gain_thresholds_w
+
+    def slot_world(self, slot: int, t_from_s: float | None = None) -> SlotWorld:
+        """The world the beams of ``slot`` are designed for: the users predicted at the midpoint of
+        the slot's remaining part [max(slot start, t_from_s), slot end] (plan time; users are held
+        over a slot in (P2.2n), and the midpoint halves the largest displacement over it), and
+        :meth:`slot_targets`.  InputError if no user is present."""
+        dur = self.scenario.slot_duration_s
+        a, b = slot * dur, (slot + 1) * dur
+        a = a if t_from_s is None else min(max(a, t_from_s), b)
+        users, weights = self.slot_users(0.5 * (a + b))
+        targets, thresholds = self.slot_targets(slot)
+        return SlotWorld(users=users, user_weights=weights, targets=targets, gain_thresholds_w=thresholds)
+
     def predicted_path(self, slot: int, pos: np.ndarray, odom: Odometry | None, remaining_s: float) -> np.ndarray:
         """The rest of the slot's path: the model rolled out from the measured state with the plan's
         control of the slot held (feed-forward prediction, uav_dynamics_sim.predict); the measured
@@ -339,14 +396,21 @@ class BeamformerNode(Node):
         return predict_positions(model, x0, u, dt, steps)
 
     def solve_online(self, slot: int, pos: np.ndarray, planned: SlotBeamforming, odom: Odometry | None = None,
-                     remaining_s: float = 0.0) -> SlotBeamforming:
+                     remaining_s: float = 0.0, t_plan: float | None = None) -> SlotBeamforming:
         warm = beams_from_msg(planned)  # (w, G_d) of the planned slot
+        try:
+            world = self.slot_world(slot, t_plan)
+        except InputError as exc:      # e.g. every user absent: nobody to serve, keep the plan
+            self.get_logger().warning(f'online slot {slot}: {exc}; keeping the planned beams')
+            out = copy.deepcopy(planned)
+            out.status, out.message = 'planned', f'no slot world: {exc}'
+            return out
         try:
             path = self.predicted_path(slot, pos, odom, remaining_s)
         except ValueError as exc:      # a diverged prediction: the measured point only
             self.get_logger().warning(f'online slot {slot}: {exc}; beams for the measured point')
             path = pos
-        res = slot_solver.solve_slot(self.scenario, path, warm_start=warm, options=self.solver_options())
+        res = world_solve.solve_world_slot(self.scenario, world, path, warm_start=warm, options=self.solver_options())
         if res.status != 'optimal':
             self.get_logger().warning(f'online slot {slot}: {res.status} ({res.message}); '
                                       'keeping the planned beams')

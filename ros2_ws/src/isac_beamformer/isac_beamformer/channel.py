@@ -113,6 +113,24 @@ def user_rates(pos: np.ndarray, W: np.ndarray, Gd: np.ndarray, scn: Scenario) ->
     return r[0] if single else r
 
 
+def user_rates_at(pos: np.ndarray, W: np.ndarray, Gd: np.ndarray, scn: Scenario, users: np.ndarray,
+                  present: np.ndarray | None = None) -> np.ndarray:
+    """Rates (11) (K, M) with the users at ``users`` (K, M, 2) -- their position at each of the K
+    samples (users that move: issue 26) -- instead of the scenario's; an absent user
+    (``present`` (K, M) false) receives rate 0 (its beam, if any, still interferes)."""
+    p, _ = _as_batch(pos)
+    W, Gd = _beams_batch(W, Gd, False)
+    u = np.asarray(users, float).reshape(len(p), -1, 2)
+    diff = p[:, None, :] - u
+    d = np.sqrt(np.einsum('kmi,kmi->km', diff, diff) + scn.altitude ** 2)
+    g = (np.sqrt(scn.beta0) * d ** (-0.5 * scn.path_loss_exponent))[..., None] * \
+        _steering_from_distance(d, scn.altitude, scn.num_antennas)
+    A, q, _ = _forms(g, W, Gd)
+    P = np.abs(A) ** 2
+    r = _rates_from_forms(P.sum(axis=2) + q, np.einsum('kmm->km', P), scn.noise_power_w)
+    return r if present is None else np.where(np.asarray(present, bool).reshape(r.shape), r, 0.0)
+
+
 def weighted_sum_rate(pos: np.ndarray, W: np.ndarray, Gd: np.ndarray, scn: Scenario) -> np.ndarray:
     """sum_m rho_m R_m (objective of (P2.2n)), shape (K,)."""
     return user_rates(pos, W, Gd, scn) @ scn.user_weights

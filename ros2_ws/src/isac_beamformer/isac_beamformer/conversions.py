@@ -11,6 +11,7 @@ import numpy as np
 
 from isac_common.limits import Limits
 from isac_common.scenario import Scenario, scenario_from_dict
+from isac_common.slot_world import SlotWorld
 
 
 def point(x: float, y: float, z: float = 0.0) -> Any:
@@ -114,3 +115,40 @@ def slot_result_from_msg(m: Any, scn: Scenario) -> Any:
                       power_w=float(m.power_w), status=m.status, message=m.message,
                       sca_iterations=int(m.sca_iterations), solve_time_s=float(m.solve_time_s),
                       min_gain_ratio=float('nan'))
+
+
+def slot_worlds_from_request(req: Any, scn: Scenario) -> list[SlotWorld] | None:
+    """The per-slot worlds of a SolveBeamforming request (validated by
+    isac_common.validation.slot_fields first), or None when it gives none (the scenario's users
+    and targets in every slot: today's request).  A field left empty takes the scenario's value
+    in every slot."""
+    users, wts = req.slot_users, req.slot_user_weights
+    counts = list(req.slot_target_counts)
+    if not (len(users) or len(wts) or counts):
+        return None
+    m = scn.num_users
+    n = len(users) // m if len(users) else (len(wts) // m if len(wts) else len(counts))
+    xy = np.array([[p.x, p.y] for p in users], float).reshape(n, m, 2) if len(users) else None
+    rho = np.asarray(wts, float).reshape(n, m) if len(wts) else None
+    tg = np.array([[p.x, p.y] for p in req.slot_targets], float).reshape(-1, 2)
+    th = np.asarray(req.slot_target_thresholds_w, float)
+    ends = np.cumsum(counts) if counts else None
+    out = []
+    for k in range(n):
+        a, b = (int(ends[k] - counts[k]), int(ends[k])) if counts else (0, 0)
+        out.append(SlotWorld(users=scn.users if xy is None else xy[k],
+                             user_weights=scn.user_weights if rho is None else rho[k],
+                             targets=scn.targets if not counts else tg[a:b],
+                             gain_thresholds_w=scn.gain_thresholds_w if not counts else th[a:b]))
+    return out
+
+
+def slot_worlds_to_request(req: Any, worlds: list[SlotWorld]) -> Any:
+    """Fill the per-slot fields of a SolveBeamforming request from one world per slot (a client's
+    side of :func:`slot_worlds_from_request`); returns ``req``."""
+    req.slot_users = [point(x, y) for w in worlds for x, y in w.users]
+    req.slot_user_weights = [float(v) for w in worlds for v in w.user_weights]
+    req.slot_target_counts = [len(w.targets) for w in worlds]
+    req.slot_targets = [point(x, y) for w in worlds for x, y in w.targets]
+    req.slot_target_thresholds_w = [float(v) for w in worlds for v in w.gain_thresholds_w]
+    return req

@@ -1,6 +1,12 @@
 """The sensing monitor: from odometry and the beams in force, the received beam-pattern
 gain (12) at every target and the user rates (11), at every odometry sample.
 
+It measures the world: the rates are computed at the users' TRUE positions once the ground truth
+``isac/world/users`` arrives (issue 26; each user's last true sample moved on with its velocity
+to the odometry time, isac_common.slot_world.truth_at; an absent user has rate 0), at the
+scenario's users before (and in graphs without a world node: the paper).  The planner and the
+beamformer never read that topic.
+
 Odometry and beams arrive on different topics; a sample whose slot has no beams yet is
 held (bounded queue) until they arrive, so under the plant's lock-step every sample is
 evaluated with the beams actually in force for its slot.
@@ -26,7 +32,8 @@ from isac_common.limits import declare_limits
 from isac_common.qos import qos_for
 from isac_common.units import ratio_db
 from isac_common.scenario import load_scenario
-from isac_msgs.msg import BeamPatternGain, CommRates, SlotBeamforming
+from isac_common.slot_world import truth_at
+from isac_msgs.msg import BeamPatternGain, CommRates, SlotBeamforming, UserPositions
 from isac_common.node_runtime import run_node
 from isac_common.simtime import plan_time, slot_of
 
@@ -55,6 +62,10 @@ class SensingMonitor(Node):
         self.rate_pub = self.create_publisher(CommRates, topics.COMM_RATES, qos_for(topics.COMM_RATES))
         self.create_subscription(SlotBeamforming, topics.BEAMFORMING, self.on_beams, qos_for(topics.BEAMFORMING))
         self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, qos_for(topics.ODOMETRY))
+        # the ground truth of the users (None until the world node speaks): per user its last
+        # sample's sim time, presence, position and velocity
+        self.truth: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.create_subscription(UserPositions, topics.WORLD_USERS, self.on_world_users, qos_for(topics.WORLD_USERS))
         self.get_logger().info(f'sensing_monitor ready: J={self.scn.num_targets} targets, '
                                f'M={self.scn.num_users} users')
 
@@ -71,6 +82,19 @@ class SensingMonitor(Node):
         while self.pending and self.slot_of(self.pending[0]) in self.beams:
             self.evaluate(self.pending.popleft())
 
+    def on_world_users(self, msg: UserPositions) -> None:
+        got = self.drops.admit(topics.WORLD_USERS, validation.user_positions, msg, self.scn.num_users, self.limits)
+        if got is validation.DROPPED:
+            return
+        t, ids, present, xy, v = got
+        if self.truth is None:
+            M = self.scn.num_users
+            self.truth = (np.full(M, t), np.ones(M, bool), np.array(self.scn.users, float), np.zeros((M, 2)))
+        st, pr, pos, vel = self.truth
+        newer = t >= st[ids]          # a late sample does not replace a newer one
+        ids = ids[newer]
+        st[ids], pr[ids], pos[ids], vel[ids] = t, present[newer], xy[newer], v[newer]
+
     def on_odometry(self, msg: Odometry) -> None:
         if self.drops.admit(topics.ODOMETRY, validation.odometry_position, msg) is validation.DROPPED:
             return
@@ -84,7 +108,13 @@ class SensingMonitor(Node):
         w, gd = self.beams[slot]
         pos = np.array([[msg.pose.pose.position.x, msg.pose.pose.position.y]])
         gains = channel.beam_pattern_gains(pos, w[None], gd[None], self.scn)[0]
-        rates = channel.user_rates(pos, w[None], gd[None], self.scn)[0]
+        if self.truth is None:
+            rates = channel.user_rates(pos, w[None], gd[None], self.scn)[0]
+        else:
+            st, pr, xy, v = self.truth
+            t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            users, present = truth_at(np.array([t]), st[None], pr[None], xy[None], v[None])
+            rates = channel.user_rates_at(pos, w[None], gd[None], self.scn, users, present)[0]
         th = self.scn.gain_thresholds_w
         with np.errstate(divide='ignore'):
             margins = ratio_db(gains, th)

@@ -45,6 +45,8 @@ isac_beamformer:
     max_sca_iterations: 60
     max_slot_sca_iterations: 12   # SCA iterations of one slot-path solve (a warm start resumes)
     online_beam_position: slot    # online: beams over the predicted slot path (slot) or the measured point (start)
+    user_accel_psd: 0.3           # online: users' constant-velocity Kalman filters, white-acceleration q [m^2/s^3] per axis
+    user_initial_speed_std: 10.0  # online: prior std [m/s] of a new user track's velocity components
     max_request_s: 900.0          # a request still running then is stopped (error answer, workers terminated)
     max_concurrent_requests: 2    # service requests solved at once (1..3)
     max_queued_requests: 8        # more wait FIFO behind them; one more is answered "busy" at once

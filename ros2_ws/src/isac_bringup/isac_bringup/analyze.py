@@ -36,7 +36,7 @@ from .metrics import MissionData, Series, compute, units_map
 # table names (isac_common.topics), qualified in the bag's namespace when read
 MISSION_INPUTS = (topics.SCENARIO, topics.PLAN_WAYPOINTS, topics.PLAN_BEAMFORMING, topics.ODOMETRY,
                   topics.COMM_RATES, topics.BEAM_PATTERN_GAIN, topics.FLIGHT_STATUS,
-                  topics.PLANNER_STATUS)
+                  topics.PLANNER_STATUS, topics.WORLD_USERS)
 
 
 class AnalysisError(Exception):
@@ -85,6 +85,7 @@ def load_mission(bag: Path, namespace: str | None = None) -> MissionData:
         odo: dict[str, list] = {'stamp': [], 'recv': [], 'pos': [], 'vel': []}
         rat: dict[str, list] = {'stamp': [], 'recv': [], 'wsr': [], 'ur': []}
         gai: dict[str, list] = {'stamp': [], 'recv': [], 'g': [], 'th': []}
+        world: list[tuple] = []   # isac/world/users: (stamp, ids, present, positions, velocities)
         for conn, t_ns, raw in reader.messages(connections=conns):
             try:
                 msg = reader.deserialize(raw, conn.msgtype)
@@ -136,6 +137,9 @@ def load_mission(bag: Path, namespace: str | None = None) -> MissionData:
                 gai['recv'].append(recv)
                 gai['g'].append(np.asarray(msg.gains_w, float))
                 gai['th'].append(np.asarray(msg.thresholds_w, float))
+            elif topic == topics.WORLD_USERS:
+                world.append((_s(msg.header.stamp), [int(i) for i in msg.user_ids], [bool(b) for b in msg.present],
+                              [_xyz(p)[:2] for p in msg.positions], [_xyz(v)[:2] for v in msg.velocities]))
             elif topic == topics.FLIGHT_STATUS:
                 data.flight_status.append({
                     'stamp_s': _s(msg.header.stamp), 'recv_s': recv, 'state': msg.state, 't': float(msg.t),
@@ -156,6 +160,8 @@ def load_mission(bag: Path, namespace: str | None = None) -> MissionData:
                                             'replan_latency_s': float(getattr(msg, 'replan_latency_s', 0.0))})
     finally:
         reader.close()
+    if world:
+        data.world_users = _world_users(world, data)
     if odo['stamp']:
         data.odometry = Series(np.array(odo['stamp']), np.array(odo['recv']),
                                {'position': np.array(odo['pos']), 'velocity': np.array(odo['vel'])})
@@ -176,6 +182,29 @@ def load_mission(bag: Path, namespace: str | None = None) -> MissionData:
             if len(th) == n:
                 data.gains.values['thresholds'] = np.broadcast_to(th, (len(gai['stamp']), n)).copy()
     return data
+
+
+def _world_users(samples: list[tuple], data: MissionData) -> dict[str, np.ndarray] | None:
+    """The recorded ground truth as arrays (MissionData.world_users): messages in stamp order,
+    each user carried forward from its last sample where a message omits it (the scenario's
+    position, present, at rest before its first).  None (and a warning) if a message does not fit."""
+    M = len(data.scenario['users']) if data.scenario is not None else 1 + max(max(s[1], default=0) for s in samples)
+    samples = sorted(samples, key=lambda s: s[0])
+    users0 = (np.asarray(data.scenario['users'], float)[:, :2] if data.scenario is not None else np.zeros((M, 2)))
+    stamp, present = np.full(M, samples[0][0]), np.ones(M, bool)
+    pos, vel = users0.copy(), np.zeros((M, 2))
+    rows: dict[str, list] = {'stamp': [], 'present': [], 'positions': [], 'velocities': []}
+    for t, ids, pr, xy, v in samples:
+        if not (len(ids) == len(pr) == len(xy) == len(v)) or any(not 0 <= i < M for i in ids) \
+                or not np.all(np.isfinite(np.asarray(xy + v, float).reshape(-1))):
+            data.warnings.append(f'isac/world/users message at {t:.3f} s does not fit the scenario\'s {M} users: '
+                                 'ground truth ignored')
+            return None
+        for i, p_, x, u in zip(ids, pr, xy, v):
+            stamp[i], present[i], pos[i], vel[i] = t, p_, x, u
+        for k, a in (('stamp', stamp), ('present', present), ('positions', pos), ('velocities', vel)):
+            rows[k].append(a.copy())
+    return {k: np.array(v) for k, v in rows.items()}
 
 
 def analyze(bag: Path, out: Path, force: bool = False,
@@ -208,6 +237,7 @@ def analyze(bag: Path, out: Path, force: bool = False,
         from .provenance import RECORD
         flown = bag_metadata(source, RECORD)     # the provenance the bag carries (None: older bags)
     data.warnings[:0] = notes
+    data.beams_in_force = in_force   # the true rates are those of the beams flown
     metrics = compute(data)
     metrics['bag'] = str(bag.resolve())
     add_provenance(metrics, bag, flown)

@@ -10,7 +10,8 @@ Files in ``OUT/figures/`` (one header line naming each column with its unit):
 - per figure: ``trajectory_planned.csv``, ``trajectory_actual.csv``, ``sensing_margin.csv``,
   ``sensing_margin_planned.csv``, ``sensing_violations.csv``, ``beam_gain.csv``,
   ``beam_gain_planned.csv``, ``user_rates.csv``, ``user_rates_planned.csv``,
-  ``tracking_error.csv``; for the beam map and the animation ``beam_map_targets.csv`` (every
+  ``tracking_error.csv``; ``user_rates_true.csv`` (bags with the ground truth isac/world/users:
+  rate (11) per user over time at the users' true positions, and their presence); for the beam map and the animation ``beam_map_targets.csv`` (every
   target's recorded gain and threshold [W]) and ``beam_map_beams.csv`` (the beams in force
   per slot, real and imaginary parts of W and G_d; the ground gain maps are eq. (12) of them).
 - shared: ``scene.csv`` (users, targets, start, goal: kind, index, position, weight,
@@ -26,7 +27,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .metrics import (MissionData, actual_margins, fig8_targets, mission_time, planned_gain_series,
-                      planned_margins, planned_rate_series, to_dbm, tracking_error)
+                      planned_margins, planned_rate_series, to_dbm, tracking_error, true_rate_series)
 
 NOTES = 'figure_notes.csv'
 SCENE = 'scene.csv'
@@ -176,11 +177,19 @@ def _gain(data: MissionData, m: dict[str, Any], t0: float, figdir: Path) -> list
 
 
 def _rates(data: MissionData, t0: float, figdir: Path) -> list[Path]:
+    out = []
+    true = true_rate_series(data, t0)
+    if true is not None:   # per-user rate over time at the users' true positions (issue 26)
+        t, wsr, ur, present = true
+        out.append(write_csv(figdir / 'user_rates_true.csv', {
+            't_s': t, 'weighted_sum_rate_bps_hz': wsr,
+            **{f'rate_bps_hz_user_{k}': ur[:, k] for k in range(ur.shape[1])},
+            **{f'present_user_{k}': present[:, k].astype(int) for k in range(ur.shape[1])}}))
     r = data.rates
     if r is None or not len(r):
-        return []
+        return out
     ur = r.values['user_rates']
-    out = [write_csv(figdir / 'user_rates.csv', {
+    out += [write_csv(figdir / 'user_rates.csv', {
         't_s': mission_time(r.stamp_s, t0), 'weighted_sum_rate_bps_hz': r.values['wsr'],
         **{f'rate_bps_hz_user_{k}': ur[:, k] for k in range(ur.shape[1])}})]
     prs = planned_rate_series(data)

@@ -22,8 +22,13 @@ weighted sum rate (11))
     single position its beams were designed for (an optimistic design value).
     ``planner_avg_rate``: the R_ave the planner reported last on /isac/planner/status
     (its own integration grid; the console's number).
-    ``actual_avg_rate``: trapezoid integral of ``/isac/comm/rates`` over mission time,
-    divided by T (what the users received in flight).
+    ``actual_avg_rate``: what the users received in flight, trapezoid-integrated over mission
+    time and divided by T.  With the ground truth ``isac/world/users`` in the bag (issue 26: users
+    that move) it is recomputed here: rate (11) at every odometry sample, with the beams in force
+    of its slot, at the users' TRUE positions at that time (isac_common.slot_world.truth_at;
+    absent users 0) -- :func:`true_rate_series`; without it (older bags, a static world) it is
+    ``/isac/comm/rates`` as the sensing monitor measured it (at the scenario's users).
+    ``actual_rate_positions`` says which; ``monitor_avg_rate`` is the monitor's number in both.
 
 Sensing: margin of target j = 10 log10(Theta_r,j / Theta_j^th) [dB], eq. (12) vs (22a);
 the worst margin at time t is min_j of it. Planned margins are the gains (12) along the
@@ -74,7 +79,11 @@ FIELDS: dict[str, tuple[str, str]] = {
     'planned_avg_rate_method': ('text', 'along_plan, or slot_mean without beams in the bag'),
     'planned_slot_design_rate_avg': ('bits/s/Hz', 'duration-weighted mean of the slots\' design-point rates'),
     'planner_avg_rate': ('bits/s/Hz', 'last R_ave reported by the planner (its own grid)'),
-    'actual_avg_rate': ('bits/s/Hz', 'R_ave received in flight (/isac/comm/rates)'),
+    'actual_avg_rate': ('bits/s/Hz', 'R_ave received in flight, at the true user positions when recorded '
+                        '(see actual_rate_positions)'),
+    'actual_rate_positions': ('text', 'where actual rates are taken: true (isac/world/users, recomputed) or '
+                              'scenario (/isac/comm/rates)'),
+    'monitor_avg_rate': ('bits/s/Hz', 'R_ave of /isac/comm/rates (the sensing monitor\'s own measurement)'),
     'actual_user_avg_rates': ('bits/s/Hz', 'per-user time-average rate in flight, user 0 first'),
     'planned_user_avg_rates': ('bits/s/Hz', 'per-user time-average rate along the plan, user 0 first'),
     'zero_rate_users': ('index', f'users whose actual average rate is below {ZERO_RATE:g} bits/s/Hz'),
@@ -212,6 +221,10 @@ class MissionData:
     planner_status: list[dict[str, Any]] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    # isac/world/users (issue 26), one row per message, users carried forward: stamp (L, M) sim
+    # time of each user's sample, present (L, M), positions / velocities (L, M, 2); None if absent
+    world_users: dict[str, np.ndarray] | None = None
+    beams_in_force: dict[int, tuple[np.ndarray, np.ndarray]] | None = None   # isac/beamforming per slot
 
 
 # --------------------------------------------------------------------------- time
@@ -344,6 +357,39 @@ def planned_rate_series(data: MissionData) -> tuple[np.ndarray, np.ndarray, np.n
     ur = sch.get('user_rates')
     ur_s = _step(sch['start'], sch['end'], ur)[1] if ur is not None and ur.size else None
     return t, wsr, ur_s, 'slot_mean'
+
+
+def true_rate_series(data: MissionData, t0: float
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """Rates (11) received in flight at the users' TRUE positions (the bag's isac/world/users):
+    at every odometry sample, the beams in force of its slot (isac/beamforming, else the plan's),
+    the users where the truth puts them then.  (mission time t, weighted sum rate, user rates
+    (K, M), present (K, M)); None without truth, odometry or beams."""
+    wu, odo, scn = data.world_users, data.odometry, data.scenario
+    if wu is None or odo is None or len(odo) == 0 or scn is None or 'num_antennas' not in scn:
+        return None
+    from isac_beamformer import channel
+    from isac_common.slot_world import truth_at
+    from .beam_map import beams_of_mission
+    beams = beams_of_mission(data, data.beams_in_force)
+    s = _scenario_object(scn)
+    shape = (s.num_users, s.num_antennas)
+    if wu['stamp'].shape[1] != s.num_users:
+        return None
+    t = mission_time(odo.stamp_s, t0)
+    if data.schedule is not None and len(data.schedule['start']):   # the slots as the rest of the metrics cut them
+        slot = _slot_of(np.asarray(data.schedule['start'], float), t)
+    else:
+        slot = np.clip(np.floor(t / s.slot_duration_s + 1e-9).astype(int), 0, s.num_slots - 1)
+    keep = np.array([k in beams and np.shape(beams[k][0]) == shape for k in slot], bool)
+    if not keep.any():
+        return None
+    t, slot, stamp = t[keep], slot[keep], odo.stamp_s[keep]
+    W = np.stack([beams[k][0] for k in slot])
+    G = np.stack([beams[k][1] for k in slot])
+    users, present = truth_at(stamp, wu['stamp'], wu['present'], wu['positions'], wu['velocities'])
+    ur = channel.user_rates_at(odo.values['position'][keep, :2], W, G, s, users, present)
+    return t, ur @ s.user_weights, ur, present
 
 
 def planned_gain_series(data: MissionData) -> tuple[np.ndarray, np.ndarray, str] | None:
@@ -524,14 +570,27 @@ def _rates(data: MissionData, m: dict[str, Any], t0: float, horizon: float | Non
                 warn.append(f'planned average rate: {exc}')
     else:
         warn.append('no /isac/plan/beamforming: planned average rate unknown')
-    m['actual_avg_rate'] = None
+    m['actual_avg_rate'] = m['monitor_avg_rate'] = None
     m['actual_user_avg_rates'] = None
     m['zero_rate_users'] = None
+    m['actual_rate_positions'] = None
     rates = data.rates
     if rates is not None and len(rates) >= 2 and horizon:
-        tr = mission_time(rates.stamp_s, t0)
-        m['actual_avg_rate'] = _f(trapezoid_average(tr, rates.values['wsr'], horizon))
-        ur = rates.values.get('user_rates')
+        m['monitor_avg_rate'] = _f(trapezoid_average(mission_time(rates.stamp_s, t0), rates.values['wsr'], horizon))
+    true = true_rate_series(data, t0) if horizon else None
+    if true is not None and len(true[0]) >= 2:
+        tr, wsr, ur, _present = true
+        m['actual_rate_positions'] = 'true'
+    elif rates is not None and len(rates) >= 2 and horizon:
+        tr, wsr, ur = mission_time(rates.stamp_s, t0), rates.values['wsr'], rates.values.get('user_rates')
+        m['actual_rate_positions'] = 'scenario'
+        if data.world_users is not None:
+            warn.append('isac/world/users recorded but no odometry or beams to evaluate it: actual rates are '
+                        '/isac/comm/rates')
+    else:
+        tr = None
+    if tr is not None:
+        m['actual_avg_rate'] = _f(trapezoid_average(tr, wsr, horizon))
         if ur is not None and ur.ndim == 2 and ur.shape[1]:
             m['actual_user_avg_rates'] = [_f(trapezoid_average(tr, ur[:, k], horizon))
                                           for k in range(ur.shape[1])]
@@ -541,8 +600,8 @@ def _rates(data: MissionData, m: dict[str, Any], t0: float, horizon: float | Non
                 warn.append(f"users {m['zero_rate_users']} (0-based) get zero rate for the whole flight")
         span = float(tr.max() - tr.min())
         if span < 0.95 * horizon:
-            warn.append(f'/isac/comm/rates covers {span:.2f} s of the {horizon:.2f} s horizon: '
-                        'actual average rate counts the rest as zero')
+            warn.append(f'{"odometry" if m["actual_rate_positions"] == "true" else "/isac/comm/rates"} covers '
+                        f'{span:.2f} s of the {horizon:.2f} s horizon: actual average rate counts the rest as zero')
     else:
         warn.append('fewer than two /isac/comm/rates samples (or no horizon): actual average rate unknown')
 

@@ -26,7 +26,7 @@ from .limits import DEFAULT_LIMITS, LimitError, Limits
 
 __all__ = ['MessageError', 'DropLog', 'DROPPED', 'finite', 'odometry_position', 'odometry_state',
            'applied_control', 'slot_beams',
-           'beamforming_schedule', 'solve_request', 'solve_response', 'scenario_sizes',
+           'beamforming_schedule', 'solve_request', 'slot_fields', 'solve_response', 'user_reports', 'user_positions', 'scenario_sizes',
            'waypoints', 'control_profile', 'CONTROL_MODELS']
 
 CONTROL_MODELS = {'3dof': 2, '6dof': 3, 'none': 0}   # model -> controls per slot (13), (34), P0
@@ -229,6 +229,54 @@ def solve_request(req: Any, num_antennas: int, num_users: int, limits: Limits = 
         if len(values) not in (0, n):
             raise MessageError(f'{len(values)} entries for {n} slots', field=name)
         finite(name, values)
+    slot_fields(req, n, num_users, limits)
+
+
+def slot_fields(req: Any, num_slots: int, num_users: int, limits: Limits = DEFAULT_LIMITS) -> None:
+    """The optional per-slot world of a SolveBeamforming request (issue 26): ``slot_users`` and
+    ``slot_user_weights`` empty or M per slot (finite; weights >= 0 with at least one user present
+    in every slot); ``slot_target_counts`` empty or one per slot (each within ``max_targets``),
+    summing to ``len(slot_targets)``, one finite threshold >= 0 per point.  Lengths are checked
+    before anything is read."""
+    users = getattr(req, 'slot_users', [])
+    wts = getattr(req, 'slot_user_weights', [])
+    counts = getattr(req, 'slot_target_counts', [])
+    targets = getattr(req, 'slot_targets', [])
+    th = getattr(req, 'slot_target_thresholds_w', [])
+    for name, values in (('slot_users', users), ('slot_user_weights', wts)):
+        if len(values) not in (0, num_users * num_slots):
+            raise MessageError(f'{len(values)} entries; expected none or M x slots = {num_users} x {num_slots}',
+                               field=name)
+    if len(counts) not in (0, num_slots):
+        raise MessageError(f'{len(counts)} entries for {num_slots} slots (give none or one each)',
+                           field='slot_target_counts')
+    if not counts and (targets or th):
+        raise MessageError('slot_targets given without slot_target_counts', field='slot_targets')
+    total = 0
+    for i, c in enumerate(counts):
+        c = _count(f'slot_target_counts[{i}]', c)
+        try:
+            limits.check('max_targets', f'slot_target_counts[{i}]', c)
+        except LimitError as exc:
+            raise MessageError(exc.detail, field=exc.field) from None
+        total += c
+    if len(targets) != total:
+        raise MessageError(f'{len(targets)} points; slot_target_counts sum to {total}', field='slot_targets')
+    if len(th) != total:
+        raise MessageError(f'{len(th)} thresholds for {total} points', field='slot_target_thresholds_w')
+    for i, p in enumerate(users):
+        _point(f'slot_users[{i}]', p, z=False)
+    for i, p in enumerate(targets):
+        _point(f'slot_targets[{i}]', p, z=False)
+    finite('slot_user_weights', wts)
+    finite('slot_target_thresholds_w', th)
+    if any(v < 0 for v in wts):
+        raise MessageError('weights must be >= 0 (0: user absent in the slot)', field='slot_user_weights')
+    if any(v < 0 for v in th):
+        raise MessageError('thresholds must be >= 0', field='slot_target_thresholds_w')
+    for k in range(num_slots if wts else 0):
+        if not any(v > 0 for v in wts[k * num_users:(k + 1) * num_users]):
+            raise MessageError(f'slot {k} has no user present (all weights 0)', field='slot_user_weights')
 
 
 def solve_response(resp: Any, num_positions: int, num_antennas: int, num_users: int,
@@ -359,3 +407,67 @@ class DropLog:
     def summary(self) -> str:
         return ', '.join(f'{t}: {n}' for t, n in sorted(self.counts.items()))
 
+
+
+def user_reports(msg: Any, num_users: int, limits: Limits = DEFAULT_LIMITS
+                 ) -> list[tuple[int, bool, float, np.ndarray, np.ndarray]]:
+    """The reports of an isac_msgs/UserReports (issue 26) as (user_id, present, report time [s of
+    sim time], position (2,), covariance (2, 2)): at most ``max_users`` reports, ids below
+    ``num_users``, valid stamps; a present user's position finite and its covariance finite,
+    symmetric and positive semi-definite (an absent user's position and covariance are unset)."""
+    try:
+        reports = msg.reports
+    except AttributeError:
+        raise MessageError('not a UserReports message', field='reports') from None
+    if len(reports) > limits.max_users:
+        raise MessageError(LimitError('reports', len(reports), 'max_users', limits.max_users).detail, field='reports')
+    out = []
+    for i, r in enumerate(reports):
+        f = f'reports[{i}]'
+        try:
+            uid, present, stamp, cov = r.user_id, r.present, r.report_stamp, r.covariance
+        except AttributeError:
+            raise MessageError('not a UserReport', field=f) from None
+        uid = _count(f + '.user_id', uid)
+        if uid >= num_users:
+            raise MessageError(f'user {uid} of a scenario with M = {num_users}', field=f + '.user_id')
+        _stamp_ok(f + '.report_stamp', stamp)
+        t = stamp.sec + 1e-9 * stamp.nanosec
+        if not bool(present):
+            out.append((uid, False, t, np.full(2, np.nan), np.full((2, 2), np.nan)))
+            continue
+        x, y, _ = _point(f + '.position', r.position, z=False)
+        if len(cov) != 4:
+            raise MessageError(f'{len(cov)} values, expected 4 (row-major 2 x 2)', field=f + '.covariance')
+        finite(f + '.covariance', [float(v) for v in cov])
+        c = np.asarray(cov, float).reshape(2, 2)
+        if abs(c[0, 1] - c[1, 0]) > 1e-9 * max(1.0, abs(c[0, 0]) + abs(c[1, 1])) or \
+                np.min(np.linalg.eigvalsh(0.5 * (c + c.T))) < -1e-9 * max(1.0, abs(c[0, 0]) + abs(c[1, 1])):
+            raise MessageError('not a symmetric positive semi-definite 2 x 2 covariance', field=f + '.covariance')
+        out.append((uid, True, t, np.array([x, y]), 0.5 * (c + c.T)))
+    return out
+
+
+def user_positions(msg: Any, num_users: int, limits: Limits = DEFAULT_LIMITS
+                   ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """An isac_msgs/UserPositions (the ground truth, issue 26) as (stamp [s of sim time], ids (L,),
+    present (L,), positions (L, 2), velocities (L, 2)): at most ``max_users`` entries, the four
+    lists of one length, ids below ``num_users`` and distinct, all finite."""
+    try:
+        stamp, ids, present, pos, vel = (msg.header.stamp, msg.user_ids, msg.present, msg.positions,
+                                         msg.velocities)
+    except AttributeError:
+        raise MessageError('not a UserPositions message', field='user_ids') from None
+    _stamp_ok('header.stamp', stamp)
+    n = len(ids)
+    if n > limits.max_users:
+        raise MessageError(LimitError('user_ids', n, 'max_users', limits.max_users).detail, field='user_ids')
+    for name, values in (('present', present), ('positions', pos), ('velocities', vel)):
+        if len(values) != n:
+            raise MessageError(f'{len(values)} entries for {n} user_ids', field=name)
+    idx = [_count(f'user_ids[{i}]', v) for i, v in enumerate(ids)]
+    if any(i >= num_users for i in idx) or len(set(idx)) != n:
+        raise MessageError(f'ids {idx} are not distinct users of M = {num_users}', field='user_ids')
+    xy = np.array([_point(f'positions[{i}]', p, z=False)[:2] for i, p in enumerate(pos)], float).reshape(n, 2)
+    v = np.array([_point(f'velocities[{i}]', p, z=False)[:2] for i, p in enumerate(vel)], float).reshape(n, 2)
+    return stamp.sec + 1e-9 * stamp.nanosec, np.array(idx, int), np.array([bool(b) for b in present]), xy, v
