@@ -81,6 +81,32 @@ def test_service_answers_rejects_malformed_and_keeps_serving(graph, test_node):
     assert not r.success and 'warm_start 0' in r.message
     r = solve(test_node, POSITIONS[:1], slot_start_s=[0.0, 1.0])
     assert not r.success and 'slot_start_s' in r.message
+    # per-slot users (issue 26): the users where each slot says they are, one absent in slot 1;
+    # every reply slot's rates are (11) of its beams at that slot's users (the test's formula)
+    import dataclasses
+    rng = np.random.default_rng(11)
+    moved = [scn.users + rng.uniform(-30.0, 30.0, scn.users.shape) for _ in POSITIONS]
+    weights = np.ones((len(POSITIONS), scn.num_users))
+    weights[1, 4] = 0.0
+    per_slot = solve(test_node, POSITIONS, slot_users=[Point(x=x, y=y) for u in moved for x, y in u],
+                     slot_user_weights=weights.ravel().tolist())
+    assert per_slot.success, per_slot.message
+    for k, (s, (x, y)) in enumerate(zip(per_slot.slots, POSITIONS)):
+        w, gd = _beams(s, scn)
+        rates = paper_rates((x, y), w, gd, dataclasses.replace(scn, users=moved[k]))
+        np.testing.assert_allclose(s.user_rates, rates, rtol=1e-9, atol=1e-12)
+        assert s.weighted_sum_rate == pytest.approx(float(rates @ weights[k]), rel=1e-9)
+        assert not np.allclose(s.user_rates, resp.slots[k].user_rates, rtol=1e-3)   # not the scenario's solve
+        assert np.min(beams_gains((x, y), w, gd, scn) / scn.gain_thresholds_w) >= 1 - 1e-6
+    assert np.all(_beams(per_slot.slots[1], scn)[0][4] == 0) and per_slot.slots[1].user_rates[4] == 0
+    for fields, what in ((dict(slot_users=[Point()] * (scn.num_users - 1)), 'slot_users'),
+                         (dict(slot_user_weights=[0.0] * scn.num_users), 'no user present'),
+                         (dict(slot_target_counts=[2], slot_targets=[Point()], slot_target_thresholds_w=[1e-9]),
+                          'slot_targets'),
+                         (dict(slot_target_counts=[1], slot_targets=[Point()],
+                               slot_target_thresholds_w=[float('nan')]), 'slot_target_thresholds_w')):
+        r = solve(test_node, POSITIONS[:1], **fields)
+        assert not r.success and what in r.message, (what, r.message)
     # still serving; warm-started from its own answer the SCA starts there and never loses rate
     again = solve(test_node, POSITIONS[:1], warm_start=[resp.slots[0]])
     assert again.success and again.slots[0].status == 'optimal'
@@ -162,3 +188,69 @@ def test_request_gain_margin_is_the_design_margin_of_a_slot_path(graph, test_nod
     assert ratios[-1.0] < 1.05, ratios          # (12) binds here: the margin is what lifts it
     r = solve(test_node, path, positions_per_slot=len(path), gain_margin=float('nan'))
     assert not r.success and 'gain_margin' in r.message
+
+
+def test_online_beams_serve_the_users_where_their_reports_put_them(graph, test_node):
+    """beam_mode online with user reports (isac/users from a test-owned publisher): the beams of
+    slot 0 are designed for the reported, moved users (one reported absent: no beam), and serve
+    them better than the plan's beams for the scenario's positions at the same UAV position.  The
+    sensing monitor, given the ground truth (isac/world/users), measures the rates at the true
+    positions (the absent user: 0).  Rates recomputed with the test's own formulas."""
+    import dataclasses
+    from geometry_msgs.msg import Vector3
+    from isac_common.scenario import load_scenario
+    from isac_msgs.msg import BeamformingSchedule, CommRates, SlotBeamforming, UserPositions, UserReport, UserReports
+    from nav_msgs.msg import Odometry
+    scn = load_scenario('quick')
+    bf = start_beamformer(graph, beam_mode='online')
+    mon = graph.run_node('monitor', 'isac_beamformer', 'sensing_monitor', node_name='sensing_monitor',
+                         params={'scenario': 'quick'}, ready_nodes=['sensing_monitor'],
+                         ready_topics=['/isac/comm/rates'])
+    path = [(450.0 + 10.0 * n, 525.0) for n in range(scn.num_slots)]
+    plan = solve(test_node, path)
+    assert plan.success, plan.message
+    moved = scn.users + np.array([25.0, -20.0])
+    gone = 2
+    in_force = test_node.collect(SlotBeamforming, '/isac/beamforming', qos=100)
+    rates = test_node.collect(CommRates, '/isac/comm/rates', qos=100)
+    pub_plan = test_node.publisher(BeamformingSchedule, '/isac/plan/beamforming', latched_qos())
+    pub_plan.publish(BeamformingSchedule(scheme='P2', slots=plan.slots))
+    bf.wait_for_output('beamforming plan received', timeout=20.0)
+    pub_rep = test_node.publisher(UserReports, '/isac/users', 100)
+    pub_truth = test_node.publisher(UserPositions, '/isac/world/users', 100)
+    test_node.wait_for_subscribers('/isac/users', 1)
+    test_node.wait_for_subscribers('/isac/world/users', 1)
+    stamp = odometry(0.0, 0.0, 0.0).header.stamp        # plan time 0 (sim time 1 s)
+    reports = UserReports(reports=[UserReport(user_id=m, present=m != gone, report_stamp=stamp,
+                                              position=Point(x=x, y=y), covariance=[4.0, 0.0, 0.0, 4.0])
+                                   for m, (x, y) in enumerate(moved)])
+    reports.header.stamp = stamp
+    pub_rep.publish(reports)
+    truth = UserPositions(user_ids=list(range(scn.num_users)), present=[m != gone for m in range(scn.num_users)],
+                          positions=[Point(x=x, y=y) for x, y in moved],
+                          velocities=[Vector3() for _ in moved])
+    truth.header.stamp = stamp
+    pub_truth.publish(truth)
+    bf.wait_for_output('user reports received', timeout=20.0)
+    mon.wait_for_output('ground truth of the users received', timeout=20.0)
+    pub_odom = test_node.publisher(Odometry, '/uav/odometry', 100)
+    test_node.wait_for_subscribers('/uav/odometry', 2)
+    x, y = path[0]
+    pub_odom.publish(odometry(0.0, x, y))
+    got = test_node.next(in_force, 60.0, 'online beams of slot 0', lambda m: m.slot == 0)
+    assert got.status == 'optimal', got.message
+    w, gd = _beams(got, scn)
+    assert np.all(w[gone] == 0)
+    here = dataclasses.replace(scn, users=moved)
+    present = np.arange(scn.num_users) != gone
+    online = paper_rates((x, y), w, gd, here) * present
+    w_plan, gd_plan = _beams(plan.slots[0], scn)
+    stale = paper_rates((x, y), w_plan, gd_plan, here) * present
+    assert online @ scn.user_weights > 1.2 * (stale @ scn.user_weights), (online, stale)
+    np.testing.assert_allclose(got.user_rates, online, rtol=1e-9, atol=1e-12)
+    assert np.min(beams_gains((x, y), w, gd, scn) / scn.gain_thresholds_w) >= 1 - 1e-6
+    r = test_node.next(rates, 30.0, 'rates of slot 0', lambda m: m.slot == 0)
+    np.testing.assert_allclose(r.user_rates, online, rtol=1e-9, atol=1e-12)   # measured at the truth
+    assert r.user_rates[gone] == 0.0
+    for p in (pub_plan, pub_rep, pub_truth, pub_odom):
+        test_node.node.destroy_publisher(p)

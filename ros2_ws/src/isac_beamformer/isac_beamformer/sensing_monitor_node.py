@@ -90,6 +90,7 @@ class SensingMonitor(Node):
         if self.truth is None:
             M = self.scn.num_users
             self.truth = (np.full(M, t), np.ones(M, bool), np.array(self.scn.users, float), np.zeros((M, 2)))
+            self.get_logger().info('ground truth of the users received: rates at their true positions')
         st, pr, pos, vel = self.truth
         newer = t >= st[ids]          # a late sample does not replace a newer one
         ids = ids[newer]
