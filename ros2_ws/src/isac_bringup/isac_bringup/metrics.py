@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from isac_common import topics
 from isac_common.simtime import SIM_TIME_OFFSET_S
 from isac_common.units import ratio_db, w_to_dbm
 
@@ -600,7 +601,7 @@ def _rates(data: MissionData, m: dict[str, Any], t0: float, horizon: float | Non
                 warn.append(f"users {m['zero_rate_users']} (0-based) get zero rate for the whole flight")
         span = float(tr.max() - tr.min())
         if span < 0.95 * horizon:
-            warn.append(f'{"odometry" if m["actual_rate_positions"] == "true" else "/isac/comm/rates"} covers '
+            warn.append(f'{"odometry" if m["actual_rate_positions"] == "true" else "/" + topics.COMM_RATES} covers '
                         f'{span:.2f} s of the {horizon:.2f} s horizon: actual average rate counts the rest as zero')
     else:
         warn.append('fewer than two /isac/comm/rates samples (or no horizon): actual average rate unknown')
