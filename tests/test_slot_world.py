@@ -160,3 +160,12 @@ def test_rates_at_moving_users_match_the_formula():
     for k in range(K):
         ref = paper_rates(pos[k], W[k], G[k], dataclasses.replace(SCN, users=users[k])) * present[k]
         np.testing.assert_allclose(got[k], ref, rtol=1e-9, atol=1e-12)
+
+
+def test_a_slot_without_sensing_points_is_solved_and_reports_no_gains():
+    wd = world(targets=np.zeros((0, 2)), thresholds=np.zeros(0))
+    res = world_solve.solve_world_slot(SCN, wd, UAV)
+    assert res.status == 'optimal', res.message
+    assert res.target_gains_w.shape == (0,) and res.gain_thresholds_w.shape == (0,)
+    np.testing.assert_allclose(res.user_rates, paper_rates(UAV, res.w, res.gd, SCN), rtol=1e-9, atol=1e-12)
+    assert np.sum(np.abs(res.w) ** 2) + np.trace(res.gd).real <= SCN.p_max_w * (1 + 1e-6)

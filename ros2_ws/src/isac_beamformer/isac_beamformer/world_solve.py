@@ -28,7 +28,7 @@ def solve_world_slot(scn: Scenario, world: SlotWorld | None, position: np.ndarra
     sub, idx = slot_scenario(scn, world)
     res = slot_solver.solve_slot(sub, position, warm_start=restrict_beams(warm_start, world.present),
                                  options=options)
-    return expand_result(res, idx, scn.num_users)
+    return expand_result(res, idx, scn.num_users, world.targets.shape[0])
 
 
 def _runs(worlds: Sequence[SlotWorld]) -> list[tuple[int, int]]:
@@ -68,5 +68,5 @@ def solve_world_schedule(scn: Scenario, positions: np.ndarray, worlds: Sequence[
         res = slot_solver.solve_schedule(sub, pos[a:b], warm_starts=[restrict_beams(w, world.present)
                                                                       for w in warms[a:b]],
                                          workers=workers, options=options, should_stop=should_stop)
-        out += [expand_result(r, idx, scn.num_users) for r in res]
+        out += [expand_result(r, idx, scn.num_users, world.targets.shape[0]) for r in res]
     return out

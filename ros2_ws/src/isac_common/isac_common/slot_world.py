@@ -23,6 +23,8 @@ import numpy as np
 from .errors import InputError
 from .scenario import Scenario
 
+NO_TARGET_THRESHOLD_W = 1e-20   # W (-170 dBm): the placeholder point of a slot without sensing
+
 __all__ = ['SlotWorld', 'scenario_world', 'slot_scenario', 'expand_result', 'restrict_beams',
            'is_scenario_world', 'truth_at']
 
@@ -100,7 +102,10 @@ def slot_scenario(scn: Scenario, world: SlotWorld) -> tuple[Scenario, np.ndarray
     """The slot's Scenario: ``scn`` with the world's *present* users (weights > 0), targets and
     thresholds; and the indices (into the M users) of those present users, in order.
 
-    The scenario's M must equal the world's (user m is the same person in every slot)."""
+    The scenario's M must equal the world's (user m is the same person in every slot).  A slot
+    with no sensing point (J = 0) gets one at the origin with threshold NO_TARGET_THRESHOLD_W (a
+    constraint (12) that any beam meets: the solver needs J >= 1, and a slot path one threshold
+    > 0); :func:`expand_result` drops it again."""
     if world.num_users != scn.num_users:
         raise InputError(f'{world.num_users} users; the scenario has M = {scn.num_users}', field='users')
     idx = np.flatnonzero(world.present)
@@ -109,8 +114,12 @@ def slot_scenario(scn: Scenario, world: SlotWorld) -> tuple[Scenario, np.ndarray
         a.setflags(write=False)
     # dataclasses.replace: the arrays are validated by SlotWorld (a Scenario from a file needs J >= 1;
     # a slot may have no sensing point)
-    return dataclasses.replace(scn, users=users, user_weights=wts, targets=world.targets,
-                               gain_thresholds_w=world.gain_thresholds_w), idx
+    targets, th = world.targets, world.gain_thresholds_w
+    if len(targets) == 0:
+        targets, th = np.zeros((1, 2)), np.full(1, NO_TARGET_THRESHOLD_W)
+        targets.setflags(write=False)
+        th.setflags(write=False)
+    return dataclasses.replace(scn, users=users, user_weights=wts, targets=targets, gain_thresholds_w=th), idx
 
 
 def restrict_beams(warm: Any, present: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -124,17 +133,22 @@ def restrict_beams(warm: Any, present: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return w[present], np.asarray(gd, complex)
 
 
-def expand_result(res: Any, present_idx: np.ndarray, num_users: int) -> Any:
+def expand_result(res: Any, present_idx: np.ndarray, num_users: int, num_targets: int | None = None) -> Any:
     """A slot_solver.SlotResult of :func:`slot_scenario`'s problem as a result for all M users:
     absent users get a zero beam row and rate 0; the weighted sum rate is unchanged (their weight
-    is 0); ``active_users`` names the original indices."""
+    is 0); ``active_users`` names the original indices.  ``num_targets`` 0 (the world's J): the
+    placeholder sensing point of :func:`slot_scenario` is dropped from the gains."""
     idx = np.asarray(present_idx, int)
     w = np.zeros((num_users, res.w.shape[1]), complex)
     w[idx] = res.w
     rates = np.zeros(num_users)
     rates[idx] = np.asarray(res.user_rates, float)
+    extra = {}
+    if num_targets == 0:
+        extra = dict(target_gains_w=np.zeros(0), gain_thresholds_w=np.zeros(0), min_gain_ratio=float('inf'),
+                     binding_target=-1, binding_point=-1)
     return dataclasses.replace(res, w=w, user_rates=rates,
-                               active_users=tuple(int(idx[k]) for k in res.active_users))
+                               active_users=tuple(int(idx[k]) for k in res.active_users), **extra)
 
 
 
