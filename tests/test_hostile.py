@@ -210,6 +210,16 @@ def test_beamformer_survives_hostile_messages(graph, test_node):
     for _ in range(5):
         odom_pub.publish(_odometry(0.0, float('nan'), 525.0))
     odom_pub.publish(_odometry(0.0, 450.0, 525.0, nanosec=2_000_000_000))
+    # user reports (issue 26): a user beyond M, a NaN position, a covariance that is no covariance
+    from geometry_msgs.msg import Point
+    from isac_msgs.msg import UserReport, UserReports
+    rep_pub = test_node.publisher(UserReports, '/isac/users', 100)
+    test_node.wait_for_subscribers('/isac/users', 1)
+    for r in (UserReport(user_id=scn.num_users, present=True, covariance=[1.0, 0.0, 0.0, 1.0]),
+              UserReport(user_id=0, present=True, position=Point(x=float('nan')), covariance=[1.0, 0.0, 0.0, 1.0]),
+              UserReport(user_id=0, present=True, covariance=[1.0, 5.0, 5.0, 1.0])):
+        rep_pub.publish(UserReports(reports=[r]))
+    bf.wait_for_output('dropped a message on /isac/users', timeout=30.0)
     bf.wait_for_output('dropped a message on /uav/odometry', timeout=30.0)
     bf.wait_for_output('dropped a message on /isac/plan/beamforming', timeout=30.0)
     # still answers its service, then takes a good plan and publishes the beams in force
@@ -222,8 +232,10 @@ def test_beamformer_survives_hostile_messages(graph, test_node):
     got = test_node.next(in_force, 30.0, 'beams in force')
     assert got.slot == 0 and list(got.w_real) == list(good[0].w_real)
     assert _once(bf, 'dropped a message on /uav/odometry') and _once(bf, 'dropped a message on /isac/plan/beamforming')
+    assert _once(bf, 'dropped a message on /isac/users') and 'user reports received' not in bf.output()
     assert 'Traceback' not in bf.output()
     test_node.node.destroy_publisher(plan_pub)
+    test_node.node.destroy_publisher(rep_pub)
     test_node.node.destroy_publisher(odom_pub)
 
 
@@ -244,6 +256,15 @@ def test_sensing_monitor_survives_hostile_messages(graph, test_node):
         beams_pub.publish(msg)
     odom_pub.publish(_odometry(0.0, float('inf'), 525.0))
     odom_pub.publish(_odometry(0.0, 450.0, 525.0, nanosec=4_000_000_000))
+    # ground truth (issue 26): the same user twice, a user beyond M, lists of different lengths
+    from geometry_msgs.msg import Point, Vector3
+    from isac_msgs.msg import UserPositions
+    truth_pub = test_node.publisher(UserPositions, '/isac/world/users', 100)
+    test_node.wait_for_subscribers('/isac/world/users', 1)
+    for ids, n in (([0, 0], 2), ([scn.num_users], 1), ([0, 1], 1)):
+        truth_pub.publish(UserPositions(user_ids=ids, present=[True] * len(ids), positions=[Point()] * n,
+                                        velocities=[Vector3()] * n))
+    mon.wait_for_output('dropped a message on /isac/world/users', timeout=30.0)
     mon.wait_for_output('dropped a message on /isac/beamforming', timeout=30.0)
     mon.wait_for_output('dropped a message on /uav/odometry', timeout=30.0)
     # still serving: good beams and a good sample give a gain computed with those beams
@@ -257,8 +278,10 @@ def test_sensing_monitor_survives_hostile_messages(graph, test_node):
     expect = beams_gains(np.array([450.0, 525.0]), w, gd, scn)
     np.testing.assert_allclose(g.gains_w, expect, rtol=1e-12)
     assert _once(mon, 'dropped a message on /isac/beamforming') and _once(mon, 'dropped a message on /uav/odometry')
+    assert _once(mon, 'dropped a message on /isac/world/users') and 'ground truth' not in mon.output()
     assert 'Traceback' not in mon.output()
     test_node.node.destroy_publisher(beams_pub)
+    test_node.node.destroy_publisher(truth_pub)
     test_node.node.destroy_publisher(odom_pub)
 
 
