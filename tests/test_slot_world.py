@@ -169,3 +169,19 @@ def test_a_slot_without_sensing_points_is_solved_and_reports_no_gains():
     assert res.target_gains_w.shape == (0,) and res.gain_thresholds_w.shape == (0,)
     np.testing.assert_allclose(res.user_rates, paper_rates(UAV, res.w, res.gd, SCN), rtol=1e-9, atol=1e-12)
     assert np.sum(np.abs(res.w) ** 2) + np.trace(res.gd).real <= SCN.p_max_w * (1 + 1e-6)
+
+
+def test_moving_users_slots_are_chained_like_solve_schedule_chains_them():
+    """Three slots whose users move every slot: each slot after the first is the solve warm-started
+    from the previous slot's beams (same chunk, as solve_schedule chains a static schedule); the
+    rates are (11) at each slot's own users."""
+    positions = np.array([[480.0, 500.0], [482.0, 500.0], [484.0, 500.0]])
+    worlds = [world(SCN.users + 3.0 * k) for k in range(3)]
+    got = world_solve.solve_world_schedule(SCN, positions, worlds, workers=1)
+    for k, res in enumerate(got):
+        here = dataclasses.replace(SCN, users=worlds[k].users)
+        np.testing.assert_allclose(res.user_rates, paper_rates(positions[k], res.w, res.gd, here),
+                                   rtol=1e-9, atol=1e-12)
+    sub1, _ = slot_scenario(SCN, worlds[1])
+    chained = slot_solver.solve_slot(sub1, positions[1], warm_start=(got[0].w, got[0].gd))
+    assert np.array_equal(chained.w, got[1].w)

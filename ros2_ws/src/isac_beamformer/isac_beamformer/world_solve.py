@@ -6,10 +6,14 @@ users by :func:`isac_common.slot_world.expand_result`).
 A slot whose world is the scenario's own is solved exactly as before (the same call on the same
 Scenario: bit-identical).  Consecutive slots sharing one world are one ``solve_schedule`` call
 (its worker processes and warm-start chaining); a world that changes every slot (moving users)
-makes each slot its own call, solved in this process one after the other.
+makes each slot its own call, solved in this process one after the other (no worker processes:
+solve_schedule takes one Scenario per call), each warm-started from the previous slot's solution
+where solve_schedule would chain them (inside a chunk of CHUNK slots counted from slot 0; a run of
+equal worlds is chunked from its own first slot).
 """
 from __future__ import annotations
 
+import inspect
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -29,6 +33,10 @@ def solve_world_slot(scn: Scenario, world: SlotWorld | None, position: np.ndarra
     res = slot_solver.solve_slot(sub, position, warm_start=restrict_beams(warm_start, world.present),
                                  options=options)
     return expand_result(res, idx, scn.num_users, world.targets.shape[0])
+
+
+# solve_schedule's chunks: slots n and n + 1 are chained unless n + 1 starts a chunk
+CHUNK = int(inspect.signature(slot_solver.solve_schedule).parameters['chunk_size'].default)
 
 
 def _runs(worlds: Sequence[SlotWorld]) -> list[tuple[int, int]]:
@@ -60,13 +68,16 @@ def solve_world_schedule(scn: Scenario, positions: np.ndarray, worlds: Sequence[
         if should_stop is not None and should_stop():
             raise slot_solver.SolveCancelled('solve cancelled')
         world = worlds[a]
+        run_warms = list(warms[a:b])
+        if run_warms[0] is None and a % CHUNK and out and out[-1].ok:
+            run_warms[0] = out[-1]       # the chaining solve_schedule does inside a chunk
         if is_scenario_world(scn, world):
-            out += slot_solver.solve_schedule(scn, pos[a:b], warm_starts=warms[a:b], workers=workers,
+            out += slot_solver.solve_schedule(scn, pos[a:b], warm_starts=run_warms, workers=workers,
                                               options=options, should_stop=should_stop)
             continue
         sub, idx = slot_scenario(scn, world)
         res = slot_solver.solve_schedule(sub, pos[a:b], warm_starts=[restrict_beams(w, world.present)
-                                                                      for w in warms[a:b]],
+                                                                      for w in run_warms],
                                          workers=workers, options=options, should_stop=should_stop)
         out += [expand_result(r, idx, scn.num_users, world.targets.shape[0]) for r in res]
     return out
