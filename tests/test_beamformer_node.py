@@ -192,7 +192,8 @@ def test_request_gain_margin_is_the_design_margin_of_a_slot_path(graph, test_nod
 
 def test_online_beams_serve_the_users_where_their_reports_put_them(graph, test_node):
     """beam_mode online with user reports (isac/users from a test-owned publisher): the beams of
-    slot 0 are designed for the reported, moved users (one reported absent: no beam), and serve
+    slot 0 are designed for the reported, moved users (one reported absent: no beam; a report
+    received later in sim time is not used yet), and serve
     them better than the plan's beams for the scenario's positions at the same UAV position.  The
     sensing monitor, given the ground truth (isac/world/users), measures the rates at the true
     positions (the absent user: 0).  Rates recomputed with the test's own formulas."""
@@ -226,6 +227,13 @@ def test_online_beams_serve_the_users_where_their_reports_put_them(graph, test_n
                                    for m, (x, y) in enumerate(moved)])
     reports.header.stamp = stamp
     pub_rep.publish(reports)
+    # received "later" in sim time (plan time 5 s: the users back at the take-off positions): held
+    # until the flight gets there, so not in slot 0's beams however early it reached the node
+    later = odometry(5.0, 0.0, 0.0).header.stamp
+    back = UserReports(reports=[UserReport(user_id=m, present=True, report_stamp=later, position=Point(x=x, y=y),
+                                           covariance=[4.0, 0.0, 0.0, 4.0]) for m, (x, y) in enumerate(scn.users)])
+    back.header.stamp = later
+    pub_rep.publish(back)
     truth = UserPositions(user_ids=list(range(scn.num_users)), present=[m != gone for m in range(scn.num_users)],
                           positions=[Point(x=x, y=y) for x, y in moved],
                           velocities=[Vector3() for _ in moved])

@@ -23,6 +23,7 @@ a bad one is logged once per topic and dropped.
 """
 from __future__ import annotations
 
+import collections
 import copy
 import threading
 import time
@@ -60,6 +61,9 @@ def validate_request(req: Any, num_antennas: int, num_users: int, limits: Limits
     except InputError as exc:
         return str(exc)
     return ''
+
+
+MAX_PENDING_REPORTS = 10_000   # user-report messages held for their receipt time (2 Hz: 80 min)
 
 
 class BeamformerNode(Node):
@@ -129,6 +133,7 @@ class BeamformerNode(Node):
         self.profile: ControlProfile | None = None
         self.last_slot_published = -1
         self.last_odometry: Odometry | None = None
+        self.pending_reports: collections.deque = collections.deque(maxlen=MAX_PENDING_REPORTS)
         # reentrant: a request waiting for its solver (a suspended coroutine) holds no thread
         self.service_group = ReentrantCallbackGroup()
         self.flight_group = MutuallyExclusiveCallbackGroup()
@@ -299,6 +304,7 @@ class BeamformerNode(Node):
             return
         planned = self.planned_slot(slot)
         if self.get_parameter('beam_mode').value == 'online':
+            self.apply_reports(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
             out = self.solve_online(slot, pos, planned, msg, (slot + 1) * dur - plan_time(msg.header.stamp),
                                     t_plan=plan_time(msg.header.stamp))
         else:
@@ -336,15 +342,28 @@ class BeamformerNode(Node):
         self.profile = msg
 
     def on_user_reports(self, msg: UserReports) -> None:
+        """Held until the flight reaches their receipt stamp (:meth:`apply_reports`): a slot's beams
+        use the reports received by its first odometry sample in sim time, however early a report
+        reached this node."""
         reports = self.drops.admit(topics.USER_REPORTS, validation.user_reports, msg, self.scenario.num_users,
                                    self.limits)
-        if reports is validation.DROPPED:
+        if reports is validation.DROPPED or not reports:
             return
-        first = not self.users.has_reports
-        for uid, present, t_sim, xy, cov in reports:   # plan time: the slots' clock
-            self.users.update(uid, present, t_sim - SIM_TIME_OFFSET_S, xy, cov)
-        if first and self.users.has_reports:
+        if not self.pending_reports and not self.users.has_reports:
             self.get_logger().info('user reports received: online beams for the users\' predicted positions')
+        self.pending_reports.append((msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec, reports))
+
+    def apply_reports(self, until_sim_s: float) -> None:
+        """Feed the user filters the held reports received at or before sim time ``until_sim_s``
+        (in order of receipt; each measured at its report stamp, plan time)."""
+        due = sorted((r for r in self.pending_reports if r[0] <= until_sim_s + 1e-9), key=lambda r: r[0])
+        if not due:
+            return
+        self.pending_reports = collections.deque((r for r in self.pending_reports if r[0] > until_sim_s + 1e-9),
+                                                 maxlen=self.pending_reports.maxlen)
+        for _t, reports in due:
+            for uid, present, t_sim, xy, cov in reports:
+                self.users.update(uid, present, t_sim - SIM_TIME_OFFSET_S, xy, cov)
 
     def slot_users(self, t_plan: float) -> tuple[np.ndarray, np.ndarray]:
         """(positions (M, 2), weights (M,), 0 = absent) of the users at plan time ``t_plan``: their

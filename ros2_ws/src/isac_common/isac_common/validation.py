@@ -412,13 +412,14 @@ class DropLog:
 def user_reports(msg: Any, num_users: int, limits: Limits = DEFAULT_LIMITS
                  ) -> list[tuple[int, bool, float, np.ndarray, np.ndarray]]:
     """The reports of an isac_msgs/UserReports (issue 26) as (user_id, present, report time [s of
-    sim time], position (2,), covariance (2, 2)): at most ``max_users`` reports, ids below
+    sim time], position (2,), covariance (2, 2)): a valid receipt stamp, at most ``max_users`` reports, ids below
     ``num_users``, valid stamps; a present user's position finite and its covariance finite,
     symmetric and positive semi-definite (an absent user's position and covariance are unset)."""
     try:
-        reports = msg.reports
+        reports, header = msg.reports, msg.header
     except AttributeError:
         raise MessageError('not a UserReports message', field='reports') from None
+    _stamp_ok('header.stamp', header.stamp)
     if len(reports) > limits.max_users:
         raise MessageError(LimitError('reports', len(reports), 'max_users', limits.max_users).detail, field='reports')
     out = []
