@@ -26,7 +26,7 @@ from .scenario import Scenario
 NO_TARGET_THRESHOLD_W = 1e-20   # W (-170 dBm): the placeholder point of a slot without sensing
 
 __all__ = ['SlotWorld', 'scenario_world', 'slot_scenario', 'expand_result', 'restrict_beams',
-           'is_scenario_world', 'truth_at']
+           'is_scenario_world', 'truth_at', 'NO_TARGET_THRESHOLD_W']
 
 
 def _frozen(a: Any, shape: tuple, name: str) -> np.ndarray:
@@ -104,8 +104,8 @@ def slot_scenario(scn: Scenario, world: SlotWorld) -> tuple[Scenario, np.ndarray
 
     The scenario's M must equal the world's (user m is the same person in every slot).  A slot
     with no sensing point (J = 0) gets one at the origin with threshold NO_TARGET_THRESHOLD_W (a
-    constraint (12) that any beam meets: the solver needs J >= 1, and a slot path one threshold
-    > 0); :func:`expand_result` drops it again."""
+    constraint (12) that the solver's isotropic start meets by orders of magnitude: the solver needs
+    J >= 1, and a slot path one threshold > 0); :func:`expand_result` drops it again."""
     if world.num_users != scn.num_users:
         raise InputError(f'{world.num_users} users; the scenario has M = {scn.num_users}', field='users')
     idx = np.flatnonzero(world.present)
