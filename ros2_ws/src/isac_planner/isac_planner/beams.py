@@ -13,6 +13,8 @@ import numpy as np
 from isac_beamformer import channel
 from isac_common.scenario import Scenario
 
+from .moving_users import planning_users, with_slot_users
+
 Beamformer = Callable[[np.ndarray, Optional[Sequence[Any]]], list]
 
 
@@ -34,8 +36,19 @@ def library_beamformer(scn: Scenario, workers: int = 2, options: Any = None,
     kw = {} if gain_margin is None else dict(path_gain_margin=float(gain_margin))
     opts = options or slot_solver.SolverOptions(max_slot_iterations=SLOT_SCA_ITERATIONS, **kw)
 
+    users = planning_users(scn)
+
     def beamform(positions: np.ndarray, warm_starts: Optional[Sequence[Any]] = None) -> list:
         positions = np.asarray(positions, dtype=float)
+        if users is not None and len(positions) == len(users):
+            # users that move: one world per slot (isac_beamformer.world_solve: runs of equal worlds
+            # share a solve_schedule call, every other slot its own)
+            from isac_beamformer.world_solve import solve_world_schedule
+            from isac_common.slot_world import SlotWorld
+            worlds = [SlotWorld(users=u, user_weights=scn.user_weights, targets=scn.targets,
+                                gain_thresholds_w=scn.gain_thresholds_w) for u in users]
+            return list(solve_world_schedule(scn, positions, worlds, warm_starts=warm_starts, workers=workers,
+                                             options=opts))
         return list(slot_solver.solve_schedule(scn, positions, warm_starts=warm_starts, workers=workers,
                                                options=opts))
 
@@ -57,15 +70,17 @@ def select_per_slot(scn: Scenario, pos_grid: np.ndarray, weights: np.ndarray, ne
         return list(new), 0
     th = np.asarray(scn.gain_thresholds_w, float)
     mask = th > 0
+    users = planning_users(scn)
     out, kept = [], 0
     for n, (bn, bo) in enumerate(zip(new, old)):
         p = pos_grid[n]
+        scn_n = with_slot_users(scn, users, n)   # slot n's users (users that move)
 
         def score(b):
             W = np.broadcast_to(b.w, (len(p),) + np.shape(b.w))
             G = np.broadcast_to(b.gd, (len(p),) + np.shape(b.gd))
-            r = float(weights @ channel.weighted_sum_rate(p, W, G, scn))
-            g = channel.beam_pattern_gains(p, W, G, scn)
+            r = float(weights @ channel.weighted_sum_rate(p, W, G, scn_n))
+            g = channel.beam_pattern_gains(p, W, G, scn_n)
             if gain_check is not None:
                 g = g[list(gain_check)]
             ok = bool(np.all(g[:, mask] >= th[mask] * (1 - gain_rel_tol))) if np.any(mask) else True

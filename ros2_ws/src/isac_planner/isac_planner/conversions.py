@@ -117,11 +117,13 @@ def replan_status_msg(scheme: str, revision: int, first_slot: int, latency_s: fl
     return _stamped(m, stamp)
 
 
-def solve_request(positions: Any, warm_starts: Any, scn: Scenario, gain_margin: float | None = None) -> Any:
+def solve_request(positions: Any, warm_starts: Any, scn: Scenario, gain_margin: float | None = None,
+                  slot_users: Any = None) -> Any:
     """isac_msgs/SolveBeamforming request for the slots' positions: slot paths (P, K, 2) (K
     positions per slot) or points (P, 2); the warm starts (one per slot, None for none) as
     SlotBeamforming at each slot's first position; ``gain_margin`` (PlannerOptions.gain_margin)
-    the margin the slot paths' gains (12) are designed with (None: the server's default)."""
+    the margin the slot paths' gains (12) are designed with (None: the server's default);
+    ``slot_users`` (P, M, 2): each slot's user positions (users that move; None: the scenario's)."""
     from isac_msgs.msg import SlotBeamforming
     from isac_msgs.srv import SolveBeamforming
     positions = np.asarray(positions, dtype=float)
@@ -130,6 +132,11 @@ def solve_request(positions: Any, warm_starts: Any, scn: Scenario, gain_margin: 
                                    positions_per_slot=pps)
     if gain_margin is not None:
         req.gain_margin = float(gain_margin)
+    if slot_users is not None:
+        u = np.asarray(slot_users, dtype=float)
+        if u.shape != (positions.shape[0], scn.num_users, 2):
+            raise ValueError(f'slot_users: expected ({positions.shape[0]}, {scn.num_users}, 2), got {u.shape}')
+        req.slot_users = [point(x, y, 0.0) for x, y in u.reshape(-1, 2)]
     if warm_starts is not None and any(w is not None for w in warm_starts):
         req.warm_start = [slot_to_msg(w, i, positions[i].reshape(-1, 2)[0], scn) if w is not None
                           else SlotBeamforming() for i, w in enumerate(warm_starts)]

@@ -54,6 +54,7 @@ from isac_msgs.msg import (BeamformingSchedule, ControlInput, ControlProfile, Di
                            Scenario as ScenarioMsg, Waypoints)
 from isac_msgs.srv import SolveBeamforming
 from isac_common.node_runtime import run_node
+from isac_planner.moving_users import planning_users
 from isac_planner.conversions import (as_published, control_profile_msg, disturbance_estimate_msg, path_msg,
                                       progress_line, replan_status_msg, schedule_msg, slots_from_response, solve_request,
                                       status_msg, waypoints_msg)
@@ -280,7 +281,10 @@ class PlannerNode(Node):
             if not self.client.wait_for_service(timeout_sec=timeout):
                 raise BeamformerUnavailable(
                     f'beamformer service /isac_beamformer/solve not available within {timeout:.0f} s')
-        request = solve_request(positions, warm_starts, self.scenario, self.options().gain_margin)
+        users = planning_users(self.scenario)    # users that move (the scenario's tracks), else None
+        if users is not None and len(users) != len(positions):
+            users = None
+        request = solve_request(positions, warm_starts, self.scenario, self.options().gain_margin, slot_users=users)
         timeout = float(self.get_parameter('call_timeout_s').value)
         first = time.monotonic()
         deadline = first + timeout

@@ -51,6 +51,7 @@ from isac_common.accel import blas_threads
 from isac_common.scenario import Scenario
 from uav_dynamics_sim.integrate import rk4_step, rollout, rollout_with_sensitivities
 
+from .moving_users import planning_users
 from ._sens import adjoint_gradient
 from .algorithm1 import steps_per_slot
 from .exact_penalty import solve_trajectory
@@ -408,7 +409,8 @@ def window_problem(scn: Scenario, model: Any, nominal_states: np.ndarray, x_pred
                   if rejoin_velocity and (kind == 'rejoin' or attitude_path is not None) else None)
     prob = WindowProblem(wscn, model, x_pred, list(beams)[:hw], K, opts.penalty, rotor_margin=opts.rotor_margin,
                          gain_margin=opts.gain_margin, envelope=opts.envelope(model.params), v_target=v_target, velocity_scale_mps=velocity_scale_mps,
-                         attitude_target=att_target, attitude_path=attitude_path, attitude_weight=attitude_weight)
+                         attitude_target=att_target, attitude_path=attitude_path, attitude_weight=attitude_weight,
+                         slot_users=planning_users(scn, first_slot, hw))   # the window's slots on the tracks' clock
     return prob, kind
 
 

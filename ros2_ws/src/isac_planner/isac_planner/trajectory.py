@@ -34,6 +34,7 @@ import numpy as np
 from isac_common.scenario import Scenario
 from uav_dynamics_sim.integrate import Rollout, rollout, rollout_with_sensitivities
 
+from .moving_users import planning_users
 from ._sens import adjoint_gradient
 from .fast_channel import SlotChannel
 from .options import PenaltyOptions, PlanningEnvelope
@@ -88,7 +89,9 @@ class TrajectoryProblem:
     def __init__(self, scn: Scenario, model: Any, x0: np.ndarray, beams: Sequence[Any],
                  steps_per_slot: int, penalty: Optional[PenaltyOptions] = None,
                  rotor_margin: float = 0.0, gain_margin: float = 0.0,
-                 envelope: Optional[PlanningEnvelope] = None) -> None:
+                 envelope: Optional[PlanningEnvelope] = None, slot_users: Optional[np.ndarray] = None) -> None:
+        """``slot_users`` (P, M, 2): the users' positions in each slot (users that move); None: from
+        the scenario (:func:`isac_planner.moving_users.planning_users`: its tracks, or its fixed users)."""
         self.scn = scn
         self.model = model
         self.x0 = np.asarray(x0, dtype=float).copy()
@@ -110,7 +113,8 @@ class TrajectoryProblem:
         # rates (11) / gains (12) on the slot grids: the compiled per-slot evaluation (checked against
         # isac_beamformer.channel on Wr, Gr in test_fast_channel); slot of each slot-grid point
         self.slot_of_point = np.repeat(np.arange(self.P), self.K + 1)
-        self.channel = SlotChannel(scn, W, Gd)
+        self.slot_users = planning_users(scn) if slot_users is None else np.asarray(slot_users, dtype=float)
+        self.channel = SlotChannel(scn, W, Gd, slot_users=self.slot_users)
         self.wq = np.tile(trapezoid_weights(self.K + 1, self.dt), self.P)        # slot grids
         self.wg = trapezoid_weights(self.P * self.K + 1, self.dt)                # global grid
         th = np.asarray(scn.gain_thresholds_w, dtype=float)

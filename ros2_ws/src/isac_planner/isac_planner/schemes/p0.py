@@ -29,6 +29,7 @@ from . import PlotStyle, SchemeSpec
 
 from ..algorithm1 import steps_per_slot
 from ..initial import hermite_reference
+from ..moving_users import planning_users, with_slot_users
 from ..options import PlannerOptions
 from ..results import ConstraintReport, FineTrajectory, PlanResult, ProgressCallback, status_and_message
 from ..trajectory import stack_beams, trapezoid_weights
@@ -54,6 +55,7 @@ class P0Problem:
         # beams used at waypoint q_n: slot n's, and the last slot's at q_P
         self.Wq = np.concatenate([self.W, self.W[-1:]])
         self.Gq = np.concatenate([self.Gd, self.Gd[-1:]])
+        self.users = planning_users(scn)      # (P, M, 2) for users that move, else None
 
     def full(self, z: np.ndarray) -> np.ndarray:
         q = np.empty((self.P + 1, 2))
@@ -70,7 +72,7 @@ class P0Problem:
         """R_ave and dR_ave/dz."""
         q = self.full(z)
         pos = self.grid(q)
-        r, dr = channel.weighted_sum_rate_and_gradient(pos, self.Wr, self.Gr, self.scn)
+        r, dr = self._weighted_sum_rate(pos)
         T = self.scn.horizon_s
         R = float(self.wq @ r) / T
         g = (self.wq / T)[:, None] * dr
@@ -79,6 +81,18 @@ class P0Problem:
         gq[:-1] += np.einsum('k,nkd->nd', 1 - self.s, g)
         gq[1:] += np.einsum('k,nkd->nd', self.s, g)
         return R, gq[1:-1].ravel()
+
+    def _weighted_sum_rate(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """sum_m rho_m R_m (11) and its gradient on the slot grids, slot n at slot n's users."""
+        if self.users is None:
+            return channel.weighted_sum_rate_and_gradient(pos, self.Wr, self.Gr, self.scn)
+        r, dr = np.empty(len(pos)), np.empty((len(pos), 2))
+        k1 = self.K + 1
+        for n in range(self.P):
+            sl = slice(n * k1, (n + 1) * k1)
+            r[sl], dr[sl] = channel.weighted_sum_rate_and_gradient(pos[sl], self.Wr[sl], self.Gr[sl],
+                                                                   with_slot_users(self.scn, self.users, n))
+        return r, dr
 
     def cons(self, z: np.ndarray) -> np.ndarray:
         q = self.full(z)
