@@ -114,3 +114,50 @@ def slot_result_from_msg(m: Any, scn: Scenario) -> Any:
                       power_w=float(m.power_w), status=m.status, message=m.message,
                       sca_iterations=int(m.sca_iterations), solve_time_s=float(m.solve_time_s),
                       min_gain_ratio=float('nan'))
+
+
+# -- sensing tasks (isac_common.sensing_tasks; issue 26) ------------------------------------------
+def sensing_task_to_msg(task: Any, altitude: float = 0.0) -> Any:
+    """isac_msgs/SensingTask of a :class:`isac_common.sensing_tasks.SensingTask` (points at z = 0;
+    the threshold is the task's largest, see SensingTask.threshold_w)."""
+    from isac_msgs.msg import SensingTask as SensingTaskMsg
+    return SensingTaskMsg(task_id=int(task.task_id), points=[point(x, y) for x, y in task.points],
+                          gain_threshold_w=float(task.threshold_w), start_s=float(task.start_s),
+                          end_s=float(task.end_s), request_s=float(task.request_s),
+                          description=str(task.description))
+
+
+def sensing_task_from_msg(m: Any, scn: Scenario | None = None) -> Any:
+    """A SensingTask of an isac_msgs/SensingTask (or a bag's record of one): task 0 with ``scn``
+    given is the scenario's own (its per-target thresholds); ValueError on non-finite content."""
+    from isac_common.sensing_tasks import SensingTask, scenario_task
+    if int(m.task_id) == 0 and scn is not None:
+        return scenario_task(scn)
+    pts = np.array([[float(p.x), float(p.y)] for p in m.points], float).reshape(-1, 2)
+    vals = [float(m.gain_threshold_w), float(m.start_s), float(m.end_s), float(m.request_s)]
+    if not (np.all(np.isfinite(pts)) and np.all(np.isfinite(vals))) or len(pts) == 0 or vals[0] < 0:
+        raise ValueError(f'sensing task {int(m.task_id)}: points and times must be finite, at least one point')
+    return SensingTask(int(m.task_id), pts, np.full(len(pts), vals[0]), vals[1], vals[2], vals[3],
+                       str(m.description))
+
+
+def sensing_tasks_to_msg(tasks: Any, stamp: Any = None) -> Any:
+    """isac_msgs/SensingTasks of a task set (task order kept; stamp and frame set)."""
+    from isac_msgs.msg import SensingTasks
+    m = SensingTasks(tasks=[sensing_task_to_msg(t) for t in tasks])
+    m.header.frame_id = 'map'
+    if stamp is not None:
+        m.header.stamp = stamp
+    return m
+
+
+def sensing_tasks_from_msg(m: Any, scn: Scenario | None = None, max_points: int | None = None) -> list:
+    """The task list of an isac_msgs/SensingTasks; ValueError on a bad task, duplicate ids or more
+    than ``max_points`` points in all."""
+    if max_points is not None and sum(len(t.points) for t in m.tasks) > max_points:
+        raise ValueError(f'more than {max_points} sensing points in the task set')
+    tasks = [sensing_task_from_msg(t, scn) for t in m.tasks]
+    ids = [t.task_id for t in tasks]
+    if len(set(ids)) != len(ids):
+        raise ValueError(f'duplicate task ids {sorted(ids)}')
+    return tasks
