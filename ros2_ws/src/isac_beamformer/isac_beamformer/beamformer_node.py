@@ -4,6 +4,9 @@ given positions) and, in flight, the beams in force on ``/isac/beamforming``.
 beam_mode ``planned`` (the paper): the beams of the latched plan ``/isac/plan/beamforming``.
 beam_mode ``online`` (beyond the paper): re-solved at the measured position from
 ``/uav/odometry`` at each slot start, warm-started from the planned slot.
+beam_mode ``online`` serves the sensing tasks of the latched ``isac/sensing/tasks`` (issue 26): each
+slot is solved for the union of the tasks active in it (``slot_targets``; the scenario's targets until
+a task message arrives); ``planned`` keeps the plan's beams (added tasks are then only measured).
 A slot's beams are published once, when the first odometry sample inside it arrives; the
 plant's lock-step mode waits for them, which makes online runs machine-independent.
 
@@ -32,7 +35,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from isac_beamformer import slot_solver
-from isac_beamformer.conversions import beams_from_msg, scenario_from_msg, slot_to_msg
+from isac_beamformer.conversions import beams_from_msg, scenario_from_msg, sensing_tasks_from_msg, slot_to_msg
 from isac_beamformer.request_queue import MAX_CONCURRENT, RequestQueue, Ticket, check_service_limits
 from isac_common import topics, validation
 from isac_common.accel import blas_threads
@@ -40,7 +43,7 @@ from isac_common.errors import InputError
 from isac_common.limits import DEFAULT_LIMITS, Limits, declare_limits
 from isac_common.qos import qos_for
 from isac_common.scenario import load_scenario
-from isac_msgs.msg import BeamformingSchedule, ControlProfile, SlotBeamforming
+from isac_msgs.msg import BeamformingSchedule, ControlProfile, SensingTasks, SlotBeamforming
 from isac_msgs.srv import SolveBeamforming
 from isac_common.node_runtime import run_node
 from isac_common.simtime import plan_time, slot_of
@@ -126,6 +129,9 @@ class BeamformerNode(Node):
                                  callback_group=self.flight_group)
         self.create_subscription(ControlProfile, topics.PLAN_CONTROL_PROFILE, self.on_profile,
                                  qos_for(topics.PLAN_CONTROL_PROFILE), callback_group=self.flight_group)
+        self.sensing_tasks: list | None = None    # the latched task set (None: none received yet)
+        self.create_subscription(SensingTasks, topics.SENSING_TASKS, self.on_sensing_tasks,
+                                 qos_for(topics.SENSING_TASKS), callback_group=self.flight_group)
         self.get_logger().info(f'isac_beamformer ready: scenario {self.scenario.name}, '
                                f'N={self.scenario.num_antennas}, M={self.scenario.num_users}, '
                                f'J={self.scenario.num_targets}, beam_mode {mode}')
@@ -346,7 +352,8 @@ class BeamformerNode(Node):
         except ValueError as exc:      # a diverged prediction: the measured point only
             self.get_logger().warning(f'online slot {slot}: {exc}; beams for the measured point')
             path = pos
-        res = slot_solver.solve_slot(self.scenario, path, warm_start=warm, options=self.solver_options())
+        scn = self.slot_scenario(slot)
+        res = slot_solver.solve_slot(scn, path, warm_start=warm, options=self.solver_options())
         if res.status != 'optimal':
             self.get_logger().warning(f'online slot {slot}: {res.status} ({res.message}); '
                                       'keeping the planned beams')
@@ -354,7 +361,34 @@ class BeamformerNode(Node):
             out.status = 'planned'
             out.message = f'online solve {res.status}: {res.message}'
             return out
-        return slot_to_msg(res, slot, pos, self.scenario)
+        out = slot_to_msg(res, slot, pos, self.scenario)
+        out.target_gains_w = out.target_gains_w[:self.scenario.num_targets]   # task 0 first: the scenario's targets
+        return out
+
+    # -- sensing tasks (issue 26) ----------------------------------------------------------
+    def on_sensing_tasks(self, msg: SensingTasks) -> None:
+        tasks = self.drops.admit(topics.SENSING_TASKS, sensing_tasks_from_msg, msg, self.scenario,
+                                 self.limits.max_targets * self.scenario.num_slots)
+        if tasks is not validation.DROPPED:
+            self.sensing_tasks = tasks
+            self.get_logger().info(f'sensing tasks: {[t.task_id for t in tasks]}')
+
+    def slot_targets(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
+        """(targets (J, 2), thresholds (J,)) the beams of ``slot`` serve: the points of the tasks active
+        in it (isac_common.sensing_tasks.targets_for_slot), the scenario's before any task message."""
+        from isac_common.sensing_tasks import targets_for_slot
+        if self.sensing_tasks is None:
+            return np.asarray(self.scenario.targets, float), np.asarray(self.scenario.gain_thresholds_w, float)
+        return targets_for_slot(self.sensing_tasks, slot, self.scenario)
+
+    def slot_scenario(self, slot: int) -> Any:
+        """The scenario of ``slot``'s online solve: the node's with the slot's sensing points (a
+        re-validated copy, Scenario.replace; the node's own when they are the scenario's)."""
+        pts, th = self.slot_targets(slot)
+        scn = self.scenario
+        if pts.shape == scn.targets.shape and np.array_equal(pts, scn.targets) and np.array_equal(th, scn.gain_thresholds_w):
+            return scn
+        return scn.replace(targets=pts, gain_thresholds_w=th)
 
 
 def main(args: list[str] | None = None) -> None:

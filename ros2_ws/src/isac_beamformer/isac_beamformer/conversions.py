@@ -129,14 +129,15 @@ def sensing_task_to_msg(task: Any, altitude: float = 0.0) -> Any:
 
 def sensing_task_from_msg(m: Any, scn: Scenario | None = None) -> Any:
     """A SensingTask of an isac_msgs/SensingTask (or a bag's record of one): task 0 with ``scn``
-    given is the scenario's own (its per-target thresholds); ValueError on non-finite content."""
+    given is the scenario's own (its per-target thresholds); InputError (a ValueError) on non-finite content."""
+    from isac_common.errors import InputError
     from isac_common.sensing_tasks import SensingTask, scenario_task
     if int(m.task_id) == 0 and scn is not None:
         return scenario_task(scn)
     pts = np.array([[float(p.x), float(p.y)] for p in m.points], float).reshape(-1, 2)
     vals = [float(m.gain_threshold_w), float(m.start_s), float(m.end_s), float(m.request_s)]
     if not (np.all(np.isfinite(pts)) and np.all(np.isfinite(vals))) or len(pts) == 0 or vals[0] < 0:
-        raise ValueError(f'sensing task {int(m.task_id)}: points and times must be finite, at least one point')
+        raise InputError(f'sensing task {int(m.task_id)}: points, threshold and times must be finite, at least one point')
     return SensingTask(int(m.task_id), pts, np.full(len(pts), vals[0]), vals[1], vals[2], vals[3],
                        str(m.description))
 
@@ -152,12 +153,13 @@ def sensing_tasks_to_msg(tasks: Any, stamp: Any = None) -> Any:
 
 
 def sensing_tasks_from_msg(m: Any, scn: Scenario | None = None, max_points: int | None = None) -> list:
-    """The task list of an isac_msgs/SensingTasks; ValueError on a bad task, duplicate ids or more
-    than ``max_points`` points in all."""
+    """The task list of an isac_msgs/SensingTasks (a subscription's validator); InputError on a bad
+    task, duplicate ids or more than ``max_points`` points in all."""
+    from isac_common.errors import InputError
     if max_points is not None and sum(len(t.points) for t in m.tasks) > max_points:
-        raise ValueError(f'more than {max_points} sensing points in the task set')
+        raise InputError(f'more than {max_points} sensing points in the task set')
     tasks = [sensing_task_from_msg(t, scn) for t in m.tasks]
     ids = [t.task_id for t in tasks]
     if len(set(ids)) != len(ids):
-        raise ValueError(f'duplicate task ids {sorted(ids)}')
+        raise InputError(f'duplicate task ids {sorted(ids)}')
     return tasks

@@ -5,6 +5,10 @@ Odometry and beams arrive on different topics; a sample whose slot has no beams 
 held (bounded queue) until they arrive, so under the plant's lock-step every sample is
 evaluated with the beams actually in force for its slot.
 
+Sensing tasks (issue 26): the latched ``isac/sensing/tasks`` adds, at every sample, the gain (12) at
+the points of every task other than task 0 whose effective window contains the sample's time
+(BeamPatternGain.task_ids / task_gains_w / task_thresholds_w; gains_w stays the scenario's targets).
+
 Every message is validated (isac_common.validation): beams must be finite, sized for the
 scenario's M x N and N x N and name a slot of the scenario; odometry must have a valid stamp
 and a finite position. A bad message is logged once per topic and dropped.
@@ -12,6 +16,7 @@ and a finite position. A bad message is logged once per topic and dropped.
 from __future__ import annotations
 
 import collections
+import dataclasses
 
 import numpy as np
 from nav_msgs.msg import Odometry
@@ -19,14 +24,14 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from isac_beamformer import channel
-from isac_beamformer.conversions import point
+from isac_beamformer.conversions import point, sensing_tasks_from_msg
 from isac_common import topics, validation
 from isac_common.errors import InputError
 from isac_common.limits import declare_limits
 from isac_common.qos import qos_for
 from isac_common.units import ratio_db
 from isac_common.scenario import load_scenario
-from isac_msgs.msg import BeamPatternGain, CommRates, SlotBeamforming
+from isac_msgs.msg import BeamPatternGain, CommRates, SensingTasks, SlotBeamforming
 from isac_common.node_runtime import run_node
 from isac_common.simtime import plan_time, slot_of
 
@@ -55,6 +60,8 @@ class SensingMonitor(Node):
         self.rate_pub = self.create_publisher(CommRates, topics.COMM_RATES, qos_for(topics.COMM_RATES))
         self.create_subscription(SlotBeamforming, topics.BEAMFORMING, self.on_beams, qos_for(topics.BEAMFORMING))
         self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, qos_for(topics.ODOMETRY))
+        self.tasks: list = []          # added tasks (task 0 is the scenario's targets, measured in gains_w)
+        self.create_subscription(SensingTasks, topics.SENSING_TASKS, self.on_tasks, qos_for(topics.SENSING_TASKS))
         self.get_logger().info(f'sensing_monitor ready: J={self.scn.num_targets} targets, '
                                f'M={self.scn.num_users} users')
 
@@ -79,6 +86,21 @@ class SensingMonitor(Node):
         else:
             self.pending.append(msg)
 
+    def on_tasks(self, msg: SensingTasks) -> None:
+        tasks = self.drops.admit(topics.SENSING_TASKS, sensing_tasks_from_msg, msg, self.scn,
+                                 self.limits.max_targets * self.scn.num_slots)
+        if tasks is not validation.DROPPED:
+            self.tasks = [t for t in tasks if t.task_id != 0]
+
+    def task_points(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(points (K, 2), thresholds (K,), task ids (K,)) of the added tasks required at plan time ``t``."""
+        dur = self.scn.slot_duration_s
+        act = [k for k in self.tasks if k.effective_window(dur)[0] - 1e-9 <= t <= k.effective_window(dur)[1] + 1e-9]
+        if not act:
+            return np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=int)
+        return (np.concatenate([k.points for k in act]), np.concatenate([k.thresholds_w for k in act]),
+                np.concatenate([np.full(k.num_points, k.task_id) for k in act]))
+
     def evaluate(self, msg: Odometry) -> None:
         slot = self.slot_of(msg)
         w, gd = self.beams[slot]
@@ -93,6 +115,11 @@ class SensingMonitor(Node):
                             thresholds_w=th.tolist(), min_margin_db=float(np.min(margins)),
                             violated=bool(np.any(gains < th)), slot=slot)
         g.header.frame_id = 'map'
+        pts, tth, ids = self.task_points(plan_time(msg.header.stamp))
+        if len(pts):
+            # (12) reads only the points from the scenario: an unvalidated copy (finite points: conversions)
+            tg = channel.beam_pattern_gains(pos, w[None], gd[None], dataclasses.replace(self.scn, targets=pts))[0]
+            g.task_ids, g.task_gains_w, g.task_thresholds_w = [int(i) for i in ids], tg.tolist(), tth.tolist()
         self.gain_pub.publish(g)
         r = CommRates(header=g.header, uav_position=where, user_rates=rates.tolist(),
                       weighted_sum_rate=float(np.dot(self.scn.user_weights, rates)), slot=slot)

@@ -616,7 +616,7 @@ def _sensing(data: MissionData, m: dict[str, Any], t0: float, warn: list[str]) -
 def _replan(data: MissionData, m: dict[str, Any]) -> None:
     """Receding-horizon replanning: outcomes and latencies from the planner's replan statuses,
     adoptions from the plant's last FlightStatus."""
-    rep = [s for s in data.planner_status if s.get('replan_outcome') and s.get('phase') != 'rescue']
+    rep = [s for s in data.planner_status if s.get('replan_outcome') and s.get('phase') not in ('rescue', 'sensing_task')]
     lat = np.array([s['replan_latency_s'] for s in rep], float)
     last = data.flight_status[-1] if data.flight_status else {}
     adopted = last.get('adopted_revisions') or []

@@ -7,6 +7,10 @@ string phase                      # "init" / "beamforming" / "trajectory" / "pol
                                   # outer_iteration = the trigger's slot, replan_outcome 'triggered' /
                                   # 'adopted' / 'late' / 'failed' / 'infeasible' (message: the reason), the
                                   # counters below those of the rescues (failed includes infeasible)
+                                  # "sensing_task" for one sensing-task decision (isac/sensing/add_task, remove_task):
+                                  # outer_iteration = the task id, replan_outcome 'accepted' / 'refused' /
+                                  # 'removed' / 'not_removed', replan_first_slot its first (or release) slot,
+                                  # elapsed_s the answer's wall time, message the reason
 uint32 outer_iteration            # v in Algorithm 1
 uint32 inner_iteration            # o in Algorithm 2 (penalty round) or SQP iteration
 float64 avg_rate                  # R_ave [bits/s/Hz] of the current iterate

@@ -166,3 +166,17 @@ def disturbance_estimate_msg(est: Any, stamp: Any) -> Any:
     m = DisturbanceEstimate(force=Vector3(x=float(f[0]), y=float(f[1]), z=0.0), force_covariance=cov,
                             acceleration=Vector3(x=float(a[0]), y=float(a[1]), z=0.0), samples=int(est.samples))
     return _stamped(m, stamp)
+
+
+def task_status_msg(scheme: str, task_id: int, outcome: str, first_slot: int, latency_s: float, message: str,
+                    stamp: Any) -> Any:
+    """PlannerStatus of one sensing-task decision (phase 'sensing_task'; recorded, so the metrics list
+    refusals with their reasons): ``outer_iteration`` the task id, ``replan_outcome`` 'accepted' /
+    'refused' / 'removed' / 'not_removed', ``replan_first_slot`` the adoption (or release) slot,
+    ``elapsed_s`` the wall time of the decision, ``message`` the answer's reason."""
+    from isac_msgs.msg import PlannerStatus
+    m = PlannerStatus(scheme=scheme, phase='sensing_task', outer_iteration=int(task_id) & 0xFFFFFFFF,
+                      replan_first_slot=int(first_slot), replan_outcome=outcome, elapsed_s=float(latency_s),
+                      replan_latency_s=float(latency_s), converged=outcome in ('accepted', 'removed'),
+                      message=message)
+    return _stamped(m, stamp)

@@ -28,6 +28,13 @@ read with ``isac_common.qos.LATEST_QOS`` (the newest sample: on a loaded machine
 samples rather than lag the flight).  The planner
 owns it because it is an estimate from the *measured* state and the applied control (what the
 plant publishes, never its internal truth) and the replanner is its consumer.
+
+Sensing tasks (issue 26): the planner owns them (:class:`isac_planner.task_check.TaskBook`: task 0 is the
+scenario's area). ``isac/sensing/add_task`` / ``isac/sensing/remove_task`` (their own mutually exclusive
+callback group; the answer is computed in the callback, bounded by ``task_check_budget_s`` of solver
+time, and holds neither the plan nor the plant) accept or refuse with a one-line reason; every
+decision is a PlannerStatus of phase ``sensing_task`` (recorded: the metrics list refusals), and every
+change republishes the latched ``isac/sensing/tasks``.
 """
 from __future__ import annotations
 
@@ -39,7 +46,7 @@ from typing import Any, Optional
 import numpy as np
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
@@ -52,11 +59,14 @@ from isac_common.limits import declare_limits
 from isac_common.scenario import load_scenario
 from isac_msgs.msg import (BeamformingSchedule, ControlInput, ControlProfile, DisturbanceEstimate, PlannerStatus,
                            Scenario as ScenarioMsg, Waypoints)
-from isac_msgs.srv import SolveBeamforming
+from isac_msgs.msg import SensingTasks
+from isac_msgs.srv import AddSensingTask, RemoveSensingTask, SolveBeamforming
 from isac_common.node_runtime import run_node
 from isac_planner.conversions import (as_published, control_profile_msg, disturbance_estimate_msg, path_msg,
                                       progress_line, replan_status_msg, schedule_msg, slots_from_response, solve_request,
-                                      status_msg, waypoints_msg)
+                                      status_msg, task_status_msg, waypoints_msg)
+from isac_beamformer.conversions import sensing_tasks_to_msg
+from isac_planner.task_check import TaskBook
 from isac_planner import schemes
 from isac_planner.options import PlannerOptions
 from isac_planner.replan_session import ReplanReport, ReplanSession, ReplanSettings, check_planner_config
@@ -121,6 +131,9 @@ class PlannerNode(Node):
         d('observer_accel_std_mps2', ob.accel_std_mps2, ParameterDescriptor(
             description="disturbance observer: white model error of the vehicle's own acceleration [m/s^2]",
             read_only=True))
+        d('task_check_budget_s', 1.0, ParameterDescriptor(
+            description='sensing-task requests: wall seconds of solver time the plan check may spend (the '
+                        'answer is due within 2 s; slots left unverified are named in the answer)', read_only=True))
         pv = lambda name: self.get_parameter(name).value  # noqa: E731
         try:
             self.limits = declare_limits(self)
@@ -160,7 +173,6 @@ class PlannerNode(Node):
         self.replan_thread: Optional[threading.Thread] = None
         # odometry + applied control: the disturbance observer (always) and the replan session
         from nav_msgs.msg import Odometry
-        from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
         # one at a time (the observer's samples in order); the newest sample, not a backlog (LATEST_QOS)
         flight = MutuallyExclusiveCallbackGroup()
         self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, LATEST_QOS, callback_group=flight)
@@ -176,6 +188,16 @@ class PlannerNode(Node):
         msg = scenario_to_msg(self.scenario)
         msg.header.stamp = self.get_clock().now().to_msg()
         self.scenario_pub.publish(msg)
+        # sensing tasks: the book, the latched set (task 0 from the start), the two services
+        self.task_book = TaskBook(self.scenario, self.limits, float(pv('task_check_budget_s')))
+        self.plan_path: Optional[tuple] = None          # (t, positions) of the plan in force (publish_plan)
+        self.last_fix = (0.0, np.asarray(self.scenario.start, float))   # (plan time, xy) of the newest odometry
+        self.tasks_pub = pub(SensingTasks, topics.SENSING_TASKS)
+        self.publish_tasks()
+        task_group = MutuallyExclusiveCallbackGroup()
+        self.create_service(AddSensingTask, topics.ADD_SENSING_TASK, self.on_add_task, callback_group=task_group)
+        self.create_service(RemoveSensingTask, topics.REMOVE_SENSING_TASK, self.on_remove_task,
+                            callback_group=task_group)
         self.get_logger().info(f'planner ready: scenario {self.scenario.name}, scheme {pv("scheme")}')
         if pv('autostart'):
             self.start_planning()
@@ -193,6 +215,8 @@ class PlannerNode(Node):
         if self.drops.admit(topics.ODOMETRY, validation.odometry_state, msg) is validation.DROPPED:
             return
         before = self.replan.observer.samples
+        p = msg.pose.pose.position
+        self.last_fix = (plan_time(msg.header.stamp), np.array([p.x, p.y]))   # one reference assignment
         self.replan.observe(msg, plan_time(msg.header.stamp))
         n = self.replan.observer.samples
         if self.observer_every and n != before and n % self.observer_every == 0:
@@ -271,6 +295,66 @@ class PlannerNode(Node):
         self.waypoints_pub.publish(waypoints_msg(res, self.scenario, stamp))
         self.path_pub.publish(path_msg(res, self.scenario, stamp))
         self.schedule_pub.publish(schedule_msg(res, self.scenario, stamp))
+        # the plan in force's positions for the sensing-task check: a revision replaces its remainder
+        t, p = np.asarray(res.trajectory.t, float), np.asarray(res.trajectory.position, float)[:, :2]
+        old = self.plan_path
+        if int(getattr(res, 'revision', 0)) > 0 and old is not None:
+            keep = old[0] < t[0] - 1e-9
+            t, p = np.concatenate([old[0][keep], t]), np.concatenate([old[1][keep], p])
+        self.plan_path = (t, p)
+
+    # -- sensing tasks ------------------------------------------------------------------
+    def publish_tasks(self) -> None:
+        self.tasks_pub.publish(sensing_tasks_to_msg(self.task_book.tasks(), self.sim_stamp))
+
+    def now_plan_s(self) -> float:
+        from isac_common.simtime import plan_time
+        return max(plan_time(self.sim_stamp), 0.0)
+
+    def on_add_task(self, req: AddSensingTask.Request, resp: AddSensingTask.Response) -> AddSensingTask.Response:
+        t0 = time.monotonic()
+        try:
+            now = self.now_plan_s()
+            t_fix, xy = self.last_fix
+            pos_now = xy if t_fix >= now - self.scenario.slot_duration_s else np.asarray(self.scenario.start, float)
+            pts = req.points
+            if len(pts) > self.limits.max_targets:       # before converting a huge list
+                ok, why, task, first = False, f'{len(pts)} points, over the limit max_targets = {self.limits.max_targets}', None, 0
+            else:
+                ok, why, task, first = self.task_book.add(
+                    int(req.task_id), (req.center.x, req.center.y), float(req.size_x_m), float(req.size_y_m),
+                    float(req.grid_spacing_m), [(p.x, p.y) for p in pts], float(req.gain_threshold_dbm),
+                    float(req.start_s), float(req.end_s), now_s=now, position_now=pos_now, plan_path=self.plan_path)
+        except Exception as exc:  # noqa: BLE001 - a bad request is answered, never a crash
+            self.get_logger().debug(traceback.format_exc())
+            ok, why, task, first = False, f'request not understood: {type(exc).__name__}: {exc}', None, 0
+        resp.accepted, resp.reason, resp.first_slot = ok, why.replace('\n', ' '), int(first)
+        if task is not None:
+            from isac_beamformer.conversions import sensing_task_to_msg
+            resp.task = sensing_task_to_msg(task)
+            self.publish_tasks()
+        latency = time.monotonic() - t0
+        self.status_pub.publish(task_status_msg(str(self.get_parameter('scheme').value), int(req.task_id),
+                                                'accepted' if ok else 'refused', first, latency, resp.reason,
+                                                self.sim_stamp))
+        line = f'sensing task {int(req.task_id)} {"accepted" if ok else "refused"} in {latency:.3f} s: {resp.reason}'
+        # two call sites: rclpy fixes a call site's severity on its first call (see report_replan)
+        if ok:
+            self.get_logger().info(line)
+        else:
+            self.get_logger().warning(line)
+        return resp
+
+    def on_remove_task(self, req: RemoveSensingTask.Request,
+                       resp: RemoveSensingTask.Response) -> RemoveSensingTask.Response:
+        ok, why, first = self.task_book.remove(int(req.task_id), self.now_plan_s())
+        resp.removed, resp.reason, resp.first_slot = ok, why, int(first)
+        if ok:
+            self.publish_tasks()
+        self.status_pub.publish(task_status_msg(str(self.get_parameter('scheme').value), int(req.task_id),
+                                                'removed' if ok else 'not_removed', first, 0.0, why, self.sim_stamp))
+        self.get_logger().info(f'sensing task {int(req.task_id)}: {why}')
+        return resp
 
     # -- beamforming through the service ------------------------------------------------
     def beamform_via_service(self, positions: np.ndarray, warm_starts: Any = None) -> list:
@@ -368,7 +452,7 @@ class PlannerNode(Node):
 
 
 def main(args: Optional[list[str]] = None) -> None:
-    run_node(PlannerNode, threads=3, args=args)
+    run_node(PlannerNode, threads=4, args=args)   # the fourth: sensing-task answers (their own group)
 
 
 if __name__ == '__main__':

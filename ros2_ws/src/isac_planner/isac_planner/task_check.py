@@ -108,3 +108,66 @@ def plan_refusal(scn: Any, tasks: Sequence[st.SensingTask], new: st.SensingTask,
         if res.status != 'optimal':
             unverified.append(s)
     return '', sorted(unverified)
+
+
+class TaskBook:
+    """The planner's sensing tasks (task 0 first, then in order of acceptance) and the decisions on
+    add / remove requests. Thread-safe: the services change it, the node publishes snapshots. A
+    refused request changes nothing."""
+
+    def __init__(self, scn: Any, limits: Any, budget_s: float = 1.0) -> None:
+        import threading
+        self.scn, self.limits, self.budget_s = scn, limits, float(budget_s)
+        self._lock = threading.Lock()
+        self._tasks: list[st.SensingTask] = [st.scenario_task(scn)]
+
+    def tasks(self) -> list[st.SensingTask]:
+        with self._lock:
+            return list(self._tasks)
+
+    def add(self, task_id: Any, center: Sequence[float], size_x_m: float, size_y_m: float, spacing_m: float,
+            points: Sequence[Sequence[float]], threshold_dbm: float, start_s: float, end_s: float, *, now_s: float,
+            position_now: np.ndarray, plan_path: tuple[np.ndarray, np.ndarray] | None
+            ) -> tuple[bool, str, st.SensingTask | None, int]:
+        """(accepted, one-line reason, the task, its first slot). Validation, then the reachability
+        bound from ``position_now`` at ``now_s``, then the plan in force (``plan_path`` = (t, positions);
+        None before a plan exists: reachability only)."""
+        scn = self.scn
+        dur = scn.slot_duration_s
+        with self._lock:        # one decision at a time: two requests cannot both take an id
+            try:
+                task = st.task_from_request(task_id, center, size_x_m, size_y_m, spacing_m, points, threshold_dbm,
+                                            start_s, end_s, now_s=now_s, horizon_s=scn.horizon_s,
+                                            slot_duration_s=dur, active_ids=[t.task_id for t in self._tasks],
+                                            limits=self.limits)
+            except st.TaskRefused as exc:
+                return False, exc.detail, None, 0
+            why = (st.slot_union_refusal(self._tasks, task, dur, scn.num_slots, self.limits)
+                   or st.reachability_refusal(task, scn, now_s, np.asarray(position_now, float)))
+            unverified: list[int] = []
+            if not why and plan_path is not None:
+                now_slot = int(np.floor(now_s / dur + 1e-9)) + 1      # slots not yet entered
+                why, unverified = plan_refusal(scn, self._tasks, task, plan_path[0], plan_path[1],
+                                               from_slot=now_slot, budget_s=self.budget_s)
+            if why:
+                return False, why, None, 0
+            self._tasks.append(task)
+        first = task.first_slot(dur, scn.num_slots)
+        lo, hi = task.effective_window(dur)
+        note = ('' if plan_path is not None else '; no plan yet: checked against reachability only') + (
+            f'; sensing of slots {unverified} not verified within the {self.budget_s:g} s check budget'
+            if unverified else '')
+        return True, (f'accepted task {task.task_id}: {task.description}; required over [{lo:.2f}, {hi:.2f}] s, '
+                      f'from slot {first}{note}'), task, first
+
+    def remove(self, task_id: Any, now_s: float) -> tuple[bool, str, int]:
+        """(removed, one-line reason, first slot no longer required: the next boundary)."""
+        first = min(int(np.floor(now_s / self.scn.slot_duration_s + 1e-9)) + 1, self.scn.num_slots)
+        with self._lock:
+            if int(task_id) == 0:
+                return False, 'task 0 is the scenario\'s own sensing area: it cannot be removed', 0
+            keep = [t for t in self._tasks if t.task_id != int(task_id)]
+            if len(keep) == len(self._tasks):
+                return False, f'no active task {int(task_id)}', 0
+            self._tasks = keep
+        return True, f'removed task {int(task_id)} at {now_s:.2f} s: not required from then on (beams from slot {first})', first
