@@ -36,7 +36,7 @@ from .metrics import MissionData, Series, compute, units_map
 # table names (isac_common.topics), qualified in the bag's namespace when read
 MISSION_INPUTS = (topics.SCENARIO, topics.PLAN_WAYPOINTS, topics.PLAN_BEAMFORMING, topics.ODOMETRY,
                   topics.COMM_RATES, topics.BEAM_PATTERN_GAIN, topics.FLIGHT_STATUS,
-                  topics.PLANNER_STATUS)
+                  topics.PLANNER_STATUS, topics.BEAMFORMING, topics.SENSING_TASKS)
 
 
 class AnalysisError(Exception):
@@ -145,8 +145,21 @@ def load_mission(bag: Path, namespace: str | None = None) -> MissionData:
                     'rotor_saturation_time_s': [float(v) for v in msg.rotor_saturation_time_s],
                     'adopted_revisions': [int(v) for v in getattr(msg, 'adopted_revisions', [])],
                     'revisions_refused': int(getattr(msg, 'revisions_refused', 0))})
+            elif topic == topics.BEAMFORMING:     # the beams in force, one message per slot (the last kept)
+                try:
+                    data.beams_in_force[int(msg.slot)] = (
+                        (np.asarray(msg.w_real) + 1j * np.asarray(msg.w_imag)).reshape(msg.num_users, msg.num_antennas),
+                        (np.asarray(msg.gd_real) + 1j * np.asarray(msg.gd_imag)).reshape(msg.num_antennas, msg.num_antennas))
+                except ValueError as exc:
+                    data.warnings.append(f'{conn.topic}: beams of slot {int(msg.slot)} skipped ({exc})')
+            elif topic == topics.SENSING_TASKS:
+                data.sensing_tasks.append({'stamp_s': _s(msg.header.stamp), 'tasks': [
+                    {'task_id': int(k.task_id), 'points': np.array([[p.x, p.y] for p in k.points], float).reshape(-1, 2),
+                     'threshold_w': float(k.gain_threshold_w), 'start_s': float(k.start_s), 'end_s': float(k.end_s),
+                     'request_s': float(k.request_s), 'description': str(k.description)} for k in msg.tasks]})
             elif topic == topics.PLANNER_STATUS:
                 data.planner_status.append({'scheme': msg.scheme, 'phase': msg.phase,
+                                            'stamp_s': _s(msg.header.stamp),
                                             'elapsed_s': float(msg.elapsed_s), 'avg_rate': float(msg.avg_rate),
                                             'outer_iteration': int(msg.outer_iteration),
                                             'converged': bool(msg.converged), 'message': str(msg.message),

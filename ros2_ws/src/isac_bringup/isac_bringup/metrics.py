@@ -137,6 +137,27 @@ FIELDS: dict[str, tuple[str, str]] = {
     'rescue.adoption_slots': ('count', 'per adopted rescue: its first slot minus the trigger\'s slot (1: the next '
                               'boundary; at most 2)'),
     'rescue.latency_max_s': ('s', 'largest wall time of a rescue, trigger to outcome'),
+    'sensing_tasks.tasks[].task_id': ('index', 'sensing task id (0: the scenario\'s targets)'),
+    'sensing_tasks.tasks[].description': ('text', 'how it was given (rectangle and grid, or points)'),
+    'sensing_tasks.tasks[].num_points': ('count', 'its sensing points'),
+    'sensing_tasks.tasks[].threshold_dbm': ('dBm', 'its threshold'),
+    'sensing_tasks.tasks[].request_s': ('s', 'plan time it was requested (0 for task 0)'),
+    'sensing_tasks.tasks[].window_s': ('s', 'its effective window [max(start, request + 2 slots), end], cut at '
+                                       'its removal'),
+    'sensing_tasks.tasks[].removed_s': ('s', 'mission time the task set first lacked it (null: never removed)'),
+    'sensing_tasks.tasks[].coverage': ('1', 'fraction of the odometry samples of its window (uniform in sim time) '
+                                       'with the gain (12) >= threshold at every point, recomputed from the '
+                                       'recorded beams in force and odometry'),
+    'sensing_tasks.tasks[].samples': ('count', 'odometry samples in its window'),
+    'sensing_tasks.tasks[].min_margin_db': ('dB', 'lowest margin over its points and window'),
+    'sensing_tasks.tasks[].first_covered_slot': ('index', 'first slot from its request on whose window samples '
+                                                 'are all covered (null: none)'),
+    'sensing_tasks.tasks[].time_to_first_covered_s': ('s', 'from the request to the start of that slot\'s part of '
+                                                      'the window'),
+    'sensing_tasks.refused[].task_id': ('index', 'id of a refused add request'),
+    'sensing_tasks.refused[].time_s': ('s', 'mission time of the refusal'),
+    'sensing_tasks.refused[].reason': ('text', 'the planner\'s one-line reason'),
+    'sensing_tasks.answer_time_max_s': ('s', 'largest wall time of an add-task answer (PlannerStatus elapsed_s)'),
     'planning_wall_time_s': ('s', 'planner wall time until the plan was published (PlannerStatus.elapsed_s)'),
     'flight_wall_time_s': ('s', 'wall time from first to last odometry sample (bag receive times)'),
     'wall_time_sources.*': ('text', 'where each wall time comes from'),
@@ -210,6 +231,8 @@ class MissionData:
     gains: Series | None = None                     # gains (L,J), thresholds (L,J)
     flight_status: list[dict[str, Any]] = field(default_factory=list)
     planner_status: list[dict[str, Any]] = field(default_factory=list)
+    beams_in_force: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)   # slot -> (W, G_d)
+    sensing_tasks: list[dict[str, Any]] = field(default_factory=list)   # isac/sensing/tasks: stamp_s, tasks
     counts: dict[str, int] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
 
@@ -473,6 +496,7 @@ def compute(data: MissionData) -> dict[str, Any]:
     _sensing(data, m, t0, warn)
     _flight(data, m, t0, warn)
     _replan(data, m)
+    _sensing_tasks(data, m, t0, warn)
 
     done = [s for s in data.planner_status if s.get('phase') == 'done']
     last = done[-1] if done else (data.planner_status[-1] if data.planner_status else None)
@@ -642,6 +666,71 @@ def _replan(data: MissionData, m: dict[str, Any]) -> None:
                            for s in out if s['replan_outcome'] == 'adopted'],
         'latency_max_s': _f(max(s['replan_latency_s'] for s in out)) if out else None,
     }
+
+
+def _sensing_tasks(data: MissionData, m: dict[str, Any], t0: float, warn: list[str]) -> None:
+    """Per-task coverage (issue 26 item 5) from the recorded task sets, beams in force and odometry;
+    refusals from the planner's 'sensing_task' statuses."""
+    dec = [s for s in data.planner_status if s.get('phase') == 'sensing_task']
+    m['sensing_tasks'] = {
+        'tasks': [],
+        'refused': [{'task_id': int(s.get('outer_iteration', 0)), 'time_s': _f(s['stamp_s'] - t0) if 'stamp_s' in s else None,
+                     'reason': s.get('message', '')} for s in dec if s.get('replan_outcome') == 'refused'],
+        'answer_time_max_s': _f(max(s['elapsed_s'] for s in dec if s.get('replan_outcome') in ('accepted', 'refused')))
+        if any(s.get('replan_outcome') in ('accepted', 'refused') for s in dec) else None}
+    scn, odo = data.scenario, data.odometry
+    if not data.sensing_tasks or scn is None or not scn.get('num_slots'):
+        return
+    from isac_beamformer import channel
+    from isac_common.sensing_tasks import ADOPTION_DELAY_SLOTS
+    base = _scenario_object(scn)
+    dur = float(scn['horizon_s']) / int(scn['num_slots'])
+    sets = sorted(data.sensing_tasks, key=lambda r: r['stamp_s'])
+    seen: dict[int, dict[str, Any]] = {}
+    for i, rec in enumerate(sets):
+        ids = {k['task_id'] for k in rec['tasks']}
+        for k in rec['tasks']:
+            seen.setdefault(k['task_id'], dict(k, removed_s=None))
+        for tid, k in seen.items():
+            if tid not in ids and k['removed_s'] is None:
+                k['removed_s'] = rec['stamp_s'] - t0
+    t_odo = mission_time(odo.stamp_s, t0) if odo is not None and len(odo) else np.zeros(0)
+    for tid, k in sorted(seen.items()):
+        lo = k['start_s'] if tid == 0 else max(k['start_s'], k['request_s'] + ADOPTION_DELAY_SLOTS * dur)
+        hi = k['end_s'] if k['removed_s'] is None else min(k['end_s'], k['removed_s'])
+        entry = {'task_id': tid, 'description': k['description'], 'num_points': int(len(k['points'])),
+                 'threshold_dbm': _f(to_dbm(k['threshold_w'])), 'request_s': _f(k['request_s']),
+                 'window_s': [_f(lo), _f(hi)], 'removed_s': _f(k['removed_s']), 'coverage': None, 'samples': 0,
+                 'min_margin_db': None, 'first_covered_slot': None, 'time_to_first_covered_s': None}
+        m['sensing_tasks']['tasks'].append(entry)
+        inside = (t_odo >= lo - 1e-9) & (t_odo <= hi + 1e-9)
+        slots = np.clip(np.floor(t_odo / dur + 1e-9).astype(int), 0, int(scn['num_slots']) - 1)
+        have = np.array([s in data.beams_in_force for s in slots], bool)
+        if np.any(inside & ~have):
+            warn.append(f'sensing task {tid}: {int(np.sum(inside & ~have))} samples without recorded beams in force')
+        use = inside & have
+        if tid == 0:
+            th = np.asarray(scn['gain_thresholds_w'], float)
+            pts = np.asarray(scn['targets'], float)[:, :2]
+        else:
+            th, pts = np.full(len(k['points']), k['threshold_w']), k['points']
+        if not use.any() or not len(pts):
+            continue
+        pos = odo.values['position'][use, :2]
+        W = np.stack([data.beams_in_force[s][0] for s in slots[use]])
+        G = np.stack([data.beams_in_force[s][1] for s in slots[use]])
+        gains = channel.beam_pattern_gains(pos, W, G, base.replace(targets=pts, gain_thresholds_w=th))
+        ratio = (gains / th[None, :]).min(axis=1)
+        ok = ratio >= 1.0
+        entry.update(coverage=_f(ok.mean()), samples=int(use.sum()), min_margin_db=_f(ratio_db(ratio.min(), 1.0)))
+        for s in range(int(np.floor(k['request_s'] / dur + 1e-9)), int(scn['num_slots'])):
+            sel = slots[use] == s
+            if sel.any() and ok[sel].all():
+                entry['first_covered_slot'] = s
+                entry['time_to_first_covered_s'] = _f(max(s * dur, lo) - k['request_s'])
+                break
+        if entry['coverage'] < 1.0:
+            warn.append(f'sensing task {tid} covered {100 * entry["coverage"]:.1f} % of its window')
 
 
 def _flight(data: MissionData, m: dict[str, Any], t0: float, warn: list[str]) -> None:
