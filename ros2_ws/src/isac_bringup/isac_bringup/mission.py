@@ -611,6 +611,9 @@ class Mission:
                             t_fly = time.monotonic()
                             continue
                         now = time.monotonic()
+                        if m.phase == 'sensing_task':      # a task decision (planner_node), not planning progress
+                            self.say(f'sensing task {m.outer_iteration} {m.replan_outcome}: {m.message}')
+                            continue
                         if m.phase in ('done', 'beamforming') or now - last_print > 2.0:
                             last_print = now
                             self.say(f'plan {m.scheme}: {m.phase:<12} outer {m.outer_iteration} inner '
