@@ -117,6 +117,8 @@ class TaskBook:
 
     def __init__(self, scn: Any, limits: Any, budget_s: float = 1.0) -> None:
         import threading
+        import scipy.optimize  # noqa: F401 - imported now, not inside the first answer (seconds on a loaded machine)
+        from isac_beamformer import slot_solver  # noqa: F401
         self.scn, self.limits, self.budget_s = scn, limits, float(budget_s)
         self._lock = threading.Lock()
         self._tasks: list[st.SensingTask] = [st.scenario_task(scn)]
