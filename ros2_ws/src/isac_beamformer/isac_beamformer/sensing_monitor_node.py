@@ -6,7 +6,9 @@ held (bounded queue) until they arrive, so under the plant's lock-step every sam
 evaluated with the beams actually in force for its slot.
 
 Sensing tasks (issue 26): the latched ``isac/sensing/tasks`` adds, at every sample, the gain (12) at
-the points of every task other than task 0 whose effective window contains the sample's time
+the points of every task other than task 0 of the set in force at the sample's time (the newest
+stamped at or before it: a change may overtake samples waiting for their beams) whose effective
+window contains that time
 (BeamPatternGain.task_ids / task_gains_w / task_thresholds_w; gains_w stays the scenario's targets).
 
 Every message is validated (isac_common.validation): beams must be finite, sized for the
@@ -60,7 +62,9 @@ class SensingMonitor(Node):
         self.rate_pub = self.create_publisher(CommRates, topics.COMM_RATES, qos_for(topics.COMM_RATES))
         self.create_subscription(SlotBeamforming, topics.BEAMFORMING, self.on_beams, qos_for(topics.BEAMFORMING))
         self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, qos_for(topics.ODOMETRY))
-        self.tasks: list = []          # added tasks (task 0 is the scenario's targets, measured in gains_w)
+        # (plan time of the set's stamp, its added tasks): a sample is measured against the set in force at
+        # its own time, not the newest (samples wait for their beams; a change can overtake them)
+        self.task_sets: list[tuple[float, list]] = []
         self.create_subscription(SensingTasks, topics.SENSING_TASKS, self.on_tasks, qos_for(topics.SENSING_TASKS))
         self.get_logger().info(f'sensing_monitor ready: J={self.scn.num_targets} targets, '
                                f'M={self.scn.num_users} users')
@@ -90,12 +94,18 @@ class SensingMonitor(Node):
         tasks = self.drops.admit(topics.SENSING_TASKS, sensing_tasks_from_msg, msg, self.scn,
                                  self.limits.max_targets * self.scn.num_slots)
         if tasks is not validation.DROPPED:
-            self.tasks = [t for t in tasks if t.task_id != 0]
+            self.task_sets.append((plan_time(msg.header.stamp), [t for t in tasks if t.task_id != 0]))
+            self.task_sets.sort(key=lambda r: r[0])
+            del self.task_sets[:-64]            # bounded: the sets a pending sample can still need
 
     def task_points(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(points (K, 2), thresholds (K,), task ids (K,)) of the added tasks required at plan time ``t``."""
+        """(points (K, 2), thresholds (K,), task ids (K,)) of the added tasks required at plan time ``t``:
+        those of the task set in force at ``t`` (the newest stamped at or before it) whose effective
+        window contains ``t``."""
         dur = self.scn.slot_duration_s
-        act = [k for k in self.tasks if k.effective_window(dur)[0] - 1e-9 <= t <= k.effective_window(dur)[1] + 1e-9]
+        sets = [ks for stamp, ks in self.task_sets if stamp <= t + 1e-9]
+        act = [k for k in (sets[-1] if sets else [])
+               if k.effective_window(dur)[0] - 1e-9 <= t <= k.effective_window(dur)[1] + 1e-9]
         if not act:
             return np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=int)
         return (np.concatenate([k.points for k in act]), np.concatenate([k.thresholds_w for k in act]),

@@ -143,7 +143,7 @@ FIELDS: dict[str, tuple[str, str]] = {
     'sensing_tasks.tasks[].threshold_dbm': ('dBm', 'its threshold'),
     'sensing_tasks.tasks[].request_s': ('s', 'plan time it was requested (0 for task 0)'),
     'sensing_tasks.tasks[].window_s': ('s', 'its effective window [max(start, request + 2 slots), end], cut at '
-                                       'its removal'),
+                                       'its removal (then open at that end)'),
     'sensing_tasks.tasks[].removed_s': ('s', 'mission time the task set first lacked it (null: never removed)'),
     'sensing_tasks.tasks[].coverage': ('1', 'fraction of the odometry samples of its window (uniform in sim time) '
                                        'with the gain (12) >= threshold at every point, recomputed from the '
@@ -703,7 +703,8 @@ def _sensing_tasks(data: MissionData, m: dict[str, Any], t0: float, warn: list[s
                  'window_s': [_f(lo), _f(hi)], 'removed_s': _f(k['removed_s']), 'coverage': None, 'samples': 0,
                  'min_margin_db': None, 'first_covered_slot': None, 'time_to_first_covered_s': None}
         m['sensing_tasks']['tasks'].append(entry)
-        inside = (t_odo >= lo - 1e-9) & (t_odo <= hi + 1e-9)
+        # a removal ends the requirement at its stamp: the slot then entered was solved without the task
+        inside = (t_odo >= lo - 1e-9) & ((t_odo <= hi + 1e-9) if k['removed_s'] is None else (t_odo < hi - 1e-9))
         slots = np.clip(np.floor(t_odo / dur + 1e-9).astype(int), 0, int(scn['num_slots']) - 1)
         have = np.array([s in data.beams_in_force for s in slots], bool)
         if np.any(inside & ~have):
