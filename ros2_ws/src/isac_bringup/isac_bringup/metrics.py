@@ -137,6 +137,9 @@ FIELDS: dict[str, tuple[str, str]] = {
     'rescue.adoption_slots': ('count', 'per adopted rescue: its first slot minus the trigger\'s slot (1: the next '
                               'boundary; at most 2)'),
     'rescue.latency_max_s': ('s', 'largest wall time of a rescue, trigger to outcome'),
+    'sensing_tasks.tasks': ('text', 'one record per sensing task the recorded task sets held (fields below; empty: '
+                            'no task set in the bag)'),
+    'sensing_tasks.refused': ('text', 'one record per refused add request (fields below; empty: none)'),
     'sensing_tasks.tasks[].task_id': ('index', 'sensing task id (0: the scenario\'s targets)'),
     'sensing_tasks.tasks[].description': ('text', 'how it was given (rectangle and grid, or points)'),
     'sensing_tasks.tasks[].num_points': ('count', 'its sensing points'),
