@@ -221,45 +221,42 @@ def slot_union_refusal(tasks: Sequence[SensingTask], new: SensingTask, slot_dura
 
 
 # --------------------------------------------------------------------------- reachability
-def closest_reachable_distance(q: np.ndarray, c1: np.ndarray, r1: float, c2: np.ndarray, r2: float) -> float:
-    """Horizontal distance from ``q`` to the intersection of the discs (c1, r1) and (c2, r2); inf if
-    they do not intersect. The closest point is q itself, its projection on one disc lying in the
-    other, or one of the two circle intersection points."""
-    q, c1, c2 = (np.asarray(v, float) for v in (q, c1, c2))
+def closest_reachable_distance(q: np.ndarray, c1: np.ndarray, r1: float, c2: np.ndarray, r2: float) -> Any:
+    """Horizontal distance from ``q`` (2,) or each of (K, 2) to the intersection of the discs (c1, r1) and
+    (c2, r2); inf if they do not intersect. The closest point is q itself, its projection on one disc
+    lying in the other, or one of the two circle intersection points."""
+    Q = np.asarray(q, float)
+    single = Q.ndim == 1
+    Q = Q.reshape(-1, 2)
+    c1, c2 = np.asarray(c1, float), np.asarray(c2, float)
     d12 = float(np.linalg.norm(c2 - c1))
-    if d12 > r1 + r2 + 1e-9:
-        return math.inf
-    inside = lambda p, c, r: float(np.linalg.norm(p - c)) <= r + 1e-9  # noqa: E731
-    if inside(q, c1, r1) and inside(q, c2, r2):
-        return 0.0
-    best = math.inf
-    for (ca, ra), (cb, rb) in (((c1, r1), (c2, r2)), ((c2, r2), (c1, r1))):
-        v = q - ca
-        n = float(np.linalg.norm(v))
-        p = ca + (v / n * min(ra, n) if n > 0 else 0.0)
-        if inside(p, cb, rb):
-            best = min(best, float(np.linalg.norm(q - p)))
-    if d12 > 0 and d12 >= abs(r1 - r2) - 1e-9:       # the circles cross (or touch)
-        a = (r1 * r1 - r2 * r2 + d12 * d12) / (2 * d12)
-        h = math.sqrt(max(r1 * r1 - a * a, 0.0))
-        e = (c2 - c1) / d12
-        m = c1 + a * e
-        for sgn in (1.0, -1.0):
-            p = m + sgn * h * np.array([-e[1], e[0]])
-            best = min(best, float(np.linalg.norm(q - p)))
-    return best
+    best = np.full(len(Q), math.inf)
+    if d12 <= r1 + r2 + 1e-9:
+        for (ca, ra), (cb, rb) in (((c1, r1), (c2, r2)), ((c2, r2), (c1, r1))):
+            v = Q - ca
+            n = np.linalg.norm(v, axis=1)
+            p = ca + v * (np.minimum(ra, n) / np.where(n > 0, n, 1.0))[:, None]   # q itself when inside
+            ok = np.linalg.norm(p - cb, axis=1) <= rb + 1e-9
+            best = np.where(ok, np.minimum(best, np.linalg.norm(Q - p, axis=1)), best)
+        if d12 > 0 and d12 >= abs(r1 - r2) - 1e-9:       # the circles cross (or touch)
+            a = (r1 * r1 - r2 * r2 + d12 * d12) / (2 * d12)
+            h = math.sqrt(max(r1 * r1 - a * a, 0.0))
+            e = (c2 - c1) / d12
+            for sgn in (1.0, -1.0):
+                p = c1 + a * e + sgn * h * np.array([-e[1], e[0]])
+                best = np.minimum(best, np.linalg.norm(Q - p, axis=1))
+    return float(best[0]) if single else best
 
 
-def best_gain_bound_w(scn: Any, point: np.ndarray, t: float, now_s: float, position_now: np.ndarray) -> float:
-    """Largest received gain (12) any beam can give at ``point`` at plan time ``t`` >= now: all of P_max
+def best_gain_bound_w(scn: Any, point: np.ndarray, t: float, now_s: float, position_now: np.ndarray) -> Any:
+    """Largest received gain (12) any beam can give at ``point`` (2,) (or each of (K, 2)) at plan time ``t`` >= now: all of P_max
     steered at it, b^H S b <= N P_max, from the closest position reachable at t (module docstring)."""
     r1 = scn.v_max * max(t - now_s, 0.0)
     r2 = scn.v_max * max(scn.horizon_s - t, 0.0)
     dh = closest_reachable_distance(point, position_now, r1, scn.goal, r2)
-    if not math.isfinite(dh):
-        return 0.0
-    d = math.hypot(dh, scn.altitude)
-    return scn.p_max_w * scn.num_antennas / d ** scn.path_loss_exponent
+    d2 = np.asarray(dh, float) ** 2 + scn.altitude ** 2            # inf where nothing is reachable: gain 0
+    out = scn.p_max_w * scn.num_antennas / d2 ** (0.5 * scn.path_loss_exponent)
+    return float(out) if np.ndim(out) == 0 else out
 
 
 def reachability_refusal(task: SensingTask, scn: Any, now_s: float, position_now: np.ndarray) -> str:
@@ -269,12 +266,12 @@ def reachability_refusal(task: SensingTask, scn: Any, now_s: float, position_now
     lo = max(lo, now_s)
     times = np.linspace(lo, hi, REACH_TIME_SAMPLES + 1)
     worst = (math.inf, 0, 0.0, 0.0)
-    for j, q in enumerate(task.points):
-        for t in times:
-            b = best_gain_bound_w(scn, q, float(t), now_s, position_now)
-            r = b / task.thresholds_w[j]
-            if r < worst[0]:
-                worst = (r, j, float(t), b)
+    for t in times:
+        b = best_gain_bound_w(scn, task.points, float(t), now_s, position_now)
+        r = b / task.thresholds_w
+        j = int(np.argmin(r))
+        if r[j] < worst[0]:
+            worst = (float(r[j]), j, float(t), float(b[j]))
     if worst[0] >= 1.0:
         return ''
     r, j, t, b = worst

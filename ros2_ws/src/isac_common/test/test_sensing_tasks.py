@@ -102,6 +102,10 @@ def test_closest_reachable_distance_hand_cases() -> None:
     # q inside both: 0; q near disc 1's far side and inside disc 2: projection on disc 1
     assert st.closest_reachable_distance(np.array([5.0, 0]), np.zeros(2), 10, np.array([30.0, 0]), 25) == 0.0
     assert st.closest_reachable_distance(np.array([100.0, 0]), np.zeros(2), 200, np.array([30.0, 0]), 25) == pytest.approx(45.0)
+    # the same cases at once (the array form the reachability test uses)
+    qs = np.array([[0, 40.0], [5.0, 0], [100.0, 0]])
+    np.testing.assert_allclose(st.closest_reachable_distance(qs, np.zeros(2), 10, np.array([30.0, 0]), 25)[:2],
+                               [expect, 0.0])
     # disjoint discs: nothing reachable
     assert st.closest_reachable_distance(np.zeros(2), np.zeros(2), 1, np.array([10.0, 0]), 1) == math.inf
 
