@@ -8,6 +8,9 @@ beam_mode ``online`` (beyond the paper): re-solved at the measured position from
 them at the slot (isac_common.user_prediction; absent users get no beam; the scenario's users
 until a report arrives) and the slot's sensing points (:meth:`BeamformerNode.slot_targets`).
 The service honours a request's per-slot users and targets (SolveBeamforming's slot_* fields).
+beam_mode ``online`` serves the sensing tasks of the latched ``isac/sensing/tasks`` (issue 26): each
+slot is solved for the union of the tasks active in it (``slot_targets``; the scenario's targets until
+a task message arrives); ``planned`` keeps the plan's beams (added tasks are then only measured).
 A slot's beams are published once, when the first odometry sample inside it arrives; the
 plant's lock-step mode waits for them, which makes online runs machine-independent.
 
@@ -37,7 +40,8 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from isac_beamformer import slot_solver, world_solve
-from isac_beamformer.conversions import beams_from_msg, scenario_from_msg, slot_to_msg, slot_worlds_from_request
+from isac_beamformer.conversions import (beams_from_msg, scenario_from_msg, sensing_tasks_from_msg, slot_to_msg,
+                                        slot_worlds_from_request)
 from isac_beamformer.request_queue import MAX_CONCURRENT, RequestQueue, Ticket, check_service_limits
 from isac_common import topics, validation
 from isac_common.accel import blas_threads
@@ -47,7 +51,7 @@ from isac_common.qos import qos_for
 from isac_common.scenario import load_scenario
 from isac_common.slot_world import SlotWorld
 from isac_common.user_prediction import DEFAULT_ACCEL_PSD, DEFAULT_INITIAL_SPEED_STD, UserPredictor
-from isac_msgs.msg import BeamformingSchedule, ControlProfile, SlotBeamforming, UserReports
+from isac_msgs.msg import BeamformingSchedule, ControlProfile, SensingTasks, SlotBeamforming, UserReports
 from isac_msgs.srv import SolveBeamforming
 from isac_common.node_runtime import run_node
 from isac_common.simtime import SIM_TIME_OFFSET_S, plan_time, slot_of
@@ -149,6 +153,9 @@ class BeamformerNode(Node):
         # the users as the UAV hears them (never the ground truth isac/world/users)
         self.create_subscription(UserReports, topics.USER_REPORTS, self.on_user_reports,
                                  qos_for(topics.USER_REPORTS), callback_group=self.flight_group)
+        self.sensing_tasks: list | None = None    # the latched task set (None: none received yet)
+        self.create_subscription(SensingTasks, topics.SENSING_TASKS, self.on_sensing_tasks,
+                                 qos_for(topics.SENSING_TASKS), callback_group=self.flight_group)
         self.get_logger().info(f'isac_beamformer ready: scenario {self.scenario.name}, '
                                f'N={self.scenario.num_antennas}, M={self.scenario.num_users}, '
                                f'J={self.scenario.num_targets}, beam_mode {mode}')
@@ -374,10 +381,6 @@ class BeamformerNode(Node):
         pos, present = self.users.positions_at(t_plan, scn.users)
         return pos, np.where(present, scn.user_weights, 0.0)
 
-    def slot_targets(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
-        """(points (J, 2), thresholds (J,) [W]) to sense in ``slot``: the scenario's targets."""
-        return self.scenario.targets, self.scenario.gain_thresholds_w
-
     def slot_world(self, slot: int, t_from_s: float | None = None) -> SlotWorld:
         """The world the beams of ``slot`` are designed for: the users predicted at the midpoint of
         the slot's remaining part [max(slot start, t_from_s), slot end] (plan time; users are held
@@ -437,7 +440,25 @@ class BeamformerNode(Node):
             out.status = 'planned'
             out.message = f'online solve {res.status}: {res.message}'
             return out
-        return slot_to_msg(res, slot, pos, self.scenario)
+        out = slot_to_msg(res, slot, pos, self.scenario)
+        out.target_gains_w = out.target_gains_w[:self.scenario.num_targets]   # task 0 first: the scenario's targets
+        return out
+
+    # -- sensing tasks (issue 26) ----------------------------------------------------------
+    def on_sensing_tasks(self, msg: SensingTasks) -> None:
+        tasks = self.drops.admit(topics.SENSING_TASKS, sensing_tasks_from_msg, msg, self.scenario,
+                                 self.limits.max_targets * self.scenario.num_slots)
+        if tasks is not validation.DROPPED:
+            self.sensing_tasks = tasks
+            self.get_logger().info(f'sensing tasks: {[t.task_id for t in tasks]}')
+
+    def slot_targets(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
+        """(targets (J, 2), thresholds (J,)) the beams of ``slot`` serve: the points of the tasks active
+        in it (isac_common.sensing_tasks.targets_for_slot), the scenario's before any task message."""
+        from isac_common.sensing_tasks import targets_for_slot
+        if self.sensing_tasks is None:
+            return np.asarray(self.scenario.targets, float), np.asarray(self.scenario.gain_thresholds_w, float)
+        return targets_for_slot(self.sensing_tasks, slot, self.scenario)
 
 
 def main(args: list[str] | None = None) -> None:

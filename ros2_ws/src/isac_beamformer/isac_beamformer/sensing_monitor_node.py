@@ -11,6 +11,12 @@ Odometry and beams arrive on different topics; a sample whose slot has no beams 
 held (bounded queue) until they arrive, so under the plant's lock-step every sample is
 evaluated with the beams actually in force for its slot.
 
+Sensing tasks (issue 26): the latched ``isac/sensing/tasks`` adds, at every sample, the gain (12) at
+the points of every task other than task 0 of the set in force at the sample's time (the newest
+stamped at or before it: a change may overtake samples waiting for their beams) whose effective
+window contains that time
+(BeamPatternGain.task_ids / task_gains_w / task_thresholds_w; gains_w stays the scenario's targets).
+
 Every message is validated (isac_common.validation): beams must be finite, sized for the
 scenario's M x N and N x N and name a slot of the scenario; odometry must have a valid stamp
 and a finite position. A bad message is logged once per topic and dropped.
@@ -18,6 +24,7 @@ and a finite position. A bad message is logged once per topic and dropped.
 from __future__ import annotations
 
 import collections
+import dataclasses
 
 import numpy as np
 from nav_msgs.msg import Odometry
@@ -25,7 +32,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from isac_beamformer import channel
-from isac_beamformer.conversions import point
+from isac_beamformer.conversions import point, sensing_tasks_from_msg
 from isac_common import topics, validation
 from isac_common.errors import InputError
 from isac_common.limits import declare_limits
@@ -33,7 +40,7 @@ from isac_common.qos import qos_for
 from isac_common.units import ratio_db
 from isac_common.scenario import load_scenario
 from isac_common.slot_world import truth_at
-from isac_msgs.msg import BeamPatternGain, CommRates, SlotBeamforming, UserPositions
+from isac_msgs.msg import BeamPatternGain, CommRates, SensingTasks, SlotBeamforming, UserPositions
 from isac_common.node_runtime import run_node
 from isac_common.simtime import plan_time, slot_of
 
@@ -66,6 +73,10 @@ class SensingMonitor(Node):
         # sample's sim time, presence, position and velocity
         self.truth: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self.create_subscription(UserPositions, topics.WORLD_USERS, self.on_world_users, qos_for(topics.WORLD_USERS))
+        # (plan time of the set's stamp, its added tasks): a sample is measured against the set in force at
+        # its own time, not the newest (samples wait for their beams; a change can overtake them)
+        self.task_sets: list[tuple[float, list]] = []
+        self.create_subscription(SensingTasks, topics.SENSING_TASKS, self.on_tasks, qos_for(topics.SENSING_TASKS))
         self.get_logger().info(f'sensing_monitor ready: J={self.scn.num_targets} targets, '
                                f'M={self.scn.num_users} users')
 
@@ -104,6 +115,27 @@ class SensingMonitor(Node):
         else:
             self.pending.append(msg)
 
+    def on_tasks(self, msg: SensingTasks) -> None:
+        tasks = self.drops.admit(topics.SENSING_TASKS, sensing_tasks_from_msg, msg, self.scn,
+                                 self.limits.max_targets * self.scn.num_slots)
+        if tasks is not validation.DROPPED:
+            self.task_sets.append((plan_time(msg.header.stamp), [t for t in tasks if t.task_id != 0]))
+            self.task_sets.sort(key=lambda r: r[0])
+            del self.task_sets[:-64]            # bounded: the sets a pending sample can still need
+
+    def task_points(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(points (K, 2), thresholds (K,), task ids (K,)) of the added tasks required at plan time ``t``:
+        those of the task set in force at ``t`` (the newest stamped at or before it) whose effective
+        window contains ``t``."""
+        dur = self.scn.slot_duration_s
+        sets = [ks for stamp, ks in self.task_sets if stamp <= t + 1e-9]
+        act = [k for k in (sets[-1] if sets else [])
+               if k.effective_window(dur)[0] - 1e-9 <= t <= k.effective_window(dur)[1] + 1e-9]
+        if not act:
+            return np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=int)
+        return (np.concatenate([k.points for k in act]), np.concatenate([k.thresholds_w for k in act]),
+                np.concatenate([np.full(k.num_points, k.task_id) for k in act]))
+
     def evaluate(self, msg: Odometry) -> None:
         slot = self.slot_of(msg)
         w, gd = self.beams[slot]
@@ -124,6 +156,11 @@ class SensingMonitor(Node):
                             thresholds_w=th.tolist(), min_margin_db=float(np.min(margins)),
                             violated=bool(np.any(gains < th)), slot=slot)
         g.header.frame_id = 'map'
+        pts, tth, ids = self.task_points(plan_time(msg.header.stamp))
+        if len(pts):
+            # (12) reads only the points from the scenario: an unvalidated copy (finite points: conversions)
+            tg = channel.beam_pattern_gains(pos, w[None], gd[None], dataclasses.replace(self.scn, targets=pts))[0]
+            g.task_ids, g.task_gains_w, g.task_thresholds_w = [int(i) for i in ids], tg.tolist(), tth.tolist()
         self.gain_pub.publish(g)
         r = CommRates(header=g.header, uav_position=where, user_rates=rates.tolist(),
                       weighted_sum_rate=float(np.dot(self.scn.user_weights, rates)), slot=slot)
