@@ -245,12 +245,10 @@ def analyze(bag: Path, out: Path, force: bool = False,
                          f'(repaired copy; original untouched)')
         namespace = namespace_of(source)
         data = load_mission(source, namespace)
-        from .beam_map import read_beams_in_force
-        in_force = read_beams_in_force(source, namespace)   # the beams flown, for the beam map and the animation
+        in_force = data.beams_in_force   # the beams flown (isac/beamforming), for the beam map, the animation
         from .provenance import RECORD
         flown = bag_metadata(source, RECORD)     # the provenance the bag carries (None: older bags)
     data.warnings[:0] = notes
-    data.beams_in_force = in_force   # the true rates are those of the beams flown
     metrics = compute(data)
     metrics['bag'] = str(bag.resolve())
     add_provenance(metrics, bag, flown)

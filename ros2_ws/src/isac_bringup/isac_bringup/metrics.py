@@ -251,7 +251,6 @@ class MissionData:
     # isac/world/users (issue 26), one row per message, users carried forward: stamp (L, M) sim
     # time of each user's sample, present (L, M), positions / velocities (L, M, 2); None if absent
     world_users: dict[str, np.ndarray] | None = None
-    beams_in_force: dict[int, tuple[np.ndarray, np.ndarray]] | None = None   # isac/beamforming per slot
 
 
 # --------------------------------------------------------------------------- time
