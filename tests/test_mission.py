@@ -29,10 +29,47 @@ def quick_mission(tmp_path_factory):
     out = tmp / 'run'
     t0 = time.monotonic()
     r = run_isac('mission', '--scenario', 'quick', '--scheme', 'P2', '--params', fast_params(tmp),
-                 '--out', str(out), '--domain', 'auto')
+                 '--out', str(out), '--domain', 'auto', '--plan-cache', str(tmp / 'plan-cache'))
     print(f'quick P2 mission wall time {time.monotonic() - t0:.1f} s, output {out}')
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     return out, r
+
+
+def _plan_messages(bag):
+    """(waypoint positions, per-slot beams w/G_d) of a bag's latched plan."""
+    from rosbags.highlevel import AnyReader
+    with AnyReader([bag]) as reader:
+        msgs = {c.topic: reader.deserialize(raw, c.msgtype) for c, _t, raw in reader.messages(
+            connections=[c for c in reader.connections if c.topic in ('/isac/plan/waypoints', '/isac/plan/beamforming')])}
+    wp = np.array([(p.x, p.y) for p in msgs['/isac/plan/waypoints'].position])
+    beams = [(np.asarray(s.w_real), np.asarray(s.w_imag), np.asarray(s.gd_real), np.asarray(s.gd_imag))
+             for s in msgs['/isac/plan/beamforming'].slots]
+    return wp, beams
+
+
+def test_a_second_mission_flies_the_cached_plan(quick_mission, tmp_path):
+    """`--plan-cache`: the first mission planned and stored its plan; the same mission again reads it
+    back (no Algorithm 1 run: its status says so) and publishes exactly the same plan."""
+    out, r = quick_mission
+    assert 'not cached: planning' in r.stdout
+    cache = out.parent / 'plan-cache'
+    assert len(list(cache.glob('*.plan.pickle'))) == 1
+    again = tmp_path / 'again'
+    r2 = run_isac('mission', '--scenario', 'quick', '--scheme', 'P2', '--params', str(out.parent / 'fast.yaml'),
+                  '--out', str(again), '--domain', 'auto', '--plan-cache', str(cache), '--no-analysis')
+    assert r2.returncode == 0, r2.stdout[-3000:] + r2.stderr[-3000:]
+    assert 'cached plan' in r2.stdout and 'from the plan cache' in r2.stdout
+    wp1, b1 = _plan_messages(out / 'bag')
+    wp2, b2 = _plan_messages(again / 'bag')
+    np.testing.assert_array_equal(wp1, wp2)
+    assert len(b1) == len(b2) == 10
+    for x, y in zip(b1, b2):
+        for u, v in zip(x, y):
+            np.testing.assert_array_equal(u, v)
+    # another input, another key: a different scheme is planned, not read
+    bad = run_isac('mission', '--scenario', 'quick', '--plan-cache', str(out / 'metrics.json'), '--out',
+                   str(tmp_path / 'never'))
+    assert bad.returncode == 2 and 'not a directory' in bad.stderr and not (tmp_path / 'never').exists()
 
 
 def test_quick_mission_end_to_end(quick_mission):

@@ -37,6 +37,8 @@ planner:
     observer_force_rate_std_n: 6.0  # disturbance observer: random-walk intensity of the force [N/sqrt(s)]
     observer_velocity_std_mps: 0.25  # ... odometry velocity noise std [m/s] (the gale's)
     observer_accel_std_mps2: 0.05   # ... white model error of the vehicle's own acceleration [m/s^2]
+    plan_cache_dir: ''            # `isac mission --plan-cache DIR` (isac_planner.plan_cache); '' off
+    plan_cache_key: ''            # set by the mission with the cache: scenario, planner/beamformer params, code
     task_check_budget_s: 1.0      # sensing-task requests: solver seconds of the plan check (answer due in 2 s)
 isac_beamformer:
   ros__parameters:

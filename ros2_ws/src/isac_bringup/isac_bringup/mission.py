@@ -355,12 +355,29 @@ class Mission:
     def say(self, text: str) -> None:
         print(f'[mission] {text}', flush=True)
 
+    def use_plan_cache(self, cache_dir: Path, scenario_file: Path, params: dict) -> None:
+        """Point the planner at the plan cache under this plan's key (isac_planner.plan_cache)."""
+        from isac_planner import plan_cache
+        if cache_dir.exists() and not cache_dir.is_dir():
+            raise MissionError(f'--plan-cache {cache_dir}: not a directory')
+        try:
+            cache_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise MissionError(f'--plan-cache {cache_dir}: {exc.strerror or exc}')
+        planner, beamformer = params['planner']['ros__parameters'], params['isac_beamformer']['ros__parameters']
+        key = plan_cache.cache_key(scenario_file.read_text(), planner, beamformer, plan_cache.planning_code_digest())
+        planner['plan_cache_dir'], planner['plan_cache_key'] = str(cache_dir.resolve()), key
+        hit = plan_cache.entry_path(cache_dir, key).is_file()
+        self.say(f'plan cache {cache_dir}: key {key[:12]} ({"cached plan" if hit else "not cached: planning"})')
+
     # -- set-up --------------------------------------------------------------------------
     def prepare(self) -> None:
         from isac_common.scenario import ScenarioError, load_scenario
         a = self.args
         if not (math.isfinite(a.timeout) and a.timeout > 0):
             raise MissionError(f'--timeout must be a finite number of seconds > 0, not {a.timeout:g}')
+        if getattr(a, 'plan_cache', None) and Path(a.plan_cache).exists() and not Path(a.plan_cache).is_dir():
+            raise MissionError(f'--plan-cache {a.plan_cache}: not a directory')
         try:
             scn = load_scenario(a.scenario)
             if a.theta_th_dbm is not None:
@@ -445,6 +462,8 @@ class Mission:
         for node in NODES:   # not the mission's own section (isac_mission)
             params[node]['ros__parameters']['scenario'] = str(scenario_file.resolve())
         params['recorder']['ros__parameters']['output'] = str((self.out / 'bag').resolve())
+        if getattr(a, 'plan_cache', None):
+            self.use_plan_cache(Path(a.plan_cache), scenario_file, params)
         provenance_file = self.out / 'provenance.yaml'   # the recorder stores it in the bag
         params['recorder']['ros__parameters']['provenance'] = str(provenance_file.resolve())
         self.params_file = self.out / 'params.yaml'
@@ -641,6 +660,7 @@ class Mission:
                                      f'mu {m.penalty:8.3g}  violation {m.max_constraint_violation:8.3g}  '
                                      f'({m.elapsed_s:6.1f} s)')
                         if m.phase == 'done':
+                            self.say(f'plan {m.scheme}: {m.message}')
                             planned = True
                             timings['planning_wall_s'] = time.monotonic() - t_plan
                             t_fly = time.monotonic()
@@ -790,6 +810,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument('--storage', choices=('mcap', 'sqlite3'), default=None, help='bag storage (default mcap)')
     ap.add_argument('--timeout', type=float, default=3600.0, help='wall-time limit of the mission [s]')
     ap.add_argument('--no-analysis', action='store_true', help='record only; skip metrics and figures')
+    ap.add_argument('--plan-cache', default=None, metavar='DIR',
+                    help='a plan cache: an accepted plan of exactly these inputs (scenario, planner and beamformer '
+                         'parameters, planning code) is read from DIR instead of planned again, and a new one '
+                         'stored there (isac_planner.plan_cache; default: none, always plan)')
     from isac_bringup.figstyle import add_formats_argument
     add_formats_argument(ap, "the analysis's figure formats")
     ap.add_argument('--fly-infeasible', action='store_true',

@@ -38,9 +38,11 @@ change republishes the latched ``isac/sensing/tasks``.
 """
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 import traceback
+import pathlib
 from typing import Any, Optional
 
 import numpy as np
@@ -62,6 +64,7 @@ from isac_msgs.msg import (BeamformingSchedule, ControlInput, ControlProfile, Di
 from isac_msgs.msg import SensingTasks
 from isac_msgs.srv import AddSensingTask, RemoveSensingTask, SolveBeamforming
 from isac_common.node_runtime import run_node
+from isac_planner import plan_cache
 from isac_planner.moving_users import planning_users
 from isac_planner.conversions import (as_published, control_profile_msg, disturbance_estimate_msg, path_msg,
                                       progress_line, replan_status_msg, schedule_msg, slots_from_response, solve_request,
@@ -132,6 +135,12 @@ class PlannerNode(Node):
         d('observer_accel_std_mps2', ob.accel_std_mps2, ParameterDescriptor(
             description="disturbance observer: white model error of the vehicle's own acceleration [m/s^2]",
             read_only=True))
+        d('plan_cache_dir', '', ParameterDescriptor(
+            description="a plan cache (isac_planner.plan_cache): an accepted plan for the same key is read "
+                        "back instead of planned; '' off", read_only=True))
+        d('plan_cache_key', '', ParameterDescriptor(
+            description='the key of this plan (the mission computes it from the scenario, the planner and '
+                        "beamformer parameters and the planning code); '' off", read_only=True))
         d('task_check_budget_s', 1.0, ParameterDescriptor(
             description='sensing-task requests: wall seconds of solver time the plan check may spend (the '
                         'answer is due within 2 s; slots left unverified are named in the answer)', read_only=True))
@@ -427,9 +436,17 @@ class PlannerNode(Node):
         scheme = self.get_parameter('scheme').value
         t0 = self.run_started = time.monotonic()
         beamform = self.beamform_via_service if self.get_parameter('use_beamformer_service').value else None
+        cache_dir, key = self.get_parameter('plan_cache_dir').value, self.get_parameter('plan_cache_key').value
+        cached = plan_cache.load(pathlib.Path(cache_dir), key) if cache_dir and key else None
         try:
-            res = plan(self.scenario, scheme, self.options(), beamform=beamform,
-                       on_progress=self.publish_progress)
+            if cached is not None:
+                self.get_logger().info(f'plan {scheme} read from the plan cache ({key[:12]} in {cache_dir})')
+                res = cached
+            else:
+                res = plan(self.scenario, scheme, self.options(), beamform=beamform,
+                           on_progress=self.publish_progress)
+                if cache_dir and key and plan_cache.store(pathlib.Path(cache_dir), key, res) is not None:
+                    self.get_logger().info(f'plan {scheme} stored in the plan cache ({key[:12]})')
         except BeamformerUnavailable as exc:
             self.fail(scheme, str(exc), t0)
             return
@@ -447,7 +464,10 @@ class PlannerNode(Node):
             self.get_logger().error(f'plan {scheme} fails its acceptance test: {res.message}')
             self.end_planning(final_progress(res, scheme, time.monotonic() - t0))
             return
-        self.end_planning(final_progress(res, scheme, time.monotonic() - t0))
+        done = final_progress(res, scheme, time.monotonic() - t0)
+        if cached is not None:
+            done = dataclasses.replace(done, message=done.message + f' (from the plan cache, key {key[:12]})')
+        self.end_planning(done)
         self.get_logger().info(f'plan {scheme} published: R_ave {res.avg_rate:.4f} bits/s/Hz after '
                                f'{res.nit} outer iterations in {time.monotonic() - t0:.1f} s '
                                f'(status {res.status}: {res.message})')
