@@ -23,7 +23,6 @@ a bad one is logged once per topic and dropped.
 """
 from __future__ import annotations
 
-import collections
 import copy
 import threading
 import time
@@ -46,11 +45,11 @@ from isac_common.limits import DEFAULT_LIMITS, Limits, declare_limits
 from isac_common.qos import qos_for
 from isac_common.scenario import load_scenario
 from isac_common.slot_world import SlotWorld
-from isac_common.user_prediction import DEFAULT_ACCEL_PSD, DEFAULT_INITIAL_SPEED_STD, UserPredictor
+from isac_common.user_prediction import DEFAULT_ACCEL_PSD, DEFAULT_INITIAL_SPEED_STD, HeldReports, UserPredictor
 from isac_msgs.msg import BeamformingSchedule, ControlProfile, SlotBeamforming, UserReports
 from isac_msgs.srv import SolveBeamforming
 from isac_common.node_runtime import run_node
-from isac_common.simtime import SIM_TIME_OFFSET_S, plan_time, slot_of
+from isac_common.simtime import plan_time, slot_of
 
 
 
@@ -61,9 +60,6 @@ def validate_request(req: Any, num_antennas: int, num_users: int, limits: Limits
     except InputError as exc:
         return str(exc)
     return ''
-
-
-MAX_PENDING_REPORTS = 10_000   # user-report messages held for their receipt time (2 Hz: 80 min)
 
 
 class BeamformerNode(Node):
@@ -133,7 +129,7 @@ class BeamformerNode(Node):
         self.profile: ControlProfile | None = None
         self.last_slot_published = -1
         self.last_odometry: Odometry | None = None
-        self.pending_reports: collections.deque = collections.deque(maxlen=MAX_PENDING_REPORTS)
+        self.reports = HeldReports(self.users)   # held for their receipt stamp (sim time)
         # reentrant: a request waiting for its solver (a suspended coroutine) holds no thread
         self.service_group = ReentrantCallbackGroup()
         self.flight_group = MutuallyExclusiveCallbackGroup()
@@ -349,21 +345,14 @@ class BeamformerNode(Node):
                                    self.limits)
         if reports is validation.DROPPED or not reports:
             return
-        if not self.pending_reports and not self.users.has_reports:
+        if not self.reports.pending and not self.users.has_reports:
             self.get_logger().info('user reports received: online beams for the users\' predicted positions')
-        self.pending_reports.append((msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec, reports))
+        self.reports.hold(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec, reports)
 
     def apply_reports(self, until_sim_s: float) -> None:
         """Feed the user filters the held reports received at or before sim time ``until_sim_s``
         (in order of receipt; each measured at its report stamp, plan time)."""
-        due = sorted((r for r in self.pending_reports if r[0] <= until_sim_s + 1e-9), key=lambda r: r[0])
-        if not due:
-            return
-        self.pending_reports = collections.deque((r for r in self.pending_reports if r[0] > until_sim_s + 1e-9),
-                                                 maxlen=self.pending_reports.maxlen)
-        for _t, reports in due:
-            for uid, present, t_sim, xy, cov in reports:
-                self.users.update(uid, present, t_sim - SIM_TIME_OFFSET_S, xy, cov)
+        self.reports.apply(until_sim_s)
 
     def slot_users(self, t_plan: float) -> tuple[np.ndarray, np.ndarray]:
         """(positions (M, 2), weights (M,), 0 = absent) of the users at plan time ``t_plan``: their
@@ -371,8 +360,7 @@ class BeamformerNode(Node):
         scn = self.scenario
         if not self.users.has_reports:
             return scn.users, scn.user_weights
-        pos, present = self.users.positions_at(t_plan, scn.users)
-        return pos, np.where(present, scn.user_weights, 0.0)
+        return self.users.world_at(t_plan, scn.users, scn.user_weights)
 
     def slot_targets(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
         """(points (J, 2), thresholds (J,) [W]) to sense in ``slot``: the scenario's targets."""

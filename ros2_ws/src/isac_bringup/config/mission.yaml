@@ -33,6 +33,9 @@ planner:
     rescue_saturation_s: 0.25     # trigger: a rotor clamped this long within the last rescue_window_s [s]
     rescue_window_s: 0.5          # sliding window of the saturation trigger [s]
     rescue_holdoff_slots: 1       # no new trigger until this many slots after a rescue's boundary
+    plan_with_reports: true       # replan receding: plan for the users predicted from isac/users (false: the scenario's)
+    user_accel_psd: 0.3           # the users' Kalman filters, as isac_beamformer's (isac_common.user_prediction)
+    user_initial_speed_std: 10.0  # ... prior std [m/s] of a new user track's velocity components
     observer_publish_every: 10    # /uav/disturbance_estimate every n-th odometry sample (10 Hz; 0: never)
     observer_force_rate_std_n: 6.0  # disturbance observer: random-walk intensity of the force [N/sqrt(s)]
     observer_velocity_std_mps: 0.25  # ... odometry velocity noise std [m/s] (the gale's)

@@ -147,6 +147,15 @@ FIELDS: dict[str, tuple[str, str]] = {
     'rescue.adoption_slots': ('count', 'per adopted rescue: its first slot minus the trigger\'s slot (1: the next '
                               'boundary; at most 2)'),
     'rescue.latency_max_s': ('s', 'largest wall time of a rescue, trigger to outcome'),
+    'remainder.requested': ('count', 'remainder re-plans requested: the user set changed (a user left or rejoined '
+                                     'in the reports; PlannerStatus phase remainder)'),
+    'remainder.adopted': ('count', 'requested remainder re-plans published for their boundary'),
+    'remainder.late': ('count', 'requested remainder re-plans that missed every boundary within two slots of the '
+                                'request'),
+    'remainder.failed': ('count', 'requested remainder re-plans without an acceptable plan or with an error'),
+    'remainder.infeasible': ('count', 'requested remainder re-plans whose goal p_F was unreachable in the time left'),
+    'remainder.reasons': ('text', 'the reason of each request (who left, who rejoined)'),
+    'remainder.latency_max_s': ('s', 'largest wall time of a requested remainder re-plan, request to outcome'),
     'planning_wall_time_s': ('s', 'planner wall time until the plan was published (PlannerStatus.elapsed_s)'),
     'flight_wall_time_s': ('s', 'wall time from first to last odometry sample (bag receive times)'),
     'wall_time_sources.*': ('text', 'where each wall time comes from'),
@@ -676,7 +685,7 @@ def _sensing(data: MissionData, m: dict[str, Any], t0: float, warn: list[str]) -
 def _replan(data: MissionData, m: dict[str, Any]) -> None:
     """Receding-horizon replanning: outcomes and latencies from the planner's replan statuses,
     adoptions from the plant's last FlightStatus."""
-    rep = [s for s in data.planner_status if s.get('replan_outcome') and s.get('phase') != 'rescue']
+    rep = [s for s in data.planner_status if s.get('replan_outcome') and s.get('phase') not in ('rescue', 'remainder')]
     lat = np.array([s['replan_latency_s'] for s in rep], float)
     last = data.flight_status[-1] if data.flight_status else {}
     adopted = last.get('adopted_revisions') or []
@@ -700,6 +709,13 @@ def _replan(data: MissionData, m: dict[str, Any]) -> None:
         # the trigger's slot: PlannerStatus.outer_iteration of a rescue status
         'adoption_slots': [int(s.get('replan_first_slot', 0)) - int(s.get('outer_iteration', 0))
                            for s in out if s['replan_outcome'] == 'adopted'],
+        'latency_max_s': _f(max(s['replan_latency_s'] for s in out)) if out else None,
+    }
+    req = [s for s in data.planner_status if s.get('phase') == 'remainder']
+    out = [s for s in req if s['replan_outcome'] != 'requested']
+    m['remainder'] = {
+        **{k: sum(s['replan_outcome'] == k for s in req) for k in ('requested', 'adopted', 'late', 'failed', 'infeasible')},
+        'reasons': [s['message'] for s in req if s['replan_outcome'] == 'requested'],
         'latency_max_s': _f(max(s['replan_latency_s'] for s in out)) if out else None,
     }
 

@@ -19,18 +19,31 @@ track; its next present report starts a new one.  A user never reported is unkno
 uses the scenario's position).  A report older than the track's last update (out of order) is
 ignored and counted.
 
-No rclpy import: the beamformer node feeds it from isac/users.
+Reports are applied by sim time (:class:`HeldReports`): a report is held until the flight's sim
+time reaches its receipt stamp, so what a consumer knows at a given sim time does not depend on
+when the message reached the process (runs stay reproducible).
+
+No rclpy import: the beamformer node (online beams) and the planner node (receding windows) feed
+it from isac/users, with the same parameters (``user_accel_psd``, ``user_initial_speed_std``; the
+defaults below).
 """
 from __future__ import annotations
 
+import collections
+import threading
 from dataclasses import dataclass
+from typing import Iterable
 
 import numpy as np
 
-__all__ = ['DEFAULT_ACCEL_PSD', 'DEFAULT_INITIAL_SPEED_STD', 'UserTrack', 'UserPredictor']
+from .simtime import SIM_TIME_OFFSET_S
+
+__all__ = ['DEFAULT_ACCEL_PSD', 'DEFAULT_INITIAL_SPEED_STD', 'MAX_PENDING_REPORTS', 'UserTrack', 'UserPredictor',
+           'HeldReports']
 
 DEFAULT_ACCEL_PSD = 0.3          # q [m^2/s^3] per axis: a 1.5 m/s walker turning 90 deg (2.1 m/s) every ~10 s is q ~ 0.45
 DEFAULT_INITIAL_SPEED_STD = 10.0  # [m/s]: prior std of each velocity component of a new track
+MAX_PENDING_REPORTS = 10_000   # user-report messages held for their receipt time (2 Hz: 80 min)
 
 
 def transition(dt: float) -> np.ndarray:
@@ -135,3 +148,47 @@ class UserPredictor:
         out = np.array(fallback, float, copy=True)
         out[tracked] = pos[tracked]
         return out, present
+
+    def world_at(self, t: float, fallback: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(positions (M, 2), weights (M,), 0 = absent) at plan time ``t``: :meth:`positions_at`
+        with ``weights`` (the scenario's rho_m) zeroed for the users reported absent."""
+        pos, present = self.positions_at(t, fallback)
+        return pos, np.where(present, np.asarray(weights, float), 0.0)
+
+
+class HeldReports:
+    """Report messages held until the flight reaches their receipt stamp, then fed (in order of
+    receipt, each at its own report stamp) to ``predictor``.  ``hold`` may be called from another
+    thread than ``apply``; the lock also covers the predictor while ``apply`` feeds it (read it
+    under :attr:`lock` from a third thread)."""
+
+    def __init__(self, predictor: UserPredictor, maxlen: int = MAX_PENDING_REPORTS) -> None:
+        self.predictor = predictor
+        self.lock = threading.Lock()
+        self._pending: collections.deque = collections.deque(maxlen=int(maxlen))
+
+    @property
+    def pending(self) -> int:
+        with self.lock:
+            return len(self._pending)
+
+    def hold(self, receipt_sim_s: float, reports: Iterable[tuple]) -> None:
+        """One message's reports (isac_common.validation.user_reports tuples: user id, present,
+        report stamp [s of sim time], position, covariance) received at sim time ``receipt_sim_s``."""
+        with self.lock:
+            self._pending.append((float(receipt_sim_s), list(reports)))
+
+    def apply(self, until_sim_s: float) -> np.ndarray:
+        """Feed the predictor the held reports received at or before sim time ``until_sim_s``;
+        returns the ids of the users whose presence changed (left or rejoined) by them."""
+        with self.lock:
+            due = sorted((r for r in self._pending if r[0] <= until_sim_s + 1e-9), key=lambda r: r[0])
+            if not due:
+                return np.zeros(0, int)
+            self._pending = collections.deque((r for r in self._pending if r[0] > until_sim_s + 1e-9),
+                                              maxlen=self._pending.maxlen)
+            before = self.predictor.present.copy()
+            for _t, reports in due:
+                for uid, present, t_sim, xy, cov in reports:
+                    self.predictor.update(uid, present, t_sim - SIM_TIME_OFFSET_S, xy, cov)
+            return np.flatnonzero(before != self.predictor.present)

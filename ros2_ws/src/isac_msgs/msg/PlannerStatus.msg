@@ -7,6 +7,9 @@ string phase                      # "init" / "beamforming" / "trajectory" / "pol
                                   # outer_iteration = the trigger's slot, replan_outcome 'triggered' /
                                   # 'adopted' / 'late' / 'failed' / 'infeasible' (message: the reason), the
                                   # counters below those of the rescues (failed includes infeasible)
+                                  # "remainder" for a requested remainder re-plan (a user left or rejoined:
+                                  # isac_planner.replan_session), laid out as "rescue" with replan_outcome
+                                  # 'requested' for the request and the counters those of these re-plans
 uint32 outer_iteration            # v in Algorithm 1
 uint32 inner_iteration            # o in Algorithm 2 (penalty round) or SQP iteration
 float64 avg_rate                  # R_ave [bits/s/Hz] of the current iterate

@@ -103,12 +103,14 @@ def replan_status_msg(scheme: str, revision: int, first_slot: int, latency_s: fl
                       counts: dict, message: str, stamp: Any, kind: str = 'window', trigger_slot: int = -1) -> Any:
     """PlannerStatus of one receding-horizon replan (phase 'replanning') or of a rescue's trigger
     or outcome (``kind`` 'rescue': phase 'rescue', ``outer_iteration`` the trigger's slot, the
-    counters the rescue's: adopted, late, failed + infeasible)."""
+    counters the rescue's: adopted, late, failed + infeasible), or of a requested remainder
+    re-plan's request or outcome (``kind`` 'remainder': phase 'remainder', the same layout with
+    the remainder re-plans' counters; replan_outcome 'requested' for the request)."""
     from isac_msgs.msg import PlannerStatus
-    rescue = kind == 'rescue'
+    rescue = kind in ('rescue', 'remainder')
     if rescue:
         counts = dict(counts, failed=int(counts.get('failed', 0)) + int(counts.get('infeasible', 0)))
-    m = PlannerStatus(scheme=scheme, phase='rescue' if rescue else 'replanning', revision=int(revision),
+    m = PlannerStatus(scheme=scheme, phase=kind if rescue else 'replanning', revision=int(revision),
                       outer_iteration=max(int(trigger_slot), 0) if rescue else 0, replan_first_slot=int(first_slot),
                       replan_latency_s=float(latency_s), replan_outcome=outcome,
                       replans_adopted=int(counts.get('adopted', 0)), replans_late=int(counts.get('late', 0)),

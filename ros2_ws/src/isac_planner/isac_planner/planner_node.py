@@ -20,6 +20,12 @@ re-plan of the remainder (:mod:`isac_planner.rescue`: a saturating or diverging 
 the odometry and the rotors' speeds of ``/uav/control``) reports its trigger and outcome as a
 PlannerStatus of phase ``rescue`` (an unreachable goal: outcome ``infeasible`` with the reason).
 
+Users (beyond the paper, issue 26): the node listens to ``isac/users`` (the users' reports, never
+the ground truth ``isac/world/users``) and, with ``plan_with_reports``, the replan session keeps the
+same constant-velocity filters as the beamformer (``user_accel_psd``, ``user_initial_speed_std``:
+isac_common.user_prediction): windows and remainders plan for the users predicted at their slots,
+and a user leaving or rejoining requests a remainder re-plan (PlannerStatus phase ``remainder``).
+
 Disturbance estimate (every mission, replanning or not): the odometry and the applied control
 (``/uav/control``) feed the disturbance observer of the replan session
 (:mod:`uav_dynamics_sim.disturbance_observer`); every ``observer_publish_every``-th odometry sample
@@ -50,8 +56,9 @@ from isac_common.qos import LATEST_QOS, qos_for
 from isac_common.errors import InputError
 from isac_common.limits import declare_limits
 from isac_common.scenario import load_scenario
+from isac_common.user_prediction import DEFAULT_ACCEL_PSD, DEFAULT_INITIAL_SPEED_STD, UserPredictor
 from isac_msgs.msg import (BeamformingSchedule, ControlInput, ControlProfile, DisturbanceEstimate, PlannerStatus,
-                           Scenario as ScenarioMsg, Waypoints)
+                           Scenario as ScenarioMsg, UserReports, Waypoints)
 from isac_msgs.srv import SolveBeamforming
 from isac_common.node_runtime import run_node
 from isac_planner.moving_users import planning_users
@@ -112,6 +119,18 @@ class PlannerNode(Node):
             d(name, default, ParameterDescriptor(description=text, read_only=True))
         for name, default, text in RescueSettings.parameters():     # rescue_*: one home, rescue
             d(name, default, ParameterDescriptor(description=text, read_only=True))
+        d('plan_with_reports', True, ParameterDescriptor(
+            description='replan receding: windows and remainders for the users predicted from their reports on '
+                        'isac/users, a remainder re-plan when one leaves or rejoins; false: the scenario\'s users',
+            read_only=True))
+        # the beamformer's names and defaults (one home: isac_common.user_prediction)
+        d('user_accel_psd', DEFAULT_ACCEL_PSD, ParameterDescriptor(
+            description='planned users: white-acceleration spectral density q [m^2/s^3] per axis of the users\' '
+                        'constant-velocity Kalman filters (isac_common.user_prediction), as the beamformer\'s',
+            read_only=True))
+        d('user_initial_speed_std', DEFAULT_INITIAL_SPEED_STD, ParameterDescriptor(
+            description='planned users: prior std [m/s] of each velocity component of a new user track',
+            read_only=True))
         ob = OBSERVER_DEFAULTS
         d('observer_publish_every', 10, ParameterDescriptor(
             description='publish the disturbance estimate every n-th odometry sample (0: never)', read_only=True))
@@ -137,6 +156,9 @@ class PlannerNode(Node):
             self.observer_every = int(pv('observer_publish_every'))
             if self.observer_every < 0:
                 raise ValueError('observer_publish_every must be >= 0')
+            users = (UserPredictor(self.scenario.num_users, accel_psd=float(pv('user_accel_psd')),
+                                   initial_speed_std=float(pv('user_initial_speed_std')))
+                     if bool(pv('plan_with_reports')) else None)
         except (InputError, ValueError) as exc:
             raise SystemExit(f'planner: {exc}')
         self.group = ReentrantCallbackGroup()
@@ -147,7 +169,7 @@ class PlannerNode(Node):
         self.schedule_pub = pub(BeamformingSchedule, topics.PLAN_BEAMFORMING)
         self.client = self.create_client(SolveBeamforming, topics.SOLVE_BEAMFORMING, callback_group=self.group)
         self.create_service(Trigger, '~/plan', self.on_plan_request, callback_group=self.group)
-        self.replan = ReplanSession(self.scenario, settings, self.options, observer, rescue)
+        self.replan = ReplanSession(self.scenario, settings, self.options, observer, rescue, users)
         self.estimate_pub = pub(DisturbanceEstimate, topics.DISTURBANCE_ESTIMATE)
         self.drops = validation.DropLog(self.get_logger(), self.get_namespace())  # bad: logged once a topic
         # PlannerStatus headers on sim time (docs/CONTRACTS.md): the latest /clock; before the plant's
@@ -166,6 +188,9 @@ class PlannerNode(Node):
         flight = MutuallyExclusiveCallbackGroup()
         self.create_subscription(Odometry, topics.ODOMETRY, self.on_odometry, LATEST_QOS, callback_group=flight)
         self.create_subscription(ControlInput, topics.CONTROL, self.on_control, LATEST_QOS, callback_group=flight)
+        if users is not None:   # the users as the UAV hears them (never the ground truth isac/world/users)
+            self.create_subscription(UserReports, topics.USER_REPORTS, self.on_user_reports,
+                                     qos_for(topics.USER_REPORTS), callback_group=flight)
         # The planning run in progress (None: idle).  It ends when the run publishes its last
         # status, not when its thread ends: a client that sees 'failed' or 'done' and asks again at
         # once is not told 'already planning'.  Only the run itself clears it (end_planning).
@@ -207,6 +232,14 @@ class PlannerNode(Node):
             # the rotors' xi_i^2 tell the rescue trigger a clamped rotor (rescue.control_saturated)
             self.replan.observe_control(u, list(getattr(msg, 'rotor_speeds_squared', ())))
 
+    def on_user_reports(self, msg: Any) -> None:
+        """Held by the session until a replan's measurement reaches their receipt stamp (sim time)."""
+        reports = self.drops.admit(topics.USER_REPORTS, validation.user_reports, msg, self.scenario.num_users,
+                                   self.limits)
+        if reports is validation.DROPPED or not reports:
+            return
+        self.replan.hold_reports(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec, reports)
+
     def start_replanning(self, res: Any) -> None:
         self.replan.begin(res)
         self.replan_thread = threading.Thread(target=self.replan.loop, daemon=True, args=(
@@ -223,7 +256,7 @@ class PlannerNode(Node):
         # two call sites: rclpy fixes a call site's severity on its first call (a second severity from
         # the same line raises "Logger severity cannot be changed between calls", which killed the
         # replan thread at its first non-adopted replan)
-        if r.outcome in ('adopted', 'triggered'):
+        if r.outcome in ('adopted', 'triggered', 'requested'):
             self.get_logger().info(r.text)
         else:
             self.get_logger().warning(r.text)

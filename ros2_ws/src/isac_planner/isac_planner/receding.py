@@ -379,11 +379,16 @@ def window_problem(scn: Scenario, model: Any, nominal_states: np.ndarray, x_pred
                    horizon_slots: int, beams: Sequence[Any], opts: PlannerOptions,
                    rejoin_velocity: bool = True, velocity_scale_mps: float = 1.0,
                    attitude_path: Optional[np.ndarray] = None,
-                   attitude_weight: float = 0.0) -> tuple[WindowProblem, str]:
+                   attitude_weight: float = 0.0, slot_users: Optional[np.ndarray] = None,
+                   slot_user_weights: Optional[np.ndarray] = None) -> tuple[WindowProblem, str]:
     """The window problem of slots first_slot .. first_slot + H_w - 1 (module docstring).
 
     ``nominal_states`` (P + 1, nx): revision 0's states at the slot boundaries; ``beams``: the
-    H_w per-slot beams of the window.  Returns (problem, terminal kind)."""
+    H_w per-slot beams of the window.  ``slot_users`` (>= H_w, M, 2) / ``slot_user_weights``
+    (>= H_w, M): the users of the window's slots (the planner's prediction from their reports,
+    :meth:`isac_planner.replan_session.ReplanSession.window_users`; first H_w rows used); None: the
+    scenario's (its tracks on the window's clock, or its fixed users and weights).  Returns
+    (problem, terminal kind)."""
     P, K = scn.num_slots, steps_per_slot(scn)
     if not 0 < first_slot < P:
         raise ValueError(f'replan: first_slot must be in 1 .. {P - 1}, got {first_slot}')
@@ -410,7 +415,9 @@ def window_problem(scn: Scenario, model: Any, nominal_states: np.ndarray, x_pred
     prob = WindowProblem(wscn, model, x_pred, list(beams)[:hw], K, opts.penalty, rotor_margin=opts.rotor_margin,
                          gain_margin=opts.gain_margin, envelope=opts.envelope(model.params), v_target=v_target, velocity_scale_mps=velocity_scale_mps,
                          attitude_target=att_target, attitude_path=attitude_path, attitude_weight=attitude_weight,
-                         slot_users=planning_users(scn, first_slot, hw))   # the window's slots on the tracks' clock
+                         slot_users=(planning_users(scn, first_slot, hw) if slot_users is None   # the tracks' clock
+                                     else np.asarray(slot_users, float)[:hw]),
+                         slot_user_weights=None if slot_user_weights is None else np.asarray(slot_user_weights, float)[:hw])
     return prob, kind
 
 
@@ -418,7 +425,8 @@ def replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states: 
                   first_slot: int, horizon_slots: int = 10, opts: Optional[PlannerOptions] = None,
                   warm: bool = True, rejoin_velocity: bool = True, velocity_scale_mps: float = 1.0,
                   external_accel: Optional[np.ndarray] = None, tail: Optional[TailTracker] = None,
-                  attitude_weight: float = ATTITUDE_WEIGHT) -> WindowResult:
+                  attitude_weight: float = ATTITUDE_WEIGHT, slot_users: Optional[np.ndarray] = None,
+                  slot_user_weights: Optional[np.ndarray] = None) -> WindowResult:
     """One receding-horizon replan for the slot boundary ``first_slot`` from the predicted state
     ``x_pred`` (module docstring): warm-started from ``plan`` shifted (``warm``) or cold from the
     initial trajectory; the new plan in force is the window's controls plus ``plan``'s tail.
@@ -426,7 +434,9 @@ def replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states: 
     ``plan``'s controls are carried over to it first (:func:`compensate_controls`).  ``tail``: the
     revision's tail after the window is ``tail``'s controls from the window's end state (module
     docstring) instead of ``plan``'s, and the window's objective carries ``attitude_weight`` times
-    the attitude deviation from the nominal path (:class:`WindowProblem`).
+    the attitude deviation from the nominal path (:class:`WindowProblem`).  ``slot_users`` /
+    ``slot_user_weights``: the users of the window's slots (:func:`window_problem`; None: the
+    scenario's, bit-identical to a replan without them).
 
     Runs with one OpenBLAS thread (:class:`isac_common.accel.blas_threads`), as a full plan does:
     SLSQP's dense QP on H nu + 1 variables is tiny, and OpenBLAS's busy-waiting worker threads made
@@ -434,14 +444,16 @@ def replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states: 
     0.44 -> 0.21 s per replan in one process)."""
     with blas_threads(1):
         return _replan_window(scn, model, plan, nominal_states, x_pred, first_slot, horizon_slots, opts, warm,
-                              rejoin_velocity, velocity_scale_mps, external_accel, tail, attitude_weight)
+                              rejoin_velocity, velocity_scale_mps, external_accel, tail, attitude_weight,
+                              slot_users, slot_user_weights)
 
 
 def _replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states: np.ndarray, x_pred: np.ndarray,
                    first_slot: int, horizon_slots: int, opts: Optional[PlannerOptions], warm: bool,
                    rejoin_velocity: bool, velocity_scale_mps: float,
                    external_accel: Optional[np.ndarray], tail_tracker: Optional[TailTracker],
-                   attitude_weight: float) -> WindowResult:
+                   attitude_weight: float, slot_users: Optional[np.ndarray] = None,
+                   slot_user_weights: Optional[np.ndarray] = None) -> WindowResult:
     t0 = time.perf_counter()
     opts = opts or PlannerOptions()
     if first_slot < plan.first_slot or first_slot >= plan.first_slot + len(plan.controls):
@@ -457,7 +469,8 @@ def _replan_window(scn: Scenario, model: Any, plan: PlanInForce, nominal_states:
         path = tail_tracker.path(model, first_slot, min(int(horizon_slots), scn.num_slots - first_slot),
                                  scn.slot_duration_s, steps_per_slot(scn))
     prob, kind = window_problem(scn, wmodel, nominal_states, x_pred, first_slot, horizon_slots,
-                                plan.beams[off:], opts, rejoin_velocity, velocity_scale_mps, path, attitude_weight)
+                                plan.beams[off:], opts, rejoin_velocity, velocity_scale_mps, path, attitude_weight,
+                                slot_users, slot_user_weights)
     hw, K = prob.P, prob.K
     if warm:
         u0 = carried[:hw].copy()

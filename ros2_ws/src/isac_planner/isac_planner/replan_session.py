@@ -33,6 +33,23 @@ boundary, as long as that is at most two slots after the trigger's slot.  When p
 than V_max times the time left (:func:`.rescue.unreachable_reason`) the outcome is 'infeasible'
 with the reason; a remainder solve without an acceptable plan (its iterations are capped: no
 proof that none exists) is 'failed'; either way the plan in force stays.
+
+Users (beyond the paper, issue 26): with a :class:`isac_common.user_prediction.UserPredictor`
+(``users``) the session holds the reports of ``isac/users`` (:meth:`ReplanSession.hold_reports`,
+from the node's subscription) and applies them by sim time: those received by the odometry sample a
+replan is measured at, never later ones (:class:`isac_common.user_prediction.HeldReports`), so a
+replan's users do not depend on when the messages reached the node.  Windows and remainders then
+plan for the users predicted at each of their slots' midpoints (:meth:`ReplanSession.window_users`:
+rates (11) at the predicted positions, an absent user weighted 0); without reports, or with reports
+that put every user where the scenario has it, present, the window problem is the scenario's (bit-
+identical).  A change of the user set (a user reported gone, or back) seen at a slot boundary
+entered requests a *remainder* re-plan (:meth:`ReplanSession.request_remainder_replan`, the hook for
+any other change of what the remainder serves, e.g. the task set): the remainder's trajectory (slots
+f .. P-1 to p_F, the rescue's problem) re-optimised for the new users with the plan in force's beams
+(the beams are not re-solved: online beams are, per slot, by the beamformer), for the next boundary
+not yet entered and adopted there only if in time, once more for the boundary after if late (within
+two slots of the request), as a rescue; it goes before routine windows, after a pending rescue.
+PlannerStatus phase 'remainder' reports its request and outcome (counters: :attr:`remainder_counts`).
 """
 from __future__ import annotations
 
@@ -46,14 +63,16 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 
 from isac_common.scenario import Scenario
-from isac_common.simtime import slot_of
+from isac_common.simtime import SIM_TIME_OFFSET_S, slot_of
+from isac_common.user_prediction import HeldReports, UserPredictor
 
 from . import schemes
+from .moving_users import planning_users, slot_mid_times
 from .options import PlannerOptions
 from .rescue import PlanPath, RescueSettings, RescueTrigger, control_saturated, unreachable_reason
 
-__all__ = ['ReplanSettings', 'check_planner_config', 'replan_action', 'late_reason', 'ReplanReport',
-           'ReplanSession', 'RescueSettings']
+__all__ = ['ReplanSettings', 'check_planner_config', 'replan_action', 'late_reason', 'users_changed_reason',
+           'ReplanReport', 'ReplanSession', 'RescueSettings']
 
 
 def _param(default: Any, text: str) -> Any:
@@ -137,6 +156,15 @@ def late_reason(now: float, margin_s: float, first: int, slot_dur: float) -> Opt
             f'margin {margin_s:.3f} s; the plan in force stays')
 
 
+def users_changed_reason(changed: Sequence[int], present: np.ndarray) -> str:
+    """The reason of a remainder re-plan for a changed user set: who left, who rejoined."""
+    left = [int(m) for m in changed if not present[m]]
+    back = [int(m) for m in changed if present[m]]
+    parts = ([f'user(s) {", ".join(map(str, left))} left'] if left else []) + \
+            ([f'user(s) {", ".join(map(str, back))} rejoined'] if back else [])
+    return 'user set changed: ' + ', '.join(parts)
+
+
 @dataclass
 class ReplanReport:
     """The outcome of one replan (a PlannerStatus of phase 'replanning')."""
@@ -147,14 +175,17 @@ class ReplanReport:
     message: str
     revision: int                      # the revision in force after it
     counts: dict
-    kind: str = 'window'               # 'window' (routine, phase 'replanning') or 'rescue' (phase 'rescue')
-    trigger_slot: int = -1             # rescue: the slot the vehicle was in when the trigger fired
+    kind: str = 'window'               # 'window' (routine, phase 'replanning'), 'rescue' (phase 'rescue') or
+                                       # 'remainder' (a requested remainder re-plan: users changed; phase 'remainder')
+    trigger_slot: int = -1             # rescue / remainder: the slot the vehicle was in at the trigger / request
 
     @property
     def text(self) -> str:
         if self.kind == 'rescue' and self.outcome == 'triggered':
             return f'rescue triggered in slot {self.trigger_slot}: {self.message}'
-        what = 'rescue re-plan' if self.kind == 'rescue' else 'replan'
+        if self.kind == 'remainder' and self.outcome == 'requested':
+            return f'remainder re-plan requested in slot {self.trigger_slot}: {self.message}'
+        what = {'rescue': 'rescue re-plan', 'remainder': 'remainder re-plan'}.get(self.kind, 'replan')
         return (f'{what} for slot {self.first_slot}: {self.outcome} after {self.latency_s:.3f} s '
                 f'({self.message})')
 
@@ -165,7 +196,8 @@ class ReplanSession:
     ``report(ReplanReport)`` tells the graph, ``debug(text)`` takes a failed replan's traceback."""
 
     def __init__(self, scn: Scenario, settings: ReplanSettings, options: Callable[[], PlannerOptions],
-                 observer_settings: Any = None, rescue: Optional[RescueSettings] = None) -> None:
+                 observer_settings: Any = None, rescue: Optional[RescueSettings] = None,
+                 users: Optional[UserPredictor] = None) -> None:
         from uav_dynamics_sim.disturbance_observer import DEFAULTS, DisturbanceObserver
         self.scn, self.settings, self.options = scn, settings, options
         self.observer = DisturbanceObserver(scn.vehicle_params(), observer_settings or DEFAULTS)
@@ -188,6 +220,12 @@ class ReplanSession:
         self.rescue_counts = dict(triggered=0, adopted=0, late=0, failed=0, infeasible=0)
         self.rescue_events: list[dict] = []   # every trigger and outcome (tests, bench)
         self._rearm_t = 0.0                   # plan time the trigger re-arms at after a rescue
+        # the users' reports (module docstring; None: plan for the scenario's users)
+        self.reports: Optional[HeldReports] = HeldReports(users) if users is not None else None
+        self.remainder_pending: Optional[tuple] = None   # (request slot, plan time, reason, monotonic time)
+        self.remainder_counts = dict(requested=0, adopted=0, late=0, failed=0, infeasible=0)
+        self.remainder_events: list[dict] = []   # every request and outcome (tests, bench)
+        self.handled_slot = -1                # the latest boundary the loop has dealt with (tests wait on it)
 
     # -- the executor's side --------------------------------------------------------------------
     def observe(self, msg: Any, t: float) -> None:
@@ -307,7 +345,8 @@ class ReplanSession:
         done = -1
         while not stop.is_set():
             with self._cv:
-                while not stop.is_set() and self.odom_slot <= done and self.rescue_pending is None:
+                while not stop.is_set() and (self.odom is None or (
+                        self.odom_slot <= done and self.rescue_pending is None and self.remainder_pending is None)):
                     self._cv.wait(0.5)
                 if stop.is_set():
                     return
@@ -332,13 +371,36 @@ class ReplanSession:
                 continue
             if s >= self.scn.num_slots:
                 return
+            if s > done:                 # a boundary entered: the reports received by then
+                changed = self.apply_reports(t_meas)
+                if changed.size:
+                    self.request_remainder_replan(users_changed_reason(changed, self.reports.predictor.present))
+            with self._cv:
+                remainder = self.remainder_pending
+            if remainder is not None:    # after a pending rescue, before routine windows
+                try:
+                    self.remainder(remainder, stop, publish, report)
+                except Exception as exc:  # as for a window: a failed re-plan, never a dead thread
+                    debug(traceback.format_exc())
+                    try:
+                        report(self._remainder_record(remainder[0], remainder[0] + 1, 0.0, 'failed',
+                                                      f'{type(exc).__name__}: {exc}'))
+                    except Exception:
+                        debug(traceback.format_exc())
+                with self._cv:
+                    self.remainder_pending = None
+                    done = max(done, s, self.odom_slot)   # routine windows resume at the next boundary
+                self._handled(s)
+                continue
             done = s
             action = replan_action(s, self.scn.num_slots, self.settings)
             if action == 'stop':
-                if self.path is None:           # no rescue can come
+                if self.path is None and self.reports is None:   # no rescue, no user change can come
                     return
+                self._handled(s)
                 continue                 # a rescue may still come (the remainder down to one slot)
             if action == 'skip':
+                self._handled(s)
                 continue
             try:
                 self.replan_once(s + 1, odom, t_meas, stop, publish, report)
@@ -348,6 +410,12 @@ class ReplanSession:
                     report(self._record(s + 1, 0.0, 'failed', f'{type(exc).__name__}: {exc}'))
                 except Exception:
                     debug(traceback.format_exc())
+            self._handled(s)
+
+    def _handled(self, slot: int) -> None:
+        with self._cv:
+            self.handled_slot = max(self.handled_slot, slot)
+            self._cv.notify_all()
 
     def replan_once(self, first: int, odom: Any, t_meas: float, stop: threading.Event,
                     publish: Callable[[Any], None], report: Callable[[ReplanReport], None]) -> None:
@@ -368,8 +436,9 @@ class ReplanSession:
             a_ext = a_obs if a_obs is not None else pif.external_accel   # none yet: the plan in force's
             self.external_accel = a_ext
         opts = window_options(self.options(), cfg.sqp_maxiter)
+        users, weights = self.window_users(first, min(cfg.horizon_slots, scn.num_slots - first))
         res = replan_window(scn, self.model, pif, self.nominal, x_pred, first, cfg.horizon_slots, opts,
-                            external_accel=a_ext, tail=self.tail)
+                            external_accel=a_ext, tail=self.tail, slot_users=users, slot_user_weights=weights)
         if cfg.extra_delay_s > 0 and cfg.delay_attempt in (0, attempt):
             self._hold_until(t_meas + cfg.extra_delay_s, stop)
         latency = time.monotonic() - t0
@@ -402,6 +471,26 @@ class ReplanSession:
         self.rescue_counts['triggered'] += 1
         report(self._rescue_record(s_trig, s_trig + 1, 0.0, 'triggered', f'at t = {t_trig:.3f} s: {why}',
                                    event=dict(t=t_trig, reason=why)))
+        first = self._remainder_attempts(s_trig, t0, stop, publish,
+                                         lambda *a: report(self._rescue_record(s_trig, *a)))
+        if first is not None:
+            self._rearm(first)
+
+    def remainder(self, pending: tuple, stop: threading.Event, publish: Callable[[Any], None],
+                  report: Callable[[ReplanReport], None]) -> None:
+        """One requested remainder re-plan (module docstring, "Users") for ``pending`` (request
+        slot, plan time, reason, wall time): the rescue's remainder problem and boundary rules."""
+        s_req, t_req, why, t0 = pending
+        self.remainder_counts['requested'] += 1
+        report(self._remainder_record(s_req, s_req + 1, 0.0, 'requested', f'at t = {t_req:.3f} s: {why}',
+                                      event=dict(t=t_req, reason=why)))
+        self._remainder_attempts(s_req, t0, stop, publish, lambda *a: report(self._remainder_record(s_req, *a)))
+
+    def _remainder_attempts(self, s_trig: int, t0: float, stop: threading.Event, publish: Callable[[Any], None],
+                            record: Callable[..., None]) -> Optional[int]:
+        """The remainder for the next boundary not yet entered, once more for the one after if late,
+        never beyond ``s_trig`` + 2; ``record(first, latency, outcome, message)`` reports the outcome.
+        Returns the last boundary tried (None if stopped first)."""
         P = self.scn.num_slots
         tried = s_trig                              # a late attempt's boundary is not tried again
         while not stop.is_set():
@@ -412,20 +501,14 @@ class ReplanSession:
             if first > s_trig + 2 or first >= P:
                 why = (f'no boundary left within two slots of the trigger (slot {s_trig})' if first < P else
                        'no boundary left before the end of the mission')
-                report(self._rescue_record(s_trig, first, time.monotonic() - t0, 'late',
-                                           why + '; the plan in force stays'))
-                self._rearm(first)
-                return
+                record(first, time.monotonic() - t0, 'late', why + '; the plan in force stays')
+                return first
             outcome, message = self.rescue_once(first, odom, t_meas, publish)
             latency = time.monotonic() - t0
-            if outcome != 'late':
-                report(self._rescue_record(s_trig, first, latency, outcome, message))
-                self._rearm(first)
-                return
-            if first + 1 > s_trig + 2:
-                report(self._rescue_record(s_trig, first, latency, 'late', message))
-                self._rearm(first)
-                return
+            if outcome != 'late' or first + 1 > s_trig + 2:
+                record(first, latency, outcome, message)
+                return first
+        return None
 
     def rescue_once(self, first: int, odom: Any, t_meas: float, publish: Callable[[Any], None]) -> tuple[str, str]:
         """The remainder from the boundary tau_first: (outcome, message); publishes an adopted one."""
@@ -443,8 +526,11 @@ class ReplanSession:
         if far:
             return 'infeasible', f'remainder slots {first}-{P - 1} from the measured state: {far}'
         a_ext = (a_obs if a_obs is not None else pif.external_accel) if self.estimate else None
+        self.apply_reports(t_meas)     # a change seen here is planned for now: no further request
+        users, weights = self.window_users(first, P - first)
         res = replan_window(scn, self.model, pif, self.nominal, x_pred, first, P - first,
-                            window_options(opts, cfg.sqp_maxiter), external_accel=a_ext, tail=self.tail)
+                            window_options(opts, cfg.sqp_maxiter), external_accel=a_ext, tail=self.tail,
+                            slot_users=users, slot_user_weights=weights)
         if not res.success:     # a capped solve proves nothing: failed, not infeasible
             return 'failed', (f'no acceptable remainder plan within replan_sqp_maxiter {cfg.sqp_maxiter} '
                               f'iterations: {res.message}')
@@ -472,6 +558,68 @@ class ReplanSession:
         rev = self.plan_in_force.revision if self.plan_in_force is not None else 0
         return ReplanReport(first, latency, outcome, message, rev, dict(self.rescue_counts), kind='rescue',
                             trigger_slot=trigger_slot)
+
+    def _remainder_record(self, request_slot: int, first: int, latency: float, outcome: str, message: str,
+                          event: Optional[dict] = None) -> ReplanReport:
+        if outcome != 'requested':
+            self.remainder_counts[outcome] += 1
+        self.remainder_events.append(dict(event or {}, outcome=outcome, request_slot=request_slot, first_slot=first,
+                                          message=message))
+        rev = self.plan_in_force.revision if self.plan_in_force is not None else 0
+        return ReplanReport(first, latency, outcome, message, rev, dict(self.remainder_counts), kind='remainder',
+                            trigger_slot=request_slot)
+
+    # -- the users' reports (module docstring, "Users") ---------------------------------------------
+    def hold_reports(self, receipt_sim_s: float, reports: Sequence[tuple]) -> None:
+        """One isac/users message's reports (isac_common.validation.user_reports), received at sim
+        time ``receipt_sim_s``: held until a replan's measurement reaches it (any thread)."""
+        if self.reports is not None:
+            self.reports.hold(receipt_sim_s, reports)
+
+    def apply_reports(self, t_plan: float) -> np.ndarray:
+        """Feed the user filters the reports received by plan time ``t_plan``; the ids of the users
+        whose presence changed by them."""
+        if self.reports is None:
+            return np.zeros(0, int)
+        return self.reports.apply(t_plan + SIM_TIME_OFFSET_S)
+
+    def window_users(self, first_slot: int, num_slots: int) -> tuple[Optional[np.ndarray], Optional[np.ndarray]]:
+        """(users (n, M, 2), weights (n, M)) of slots first_slot .. + num_slots - 1 for a window
+        problem: the users predicted from the reports applied so far at each slot's midpoint (plan
+        time), the scenario's weight rho_m or 0 for a user reported absent; a user never reported is
+        where the scenario has it (its track's position on the window's clock, or its fixed one).
+        Each part is None when it equals the scenario's (no reports yet: both), so that the window
+        problem is then the scenario's, bit-identical."""
+        scn = self.scn
+        if self.reports is None or not num_slots:
+            return None, None
+        tracks = planning_users(scn, first_slot, num_slots)
+        base = np.broadcast_to(np.asarray(scn.users, float), (num_slots, scn.num_users, 2)) if tracks is None else tracks
+        rho = np.asarray(scn.user_weights, float)
+        with self.reports.lock:
+            pred = self.reports.predictor
+            if not pred.has_reports:
+                return None, None
+            rows = [pred.world_at(t, base[i], rho) for i, t in enumerate(slot_mid_times(scn, first_slot, num_slots))]
+        users = np.stack([r[0] for r in rows])
+        weights = np.stack([r[1] for r in rows])
+        return (None if np.array_equal(users, base) else users,
+                None if np.array_equal(weights, np.broadcast_to(rho, weights.shape)) else weights)
+
+    def request_remainder_replan(self, reason: str) -> None:
+        """Ask for a re-plan of the whole remainder (module docstring, "Users"): what the remainder
+        serves changed (the user set; the hook for a changed task set).  Served by the replan loop
+        for the next boundary not yet entered; a request while one is pending joins it (one re-plan
+        serves both).  Any thread."""
+        with self._cv:
+            if self.remainder_pending is None:
+                slot = max(self.odom_slot, 0)
+                t = self.odom[1] if self.odom is not None else 0.0
+                self.remainder_pending = (slot, t, str(reason), time.monotonic())
+            else:
+                s_req, t_req, why, t0 = self.remainder_pending
+                self.remainder_pending = (s_req, t_req, f'{why}; {reason}', t0)
+            self._cv.notify_all()
 
     def _hold_until(self, t_plan: float, stop: threading.Event) -> None:
         """Wait until the vehicle's plan time reaches ``t_plan`` (or the horizon is over, or stop):

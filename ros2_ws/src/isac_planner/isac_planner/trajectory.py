@@ -89,9 +89,12 @@ class TrajectoryProblem:
     def __init__(self, scn: Scenario, model: Any, x0: np.ndarray, beams: Sequence[Any],
                  steps_per_slot: int, penalty: Optional[PenaltyOptions] = None,
                  rotor_margin: float = 0.0, gain_margin: float = 0.0,
-                 envelope: Optional[PlanningEnvelope] = None, slot_users: Optional[np.ndarray] = None) -> None:
+                 envelope: Optional[PlanningEnvelope] = None, slot_users: Optional[np.ndarray] = None,
+                 slot_user_weights: Optional[np.ndarray] = None) -> None:
         """``slot_users`` (P, M, 2): the users' positions in each slot (users that move); None: from
-        the scenario (:func:`isac_planner.moving_users.planning_users`: its tracks, or its fixed users)."""
+        the scenario (:func:`isac_planner.moving_users.planning_users`: its tracks, or its fixed users).
+        ``slot_user_weights`` (P, M): rho_m per slot, 0 for a user absent there (users reported
+        gone); None: the scenario's weights in every slot."""
         self.scn = scn
         self.model = model
         self.x0 = np.asarray(x0, dtype=float).copy()
@@ -114,7 +117,7 @@ class TrajectoryProblem:
         # isac_beamformer.channel on Wr, Gr in test_fast_channel); slot of each slot-grid point
         self.slot_of_point = np.repeat(np.arange(self.P), self.K + 1)
         self.slot_users = planning_users(scn) if slot_users is None else np.asarray(slot_users, dtype=float)
-        self.channel = SlotChannel(scn, W, Gd, slot_users=self.slot_users)
+        self.channel = SlotChannel(scn, W, Gd, slot_users=self.slot_users, slot_user_weights=slot_user_weights)
         self.wq = np.tile(trapezoid_weights(self.K + 1, self.dt), self.P)        # slot grids
         self.wg = trapezoid_weights(self.P * self.K + 1, self.dt)                # global grid
         th = np.asarray(scn.gain_thresholds_w, dtype=float)
