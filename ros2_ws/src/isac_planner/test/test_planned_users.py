@@ -192,3 +192,23 @@ def test_a_user_leaving_requests_one_remainder_replan_adopted_at_a_boundary_not_
     users, weights = session.window_users(5, scn.num_slots - 5)
     assert users is None and weights is not None and np.all(weights[:, 5] == 0) and np.all(weights[:, :5] == 1)
     assert np.hypot(*(f.sim.x[:2] - scn.goal)) < 1.0
+    # as the node publishes them (PlannerStatus phase remainder) and metrics.json counts them
+    from isac_bringup import metrics as mt
+    from isac_planner.conversions import replan_status_msg
+    from uav_dynamics_sim.conversions import stamp
+    data = mt.MissionData()
+    for r in reports:
+        msg = replan_status_msg('P1', r.revision, r.first_slot, r.latency_s, r.outcome, r.counts, r.message,
+                                stamp(0.0), r.kind, r.trigger_slot)
+        assert msg.phase == 'remainder' and msg.outer_iteration == 4
+        data.planner_status.append({'phase': msg.phase, 'outer_iteration': int(msg.outer_iteration),
+                                    'message': msg.message, 'replan_outcome': msg.replan_outcome,
+                                    'replan_first_slot': int(msg.replan_first_slot),
+                                    'replan_latency_s': float(msg.replan_latency_s)})
+    assert (msg.replans_adopted, msg.replans_late, msg.replans_failed) == (1, 0, 0)
+    m = {}
+    mt._replan(data, m)
+    assert m['replan']['enabled'] is False and m['rescue']['triggered'] == 0
+    assert {k: m['remainder'][k] for k in ('requested', 'adopted', 'late', 'failed', 'infeasible')} == dict(
+        requested=1, adopted=1, late=0, failed=0, infeasible=0)
+    assert 'user(s) 5 left' in m['remainder']['reasons'][0]
