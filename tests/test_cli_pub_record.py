@@ -192,9 +192,12 @@ def test_interface_list_and_errors():
     names = sorted(p.stem for p in (ROOT / 'ros2_ws' / 'src' / 'isac_msgs' / 'msg').glob('*.msg'))
     assert [f'    isac_msgs/msg/{n}' for n in names] == [m for m in msgs if m.startswith('    isac_msgs/')]
     assert '    visualization_msgs/msg/MarkerArray' in msgs
-    assert '    isac_msgs/srv/SolveBeamforming' in lines[lines.index('Services:'):]
+    srvs = sorted(p.stem for p in (ROOT / 'ros2_ws' / 'src' / 'isac_msgs' / 'srv').glob('*.srv'))
+    assert 'SolveBeamforming' in srvs and 'AddSensingTask' in srvs
+    listed_srvs = lines[lines.index('Services:'):lines.index('Actions:')]
+    assert [f'    isac_msgs/srv/{n}' for n in srvs] == [s for s in listed_srvs if s.startswith('    isac_msgs/')]
     pkg = isac('interface', 'package', 'isac_msgs').stdout.split()
-    assert sorted(pkg) == sorted([f'isac_msgs/msg/{n}' for n in names] + ['isac_msgs/srv/SolveBeamforming'])
+    assert sorted(pkg) == sorted([f'isac_msgs/msg/{n}' for n in names] + [f'isac_msgs/srv/{n}' for n in srvs])
     for bad in ('isac_msgs/msg/Nope', 'nopkg/msg/X', 'isac_msgs/Nope'):
         r = isac('interface', 'show', bad)
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and 'Traceback' not in r.stderr, r.stderr
