@@ -1,5 +1,5 @@
 """Graph tests of the ros2cli-like verbs (`isac topic|service|node|param`) against running
-nodes: beamformer, sensing monitor and a plant flying a plan in real time
+nodes: beamformer, sensing monitor, world node and a plant flying a plan in real time
 (real_time_factor 1.0), with test-local publishers standing in for the planner.
 
 The tests of this module share one graph (module fixture) and run in file order:
@@ -50,7 +50,7 @@ def _node_cmd(g: Graph, package: str, exe: str, node_name: str, params: dict) ->
 def live(test_node, tmp_path_factory):
     """beamformer + sensing_monitor + plant (real time), started together; exit codes
     checked after the module (clean stop on SIGINT)."""
-    from isac_msgs.msg import DisturbanceEstimate, PlannerStatus, Scenario
+    from isac_msgs.msg import DisturbanceEstimate, PlannerStatus, Scenario, SensingTasks
     from nav_msgs.msg import Path
     g = Graph(test_node, tmp_path_factory.mktemp('cli_topic'))
     specs = {
@@ -60,6 +60,8 @@ def live(test_node, tmp_path_factory):
                     dict(nodes=['sensing_monitor'], topics=['/isac/sensing/beam_pattern_gain'])),
         'plant': ('uav_dynamics_sim', 'plant', 'plant', {'scenario': 'quick', 'real_time_factor': 1.0},
                   dict(nodes=['plant'], topics=['/uav/odometry', '/uav/flight_status'])),
+        'world': ('isac_world', 'world', 'isac_world', {'scenario': 'quick', 'world': 'walk'},
+                  dict(nodes=['isac_world'], topics=['/isac/world/users', '/isac/users'])),
     }
     for name, (pkg, exe, node_name, params, _) in specs.items():
         g.procs[name] = Proc(name, _node_cmd(g, pkg, exe, node_name, params), isac_env(), ROOT)
@@ -67,7 +69,8 @@ def live(test_node, tmp_path_factory):
     pubs = [test_node.publisher(Scenario, '/isac/scenario', latched_qos()),
             test_node.publisher(PlannerStatus, '/isac/planner/status', 10),
             test_node.publisher(Path, '/isac/plan/path', latched_qos()),
-            test_node.publisher(DisturbanceEstimate, '/uav/disturbance_estimate', 10)]
+            test_node.publisher(DisturbanceEstimate, '/uav/disturbance_estimate', 10),
+            test_node.publisher(SensingTasks, '/isac/sensing/tasks', latched_qos())]
     try:
         for name, (*_, ready) in specs.items():
             g.wait_ready(g.procs[name], ready.get('nodes', ()), ready.get('topics', ()),
@@ -88,7 +91,7 @@ def test_list_info_and_types_match_the_contract(live):
     listed = dict(re.fullmatch(r'(\S+) \[(.+)\]', line).groups() for line in ok(topics).splitlines())
     for topic, (msgtype, _kind) in MISSION_TOPICS.items():
         assert listed.get(topic) == msgtype, f'{topic}: listed as {listed.get(topic)}, DESIGN says {msgtype}'
-    assert {'/isac_beamformer', '/sensing_monitor', '/plant'} <= set(ok(nodes).split())
+    assert {'/isac_beamformer', '/sensing_monitor', '/plant', '/isac_world'} <= set(ok(nodes).split())
     assert not any(n.startswith('/_') for n in ok(nodes).split())   # CLI nodes are hidden
     assert '/isac_beamformer/solve [isac_msgs/srv/SolveBeamforming]' in ok(services).splitlines()
     text = ok(info)
