@@ -56,6 +56,11 @@ MISSION_CASES = {
     'world option and params file disagree': (['--world', 'walk'], ['--world walk', 'isac_world.world']),
     'report noise': ([], ['isac_world', 'noise_m']),
     'truth rate': ([], ['isac_world', 'truth_rate_hz']),
+    'oracle of the static world': (['--oracle'], ['--oracle', "'static'", 'nothing']),
+    'oracle online': (['--oracle', '--world', 'walk', '--online', '--scheme', 'P1'], ['--oracle', '--online']),
+    'oracle of churn': (['--oracle', '--world', 'churn'], ['--oracle', "'churn'", 'presence']),
+    'tasks file missing': (['--tasks', '/no/such/tasks.yaml'], ['--tasks', '/no/such/tasks.yaml', 'no such']),
+    'task timeout': ([], ['isac_world', 'task_service_timeout_s']),
 }
 PARAMS = {
     'seed in the params file': {'plant': {'ros__parameters': {'seed': -1}}},
@@ -70,6 +75,7 @@ PARAMS = {
     'world option and params file disagree': {'isac_world': {'ros__parameters': {'world': 'drive'}}},
     'report noise': {'isac_world': {'ros__parameters': {'report_noise_m': -1.0}}},
     'truth rate': {'isac_world': {'ros__parameters': {'truth_rate_hz': 0.0}}},
+    'task timeout': {'isac_world': {'ros__parameters': {'task_service_timeout_s': -1.0}}},
 }
 
 
@@ -97,6 +103,36 @@ def test_mission_refuses_scenario_tracks_that_go_back_or_meet_a_moving_world(tmp
     back.write_text(yaml.safe_dump(d))
     one_line(run(['mission', '--scenario', str(back), '--out', str(out)], tmp_path), 'mission',
              str(back), "'user_tracks[0]'", 'strictly increasing')
+    assert not out.exists()
+
+
+GOOD_TASK = {'task_id': 1, 'at_s': 2.0, 'center': [460.0, 525.0], 'size_x_m': 16.0, 'size_y_m': 8.0,
+             'gain_threshold_dbm': -40.0, 'start_s': 3.0, 'end_s': 9.0}
+BAD_TASKS = {   # file body -> words of the one line
+    'not a list': ({'tasks': 3}, ["'tasks'", 'list']),
+    'unknown field': ({'tasks': [{**GOOD_TASK, 'radius': 3.0}]}, ["'tasks[0]'", "'radius'"]),
+    'missing at_s': ({'tasks': [{k: v for k, v in GOOD_TASK.items() if k != 'at_s'}]}, ["'tasks[0]'", "'at_s'"]),
+    'negative at_s': ({'tasks': [{**GOOD_TASK, 'at_s': -1.0}]}, ["'tasks[0].at_s'", '>= 0']),
+    'id 0': ({'tasks': [{**GOOD_TASK, 'task_id': 0}]}, ["'tasks[0].task_id'", "scenario's area"]),
+    'repeated id': ({'tasks': [GOOD_TASK, {**GOOD_TASK, 'at_s': 4.0, 'center': [400.0, 500.0]}]},
+                    ["'tasks[1].task_id'", 'repeats tasks[0]']),
+    'rectangle and points': ({'tasks': [{**GOOD_TASK, 'points': [[1.0, 2.0]]}]}, ["'tasks[0]'", 'both']),
+    'a point that is no point': ({'tasks': [{**{k: v for k, v in GOOD_TASK.items() if k not in
+                                             ('center', 'size_x_m', 'size_y_m')}, 'points': [[1.0]]}]},
+                                 ["'tasks[0].points[0]'", '[x, y]']),
+    'nan threshold': ({'tasks': [{**GOOD_TASK, 'gain_threshold_dbm': float('nan')}]},
+                      ["'tasks[0].gain_threshold_dbm'", 'finite']),
+}
+
+
+@pytest.mark.parametrize('case', list(BAD_TASKS))
+def test_mission_refuses_a_bad_tasks_file_before_starting_anything(tmp_path, case):
+    body, words = BAD_TASKS[case]
+    f = tmp_path / 'tasks.yaml'
+    f.write_text(yaml.safe_dump(body))
+    out = tmp_path / 'out'
+    one_line(run(['mission', '--scenario', 'quick', '--tasks', str(f), '--out', str(out)], tmp_path), 'mission',
+             '--tasks', str(f), *words)
     assert not out.exists()
 
 

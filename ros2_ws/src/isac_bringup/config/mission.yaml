@@ -96,6 +96,8 @@ isac_world:                       # the world node (isac_world): ground truth an
     report_noise_m: 2.0           # ... plus Gaussian noise, std 2 m per axis (covariance noise^2 I)
     report_dropout: 0.0           # probability that one user's report of a tick is lost
     truth_rate_hz: 10.0           # ground truth on isac/world/users [Hz]
+    tasks_file: ''                # sensing tasks sent to isac/sensing/add_task at their at_s (--tasks sets it)
+    task_service_timeout_s: 10.0  # a request is given up this long after its at_s (or its call) [s of plan time]
 visualizer:
   ros__parameters:
     update_period_s: 0.5           # sim s between /isac/markers scenes within a slot (every slot and plan too)

@@ -201,6 +201,12 @@ def check_node_params(params: dict, scenario: Any = None) -> None:
         rate = world('truth_rate_hz')
         if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
             raise ValueError(f'truth_rate_hz must be a finite number > 0, not {rate!r}')
+        timeout = world('task_service_timeout_s')
+        if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not math.isfinite(timeout) or timeout <= 0:
+            raise ValueError(f'task_service_timeout_s must be a finite number > 0, not {timeout!r}')
+        if world('tasks_file'):
+            from isac_common.task_requests import load_task_requests
+            load_task_requests(world('tasks_file'))
         if scenario is not None:   # the profile and the scenario's own tracks (refused together)
             from isac_common.world import build_world
             build_world(scenario, world('world'), world('seed'))
@@ -391,6 +397,21 @@ class Mission:
         if 'seed' not in user_params(override, 'isac_world'):
             # one mission seed: the world's streams follow the plant's seed (option or params file)
             params['isac_world']['ros__parameters']['seed'] = params['plant']['ros__parameters']['seed']
+        world_params = params['isac_world']['ros__parameters']
+        self.true_world = world_params['world']     # the world the truth is (the oracle flies it as tracks)
+        if getattr(a, 'oracle', False):
+            scn = self.oracle_scenario(scn, world_params)
+            self.scenario = scn
+            world_params['world'] = 'static'        # the scenario's tracks are the world (build_world)
+        if getattr(a, 'tasks', None) is not None:
+            from isac_common.errors import InputError
+            from isac_common.task_requests import load_task_requests
+            try:   # one line naming the file and the field
+                load_task_requests(a.tasks)
+            except InputError as exc:
+                raise MissionError(f'--tasks {exc}') from None
+            tasks_file = explicit_value('--tasks', str(Path(a.tasks).resolve()), override, 'isac_world', 'tasks_file')
+            world_params['tasks_file'] = tasks_file
         a.scheme = params['planner']['ros__parameters']['scheme']
         try:
             spec = schemes.get(a.scheme)
@@ -444,6 +465,10 @@ class Mission:
         scenario_file.write_text(yaml.safe_dump(scn.to_dict(), sort_keys=False))
         for node in NODES:   # not the mission's own section (isac_mission)
             params[node]['ros__parameters']['scenario'] = str(scenario_file.resolve())
+        if params['isac_world']['ros__parameters'].get('tasks_file'):   # the run's own copy, as the scenario
+            tasks_copy = self.out / 'tasks.yaml'
+            tasks_copy.write_bytes(Path(params['isac_world']['ros__parameters']['tasks_file']).read_bytes())
+            params['isac_world']['ros__parameters']['tasks_file'] = str(tasks_copy.resolve())
         params['recorder']['ros__parameters']['output'] = str((self.out / 'bag').resolve())
         provenance_file = self.out / 'provenance.yaml'   # the recorder stores it in the bag
         params['recorder']['ros__parameters']['provenance'] = str(provenance_file.resolve())
@@ -461,10 +486,26 @@ class Mission:
         record = provenance.mission_record('isac mission ' + shlex.join(a.argv), scn.name, scenario_file,
                                            self.params_file, params['plant']['ros__parameters'].get('seed', 0),
                                            getattr(a, 'disturbance', None),
-                                           params['isac_world']['ros__parameters']['world'])
+                                           self.true_world)
         provenance.write_request(provenance_file, record, [scenario_file, self.params_file])
         self.beam_mode = params['isac_beamformer']['ros__parameters']['beam_mode']
-        self.world = params['isac_world']['ros__parameters']['world']
+        self.world = (f'{self.true_world} as the oracle\'s tracks' if getattr(a, 'oracle', False)
+                      else params['isac_world']['ros__parameters']['world'])
+
+    def oracle_scenario(self, scn: Any, world_params: dict) -> Any:
+        """--oracle: the scenario with the world's true future tracks as its ``user_tracks`` (the
+        plan knows them), refused for what has none to know or cannot carry them."""
+        from isac_common.errors import InputError
+        from isac_common.world import oracle_tracks
+        if getattr(self.args, 'online', False):
+            raise MissionError('--oracle plans once with the true future tracks: it does not take --online')
+        if scn.user_tracks:
+            raise MissionError(f'--oracle: scenario {self.args.scenario} has its own user_tracks (the plan knows them)')
+        try:
+            tracks = oracle_tracks(scn, world_params['world'], world_params['seed'])
+            return scn.replace(user_tracks=[t.to_dict() for t in tracks])
+        except (InputError, ValueError) as exc:
+            raise MissionError(f'--oracle: {exc}') from None
 
     def choose_domain(self) -> None:
         """--domain N: the mission's ROS domain; auto: a free one, held for the mission's lifetime
@@ -765,6 +806,13 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument('--world', default=None, choices=world_names(), metavar='NAME',
                     help='world profile: ' + ', '.join(world_names()) + ' (isac_common/config/worlds.yaml; '
                          "default: the params file's isac_world.world, else static, the paper)")
+    ap.add_argument('--oracle', action='store_true',
+                    help="the plan knows the world's true future tracks: OUT/scenario.yaml carries the tracks of "
+                         '--world and --seed as its user_tracks, flown with the static profile (the same truth); '
+                         'not for --world static or churn, nor with --online')
+    ap.add_argument('--tasks', default=None, metavar='FILE',
+                    help='YAML "tasks: [...]" of AddSensingTask requests, each with at_s: the world node sends '
+                         'each to isac/sensing/add_task at plan time at_s and logs the answer')
     ap.add_argument('--disturbance', default=None, metavar='NAME|FILE',
                     help='disturbance profile of the plant (calm, breeze, gusty, gale, storm: '
                          'config/disturbances.yaml) or a YAML file of one profile; a params file that sets one '

@@ -369,3 +369,20 @@ def track_from_entry(entry: Any, origin: Any) -> Track:
     if key == 'velocity':
         return VelocityTrack(origin, arr)
     return WaypointTrack(arr)
+
+
+def oracle_tracks(scenario: Any, profile: Union[str, WorldProfile], seed: int) -> tuple[WaypointTrack, ...]:
+    """The true future tracks of the world (scenario, profile, seed) as the scenario's own
+    ``user_tracks`` (``isac mission --oracle``: the plan knows them; flown with the static profile
+    on that scenario, the truth is the same world). :class:`WorldError` for a world with nothing to
+    know (static) or whose users leave and join (tracks carry no presence)."""
+    prof = world_profile(profile) if isinstance(profile, str) else profile
+    if prof.kind == 'static':
+        raise WorldError(f'world {prof.name!r} is static: the plan already knows it (nothing for an oracle)')
+    w = build_world(scenario, prof, seed)
+    if any(p.absent.size for p in w.presence) or prof.kind == 'churn':
+        raise WorldError(f'world {prof.name!r} ({prof.kind}): users leave and join, and scenario tracks carry '
+                         'no presence (no oracle of it)')
+    if not all(isinstance(t, WaypointTrack) for t in w.tracks):
+        raise WorldError(f'world {prof.name!r}: tracks that are not waypoints')
+    return tuple(w.tracks)
