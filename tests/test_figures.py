@@ -1,5 +1,6 @@
 """Figures a journal accepts, redrawn from their CSVs alone, on a synthetic mission bag whose
-series are known in closed form (tests/helpers/synthetic_bag.py, with beams and a dip of target 2):
+series are known in closed form (tests/helpers/synthetic_bag.py, with beams, a dip of target 2 and
+a world: two users moving at constant velocity, one leaving, and their offset reports):
 
 - every figure comes as PNG (300 dpi), PDF and SVG; no PDF embeds a Type 3 font (the PDF's font
   dictionaries read by tests/helpers/pdf_fonts.py; the embedded TrueType programs open with
@@ -10,7 +11,9 @@ series are known in closed form (tests/helpers/synthetic_bag.py, with beams and 
   without titles;
 - the layout: the sensing note covers no point of its curve, the beam map's first panel is the
   worst margin and says so, its legend covers no user, the animation's colour-bar label is
-  inside the frame.
+  inside the frame;
+- the users' true tracks and reports and the per-user true rate are drawn for a bag with the world
+  topics only; an older bag analyses to the figures it always had.
 """
 from __future__ import annotations
 
@@ -29,7 +32,9 @@ import synthetic_bag as syn  # noqa: E402
 from scene_check import gain_eq12  # noqa: E402
 
 DIP = (2, 5.0, 2.25, 1.8)    # target 2 lowest at t = 5 s: 10 log10(0.2) dB, the worst margin
-FIGURES = ('trajectory', 'sensing_margin', 'beam_gain', 'user_rates', 'tracking_error', 'beam_map')
+FIGURES = ('trajectory', 'sensing_margin', 'beam_gain', 'user_rates', 'tracking_error', 'user_tracks',
+           'user_rates_true', 'beam_map')
+WORLD_FIGURES = ('user_tracks', 'user_rates_true')
 
 
 def plotted(fig) -> list[tuple]:
@@ -64,7 +69,7 @@ def run(tmp_path_factory):
     `isac figures --style paper` with the bag gone."""
     from isac_bringup import analyze, plots
     d = tmp_path_factory.mktemp('figs')
-    bag = syn.write_bag(d / 'bag', beams=True, dip=DIP)
+    bag = syn.write_bag(d / 'bag', beams=True, dip=DIP, world=True)
     syn.write_params(d)
     assert analyze.main([str(bag), '--quiet']) == 0
     analysed = plots.draw_figures(d / 'figures')
@@ -156,6 +161,59 @@ def test_redrawn_data_is_the_bag_series(run):
         want = 10 * np.log10(gain_eq12((*xy, syn.ALTITUDE), w, gd, centres) * 1e3)
         got = np.ma.filled(np.asarray(ax.collections[0].get_array(), float), np.nan).ravel()
         np.testing.assert_allclose(got, want, rtol=1e-6, err_msg=label)
+
+
+def test_user_tracks_and_true_rates_are_the_bag_world(run):
+    d, _before, fig = run
+    tracks = fig['user_tracks']
+    ax = tracks.axes[0]
+    assert [ln.get_label() for ln in ax.lines][:1] == ['true'] and len(ax.lines) == 2   # a true track per user
+    t = np.round(np.arange(0, 201) * 0.1, 10)
+    for m, ln in enumerate(ax.lines):
+        xy = np.asarray(ln.get_xydata(), float)
+        ref = syn.USERS0[m] + syn.WORLD_V[m] * t[:, None]
+        if m == 1:                                 # absent from WORLD_LEAVE_S on: not drawn
+            ref[t >= syn.WORLD_LEAVE_S - 1e-9] = np.nan
+        np.testing.assert_allclose(xy, ref, rtol=1e-9, atol=1e-9)
+    # the reports: every present one, at the truth REPORT_LATENCY_S before receipt plus its offset
+    from matplotlib.collections import PathCollection
+    dots = [c for c in ax.collections if isinstance(c, PathCollection) and len(c.get_offsets()) > 1]
+    assert len(dots) == 2
+    rx = np.round(np.arange(0, 41) * syn.REPORT_PERIOD_S, 10)
+    for m, c in enumerate(dots):
+        keep = [True if m == 0 else syn.true_users(max(r - syn.REPORT_LATENCY_S, 0.0))[1][1] for r in rx]
+        ref = np.array([syn.true_users(max(r - syn.REPORT_LATENCY_S, 0.0))[0][m] + syn.REPORT_OFFSET[m]
+                        for r, k in zip(rx, keep) if k])
+        np.testing.assert_allclose(np.asarray(c.get_offsets(), float), ref, rtol=1e-9)
+    # per-user true rates: the CSV's columns, user 1 not drawn once it left
+    from isac_bringup.figure_data import FigureData
+    fd = FigureData(d / 'figures')
+    tab = fd.table('user_rates_true.csv')
+    lines = [ln for ln in fig['user_rates_true'].axes[1].lines if not ln.get_label().startswith('_')]   # not slots
+    assert [ln.get_label() for ln in lines] == ['u0', 'u1']
+    for m, ln in enumerate(lines):
+        y = np.asarray(ln.get_ydata(), float)
+        ref = tab[f'rate_bps_hz_user_{m}'].copy()
+        ref[tab[f'present_user_{m}'] < 0.5] = np.nan
+        np.testing.assert_array_equal(np.asarray(ln.get_xdata(), float), tab['t_s'])
+        np.testing.assert_allclose(y, ref, rtol=1e-12)
+    y1 = np.asarray(lines[1].get_ydata(), float)
+    assert np.isnan(y1[tab['t_s'] >= syn.WORLD_LEAVE_S + 1e-6]).all() and np.isfinite(y1[tab['t_s'] < 11.0]).all()
+    assert np.isfinite(np.asarray(lines[0].get_ydata(), float)).all()
+
+
+def test_a_bag_without_the_world_draws_the_figures_it_always_had(tmp_path):
+    from isac_bringup import analyze, plots
+    bag = syn.write_bag(tmp_path / 'bag', beams=True, dip=DIP)
+    syn.write_params(tmp_path)
+    assert analyze.main([str(bag), '--quiet', '--figure-formats', 'png']) == 0
+    figs = plots.draw_figures(tmp_path / 'figures')
+    try:
+        assert set(figs) == set(FIGURES) - set(WORLD_FIGURES)
+        assert not [p for p in (tmp_path / 'figures').glob('user_tracks*')]
+    finally:
+        for f in figs.values():
+            plots.plt.close(f)
 
 
 def test_layout_nothing_hidden(run):

@@ -135,10 +135,14 @@ class _Defaulting(dict):
 
 
 # ``world=True``: the ground truth isac/world/users at 10 Hz: user m at USERS0[m] + WORLD_V[m] t,
-# user 1 leaves at WORLD_LEAVE_S (present false from then on)
+# user 1 leaves at WORLD_LEAVE_S (present false from then on); and the users' reports isac/users,
+# received every REPORT_PERIOD_S from t = 0: the truth REPORT_LATENCY_S earlier (held at t = 0 before
+# it) plus REPORT_OFFSET[m]
 USERS0 = np.array([[400.0, 500.0], [600.0, 700.0]])
 WORLD_V = np.array([[3.0, 1.0], [-2.0, -4.0]])
 WORLD_LEAVE_S = 12.0
+REPORT_PERIOD_S, REPORT_LATENCY_S = 0.5, 0.3
+REPORT_OFFSET = np.array([[1.5, -2.0], [-0.5, 3.0]])
 
 
 def true_users(t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -248,6 +252,14 @@ def write_bag(path: Path, t0: float = 1.0, topics: set[str] | None = None,
                 positions=[pt(*p) for p in xy], velocities=[Vector3(x=float(v[0]), y=float(v[1]), z=0.0)
                                                             for v in WORLD_V])
             out.append((wall(t) + 4, '/isac/world/users', 'isac_msgs/msg/UserPositions', msg))
+        for rx in np.round(np.arange(0, 41) * REPORT_PERIOD_S, 10):
+            t_rep = rx - REPORT_LATENCY_S
+            xy, present = true_users(max(t_rep, 0.0))
+            reports = [M['isac_msgs/msg/UserReport'](
+                user_id=m, present=bool(present[m]), report_stamp=hdr(t_rep).stamp,
+                position=pt(*(xy[m] + REPORT_OFFSET[m])), covariance=np.zeros(4)) for m in range(2)]
+            out.append((wall(rx) + 5, '/isac/users', 'isac_msgs/msg/UserReports',
+                        M['isac_msgs/msg/UserReports'](header=hdr(rx), reports=reports)))
     out.append((wall(T) + 3, '/uav/flight_status', 'isac_msgs/msg/FlightStatus', status('complete', T, D0)))
 
     if topics is not None:

@@ -36,7 +36,7 @@ from .metrics import MissionData, Series, compute, units_map
 # table names (isac_common.topics), qualified in the bag's namespace when read
 MISSION_INPUTS = (topics.SCENARIO, topics.PLAN_WAYPOINTS, topics.PLAN_BEAMFORMING, topics.ODOMETRY,
                   topics.COMM_RATES, topics.BEAM_PATTERN_GAIN, topics.FLIGHT_STATUS,
-                  topics.PLANNER_STATUS, topics.WORLD_USERS)
+                  topics.PLANNER_STATUS, topics.WORLD_USERS, topics.USER_REPORTS)
 
 
 class AnalysisError(Exception):
@@ -86,6 +86,7 @@ def load_mission(bag: Path, namespace: str | None = None) -> MissionData:
         rat: dict[str, list] = {'stamp': [], 'recv': [], 'wsr': [], 'ur': []}
         gai: dict[str, list] = {'stamp': [], 'recv': [], 'g': [], 'th': []}
         world: list[tuple] = []   # isac/world/users: (stamp, ids, present, positions, velocities)
+        reports: list[tuple] = []  # isac/users: (receipt, report stamp, user, present, x, y)
         for conn, t_ns, raw in reader.messages(connections=conns):
             try:
                 msg = reader.deserialize(raw, conn.msgtype)
@@ -140,6 +141,12 @@ def load_mission(bag: Path, namespace: str | None = None) -> MissionData:
             elif topic == topics.WORLD_USERS:
                 world.append((_s(msg.header.stamp), [int(i) for i in msg.user_ids], [bool(b) for b in msg.present],
                               [_xyz(p)[:2] for p in msg.positions], [_xyz(v)[:2] for v in msg.velocities]))
+            elif topic == topics.USER_REPORTS:   # the users' reports as the UAV received them (figures)
+                rx = _s(msg.header.stamp)
+                for r in msg.reports:
+                    p = _xyz(r.position)
+                    if all(np.isfinite(p[:2])):
+                        reports.append((rx, _s(r.report_stamp), int(r.user_id), bool(r.present), p[0], p[1]))
             elif topic == topics.FLIGHT_STATUS:
                 data.flight_status.append({
                     'stamp_s': _s(msg.header.stamp), 'recv_s': recv, 'state': msg.state, 't': float(msg.t),
@@ -162,6 +169,10 @@ def load_mission(bag: Path, namespace: str | None = None) -> MissionData:
         reader.close()
     if world:
         data.world_users = _world_users(world, data)
+    if reports:
+        cols = np.array(reports, float).reshape(-1, 6)
+        data.user_reports = {'receipt': cols[:, 0], 'stamp': cols[:, 1], 'user': cols[:, 2].astype(int),
+                             'present': cols[:, 3].astype(bool), 'positions': cols[:, 4:6]}
     if odo['stamp']:
         data.odometry = Series(np.array(odo['stamp']), np.array(odo['recv']),
                                {'position': np.array(odo['pos']), 'velocity': np.array(odo['vel'])})

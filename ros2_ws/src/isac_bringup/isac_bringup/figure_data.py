@@ -11,7 +11,9 @@ Files in ``OUT/figures/`` (one header line naming each column with its unit):
   ``sensing_margin_planned.csv``, ``sensing_violations.csv``, ``beam_gain.csv``,
   ``beam_gain_planned.csv``, ``user_rates.csv``, ``user_rates_planned.csv``,
   ``tracking_error.csv``; ``user_rates_true.csv`` (bags with the ground truth isac/world/users:
-  rate (11) per user over time at the users' true positions, and their presence); for the beam map and the animation ``beam_map_targets.csv`` (every
+  rate (11) per user over time at the users' true positions, and their presence), ``user_tracks_true.csv``
+  (the recorded truth: t, user, x, y, present) and ``user_tracks_reported.csv`` (isac/users: receipt and
+  report time, user, x, y, present; bags with that topic); for the beam map and the animation ``beam_map_targets.csv`` (every
   target's recorded gain and threshold [W]) and ``beam_map_beams.csv`` (the beams in force
   per slot, real and imaginary parts of W and G_d; the ground gain maps are eq. (12) of them).
 - shared: ``scene.csv`` (users, targets, start, goal: kind, index, position, weight,
@@ -108,6 +110,7 @@ def write_figure_data(data: MissionData, metrics: dict[str, Any],
     out += _sensing(data, metrics, t0, figdir)
     out += _gain(data, metrics, t0, figdir)
     out += _rates(data, t0, figdir)
+    out += _tracks(data, t0, figdir)
     err = tracking_error(data, t0)
     if err is not None:
         out.append(write_csv(figdir / 'tracking_error.csv', {'t_s': err[0], 'error_mm': err[1] * 1e3}))
@@ -199,6 +202,26 @@ def _rates(data: MissionData, t0: float, figdir: Path) -> list[Path]:
         if urp is not None and urp.ndim == 2:
             cols.update({f'planned_rate_bps_hz_user_{k}': urp[:, k] for k in range(urp.shape[1])})
         out.append(write_csv(figdir / 'user_rates_planned.csv', cols))
+    return out
+
+
+def _tracks(data: MissionData, t0: float, figdir: Path) -> list[Path]:
+    """The users' true tracks (isac/world/users) and their reports (isac/users), long format."""
+    out = []
+    wu = data.world_users
+    if wu is not None and len(wu['stamp']):
+        L, M = wu['stamp'].shape
+        # one row per message and user: the message's stamp (a user carried forward keeps its sample)
+        t = np.repeat(mission_time(wu['stamp'].max(axis=1), t0), M)
+        out.append(write_csv(figdir / 'user_tracks_true.csv', {
+            't_s': t, 'user': np.tile(np.arange(M), L), 'x_m': wu['positions'][..., 0].ravel(),
+            'y_m': wu['positions'][..., 1].ravel(), 'present': wu['present'].ravel().astype(int)}))
+    rep = data.user_reports
+    if rep is not None and len(rep['user']):
+        out.append(write_csv(figdir / 'user_tracks_reported.csv', {
+            'receipt_t_s': mission_time(rep['receipt'], t0), 'report_t_s': mission_time(rep['stamp'], t0),
+            'user': rep['user'], 'x_m': rep['positions'][:, 0], 'y_m': rep['positions'][:, 1],
+            'present': rep['present'].astype(int)}))
     return out
 
 

@@ -226,6 +226,9 @@ class MissionData:
     # time of each user's sample, present (L, M), positions / velocities (L, M, 2); None if absent
     world_users: dict[str, np.ndarray] | None = None
     beams_in_force: dict[int, tuple[np.ndarray, np.ndarray]] | None = None   # isac/beamforming per slot
+    # isac/users (issue 26), one row per report: receipt and report stamps (R,) sim time, user (R,),
+    # present (R,), positions (R, 2); None if absent
+    user_reports: dict[str, np.ndarray] | None = None
 
 
 # --------------------------------------------------------------------------- time

@@ -19,6 +19,10 @@ Time axes are mission time (s from plan start) with the slot boundaries drawn as
   ``planned_avg_rate``), and every user's rate as a heat map (a zero-rate user is a row of
   the lowest colour and is labelled).
 - ``tracking_error``: |actual - planned| in mm on a log axis.
+- ``user_tracks`` (bags with the ground truth): every user's true track (isac/world/users) and the
+  positions it reported (isac/users), start and end marked, the absent stretches left out.
+- ``user_rates_true`` (bags with the ground truth): every user's rate (11) over time at its true
+  position, with the beams in force (``user_rates_true.csv``), and the weighted sum rate.
 - ``beam_map``: the eq. (12) gain on the ground at the worst-margin instant (first, named)
   and three others; ``flight.gif`` the same over the flight (:mod:`isac_bringup.animation`).
 A figure whose data is missing is skipped (metrics.json's warnings say what is missing).
@@ -229,6 +233,63 @@ def tracking(fd: FigureData) -> Any:
     return fig
 
 
+def user_tracks(fd: FigureData) -> Any:
+    true = fd.table('user_tracks_true.csv')
+    if true is None or not len(true['t_s']):
+        return None
+    rep = fd.table('user_tracks_reported.csv')
+    fig, ax = plt.subplots(figsize=(COLUMN_W, 3.4))
+    users = np.unique(true['user']).astype(int)
+    colours = [c for k, c in PALETTE.items() if k != 'black']
+    for k in users:
+        c = colours[k % len(colours)]
+        sel = true['user'] == k
+        x, y = true['x_m'][sel].copy(), true['y_m'][sel].copy()
+        absent = true['present'][sel] < 0.5
+        x[absent], y[absent] = np.nan, np.nan      # a gap where the user is out of the service
+        ax.plot(x, y, color=c, lw=1.0, label='true' if k == users[0] else None, zorder=3)
+        ax.scatter(x[:1], y[:1], marker='^', s=16, color=c, zorder=4)
+        ax.annotate(f'u{k}', (true['x_m'][sel][0], true['y_m'][sel][0]), xytext=(2, 2), textcoords='offset points',
+                    fontsize=6)
+        if rep is not None:
+            rs = (rep['user'] == k) & (rep['present'] > 0.5)
+            ax.scatter(rep['x_m'][rs], rep['y_m'][rs], marker='.', s=5, color=c, alpha=0.6, lw=0,
+                       label='reported' if k == users[0] else None, zorder=2)
+    ax.scatter([], [], marker='^', s=16, color='0.4', label='take-off position')
+    ax.set_xlabel('x [m]')
+    ax.set_ylabel('y [m]')
+    ax.set_aspect('equal', adjustable='datalim')
+    fig.legend(loc='outside lower center', ncol=3, frameon=False)
+    set_title(ax, _title(fd, 'Users: true tracks and reports'))
+    return fig
+
+
+def user_rates_true(fd: FigureData) -> Any:
+    tab = fd.table('user_rates_true.csv')
+    if tab is None or not len(tab['t_s']):
+        return None
+    t, ur = tab['t_s'], fd.columns('user_rates_true.csv', 'rate_bps_hz_user_')
+    present = fd.columns('user_rates_true.csv', 'present_user_')
+    fig, (ax, per) = plt.subplots(2, 1, figsize=(COLUMN_W, 3.8), sharex=True, gridspec_kw={'height_ratios': [1.0, 1.4]})
+    slot_lines(ax, fd)
+    slot_lines(per, fd)
+    ax.plot(t, tab['weighted_sum_rate_bps_hz'], color=ACTUAL, marker='o', markevery=_every(len(t)),
+            label='at the true positions')
+    ax.set_ylabel('weighted sum rate\n[bits/s/Hz]')
+    ax.legend(loc='best', frameon=True, framealpha=0.8)
+    colours = [c for k, c in PALETTE.items() if k != 'black']
+    for k in range(ur.shape[1]):
+        r = ur[:, k].copy()
+        if present.shape[1] == ur.shape[1]:
+            r[present[:, k] < 0.5] = np.nan          # out of the service: no rate drawn
+        per.plot(t, r, color=colours[k % len(colours)], lw=0.8, label=f'u{k}')
+    per.set_ylabel('user rate [bits/s/Hz]')
+    per.set_xlabel('mission time [s]')
+    per.legend(loc='upper right', ncol=4, fontsize=5, frameon=True, framealpha=0.8)
+    suptitle(fig, _title(fd, 'Rates at the true user positions'), fontsize=8)
+    return fig
+
+
 def _beam_map(fd: FigureData) -> Any:
     from .animation import beam_map_drawing, view_of_figure_data
     view = view_of_figure_data(fd)
@@ -237,7 +298,8 @@ def _beam_map(fd: FigureData) -> Any:
 
 FIGURES: dict[str, Callable[[FigureData], Any]] = {
     'trajectory': trajectory, 'sensing_margin': sensing_margin, 'beam_gain': beam_gain,
-    'user_rates': user_rates, 'tracking_error': tracking, 'beam_map': _beam_map}
+    'user_rates': user_rates, 'tracking_error': tracking, 'user_tracks': user_tracks,
+    'user_rates_true': user_rates_true, 'beam_map': _beam_map}
 
 
 # inconsistent data (a hand-edited CSV, a bag whose topics disagree): that figure is skipped
