@@ -93,6 +93,30 @@ def test_scene_without_flight_data_is_grey_and_has_no_grid(quick):
     assert all(abs(c.r - c.g) < 1e-6 for c in by_ns(mk.scene_markers(quick, bm.scenario_grid(quick), bad))['targets'][0].colors)
 
 
+def test_scene_users_at_their_true_positions_when_the_truth_is_known(quick):
+    from isac_bringup import beam_map as bm
+    from isac_bringup import markers as mk
+    grid, M = bm.scenario_grid(quick), quick.num_users
+    truth = np.asarray(quick.users, float)[:, :2] + np.c_[np.arange(M) * 3.0, -np.arange(M) * 1.5]
+    present = np.ones(M, bool)
+    present[2] = False
+    rates = np.linspace(1.0, 8.0, M)
+    ns = by_ns(mk.scene_markers(quick, grid, mk.SceneState(user_rates=rates, users_xy=truth, users_present=present)))
+    users = ns['users'][0]
+    assert np.array_equal([[p.x, p.y, p.z] for p in users.points], np.c_[truth, np.zeros(M)])
+    labels = ns['user_labels']
+    assert [(labels[i].pose.position.x, labels[i].pose.position.y) for i in range(M)] == [tuple(u) for u in truth]
+    assert labels[2].text == 'u2 (out)' and labels[3].text == f'u3 {rates[3]:.2f}'
+    grey = rgba(users.colors[2])
+    assert abs(grey[0] - grey[1]) < 1e-6 and abs(grey[1] - grey[2]) < 1e-6             # out of the service
+    import matplotlib
+    assert np.allclose(rgba(users.colors[-1]), matplotlib.colormaps['plasma'](1.0), atol=1e-6)
+    # truth that does not fit the scenario (wrong count, NaN): the scenario's positions
+    for bad in (truth[:-1], np.where(np.arange(M)[:, None] == 0, np.nan, truth)):
+        ns = by_ns(mk.scene_markers(quick, grid, mk.SceneState(users_xy=bad)))
+        assert np.array_equal([[p.x, p.y] for p in ns['users'][0].points], quick.users)
+
+
 # --------------------------------------------------------------------------- visualiser node
 def _stamp(t_plan):
     from builtin_interfaces.msg import Time

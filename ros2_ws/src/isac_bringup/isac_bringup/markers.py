@@ -8,7 +8,9 @@ the previous one marker by marker:
 =================  ==============  ========================================================
 ns                 type            content
 =================  ==============  ========================================================
-users              SPHERE_LIST     p_m at z = 0, coloured by the current rate R_m (eq. 11)
+users              SPHERE_LIST     p_m at z = 0 (the true position when the ground truth isac/world/users
+                                   is known, else the scenario's), coloured by the current rate R_m (eq. 11);
+                                   a user out of the service grey
 user_labels        TEXT            ``u<m> <R_m>`` (one id per user, numbered from 0)
 targets            CUBE_LIST       o_j at z = 0, green if Theta_r,j >= Theta_j^th (22a), red below
 sensing_area       LINE_STRIP      bounding rectangle of the targets; red if any target is below
@@ -62,6 +64,8 @@ class SceneState:
     thresholds_w: np.ndarray | None = None        # (J,)
     user_rates: np.ndarray | None = None          # (M,)
     beams: tuple[np.ndarray, np.ndarray] | None = None   # (w, G_d) in force
+    users_xy: np.ndarray | None = None            # (M, 2) true positions (isac/world/users); None: the scenario's
+    users_present: np.ndarray | None = None       # (M,) with users_xy
     extra_label: str = ''
 
 
@@ -146,11 +150,18 @@ def scene_markers(scn: Scenario, grid: bm.GroundGrid, state: SceneState,
 
     # users, coloured by rate (grey before the first rates)
     m_users = len(scn.users)
+    users, present = np.asarray(scn.users, float)[:, :2], np.ones(m_users, bool)
+    if state.users_xy is not None and np.shape(state.users_xy) == (m_users, 2) \
+            and np.all(np.isfinite(state.users_xy)):   # the scene is measurement: where the users are
+        users = np.asarray(state.users_xy, float)
+        if state.users_present is not None and np.shape(state.users_present) == (m_users,):
+            present = np.asarray(state.users_present, bool)
     rates = None if state.user_rates is None or len(state.user_rates) != m_users else np.asarray(state.user_rates)
     ucol = bm.rate_colours(rates, style.rate_range) if rates is not None else np.tile(style.grey, (m_users, 1))
-    b.add('users', 0, Marker.SPHERE_LIST, scale=(9.0, 9.0, 9.0), points=_ground(scn.users), colours=ucol)
-    for i, (x, y) in enumerate(scn.users):
-        label = f'u{i}' + (f' {rates[i]:.2f}' if rates is not None else '')
+    ucol = np.where(present[:, None], ucol, np.asarray(style.grey))
+    b.add('users', 0, Marker.SPHERE_LIST, scale=(9.0, 9.0, 9.0), points=_ground(users), colours=ucol)
+    for i, (x, y) in enumerate(users):
+        label = f'u{i}' + ((f' {rates[i]:.2f}' if rates is not None else '') if present[i] else ' (out)')
         b.add('user_labels', i, Marker.TEXT_VIEW_FACING, position=(x, y, LABEL_HEIGHT_M + 4.0),
               scale=(0.0, 0.0, 7.0), text=label)
 

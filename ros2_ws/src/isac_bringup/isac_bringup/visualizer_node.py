@@ -37,7 +37,7 @@ from isac_common.node_runtime import run_node
 from isac_common.qos import SCENE_QOS, qos_for
 from isac_common.scenario import ScenarioError, load_scenario
 from isac_common.simtime import plan_time
-from isac_msgs.msg import BeamPatternGain, CommRates, SlotBeamforming
+from isac_msgs.msg import BeamPatternGain, CommRates, SlotBeamforming, UserPositions
 
 from . import beam_map as bm
 from . import markers as mk
@@ -70,6 +70,11 @@ class Visualizer(Node):
         self.beams: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.odom: collections.OrderedDict[int, np.ndarray] = collections.OrderedDict()
         self.rates: collections.OrderedDict[int, np.ndarray] = collections.OrderedDict()
+        # the ground truth (measurement, as the monitor's): stamp -> (positions (M, 2), present (M,)),
+        # each user carried forward from its last sample
+        self.truth: collections.OrderedDict[int, tuple[np.ndarray, np.ndarray]] = collections.OrderedDict()
+        self.truth_now = (np.asarray(self.scn.users, float)[:, :2].copy(), np.ones(self.scn.num_users, bool))
+        self.truth_warned = False
         self.last_slot: int | None = None
         self.last_t = -math.inf
         self.plan_dirty = False
@@ -83,6 +88,7 @@ class Visualizer(Node):
         self.create_subscription(BeamPatternGain, topics.BEAM_PATTERN_GAIN, self.on_gain,
                                  qos_for(topics.BEAM_PATTERN_GAIN))
         self.create_subscription(CommRates, topics.COMM_RATES, self.on_rates, qos_for(topics.COMM_RATES))
+        self.create_subscription(UserPositions, topics.WORLD_USERS, self.on_truth, qos_for(topics.WORLD_USERS))
         self.publish(mk.SceneState())
         self.get_logger().info(f'visualizer ready: {topics.MARKERS} in frame {mk.FRAME}, grid '
                                f'{self.grid.shape[1]} x {self.grid.shape[0]} cells of {self.grid.cell_m:g} m')
@@ -107,6 +113,27 @@ class Visualizer(Node):
 
     def on_rates(self, msg: CommRates) -> None:
         self._keep(self.rates, _ns(msg.header.stamp), np.asarray(msg.user_rates, float))
+
+    def on_truth(self, msg: UserPositions) -> None:
+        ids, xy = list(msg.user_ids), np.array([[p.x, p.y] for p in msg.positions], float).reshape(-1, 2)
+        M = self.scn.num_users
+        if not (len(ids) == len(msg.present) == len(xy)) or any(not 0 <= i < M for i in ids) \
+                or len(set(ids)) != len(ids) or not np.all(np.isfinite(xy)):
+            if not self.truth_warned:   # once: a stream of bad truth must not flood the log
+                self.get_logger().warning(f'ignoring ground truth that does not fit the scenario\'s {M} users')
+                self.truth_warned = True
+            return
+        pos, present = (a.copy() for a in self.truth_now)
+        pos[ids], present[ids] = xy, np.asarray(msg.present, bool)
+        self.truth_now = (pos, present)
+        self._keep(self.truth, _ns(msg.header.stamp), self.truth_now)
+
+    def _truth_at(self, stamp: int) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+        """The newest truth sample at or before ``stamp`` (else the oldest held); None without any."""
+        if not self.truth:
+            return None, None
+        before = [k for k in self.truth if k <= stamp]
+        return self.truth[max(before)] if before else next(iter(self.truth.values()))
 
     def on_beams(self, msg: SlotBeamforming) -> None:
         try:
@@ -158,6 +185,7 @@ class Visualizer(Node):
             uav_quat_xyzw=self._match(self.odom, stamp), t_plan=plan_time(g.header.stamp), slot=slot,
             target_gains_w=np.asarray(g.gains_w, float), thresholds_w=np.asarray(g.thresholds_w, float),
             user_rates=self._match(self.rates, stamp), beams=self.beams.get(slot))
+        state.users_xy, state.users_present = self._truth_at(stamp)
         if self.publish(state):
             self.last_slot, self.last_t, self.plan_dirty = slot, plan_time(g.header.stamp), False
 
