@@ -319,3 +319,22 @@ def test_the_documented_profile_table_states_the_shipped_numbers() -> None:
     m = ReportModel()
     assert f'every {m.period_s:g} s' in doc and f'the truth {m.latency_s:g} s before receipt' in doc \
         and f'{m.noise_m:g} m per axis' in doc
+
+
+def test_oracle_tracks_fly_as_the_same_world():
+    """--oracle: the world's tracks as a scenario's user_tracks (through its dict, as OUT/scenario.yaml) give,
+    with the static profile, the positions of the world they came from; static and churn have none."""
+    from isac_common.scenario import load_scenario
+    from isac_common.world import oracle_tracks
+    quick = load_scenario('quick')
+    for profile in ('walk', 'drive'):
+        truth = build_world(quick, profile, 5)
+        scn = quick.replace(user_tracks=[t.to_dict() for t in oracle_tracks(quick, profile, 5)])
+        t = np.linspace(-1.0, quick.horizon_s + 2.0, 257)
+        flown = build_world(scn, 'static', 5)
+        np.testing.assert_allclose(flown.positions(t), truth.positions(t), rtol=0, atol=1e-9)
+        np.testing.assert_allclose(flown.velocities(t[1:-1]), truth.velocities(t[1:-1]), rtol=0, atol=1e-9)
+        assert np.max(np.abs(flown.positions(quick.horizon_s) - quick.users)) > 1.0   # they move
+    for profile in ('static', 'churn'):
+        with pytest.raises(WorldError):
+            oracle_tracks(quick, profile, 5)
