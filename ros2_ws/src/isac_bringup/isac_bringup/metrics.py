@@ -260,6 +260,9 @@ class MissionData:
     # isac/world/users (issue 26), one row per message, users carried forward: stamp (L, M) sim
     # time of each user's sample, present (L, M), positions / velocities (L, M, 2); None if absent
     world_users: dict[str, np.ndarray] | None = None
+    # isac/users (issue 26), one row per report: receipt and report stamps (R,) sim time, user (R,),
+    # present (R,), positions (R, 2); None if absent
+    user_reports: dict[str, np.ndarray] | None = None
 
 
 # --------------------------------------------------------------------------- time
