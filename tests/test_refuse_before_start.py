@@ -170,6 +170,12 @@ def test_analyze_refuses_bad_figure_formats_before_reading_the_bag(tmp_path):
     ('sweep', ['--timeout', 'inf'], ['--timeout']),
     ('study', ['--seeds', '2', '-3'], ['--seeds']),
     ('study', ['--num-seeds', '0'], ['--num-seeds']),
+    ('study', ['--world', 'wlk'], ['--world', "'wlk'"]),
+    ('study', ['--world', 'walk', 'walk'], ['--world', 'distinct']),
+    ('study', ['--modes', 'frozen', 'frozen'], ['--modes', 'distinct']),
+    ('study', ['--modes', 'frozen', 'oracle'], ['oracle', 'static']),
+    ('study', ['--modes', 'oracle', '--world', 'churn'], ['oracle', 'churn']),
+    ('study', ['--tasks', 'no-such-tasks.yaml'], ['--tasks']),
 ])
 def test_sweep_and_study_refuse_bad_options_before_any_cell(tmp_path, command, args, words):
     out = tmp_path / 'out'

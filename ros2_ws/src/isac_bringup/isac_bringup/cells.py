@@ -77,13 +77,21 @@ class CellConfig:
     seed: int
     commit: str
     fly_infeasible: bool = False           # `isac mission --fly-infeasible`
+    world: Optional[str] = None            # `isac mission --world` (None: the params file's, static)
+    online: bool = False                   # `isac mission --online` (receding replanning, real time)
+    oracle: bool = False                   # `isac mission --oracle`: the plan knows the world's true tracks
+    tasks: Optional[list] = None           # `isac mission --tasks`: sensing tasks requested in flight
     timeout_s: float = 3600.0              # not part of the key
+    plan_cache: Optional[str] = None       # `isac mission --plan-cache` (not part of the key: the same plan)
     labels: dict = field(default_factory=dict)   # table columns (not part of the key)
 
     def to_key_dict(self) -> dict:
         d = asdict(self)
-        for k in ('name', 'timeout_s', 'labels'):
+        for k in ('name', 'timeout_s', 'labels', 'plan_cache'):
             d.pop(k)
+        for k, default in (('world', None), ('online', False), ('oracle', False), ('tasks', None)):
+            if d[k] == default:   # the key of a cell from before these options is unchanged
+                d.pop(k)
         return d
 
     @property
@@ -106,6 +114,18 @@ class CellConfig:
             args += ['--beam-mode', self.beam_mode]
         if self.fly_infeasible:
             args += ['--fly-infeasible']
+        if self.world is not None:
+            args += ['--world', self.world]
+        if self.online:
+            args += ['--online']
+        if self.oracle:
+            args += ['--oracle']
+        if self.plan_cache:
+            args += ['--plan-cache', self.plan_cache]
+        if self.tasks is not None:
+            p = workdir / 'tasks_in.yaml'
+            p.write_text(yaml.safe_dump({'tasks': self.tasks}, sort_keys=False))
+            args += ['--tasks', str(p)]
         if self.params:
             p = workdir / 'params_in.yaml'
             p.write_text(yaml.safe_dump(self.params, sort_keys=False))

@@ -11,6 +11,15 @@ OUT/study_box.png (box plots per scheme and beam mode) and OUT/study_scatter.png
 time below threshold). A cell whose flight missed a bound of its verdict (isac_bringup.verdict)
 is counted apart (`violations` per group, column `verdict`) and marked in both figures.
 Finished cells are reused, failed ones retried once, then reported.
+
+A world that changes (``--world walk drive ...``, ``--modes frozen online oracle``, ``--tasks FILE``):
+each cell flies in the world profile's seeded world (the seed drives the world and the plant, each
+with its own stream). ``frozen`` = the pre-flight plan and its beams for the take-off positions
+(no --online, beams planned; added tasks are requested but the beams ignore them); ``online`` = the
+online graph (--online, beams re-solved in flight for the users' reports and the active tasks);
+``oracle`` = one plan knowing the users' true future tracks (--oracle), flown with its planned
+beams in the same world and disturbance (a reference, not a strict bound). Without --modes the
+cells are the beam modes of ``--beam-modes`` as before.
 """
 from __future__ import annotations
 
@@ -31,15 +40,19 @@ from isac_bringup.sweep import check_mission_inputs, resolve_disturbance
 
 METRICS = ('planned_avg_rate', 'actual_avg_rate', 'time_below_threshold_s', 'min_gain_margin_db',
            'final_position_error_m', 'tracking_max_error_m', 'tracking_rms_error_m')
-FIELDS = ['scheme', 'beam_mode', 'disturbance', 'seed', 'theta_th_dbm', 'status', 'verdict', *METRICS, 'wall_s',
+# a mode of a world study: (beam mode, --online, --oracle)
+MODES = {'frozen': ('planned', False, False), 'online': ('online', True, False), 'oracle': ('planned', False, True)}
+FIELDS = ['scheme', 'beam_mode', 'mode', 'world', 'disturbance', 'seed', 'theta_th_dbm', 'status', 'verdict', *METRICS, 'wall_s',
           'attempts', 'worker', 'dir', 'key', 'message']
 # what the figures show: (metric, axis label)
 PANELS = (('actual_avg_rate', 'actual R_ave [bits/s/Hz]'), ('time_below_threshold_s', 'time below threshold [s]'),
           ('final_position_error_m', 'final position error [m]'), ('tracking_max_error_m', 'max tracking error [m]'))
 
 
-def cell_name(scheme: str, beam_mode: str, profile: str, seed: int) -> str:
-    return f'{scheme}_{beam_mode}_{profile}_s{seed:03d}'
+def cell_name(scheme: str, beam_mode: str, profile: str, seed: int, world: Optional[str] = None) -> str:
+    """``beam_mode``: the beam mode, or the mode of a world study."""
+    base = f'{scheme}_{beam_mode}_{profile}'
+    return f'{base}_{world}_s{seed:03d}' if world else f'{base}_s{seed:03d}'
 
 
 def table_row(r: dict) -> dict:
@@ -52,8 +65,14 @@ def table_row(r: dict) -> dict:
 
 
 def group_label(row: dict, profiles: int) -> str:
-    base = f'{row["scheme"]} {row["beam_mode"]}'
+    base = f'{row["scheme"]} {row.get("mode") or row["beam_mode"]}'
+    if row.get('world'):
+        base += f' {row["world"]}'
     return f'{base} {row["disturbance"]}' if profiles > 1 else base
+
+
+def _group_key(r: dict) -> tuple:
+    return (r['scheme'], r.get('mode') or '', r['beam_mode'], r.get('world') or '', r['disturbance'])
 
 
 def flown(rows: list[dict]) -> list[dict]:
@@ -70,11 +89,12 @@ def summary(rows: list[dict]) -> list[dict]:
     """Per (scheme, beam mode, profile): cells ok (flown, bounds held), cells with violations
     (flown, a bound missed), and median / mean / min / max of each metric over every flown cell."""
     out = []
-    keys = sorted({(r['scheme'], r['beam_mode'], r['disturbance']) for r in rows})
-    for scheme, beam, prof in keys:
-        rs = [r for r in rows if (r['scheme'], r['beam_mode'], r['disturbance']) == (scheme, beam, prof)]
+    for key in sorted({_group_key(r) for r in rows}):
+        scheme, mode, beam, world, prof = key
+        rs = [r for r in rows if _group_key(r) == key]
         ok = flown(rs)
-        s: dict[str, Any] = {'scheme': scheme, 'beam_mode': beam, 'disturbance': prof, 'cells': len(rs),
+        s: dict[str, Any] = {'scheme': scheme, 'mode': mode or None, 'beam_mode': beam, 'world': world or None,
+                             'disturbance': prof, 'cells': len(rs),
                              'ok': len(ok) - len(violated(rs)), 'violations': len(violated(rs))}
         for k in METRICS:
             v = np.array([r[k] for r in ok if r[k] is not None], float)
@@ -138,6 +158,86 @@ def plot_scatter(rows: list[dict], path: Path) -> None:
         save(fig, path)   # PNG + PDF + SVG
 
 
+def check_worlds(names: Optional[list[str]]) -> list[Optional[str]]:
+    """The world profiles of the cells ([None]: none given, the params file's); InputError for an
+    unknown or repeated name."""
+    if names is None:
+        return [None]
+    from isac_common.world import world_names
+    known = world_names()
+    bad = [n for n in names if n not in known]
+    if bad:
+        raise InputError(f'--world: unknown profile {bad[0]!r} (known: {", ".join(known)})')
+    if len(set(names)) != len(names):
+        raise InputError('--world: profile names must be distinct')
+    return list(names)
+
+
+def load_tasks(path: Optional[str]) -> Optional[list]:
+    """The sensing-task requests of ``--tasks FILE`` (the format of `isac mission --tasks`, checked
+    as the mission checks it: isac_common.task_requests), shipped to every cell as data (the file's
+    entries); None without the option."""
+    if path is None:
+        return None
+    from isac_common.errors import InputError as FileInputError
+    from isac_common.files import read_mapping
+    from isac_common.task_requests import parse_task_requests
+    try:
+        body = read_mapping(path, what='tasks file')
+        parse_task_requests(body)
+    except FileInputError as exc:
+        raise InputError(f'--tasks {path}: {exc}')
+    return list(body['tasks'])
+
+
+def rate_over_time(row: dict) -> Optional[tuple[np.ndarray, np.ndarray]]:
+    """(t, weighted sum rate) of a flown cell: its figures/user_rates_true.csv (rates at the users'
+    true positions), else figures/user_rates.csv (the monitor's, for a world without ground truth)."""
+    if row['status'] not in ('ok', 'cached', 'violations') or not row.get('dir'):
+        return None
+    import csv
+    for name in ('user_rates_true.csv', 'user_rates.csv'):
+        f = Path(row['dir']) / 'figures' / name
+        if f.is_file():
+            with f.open(newline='') as fh:
+                rows = list(csv.DictReader(fh))
+            if rows:
+                return (np.array([float(r['t_s']) for r in rows]),
+                        np.array([float(r['weighted_sum_rate_bps_hz']) for r in rows]))
+    return None
+
+
+def plot_rate_over_time(rows: list[dict], path: Path) -> Optional[Path]:
+    """Median over the seeds of the flown weighted sum rate over time, one line per mode (and scheme,
+    world), the seeds' interquartile range shaded: where a mode gains or loses during the flight."""
+    import matplotlib.pyplot as plt
+    from isac_bringup.figstyle import PALETTE, TWO_COLUMN_W, save, set_title, style
+    n_prof = len({r['disturbance'] for r in rows})
+    series: dict[str, list] = {}
+    for r in rows:
+        rt = rate_over_time(r)
+        if rt is not None:
+            series.setdefault(group_label(r, n_prof), []).append(rt)
+    if not series:
+        return None
+    colours = list(PALETTE.values())[1:]
+    with style():
+        fig, ax = plt.subplots(figsize=(TWO_COLUMN_W, 2.8))
+        for n, (g, runs) in enumerate(sorted(series.items())):
+            t = runs[0][0]
+            ys = np.array([np.interp(t, tt, yy) for tt, yy in runs])
+            c = colours[n % len(colours)]
+            ax.plot(t, np.median(ys, axis=0), color=c, label=f'{g} ({len(runs)} seeds)')
+            if len(runs) > 1:
+                ax.fill_between(t, *np.percentile(ys, [25, 75], axis=0), color=c, alpha=0.2, linewidth=0)
+        ax.set_xlabel('mission time [s]')
+        ax.set_ylabel(r'$\sum_m \rho_m R_m$ [bits/s/Hz]')
+        set_title(ax, 'Flown weighted sum rate over time (median and interquartile range over seeds)')
+        ax.legend()
+        save(fig, path)   # PNG + PDF + SVG
+    return path
+
+
 def _fmt(s: Optional[dict]) -> str:
     return 'n/a' if s is None else f'{s["median"]:.3g} [{s["min"]:.3g}, {s["max"]:.3g}]'
 
@@ -147,7 +247,18 @@ def main(argv: Optional[list[str]] = None) -> int:
     ap.add_argument('--schemes', nargs='+', default=None, choices=schemes.names(), type=checked(schemes.check_name),
                     help='schemes to run (plugins: isac_planner.schemes; default: every scheme with a vehicle model)')
     ap.add_argument('--beam-modes', nargs='+', default=['planned'], choices=['planned', 'online'],
-                    help='beams in force in flight')
+                    help='beams in force in flight (cells without --modes)')
+    ap.add_argument('--modes', nargs='+', default=None, choices=list(MODES),
+                    help='modes of a world study: frozen (pre-flight plan and beams), online (the online graph), '
+                         'oracle (a plan knowing the true user tracks); default: none, the --beam-modes cells')
+    ap.add_argument('--world', nargs='+', default=None, metavar='NAME',
+                    help='world profiles (static, walk, drive, churn: config/worlds.yaml); default: the params file\'s')
+    ap.add_argument('--plan-cache', default=None, metavar='DIR',
+                    help='a plan cache shared by the cells (`isac mission --plan-cache`): cells with the same '
+                         'scenario, parameters and code fly one plan computed once (e.g. every seed of a frozen '
+                         'or online mode); default: every cell plans')
+    ap.add_argument('--tasks', default=None, metavar='FILE',
+                    help='sensing tasks every cell requests in flight (the format of `isac mission --tasks`)')
     ap.add_argument('--disturbance', nargs='+', default=['gale'], metavar='NAME|FILE',
                     help='disturbance profiles (config/disturbances.yaml: calm, breeze, gusty, gale, storm) or '
                          'YAML files of one profile; default gale')
@@ -179,6 +290,17 @@ def main(argv: Optional[list[str]] = None) -> int:
         check_mission_inputs(params, args.params or '', schemes=args.schemes, seeds=seed_list,
                              beam_modes=args.beam_modes)
         profiles = [resolve_disturbance(d) for d in args.disturbance]
+        worlds = check_worlds(args.world)
+        tasks = load_tasks(args.tasks)
+        if args.modes is not None and len(set(args.modes)) != len(args.modes):
+            raise InputError('--modes must be distinct')
+        if args.modes is not None and 'oracle' in args.modes:
+            from isac_common.world import world_profile
+            for w in worlds:   # what `isac mission --oracle` refuses, refused before any cell
+                kind = world_profile(w).kind if w else 'static'
+                if kind in ('static', 'churn'):
+                    raise InputError(f'--modes oracle needs a world whose users move (walk, drive), not '
+                                     f'{w or "the default static world"} ({kind})')
         if len({p['name'] for p in profiles}) != len(profiles):
             raise InputError('--disturbance: profile names must be distinct')
     except InputError as exc:
@@ -188,19 +310,27 @@ def main(argv: Optional[list[str]] = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     say = lambda text: print(f'[study] {text}', flush=True)   # noqa: E731
     commit = client_commit(say)
+    # (label, beam mode, --online, --oracle) of each cell kind
+    kinds = ([(m, *MODES[m]) for m in args.modes] if args.modes is not None
+             else [(None, b, False, False) for b in args.beam_modes])
     configs = []
     for scheme in args.schemes:
-        for beam in args.beam_modes:
-            for prof in profiles:
-                for seed in seed_list:
-                    configs.append(CellConfig(
-                        name=cell_name(scheme, beam, prof['name'], seed), scheme=scheme, scenario=scenario,
-                        theta_th_dbm=args.theta_th_dbm, beam_mode=beam, params=params, disturbance=prof,
-                        seed=seed, commit=commit, timeout_s=args.timeout, fly_infeasible=args.fly_infeasible,
-                        labels={'scheme': scheme, 'beam_mode': beam, 'disturbance': prof['name'], 'seed': seed,
-                                'theta_th_dbm': args.theta_th_dbm}))
-    say(f'{len(configs)} cells: {", ".join(args.schemes)} x beams {", ".join(args.beam_modes)} x '
-        f'{", ".join(p["name"] for p in profiles)} x {len(seed_list)} seeds')
+        for mode, beam, online, oracle in kinds:
+            for world in worlds:
+                for prof in profiles:
+                    for seed in seed_list:
+                        configs.append(CellConfig(
+                            name=cell_name(scheme, mode or beam, prof['name'], seed, world), scheme=scheme,
+                            scenario=scenario, theta_th_dbm=args.theta_th_dbm, beam_mode=beam, params=params,
+                            disturbance=prof, seed=seed, commit=commit, timeout_s=args.timeout,
+                            fly_infeasible=args.fly_infeasible, world=world, online=online, oracle=oracle,
+                            tasks=tasks, plan_cache=str(Path(args.plan_cache).resolve()) if args.plan_cache else None,
+                            labels={'scheme': scheme, 'beam_mode': beam, 'mode': mode, 'world': world,
+                                    'disturbance': prof['name'], 'seed': seed, 'theta_th_dbm': args.theta_th_dbm}))
+    what = f'modes {", ".join(args.modes)}' if args.modes is not None else f'beams {", ".join(args.beam_modes)}'
+    say(f'{len(configs)} cells: {", ".join(args.schemes)} x {what} x '
+        + (f'worlds {", ".join(w for w in worlds if w)} x ' if any(worlds) else '')
+        + f'{", ".join(p["name"] for p in profiles)} x {len(seed_list)} seeds')
     runner = CellRunner('study', out, scheduler=args.scheduler, jobs=args.jobs, say=say)
     try:
         results = runner.run(configs)
@@ -216,14 +346,18 @@ def main(argv: Optional[list[str]] = None) -> int:
     (out / 'study.json').write_text(json.dumps({'cells': rows, 'summary': summ}, indent=2))
     plot_box(rows, out / 'study_box.png')
     plot_scatter(rows, out / 'study_scatter.png')
+    written = [out / 'study.csv', out / 'study.json', out / 'study_box.png', out / 'study_scatter.png']
+    if args.modes is not None or any(worlds):
+        over_time = plot_rate_over_time(rows, out / 'study_rate_over_time.png')
+        if over_time is not None:
+            written.append(over_time)
     for s in summ:
-        say(f'{s["scheme"]} {s["beam_mode"]} {s["disturbance"]}: {s["ok"]}/{s["cells"]} ok, {s["violations"]} '
+        say(f'{s["scheme"]} {s["mode"] or s["beam_mode"]}{" " + s["world"] if s["world"] else ""} {s["disturbance"]}: {s["ok"]}/{s["cells"]} ok, {s["violations"]} '
             f'completed with violations; median [min, max] over the flown cells '
             f'R_ave {_fmt(s["actual_avg_rate"])}, below threshold {_fmt(s["time_below_threshold_s"])} s, '
             f'final error {_fmt(s["final_position_error_m"])} m, max tracking error '
             f'{_fmt(s["tracking_max_error_m"])} m')
-    return report_written(say, [out / 'study.csv', out / 'study.json', out / 'study_box.png',
-                                out / 'study_scatter.png'], rows)
+    return report_written(say, written, rows)
 
 
 if __name__ == '__main__':
