@@ -190,6 +190,7 @@ class PlannerNode(Node):
         self.waypoints_pub, self.path_pub = pub(Waypoints, topics.PLAN_WAYPOINTS), pub(Path, topics.PLAN_PATH)
         self.schedule_pub = pub(BeamformingSchedule, topics.PLAN_BEAMFORMING)
         self.client = self.create_client(SolveBeamforming, topics.SOLVE_BEAMFORMING, callback_group=self.group)
+        self.reply_path_checked = False      # check_reply_path: the first reply reached us
         self.create_service(Trigger, '~/plan', self.on_plan_request, callback_group=self.group)
         self.replan = ReplanSession(self.scenario, settings, self.options, observer, rescue, users)
         self.estimate_pub = pub(DisturbanceEstimate, topics.DISTURBANCE_ESTIMATE)
@@ -407,6 +408,8 @@ class PlannerNode(Node):
             if not self.client.wait_for_service(timeout_sec=timeout):
                 raise BeamformerUnavailable(
                     f'beamformer service /isac_beamformer/solve not available within {timeout:.0f} s')
+        if not self.reply_path_checked:
+            self.check_reply_path()
         users = planning_users(self.scenario)    # users that move (the scenario's tracks), else None
         if users is not None and len(users) != len(positions):
             users = None
@@ -441,6 +444,30 @@ class PlannerNode(Node):
             return slots_from_response(resp, len(positions), self.scenario, self.limits)
         except InputError as exc:
             raise BeamformerUnavailable(f'beamformer answer refused: {exc}') from None
+
+    def check_reply_path(self) -> None:
+        """Before the first real request: an empty probe request, re-sent until its answer arrives.
+
+        A client sees the service "ready" once its own readers and writers matched the server's; the
+        server's reply writer can match the client's reply reader later (discovery is not
+        symmetric), and a reply sent before then is lost: measured in a loaded hostile-message
+        mission, the planner's first request (sent the instant the service became ready) was solved
+        and answered, and the planner waited for its 900 s call timeout.  The probe has no positions:
+        the server refuses it at once, before its queue (no solve, no queue place), and that answer
+        proves the reply path matched both ways."""
+        from isac_msgs.srv import SolveBeamforming as Srv
+        probe = Srv.Request()
+        deadline = time.monotonic() + float(self.get_parameter('call_timeout_s').value)
+        for attempt in range(1, 1000):
+            try:
+                self.call_once(probe, min(deadline, time.monotonic() + REPLY_PROBE_PATIENCE_S))
+                break
+            except BeamformerUnavailable:
+                if self.stop_event.is_set() or time.monotonic() > deadline:
+                    raise
+                self.get_logger().info(f'beamformer probe {attempt} unanswered within {REPLY_PROBE_PATIENCE_S:g} s: '
+                                       're-sent (reply path not yet matched)')
+        self.reply_path_checked = True
 
     def call_once(self, request: Any, deadline: float) -> Any:
         """One call of the service, waited for until ``deadline`` (monotonic) or shutdown."""
@@ -506,6 +533,11 @@ class PlannerNode(Node):
                                f'(status {res.status}: {res.message})')
         if self.replan_mode == 'receding':
             self.start_replanning(res)
+
+
+# patience of one reply-path probe [s]: the server refuses an empty request at once, so only a
+# lost reply waits this long
+REPLY_PROBE_PATIENCE_S = 10.0
 
 
 def main(args: Optional[list[str]] = None) -> None:
