@@ -134,6 +134,19 @@ class SolverOptions:
                                       # so that it holds between them too: beams exactly binding at the 10 ms
                                       # grid points dipped 1.6e-5 (relative) below Theta_th between them on the
                                       # paper scenario at -15 dBm (1 ms check); the planner passes its gain_margin
+    skip_move_m: float = 0.0          # slot mode, warm start a converged SlotResult of the same scenario (users,
+                                      # targets, thresholds: :func:`scenario_key`) designed for a path of the same
+                                      # length: when no grid point moved more than this [m] since, and the warm
+                                      # beams still meet the power budget and (12) at the design level at every
+                                      # grid point of the new path (re-checked here), they are returned without a
+                                      # conic solve, with rates (11) and gains (12) recomputed at the new path
+                                      # (``SlotResult.skipped``).  0: off (every slot is solved)
+    warm_polish_move_m: float = 0.0   # slot mode, warm start as for ``skip_move_m`` (converged, same key, same
+                                      # length) but moved up to this [m] since its design: no SCA (conic) step,
+                                      # only the polish of the warm beams at the new path (the ascent of
+                                      # :func:`_polish`, (12) imposed and re-checked at every grid point); the
+                                      # result keeps the warm start's design path, so a later call beyond this
+                                      # distance from the last SCA-verified path runs the full SCA.  0: off
 
 
 @dataclass
@@ -176,6 +189,12 @@ class SlotResult:
     working_set_size: int = 0          # (point, target) gain constraints in the final conic problem
     working_set: tuple = ()            # those (k, j) pairs
     polish_steps: int = 0              # slot mode: accepted polishes of the rank-one beams
+    converged: bool = False            # the SCA loop stopped at its rel_tol test or at a stationary point
+                                       # (not at its iteration cap, not an error)
+    design_path: Any = None            # (K, 2) path the beams were designed for (a skipped slot keeps its
+                                       # design path: the skip tolerance bounds the move from there)
+    scenario_key: str = ''             # :func:`scenario_key` of the scenario they were designed in
+    skipped: bool = False              # returned by the skip test of ``SolverOptions.skip_move_m``
 
     @property
     def ok(self) -> bool:
@@ -1159,7 +1178,8 @@ def _result(sl: _Slot, V: np.ndarray, G: np.ndarray, **kw: Any) -> SlotResult:
     return SlotResult(position=sl.pos.copy(), w=w, gd=gd, user_rates=rates,
                       weighted_sum_rate=float(rates @ scn.user_weights), target_gains_w=gains.min(axis=0),
                       gain_thresholds_w=np.array(th), power_w=float(np.sum(np.abs(w) ** 2) + np.trace(gd).real),
-                      num_points=K, working_set_size=len(sl.ws), working_set=tuple(sl.ws), **kw)
+                      num_points=K, working_set_size=len(sl.ws), working_set=tuple(sl.ws),
+                      design_path=sl.path.copy(), scenario_key=scenario_key(scn), **kw)
 
 
 def _design_sensing(sl: _Slot, opts: SolverOptions) -> tuple[float, np.ndarray]:
@@ -1198,6 +1218,104 @@ def unreachable_message(res: SlotResult) -> str:
             f'min gain ratio {res.min_gain_ratio:.6g} ({float(ratio_db(res.min_gain_ratio, 1.0)):+.2f} dB)')
 
 
+def scenario_key(scn: Scenario) -> str:
+    """Fingerprint of everything a slot's beams depend on besides the path: antennas, power, channel
+    constants, users and their weights, targets and their thresholds.  A skip (``skip_move_m``) is
+    allowed only between results of equal keys, so per-slot scenario copies with other users or
+    targets never reuse each other's beams."""
+    import hashlib
+    hsh = hashlib.sha1()
+    for v in (scn.num_antennas, scn.p_max_w, scn.beta0, scn.noise_power_w, scn.path_loss_exponent, scn.altitude):
+        hsh.update(np.float64(v).tobytes())
+    for a in (scn.users, scn.user_weights, scn.targets, scn.gain_thresholds_w):
+        a = np.ascontiguousarray(a, dtype=float)
+        hsh.update(np.asarray(a.shape, np.int64).tobytes())
+        hsh.update(a.tobytes())
+    return hsh.hexdigest()
+
+
+def _skip(scn: Scenario, position: np.ndarray, warm: Any, opts: SolverOptions) -> SlotResult | None:
+    """The warm result itself, re-evaluated at the new path, if ``skip_move_m`` allows it: a converged
+    optimal :class:`SlotResult` of the same scenario key, designed for a path of the same length
+    from which no grid point moved more than ``skip_move_m``, whose beams still meet the power budget
+    and (12) at the design level (1 + ``path_gain_margin``) Theta_th at every grid point of the new
+    path (to ``feas_tol``, as any accepted SCA iterate).  Else None (the slot is solved)."""
+    if not (opts.skip_move_m > 0 and isinstance(warm, SlotResult) and warm.converged and warm.ok
+            and warm.design_path is not None):
+        return None
+    path = np.asarray(position, dtype=float)
+    path = path.reshape(1, 2) if path.ndim == 1 else path.reshape(-1, 2)
+    old = np.asarray(warm.design_path, dtype=float)
+    if old.shape != path.shape or not np.all(np.isfinite(path)):
+        return None
+    move = float(np.max(np.linalg.norm(path - old, axis=1)))
+    if move > opts.skip_move_m or warm.scenario_key != scenario_key(scn):
+        return None
+    sl = _slot(scn, path, opts.objective_points, opts.ws_seed)
+    P = scn.p_max_w
+    V = np.asarray(warm.w, dtype=complex) / np.sqrt(P)
+    G = np.asarray(warm.gd, dtype=complex) / P
+    if V.shape != (sl.num_users, sl.h.shape[1]) or G.shape != (sl.h.shape[1],) * 2:
+        return None
+    level = 1.0 + (opts.path_gain_margin if len(path) > 1 else 0.0)
+    S = _rank_one(V).sum(axis=0) + G
+    if float(np.trace(S).real) > 1.0 + opts.feas_tol:
+        return None
+    if np.any(_grid_ratios(sl, S) < level * (1.0 - opts.feas_tol)):
+        return None       # (12) would not hold at the design level somewhere on the new path
+    res = _result(sl, V, G, status='optimal',
+                  message=f'skipped: path moved {move:.3g} m <= skip_move_m {opts.skip_move_m:g} m since the '
+                          'design; power and (12) re-checked at every grid point', sca_iterations=0,
+                  solve_time_s=0.0, converged=True, skipped=True, active_users=warm.active_users)
+    res.design_path = old.copy()
+    return res
+
+
+def _warm_move(scn: Scenario, position: np.ndarray, warm: Any) -> float:
+    """Largest grid-point move [m] from a converged optimal warm :class:`SlotResult`'s design path
+    (same scenario key, same path length); inf where that does not apply."""
+    if not (isinstance(warm, SlotResult) and warm.converged and warm.ok and warm.design_path is not None):
+        return float('inf')
+    path = np.asarray(position, dtype=float)
+    path = path.reshape(1, 2) if path.ndim == 1 else path.reshape(-1, 2)
+    old = np.asarray(warm.design_path, dtype=float)
+    if old.shape != path.shape or not np.all(np.isfinite(path)) or warm.scenario_key != scenario_key(scn):
+        return float('inf')
+    return float(np.max(np.linalg.norm(path - old, axis=1)))
+
+
+def _warm_polish(sl: _Slot, warm: SlotResult, move: float, opts: SolverOptions) -> SlotResult | None:
+    """``warm_polish_move_m``: the warm beams ascended at the new path by :func:`_polish` (no conic
+    step), or None when the warm beams do not meet the power budget and (12) at the full design level
+    (1 + ``path_gain_margin``) at every grid point of the new path (then the full SCA runs; ``sl`` is
+    left as it was).  Measured on the paper scenario's slots moved 0.3-2 m at -40/-25 dBm: the same
+    slot rate as the SCA from the same warm start to ~1e-9 relative (worst -2.6e-5), 5-15x less CPU."""
+    P = sl.scn.p_max_w
+    V = np.asarray(warm.w, dtype=complex) / np.sqrt(P)
+    G = np.asarray(warm.gd, dtype=complex) / P
+    if V.shape != (sl.num_users, sl.h.shape[1]) or G.shape != (sl.h.shape[1],) * 2 or not np.all(np.isfinite(V)):
+        return None
+    c_nominal = sl.c_all
+    # beams meeting the full margin everywhere prove t* >= 1 + margin: the design level is
+    # 1 + margin (as _design_sensing would set) without its max-min conic solve
+    sl.c_all = c_nominal * (1.0 + opts.path_gain_margin)
+    V, G, ok = _make_feasible(sl, V, _clip_psd(0.5 * (G + G.conj().T)), opts)
+    if not ok:
+        sl.c_all, sl.sense = c_nominal, None
+        return None
+    R0, _ = _true_rate(sl, _rank_one(V), G)
+    pol = _polish(sl, _Point(V, G), R0, opts)
+    pt = pol[0] if pol is not None else _Point(V, G)
+    res = _result(sl, pt.V, pt.G, status='optimal',
+                  message=f'warm polish only: path moved {move:.3g} m <= warm_polish_move_m '
+                          f'{opts.warm_polish_move_m:g} m since the SCA design'
+                          + ('' if pol is not None else '; warm beams kept (no ascent)'),
+                  sca_iterations=0, solve_time_s=0.0, converged=True, polish_steps=int(pol is not None),
+                  active_users=tuple(_active_users(sl, pt.V, pt.G, opts)))
+    res.design_path = np.asarray(warm.design_path, dtype=float).copy()
+    return res
+
+
 def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
                options: SolverOptions | None = None) -> SlotResult:
     """Solve (P2.2n) by SCA over (P2.5)^(k) (eqs. (25)-(32)) at one UAV position (2,), or for a
@@ -1212,8 +1330,20 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
     """
     opts = options or SolverOptions()
     t_start = time.perf_counter()
+    if warm_start is not None and opts.skip_move_m > 0:
+        res = _skip(scn, position, warm_start, opts)
+        if res is not None:
+            res.solve_time_s = time.perf_counter() - t_start
+            return res
     sl = _slot(scn, position, opts.objective_points, opts.ws_seed)
     M, N = sl.num_users, sl.h.shape[1]
+    if warm_start is not None and len(sl.path) > 1 and opts.warm_polish_move_m > 0 and opts.polish:
+        move = _warm_move(scn, position, warm_start)
+        if move <= opts.warm_polish_move_m:
+            res = _warm_polish(sl, warm_start, move, opts)
+            if res is not None:
+                res.solve_time_s = time.perf_counter() - t_start
+                return res
     t_sense, S_sense = _design_sensing(sl, opts)
     if t_sense < 1.0:
         res = _result(sl, np.zeros((M, N), complex), S_sense.astype(complex), status='infeasible',
@@ -1259,7 +1389,7 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
     if multi and opts.drop_users and opts.guess_users and not active:
         active = _guess_users(sl, pt, opts)
     n_solves, t_sdp, e_prop, lam_min_all = 0, 0.0, 0.0, np.inf
-    status, it, polished = 'optimal', 0, n_polish > 0
+    status, it, polished, converged = 'optimal', 0, n_polish > 0, False
     cap = min(opts.max_iterations, opts.max_slot_iterations) if multi else opts.max_iterations
     try:
         for it in range(1, cap + 1):
@@ -1275,11 +1405,13 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
                 # the rank-one step of a slot is not exact (see Proposition 1 above): never go down
                 msgs.append(f'SCA stopped: rank-one step would lower the slot rate ({R:.6g} < {R_prev:.6g})'
                             + ('; polished beams kept' if polished else ''))
+                converged = True
                 break
             polished = False
             hist.append(R)
             pt, active = pt_new, active_new
             if abs(R - R_prev) <= opts.rel_tol * max(abs(R), 1e-12):
+                converged = True
                 break
             R_prev = R
             if multi and opts.polish and it >= opts.polish_after and it < cap:
@@ -1302,7 +1434,7 @@ def solve_slot(scn: Scenario, position: np.ndarray, warm_start: Any = None,
                    sdp_solves=n_solves, sdp_time_s=t_sdp, history=hist if opts.record_history else [],
                    surrogate_history=shist if opts.record_history else [],
                    prop1_max_rel_error=e_prop, prop1_min_eig_gd=float(lam_min_all),
-                   active_users=tuple(active), polish_steps=n_polish)
+                   active_users=tuple(active), polish_steps=n_polish, converged=converged and status == 'optimal')
 
 
 @dataclass
@@ -1379,24 +1511,112 @@ class SolveCancelled(RuntimeError):
     """``solve_schedule`` stopped because its ``should_stop`` said so (deadline, shutdown)."""
 
 
+def _start_method() -> str:
+    # not 'fork': a parent that already ran Clarabel/BLAS holds thread pools whose locks a forked
+    # child inherits (measured: the workers hung).  forkserver forks from a clean server.
+    return 'forkserver' if 'forkserver' in mp.get_all_start_methods() else 'spawn'
+
+
+class SolverPool:
+    """Worker processes for :func:`solve_schedule` kept across calls (a new pool costs ~3 s wall and
+    ~1.5 s CPU of imports per worker before its first job: measured in docs/BENCHMARKS.md).
+
+    Created lazily on the first parallel call, in this process (a copy inherited by a fork is not
+    used: it is re-created there); :meth:`shutdown` closes it (workers joined, no process left) and
+    a cancelled call terminates it (the next call starts a new one).  One caller at a time: the pool
+    is not shared between concurrent solves (the beamformer node's concurrent requests keep their
+    own per-call pools).  Results do not depend on it: the chunks are the same."""
+
+    def __init__(self, workers: int = 2) -> None:
+        self.workers = max(1, int(workers))
+        self._pool: Any = None
+        self._pid = -1
+        self.starts = 0                  # pools started over this object's life
+
+    def get(self) -> Any:
+        """The live multiprocessing pool (started if needed)."""
+        if self._pool is None or self._pid != os.getpid():
+            self._pool = mp.get_context(_start_method()).Pool(self.workers, initializer=_worker_init)
+            self._pid = os.getpid()
+            self.starts += 1
+        return self._pool
+
+    @property
+    def alive(self) -> bool:
+        return self._pool is not None and self._pid == os.getpid()
+
+    def pids(self) -> list[int]:
+        """Process ids of the pool's current worker processes (empty when not started)."""
+        if not self.alive:
+            return []
+        return [p.pid for p in self._pool._pool if p.pid is not None]
+
+    def terminate(self) -> None:
+        """Stop the workers now (a cancelled solve); the next call starts a new pool."""
+        if self.alive:
+            self._pool.terminate()
+            self._pool.join()
+        self._pool = None
+
+    def shutdown(self) -> None:
+        """Close the pool and wait for its workers to exit."""
+        if self.alive:
+            self._pool.close()
+            self._pool.join()
+        self._pool = None
+
+    def __enter__(self) -> 'SolverPool':
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.shutdown()
+
+
+_SHARED_POOLS: dict = {}
+
+
+def shared_pool(workers: int = 2) -> SolverPool:
+    """The process-wide :class:`SolverPool` of ``workers`` workers (one per size; shut down at exit,
+    or by :func:`shutdown_shared_pools`)."""
+    workers = max(1, int(workers))
+    if not _SHARED_POOLS:
+        import atexit
+        atexit.register(shutdown_shared_pools)
+    if workers not in _SHARED_POOLS:
+        _SHARED_POOLS[workers] = SolverPool(workers)
+    return _SHARED_POOLS[workers]
+
+
+def shutdown_shared_pools() -> None:
+    """Shut every shared pool down (idempotent)."""
+    for pool in list(_SHARED_POOLS.values()):
+        pool.shutdown()
+
+
 def solve_schedule(scn: Scenario, positions: np.ndarray, warm_starts: Sequence[Any] | None = None,
                    workers: int = 2, options: SolverOptions | None = None, chain_warm_starts: bool = True,
-                   chunk_size: int = 6, should_stop: Any = None) -> list[SlotResult]:
+                   chunk_size: int = 6, should_stop: Any = None, pool: SolverPool | None = None,
+                   stats: dict | None = None) -> list[SlotResult]:
     """Solve (P2.2n) for every slot: one position per slot (P, 2), or a path per slot (P, K, 2)
     (slot-integrated, see :func:`solve_slot`); the slots of (P2.2) decouple (Section III-A).
 
     Slots are cut into fixed contiguous chunks of ``chunk_size`` (independent of ``workers``, so the
     results do not depend on the worker count); inside a chunk each slot is warm-started from the
     previous slot's solution when ``chain_warm_starts`` and no explicit ``warm_starts[n]`` is given.
-    Chunks run in ``workers`` processes (forkserver, else spawn); the output keeps the slot order.
-    ``should_stop()`` (optional) is polled between chunks and every 0.5 s while workers run; when
-    it returns true the workers are terminated and :class:`SolveCancelled` is raised, so the work
-    of one call is bounded by its caller (a service deadline, a shutdown).
+    Chunks run in ``workers`` processes (forkserver, else spawn): a new pool for this call, or
+    ``pool`` (a :class:`SolverPool` kept across calls; its own worker count), the output keeps the
+    slot order.  ``should_stop()`` (optional) is polled between chunks and every 0.5 s while
+    workers run; when it returns true the workers are terminated and :class:`SolveCancelled` is
+    raised, so the work of one call is bounded by its caller (a service deadline, a shutdown).
+    ``stats`` (optional dict) receives the call's figures: wall time, whether a pool was started,
+    slots solved / skipped, conic solves, polishes, SCA iterations, the workers' solve seconds and
+    the pickled size of the jobs (what goes to the workers).
     """
     def check() -> None:
         if should_stop is not None and should_stop():
             raise SolveCancelled('solve cancelled')
 
+    t_call = time.perf_counter()
     pos = np.asarray(positions, dtype=float)
     pos = pos.reshape(-1, 2) if pos.ndim <= 2 else pos.reshape(pos.shape[0], -1, 2)
     P = len(pos)
@@ -1407,21 +1627,24 @@ def solve_schedule(scn: Scenario, positions: np.ndarray, warm_starts: Sequence[A
     chunk_size = max(1, int(chunk_size))
     jobs = [(scn, pos[i:i + chunk_size], warms[i:i + chunk_size], opts, chain_warm_starts)
             for i in range(0, P, chunk_size)]
-    workers = max(1, min(int(workers), len(jobs)))
-    if workers == 1:
+    n_workers = pool.workers if pool is not None else int(workers)
+    n_workers = max(1, min(n_workers, len(jobs)))
+    started = False
+    if n_workers == 1:
         chunks = []
         for j in jobs:
             check()
             chunks.append(_solve_chunk(j))
     else:
-        # not 'fork': a parent that already ran Clarabel/BLAS holds thread pools whose locks a forked
-        # child inherits (measured: the workers hung).  forkserver forks from a clean server.
-        method = 'forkserver' if 'forkserver' in mp.get_all_start_methods() else 'spawn'
-        with mp.get_context(method).Pool(workers, initializer=_worker_init) as pool:   # exit terminates
+        own = pool is None
+        holder = SolverPool(n_workers) if own else pool
+        started = not holder.alive
+        try:
+            mpool = holder.get()
             if should_stop is None:
-                chunks = pool.map(_solve_chunk, jobs, chunksize=1)
+                chunks = mpool.map(_solve_chunk, jobs, chunksize=1)
             else:
-                it = pool.imap(_solve_chunk, jobs, chunksize=1)
+                it = mpool.imap(_solve_chunk, jobs, chunksize=1)
                 chunks = []
                 while len(chunks) < len(jobs):
                     check()
@@ -1429,7 +1652,21 @@ def solve_schedule(scn: Scenario, positions: np.ndarray, warm_starts: Sequence[A
                         chunks.append(it.next(timeout=0.5))
                     except mp.TimeoutError:
                         continue
-    return [r for c in chunks for r in c]
+        except BaseException:
+            holder.terminate()        # a cancelled or failed call leaves no worker running
+            raise
+        if own:
+            holder.terminate()        # as the former ``with Pool(...)``: its exit terminates
+    out = [r for c in chunks for r in c]
+    if stats is not None:
+        import pickle
+        stats.update(wall_s=time.perf_counter() - t_call, pool_started=started, workers=n_workers,
+                     slots=P, skipped=sum(r.skipped for r in out), converged=sum(r.converged for r in out),
+                     sdp_solves=sum(r.sdp_solves for r in out), polish_steps=sum(r.polish_steps for r in out),
+                     sca_iterations=sum(r.sca_iterations for r in out),
+                     solve_s=sum(r.solve_time_s for r in out), sdp_s=sum(r.sdp_time_s for r in out),
+                     job_bytes=len(pickle.dumps(jobs)) if n_workers > 1 else 0)
+    return out
 
 
 def _worker_init() -> None:

@@ -20,7 +20,8 @@ SLOT_SCA_ITERATIONS = 12   # per Algorithm 1 outer iteration; the next one resum
 
 
 def library_beamformer(scn: Scenario, workers: int = 2, options: Any = None,
-                       gain_margin: Optional[float] = None) -> Beamformer:
+                       gain_margin: Optional[float] = None, skip_move_m: float = 0.0,
+                       warm_polish_move_m: float = 0.0, persistent: bool = True) -> Beamformer:
     """Beamformer backed by ``isac_beamformer.slot_solver.solve_schedule``.
 
     ``positions`` (P, 2): one design point per slot; (P, K + 1, 2): the slot's grid, slot-integrated
@@ -29,16 +30,31 @@ def library_beamformer(scn: Scenario, workers: int = 2, options: Any = None,
     the 1 ms acceptance check holds between the grid points).  Slot paths get at most
     ``SLOT_SCA_ITERATIONS`` SCA iterations per call (``options`` overrides): Algorithm 1
     warm-starts the next outer iteration from these beams, so the slow slot ascent continues
-    there instead of in one long call."""
+    there instead of in one long call.  ``skip_move_m`` > 0: a slot whose warm start converged on a
+    path no grid point of which moved more than this is not re-solved when its beams still meet
+    the power budget and (12) at every grid point of the new path (``SolverOptions.skip_move_m``);
+    ``warm_polish_move_m`` > 0: one moved at most this from its last SCA design gets the polish of
+    its warm beams at the new path instead of conic steps (``SolverOptions.warm_polish_move_m``).
+    ``persistent``: the process-wide worker pool (``slot_solver.shared_pool``) instead of a new
+    pool per call.  The callable's ``stats`` list receives each call's figures
+    (``solve_schedule(stats=...)``)."""
     from isac_beamformer import slot_solver
-    kw = {} if gain_margin is None else dict(path_gain_margin=float(gain_margin))
-    opts = options or slot_solver.SolverOptions(max_slot_iterations=SLOT_SCA_ITERATIONS, **kw)
+    kw: dict = {} if gain_margin is None else dict(path_gain_margin=float(gain_margin))
+    opts = options or slot_solver.SolverOptions(max_slot_iterations=SLOT_SCA_ITERATIONS,
+                                                skip_move_m=float(skip_move_m),
+                                                warm_polish_move_m=float(warm_polish_move_m), **kw)
+    calls: list = []
 
     def beamform(positions: np.ndarray, warm_starts: Optional[Sequence[Any]] = None) -> list:
         positions = np.asarray(positions, dtype=float)
-        return list(slot_solver.solve_schedule(scn, positions, warm_starts=warm_starts, workers=workers,
-                                               options=opts))
+        st: dict = {}
+        pool = slot_solver.shared_pool(workers) if persistent and workers > 1 else None
+        out = list(slot_solver.solve_schedule(scn, positions, warm_starts=warm_starts, workers=workers,
+                                              options=opts, pool=pool, stats=st))
+        calls.append(st)
+        return out
 
+    beamform.stats = calls      # type: ignore[attr-defined]
     return beamform
 
 

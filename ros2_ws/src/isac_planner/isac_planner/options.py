@@ -164,6 +164,14 @@ class PlannerOptions:
     # --- P0 benchmark
     p0_maxiter: int = 200
     beamform_workers: int = 2
+    # --- beamforming of the outer iterations after the first (warm from the beams in force; issue 25)
+    beam_skip_move_m: float = 0.02           # a slot whose path moved at most this since its converged beams'
+                                             # design keeps them, power and (12) re-checked at every grid point
+                                             # (``SolverOptions.skip_move_m``; 0: every slot re-solved).  Measured:
+                                             # kept beams lose 1e-5..2e-4 of the slot rate at 0.1 m, ~(move)^2
+    beam_warm_polish_move_m: float = 2.0     # ... moved at most this: the warm beams polished at the new path,
+                                             # no conic step (``SolverOptions.warm_polish_move_m``; 0: full SCA).
+                                             # Measured 0.3-2 m: the SCA's slot rate to ~1e-9 (worst -2.6e-5)
 
     def __post_init__(self) -> None:
         if self.beam_position not in ('start', 'mid', 'end', 'slot'):

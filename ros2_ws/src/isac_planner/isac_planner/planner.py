@@ -170,7 +170,9 @@ def plan(scenario: Scenario | str, scheme: str = schemes.DEFAULT_SCHEME, options
     scn = load_scenario(scenario) if isinstance(scenario, str) else scenario
     spec = schemes.get(scheme)
     opts = options or PlannerOptions()
-    bf = beamform or library_beamformer(scn, opts.beamform_workers, gain_margin=opts.gain_margin)
+    bf = beamform or library_beamformer(scn, opts.beamform_workers, gain_margin=opts.gain_margin,
+                                        skip_move_m=opts.beam_skip_move_m,
+                                        warm_polish_move_m=opts.beam_warm_polish_move_m)
     sch = spec.build(scn, opts)
     with blas_threads(1):      # busy-waiting OpenBLAS threads on shared cores: isac_common.accel
         out = algorithm1.run(sch, scn, opts, bf, on_progress)
