@@ -79,8 +79,14 @@ def test_skipped_slots_reach_the_constraints_and_rates_of_the_exact_path(th) -> 
     new = old + np.array([0.03, -0.04])                   # every grid point moved 0.05 m
     fast = ss.solve_slot(scn, new, warm_start=warm, options=ss.SolverOptions(skip_move_m=0.1))
     exact = ss.solve_slot(scn, new, warm_start=warm)      # the same slot, really re-solved
-    assert fast.skipped and not exact.skipped and exact.ok, (fast.message, exact.message)
-    assert fast.sdp_solves == 0 and exact.sdp_solves >= 1
+    # skipped exactly where the warm beams still meet (12) at the design level on the new path
+    # (at BINDING_TH they bind at the margin: a 5 cm move breaks it, and the slot is solved)
+    r_warm = min_gain_ratio(new, warm.w, warm.gd, scn)
+    assert fast.skipped == (r_warm >= 1.0 + MARGIN), (r_warm, fast.message)
+    assert abs(r_warm / (1.0 + MARGIN) - 1.0) > 1e-6          # not a tie at the tolerance
+    assert fast.skipped == (th == 1e-7)
+    assert not exact.skipped and exact.ok and exact.sdp_solves >= 1
+    assert fast.ok and (fast.sdp_solves == 0) == fast.skipped
     for r in (fast, exact):
         # (12) at the design level at every grid point of the NEW path; power within P_max
         assert min_gain_ratio(new, r.w, r.gd, scn) >= (1.0 + MARGIN) * (1 - 1e-6)
@@ -88,12 +94,15 @@ def test_skipped_slots_reach_the_constraints_and_rates_of_the_exact_path(th) -> 
         # the reported figures are those of the new path
         assert r.weighted_sum_rate == pytest.approx(slot_rate(new, r.w, r.gd, scn), rel=1e-9)
         assert r.min_gain_ratio == pytest.approx(min_gain_ratio(new, r.w, r.gd, scn), rel=1e-9)
+    if not fast.skipped:
+        assert np.array_equal(fast.design_path, new)     # solved: designed for the new path
+        return
     # the skipped slot's rate is the exact path's, to the SCA's own stopping tolerance
     assert slot_rate(new, fast.w, fast.gd, scn) == pytest.approx(slot_rate(new, exact.w, exact.gd, scn), rel=1e-3)
     # the skip keeps measuring from the design path: a second small move adds up
-    again = ss.solve_slot(scn, new + np.array([0.06, 0.0]), warm_start=fast, options=ss.SolverOptions(skip_move_m=0.1))
+    again = ss.solve_slot(scn, new + np.array([0.09, 0.0]), warm_start=fast, options=ss.SolverOptions(skip_move_m=0.1))
     assert np.array_equal(fast.design_path, old)
-    assert not again.skipped and again.ok      # 0.1 m from the design in all: re-solved
+    assert not again.skipped and again.ok      # 0.126 m from the design in all: re-solved
 
 
 @pytest.mark.parametrize('th, p0, v', [(1e-7, (450.0, 525.0), (0.0, -15.0)),
@@ -145,9 +154,8 @@ def test_no_skip_across_scenarios_moves_or_unconverged_results() -> None:
     # moved beyond the tolerance
     assert not ss.solve_slot(SCN, old + np.array([0.2, 0.0]), warm_start=warm, options=opts).skipped
     # a warm start stopped by its iteration cap is not converged: solved again
-    capped = ss.solve_slot(SCN, old, options=ss.SolverOptions(max_slot_iterations=1))
-    assert not capped.converged
-    assert not ss.solve_slot(SCN, old, warm_start=capped, options=opts).skipped
+    from dataclasses import replace
+    assert not ss.solve_slot(SCN, old, warm_start=replace(warm, converged=False), options=opts).skipped
     # the same scenario within the tolerance: skipped
     assert ss.solve_slot(SCN, old, warm_start=warm, options=opts).skipped
 
