@@ -253,6 +253,11 @@ def main() -> int:
     ap.add_argument('--profile', action='store_true', help='print each beamforming call (see above)')
     ap.add_argument('--threshold-dbm', type=float, default=None, help='Theta_th of every target [dBm]')
     ap.add_argument('--ref-worker', action='store_true', help=argparse.SUPPRESS)
+    if not _REF_MODE:
+        ap.add_argument('--beam-skip-m', type=float, default=PlannerOptions().beam_skip_move_m,
+                        help='PlannerOptions.beam_skip_move_m (this code only; issue 25 measured 0.02)')
+        ap.add_argument('--beam-polish-m', type=float, default=PlannerOptions().beam_warm_polish_move_m,
+                        help='PlannerOptions.beam_warm_polish_move_m (this code only; issue 25 measured 2.0)')
     a = ap.parse_args()
     if a.ref_worker:
         return ref_worker(a)
@@ -260,7 +265,8 @@ def main() -> int:
     if a.threshold_dbm is not None:
         scn = scn.with_threshold(1e-3 * 10 ** (a.threshold_dbm / 10))
     opts = PlannerOptions(max_outer_iterations=a.max_outer, sqp_maxiter=a.sqp_maxiter,
-                          penalty=PenaltyOptions(max_penalty_rounds=a.penalty_rounds))
+                          penalty=PenaltyOptions(max_penalty_rounds=a.penalty_rounds),
+                          beam_skip_move_m=a.beam_skip_m, beam_warm_polish_move_m=a.beam_polish_m)
     ref_paths = export_stack(a.compare_ref) if a.compare_ref else []
     print(f'load average {open("/proc/loadavg").read().split()[:3]}', flush=True)
     print(f'scenario {scn.name}: {scn.num_slots} slots, {scn.horizon_s} s, cores {os.cpu_count()}', flush=True)

@@ -164,12 +164,16 @@ class PlannerOptions:
     # --- P0 benchmark
     p0_maxiter: int = 200
     beamform_workers: int = 2
-    # --- beamforming of the outer iterations after the first (warm from the beams in force; issue 25)
-    beam_skip_move_m: float = 0.02           # a slot whose path moved at most this since its converged beams'
+    # --- beamforming of the outer iterations after the first (warm from the beams in force; issue 25).
+    # Off by default: either changes the beams of later outer iterations (same rates to ~1e-9..1e-5)
+    # and so the trajectory steps' path; with 0.02 / 2.0 the quick P2 plan of the tests (2 outer
+    # iterations) passes its planning tilt bound by 1.3e-3 xi_h^2 where test_headroom allows 1e-3
+    # (accepted, R_ave +8.5e-6); the paper plans with 0.02 / 2.0: docs/BENCHMARKS.md (issue 25)
+    beam_skip_move_m: float = 0.0            # a slot whose path moved at most this since its converged beams'
                                              # design keeps them, power and (12) re-checked at every grid point
                                              # (``SolverOptions.skip_move_m``; 0: every slot re-solved).  Measured:
                                              # kept beams lose 1e-5..2e-4 of the slot rate at 0.1 m, ~(move)^2
-    beam_warm_polish_move_m: float = 2.0     # ... moved at most this: the warm beams polished at the new path,
+    beam_warm_polish_move_m: float = 0.0     # ... moved at most this: the warm beams polished at the new path,
                                              # no conic step (``SolverOptions.warm_polish_move_m``; 0: full SCA).
                                              # Measured 0.3-2 m: the SCA's slot rate to ~1e-9 (worst -2.6e-5)
 
