@@ -835,7 +835,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                          'not for --world static or churn, nor with --online')
     ap.add_argument('--tasks', default=None, metavar='FILE',
                     help='YAML "tasks: [...]" of AddSensingTask requests, each with at_s: the world node sends '
-                         'each to isac/sensing/add_task at plan time at_s and logs the answer')
+                         'each to isac/sensing/add_task at plan time at_s and logs the answer (default: none)')
     ap.add_argument('--disturbance', default=None, metavar='NAME|FILE',
                     help='disturbance profile of the plant (calm, breeze, gusty, gale, storm: '
                          'config/disturbances.yaml) or a YAML file of one profile; a params file that sets one '

@@ -258,7 +258,7 @@ def main(argv: Optional[list[str]] = None) -> int:
                          'scenario, parameters and code fly one plan computed once (e.g. every seed of a frozen '
                          'or online mode); default: every cell plans')
     ap.add_argument('--tasks', default=None, metavar='FILE',
-                    help='sensing tasks every cell requests in flight (the format of `isac mission --tasks`)')
+                    help='sensing tasks every cell requests in flight (the format of `isac mission --tasks`; default: none)')
     ap.add_argument('--disturbance', nargs='+', default=['gale'], metavar='NAME|FILE',
                     help='disturbance profiles (config/disturbances.yaml: calm, breeze, gusty, gale, storm) or '
                          'YAML files of one profile; default gale')

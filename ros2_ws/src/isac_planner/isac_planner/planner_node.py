@@ -465,8 +465,14 @@ class PlannerNode(Node):
             except BeamformerUnavailable:
                 if self.stop_event.is_set() or time.monotonic() > deadline:
                     raise
-                self.get_logger().info(f'beamformer probe {attempt} unanswered within {REPLY_PROBE_PATIENCE_S:g} s: '
-                                       're-sent (reply path not yet matched)')
+                # a reply path that stays dead (seen after killed processes left shared-memory
+                # transport segments behind: every reply of the server lost, for minutes) heals
+                # with new endpoints: the client is made again before the next probe
+                self.get_logger().warning(f'beamformer probe {attempt} unanswered within {REPLY_PROBE_PATIENCE_S:g} s: '
+                                          'client re-created, probe re-sent')
+                self.destroy_client(self.client)
+                self.client = self.create_client(SolveBeamforming, topics.SOLVE_BEAMFORMING, callback_group=self.group)
+                self.client.wait_for_service(timeout_sec=float(self.get_parameter('service_timeout_s').value))
         self.reply_path_checked = True
 
     def call_once(self, request: Any, deadline: float) -> Any:
