@@ -58,7 +58,11 @@ def test_a_second_mission_flies_the_cached_plan(quick_mission, tmp_path):
     r2 = run_isac('mission', '--scenario', 'quick', '--scheme', 'P2', '--params', str(out.parent / 'fast.yaml'),
                   '--out', str(again), '--domain', 'auto', '--plan-cache', str(cache), '--no-analysis')
     assert r2.returncode == 0, r2.stdout[-3000:] + r2.stderr[-3000:]
-    assert 'cached plan' in r2.stdout and 'from the plan cache' in r2.stdout
+    # the mission saw the entry; the planner read it (its own log: a status published the instant the
+    # planner starts can precede the mission's subscription, the latched plan cannot)
+    assert 'cached plan' in r2.stdout
+    assert 'read from the plan cache' in (again / 'logs' / 'planner.log').read_text()
+    assert 'read from the plan cache' not in (out / 'logs' / 'planner.log').read_text()
     wp1, b1 = _plan_messages(out / 'bag')
     wp2, b2 = _plan_messages(again / 'bag')
     np.testing.assert_array_equal(wp1, wp2)

@@ -194,7 +194,8 @@ def test_persistent_pool_survives_calls_gives_the_same_results_and_shuts_down_cl
     assert not pool.alive and pool.pids() == []
     assert not any(psutil.pid_exists(p) for p in pids)
     # no worker left among this process's children (multiprocessing's forkserver may stay)
-    assert not (set(pids) & children_pids()) and not mp.active_children()
+    # (another test's shared pool in this process may still run: only this pool's workers count)
+    assert not (set(pids) & children_pids()) and not any(c.pid in pids for c in mp.active_children())
 
 
 def test_shared_pool_is_one_per_size_and_shuts_down() -> None:
