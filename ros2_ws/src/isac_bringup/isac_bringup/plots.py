@@ -93,12 +93,17 @@ def trajectory(fd: FigureData) -> Any:
             p = fd.points(kind)
             if len(p):
                 ax.scatter(p[:1, 0], p[:1, 1], marker=mk, s=s, color=PALETTE['black'], label=kind, zorder=5)
+    return _map_axes(fig, ax, fd, 'Trajectories')
+
+
+def _map_axes(fig: Any, ax: Any, fd: FigureData, title: str) -> Any:
+    """A map figure's axes (metres, equal aspect) with its legend below them: a closed trajectory
+    leaves no free corner inside them."""
     ax.set_xlabel('x [m]')
     ax.set_ylabel('y [m]')
     ax.set_aspect('equal', adjustable='datalim')
-    # below the axes: a closed trajectory leaves no free corner inside them
     fig.legend(loc='outside lower center', ncol=3, frameon=False)
-    set_title(ax, _title(fd, 'Trajectories'))
+    set_title(ax, _title(fd, title))
     return fig
 
 
@@ -256,12 +261,7 @@ def user_tracks(fd: FigureData) -> Any:
             ax.scatter(rep['x_m'][rs], rep['y_m'][rs], marker='.', s=5, color=c, alpha=0.6, lw=0,
                        label='reported' if k == users[0] else None, zorder=2)
     ax.scatter([], [], marker='^', s=16, color='0.4', label='take-off position')
-    ax.set_xlabel('x [m]')
-    ax.set_ylabel('y [m]')
-    ax.set_aspect('equal', adjustable='datalim')
-    fig.legend(loc='outside lower center', ncol=3, frameon=False)
-    set_title(ax, _title(fd, 'Users: true tracks and reports'))
-    return fig
+    return _map_axes(fig, ax, fd, 'Users: true tracks and reports')
 
 
 def user_rates_true(fd: FigureData) -> Any:

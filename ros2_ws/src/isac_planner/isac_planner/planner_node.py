@@ -189,7 +189,7 @@ class PlannerNode(Node):
         self.profile_pub = pub(ControlProfile, topics.PLAN_CONTROL_PROFILE)
         self.waypoints_pub, self.path_pub = pub(Waypoints, topics.PLAN_WAYPOINTS), pub(Path, topics.PLAN_PATH)
         self.schedule_pub = pub(BeamformingSchedule, topics.PLAN_BEAMFORMING)
-        self.client = self.create_client(SolveBeamforming, topics.SOLVE_BEAMFORMING, callback_group=self.group)
+        self.client = self.beamformer_client()
         self.reply_path_checked = False      # check_reply_path: the first reply reached us
         self.create_service(Trigger, '~/plan', self.on_plan_request, callback_group=self.group)
         self.replan = ReplanSession(self.scenario, settings, self.options, observer, rescue, users)
@@ -445,6 +445,9 @@ class PlannerNode(Node):
         except InputError as exc:
             raise BeamformerUnavailable(f'beamformer answer refused: {exc}') from None
 
+    def beamformer_client(self) -> Any:
+        return self.create_client(SolveBeamforming, topics.SOLVE_BEAMFORMING, callback_group=self.group)
+
     def check_reply_path(self) -> None:
         """Before the first real request: an empty probe request, re-sent until its answer arrives.
 
@@ -471,7 +474,7 @@ class PlannerNode(Node):
                 self.get_logger().warning(f'beamformer probe {attempt} unanswered within {REPLY_PROBE_PATIENCE_S:g} s: '
                                           'client re-created, probe re-sent')
                 self.destroy_client(self.client)
-                self.client = self.create_client(SolveBeamforming, topics.SOLVE_BEAMFORMING, callback_group=self.group)
+                self.client = self.beamformer_client()
                 self.client.wait_for_service(timeout_sec=float(self.get_parameter('service_timeout_s').value))
         self.reply_path_checked = True
 
