@@ -42,25 +42,28 @@ for p in ('ros2_ws/src/isac_beamformer', 'ros2_ws/src/uav_dynamics_sim', 'ros2_w
 import cvxpy as cp  # noqa: E402
 
 from isac_beamformer import slot_solver as ss  # noqa: E402
+from isac_beamformer.slot_solver.feasibility import _initial_point, _make_feasible, _max_min_ratio  # noqa: E402
+from isac_beamformer.slot_solver.geometry import _clip_psd, _interference_point, _slot, _true_rate  # noqa: E402
+from isac_beamformer.slot_solver.prop1 import _Point, _reconstruct  # noqa: E402
 from isac_common.scenario import load_scenario  # noqa: E402
 
 
 def obvious_slot(scn, pos, opts: ss.SolverOptions) -> tuple[float, int, list[float], float]:
     """SCA over (P2.5)^(k) the obvious way: rebuild the full complex cvxpy problem every iteration."""
     t0 = time.perf_counter()
-    sl = ss._slot(scn, pos)
+    sl = _slot(scn, pos)
     M, N = sl.h.shape
     pos_j = sl.c > 0
     t_iso = float(np.min(1.0 / N / sl.c[pos_j]))
-    S0 = np.eye(N) / N if t_iso >= 1 else ss._max_min_ratio(sl, opts)[1]
-    pt = ss._initial_point(sl, S0, 1.0)
+    S0 = np.eye(N) / N if t_iso >= 1 else _max_min_ratio(sl, opts)[1]
+    pt = _initial_point(sl, S0, 1.0)
     hh = [np.outer(h, h.conj()) for h in sl.h]
     aa = [np.outer(a, a.conj()) for a in sl.a]
-    R_prev, _ = ss._true_rate(sl, pt.Xs, pt.G)
+    R_prev, _ = _true_rate(sl, pt.Xs, pt.G)
     sdp_times = []
     it = 0
     for it in range(1, opts.max_iterations + 1):
-        E = ss._interference_point(sl, pt.Xs, pt.G)
+        E = _interference_point(sl, pt.Xs, pt.G)
         W = [cp.Variable((N, N), hermitian=True) for _ in range(M)]
         G = cp.Variable((N, N), hermitian=True)
         S = sum(W) + G
@@ -80,10 +83,10 @@ def obvious_slot(scn, pos, opts: ss.SolverOptions) -> tuple[float, int, list[flo
         if prob.status not in ('optimal', 'optimal_inaccurate'):
             raise RuntimeError(f'obvious SDP failed: {prob.status}')
         Xs = np.array([w.value for w in W])
-        V, Gt, _ = ss._reconstruct(sl, Xs, G.value, opts)
-        V, Gt, _ = ss._make_feasible(sl, V, ss._clip_psd(Gt), opts)
-        pt = ss._Point(V, Gt)
-        R, _ = ss._true_rate(sl, pt.Xs, pt.G)
+        V, Gt, _ = _reconstruct(sl, Xs, G.value, opts)
+        V, Gt, _ = _make_feasible(sl, V, _clip_psd(Gt), opts)
+        pt = _Point(V, Gt)
+        R, _ = _true_rate(sl, pt.Xs, pt.G)
         if abs(R - R_prev) <= opts.rel_tol * abs(R):
             break
         R_prev = R

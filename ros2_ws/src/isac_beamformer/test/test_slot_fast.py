@@ -13,6 +13,12 @@ import numpy as np
 import pytest
 
 from isac_beamformer import slot_solver as ss
+from isac_beamformer.slot_solver.feasibility import _design_sensing, _initial_point, _make_feasible, _mix_sensing
+from isac_beamformer.slot_solver.geometry import _slot
+from isac_beamformer.slot_solver.polish import (_ascend_beams, _guess_users, _polish, _rate_and_gradient,
+                                               _surrogate_beams)
+from isac_beamformer.slot_solver.prop1 import _Point
+from isac_beamformer.slot_solver.step import _sca_step
 from isac_common.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[4] / 'tests' / 'helpers'))
@@ -53,7 +59,7 @@ def slot_objective(p, w, gd, scn):
 def test_rate_and_surrogate_gradients_against_formulas_and_finite_differences() -> None:
     scn = SCN
     p = path((480.0, 470.0), (10.0, 5.0))
-    sl = ss._slot(scn, p)
+    sl = _slot(scn, p)
     rng = np.random.default_rng(3)
     M, N = scn.num_users, scn.num_antennas
     V = (rng.normal(size=(M, N)) + 1j * rng.normal(size=(M, N))) / np.sqrt(2 * M * N)
@@ -62,13 +68,13 @@ def test_rate_and_surrogate_gradients_against_formulas_and_finite_differences() 
     q = np.einsum('vn,nl,vl->v', sl.h.conj(), Gs, sl.h).real
     P = scn.p_max_w
     # the rate value is (11) on the objective points (W: beams sqrt(P) V, G_d = P Gs)
-    R, g = ss._rate_and_gradient(sl, V, q)
+    R, g = _rate_and_gradient(sl, V, q)
     assert R == pytest.approx(slot_objective(p, V * np.sqrt(P), Gs * P, scn), rel=1e-10)
     # the surrogate value is (28) at E^(k) up to its constant: differences are exact
     E = 1.0 + rng.uniform(10.0, 1e3, size=len(sl.h))
-    S1, gs = ss._rate_and_gradient(sl, V, q, E)
-    for fun, grad, extra in ((lambda X: ss._rate_and_gradient(sl, X, q)[0], g, None),
-                             (lambda X: ss._rate_and_gradient(sl, X, q, E)[0], gs, E)):
+    S1, gs = _rate_and_gradient(sl, V, q, E)
+    for fun, grad, extra in ((lambda X: _rate_and_gradient(sl, X, q)[0], g, None),
+                             (lambda X: _rate_and_gradient(sl, X, q, E)[0], gs, E)):
         for _ in range(3):
             D = rng.normal(size=(M, N)) + 1j * rng.normal(size=(M, N))
             eps = 1e-7
@@ -79,7 +85,7 @@ def test_rate_and_surrogate_gradients_against_formulas_and_finite_differences() 
     own = lambda X: np.abs(np.einsum('vn,vn->v', sl.h.conj(), X[sl.mv])) ** 2  # noqa: E731
     tot = lambda X: np.sum(np.abs(sl.h.conj() @ X.T) ** 2, axis=1) + q + 1.0  # noqa: E731
     sur = lambda X: float(sl.rhov @ (np.log2(tot(X)) - (tot(X) - own(X)) / (E * np.log(2))))  # noqa: E731
-    assert ss._rate_and_gradient(sl, V2, q, E)[0] - S1 == pytest.approx(sur(V2) - sur(V), rel=1e-9)
+    assert _rate_and_gradient(sl, V2, q, E)[0] - S1 == pytest.approx(sur(V2) - sur(V), rel=1e-9)
 
 
 @pytest.mark.parametrize('start', ['cold', 'solved'])
@@ -87,19 +93,19 @@ def test_guessed_user_blocks_give_the_same_conic_step(start) -> None:
     """The user guess only sizes the conic problem: the step's optimum equals the all-user SDP's."""
     scn = SCN
     p = path((450.0, 525.0), (12.0, -9.0))
-    sl = ss._slot(scn, p)
+    sl = _slot(scn, p)
     N = scn.num_antennas
     if start == 'cold':
-        pt = ss._Point(np.zeros((scn.num_users, N), complex), np.eye(N, dtype=complex) / N)
+        pt = _Point(np.zeros((scn.num_users, N), complex), np.eye(N, dtype=complex) / N)
     else:                                                 # beams of a neighbouring slot
         r = ss.solve_slot(scn, path((440.0, 535.0), (12.0, -9.0)))
-        pt = ss._Point(r.w / np.sqrt(scn.p_max_w), r.gd / scn.p_max_w)
-    guess = ss._guess_users(sl, pt, ss.SolverOptions())
+        pt = _Point(r.w / np.sqrt(scn.p_max_w), r.gd / scn.p_max_w)
+    guess = _guess_users(sl, pt, ss.SolverOptions())
     assert 0 < len(guess) < scn.num_users
     opts = ss.SolverOptions(backend='direct')
-    _, _, _, a = ss._sca_step(sl, pt, 0, guess, opts)
-    sl_all = ss._slot(scn, p)
-    _, _, _, b = ss._sca_step(sl_all, pt, 0, list(range(scn.num_users)), ss.SolverOptions(backend='direct',
+    _, _, _, a = _sca_step(sl, pt, 0, guess, opts)
+    sl_all = _slot(scn, p)
+    _, _, _, b = _sca_step(sl_all, pt, 0, list(range(scn.num_users)), ss.SolverOptions(backend='direct',
                                                                                         drop_users=False))
     assert a.solver_value == pytest.approx(b.solver_value, rel=2e-6)
 
@@ -146,15 +152,15 @@ def test_polish_keeps_every_grid_point_feasible_or_declines() -> None:
     seen = 0
     for th in (1e-7, 1e-5):
         scn = SCN.with_threshold(th)
-        sl = ss._slot(scn, p)
+        sl = _slot(scn, p)
         # start: half the budget on maximum-ratio beams at the slot's middle, half isotropic
         V = np.array([user_channel(p[K // 2], m, scn) for m in range(M)])
         V = V / np.linalg.norm(V) * np.sqrt(0.5)
-        pt = ss._Point(V, np.eye(N, dtype=complex) * 0.5 / N)
+        pt = _Point(V, np.eye(N, dtype=complex) * 0.5 / N)
         ratio0 = np.array([beams_gains(x, V * np.sqrt(scn.p_max_w), pt.G * scn.p_max_w, scn) for x in p])
         assert (ratio0 / scn.gain_thresholds_w[None, :]).min() >= 1.0
         R0 = slot_objective(p, V * np.sqrt(scn.p_max_w), pt.G * scn.p_max_w, scn)
-        out = ss._polish(sl, pt, R0, ss.SolverOptions(polish_min_ratio=0.0))
+        out = _polish(sl, pt, R0, ss.SolverOptions(polish_min_ratio=0.0))
         if out is None:
             continue
         seen += 1
@@ -182,21 +188,21 @@ def test_polish_with_sensing_meets_every_grid_point(p0, v) -> None:
     scn = SCN.with_threshold(1e-5)
     p = path(p0, v)
     opts = ss.SolverOptions()
-    sl = ss._slot(scn, p)
-    t_s, S_s = ss._design_sensing(sl, opts)
+    sl = _slot(scn, p)
+    t_s, S_s = _design_sensing(sl, opts)
     P, N = scn.p_max_w, scn.num_antennas
     zero = np.zeros((N, N), complex)
-    V1 = ss._surrogate_beams(sl, ss._initial_point(sl, S_s, t_s), opts)
-    V, G, ok = ss._make_feasible(sl, V1, zero, opts)
+    V1 = _surrogate_beams(sl, _initial_point(sl, S_s, t_s), opts)
+    V, G, ok = _make_feasible(sl, V1, zero, opts)
     if not ok:
-        V, G, ok = ss._mix_sensing(sl, V1, opts)
+        V, G, ok = _mix_sensing(sl, V1, opts)
     assert ok
     R0 = slot_objective(p, V * np.sqrt(P), G * P, scn)
-    Va = ss._ascend_beams(sl, V, zero, 1.0, opts.polish_maxiter)
+    Va = _ascend_beams(sl, V, zero, 1.0, opts.polish_maxiter)
     ratio_a = np.array([beams_gains(x, Va * np.sqrt(P), zero, scn) for x in p]) / scn.gain_thresholds_w[None, :]
     assert ratio_a.min() < 1.0, 'the unconstrained ascent keeps (12) here: this test proves nothing'
-    assert ss._polish(sl, ss._Point(V, G), R0, replace(opts, polish_sensing=False)) is None
-    out = ss._polish(sl, ss._Point(V, G), R0, opts)
+    assert _polish(sl, _Point(V, G), R0, replace(opts, polish_sensing=False)) is None
+    out = _polish(sl, _Point(V, G), R0, opts)
     assert out is not None
     q, Rq = out
     w, gd = q.V * np.sqrt(P), q.G * P
@@ -211,9 +217,9 @@ def test_polish_with_sensing_meets_every_grid_point(p0, v) -> None:
 
 def test_ws_seed_option_is_checked() -> None:
     with pytest.raises(ValueError):
-        ss._slot(SCN, path((450.0, 525.0), (1.0, 0.0)), ws_seed='middle')
-    far = ss._slot(SCN, path((450.0, 525.0), (0.0, -15.0)), ws_seed='far')
-    ends = ss._slot(SCN, path((450.0, 525.0), (0.0, -15.0)), ws_seed='ends')
+        _slot(SCN, path((450.0, 525.0), (1.0, 0.0)), ws_seed='middle')
+    far = _slot(SCN, path((450.0, 525.0), (0.0, -15.0)), ws_seed='far')
+    ends = _slot(SCN, path((450.0, 525.0), (0.0, -15.0)), ws_seed='ends')
     assert set(far.ws) <= set(ends.ws) and len(far.ws) == SCN.num_targets
 
 
@@ -225,16 +231,16 @@ def test_sensing_mix_of_a_first_step_that_misses_the_thresholds(target) -> None:
     scn = SCN.with_threshold(1e-5)
     p = path((464.416, 519.608), (-2.366, -14.812))
     opts = ss.SolverOptions()
-    sl = ss._slot(scn, p)
-    t_s, S_s = ss._design_sensing(sl, opts)
+    sl = _slot(scn, p)
+    t_s, S_s = _design_sensing(sl, opts)
     level = min(1.0 + opts.path_gain_margin, t_s) * target
     N = scn.num_antennas
-    V1 = ss._surrogate_beams(sl, ss._initial_point(sl, S_s, t_s), opts)
+    V1 = _surrogate_beams(sl, _initial_point(sl, S_s, t_s), opts)
     P = scn.p_max_w
     zero = np.zeros((N, N), complex)
     ratio1 = np.array([beams_gains(x, V1 * np.sqrt(P), zero, scn) for x in p]) / scn.gain_thresholds_w[None, :]
     assert ratio1.min() < level, 'the first step meets (12) here: this test proves nothing'
-    V, G, ok = ss._mix_sensing(sl, V1, opts, target=target)
+    V, G, ok = _mix_sensing(sl, V1, opts, target=target)
     assert ok
     w, gd = V * np.sqrt(P), G * P
     S = np.einsum('mi,mj->ij', w, w.conj()) + gd

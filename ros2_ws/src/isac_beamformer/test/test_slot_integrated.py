@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 
 from isac_beamformer import slot_solver as ss
+from isac_beamformer.slot_solver.geometry import _slot
+from isac_beamformer.slot_solver.working_set import _refine_working_set
 from isac_common.scenario import load_scenario
 
 SCN = load_scenario('paper')
@@ -109,7 +111,7 @@ def test_slot_objective_and_constraints_brute_force(th) -> None:
 def test_working_set_adds_a_point_violated_between_the_seeds_and_then_it_holds() -> None:
     scn = SCN.with_threshold(BINDING_TH)
     p = path((450.0, 525.0), (0.0, -15.0))
-    sl = ss._slot(scn, p)
+    sl = _slot(scn, p)
     seeds = set(sl.ws)
     assert all(k in (0, K - 1) or k == int(np.argmax(sl.c_all[:, j])) for k, j in seeds)
     res = solve(p, scn)
@@ -117,7 +119,7 @@ def test_working_set_adds_a_point_violated_between_the_seeds_and_then_it_holds()
     added = set(res.working_set) - seeds
     assert added, 'the seeds alone already held on the whole path: this test proves nothing'
     # the beams designed with the seed points only violate (12) between them ...
-    sl2 = ss._slot(scn, p)
+    sl2 = _slot(scn, p)
     start = ss.solve_slot(scn, p[0])                        # designed at p[0]'s constraints only
     S0 = covariance(start.w, start.gd)
     r0 = np.array([gains(x, S0, scn) for x in p]) / scn.gain_thresholds_w[None, :]
@@ -125,7 +127,7 @@ def test_working_set_adds_a_point_violated_between_the_seeds_and_then_it_holds()
     # ... and the refinement adds exactly the most violated point of each violated target
     Ss = S0 / scn.p_max_w
     sl2.ws = [(0, j) for j in range(scn.num_targets)]
-    new = ss._refine_working_set(sl2, Ss, 1e-8)
+    new = _refine_working_set(sl2, Ss, 1e-8)
     for k, j in new:
         assert r0[k, j] == pytest.approx(r0[:, j].min(), rel=1e-9)
         assert r0[k, j] < 1.0

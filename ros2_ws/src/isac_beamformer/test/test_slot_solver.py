@@ -18,6 +18,9 @@ import numpy as np
 import pytest
 
 from isac_beamformer import slot_solver as ss
+from isac_beamformer.slot_solver.feasibility import _max_min_ratio
+from isac_beamformer.slot_solver.geometry import _slot
+from isac_beamformer.slot_solver.schedule import _worker_init
 from isac_common.scenario import load_scenario
 
 SCN = load_scenario('paper')
@@ -109,7 +112,7 @@ def step_case(name):
         return (SCN, pos, *mixed_point(pos, SCN))
     scn = SCN.with_threshold(BINDING_TH)
     pos = np.array([450.0, 525.0])
-    t_star, S = ss._max_min_ratio(ss._slot(scn, pos), ss.SolverOptions())
+    t_star, S = _max_min_ratio(_slot(scn, pos), ss.SolverOptions())
     assert t_star > 1.0
     return scn, pos, np.zeros((scn.num_users, scn.num_antennas), complex), S * scn.p_max_w
 
@@ -244,8 +247,8 @@ def test_binding_regime() -> None:
 
 def test_infeasible_threshold_and_just_below() -> None:
     pos = np.array([450.0, 525.0])
-    sl = ss._slot(SCN, pos)
-    t_star, S_star = ss._max_min_ratio(sl, ss.SolverOptions())
+    sl = _slot(SCN, pos)
+    t_star, S_star = _max_min_ratio(sl, ss.SolverOptions())
     theta_max = 1e-7 * t_star                       # largest uniform threshold reachable with P_max
     assert 1e-4 < theta_max < 1e-3
     # the max-min covariance is feasible and reaches theta_max at its worst target, by (12)
@@ -316,6 +319,6 @@ def test_worker_processes_run_one_blas_thread() -> None:
     if not blas_thread_counts():
         pytest.skip('no OpenBLAS loaded in this process')
     method = 'forkserver' if 'forkserver' in mp.get_all_start_methods() else 'spawn'
-    with mp.get_context(method).Pool(1, initializer=ss._worker_init) as pool:
+    with mp.get_context(method).Pool(1, initializer=_worker_init) as pool:
         counts = pool.apply(blas_thread_counts)
     assert counts and all(c == 1 for c in counts), counts

@@ -4,7 +4,7 @@ q_j and thresholds Theta_j^th, held for the slot.
 
 The paper's slot problem (P2.2n) has one fixed set of M users and J targets; here each slot may
 have its own.  A user with weight 0 is absent in that slot: it gets no beam (w_m = 0) and rate 0.
-The slot solver divides by rho_m (slot_solver._true_rate), so absent users are not given to it
+The slot solver divides by rho_m (slot_solver.geometry._true_rate), so absent users are not given to it
 at all: :func:`slot_scenario` builds the slot's Scenario of the present users only, and
 :func:`expand_result` maps its result back to all M users (zero rows of ``w``, zero rates).  That
 mapping lives here and nowhere else (isac_beamformer.world_solve puts the two around
