@@ -206,7 +206,7 @@ def test_actual_rates_are_taken_at_the_true_user_positions(tmp_path):
     assert m['actual_rate_positions'] == 'true'
     assert m['monitor_avg_rate'] == pytest.approx(2.5, abs=1e-9)
     # reference: the same odometry samples the bag holds, the plan's beams of their slot
-    from isac_bringup.metrics import _scenario_object
+    from isac_bringup.metrics.series import _scenario_object
     data = analyze.load_mission(bag, '/')
     scn = _scenario_object(data.scenario)
     t = data.odometry.stamp_s - 1.0

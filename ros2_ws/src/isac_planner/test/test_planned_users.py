@@ -194,6 +194,7 @@ def test_a_user_leaving_requests_one_remainder_replan_adopted_at_a_boundary_not_
     assert np.hypot(*(f.sim.x[:2] - scn.goal)) < 1.0
     # as the node publishes them (PlannerStatus phase remainder) and metrics.json counts them
     from isac_bringup import metrics as mt
+    from isac_bringup.metrics.sections import _replan
     from isac_planner.conversions import replan_status_msg
     from uav_dynamics_sim.conversions import stamp
     data = mt.MissionData()
@@ -207,7 +208,7 @@ def test_a_user_leaving_requests_one_remainder_replan_adopted_at_a_boundary_not_
                                     'replan_latency_s': float(msg.replan_latency_s)})
     assert (msg.replans_adopted, msg.replans_late, msg.replans_failed) == (1, 0, 0)
     m = {}
-    mt._replan(data, m)
+    _replan(data, m)
     assert m['replan']['enabled'] is False and m['rescue']['triggered'] == 0
     assert {k: m['remainder'][k] for k in ('requested', 'adopted', 'late', 'failed', 'infeasible')} == dict(
         requested=1, adopted=1, late=0, failed=0, infeasible=0)

@@ -302,6 +302,7 @@ def _metrics_of(reports):
     reports, as the node publishes them (PlannerStatus, conversions.replan_status_msg) and the
     analysis records them (the fields isac_bringup.analyze reads)."""
     from isac_bringup import metrics as mt, verdict as vd
+    from isac_bringup.metrics.sections import _replan
     from isac_planner.conversions import replan_status_msg
     from uav_dynamics_sim.conversions import stamp
     data = mt.MissionData()
@@ -313,7 +314,7 @@ def _metrics_of(reports):
                                     'replan_first_slot': int(msg.replan_first_slot),
                                     'replan_latency_s': float(msg.replan_latency_s)})
     m = {}
-    mt._replan(data, m)
+    _replan(data, m)
     m.update(final_position_error_m=40.0, time_below_threshold_s=0.0, saturation_time_s=0.0, horizon_s=10.0)
     v = vd.judge(m, vd.default_bounds())
     return m, v, vd.describe(v)
