@@ -90,7 +90,7 @@ def test_the_recorder_plans_only_its_namespace() -> None:
 
 
 def test_graph_conflicts_take_namespaces_into_account() -> None:
-    from isac_bringup.mission import NODES, graph_conflicts, node_name
+    from isac_bringup.mission_processes import NODES, graph_conflicts, node_name
     ours = tuple(node_name(n, '/uav1') for n in NODES)
     other = [node_name(n, '/uav2') for n in NODES] + [node_name(n) for n in NODES]
     assert graph_conflicts(other + list(ours), ours, set(ours)) == []         # other namespaces: no clash

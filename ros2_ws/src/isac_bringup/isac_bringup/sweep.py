@@ -99,7 +99,8 @@ def check_mission_inputs(params: Optional[dict], source: str, schemes: Sequence[
     """Refuse, before any cell runs, a params override `isac mission` would refuse with the
     cells' options (--scheme, --seed, --beam-mode: a params file setting them otherwise is a
     conflict), parameter values the nodes would refuse, and flight-verdict bounds."""
-    from isac_bringup.mission import MissionError, _load_yaml, check_node_params, explicit_value, merge_params
+    from isac_bringup.mission_params import (MissionError, _load_yaml, check_node_params, explicit_value,
+                                             merge_params)
     from isac_bringup.paths import mission_params_path
     from isac_bringup.verdict import VerdictError, bounds_from_params
     try:

@@ -269,7 +269,7 @@ def params_files(draw):
 # ended in an OverflowError traceback, not a one-line refusal
 @example({'plant': {'ros__parameters': {'control_rate_hz': 10**400}}})
 def test_params_merge(override):
-    from isac_bringup.mission import MissionError, merge_params
+    from isac_bringup.mission_params import MissionError, merge_params
     try:
         merged = merge_params(MISSION_DEFAULTS, override, 'fuzz.yaml')
     except MissionError as exc:
@@ -297,7 +297,7 @@ def test_params_merge(override):
 
 def test_params_merge_refuses_an_integer_beyond_any_float_in_one_line():
     """Regression (the deep profile): `control_rate_hz: 1000...0` (401 digits) in a params file."""
-    from isac_bringup.mission import MissionError, merge_params
+    from isac_bringup.mission_params import MissionError, merge_params
     try:
         merge_params(MISSION_DEFAULTS, {'plant': {'ros__parameters': {'control_rate_hz': 10**400}}}, 'p.yaml')
     except MissionError as exc:
