@@ -260,3 +260,17 @@ def test_scheme_names_written_only_in_their_spec_modules() -> None:
                 if not ok:
                     found.append(f'{f.relative_to(ROOT)}:{node.lineno}: {node.value!r}')
     assert not found, 'scheme names outside their spec modules:\n' + '\n'.join(found)
+
+
+MAX_MODULE_LINES = 600   # issue 24: a longer module is split along its jobs
+
+
+def test_no_product_module_above_600_lines() -> None:
+    """No Python module of the product (ros2_ws/src, the packages' test/ folders aside) is longer
+    than MAX_MODULE_LINES lines."""
+    seen = [f for f in sorted(SRC.rglob('*.py')) if 'test' not in f.relative_to(SRC).parts]
+    assert {f.relative_to(SRC).parts[0] for f in seen} >= set(PACKAGES)   # the scan reads the product
+    sizes = {f.relative_to(ROOT): len(f.read_text().splitlines()) for f in seen}
+    too_long = [f'{path}: {n} lines' for path, n in sorted(sizes.items()) if n > MAX_MODULE_LINES]
+    assert not too_long, (f'modules above {MAX_MODULE_LINES} lines (split them along their jobs):\n'
+                          + '\n'.join(too_long))
