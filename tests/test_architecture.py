@@ -214,18 +214,21 @@ def _declared_defaults(path: Path) -> dict:
     return out
 
 
+# node name in the mission config -> the plain module holding its parameter table (isac_common.params:
+# ``parameters()``, declared by the node with isac_common.node_runtime.declare)
+NODE_TABLES = {
+    'planner': 'isac_planner.planner_params',
+    'isac_beamformer': 'isac_beamformer.beamformer_params',
+}
+
+
 def _table_defaults(node: str) -> dict:
-    """Defaults a node declares from a parameter table in a loop (not literals in its module)."""
-    if node == 'planner':
-        from isac_planner.replan_session import ReplanSettings
-        from isac_planner.rescue import RescueSettings
-        from isac_planner.schemes import DEFAULT_SCHEME
-        return {'scheme': DEFAULT_SCHEME, **{name: default for name, default, _ in
-                                             ReplanSettings.parameters() + RescueSettings.parameters()}}
-    if node == 'plant':
-        from uav_dynamics_sim.controller import TrackerGains
-        return {name: default for name, default, _ in TrackerGains.parameters()}
-    return {}
+    """Defaults a node declares from its parameter table (not literals in its module)."""
+    if node not in NODE_TABLES:
+        return {}
+    from importlib import import_module
+    from isac_common.params import defaults
+    return defaults(import_module(NODE_TABLES[node]).parameters())
 
 
 def test_node_defaults_equal_the_mission_config() -> None:

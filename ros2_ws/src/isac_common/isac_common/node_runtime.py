@@ -4,7 +4,7 @@ re-exported from :mod:`isac_common.qos` for the nodes' convenience."""
 from __future__ import annotations
 
 import sys
-from typing import Callable, Optional
+from typing import Any, Callable, Iterable, Optional
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
@@ -12,9 +12,10 @@ from rclpy.exceptions import ParameterException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy_impl
 from rclpy.node import Node
 
+from .params import Param
 from .qos import LATCHED_QOS
 
-__all__ = ['LATCHED_QOS', 'run_node']
+__all__ = ['LATCHED_QOS', 'declare', 'run_node']
 
 RCLError = _rclpy_impl.RCLError
 
@@ -47,3 +48,15 @@ def run_node(factory: Callable[[], Node], threads: int = 1, args: Optional[list[
                 node.on_shutdown()
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def declare(node: Node, params: Iterable[Param]) -> Callable[[str], Any]:
+    """Declare every parameter of a table (isac_common.params) with its descriptor; returns the
+    node's getter ``name -> value``."""
+    from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+    for p in params:
+        extra = ({'integer_range': [IntegerRange(from_value=p.int_range[0], to_value=p.int_range[1], step=1)]}
+                 if p.int_range else {})
+        node.declare_parameter(p.name, p.default, ParameterDescriptor(description=p.description,
+                                                                      read_only=p.read_only, **extra))
+    return lambda name: node.get_parameter(name).value
