@@ -219,6 +219,8 @@ def _declared_defaults(path: Path) -> dict:
 NODE_TABLES = {
     'planner': 'isac_planner.planner_params',
     'isac_beamformer': 'isac_beamformer.beamformer_params',
+    'plant': 'uav_dynamics_sim.plant_params',
+    'recorder': 'isac_bringup.recorder_params',
 }
 
 
@@ -263,3 +265,49 @@ def test_scheme_names_written_only_in_their_spec_modules() -> None:
                 if not ok:
                     found.append(f'{f.relative_to(ROOT)}:{node.lineno}: {node.value!r}')
     assert not found, 'scheme names outside their spec modules:\n' + '\n'.join(found)
+
+
+NODE_MAX_LINES = 150     # issue 24: a node is thin wiring (ros2/examples' rclpy nodes: ~50 lines)
+
+
+def test_nodes_are_thin() -> None:
+    """Every ``*_node.py`` in ros2_ws/src has at most NODE_MAX_LINES lines: what a node decides lives
+    in plain modules (docs/ARCHITECTURE.md, "The nodes and the plain modules behind them")."""
+    nodes = sorted(SRC.rglob('*_node.py'))
+    assert len(nodes) >= len(NODE_MODULES)      # the glob sees the nodes (a moved tree would pass vacuously)
+    long = [f'{p.relative_to(ROOT)}: {n} lines' for p in nodes
+            if (n := len(p.read_text().splitlines())) > NODE_MAX_LINES]
+    assert not long, f'nodes over {NODE_MAX_LINES} lines:\n' + '\n'.join(long)
+
+
+def test_nodes_declare_their_parameter_tables() -> None:
+    """A node with a parameter table declares exactly that table (so the defaults compared with the
+    mission config above are the node's)."""
+    for node, module in NODE_TABLES.items():
+        tree = ast.parse(NODE_MODULES[node].read_text())
+        imported = {(module if n.level and module.endswith(f'.{n.module}') else n.module, a.name)
+                    for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names}
+        assert (module, 'parameters') in imported, f'{node} does not import {module}.parameters'
+        calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, 'id', '') == 'declare']
+        assert any(isinstance(c.args[1], ast.Call) and getattr(c.args[1].func, 'id', '') == 'parameters'
+                   for c in calls if len(c.args) == 2), f'{node} does not declare(self, parameters())'
+
+
+# modules that may import rclpy besides the nodes: the shared node runtime and QoS profiles, the
+# recorder's process runtime, the mission launcher and the ros2cli verbs (clients of a graph)
+RCLPY_ALLOWED = {'isac_common/node_runtime.py', 'isac_common/qos.py', 'isac_bringup/recorder_runtime.py',
+                 'isac_bringup/mission.py'}
+
+
+def test_rclpy_only_in_nodes_and_runtimes() -> None:
+    """The plain modules behind the nodes import no rclpy (docs/ARCHITECTURE.md): only ``*_node.py``,
+    RCLPY_ALLOWED and ``isac_bringup/ros2cli``."""
+    offenders = []
+    for pkg in PACKAGES:
+        for name, path in _modules(pkg).items():
+            rel = path.relative_to(SRC / pkg).as_posix()
+            if path.name.endswith('_node.py') or rel in RCLPY_ALLOWED or rel.startswith('isac_bringup/ros2cli/'):
+                continue
+            if any(m == 'rclpy' or m.startswith('rclpy.') for m in _imports(path, name)):
+                offenders.append(rel)
+    assert not offenders, 'rclpy imported outside the nodes: ' + ', '.join(sorted(offenders))

@@ -19,7 +19,7 @@ Masked (they read the wall clock, so two runs of one commit differ in them too):
 /clock is compared like every other topic (it is best effort: a dropped sample shows as a count).
 Compared but not counted in the verdict: ``/isac/markers``, the visualizer's scenes, which draw the
 user rates and attitude of the scene's stamp or, when those have not arrived yet, the latest
-received (visualizer_node._match): their text and colours depend on the arrival order of three
+received (isac_bringup.scene_inputs._match): their text and colours depend on the arrival order of three
 topics, so two runs of one commit differ there (seen: 19 of 23 scenes, user-rate labels).
 The raw comparison is tests/helpers/bag_compare.read_bag (one reader of bags in the repository).
 A bag recorded under a namespace (``isac mission --namespace``) is compared by the names its topics

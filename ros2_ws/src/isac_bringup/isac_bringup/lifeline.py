@@ -24,7 +24,7 @@ import ctypes
 import os
 import signal
 import threading
-from typing import Callable, Optional
+from typing import Any, Callable, Optional
 
 PR_SET_PDEATHSIG = 1            # <linux/prctl.h>
 PARENT_PID_ENV = 'ISAC_PARENT_PID'
@@ -94,3 +94,13 @@ class ParentWatch:
 
     def stop(self) -> None:
         self._stop.set()
+
+
+class StopFlag:
+    """A signal handler (and parent watch) that records why to stop; a spin loop polls ``reason``."""
+
+    def __init__(self) -> None:
+        self.reason = ''
+
+    def __call__(self, signum: int, _frame: Any = None) -> None:
+        self.reason = self.reason or signal.Signals(signum).name

@@ -211,3 +211,17 @@ def compare(record: Optional[Mapping[str, str]], analysed_commit: str, analysed_
         return out, None
     return out, (f'the analysing code differs from the code that flew: commit {flown[:12]} with other '
                  'uncommitted changes (git diff HEAD digests differ)')
+
+
+def bag_provenance(request_file: str, namespace: str, command_line: str) -> tuple[dict[str, dict[str, str]], list]:
+    """The metadata record and attachments (isac_bringup.bag_io.Attachment) of a recorded bag: the
+    request file's (``isac mission``), else a record of the recorder's own (``command_line``); the
+    record names the recorder's ``namespace``, in which the bag's topic names are qualified (analysis
+    reads it)."""
+    from .bag_io import Attachment
+    if request_file:
+        record, files = read_request(Path(request_file))
+    else:
+        record, files = base_record(command_line), []
+    record[NAMESPACE] = namespace
+    return {RECORD: record}, [Attachment(name, data, media) for name, data, media in files]

@@ -18,9 +18,9 @@ import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Optional, Sequence
 
-from isac_common import topics
+from isac_common import topics, validation
 from isac_common.topics import BEST_EFFORT, LATCHED, RELIABLE
 
 from .bag_io import BagWriter, make_qos
@@ -172,3 +172,62 @@ def summary_line(counts: dict[str, int], bag: Path, storage: str, kept: bool) ->
     per_topic = ', '.join(f'{t}={n}' for t, n in sorted(recorded.items())) or 'none'
     where = f'into {bag} ({storage})' if kept else f'(no bag kept at {bag})'
     return f'recorder summary: {total} messages on {len(recorded)} topics {where}: {per_topic}'
+
+
+def _beams_schedule(msg: Any) -> None:
+    for i, s in enumerate(msg.slots):
+        validation.slot_beams(s, field=f'slots[{i}]')
+
+
+# Mission topics (table names) whose validators need no scenario: refused content is not recorded.
+CONTENT_CHECKS = {
+    topics.ODOMETRY: validation.odometry_position,
+    topics.BEAMFORMING: validation.slot_beams,
+    topics.PLAN_BEAMFORMING: _beams_schedule,
+    topics.PLAN_WAYPOINTS: validation.waypoints,
+    topics.PLAN_CONTROL_PROFILE: validation.control_profile,
+}
+
+
+class LogTimes:
+    """The log time of each recorded message [ns]: its receive time on the recorder's host, from the
+    middleware's reception timestamp (system clock, ns since the Unix epoch; ``time.time_ns()`` without
+    one), like ``ros2 bag record``; with ``use_sim_time`` the node's ROS clock (sim time from ``/clock``;
+    0 before the first ``/clock``).  Log times never decrease along a topic, so that a reader (which
+    orders by log time) sees the messages in the order they were delivered: a reliable topic delivers
+    in order, but a sample repaired by a retransmission carries a later reception time than the
+    samples after it (measured: a burst of 20 read back starting at the 5th)."""
+
+    def __init__(self, sim_now_ns: Optional[Callable[[], int]] = None) -> None:
+        self.sim_now_ns = sim_now_ns
+        self._last: dict[str, int] = {}   # topic -> last log time [ns]
+
+    def stamp(self, topic: str, info: Any) -> int:
+        if self.sim_now_ns is not None:
+            stamp = self.sim_now_ns()
+        else:
+            stamp = (info.get('received_timestamp', 0) if isinstance(info, dict) else 0) or time.time_ns()
+        last = self._last.get(topic, -1)
+        stamp = max(stamp, last + 1) if last >= 0 else stamp
+        self._last[topic] = stamp
+        return stamp
+
+
+# Shutdown drain: stop once no message arrived for DRAIN_IDLE_S [s], at most DRAIN_TIMEOUT_S [s].
+DRAIN_IDLE_S = 1.0
+DRAIN_TIMEOUT_S = 25.0
+
+
+def drain(spin_once: Callable[[], None], total: Callable[[], int], ok: Callable[[], bool]) -> None:
+    """Take everything DDS already delivered (a loaded recorder runs seconds behind its publishers;
+    their samples wait in our readers' queues): ``spin_once()`` until ``total()`` (messages recorded)
+    stays the same for DRAIN_IDLE_S, at most DRAIN_TIMEOUT_S, while ``ok()``."""
+    last_total, idle_since = -1, time.monotonic()
+    drain_end = time.monotonic() + DRAIN_TIMEOUT_S
+    while ok() and time.monotonic() < drain_end:
+        spin_once()
+        total_now = total()
+        if total_now != last_total:
+            last_total, idle_since = total_now, time.monotonic()
+        elif time.monotonic() - idle_since > DRAIN_IDLE_S:
+            break

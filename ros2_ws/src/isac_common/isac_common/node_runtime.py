@@ -1,6 +1,7 @@
 """What every mission node shares: the ``main`` loop (rclpy.init with ``sys.argv`` so
-``--ros-args`` works, spin, clean exit 0 on SIGINT/SIGTERM, teardown).  ``LATCHED_QOS`` is
-re-exported from :mod:`isac_common.qos` for the nodes' convenience."""
+``--ros-args`` works, spin, clean exit 0 on SIGINT/SIGTERM, teardown) and :func:`declare` (a
+parameter table of isac_common.params with its descriptors).  ``LATCHED_QOS`` is re-exported from
+:mod:`isac_common.qos` for the nodes' convenience."""
 from __future__ import annotations
 
 import sys

@@ -38,3 +38,13 @@ def qos_of_kind(kind: str) -> QoSProfile:
 def qos_for(topic: str) -> QoSProfile:
     """The contract QoS of a mission topic (KeyError for a topic outside the contract)."""
     return _BY_KIND[BY_NAME[topic].kind]
+
+
+def reader_qos(kind: str, depth: int) -> QoSProfile:
+    """A recording reader of a topic of QoS kind ``kind``: the kind's reliability and durability with a
+    history of ``depth`` for every kind, latched too (a latched topic's burst -- scenes, plan
+    revisions -- would overwrite samples in a reader history of 1 while the executor is busy)."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.BEST_EFFORT if kind == BEST_EFFORT else ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if kind == LATCHED else DurabilityPolicy.VOLATILE)

@@ -1,27 +1,23 @@
 """The world node: the ground truth of the ground users on sim time and their reports (issue 26).
 
-Thin wiring around :mod:`isac_common.world` (the tracks of scenario x profile x seed) and
-:mod:`isac_common.reports` (period, latency, noise, dropout). Driven by ``/clock`` (the plant's sim
-time): at every truth tick ``j / truth_rate_hz`` the clock has reached it publishes
-``isac/world/users`` (UserPositions: true positions, velocities, presence at the tick), at every
-receipt tick ``k report_period_s`` ``isac/users`` (UserReports, the reports received then). Ticks are
-on a fixed grid from plan time 0 and published in order, each exactly once, whatever the clock's
-sample rate: the bag's world does not depend on the machine's load. Nothing is published before
-the flight's clock runs.
+Thin wiring around :mod:`isac_common.world` (the tracks of scenario x profile x seed),
+:mod:`isac_common.reports` (period, latency, noise, dropout) and :mod:`.messages`. Driven by
+``/clock`` (the plant's sim time): at every truth tick ``j / truth_rate_hz`` the clock has reached it
+publishes ``isac/world/users`` (UserPositions), at every receipt tick ``k report_period_s``
+``isac/users`` (UserReports). Ticks are on a fixed grid from plan time 0 and published in order, each
+exactly once, whatever the clock's sample rate: the bag's world does not depend on the machine's
+load. Nothing is published before the flight's clock runs.
 
-The world's events include sensing tasks that arrive in flight: with ``tasks_file`` (``isac mission
---tasks``, :mod:`isac_common.task_requests`) the node sends each request to the planner's
-``isac/sensing/add_task`` once the clock reaches its ``at_s``, one at a time in the file's order
-(asynchronously: the executor is never blocked), and logs the answer. A service not available by
-``at_s + task_service_timeout_s`` (or silent that long after the call) is logged once and the
-request dropped; the node carries on.
+With ``tasks_file`` (``isac mission --tasks``, :mod:`isac_common.task_requests`) each sensing-task
+request goes to the planner's ``isac/sensing/add_task`` once the clock reaches its ``at_s``, one at a
+time in the file's order (asynchronously: the executor is never blocked); the answer is logged. A
+service not available by ``at_s + task_service_timeout_s`` (or silent that long after the call) is
+logged once and the request dropped; the node carries on.
 """
 from __future__ import annotations
 
 import math
 
-from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, Vector3
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
@@ -34,22 +30,16 @@ from isac_common.node_runtime import run_node
 from isac_common.qos import qos_for
 from isac_common.reports import Reporter, model_from_params
 from isac_common.scenario import load_scenario
-from isac_common.simtime import plan_time, stamp_ns
+from isac_common.simtime import plan_time
 from isac_common.task_requests import TaskRequest, load_task_requests
 from isac_common.world import DEFAULT_WORLD, build_world
-from isac_msgs.msg import UserPositions, UserReport, UserReports
+from isac_msgs.msg import UserPositions, UserReports
 from isac_msgs.srv import AddSensingTask
-
-MAX_TICKS_PER_CLOCK = 10_000   # a clock jump publishes at most this many ticks of each kind at once
-
+from isac_world.messages import reports_msg, task_msg, truth_msg
+from isac_world.ticks import TickGrid, truth_ticks_through
 
 def _ro(text: str) -> ParameterDescriptor:
     return ParameterDescriptor(description=text, read_only=True)
-
-
-def _stamp(t_plan: float) -> Time:
-    ns = stamp_ns(t_plan)
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 class WorldNode(Node):
@@ -81,7 +71,8 @@ class WorldNode(Node):
             self.pending: list[TaskRequest] = load_task_requests(pv('tasks_file')) if pv('tasks_file') else []
         except (InputError, ValueError, OSError) as exc:
             raise SystemExit(f'isac_world: {exc}')
-        self.next_truth, self.next_report = 0, 0
+        self.truth_ticks = TickGrid(truth_ticks_through(self.truth_rate))
+        self.report_ticks = TickGrid(self.reporter.model.ticks_through)
         self.in_flight: tuple[TaskRequest, float] | None = None   # (request, plan time of its call)
         self.truth_pub = self.create_publisher(UserPositions, topics.WORLD_USERS, qos_for(topics.WORLD_USERS))
         self.report_pub = self.create_publisher(UserReports, topics.USER_REPORTS, qos_for(topics.USER_REPORTS))
@@ -100,15 +91,10 @@ class WorldNode(Node):
         t = plan_time(msg.clock)
         if not math.isfinite(t):
             return
-        last = min(int(math.floor(t * self.truth_rate + 1e-9)) + 1 if t >= 0 else 0,
-                   self.next_truth + MAX_TICKS_PER_CLOCK)
-        for j in range(self.next_truth, last):
-            self.truth_pub.publish(self.truth_msg(j / self.truth_rate))
-        self.next_truth = max(self.next_truth, last)
-        last = min(self.reporter.model.ticks_through(t), self.next_report + MAX_TICKS_PER_CLOCK)
-        for k in range(self.next_report, last):
-            self.report_pub.publish(self.reports_msg(k))
-        self.next_report = max(self.next_report, last)
+        for j in self.truth_ticks.due(t):
+            self.truth_pub.publish(truth_msg(self.world, j / self.truth_rate))
+        for k in self.report_ticks.due(t):
+            self.report_pub.publish(reports_msg(self.reporter, k))
         if self.pending or self.in_flight:
             self.send_tasks(t)
 
@@ -128,7 +114,7 @@ class WorldNode(Node):
             if self.task_client.service_is_ready():
                 self.pending.pop(0)
                 self.in_flight = (req, t)
-                future = self.task_client.call_async(self.task_msg(req))
+                future = self.task_client.call_async(task_msg(req))
                 future.add_done_callback(lambda f, r=req, tc=t: self.on_task_answer(r, tc, f))
                 return
             if t <= req.at_s + self.task_timeout:
@@ -152,37 +138,6 @@ class WorldNode(Node):
                      + (f' ({ans.reason})' if ans.reason else ''))
         else:
             log.warning(f'sensing task {req.task_id} (sent at t={t_call:.3f} s): refused: {ans.reason}')
-
-    @staticmethod
-    def task_msg(req: TaskRequest) -> AddSensingTask.Request:
-        msg = AddSensingTask.Request(task_id=req.task_id, gain_threshold_dbm=req.gain_threshold_dbm,
-                                     start_s=req.start_s, end_s=req.end_s)
-        if req.is_rectangle:
-            msg.center = Point(x=req.center[0], y=req.center[1], z=0.0)
-            msg.size_x_m, msg.size_y_m, msg.grid_spacing_m = req.size_x_m, req.size_y_m, req.grid_spacing_m
-        else:
-            msg.points = [Point(x=x, y=y, z=0.0) for x, y in req.points]
-        return msg
-
-    def truth_msg(self, t: float) -> UserPositions:
-        msg = UserPositions()
-        msg.header.stamp, msg.header.frame_id = _stamp(t), 'map'
-        p, v, here = self.world.positions(t), self.world.velocities(t), self.world.present(t)
-        msg.user_ids = list(range(self.world.num_users))
-        msg.present = [bool(x) for x in here]
-        msg.positions = [Point(x=float(x), y=float(y), z=0.0) for x, y in p]
-        msg.velocities = [Vector3(x=float(x), y=float(y), z=0.0) for x, y in v]
-        return msg
-
-    def reports_msg(self, k: int) -> UserReports:
-        msg = UserReports()
-        msg.header.stamp, msg.header.frame_id = _stamp(self.reporter.model.receipt_time(k)), 'map'
-        for r in self.reporter.tick(k):
-            msg.reports.append(UserReport(
-                user_id=r.user_id, present=r.present, report_stamp=_stamp(r.t_report),
-                position=Point(x=float(r.position[0]), y=float(r.position[1]), z=0.0),
-                covariance=[float(c) for c in r.covariance.ravel()]))
-        return msg
 
 
 def main(args: list[str] | None = None) -> None:
