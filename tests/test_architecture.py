@@ -214,18 +214,23 @@ def _declared_defaults(path: Path) -> dict:
     return out
 
 
+# node name in the mission config -> the plain module holding its parameter table (isac_common.params:
+# ``parameters()``, declared by the node with isac_common.node_runtime.declare)
+NODE_TABLES = {
+    'planner': 'isac_planner.planner_params',
+    'isac_beamformer': 'isac_beamformer.beamformer_params',
+    'plant': 'uav_dynamics_sim.plant_params',
+    'recorder': 'isac_bringup.recorder_params',
+}
+
+
 def _table_defaults(node: str) -> dict:
-    """Defaults a node declares from a parameter table in a loop (not literals in its module)."""
-    if node == 'planner':
-        from isac_planner.replan_session import ReplanSettings
-        from isac_planner.rescue import RescueSettings
-        from isac_planner.schemes import DEFAULT_SCHEME
-        return {'scheme': DEFAULT_SCHEME, **{name: default for name, default, _ in
-                                             ReplanSettings.parameters() + RescueSettings.parameters()}}
-    if node == 'plant':
-        from uav_dynamics_sim.controller import TrackerGains
-        return {name: default for name, default, _ in TrackerGains.parameters()}
-    return {}
+    """Defaults a node declares from its parameter table (not literals in its module)."""
+    if node not in NODE_TABLES:
+        return {}
+    from importlib import import_module
+    from isac_common.params import defaults
+    return defaults(import_module(NODE_TABLES[node]).parameters())
 
 
 def test_node_defaults_equal_the_mission_config() -> None:
@@ -274,3 +279,49 @@ def test_no_product_module_above_600_lines() -> None:
     too_long = [f'{path}: {n} lines' for path, n in sorted(sizes.items()) if n > MAX_MODULE_LINES]
     assert not too_long, (f'modules above {MAX_MODULE_LINES} lines (split them along their jobs):\n'
                           + '\n'.join(too_long))
+
+
+NODE_MAX_LINES = 150     # issue 24: a node is thin wiring (ros2/examples' rclpy nodes: ~50 lines)
+
+
+def test_nodes_are_thin() -> None:
+    """Every ``*_node.py`` in ros2_ws/src has at most NODE_MAX_LINES lines: what a node decides lives
+    in plain modules (docs/ARCHITECTURE.md, "The nodes and the plain modules behind them")."""
+    nodes = sorted(SRC.rglob('*_node.py'))
+    assert len(nodes) >= len(NODE_MODULES)      # the glob sees the nodes (a moved tree would pass vacuously)
+    long = [f'{p.relative_to(ROOT)}: {n} lines' for p in nodes
+            if (n := len(p.read_text().splitlines())) > NODE_MAX_LINES]
+    assert not long, f'nodes over {NODE_MAX_LINES} lines:\n' + '\n'.join(long)
+
+
+def test_nodes_declare_their_parameter_tables() -> None:
+    """A node with a parameter table declares exactly that table (so the defaults compared with the
+    mission config above are the node's)."""
+    for node, module in NODE_TABLES.items():
+        tree = ast.parse(NODE_MODULES[node].read_text())
+        imported = {(module if n.level and module.endswith(f'.{n.module}') else n.module, a.name)
+                    for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names}
+        assert (module, 'parameters') in imported, f'{node} does not import {module}.parameters'
+        calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, 'id', '') == 'declare']
+        assert any(isinstance(c.args[1], ast.Call) and getattr(c.args[1].func, 'id', '') == 'parameters'
+                   for c in calls if len(c.args) == 2), f'{node} does not declare(self, parameters())'
+
+
+# modules that may import rclpy besides the nodes: the shared node runtime and QoS profiles, the
+# recorder's process runtime, the mission launcher's graph watcher and the ros2cli verbs (clients of a graph)
+RCLPY_ALLOWED = {'isac_common/node_runtime.py', 'isac_common/qos.py', 'isac_bringup/recorder_runtime.py',
+                 'isac_bringup/mission_processes.py'}
+
+
+def test_rclpy_only_in_nodes_and_runtimes() -> None:
+    """The plain modules behind the nodes import no rclpy (docs/ARCHITECTURE.md): only ``*_node.py``,
+    RCLPY_ALLOWED and ``isac_bringup/ros2cli``."""
+    offenders = []
+    for pkg in PACKAGES:
+        for name, path in _modules(pkg).items():
+            rel = path.relative_to(SRC / pkg).as_posix()
+            if path.name.endswith('_node.py') or rel in RCLPY_ALLOWED or rel.startswith('isac_bringup/ros2cli/'):
+                continue
+            if any(m == 'rclpy' or m.startswith('rclpy.') for m in _imports(path, name)):
+                offenders.append(rel)
+    assert not offenders, 'rclpy imported outside the nodes: ' + ', '.join(sorted(offenders))
