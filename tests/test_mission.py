@@ -17,7 +17,7 @@ from graph import ROOT, isac_env
 
 from paper_formulas import paper_rates  # noqa: E402
 from scene_check import check_mission_scenes, layout_topics  # noqa: E402
-from mission_run import FAST, ISAC, fast_params, last_message, run_isac  # noqa: E402
+from mission_run import FAST, ISAC, fast_params, last_message, run_in_process, run_isac  # noqa: E402
 
 
 
@@ -354,7 +354,7 @@ def test_killed_plant_fails_the_mission_and_keeps_the_bag(tmp_path, test_node, g
 ])
 def test_bad_input_one_line(tmp_path, args, expect):
     out = tmp_path / 'bad'
-    r = run_isac('mission', '--out', str(out), *args, timeout=120)
+    r = run_in_process(['mission', '--out', str(out), *args])
     assert r.returncode != 0
     lines = [l for l in r.stderr.strip().splitlines() if l.strip()]
     assert len(lines) == 1 and expect in lines[0], r.stderr
@@ -374,7 +374,7 @@ def bad_scenario(tmp_path, change):
 @pytest.mark.parametrize('change,expect', [({'p_max_w': -1.0}, 'p_max_w'), ({'users': []}, 'users')])
 def test_bad_scenario_one_line(tmp_path, change, expect):
     out = tmp_path / 'bad'
-    r = run_isac('mission', '--out', str(out), '--scenario', bad_scenario(tmp_path, change), timeout=120)
+    r = run_in_process(['mission', '--out', str(out), '--scenario', bad_scenario(tmp_path, change)])
     assert r.returncode != 0 and 'Traceback' not in r.stderr
     lines = [l for l in r.stderr.strip().splitlines() if l.strip()]
     assert len(lines) == 1 and expect in lines[0], r.stderr
@@ -390,7 +390,7 @@ def test_bad_params_one_line(tmp_path, params, expect):
     pf = tmp_path / 'p.yaml'
     pf.write_text(yaml.safe_dump(params))
     out = tmp_path / 'bad'
-    r = run_isac('mission', '--out', str(out), '--params', str(pf), timeout=120)
+    r = run_in_process(['mission', '--out', str(out), '--params', str(pf)])
     assert r.returncode != 0 and 'Traceback' not in r.stderr
     lines = [l for l in r.stderr.strip().splitlines() if l.strip()]
     assert len(lines) == 1 and expect in lines[0], r.stderr

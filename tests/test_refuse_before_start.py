@@ -1,5 +1,6 @@
 """Bad input is refused before anything starts: every `isac` command here exits 2 with one line
-on stderr naming what is wrong, and nothing was started (a mission's nodes write their logs
+on stderr naming what is wrong (through the CLI's entry point in this process; one case of each
+command also through the real `./isac`), and nothing was started (a mission's nodes write their logs
 into OUT/logs, a sweep's or study's cells into OUT/cells: neither exists afterwards)."""
 from __future__ import annotations
 
@@ -13,11 +14,19 @@ import pytest
 import yaml
 
 from graph import ISAC, ROOT
+from mission_run import run_in_process
 
 
-def run(args: list[str], cwd: Path, timeout: float = 120.0, env: dict | None = None) -> subprocess.CompletedProcess:
+def run_real(args: list[str], cwd: Path, timeout: float = 120.0, env: dict | None = None) -> subprocess.CompletedProcess:
+    """``./isac ARGS`` as a user types it (the wrapper, the bootstrap, a new interpreter)."""
     return subprocess.run([ISAC, *args], cwd=str(cwd), capture_output=True, text=True, timeout=timeout,
                           env=env or dict(os.environ, ISAC_BOOTSTRAP_QUIET='1'))
+
+
+def run(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    """The command through ``isac_bringup.cli.main`` in this process (mission_run.run_in_process);
+    test_the_wrapper_refuses_as_the_cli_does keeps one case of each command on the real ``./isac``."""
+    return run_in_process(args, cwd)
 
 
 def one_line(r: subprocess.CompletedProcess, prog: str, *words: str) -> str:
@@ -77,6 +86,29 @@ PARAMS = {
     'truth rate': {'isac_world': {'ros__parameters': {'truth_rate_hz': 0.0}}},
     'task timeout': {'isac_world': {'ros__parameters': {'task_service_timeout_s': -1.0}}},
 }
+
+
+@pytest.mark.parametrize('command,args,words', [
+    ('mission', ['--scenario', 'quick', '--seed', '-1'], ['--seed', '-1']),
+    ('mission', ['--scenario', 'quick', '--params', 'PARAMS'], ['plant', 'seed', '-1']),
+    ('analyze', ['MISSING'], ['MISSING']),
+    ('compare', ['MISSING'], ['MISSING']),
+    ('sweep', ['--scenario', 'quick', '--seed', '-1'], ['--seed']),
+    ('study', ['--scenario', 'quick', '--num-seeds', '0'], ['--num-seeds']),
+])
+def test_the_wrapper_refuses_as_the_cli_does(tmp_path, command, args, words):
+    """One case of each command through the real ``./isac`` (the others run cli.main in-process):
+    the same one line, exit 2, nothing created."""
+    fill = {'PARAMS': params_file(tmp_path, {'plant': {'ros__parameters': {'seed': -1}}}),
+            'MISSING': str(tmp_path / 'missing')}
+    args = [fill.get(a, a) for a in args]
+    words = [fill.get(w, w) for w in words]
+    out = tmp_path / 'out'
+    real = run_real([command, *args, '--out', str(out)], tmp_path)
+    one_line(real, command, *words)
+    assert not out.exists()
+    inproc = run([command, *args, '--out', str(out)], tmp_path)
+    assert (inproc.returncode, inproc.stderr.strip()) == (real.returncode, real.stderr.strip())
 
 
 @pytest.mark.parametrize('case', list(MISSION_CASES))
@@ -208,8 +240,8 @@ def test_sweep_refuses_a_scheduler_that_cannot_import_the_project(tmp_path):
         address = json.loads(sched_file.read_text())['address']
         out = tmp_path / 'out'
         # no worker joins this scheduler: without the check the sweep would wait for one for ever
-        r = run(['sweep', '--scheduler', address, '--scenario', 'quick', '--schemes', 'P1', '--theta-th-dbm',
-                 '-25', '--out', str(out)], tmp_path, timeout=300.0)
+        r = run_real(['sweep', '--scheduler', address, '--scenario', 'quick', '--schemes', 'P1', '--theta-th-dbm',
+                      '-25', '--out', str(out)], tmp_path, timeout=300.0)
         one_line(r, 'sweep', address, "No module named 'isac_bringup'", './isac exec dask scheduler')
         assert not list((out / 'cells').glob('*')), 'a cell was run'
     finally:

@@ -2,6 +2,9 @@
 a bag back with its own definitions."""
 from __future__ import annotations
 
+import contextlib
+import io
+import os
 import subprocess
 from pathlib import Path
 
@@ -15,6 +18,27 @@ FAST = {'planner': {'ros__parameters': {'max_outer_iterations': 1}}}   # one Alg
 
 def run_isac(*args: str, timeout: float = 900, **kw) -> subprocess.CompletedProcess:
     return subprocess.run([ISAC, *args], capture_output=True, text=True, timeout=timeout, env=isac_env(), **kw)
+
+
+def run_in_process(args: list[str], cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """``isac ARGS`` through ``isac_bringup.cli.main`` in this process (what ``./isac`` runs after its
+    bootstrap): exit code, stdout, stderr, as ``run_isac`` gives them. For commands refused before
+    anything starts: ~1.5 s of CPU less per call than a new interpreter, the same refusal code
+    (tests/test_refuse_before_start.py compares both on one case of each command)."""
+    from isac_bringup import cli
+    out, err = io.StringIO(), io.StringIO()
+    here = os.getcwd()
+    if cwd is not None:
+        os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = cli.main(list(args))
+            except SystemExit as exc:       # argparse's usage errors
+                code = exc.code if isinstance(exc.code, int) else 1
+    finally:
+        os.chdir(here)
+    return subprocess.CompletedProcess([ISAC, *args], code, out.getvalue(), err.getvalue())
 
 
 def fast_params(tmp_path: Path) -> str:

@@ -46,6 +46,18 @@ def _start_method() -> str:
     return 'forkserver' if 'forkserver' in mp.get_all_start_methods() else 'spawn'
 
 
+def _context() -> Any:
+    """The multiprocessing context of the worker pools.  The fork server imports the solver once
+    (cvxpy, numba, scipy: ~1.6 s CPU) and every worker forks from it with those modules loaded, where
+    each worker imported them again before (measured: a 2-worker pool's CPU 7.1 -> 5.8 s, the same
+    results; docs/BENCHMARKS.md).  The preload list counts only before this process's fork server
+    starts; it runs nothing (imports only: no solve, no thread pool of Clarabel)."""
+    ctx = mp.get_context(_start_method())
+    if ctx.get_start_method() == 'forkserver':
+        ctx.set_forkserver_preload(['__main__', 'isac_beamformer.slot_solver'])
+    return ctx
+
+
 class SolverPool:
     """Worker processes for :func:`solve_schedule` kept across calls (a new pool costs ~3 s wall and
     ~1.5 s CPU of imports per worker before its first job: measured in docs/BENCHMARKS.md).
@@ -65,7 +77,7 @@ class SolverPool:
     def get(self) -> Any:
         """The live multiprocessing pool (started if needed)."""
         if self._pool is None or self._pid != os.getpid():
-            self._pool = mp.get_context(_start_method()).Pool(self.workers, initializer=_worker_init)
+            self._pool = _context().Pool(self.workers, initializer=_worker_init)
             self._pid = os.getpid()
             self.starts += 1
         return self._pool
