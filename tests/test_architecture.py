@@ -260,3 +260,30 @@ def test_scheme_names_written_only_in_their_spec_modules() -> None:
                 if not ok:
                     found.append(f'{f.relative_to(ROOT)}:{node.lineno}: {node.value!r}')
     assert not found, 'scheme names outside their spec modules:\n' + '\n'.join(found)
+
+
+def test_vehicle_model_ids_written_only_in_their_homes() -> None:
+    """No product module compares a vehicle model id by name (everything that differs between models
+    reads its spec, uav_dynamics_sim.vehicle_models): a string literal equal to an installed model's
+    id appears only in the module of its model class (its ``name``), in isac_common/vehicle.py (the
+    plant's own model, PLANT_MODEL) and, for the model a scheme flies, in that scheme's spec module."""
+    from isac_planner import schemes
+    from uav_dynamics_sim import vehicle_models
+    ids = set(vehicle_models.ids())
+    assert {'3dof', '6dof'} <= ids
+    homes: dict[Path, set[str]] = {}
+    for i in ids:
+        homes.setdefault(Path(sys.modules[type(vehicle_models.make_model(i)).__module__].__file__).resolve(), set()).add(i)
+    from isac_common.vehicle import PLANT_MODEL
+    homes.setdefault((SRC / 'isac_common' / 'isac_common' / 'vehicle.py').resolve(), set()).add(PLANT_MODEL)
+    for n in schemes.names():
+        spec = schemes.get(n)
+        if spec.model is not None:
+            homes.setdefault(Path(sys.modules[spec.build.__module__].__file__).resolve(), set()).add(spec.model)
+    found = []
+    for pkg in PACKAGES:
+        for f in (SRC / pkg / pkg).rglob('*.py'):
+            for node in ast.walk(ast.parse(f.read_text(), str(f))):
+                if isinstance(node, ast.Constant) and node.value in ids and node.value not in homes.get(f.resolve(), ()):
+                    found.append(f'{f.relative_to(ROOT)}:{node.lineno}: {node.value!r}')
+    assert not found, 'vehicle model ids outside their homes:\n' + '\n'.join(found)

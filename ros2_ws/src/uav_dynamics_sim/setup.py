@@ -24,5 +24,10 @@ setup(
         'console_scripts': [
             'plant = uav_dynamics_sim.plant_node:main',
         ],
+        # the vehicle models (uav_dynamics_sim.vehicle_models); another distribution adds its own the same way
+        'isac.vehicle_models': [
+            '3dof = uav_dynamics_sim.vehicle_models.three_dof:SPEC',
+            '6dof = uav_dynamics_sim.vehicle_models.six_dof:SPEC',
+        ],
     },
 )

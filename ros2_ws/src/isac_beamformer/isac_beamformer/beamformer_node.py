@@ -54,6 +54,7 @@ from isac_msgs.msg import BeamformingSchedule, ControlProfile, SensingTasks, Slo
 from isac_msgs.srv import SolveBeamforming
 from isac_common.node_runtime import run_node
 from isac_common.simtime import plan_time, slot_of
+from uav_dynamics_sim import vehicle_models
 
 
 
@@ -340,7 +341,7 @@ class BeamformerNode(Node):
 
     def on_profile(self, msg: ControlProfile) -> None:
         if self.drops.admit(topics.PLAN_CONTROL_PROFILE, validation.control_profile, msg,
-                            self.limits) is validation.DROPPED:
+                            self.limits, vehicle_models.profile_sizes()) is validation.DROPPED:
             return
         self.profile = msg
 
@@ -386,19 +387,18 @@ class BeamformerNode(Node):
         control of the slot held (feed-forward prediction, uav_dynamics_sim.predict); the measured
         point alone without a dynamic plan (P0) or in online_beam_position 'start'."""
         prof = self.profile
-        if (odom is None or prof is None or prof.model not in ('3dof', '6dof') or prof.num_controls == 0
+        if (odom is None or prof is None or not vehicle_models.known(prof.model) or prof.num_controls == 0
                 or self.get_parameter('online_beam_position').value != 'slot'):
             return pos
-        from uav_dynamics_sim.models import make_model
-        from uav_dynamics_sim.predict import predict_positions, quaternion_to_euler, state_from_measurement
-        model = make_model(prof.model, self.scenario.vehicle_params())
+        from uav_dynamics_sim.predict import predict_positions, quaternion_to_euler
+        spec = vehicle_models.get(prof.model)
+        model = spec.make(self.scenario.vehicle_params())
         nu = int(prof.num_controls)
         n = min(max(slot - (int(prof.first_slot) if prof.revision > 0 else 0), 0), len(prof.values) // nu - 1)
         u = np.asarray(prof.values[n * nu:(n + 1) * nu], float)
         o, tw = odom.pose.pose.orientation, odom.twist.twist
-        x0 = state_from_measurement(model.nx, pos, [tw.linear.x, tw.linear.y],
-                                    quaternion_to_euler(o.x, o.y, o.z, o.w),
-                                    [tw.angular.x, tw.angular.y, tw.angular.z])
+        x0 = spec.state_from_measurement(pos, [tw.linear.x, tw.linear.y], quaternion_to_euler(o.x, o.y, o.z, o.w),
+                                         [tw.angular.x, tw.angular.y, tw.angular.z])
         dt = float(prof.integration_step_s) or float(self.scenario.vehicle_params().integration_step_s)
         steps = int(round(max(remaining_s, 0.0) / dt))
         if steps < 1:

@@ -9,7 +9,8 @@ from scipy.integrate import solve_ivp
 from isac_common.scenario import load_scenario
 from uav_dynamics_sim.conversions import euler_to_quaternion
 from uav_dynamics_sim.models import SixDofModel, ThreeDofModel
-from uav_dynamics_sim.predict import predict_positions, quaternion_to_euler, state_from_measurement
+from uav_dynamics_sim import vehicle_models
+from uav_dynamics_sim.predict import predict_positions, quaternion_to_euler
 
 SCN = load_scenario('paper')
 K = 50
@@ -33,9 +34,9 @@ def test_prediction_from_the_state_at_a_slot_start_is_the_planned_slot_path(mode
     if model.nx == 10:
         e = quaternion_to_euler(*euler_to_quaternion(*x1[4:7]))
         np.testing.assert_allclose(e, x1[4:7], atol=1e-12)
-        meas = state_from_measurement(10, x1[:2], x1[2:4], e, x1[7:10])
+        meas = vehicle_models.spec_of(model).state_from_measurement(x1[:2], x1[2:4], e, x1[7:10])
     else:
-        meas = state_from_measurement(4, x1[:2], x1[2:4])
+        meas = vehicle_models.spec_of(model).state_from_measurement(x1[:2], x1[2:4])
     path = predict_positions(model, meas, np.asarray(controls[1], float), Ts / K, K)
     assert path.shape == (K + 1, 2)
     truth = fly(x1, controls[1])[:, :2]

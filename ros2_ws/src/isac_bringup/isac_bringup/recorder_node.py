@@ -75,6 +75,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import deserialize_message
 
 from isac_common import topics, validation
+from uav_dynamics_sim import vehicle_models
 from rclpy.signals import SignalHandlerOptions
 
 from .bag_io import STORAGES, Attachment, BagError, BagWriter, ensure_type
@@ -87,13 +88,17 @@ def _beams_schedule(msg: Any) -> None:
         validation.slot_beams(s, field=f'slots[{i}]')
 
 
+def _control_profile(msg: Any) -> None:
+    validation.control_profile(msg, models=vehicle_models.profile_sizes())
+
+
 # Mission topics (table names) whose validators need no scenario: refused content is not recorded.
 _CONTENT_CHECKS = {
     topics.ODOMETRY: validation.odometry_position,
     topics.BEAMFORMING: validation.slot_beams,
     topics.PLAN_BEAMFORMING: _beams_schedule,
     topics.PLAN_WAYPOINTS: validation.waypoints,
-    topics.PLAN_CONTROL_PROFILE: validation.control_profile,
+    topics.PLAN_CONTROL_PROFILE: _control_profile,
 }
 
 

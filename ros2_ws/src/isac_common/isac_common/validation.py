@@ -11,26 +11,28 @@ counting the rest, so a flood of bad messages cannot flood the log either).
 
 Checks: NaN/inf anywhere the node computes with; array lengths that match the declared
 sizes (``w`` is M x N, ``G_d`` N x N, eq. (3)); slot indices and slot counts consistent
-with the scenario (P slots of (39)); known control models (``3dof`` (13), ``6dof`` (34),
-``none``); strictly increasing times.
+with the scenario (P slots of (39)); known control models (the registered vehicle models'
+sizes, passed in by the caller: ``uav_dynamics_sim.vehicle_models.profile_sizes()``, or ``none``);
+strictly increasing times.
 """
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Sequence, TypeVar
+from typing import Any, Callable, Mapping, Optional, Sequence, TypeVar
 
 import numpy as np
 
 from .errors import InputError
 from .limits import DEFAULT_LIMITS, LimitError, Limits
+from .vehicle import PLANT_MODEL
 
 __all__ = ['MessageError', 'DropLog', 'DROPPED', 'finite', 'odometry_position', 'odometry_state',
            'applied_control', 'slot_beams',
            'beamforming_schedule', 'solve_request', 'slot_fields', 'solve_response', 'user_reports', 'user_positions', 'scenario_sizes',
-           'waypoints', 'control_profile', 'CONTROL_MODELS']
+           'waypoints', 'control_profile', 'NO_MODEL']
 
-CONTROL_MODELS = {'3dof': 2, '6dof': 3, 'none': 0}   # model -> controls per slot (13), (34), P0
-_STATE_SIZE = {'3dof': 4, '6dof': 10}                # initial states (38d)
+NO_MODEL = 'none'         # the control profile of a model-free plan (P0): no controls
+_PLANT_CONTROLS = 3       # (u1, u2, u3) of (34): the plant's ControlInput
 MAX_GAIN_MARGIN = 10.0   # a relative margin of (12) beyond 10 dB is a mistake, not a design
 
 
@@ -104,13 +106,14 @@ def odometry_state(msg: Any) -> tuple[float, float]:
 
 
 def applied_control(msg: Any) -> list[float]:
-    """The (u1, u2, u3) of an isac_msgs/ControlInput of model ``6dof`` (34), all finite."""
+    """The (u1, u2, u3) of an isac_msgs/ControlInput of the plant's model (34), all finite."""
     try:
         model, values = msg.model, msg.values
     except AttributeError:
         raise MessageError('not a control message', field='values') from None
-    if model != '6dof' or len(values) != 3:
-        raise MessageError(f'expected model 6dof with 3 values, got {model!r} with {len(values)}', field='values')
+    if model != PLANT_MODEL or len(values) != _PLANT_CONTROLS:
+        raise MessageError(f'expected model {PLANT_MODEL} with {_PLANT_CONTROLS} values, got {model!r} with '
+                           f'{len(values)}', field='values')
     finite('values', list(values))
     return [float(v) for v in values]
 
@@ -326,26 +329,30 @@ def waypoints(msg: Any, limits: Limits = DEFAULT_LIMITS, max_samples: int = 10_0
             _point(f'{name}[{i}]', v)
 
 
-def control_profile(msg: Any, limits: Limits = DEFAULT_LIMITS) -> None:
-    """An isac_msgs/ControlProfile (39): a known model, P = len(slot_times) - 1 slots within
-    ``max_slots``, ``values`` P x num_controls, the model's initial state size, finite,
-    strictly increasing slot times."""
+def control_profile(msg: Any, limits: Limits = DEFAULT_LIMITS,
+                    models: Optional[Mapping[str, tuple[int, int]]] = None) -> None:
+    """An isac_msgs/ControlProfile (39): a known model (``none`` or a key of ``models``: id ->
+    (controls per slot, state size), the registered vehicle models'), P = len(slot_times) - 1
+    slots within ``max_slots``, ``values`` P x num_controls, the model's initial state size,
+    finite, strictly increasing slot times."""
     model = msg.model
-    if model not in CONTROL_MODELS:
-        raise MessageError(f"unknown model {model!r} (known: {', '.join(sorted(CONTROL_MODELS))})", field='model')
+    models = dict(models or {})
+    if model != NO_MODEL and model not in models:
+        raise MessageError(f"unknown model {model!r} (known: {', '.join(sorted({NO_MODEL, *models}))})",
+                           field='model')
     p = len(msg.slot_times) - 1
     if p > limits.max_slots:
         raise LimitError('slots (len(slot_times) - 1)', p, 'max_slots', limits.max_slots)
-    nu = CONTROL_MODELS[model]
-    if model != 'none':
+    if model != NO_MODEL:
+        nu, nx = models[model]
         if p < 1:
             raise MessageError(f'{len(msg.slot_times)} slot times; at least 2 are needed', field='slot_times')
         if msg.num_controls != nu:
             raise MessageError(f'{msg.num_controls} for model {model} (expected {nu})', field='num_controls')
         if len(msg.values) != nu * p:
             raise MessageError(f'{len(msg.values)} values for {p} slots x {nu} controls', field='values')
-        if len(msg.initial_state) != _STATE_SIZE[model]:
-            raise MessageError(f'{len(msg.initial_state)} values, expected {_STATE_SIZE[model]} for {model}',
+        if len(msg.initial_state) != nx:
+            raise MessageError(f'{len(msg.initial_state)} values, expected {nx} for {model}',
                                field='initial_state')
     for name in ('slot_times', 'values', 'initial_state'):
         finite(name, getattr(msg, name))

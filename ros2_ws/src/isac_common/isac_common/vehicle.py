@@ -20,6 +20,11 @@ _POSITIVE = ('mass', 'g', 'arm_length', 'k_p', 'k_m', 'i_xx', 'i_yy', 'i_zz', 'i
 # Fields that may be zero (a drag-free or gyro-free vehicle is a valid idealisation) but not negative.
 _NON_NEGATIVE = ('k_d', 'k_dx', 'k_dy', 'k_dz', 'k_dmx', 'k_dmy', 'k_dmz', 'i_m', 'min_rotor_speed_squared')
 
+# The plant flies the 6-DoF vehicle (33)-(36) whatever the plan's model: this is the id of that
+# model (uav_dynamics_sim.models.SixDofModel, registered in uav_dynamics_sim.vehicle_models), the
+# model of the plant's ControlInput messages.
+PLANT_MODEL = '6dof'
+
 
 @dataclass(frozen=True)
 class VehicleParams:

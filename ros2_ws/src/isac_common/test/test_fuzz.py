@@ -210,14 +210,21 @@ def _refuses(fn, *args):
     return False
 
 
+# model id -> (controls per slot, state size): what a node passes (the registered vehicle models'
+# sizes, uav_dynamics_sim.vehicle_models.profile_sizes(); isac_common itself knows no model)
+SIZES = {'3dof': (2, 4), '6dof': (3, 10)}
+
+
 @FUZZ
 @given(st.one_of(st.sampled_from(['3dof', '6dof', 'none']), st.text(max_size=6)), float_list(20), uint32,
        float_list(20), float_list(12), floats)
 def test_control_profile(model, slot_times, nu, values, x0, step):
     msg = NS(model=model, slot_times=slot_times, num_controls=nu, values=values, initial_state=x0,
              integration_step_s=step)
-    if not _refuses(validation.control_profile, msg):
-        assert model in validation.CONTROL_MODELS
+    if not _refuses(lambda m, lim: validation.control_profile(m, lim, SIZES), msg):
+        assert model in SIZES or model == validation.NO_MODEL
+        if model in SIZES:
+            assert nu == SIZES[model][0] and len(values) == nu * (len(slot_times) - 1) and len(x0) == SIZES[model][1]
         assert all(b > a for a, b in zip(slot_times, slot_times[1:]))
         assert all(math.isfinite(v) for v in values + x0)
 

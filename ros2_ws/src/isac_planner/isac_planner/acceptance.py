@@ -31,6 +31,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from isac_common.units import ratio_db
+from uav_dynamics_sim import vehicle_models
 from uav_dynamics_sim.integrate import rollout
 
 from .options import PlannerOptions
@@ -226,7 +227,8 @@ def accept(prob: Any, u: np.ndarray, opts: PlannerOptions, u_lo: np.ndarray, u_h
                                   note=note))
     # rotor envelope and tilt
     rmax = rmin = nan
-    if model.name == '6dof':
+    spec = vehicle_models.spec_of(model)
+    if spec.plant_state:
         vp = model.params
         idx_f = (np.arange(P)[:, None] * Kf + np.arange(Kf + 1)[None, :]).ravel()
         slot_f = np.repeat(np.arange(P), Kf + 1)
@@ -244,12 +246,14 @@ def accept(prob: Any, u: np.ndarray, opts: PlannerOptions, u_lo: np.ndarray, u_h
                                   time_s=float(idx_f[k] * dt_f), slot=int(slot_f[k]), index=int(i), slots=bad_slots))
         tilt = np.degrees(np.arccos(np.clip(np.cos(xf[:, 4]) * np.cos(xf[:, 5]), -1.0, 1.0)))
         kt = int(np.argmax(tilt))
-    else:
-        tilt = np.degrees(np.repeat(u[:, 0], 2))
+    elif spec.tilt_control is not None:
+        tilt = np.degrees(np.repeat(u[:, spec.tilt_control], 2))
         kt = int(np.argmax(tilt))
+    else:                   # no tilt in the model (nothing to check)
+        tilt, kt = np.zeros(1), 0
     max_tilt = float(tilt[kt])
     if max_tilt >= opts.max_tilt_deg:
-        t_k = kt * dt_f if model.name == '6dof' else (kt // 2) * prob.Ts
+        t_k = kt * dt_f if spec.plant_state else (kt // 2) * prob.Ts
         viol.append(Violation('tilt', max_tilt - opts.max_tilt_deg, f'deg above {opts.max_tilt_deg:g} deg',
                               (max_tilt - opts.max_tilt_deg) / opts.max_tilt_deg, time_s=float(t_k)))
     mv = max([0.0] + [v.relative for v in viol])

@@ -28,6 +28,8 @@ from typing import Any, Callable, Optional
 import numpy as np
 from scipy.optimize import minimize
 
+from uav_dynamics_sim import vehicle_models
+
 from ._sens import forward_sensitivities
 from .acceptance import Acceptance, accept
 from .options import PenaltyOptions, PlannerOptions
@@ -37,21 +39,27 @@ from .trajectory import Evaluation, TrajectoryProblem
 class ControlScaler:
     """Maps physical controls (P, nu) to O(1) NLP variables and gives the box (41).
 
-    ``u_lo``, ``u_hi``: the box the planner plans in (P1: chi <= the planning envelope's
-    ``chi_hi``); ``box_lo``, ``box_hi``: the physical box (41) the acceptance test checks."""
+    ``u_lo``, ``u_hi``: the box the planner plans in (a model's tilt control, P1's chi: <= the
+    planning envelope's ``chi_hi``); ``box_lo``, ``box_hi``: the physical box (41) the acceptance
+    test checks.  A model of the plant's state (6-DoF) is scaled by ``six_dof_control_scale``, any
+    other by its spec's ``control_scale``; a control unbounded in the model (an angle: P1's
+    heading delta) is boxed in +-``three_dof_delta_box``."""
 
     def __init__(self, model: Any, opts: PlannerOptions, P: int) -> None:
         self.P, self.nu = P, model.nu
-        if model.name == '6dof':
+        spec = vehicle_models.spec_of(model)
+        if spec.plant_state:
             self.scale = np.asarray(opts.six_dof_control_scale, dtype=float)
             lo, hi = np.asarray(model.control_lower), np.asarray(model.control_upper)
             self.box_lo, self.box_hi = lo, hi
         else:
-            chi_max = float(model.control_upper[0])
-            self.scale = np.array([chi_max, 1.0])
-            lo = np.array([0.0, -opts.three_dof_delta_box])
-            self.box_lo, self.box_hi = lo, np.array([chi_max, opts.three_dof_delta_box])
-            hi = np.array([opts.envelope(model.params).chi_hi, opts.three_dof_delta_box])
+            self.scale = np.asarray(spec.control_scale(model), dtype=float)
+            box = opts.three_dof_delta_box
+            lo = np.where(np.isinf(model.control_lower), -box, model.control_lower).astype(float)
+            self.box_lo, self.box_hi = lo, np.where(np.isinf(model.control_upper), box, model.control_upper).astype(float)
+            hi = self.box_hi.copy()
+            if spec.tilt_control is not None:
+                hi[spec.tilt_control] = opts.envelope(model.params).chi_hi
         self.lo = np.tile(lo / self.scale, P)
         self.hi = np.tile(hi / self.scale, P)
         self.u_lo, self.u_hi = lo, hi

@@ -6,7 +6,8 @@ sampled at the slot boundaries).  The controls that fly it are found by a short 
 bounded Gauss-Newton least-squares fit (scipy ``least_squares``, 'trf') of the rolled-out positions at
 every grid point to the reference, with the terminal position weighted strongly and a small
 control regularisation; the Jacobian is the forward sensitivity (61) of the RK4 rollout.
-The 3-DoF start is the exact inversion of (13) along the reference (chi, delta from the required
+A model with an inversion in its spec (3-DoF: (13) solved for chi, delta; ``invert`` of
+:mod:`uav_dynamics_sim.vehicle_models`) starts from it along the reference (the required
 acceleration at each slot's midpoint).  The 6-DoF start comes from a receding-horizon fit: slot by
 slot, the torques of the next ``H`` slots are fitted (small least squares) to the reference position
 and velocity over those slots from the current state, and the first slot's torque is kept; this
@@ -24,6 +25,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from isac_common.scenario import Scenario
+from uav_dynamics_sim import vehicle_models
 from uav_dynamics_sim.integrate import rollout, rollout_with_sensitivities
 
 from ._sens import forward_sensitivities
@@ -58,15 +60,11 @@ def _rotor_bounds(model: Any, opts: PlannerOptions) -> tuple[float, float, float
     return vp.min_rotor_speed_squared + INIT_ROTOR_BAND * sh, top - INIT_ROTOR_BAND * sh, sh
 
 
-def _three_dof_inversion(scn: Scenario, model: Any, t_mid: np.ndarray, chi_hi: float) -> np.ndarray:
-    """(chi, delta) per slot that realise the reference acceleration plus drag in (13), chi <= chi_hi."""
-    x0 = np.asarray(scn.initial_state_3dof, float)
-    _, vel, acc = hermite_reference(scn, x0[2:4], t_mid)
-    p = model.params
-    req = acc + p.k_d * np.abs(vel) * vel / p.mass
-    chi = np.clip(np.arctan(np.linalg.norm(req, axis=1) / p.g), 0.05, chi_hi)
-    delta = np.unwrap(np.arctan2(req[:, 1], req[:, 0]))
-    return np.column_stack([chi, delta])
+def _inversion(scn: Scenario, spec: Any, model: Any, v0: np.ndarray, t_mid: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Controls per slot that realise the reference acceleration at the slot midpoints ``t_mid``
+    (the spec's inversion of the model, within the planning box ``upper``)."""
+    _, vel, acc = hermite_reference(scn, v0, t_mid)
+    return spec.invert(model, vel, acc, upper)
 
 
 def _attitude_for(acc: np.ndarray, vel: np.ndarray, yaw: float, model: Any, max_tilt: float) -> tuple[float, float]:
@@ -147,16 +145,19 @@ def initial_controls(scn: Scenario, model: Any, x0: np.ndarray, steps_per_slot: 
     t = (np.arange(P * K + 1) / K) * Ts
     ref, vel_ref, acc_ref = hermite_reference(scn, np.asarray(x0[2:4], float), t)
     scaler = ControlScaler(model, opts, P)
-    if model.name == '3dof':
-        u0 = _three_dof_inversion(scn, model, (np.arange(P) + 0.5) * Ts, opts.envelope(model.params).chi_hi)
-    else:
+    spec = vehicle_models.spec_of(model)
+    if spec.invert is not None:
+        u0 = _inversion(scn, spec, model, np.asarray(x0[2:4], float), (np.arange(P) + 0.5) * Ts, scaler.u_hi)
+    elif spec.plant_state:
         u0 = _attitude_feedback_6dof(model, x0, ref, vel_ref, acc_ref, P, K, Ts, scaler, opts)
+    else:
+        raise ValueError(f'vehicle model {spec.id!r}: no initial guess (its spec has no inversion)')
     sub = np.arange(K // 2, P * K + 1, max(1, K // 5))        # every fifth of a slot
     w_term = 10.0
     vcap = 0.97 * scn.v_max
     reg = 1e-3
 
-    six = model.name == '6dof'
+    six = spec.plant_state          # the rotor envelope of the plant's state
     if six:
         s_lo, s_hi, s_h = _rotor_bounds(model, opts)
     slot_sub = np.minimum(sub // K, P - 1)      # the control acting at (just before) each sub point

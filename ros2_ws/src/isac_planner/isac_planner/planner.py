@@ -28,6 +28,7 @@ import numpy as np
 from isac_common.accel import blas_threads
 from isac_common.scenario import Scenario, load_scenario
 from isac_common.units import ratio_db
+from uav_dynamics_sim import vehicle_models
 from uav_dynamics_sim.integrate import rollout
 
 from . import algorithm1, schemes
@@ -80,7 +81,7 @@ def constraint_report(prob: TrajectoryProblem, u: np.ndarray, chk: Acceptance) -
 def fine_trajectory(model: Any, x: np.ndarray, t: np.ndarray, u_of_point: np.ndarray) -> FineTrajectory:
     """Positions, velocities, accelerations (from the model h(x, u)) and attitude on the RK4 grid."""
     xdot = model.f(x, u_of_point)
-    att = x[:, 4:7].copy() if model.name == '6dof' else np.zeros((len(x), 3))
+    att = vehicle_models.spec_of(model).attitude(x)
     return FineTrajectory(t=t.copy(), position=x[:, :2].copy(), velocity=x[:, 2:4].copy(),
                           acceleration=xdot[:, 2:4].copy(), attitude=att, state=x.copy())
 

@@ -49,6 +49,7 @@ import numpy as np
 
 from isac_common.accel import blas_threads
 from isac_common.scenario import Scenario
+from uav_dynamics_sim import vehicle_models
 from uav_dynamics_sim.integrate import rk4_step, rollout, rollout_with_sensitivities
 
 from .moving_users import planning_users
@@ -96,7 +97,7 @@ class PlanInForce:
 
 def initial_plan_in_force(res: Any) -> PlanInForce:
     """Revision 0 from a :class:`isac_planner.results.PlanResult` of P1 / P2."""
-    if res.model not in ('3dof', '6dof'):
+    if not vehicle_models.known(res.model):
         raise ValueError(f'receding-horizon replanning needs a dynamic plan (P1/P2), not model {res.model!r}')
     return PlanInForce(scheme=res.scheme, revision=0, first_slot=0, x0=np.asarray(res.initial_state, float).copy(),
                        controls=np.asarray(res.controls, float).copy(), beams=list(res.beams))
@@ -147,7 +148,7 @@ def predict_tracking(model: Any, plan: PlanInForce, x_meas: np.ndarray, t_meas: 
         return np.array([np.interp(tt, t, ro.x[:, i]) for i in range(ro.x.shape[1])])
     x_meas = np.asarray(x_meas, float).reshape(-1)
     err = x_meas - at(t_meas)
-    if model.nx == 10 and plan.external_accel is None:
+    if vehicle_models.spec_of(model).plant_state and plan.external_accel is None:
         err[4:] = 0.0
     return at(t_target) + err
 
@@ -178,21 +179,15 @@ def compensate_controls(model: Any, controls: np.ndarray, a_from: Optional[np.nd
     as ``controls`` give under ``a_from`` (so a rollout from the same state flies the same path):
     g tan(chi') (cos delta', sin delta') = g tan(chi) (cos delta, sin delta) + a_from - a_to, with
     chi' clipped to [0, chi_hi] (default chi_max; a revision passes its planning envelope's) and
-    delta' the nearest angle to delta.  A 6-DoF model (controls:
-    torques (34), no such closed form) and a_from = a_to keep the controls as they are."""
+    delta' the nearest angle to delta: the model spec's ``shift`` (3-DoF).  A model without one
+    (6-DoF: torques (34), no such closed form) and a_from = a_to keep the controls as they are."""
     u = np.asarray(controls, dtype=float)
     a0 = np.zeros(2) if a_from is None else np.asarray(a_from, float)
     a1 = np.zeros(2) if a_to is None else np.asarray(a_to, float)
-    if model.name != '3dof' or np.array_equal(a0, a1) or not len(u):
+    shift = vehicle_models.spec_of(model).shift
+    if shift is None or np.array_equal(a0, a1) or not len(u):
         return u.copy()
-    g = model.params.g
-    chi, delta = u[:, 0], u[:, 1]
-    b = g * np.tan(chi)[:, None] * np.column_stack([np.cos(delta), np.sin(delta)]) + (a0 - a1)[None, :]
-    top = model.control_upper[0] if chi_hi is None else chi_hi
-    chi_new = np.clip(np.arctan(np.hypot(b[:, 0], b[:, 1]) / g), model.control_lower[0], top)
-    d = np.arctan2(b[:, 1], b[:, 0])
-    delta_new = delta + (d - delta + np.pi) % (2.0 * np.pi) - np.pi
-    return np.column_stack([chi_new, delta_new])
+    return shift(model, u, a0 - a1, chi_hi)
 
 
 # Weight of the window's attitude-deviation term in Q (6-DoF with a TailTracker; WindowProblem), in
@@ -251,8 +246,8 @@ def tail_tracker(model: Any, plan: PlanInForce, Ts: float, K: int,
     scales s of position [m], velocity [m/s], attitude [rad] and body rates [rad/s] (those of the
     window's rejoin terms), R = I / ``torque_scale``^2 [rad^2/s^2] (useful torques are ~1 % of
     U_max), terminal weight ``terminal_weight`` Q; the backward Riccati recursion over the slots."""
-    if model.nx != 10:
-        raise ValueError('tail_tracker: the 6-DoF model (33) only')
+    if not vehicle_models.spec_of(model).plant_state:
+        raise ValueError('tail_tracker: a model of the plant state (33) only (6-DoF)')
     ro = rollout_with_sensitivities(plan.model_of(model), plan.x0, plan.controls, Ts, K)
     P, nx, nu = len(plan.controls), model.nx, model.nu
     F, G = np.empty((P, nx, nx)), np.empty((P, nx, nu))
@@ -297,10 +292,10 @@ class WindowProblem(TrajectoryProblem):
         # 6-DoF: attitude and body rates (state 4..9) at the window's end, so that the tail starts
         # from the state it was planned from
         self.att_target = None
-        if attitude_target is not None and self.model.nx == 10:
+        if attitude_target is not None and self.rotor:
             self.att_target = np.asarray(attitude_target, float).reshape(6)
         self.att_path = None
-        if attitude_path is not None and self.model.nx == 10 and attitude_weight > 0:
+        if attitude_path is not None and self.rotor and attitude_weight > 0:
             self.att_path = np.asarray(attitude_path, float)[:, 4:10]
             if self.att_path.shape != (self.P * self.K + 1, 6):
                 raise ValueError(f'attitude_path: expected {self.P * self.K + 1} grid states, got {len(self.att_path)}')

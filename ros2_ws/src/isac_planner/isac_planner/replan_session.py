@@ -65,6 +65,7 @@ import numpy as np
 from isac_common.scenario import Scenario
 from isac_common.simtime import SIM_TIME_OFFSET_S, slot_of
 from isac_common.user_prediction import HeldReports, UserPredictor
+from isac_common.vehicle import PLANT_MODEL
 
 from . import schemes
 from .moving_users import planning_users, slot_mid_times
@@ -268,7 +269,7 @@ class ReplanSession:
         still counts it)."""
         from .conversions import state_from_odometry
         try:
-            x = state_from_odometry(10, msg)
+            x = state_from_odometry(PLANT_MODEL, msg)
         except (AttributeError, TypeError, ValueError):
             return None
         if not np.all(np.isfinite(x)):
@@ -427,7 +428,7 @@ class ReplanSession:
         attempt, scn, cfg, pif = self.attempts, self.scn, self.settings, self.plan_in_force
         Ts = scn.slot_duration_s
         tau = first * Ts
-        x_meas = state_from_odometry(self.model.nx, odom)
+        x_meas = state_from_odometry(self.model.name, odom)
         a_obs = self.disturbance_estimate(t_meas)
         x_pred = predict_boundary(self.model, pif, x_meas, t_meas, tau, Ts, self.K, cfg.prediction,
                                   float(scn.vehicle_params().integration_step_s), a_obs)
@@ -517,7 +518,7 @@ class ReplanSession:
         scn, cfg, pif = self.scn, self.settings, self.plan_in_force
         Ts, P = scn.slot_duration_s, scn.num_slots
         tau = first * Ts
-        x_meas = state_from_odometry(self.model.nx, odom)
+        x_meas = state_from_odometry(self.model.name, odom)
         a_obs = self.disturbance_estimate(t_meas)
         x_pred = predict_boundary(self.model, pif, x_meas, t_meas, tau, Ts, self.K, cfg.prediction,
                                   float(scn.vehicle_params().integration_step_s), a_obs)

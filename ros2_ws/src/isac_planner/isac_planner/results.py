@@ -117,7 +117,7 @@ class PlanResult:
     message: str
     nit: int
     scheme: str
-    model: str                                # '3dof', '6dof' or 'none' (P0)
+    model: str                                # a vehicle model id (uav_dynamics_sim.vehicle_models) or 'none' (P0)
     controls: np.ndarray                      # (P, nu); (P, 0) for P0
     slot_times: np.ndarray                    # (P + 1,)
     initial_state: np.ndarray

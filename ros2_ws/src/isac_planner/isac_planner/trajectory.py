@@ -32,6 +32,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from isac_common.scenario import Scenario
+from uav_dynamics_sim import vehicle_models
 from uav_dynamics_sim.integrate import Rollout, rollout, rollout_with_sensitivities
 
 from .moving_users import planning_users
@@ -126,10 +127,10 @@ class TrajectoryProblem:
         self.gain_margin = float(gain_margin)     # Gamma's sensing part asks Theta_r >= (1 + margin) Theta^th
         self.goal = np.asarray(scn.goal, dtype=float)
         self.vmax = float(scn.v_max)
-        # rotor envelope (6-DoF): bounds on xi_i^2, the planning envelope's (``envelope``; None: the
+        # rotor envelope (a model of the plant's state, 6-DoF): bounds on xi_i^2, the planning envelope's (``envelope``; None: the
         # physical one), tightened by rotor_margin hover units; the planning tilt limit as a bound
         # on the mean xi_i^2 (PlanningEnvelope), None when it does not bound
-        self.rotor = model.name == '6dof'
+        self.rotor = vehicle_models.spec_of(model).plant_state
         vp = model.params
         self.envelope = envelope
         self.s_h = float(vp.hover_rotor_speed_squared)

@@ -144,8 +144,8 @@ def test_measured_state_reads_the_plants_odometry_back():
     from uav_dynamics_sim.conversions import odometry_msg, stamp
     x = np.array([410.0, -25.0, 3.0, -4.0, 0.2, -0.15, 0.7, 0.01, -0.02, 0.03])
     odom = odometry_msg(x, stamp(1.5), 100.0)
-    np.testing.assert_allclose(state_from_odometry(10, odom), x, atol=1e-12)
-    np.testing.assert_allclose(state_from_odometry(4, odom), x[:4], atol=0)
+    np.testing.assert_allclose(state_from_odometry('6dof', odom), x, atol=1e-12)
+    np.testing.assert_allclose(state_from_odometry('3dof', odom), x[:4], atol=0)
 
 
 def _dynamic_plan(scn, scheme):

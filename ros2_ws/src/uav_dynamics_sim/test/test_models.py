@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from uav_dynamics_sim import _equations as eq
-from uav_dynamics_sim.models import SixDofModel, ThreeDofModel, make_model
+from uav_dynamics_sim.models import SixDofModel, ThreeDofModel
+from uav_dynamics_sim.vehicle_models import VehicleModelError, make_model
 from isac_common.vehicle import VehicleParams
 
 from uds_test_helpers import random_6dof_states
@@ -144,7 +145,7 @@ def test_vectorised_shapes_and_broadcast(params):
     with pytest.raises(ValueError, match='trailing'):
         m.f(np.zeros(9), np.zeros(3))
     assert make_model('3dof').name == '3dof' and make_model('6dof').nx == 10
-    with pytest.raises(ValueError):
+    with pytest.raises(VehicleModelError, match=r"^unknown vehicle model '7dof' \(known: 3dof, 6dof\)$"):
         make_model('7dof')
 
 

@@ -2,14 +2,15 @@
 control / status messages of the flown state.  No rclpy (message classes only), so it is tested
 without a graph.
 
-The flight of a plan starts in the state its own plan starts from:
+The flight of a plan starts in the state its own plan starts from (the plan's vehicle model's
+spec, :mod:`uav_dynamics_sim.vehicle_models`, says which):
 
-* a 6-DoF control profile (P2): its initial state (33), eq. (38d), flown with the profile as
-  feed-forward against its planned trajectory;
+* a control profile of a model whose state is the plant's (``plant_state``: 6-DoF, P2): its initial
+  state (33), eq. (38d), flown with the profile as feed-forward against its planned trajectory;
 * otherwise (P0: model-free; P1: 3-DoF) the waypoint reference's first sample: position and
-  velocity of the plan (a 3-DoF profile's own x_hat_0 when present), attitude trimmed by the
+  velocity of the plan (the profile's own x_hat_0 when present), attitude trimmed by the
   inversion of (36) for the plan's initial acceleration at yaw 0, with the trim's rates: a 6-DoF
-  state consistent with the 3-DoF one.
+  state consistent with the model's one.
 """
 from __future__ import annotations
 
@@ -20,9 +21,11 @@ from typing import Any, Optional
 import numpy as np
 
 from .controller import CascadedPidTracker, TrackerGains
+from . import vehicle_models
 from .reference import Reference, plan_from_profile
 from isac_common.simtime import stamp_ns
-from isac_common.vehicle import VehicleParams
+from isac_common.validation import NO_MODEL
+from isac_common.vehicle import PLANT_MODEL, VehicleParams
 
 __all__ = ['validate_waypoints', 'validate_profile', 'profile_matches', 'Flight', 'flight_from_plan',
            'euler_to_quaternion', 'stamp', 'odometry_msg', 'control_msg', 'sample_msgs', 'flight_status_msg',
@@ -58,17 +61,24 @@ def validate_waypoints(msg: Any) -> str:
     return ''
 
 
+def _spec(model: str) -> Optional[vehicle_models.VehicleModelSpec]:
+    """The spec of a validated profile's model; None for a model-free plan."""
+    return None if model == NO_MODEL else vehicle_models.get(model)
+
+
 def validate_profile(msg: Any) -> str:
     """Empty string if the control profile is usable, else why not."""
-    if msg.model not in ('3dof', '6dof', 'none'):
-        return f"control profile model {msg.model!r} is not '3dof', '6dof' or 'none'"
-    if msg.model == '6dof':
-        p = len(msg.slot_times) - 1
-        if p < 1 or len(msg.values) != 3 * p or msg.num_controls != 3:
-            return (f'6dof control profile: {len(msg.slot_times)} slot times, {len(msg.values)} values, '
-                    f'num_controls {msg.num_controls} (expected P+1, 3P, 3)')
-        if len(msg.initial_state) != 10:
-            return f'6dof control profile: initial_state has {len(msg.initial_state)} values, expected 10'
+    if msg.model != NO_MODEL:
+        try:
+            spec = vehicle_models.get(msg.model)
+        except vehicle_models.VehicleModelError as exc:
+            return f'control profile model {msg.model!r} is not {NO_MODEL!r} nor a vehicle model: {exc}'
+        p, nu = len(msg.slot_times) - 1, spec.nu
+        if p < 1 or len(msg.values) != nu * p or msg.num_controls != nu:
+            return (f'{spec.id} control profile: {len(msg.slot_times)} slot times, {len(msg.values)} values, '
+                    f'num_controls {msg.num_controls} (expected P+1, {nu}P, {nu})')
+        if len(msg.initial_state) != spec.nx:
+            return f'{spec.id} control profile: initial_state has {len(msg.initial_state)} values, expected {spec.nx}'
     for name in ('slot_times', 'values', 'initial_state'):
         if not all(math.isfinite(v) for v in getattr(msg, name)):
             return f'control profile {name} contains NaN or inf'
@@ -108,9 +118,10 @@ def flight_from_plan(wp: Any, profile: Optional[Any], params: VehicleParams, gai
     pos = np.array([[p.x, p.y] for p in wp.position], dtype=float)
     vel, acc = _xy(wp.velocity), _xy(wp.acceleration)
     att = np.array([[a.x, a.y, a.z] for a in wp.attitude], dtype=float) if len(wp.attitude) else None
-    model = profile.model if profile is not None else 'none'
-    if model == '6dof' and use_feedforward:
-        values = np.asarray(profile.values, dtype=float).reshape(-1, 3)
+    spec = _spec(profile.model) if profile is not None else None
+    own = spec is not None and spec.plant_state       # the profile's state and controls are the plant's
+    if own and use_feedforward:
+        values = np.asarray(profile.values, dtype=float).reshape(-1, spec.nu)
         step = profile.integration_step_s or params.integration_step_s
         ff, reference = plan_from_profile(profile.slot_times, values, profile.initial_state, params,
                                           integration_step_s=step)
@@ -120,12 +131,12 @@ def flight_from_plan(wp: Any, profile: Optional[Any], params: VehicleParams, gai
     has_att = att is not None and bool(np.any(att != 0.0))
     reference = Reference(t, pos, vel, acc, att if has_att else None)
     tracker = CascadedPidTracker(params, gains, reference, None, yaw_hold=None)
-    if model == '6dof':
+    if own:
         x0 = np.asarray(profile.initial_state, dtype=float)
     else:
         x0 = tracker.reference_state(float(t[0]), yaw=0.0)
-        if profile is not None and len(profile.initial_state) == 4:
-            x0[:4] = profile.initial_state            # the plan's own start (P1: x_hat_0 of (38d))
+        if profile is not None and len(profile.initial_state) >= 4:
+            x0[:4] = profile.initial_state[:4]        # the plan's own start (P1: x_hat_0 of (38d))
     return Flight(tracker, x0, float(t[0]), float(t[-1] - t[0]), False, 'with PID tracking only')
 
 
@@ -133,9 +144,10 @@ def revision_reference(wp: Any, profile: Any, params: VehicleParams,
                        use_feedforward: bool = True) -> tuple[Reference, Optional[Any]]:
     """(reference, feed-forward or None) of a plan revision r > 0 (waypoints and matching profile
     covering tau_first .. T): what the tracker switches to at tau_first, built as for the initial
-    plan (a 6-DoF profile as feed-forward with its planned states, else the waypoints)."""
-    if profile is not None and profile.model == '6dof' and use_feedforward:
-        values = np.asarray(profile.values, dtype=float).reshape(-1, 3)
+    plan (a profile of the plant's state as feed-forward with its planned states, else the waypoints)."""
+    spec = _spec(profile.model) if profile is not None else None
+    if spec is not None and spec.plant_state and use_feedforward:
+        values = np.asarray(profile.values, dtype=float).reshape(-1, spec.nu)
         step = profile.integration_step_s or params.integration_step_s
         ff, reference = plan_from_profile(profile.slot_times, values, profile.initial_state, params,
                                           integration_step_s=step)
@@ -199,7 +211,7 @@ def odometry_msg(x: np.ndarray, st: Any, altitude: float) -> Any:
 def control_msg(u_applied: np.ndarray, rotor_sq: np.ndarray, saturated: bool, st: Any) -> Any:
     """isac_msgs/ControlInput: the applied (u1, u2, u3) and the rotors' xi_i^2."""
     from isac_msgs.msg import ControlInput
-    ctrl = ControlInput(model='6dof', values=[float(v) for v in u_applied],
+    ctrl = ControlInput(model=PLANT_MODEL, values=[float(v) for v in u_applied],
                         rotor_speeds_squared=[float(v) for v in rotor_sq], saturated=bool(saturated))
     ctrl.header.stamp = st
     ctrl.header.frame_id = 'base_link'

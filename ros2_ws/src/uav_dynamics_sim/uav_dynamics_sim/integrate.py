@@ -5,7 +5,8 @@ Two back-ends with the same numbers (to rounding):
 * ``'numpy'``: the reference, plain numpy on the vectorised model API (``model.f``,
   ``model.jacobians``); works for any model object with that API;
 * ``'numba'``: the compiled kernels of :mod:`_kernels` (the same equation source), used by default
-  for :class:`ThreeDofModel` / :class:`SixDofModel` when numba is installed.
+  for :class:`ThreeDofModel` / :class:`SixDofModel` when numba is installed (a model of another
+  package, ``model_id`` None, runs the numpy reference).
 
 The discrete sensitivities ``A_k = d x_{k+1} / d x_k`` and ``B_k = d x_{k+1} / d u_slot(k)`` are the
 exact derivatives of the RK4 map (chain rule through the four stages), so a discrete adjoint built
@@ -118,7 +119,7 @@ def advance_held(model, x, u, dt: float, n_steps: int, extra=None, clamped=None,
     """``n_steps`` RK4 steps of ``dt`` from x with the control u (and ``extra`` xdot) held: the
     plant's zero-order hold over one control period.  Returns the new state.
 
-    ``clamped`` (5,) int64, 6-DoF models only: entry i < 4 incremented per step at whose start
+    ``clamped`` (5,) int64, models with rotors (6-DoF) only: entry i < 4 incremented per step at whose start
     rotor i's demanded xi_i^2 lies outside [0, xi_max^2], entry 4 if any rotor's does (time in
     saturation = count * dt).
     """
@@ -130,7 +131,7 @@ def advance_held(model, x, u, dt: float, n_steps: int, extra=None, clamped=None,
     if be == 'numba':
         _kernels.rk4_held(model.model_id, x, u, float(dt), int(n_steps), model.p, e, cl)
         return x
-    hi = model.params.max_rotor_speed_squared if model.nx == 10 else None
+    hi = model.params.max_rotor_speed_squared if hasattr(model, 'rotor_speeds_squared') else None
     for _ in range(int(n_steps)):
         if hi is not None:
             out = (model.rotor_speeds_squared(x, u) < 0.0) | (model.rotor_speeds_squared(x, u) > hi)

@@ -2,7 +2,9 @@
 
 The equations themselves live once in :mod:`uav_dynamics_sim._equations`; this module applies them
 to numpy arrays with arbitrary leading (batch) axes.  The numba kernels in
-:mod:`uav_dynamics_sim._kernels` compile the very same functions for the RK4 hot loop.
+:mod:`uav_dynamics_sim._kernels` compile the very same functions for the RK4 hot loop.  The models
+are registered by id in :mod:`uav_dynamics_sim.vehicle_models` (their ``name``); a model of another
+package subclasses :class:`VehicleModel` with its own equation tables (numpy only, no kernel).
 """
 from __future__ import annotations
 
@@ -15,9 +17,9 @@ import numpy as np
 
 from . import _equations as eq
 from . import _kernels
-from isac_common.vehicle import VehicleParams
+from isac_common.vehicle import PLANT_MODEL, VehicleParams
 
-__all__ = ['ThreeDofModel', 'SixDofModel', 'SaturatedSixDofModel', 'Feasibility', 'make_model']
+__all__ = ['VehicleModel', 'ThreeDofModel', 'SixDofModel', 'SaturatedSixDofModel', 'Feasibility']
 
 
 def _prep(x, u, nx: int, nu: int) -> Tuple[np.ndarray, np.ndarray, Tuple[int, ...]]:
@@ -31,13 +33,19 @@ def _prep(x, u, nx: int, nu: int) -> Tuple[np.ndarray, np.ndarray, Tuple[int, ..
     return x, u, batch
 
 
-class _Model:
-    """Common machinery: assemble f, A, B from the equation tables of :mod:`_equations`."""
+class VehicleModel:
+    """Common machinery: assemble f, A, B from equation tables (those of :mod:`_equations`).
+
+    A subclass sets ``name`` (its registered id), ``nx``, ``nu``, the tables ``_kin`` ((row, state)
+    pairs: xdot[row] = x[state]), ``_acc_rows`` (the rows :meth:`_accel` fills) and ``_jac_table``
+    ((matrix 0 = A / 1 = B, row, col) of the values :meth:`_partials` returns), ``control_lower`` /
+    ``control_upper``, and the two methods.  ``model_id`` selects a compiled kernel of
+    :mod:`_kernels` (the product's models); None: the numpy reference only."""
 
     name: str
     nx: int
     nu: int
-    model_id: int           # selects the numba kernel branch
+    model_id: Optional[int] = None
     _kin: tuple
     _acc_rows: tuple
     _jac_table: tuple
@@ -52,7 +60,7 @@ class _Model:
         made by :meth:`with_external_accel`)."""
         return self.p[[eq.P_AX_EXT, eq.P_AY_EXT]].copy()
 
-    def with_external_accel(self, accel) -> '_Model':
+    def with_external_accel(self, accel) -> 'VehicleModel':
         """The same model with the constant external acceleration ``accel`` (x, y) [m/s^2] on its
         translational rows (``_equations.P_AX_EXT``): e.g. an estimated wind force / mass.  Its
         Jacobians are unchanged (a constant term)."""
@@ -81,7 +89,7 @@ class _Model:
         ``backend='numba'`` evaluates the compiled kernel (same equations) in a loop over the batch.
         """
         x, u, batch = _prep(x, u, self.nx, self.nu)
-        if backend == 'numba' and _kernels.AVAILABLE:
+        if backend == 'numba' and _kernels.AVAILABLE and self.model_id is not None:
             X, U = self._flat(x, u, batch)
             out = np.empty_like(X)
             _kernels.f_batch(self.model_id, X, U, self.p, out)
@@ -98,7 +106,7 @@ class _Model:
     def jacobians(self, x, u, backend: str = 'numpy') -> Tuple[np.ndarray, np.ndarray]:
         """Exact analytic A = dh/dx (..., nx, nx) and B = dh/du (..., nx, nu)."""
         x, u, batch = _prep(x, u, self.nx, self.nu)
-        if backend == 'numba' and _kernels.AVAILABLE:
+        if backend == 'numba' and _kernels.AVAILABLE and self.model_id is not None:
             X, U = self._flat(x, u, batch)
             A = np.empty((X.shape[0], self.nx, self.nx))
             B = np.empty((X.shape[0], self.nx, self.nu))
@@ -119,7 +127,7 @@ class _Model:
         return f'{type(self).__name__}(name={self.name!r}, nx={self.nx}, nu={self.nu})'
 
 
-class ThreeDofModel(_Model):
+class ThreeDofModel(VehicleModel):
     """Point-mass model (13) in horizontal flight.
 
     State (x, y, vx, vy); controls (chi, delta): attack angle chi in [0, chi_max] and heading delta
@@ -162,14 +170,14 @@ class Feasibility:
         return bool(np.all(self.feasible))
 
 
-class SixDofModel(_Model):
+class SixDofModel(VehicleModel):
     """Rigid-body model (36) with the sec(eta) correction; state (33), controls (34)/(35).
 
     State x = (x, y, vx, vy, zeta, eta, gamma, zeta', eta', gamma') with zeta = roll, eta = pitch,
     gamma = yaw; controls u = (u1, u2, u3) in rad^2/s^2 with |u_i| <= U_i^max (38a).
     """
 
-    name = '6dof'
+    name = PLANT_MODEL
     nx = 10
     nu = 3
     model_id = 1
@@ -252,12 +260,3 @@ class SaturatedSixDofModel(SixDofModel):
                                                         self.p)
         return (np.stack(np.broadcast_arrays(v1, v2, v3), axis=-1), np.broadcast_to(ratio, batch).copy(),
                 np.broadcast_to(n, batch).astype(int))
-
-
-def make_model(name: str, params: Optional[VehicleParams] = None) -> _Model:
-    """Model by its contract name: '3dof' or '6dof'."""
-    if name == '3dof':
-        return ThreeDofModel(params)
-    if name == '6dof':
-        return SixDofModel(params)
-    raise ValueError(f'model: unknown name {name!r} (expected "3dof" or "6dof")')

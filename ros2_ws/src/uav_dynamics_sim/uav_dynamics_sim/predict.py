@@ -1,7 +1,8 @@
 """Feed-forward prediction of the rest of a slot from a measured state (pure functions, no ROS).
 
 The online beamformer designs the beams of a slot over the path the vehicle is expected to fly in
-it: the model ((13) 3-DoF or (36) 6-DoF) rolled out by RK4 from the measured state with the plan's
+it: the plan's vehicle model rolled out by RK4 from the measured state (its spec's
+``state_from_measurement``, :mod:`uav_dynamics_sim.vehicle_models`) with the plan's
 piecewise-constant control of the slot (39) held.  Feedback of the plant's tracker and the
 disturbances are not predicted: this is the open-loop (feed-forward) prediction.
 """
@@ -22,20 +23,6 @@ def quaternion_to_euler(x: float, y: float, z: float, w: float) -> tuple[float, 
     pitch = math.asin(s)
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return roll, pitch, yaw
-
-
-def state_from_measurement(nx: int, position: np.ndarray, velocity: np.ndarray,
-                           euler: np.ndarray | None = None, euler_rates: np.ndarray | None = None) -> np.ndarray:
-    """Model state from a measurement: 3-DoF (x, y, vx, vy) (nx = 4) or the 6-DoF state (33)
-    (x, y, vx, vy, roll, pitch, yaw, roll rate, pitch rate, yaw rate) (nx = 10)."""
-    x = np.concatenate([np.asarray(position, float).reshape(2), np.asarray(velocity, float).reshape(2)])
-    if nx == 4:
-        return x
-    if nx != 10:
-        raise ValueError(f'unknown state size {nx}')
-    e = np.zeros(3) if euler is None else np.asarray(euler, float).reshape(3)
-    r = np.zeros(3) if euler_rates is None else np.asarray(euler_rates, float).reshape(3)
-    return np.concatenate([x, e, r])
 
 
 def predict_positions(model, x0: np.ndarray, u: np.ndarray, dt: float, n_steps: int) -> np.ndarray:

@@ -61,8 +61,8 @@ class ReplanSupport:
 class SchemeSpec:
     """One scheme of Algorithm 1.
 
-    ``model``: the vehicle model id (:func:`uav_dynamics_sim.models.make_model`), None for a
-    model-free scheme; ``initial_state(scenario)``: its initial state (38d) (None: model-free);
+    ``model``: the vehicle model id (a registered :mod:`uav_dynamics_sim.vehicle_models` id), None
+    for a model-free scheme; ``initial_state(scenario)``: its initial state (38d) (None: model-free);
     ``build(scenario, options)``: the :class:`isac_planner.algorithm1.Scheme` that
     :func:`isac_planner.plan` runs -- its ``initial()`` makes the initial guess;
     ``replan``: how it replans online, None if it cannot; ``style``: how the figures draw it."""
@@ -80,8 +80,13 @@ class SchemeSpec:
         if self.model is None or self.initial_state is None:
             raise SchemeError(f'scheme {self.name!r} has no vehicle model')
         import numpy as np
-        from uav_dynamics_sim.models import make_model
-        return make_model(self.model, scn.vehicle_params()), np.asarray(self.initial_state(scn), float)
+        from uav_dynamics_sim import vehicle_models
+        spec = vehicle_models.get(self.model)
+        x0 = np.asarray(self.initial_state(scn), float)
+        if x0.shape != (spec.nx,):
+            raise SchemeError(f'scheme {self.name!r}: initial state of {x0.size} values for vehicle model '
+                              f'{spec.id!r} (state {", ".join(spec.state)})')
+        return spec.make(scn.vehicle_params()), x0
 
 
 @functools.lru_cache(maxsize=None)
@@ -121,6 +126,12 @@ def get(name: str) -> SchemeSpec:
         raise SchemeError(f'scheme {name!r}: {ep.value} is a {type(spec).__name__}, not a SchemeSpec')
     if spec.name != name:
         raise SchemeError(f'scheme {name!r}: {ep.value} is the spec of {spec.name!r}')
+    if spec.model is not None:
+        from uav_dynamics_sim import vehicle_models      # metadata only: the model's module loads when flown
+        try:
+            vehicle_models.check_id(spec.model)
+        except vehicle_models.VehicleModelError as exc:
+            raise SchemeError(f'scheme {name!r}: {exc}') from exc
     return spec
 
 
