@@ -1,11 +1,10 @@
-"""The beamformer node: the ``/isac_beamformer/solve`` service (per-slot SCA + SDR beams at given
-positions; bounded and queued: :mod:`.solve_service`, :mod:`.request_queue`) and, in flight, the
-beams in force on ``/isac/beamforming``, published once per slot at its first odometry sample (the
-plant's lock-step waits for them): beam_mode ``planned`` (the paper) those of the latched plan and
-its revisions (:mod:`.beams_in_force`), ``online`` re-solved at the measured position for the slot's
-predicted users and sensing tasks (:mod:`.online_beams`). Every message taken from the graph is
-validated (isac_common.validation): a bad one is logged once per topic and dropped. Parameters:
-:mod:`.beamformer_params`."""
+"""The beamformer node: the ``/isac_beamformer/solve`` service (per-slot SCA + SDR beams at given positions;
+bounded and queued: :mod:`.solve_service`, :mod:`.request_queue`) and, in flight, the beams in force on
+``/isac/beamforming``, published once per slot at its first odometry sample (the plant's lock-step waits for
+them): beam_mode ``planned`` (the paper) those of the latched plan and its revisions (:mod:`.beams_in_force`),
+``online`` re-solved at the measured position for the slot's predicted users and sensing tasks
+(:mod:`.online_beams`). Every message taken from the graph is validated (isac_common.validation): a bad one is
+logged once per topic and dropped. Parameters: :mod:`.beamformer_params`."""
 from __future__ import annotations
 
 import copy
@@ -31,6 +30,7 @@ from isac_common.qos import qos_for
 from isac_common.simtime import plan_time
 from isac_msgs.msg import BeamformingSchedule, ControlProfile, SensingTasks, SlotBeamforming, UserReports
 from isac_msgs.srv import SolveBeamforming
+from uav_dynamics_sim import vehicle_models
 
 
 class BeamformerNode(Node):
@@ -118,7 +118,7 @@ class BeamformerNode(Node):
 
     def on_profile(self, msg: ControlProfile) -> None:
         if self.drops.admit(topics.PLAN_CONTROL_PROFILE, validation.control_profile, msg,
-                            self.limits) is validation.DROPPED:
+                            self.limits, vehicle_models.profile_sizes()) is validation.DROPPED:
             return
         self.profile = msg
 

@@ -18,6 +18,7 @@ from isac_common.errors import InputError
 from isac_common.scenario import Scenario
 from isac_common.slot_world import SlotWorld
 from isac_common.user_prediction import HeldReports, UserPredictor
+from uav_dynamics_sim import vehicle_models
 
 
 class OnlineWorld:
@@ -72,19 +73,18 @@ def predicted_path(prof: Any, scenario: Scenario, slot: int, pos: np.ndarray, od
     with the control of the plan's profile ``prof`` for the slot held (feed-forward prediction,
     uav_dynamics_sim.predict); the measured point alone without a dynamic plan (P0) or in
     online_beam_position 'start'."""
-    if (odom is None or prof is None or prof.model not in ('3dof', '6dof') or prof.num_controls == 0
+    if (odom is None or prof is None or not vehicle_models.known(prof.model) or prof.num_controls == 0
             or position_mode != 'slot'):
         return pos
-    from uav_dynamics_sim.models import make_model
-    from uav_dynamics_sim.predict import predict_positions, quaternion_to_euler, state_from_measurement
-    model = make_model(prof.model, scenario.vehicle_params())
+    from uav_dynamics_sim.predict import predict_positions, quaternion_to_euler
+    spec = vehicle_models.get(prof.model)
+    model = spec.make(scenario.vehicle_params())
     nu = int(prof.num_controls)
     n = min(max(slot - (int(prof.first_slot) if prof.revision > 0 else 0), 0), len(prof.values) // nu - 1)
     u = np.asarray(prof.values[n * nu:(n + 1) * nu], float)
     o, tw = odom.pose.pose.orientation, odom.twist.twist
-    x0 = state_from_measurement(model.nx, pos, [tw.linear.x, tw.linear.y],
-                                quaternion_to_euler(o.x, o.y, o.z, o.w),
-                                [tw.angular.x, tw.angular.y, tw.angular.z])
+    x0 = spec.state_from_measurement(pos, [tw.linear.x, tw.linear.y], quaternion_to_euler(o.x, o.y, o.z, o.w),
+                                     [tw.angular.x, tw.angular.y, tw.angular.z])
     dt = float(prof.integration_step_s) or float(scenario.vehicle_params().integration_step_s)
     steps = int(round(max(remaining_s, 0.0) / dt))
     if steps < 1:

@@ -22,6 +22,7 @@ from typing import Any, Callable, Iterable, Optional, Sequence
 
 from isac_common import topics, validation
 from isac_common.topics import BEST_EFFORT, LATCHED, RELIABLE
+from uav_dynamics_sim import vehicle_models
 
 from .bag_io import BagWriter, make_qos
 
@@ -174,6 +175,10 @@ def summary_line(counts: dict[str, int], bag: Path, storage: str, kept: bool) ->
     return f'recorder summary: {total} messages on {len(recorded)} topics {where}: {per_topic}'
 
 
+def _control_profile(msg: Any) -> None:
+    validation.control_profile(msg, models=vehicle_models.profile_sizes())
+
+
 def _beams_schedule(msg: Any) -> None:
     for i, s in enumerate(msg.slots):
         validation.slot_beams(s, field=f'slots[{i}]')
@@ -185,7 +190,7 @@ CONTENT_CHECKS = {
     topics.BEAMFORMING: validation.slot_beams,
     topics.PLAN_BEAMFORMING: _beams_schedule,
     topics.PLAN_WAYPOINTS: validation.waypoints,
-    topics.PLAN_CONTROL_PROFILE: validation.control_profile,
+    topics.PLAN_CONTROL_PROFILE: _control_profile,
 }
 
 
