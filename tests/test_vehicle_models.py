@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from graph import ISAC, ROOT
 
@@ -112,7 +113,13 @@ def test_a_quick_mission_plans_and_flies_a_model_of_another_distribution(toy_env
     import toy_vehicle                                      # tests/helpers is on the path (conftest.py)
     from mission_run import fast_params, last_message
     out = tmp_path / 'run'
-    r = subprocess.run([ISAC, 'mission', '--scenario', 'quick', '--scheme', 'TOYV', '--params', fast_params(tmp_path),
+    # the quick scenario with a 0.025 s RK4 step (40 per slot, not 100): a plugin model without a numba
+    # kernel integrates on the numpy reference, ~90 CPU s for one planning iteration at 0.01 s
+    d = load_scenario('quick').to_dict()
+    d['vehicle']['integration_step_s'] = 0.025
+    scenario = tmp_path / 'quick-coarse.yaml'
+    scenario.write_text(yaml.safe_dump(d))
+    r = subprocess.run([ISAC, 'mission', '--scenario', str(scenario), '--scheme', 'TOYV', '--params', fast_params(tmp_path),
                         '--out', str(out), '--domain', 'auto'], capture_output=True, text=True, timeout=1500,
                        env=dict(toy_env, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0'))
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
@@ -127,7 +134,7 @@ def test_a_quick_mission_plans_and_flies_a_model_of_another_distribution(toy_env
         flight = last_message(reader, '/uav/flight_status')
         first_odom = next(reader.deserialize(raw, c.msgtype) for c, _t, raw in reader.messages(
             connections=[c for c in reader.connections if c.topic == '/uav/odometry']))
-    scn = load_scenario('quick')
+    scn = load_scenario(str(scenario))
     vp = scn.vehicle_params()
     start, goal = np.asarray(scn.start, float), np.asarray(scn.goal, float)
     assert (prof.model, prof.num_controls) == ('toy-pm', 2)
@@ -143,7 +150,7 @@ def test_a_quick_mission_plans_and_flies_a_model_of_another_distribution(toy_env
     pos = np.array([(p.x, p.y) for p in wp.position])
     mine = _toy_flight(x0, u, tau, vp.k_d, vp.mass, t)
     assert mine.shape == pos.shape
-    assert np.abs(mine - pos).max() < 1e-4, np.abs(mine - pos).max()     # measured 8e-7 m (without the drag: 184 m)
+    assert np.abs(mine - pos).max() < 1e-4, np.abs(mine - pos).max()     # RK4 error of the 0.025 s step (without the drag: 184 m)
     assert np.linalg.norm(mine[-1] - goal) < 0.1                             # measured 7e-6 m
     speed = np.linalg.norm(np.diff(mine, axis=0), axis=1) / np.diff(t)
     assert speed.max() <= scn.v_max * 1.01
