@@ -20,7 +20,10 @@ Masked (they read the wall clock, so two runs of one commit differ in them too):
 Compared but not counted in the verdict: ``/isac/markers``, the visualizer's scenes, which draw the
 user rates and attitude of the scene's stamp or, when those have not arrived yet, the latest
 received (isac_bringup.scene_inputs._match): their text and colours depend on the arrival order of three
-topics, so two runs of one commit differ there (seen: 19 of 23 scenes, user-rate labels).
+topics, so two runs of one commit differ there (seen: 19 of 23 scenes, user-rate labels); and
+``/uav/disturbance_estimate``, the planner's disturbance observer, which takes the odometry samples
+that reach it (latest-value QoS: under load it skips some) and publishes every 10th it took: two runs
+of d063170 gave 18 and 15 estimates (quick P1), 13 and 26 (quick P2) with every other topic equal.
 The raw comparison is tests/helpers/bag_compare.read_bag (one reader of bags in the repository).
 A bag recorded under a namespace (``isac mission --namespace``) is compared by the names its topics
 have inside it: ``/uav1/uav/odometry`` against another bag's ``/uav/odometry``.
@@ -39,7 +42,7 @@ from bag_compare import read_bag  # noqa: E402
 WALL_EPOCH_S = 10 ** 9
 _SECONDS = re.compile(r'\d+(\.\d+)? s\b')
 _WALL = re.compile(r'wall \d+(\.\d+)? s')
-ARRIVAL_DEPENDENT = {'/isac/markers'}
+ARRIVAL_DEPENDENT = {'/isac/markers', '/uav/disturbance_estimate'}
 MASKED_FIELDS = {
     'isac_msgs/msg/PlannerStatus': ('elapsed_s', 'replan_latency_s'),
     'isac_msgs/msg/SlotBeamforming': ('solve_time_s',),
