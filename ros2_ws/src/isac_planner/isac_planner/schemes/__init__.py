@@ -16,6 +16,8 @@ import importlib.metadata
 from dataclasses import dataclass
 from typing import Any, Callable, Optional
 
+from isac_common import plugins
+
 __all__ = ['GROUP', 'DEFAULT_SCHEME', 'SchemeError', 'PlotStyle', 'ReplanSupport', 'SchemeSpec', 'names',
            'get', 'specs', 'check_name', 'clear_cache']
 
@@ -91,14 +93,7 @@ class SchemeSpec:
 
 @functools.lru_cache(maxsize=None)
 def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
-    found: dict[str, importlib.metadata.EntryPoint] = {}
-    for ep in importlib.metadata.entry_points(group=GROUP):
-        other = found.get(ep.name)
-        if other is not None and other.value != ep.value:
-            raise SchemeError(f'scheme {ep.name!r} is declared twice (entry points {GROUP}): '
-                              f'{other.value} and {ep.value}')
-        found[ep.name] = ep
-    return dict(sorted(found.items()))
+    return plugins.entry_points(GROUP, 'scheme', SchemeError)
 
 
 def names() -> tuple[str, ...]:

@@ -18,6 +18,8 @@ import importlib.metadata
 from dataclasses import dataclass
 from typing import Any, Callable, Optional, Sequence
 
+from isac_common import plugins
+
 __all__ = ['GROUP', 'POSITION_VELOCITY', 'ATTITUDE', 'VehicleModelError', 'VehicleModelSpec', 'ids', 'known',
            'check_id', 'get', 'spec_of', 'make_model', 'profile_sizes', 'clear_cache']
 
@@ -115,14 +117,7 @@ class VehicleModelSpec:
 
 @functools.lru_cache(maxsize=None)
 def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
-    found: dict[str, importlib.metadata.EntryPoint] = {}
-    for ep in importlib.metadata.entry_points(group=GROUP):
-        other = found.get(ep.name)
-        if other is not None and other.value != ep.value:
-            raise VehicleModelError(f'vehicle model {ep.name!r} is declared twice (entry points {GROUP}): '
-                                    f'{other.value} and {ep.value}')
-        found[ep.name] = ep
-    return dict(sorted(found.items()))
+    return plugins.entry_points(GROUP, 'vehicle model', VehicleModelError)
 
 
 def ids() -> tuple[str, ...]:
