@@ -139,7 +139,7 @@ def test_rescue_replans_adopted_within_two_slots_of_their_trigger(graph, test_no
     the lag triggers it.  At least one rescue is adopted; every adopted one exactly at its first
     slot's boundary in the plant's record, one or two slots after the slot it was triggered in
     (PlannerStatus phase rescue: outer_iteration = the trigger's slot; FlightStatus: the adoption
-    record).  A rescue that misses both boundaries is 'late' (seen once, the first one, at load 12:
+    record); one the planner published that reached the plant late is refused whole and counted.  A rescue that misses both boundaries is 'late' (seen once, the first one, at load 12:
     the remainder solve shares the 2 cores), never failed."""
     from isac_common.scenario import load_scenario
     from isac_msgs.msg import FlightStatus, PlannerStatus
@@ -175,8 +175,18 @@ def test_rescue_replans_adopted_within_two_slots_of_their_trigger(graph, test_no
     assert triggers and adopted, text
     assert all(m.replan_outcome in ('triggered', 'adopted', 'late') for m in rescues), text
     adoption = dict(zip(final.adopted_revisions, final.adoption_times_s))
+    # The plant is the authority on adoption: the planner's 'adopted' says it published before its
+    # deadline (deadline_margin_s of sim time ahead of the boundary, as its newest odometry shows it);
+    # on a loaded machine (real-time plant, no lock-step) the revision can still reach the plant after
+    # the boundary, which then refuses it whole and counts it (revisions_refused; the plan in force
+    # stays). Seen once in a suite run at load ~5: revision 2 of 3 refused, 1 and 3 adopted.
     for m in adopted:
         assert 1 <= m.replan_first_slot - m.outer_iteration <= 2, text
-        assert adoption[m.revision] == pytest.approx(m.replan_first_slot * Ts, abs=1e-9), (m.revision, adoption)
-    print('rescue trigger -> adoption [slots]', [m.replan_first_slot - m.outer_iteration for m in adopted],
-          'latency [s]', [round(m.replan_latency_s, 3) for m in adopted])
+        if m.revision in adoption:
+            assert adoption[m.revision] == pytest.approx(m.replan_first_slot * Ts, abs=1e-9), (m.revision, adoption)
+    flown = [m for m in adopted if m.revision in adoption]
+    assert flown, (text, adoption)                                   # at least one rescue flown
+    assert len(adopted) - len(flown) <= final.revisions_refused, (text, adoption, final.revisions_refused)
+    assert set(adoption) == {0} | {m.revision for m in flown}, (adoption, text)   # nothing else adopted
+    print('rescue trigger -> adoption [slots]', [m.replan_first_slot - m.outer_iteration for m in flown],
+          'latency [s]', [round(m.replan_latency_s, 3) for m in flown], 'refused', final.revisions_refused)
