@@ -11,14 +11,12 @@ import importlib.metadata
 import json
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from graph import ISAC, ROOT
 
-HELPERS = ROOT / 'tests' / 'helpers'
 PRODUCT = {'P0': 'isac_planner.schemes.p0:SPEC', 'P1': 'isac_planner.schemes.p1:SPEC',
            'P2': 'isac_planner.schemes.p2:SPEC'}
 
@@ -66,15 +64,11 @@ def test_an_unknown_scheme_is_refused_in_one_line(tmp_path: Path) -> None:
 @pytest.fixture(scope='module')
 def toy_env(tmp_path_factory: pytest.TempPathFactory) -> dict:
     """The environment of a process that has the test-only distribution installed (on its path)."""
-    sys.path.insert(0, str(HELPERS))
-    try:
-        import toy_scheme
-    finally:
-        sys.path.remove(str(HELPERS))
+    import toy_scheme                                       # tests/helpers is on the path (conftest.py)
+    from plugin_site import env_with
     site = tmp_path_factory.mktemp('toy-site')
     toy_scheme.write_distribution(site)
-    path = os.pathsep.join([str(site), str(HELPERS), os.environ.get('PYTHONPATH', '')])
-    return dict(os.environ, PYTHONPATH=path, ISAC_BOOTSTRAP_QUIET='1')
+    return env_with(site)
 
 
 def test_the_registry_and_the_mission_cli_list_a_scheme_of_another_distribution(toy_env: dict, tmp_path: Path) -> None:

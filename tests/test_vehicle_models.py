@@ -9,18 +9,15 @@ from __future__ import annotations
 
 import importlib.metadata
 import json
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
-from graph import ISAC, ROOT
+from graph import ISAC
 
-HELPERS = ROOT / 'tests' / 'helpers'
 PRODUCT = {'3dof': 'uav_dynamics_sim.vehicle_models.three_dof:SPEC',
            '6dof': 'uav_dynamics_sim.vehicle_models.six_dof:SPEC'}
 
@@ -64,15 +61,11 @@ def test_an_unknown_model_is_refused_in_one_line() -> None:
 @pytest.fixture(scope='module')
 def toy_env(tmp_path_factory: pytest.TempPathFactory) -> dict:
     """The environment of a process that has the test-only distribution installed (on its path)."""
-    sys.path.insert(0, str(HELPERS))
-    try:
-        import toy_vehicle
-    finally:
-        sys.path.remove(str(HELPERS))
+    import toy_vehicle                                       # tests/helpers is on the path (conftest.py)
+    from plugin_site import env_with
     site = tmp_path_factory.mktemp('toy-vehicle-site')
     toy_vehicle.write_distribution(site)
-    path = os.pathsep.join([str(site), str(HELPERS), os.environ.get('PYTHONPATH', '')])
-    return dict(os.environ, PYTHONPATH=path, ISAC_BOOTSTRAP_QUIET='1')
+    return env_with(site)
 
 
 def test_a_scheme_whose_model_is_registered_nowhere_is_refused_before_anything_starts(toy_env: dict,

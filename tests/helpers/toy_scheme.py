@@ -37,9 +37,7 @@ ENTRY_POINTS = '[isac.schemes]\nTOY = toy_scheme:SPEC\nBROKEN = toy_broken_schem
 def write_distribution(directory: Any) -> None:
     """A minimal installed distribution in ``directory`` (put it on sys.path) declaring TOY and BROKEN."""
     from pathlib import Path
-    d = Path(directory) / 'isac_toy_schemes-0.0.1.dist-info'
-    d.mkdir(parents=True)
-    (d / 'METADATA').write_text('Metadata-Version: 2.1\nName: isac-toy-schemes\nVersion: 0.0.1\n')
-    (d / 'entry_points.txt').write_text(ENTRY_POINTS)
+    from plugin_site import write_distribution as write
+    write(Path(directory), 'isac-toy-schemes', ENTRY_POINTS)
     (Path(directory) / 'toy_broken_scheme.py').write_text(
         "raise ImportError('toy_broken_scheme needs a library that is not installed')\n")

@@ -88,7 +88,5 @@ def write_distribution(directory: Any) -> None:
     """A minimal installed distribution in ``directory`` (put it on sys.path) declaring the model
     and the two schemes."""
     from pathlib import Path
-    d = Path(directory) / 'isac_toy_vehicle-0.0.1.dist-info'
-    d.mkdir(parents=True)
-    (d / 'METADATA').write_text('Metadata-Version: 2.1\nName: isac-toy-vehicle\nVersion: 0.0.1\n')
-    (d / 'entry_points.txt').write_text(ENTRY_POINTS)
+    from plugin_site import write_distribution as write
+    write(Path(directory), 'isac-toy-vehicle', ENTRY_POINTS)
