@@ -233,7 +233,7 @@ def _fly_and_measure(live, test_node, scn, pub_beams, pub_plan, slot: Any) -> No
     assert reports, hz.output()
     for rate, lo, hi, _std, n in reports:
         rate, lo, hi = float(rate), float(lo), float(hi)
-        assert rate > 0 and 2 <= int(n) <= 200, reports
+        assert rate > 0 and 1 <= int(n) <= 200, reports     # window: intervals counted (two messages: 1)
         # printed to 3 decimals: the bounds with the rounding of each figure
         assert 1.0 / (hi + 5e-4) - 5e-4 <= rate <= 1.0 / max(lo - 5e-4, 1e-9) + 5e-4, (rate, lo, hi)
     assert max(int(r[4]) for r in reports) == 200

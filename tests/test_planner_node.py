@@ -1,6 +1,8 @@
 """Graph tests of the planner node: progress on /isac/planner/status while it plans through
 the beamformer service, a latched plan a late subscriber still receives, the ~/plan trigger,
 and a clear failure status when the beamformer is absent."""
+import time
+
 import numpy as np
 import pytest
 
@@ -64,3 +66,39 @@ def test_planner_without_beamformer_fails_with_a_status(graph, test_node):
     assert '/isac_beamformer/solve' in failed.message and 'not available' in failed.message
     planner.wait_for_output('waiting up to 2 s for /isac_beamformer/solve', timeout=10.0)
     assert planner.returncode is None   # the node keeps running after a failed plan
+
+
+def test_planner_serves_only_once_its_named_status_readers_matched(graph, test_node):
+    """A mission's recorder must not miss a status: with ``await_status_readers`` the planner serves
+    (and publishes) only once the named nodes read isac/planner/status; a reader that never comes is
+    waited for at most service_timeout_s, then warned about, and the planner serves anyway."""
+    from isac_msgs.msg import PlannerStatus
+    from isac_msgs.srv import AddSensingTask
+    planner = graph.run_node('planner', 'isac_planner', 'planner', node_name='planner',
+                             params={'scenario': 'quick', 'autostart': False, 'service_timeout_s': 600.0,
+                                     'await_status_readers': 'graph_test_node'},
+                             ready_nodes=['planner'], timeout=120.0)
+    planner.wait_for_output('for readers of isac/planner/status: graph_test_node', timeout=120.0)
+    deadline = time.monotonic() + 60.0      # the planner's status writer is in the graph (created before the wait)
+    while test_node.node.count_publishers('/isac/planner/status') < 1:
+        assert time.monotonic() < deadline, 'the planner\'s status writer was never discovered'
+        time.sleep(0.05)
+    assert 'planner ready' not in planner.output()          # this node reads nothing yet: still waiting
+    assert '/isac/sensing/add_task' not in dict(test_node.node.get_service_names_and_types())
+    status = test_node.collect(PlannerStatus, '/isac/planner/status', qos=100)
+    planner.wait_for_output('planner ready', timeout=120.0)
+    assert 'not matched' not in planner.output()
+    req = AddSensingTask.Request(task_id=5, size_x_m=16.0, size_y_m=8.0, gain_threshold_dbm=-30.0, end_s=5.0)
+    req.center.x, req.center.y = float('nan'), 0.0
+    r = test_node.call(AddSensingTask, '/isac/sensing/add_task', req, timeout=60.0)
+    assert not r.accepted and 'finite' in r.reason, r.reason
+    refused = test_node.next(status, 60.0, 'refusal status',
+                             lambda m: m.phase == 'sensing_task' and m.replan_outcome == 'refused')
+    assert refused.outer_iteration == 5 and 'finite' in refused.message
+    graph.shutdown()
+    lonely = graph.run_node('planner2', 'isac_planner', 'planner', node_name='planner',
+                            params={'scenario': 'quick', 'autostart': False, 'service_timeout_s': 2.0,
+                                    'await_status_readers': 'nobody_reads'},
+                            ready_nodes=['planner'], ready_services=['/isac/sensing/add_task'], timeout=120.0)
+    lonely.wait_for_output('planner ready', timeout=60.0)
+    assert 'readers of isac/planner/status not matched: nobody_reads' in lonely.output()

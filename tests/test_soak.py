@@ -5,6 +5,7 @@ import fcntl
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -79,7 +80,12 @@ def test_pids_mentioning_and_slope(tmp_path):
     marker = str(tmp_path / 'marker-arg')
     child = subprocess.Popen([sys.executable, '-c', 'import sys; sys.stdin.read()', marker], stdin=subprocess.PIPE)
     try:
-        assert soak.pids_mentioning(marker) == [child.pid]
+        # a vfork'ed child releases its parent inside execve, before the kernel has set up its new
+        # argv: /proc/PID/cmdline can be empty for an instant after Popen returns; wait for it
+        deadline = time.monotonic() + 30.0
+        while (found := soak.pids_mentioning(marker)) != [child.pid] and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert found == [child.pid]
     finally:
         child.kill()
         child.wait()

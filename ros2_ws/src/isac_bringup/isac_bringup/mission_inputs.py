@@ -19,7 +19,7 @@ from isac_planner import schemes
 
 from .mission_params import (MissionError, _load_yaml, check_node_params, explicit_value, merge_params,
                              namespaced_params, user_params)
-from .mission_processes import NODES
+from .mission_processes import NODES, WATCHER_NODE
 from .paths import config_dir
 
 
@@ -136,6 +136,10 @@ class MissionInputs:
             if problem:
                 raise MissionError(problem)
             a.port = live['port']
+        if 'await_status_readers' not in override.get('planner', {}).get('ros__parameters', {}):
+            # the planner serves and publishes once the recorder and the watcher read its status:
+            # a status sent while they were still being discovered would miss the bag
+            params['planner']['ros__parameters']['await_status_readers'] = f'recorder,{WATCHER_NODE}'
         check_node_params(params, scn)
         self.check_feasible_thresholds()
         self.choose_domain()

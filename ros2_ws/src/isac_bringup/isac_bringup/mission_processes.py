@@ -19,6 +19,7 @@ from isac_common.simtime import plan_time
 from .lifeline import preexec_die_with_parent
 
 
+WATCHER_NODE = 'isac_mission'     # the entry script's own node (:class:`Watcher`)
 NODES = ('recorder', 'isac_beamformer', 'sensing_monitor', 'visualizer', 'isac_world', 'plant', 'planner')
 EXECUTABLES = {
     'recorder': ('isac_bringup', 'recorder'),
@@ -109,7 +110,7 @@ class Watcher:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, args=[], signal_handler_options=rclpy.SignalHandlerOptions.NO)
         # in the graph's namespace: the table's relative names resolve to the graph's topics
-        self.node = rclpy.create_node('isac_mission', namespace=namespace, context=self.context)
+        self.node = rclpy.create_node(WATCHER_NODE, namespace=namespace, context=self.context)
         self.status: Any = None
         self.flight: Any = None
         self.sim_time = 0.0

@@ -49,7 +49,7 @@ def cache_key(scenario_text: str, planner_params: dict, beamformer_params: dict,
     """The key of a plan: SHA-256 of the scenario file's text, the planner's and the beamformer's
     parameter sections (path-valued entries that name this run's files excluded) and the code digest."""
     def clean(p: dict) -> dict:
-        return {k: v for k, v in sorted(p.items()) if k not in ('scenario', 'plan_cache_dir', 'plan_cache_key')}
+        return {k: v for k, v in sorted(p.items()) if k not in ('scenario', 'plan_cache_dir', 'plan_cache_key', 'await_status_readers')}
     blob = json.dumps({'scenario': scenario_text, 'planner': clean(planner_params),
                        'beamformer': clean(beamformer_params), 'code': digest},
                       sort_keys=True, separators=(',', ':'), default=str)

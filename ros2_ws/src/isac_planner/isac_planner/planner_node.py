@@ -21,7 +21,7 @@ from std_srvs.srv import Trigger
 from isac_common import topics, validation
 from isac_common.errors import InputError
 from isac_common.limits import declare_limits
-from isac_common.node_runtime import declare, run_node
+from isac_common.node_runtime import await_readers, declare, run_node
 from isac_common.qos import LATEST_QOS, qos_for
 from isac_msgs.msg import ControlInput, UserReports
 from isac_msgs.srv import AddSensingTask, RemoveSensingTask, SolveBeamforming
@@ -73,6 +73,13 @@ class PlannerNode(Node):
         if cfg.users is not None:   # the users as the UAV hears them (never the ground truth isac/world/users)
             self.create_subscription(UserReports, topics.USER_REPORTS, feed.on_user_reports,
                                      qos_for(topics.USER_REPORTS), callback_group=flight)
+        readers = [n for n in str(pv('await_status_readers')).split(',') if n.strip()]
+        if readers:
+            log.info(f'waiting up to {pv("service_timeout_s"):g} s for readers of {topics.PLANNER_STATUS}: '
+                     f'{", ".join(readers)}')
+        missing = await_readers(self, pubs[topics.PLANNER_STATUS], readers, float(pv('service_timeout_s')))
+        if missing:     # stand-alone graphs name none; a mission's recorder then misses early statuses
+            log.warning(f'readers of {topics.PLANNER_STATUS} not matched: {", ".join(missing)}')
         self.out.scenario_msg()
         self.tasks.publish()       # the latched set: task 0 from the start
         task_group = MutuallyExclusiveCallbackGroup()   # answers computed in the callback, beside the planning

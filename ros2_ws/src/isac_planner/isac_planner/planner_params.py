@@ -29,6 +29,10 @@ def parameters() -> tuple[Param, ...]:
         Param('autostart', True, 'plan once on start'),
         Param('use_beamformer_service', True, 'beams from /isac_beamformer/solve (else the library in-process)'),
         Param('service_timeout_s', 60.0, 'wait this long for the beamformer service before failing'),
+        Param('await_status_readers', '',
+              'comma-separated node names (this namespace) whose readers of isac/planner/status must be '
+              'matched before the planner serves or publishes (the mission: its recorder and watcher); '
+              'waits at most service_timeout_s, then warns and goes on', read_only=True),
         Param('call_timeout_s', 900.0, 'deadline of one beamforming step through the service, "busy" retries included'),
         Param('max_outer_iterations', _o.max_outer_iterations, 'cap on Algorithm 1 iterations'),
         Param('rel_gain_tol', float(_o.rel_gain_tol), 'Algorithm 1 stop: relative R_ave gain below this'),
