@@ -5,6 +5,8 @@ synthetic mission bag (tests/helpers/synthetic_bag.py):
   metrics.json `figures` lists exactly the PNGs on disk, the same list as the default run's;
 - the default writes each of those figures as PNG, PDF and SVG (a PDF and an SVG that are ones:
   their magic bytes);
+- `--no-figures` writes metrics.json (equal to a drawing run's but for its empty `figures`) and
+  the same CSVs, no image; `isac figures OUT` then draws from those CSVs the PNGs a drawing run has;
 - the list is parsed into the formats in png, pdf, svg order; a list without png, an unknown
   format or an empty list is refused (the CLI refusals: tests/test_refuse_before_start.py).
 """
@@ -53,6 +55,25 @@ def test_png_only_writes_png_and_data_and_the_default_all_three(bag, tmp_path):
     for stem in full['.png']:
         assert (every / 'figures' / f'{stem}.pdf').read_bytes()[:5] == b'%PDF-', stem
         assert b'<svg' in (every / 'figures' / f'{stem}.svg').read_bytes()[:2000], stem
+
+
+def test_no_figures_writes_the_metrics_and_the_data_and_isac_figures_draws_them_later(bag, tmp_path):
+    from isac_bringup import figures
+    drawn, data = tmp_path / 'drawn', tmp_path / 'data'
+    assert analyze.main([str(bag), '--out', str(drawn), '--quiet', '--figure-formats', 'png']) == 0
+    assert analyze.main([str(bag), '--out', str(data), '--quiet', '--no-figures']) == 0
+    only = files_of(data / 'figures')
+    assert set(only) == {'.csv'}, sorted(only)
+    assert only['.csv'] == files_of(drawn / 'figures')['.csv']
+    for name in only['.csv']:      # the same data, byte for byte
+        assert (data / 'figures' / f'{name}.csv').read_bytes() == (drawn / 'figures' / f'{name}.csv').read_bytes(), name
+    with_figs, without = (json.loads((d / 'metrics.json').read_text()) for d in (drawn, data))
+    assert without['figures'] == [] and with_figs['figures']
+    for m in (with_figs, without):
+        m.pop('figures'), m.pop('bag'), m['provenance'].pop('analysed_at_utc')
+    assert without == with_figs
+    assert figures.main([str(data), '--no-animation']) == 0
+    assert files_of(data / 'figures')['.png'] == files_of(drawn / 'figures')['.png']
 
 
 @pytest.mark.parametrize('text,formats', [

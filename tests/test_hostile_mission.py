@@ -25,7 +25,7 @@ def test_mission_with_hostile_messages_injected_completes(test_node, tmp_path):
     pf.write_text(yaml.safe_dump({'planner': {'ros__parameters': {'max_outer_iterations': 1}}}))
     out = tmp_path / 'run'
     proc = subprocess.Popen([ISAC, 'mission', '--scenario', 'quick', '--scheme', 'P2', '--params', str(pf),
-                             '--out', str(out), '--figure-formats', 'png'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             '--out', str(out), '--no-figures'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=isac_env(), cwd=str(ROOT))
     pubs = []
     try:

@@ -47,7 +47,7 @@ def test_fly_infeasible_flies_and_marks_the_plan(tmp_path):
     never done and never FAILED."""
     out = tmp_path / 'flown'
     r = run_isac('mission', '--scenario', unreachable_goal_scenario(tmp_path), '--scheme', 'P1',
-                 '--params', fast_params(tmp_path), '--out', str(out), '--fly-infeasible', '--figure-formats', 'png')
+                 '--params', fast_params(tmp_path), '--out', str(out), '--fly-infeasible', '--no-figures')
     assert r.returncode == FLIGHT_VIOLATIONS, r.stdout[-3000:] + r.stderr[-3000:]
     assert '--fly-infeasible' in r.stdout and 'flight complete' in r.stdout
     assert 'completed with violations: final position error' in r.stdout

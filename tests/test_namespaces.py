@@ -53,7 +53,7 @@ def test_two_namespaced_missions_share_a_domain_without_crossing(tmp_path):
         live = ['--live', '--port', '0'] if ns == '/uav1' else []   # the live view of one graph, below
         procs[ns] = (out, subprocess.Popen(
             [ISAC, 'mission', '--scenario', scenario, '--scheme', 'P0', '--params', str(params), '--seed', seed,
-             '--namespace', ns, '--domain', domain, '--out', str(out), '--figure-formats', 'png', *live],
+             '--namespace', ns, '--domain', domain, '--out', str(out), '--no-figures', *live],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=isac_env()))
     try:
         # the live view of /uav1 (started under the graph's namespace): every ROS channel it serves is

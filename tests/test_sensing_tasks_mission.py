@@ -57,7 +57,7 @@ def test_sensing_task_added_served_measured_and_removed(test_node, tmp_path):
     wp_q = test_node.collect(Waypoints, '/isac/plan/waypoints', qos=latched_qos())
     log = (tmp_path / 'mission.log').open('w')      # a file, not a pipe: nobody reads it during the flight
     mission = subprocess.Popen([ISAC, 'mission', '--scenario', 'quick', '--scheme', 'P1', '--beam-mode', 'online',
-                                '--params', str(params), '--out', str(out), '--figure-formats', 'png', '--seed', '1'],
+                                '--params', str(params), '--out', str(out), '--no-figures', '--seed', '1'],
                                stdout=log, stderr=subprocess.STDOUT, text=True, env=isac_env())
     try:
         first = test_node.next(tasks_q, 300.0, 'task set')

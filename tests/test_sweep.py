@@ -37,7 +37,7 @@ def _direct_mission(params, theta: str, out) -> int:
         env = dict(isac_env(), ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
         cmd = [str(ROOT / 'isac'), 'mission', '--scheme', 'P0', '--scenario', 'quick', '--params', str(params),
                '--theta-th-dbm', theta, '--disturbance', 'breeze', '--seed', SEED, '--fly-infeasible', '--out', str(out),
-               '--timeout', str(MISSION_TIMEOUT_S), '--figure-formats', 'png']   # as the cells (cells.py)
+               '--timeout', str(MISSION_TIMEOUT_S), '--no-figures']   # as the cells (cells.py)
         with open(str(out) + '.log', 'w') as fh:
             return subprocess.call(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, timeout=MISSION_TIMEOUT_S + 120)
     finally:

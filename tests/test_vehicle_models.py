@@ -113,7 +113,7 @@ def test_a_quick_mission_plans_and_flies_a_model_of_another_distribution(toy_env
     scenario = tmp_path / 'quick-coarse.yaml'
     scenario.write_text(yaml.safe_dump(d))
     r = subprocess.run([ISAC, 'mission', '--scenario', str(scenario), '--scheme', 'TOYV', '--params', fast_params(tmp_path),
-                        '--out', str(out), '--domain', 'auto'], capture_output=True, text=True, timeout=1500,
+                        '--out', str(out), '--domain', 'auto', '--no-figures'], capture_output=True, text=True, timeout=1500,
                        env=dict(toy_env, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0'))
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert 'flight complete' in r.stdout and 'scheme TOYV' in r.stdout

@@ -38,7 +38,7 @@ def walk_mission(tmp_path_factory):
                                       'isac_world': {'ros__parameters': {'report_noise_m': 0.0}}}))
     out = tmp / 'run'
     r = run_isac('mission', '--scenario', 'quick', '--scheme', 'P0', '--params', str(params), '--world', 'walk',
-                 '--seed', '3', '--out', str(out), '--domain', 'auto', '--figure-formats', 'png')
+                 '--seed', '3', '--out', str(out), '--domain', 'auto', '--no-figures')
     # P0 with one iteration may miss the goal bound (exit 3: flown to the end, a verdict bound missed)
     assert r.returncode in (0, 3) and 'flight complete' in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
     return out

@@ -233,10 +233,12 @@ def _world_users(samples: list[tuple], data: MissionData) -> dict[str, np.ndarra
 
 
 def analyze(bag: Path, out: Path, force: bool = False,
-            figure_formats: tuple[str, ...] | None = None) -> dict[str, Any]:
+            figure_formats: tuple[str, ...] | None = None, figures: bool = True) -> dict[str, Any]:
     """Metrics and figures of ``bag`` into ``out``; returns the metrics. Refuses to replace
     an existing ``out/metrics.json`` unless ``force``. ``figure_formats``: the figures' file
-    formats (default all of ``figstyle.FORMATS``; PNG always among them)."""
+    formats (default all of ``figstyle.FORMATS``; PNG always among them). ``figures`` False: the
+    figures' CSV data only (``isac figures OUT`` draws them from it later; drawing is ~70 % of an
+    analysis' CPU)."""
     bag = Path(bag)
     if not bag.exists():
         raise AnalysisError(f'bag {bag} does not exist')
@@ -268,11 +270,13 @@ def analyze(bag: Path, out: Path, force: bool = False,
     # every plotted series to CSV first, then the figures from those CSVs alone (as `isac figures`)
     from .figure_data import write_figure_data
     data_files = write_figure_data(data, metrics, in_force, out / 'figures')
-    from .plots import make_figures  # matplotlib only once the input is known to be good
-    from .figstyle import FORMATS
-    figures = make_figures(out / 'figures', warnings=metrics['warnings'],
-                           formats=FORMATS if figure_formats is None else figure_formats)
-    metrics['figures'] = [str(p.relative_to(out)) for p in figures if p.suffix == '.png']
+    drawn: list[Path] = []
+    if figures:
+        from .plots import make_figures  # matplotlib only once the input is known to be good
+        from .figstyle import FORMATS
+        drawn = make_figures(out / 'figures', warnings=metrics['warnings'],
+                             formats=FORMATS if figure_formats is None else figure_formats)
+    metrics['figures'] = [str(p.relative_to(out)) for p in drawn if p.suffix == '.png']
     metrics['data_files'] = sorted(str(p.relative_to(out)) for p in data_files)
     metrics['units'] = units_map()
     _write_json_atomic(out / 'metrics.json', metrics)
@@ -376,14 +380,16 @@ def main(argv: list[str] | None = None) -> int:
                         help='output directory for metrics.json and figures/ (default: the bag\'s parent)')
     parser.add_argument('--force', action='store_true', help='replace an existing OUT/metrics.json')
     parser.add_argument('--quiet', action='store_true', help='do not print the headline numbers')
-    from .figstyle import add_formats_argument
+    from .figstyle import add_formats_argument, add_no_figures_argument
     add_formats_argument(parser)
+    add_no_figures_argument(parser)
     args = parser.parse_args(argv)
     if args.out is not None and output_dir_error(args.out):
         return fail('isac analyze', output_dir_error(args.out), USAGE_ERROR)
     out = args.out if args.out is not None else bag_directory(args.bag).resolve().parent
     try:
-        metrics = analyze(args.bag, out, force=args.force, figure_formats=args.figure_formats)
+        metrics = analyze(args.bag, out, force=args.force, figure_formats=args.figure_formats,
+                          figures=not args.no_figures)
     except (AnalysisError, BagError) as exc:
         return fail('isac analyze', str(exc), USAGE_ERROR)
     except OSError as exc:   # output not writable, disk full
@@ -394,8 +400,12 @@ def main(argv: list[str] | None = None) -> int:
         for w in metrics['warnings']:
             print(f'warning: {w}', file=sys.stderr)
         kinds = ', '.join(f.upper() for f in args.figure_formats)
-        print(f'wrote {out / "metrics.json"} and {len(metrics["figures"])} figures ({kinds}; data CSV) '
-              f'in {out / "figures"}')
+        if args.no_figures:
+            print(f'wrote {out / "metrics.json"} and the figures\' data (CSV) in {out / "figures"}; '
+                  f'no figures drawn (isac figures {out} draws them)')
+        else:
+            print(f'wrote {out / "metrics.json"} and {len(metrics["figures"])} figures ({kinds}; data CSV) '
+                  f'in {out / "figures"}')
     return 0
 
 

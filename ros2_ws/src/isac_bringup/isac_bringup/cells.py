@@ -104,10 +104,11 @@ class CellConfig:
         (the worker may be another host: nothing is read from the client's file system)."""
         scn = workdir / 'scenario_in.yaml'
         scn.write_text(yaml.safe_dump(self.scenario, sort_keys=False))
-        # a cell's figures as PNG only (its PDF/SVG are half the CPU of its analysis and no one
-        # publishes a cell's figure; the sweep's and study's own figures are written in every format)
+        # a cell's metrics and figure data, no figure drawn (drawing is ~70 % of its analysis' CPU;
+        # the study reads the CSVs; `isac figures CELL` draws a cell's figures when wanted; the
+        # sweep's and study's own figures are written in every format)
         args = ['--scheme', self.scheme, '--scenario', str(scn), '--seed', str(self.seed),
-                '--timeout', str(self.timeout_s), '--figure-formats', 'png']
+                '--timeout', str(self.timeout_s), '--no-figures']
         if self.theta_th_dbm is not None:
             args += ['--theta-th-dbm', repr(float(self.theta_th_dbm))]
         if self.beam_mode:

@@ -127,6 +127,13 @@ def add_formats_argument(parser: Any, what: str = 'figure formats') -> None:
                              f'(default: {",".join(FORMATS)})')
 
 
+def add_no_figures_argument(parser: Any) -> None:
+    """``--no-figures``: metrics.json and the figures' CSV data, no drawing (``isac figures OUT`` later)."""
+    parser.add_argument('--no-figures', action='store_true',
+                        help="metrics.json and the figures' CSV data only, nothing drawn "
+                             "(about 70 %% of an analysis' CPU); isac figures OUT draws them later")
+
+
 def save(fig: Any, path: Path, formats: tuple[str, ...] = FORMATS) -> list[Path]:
     """``path`` (.png) and, of ``formats`` (default all: :data:`FORMATS`), its .pdf and .svg
     (Type 42 fonts, 300 dpi); closes ``fig``; returns the files written (the PNG first)."""

@@ -84,8 +84,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                     help='a plan cache: an accepted plan of exactly these inputs (scenario, planner and beamformer '
                          'parameters, planning code) is read from DIR instead of planned again, and a new one '
                          'stored there (isac_planner.plan_cache; default: none, always plan)')
-    from isac_bringup.figstyle import add_formats_argument
+    from isac_bringup.figstyle import add_formats_argument, add_no_figures_argument
     add_formats_argument(ap, "the analysis's figure formats")
+    add_no_figures_argument(ap)
     ap.add_argument('--fly-infeasible', action='store_true',
                     help='fly a plan that fails the planner\'s acceptance test (default: stop with FAILED)')
     args = ap.parse_args(argv)

@@ -17,7 +17,8 @@ class MissionOutputs:
             return self.conclude(watcher)
         from isac_bringup import analyze
         code = analyze.main([str(self.out / 'bag'), '--out', str(self.out),
-                             '--figure-formats', ','.join(self.args.figure_formats)])
+                             '--figure-formats', ','.join(self.args.figure_formats),
+                             *(['--no-figures'] if self.args.no_figures else [])])
         if code != 0:
             raise MissionError(f'analysis of {self.out / "bag"} failed (exit {code})', code=1)
         from .bag_io import Attachment, BagError, attach
@@ -43,6 +44,8 @@ class MissionOutputs:
         else:
             import json
             verdict = json.loads((self.out / 'metrics.json').read_text())['verdict']
-            where = f'{self.out / "metrics.json"}, figures in {self.out / "figures"}'
+            where = (f'{self.out / "metrics.json"}, figure data in {self.out / "figures"} (isac figures {self.out} '
+                     f'draws them)' if self.args.no_figures else
+                     f'{self.out / "metrics.json"}, figures in {self.out / "figures"}')
         self.say(f'{describe(verdict)}: {where}')
         return 0 if verdict['held'] else FLIGHT_VIOLATIONS
