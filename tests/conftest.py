@@ -46,6 +46,20 @@ def test_node():
     node.close()
 
 
+@pytest.fixture(scope='session')
+def shared_plan_cache(tmp_path_factory) -> Path:
+    """One `--plan-cache` directory for the whole run, shared by the xdist workers (the parent of
+    their base temps): the missions that test a flight, not its planning, fly the same quick plan;
+    the first to need it plans, the others read it back (isac_planner.plan_cache: the key is the
+    scenario, both nodes' parameters and the planning code; entries are renamed into place, so two
+    workers planning the same key at once both store a whole plan). Planning is tested apart:
+    test_mission's cache test plans into its own cache, the planner and scheme tests plan in-process."""
+    base = tmp_path_factory.getbasetemp()
+    cache = (base.parent if os.environ.get('PYTEST_XDIST_WORKER') else base) / 'shared-plan-cache'
+    cache.mkdir(exist_ok=True)
+    return cache
+
+
 @pytest.fixture
 def graph(test_node, tmp_path):
     """Start processes with ``graph.start``/``graph.run_node``; at teardown every process

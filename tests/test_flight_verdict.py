@@ -28,7 +28,7 @@ def _decode(bag):
     return got
 
 
-def test_a_flight_blown_off_its_route_completes_with_violations(tmp_path):
+def test_a_flight_blown_off_its_route_completes_with_violations(tmp_path, shared_plan_cache):
     from isac_common.scenario import load_scenario
     scn = load_scenario('quick')
     veh = scn.vehicle_params()
@@ -42,7 +42,7 @@ def test_a_flight_blown_off_its_route_completes_with_violations(tmp_path):
     out = tmp_path / 'run'
     # P0: the cheapest plan that flies (the scheme does not matter to a wind no rotor can hold)
     r = run_isac('mission', '--scenario', 'quick', '--scheme', 'P0', '--params', str(pf), '--out', str(out),
-                 '--domain', 'auto', '--no-figures')   # no figure looked at here
+                 '--domain', 'auto', '--no-figures', '--plan-cache', str(shared_plan_cache))   # a flight test
     assert r.returncode == 3, r.stdout[-3000:] + r.stderr[-3000:]
     said = [ln for ln in r.stdout.splitlines() if ln.startswith('[mission] ')]
     lines = [ln for ln in said if ln.startswith('[mission] completed with violations: ')]

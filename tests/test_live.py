@@ -33,7 +33,7 @@ BACKLOG = 64               # the SDK's per-client queue in these runs: a stalled
 class Mission:
     """`isac mission --live --port 0` in the background; its stdout lines as they come."""
 
-    def __init__(self, tmp: Path, name: str) -> None:
+    def __init__(self, tmp: Path, name: str, plan_cache: Path) -> None:
         # real time (1 sim s per wall s): a pace a loaded machine keeps, so that both runs can show it
         # P0 (model-free) misses p_F by ~20 m on the quick scenario: the flight verdict's bounds are
         # opened (this test is about the live view, not the verdict) so that the mission ends "done"
@@ -47,7 +47,8 @@ class Mission:
         self.out = tmp / name
         self.proc = subprocess.Popen(
             [ISAC, 'mission', '--scenario', 'quick', '--scheme', 'P0', '--params', str(pf), '--out', str(self.out),
-             '--domain', 'auto', '--live', '--port', '0', '--no-analysis', '--timeout', '900'],
+             '--domain', 'auto', '--live', '--port', '0', '--no-analysis', '--timeout', '900',
+             '--plan-cache', str(plan_cache)],   # the live view is tested, not the planning
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=isac_env())
         self.lines: queue.Queue[str] = queue.Queue()
         self.seen: list[str] = []
@@ -127,12 +128,12 @@ def _sim_ns(stamp: dict) -> int:
 
 
 @pytest.fixture
-def start_mission(tmp_path):
+def start_mission(tmp_path, shared_plan_cache):
     """Start missions; any still running when the test ends (a failure) is stopped."""
     started: list[Mission] = []
 
     def start(name: str) -> Mission:
-        started.append(Mission(tmp_path, name))
+        started.append(Mission(tmp_path, name, shared_plan_cache))
         return started[-1]
     yield start
     for m in started:

@@ -302,7 +302,7 @@ def test_foxglove_layout_series_plot_on_the_bag(quick_mission, tmp_path):
     assert (tmp_path / 'layout.json').read_text() == (ROOT / 'docs' / 'foxglove' / 'isac-mission.json').read_text()
 
 
-def test_killed_plant_fails_the_mission_and_keeps_the_bag(tmp_path, test_node, graph):   # graph: cleanup
+def test_killed_plant_fails_the_mission_and_keeps_the_bag(tmp_path, test_node, graph, shared_plan_cache):   # graph: cleanup
     out = tmp_path / 'killed'
     params = dict(FAST)
     params['plant'] = {'ros__parameters': {'real_time_factor': 1.0}}   # slow flight: time to kill it
@@ -310,7 +310,7 @@ def test_killed_plant_fails_the_mission_and_keeps_the_bag(tmp_path, test_node, g
     pf.write_text(yaml.safe_dump(params))
     # P0: the cheapest real plan (the scheme does not matter to a dying plant)
     proc = subprocess.Popen([ISAC, 'mission', '--scenario', 'quick', '--scheme', 'P0', '--params', str(pf),
-                             '--out', str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             '--out', str(out), '--plan-cache', str(shared_plan_cache)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=isac_env())
     # wait until the flight runs and odometry flows (the mission runs in this session's ROS
     # domain: the test node sees it), then kill the plant process

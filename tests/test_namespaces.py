@@ -15,10 +15,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from cheap_cells import write_cheap_params
 from foxglove_ws import FoxgloveClient
 from graph import isac_env
-from mission_run import ISAC
+from mission_run import FAST, ISAC
 
 ROOT_LAYOUT = Path(__file__).resolve().parents[1] / 'docs' / 'foxglove' / 'isac-mission.json'
 GOAL_B = (540.0, 485.0)   # quick's goal is (550, 525): 41 m away, the same flight length roughly
@@ -34,7 +33,7 @@ def _bag(path):
     return out
 
 
-def test_two_namespaced_missions_share_a_domain_without_crossing(tmp_path):
+def test_two_namespaced_missions_share_a_domain_without_crossing(tmp_path, shared_plan_cache):
     from isac_bringup.bag_io import bag_metadata
     from isac_bringup.provenance import RECORD
     from isac_common import topics
@@ -44,7 +43,9 @@ def test_two_namespaced_missions_share_a_domain_without_crossing(tmp_path):
     other = dict(quick, name='quick_b', goal=list(GOAL_B))
     scn_b = tmp_path / 'quick_b.yaml'
     scn_b.write_text(yaml.safe_dump(other))
-    params = write_cheap_params(tmp_path)
+    # FAST: /uav1's plan is the shared cache's quick P0 plan (the flight tests'); /uav2's goal differs
+    params = tmp_path / 'params.yaml'
+    params.write_text(yaml.safe_dump({**FAST, 'plant': {'ros__parameters': {'lock_step_timeout_s': 3000.0}}}))
     domain = os.environ['ROS_DOMAIN_ID']   # the same domain for both, given explicitly
     runs = {'/uav1': ('quick', quick['goal'], '11'), '/fleet/uav2': (str(scn_b), list(GOAL_B), '22')}
     procs = {}
@@ -53,7 +54,8 @@ def test_two_namespaced_missions_share_a_domain_without_crossing(tmp_path):
         live = ['--live', '--port', '0'] if ns == '/uav1' else []   # the live view of one graph, below
         procs[ns] = (out, subprocess.Popen(
             [ISAC, 'mission', '--scenario', scenario, '--scheme', 'P0', '--params', str(params), '--seed', seed,
-             '--namespace', ns, '--domain', domain, '--out', str(out), '--no-figures', *live],
+             '--namespace', ns, '--domain', domain, '--out', str(out), '--no-figures', *live,
+             '--plan-cache', str(shared_plan_cache)],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=isac_env()))
     try:
         # the live view of /uav1 (started under the graph's namespace): every ROS channel it serves is

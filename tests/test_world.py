@@ -30,7 +30,7 @@ def read_topic(bag, topic):
 
 
 @pytest.fixture(scope='module')
-def walk_mission(tmp_path_factory):
+def walk_mission(tmp_path_factory, shared_plan_cache):
     tmp = tmp_path_factory.mktemp('walk_mission')
     params = tmp / 'params.yaml'
     # report noise 0: the reports must then equal the truth LATENCY s earlier exactly
@@ -38,7 +38,8 @@ def walk_mission(tmp_path_factory):
                                       'isac_world': {'ros__parameters': {'report_noise_m': 0.0}}}))
     out = tmp / 'run'
     r = run_isac('mission', '--scenario', 'quick', '--scheme', 'P0', '--params', str(params), '--world', 'walk',
-                 '--seed', '3', '--out', str(out), '--domain', 'auto', '--no-figures')
+                 '--seed', '3', '--out', str(out), '--domain', 'auto', '--no-figures',
+                 '--plan-cache', str(shared_plan_cache))
     # P0 with one iteration may miss the goal bound (exit 3: flown to the end, a verdict bound missed)
     assert r.returncode in (0, 3) and 'flight complete' in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
     return out
