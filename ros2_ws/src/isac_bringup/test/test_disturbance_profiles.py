@@ -140,12 +140,14 @@ def test_cell_key_covers_the_configuration_commit_and_seed():
 def test_cell_mission_arguments_carry_the_inputs_as_files(tmp_path):
     cfg = _config(params={'planner': {'ros__parameters': {'sqp_maxiter': 5}}})
     args = cfg.mission_args(tmp_path)
-    opt = dict(zip(args[::2], args[1::2]))
+    assert args.count('--no-figures') == 1     # a cell's figure data, nothing drawn (the study's own: every format)
+    rest = [a for a in args if a != '--no-figures']
+    opt = dict(zip(rest[::2], rest[1::2]))
     assert opt['--scheme'] == 'P1' and opt['--seed'] == '3' and float(opt['--theta-th-dbm']) == -25.0
     assert yaml.safe_load(Path(opt['--scenario']).read_text()) == cfg.scenario
     assert yaml.safe_load(Path(opt['--params']).read_text()) == cfg.params
     assert dp.resolve(opt['--disturbance']).plant_params() == dp.resolve('gale').plant_params()
-    assert opt['--figure-formats'] == 'png'   # a cell's figures: PNG only (the study's own: every format)
+    assert '--figure-formats' not in opt
 
 
 def test_pack_unpack_round_trip(tmp_path):
