@@ -30,6 +30,14 @@ def bag(tmp_path_factory):
     return path
 
 
+@pytest.fixture(scope='module')
+def png_run(bag, tmp_path_factory):
+    """The bag analysed with ``--figure-formats png`` (two tests compare against it)."""
+    out = tmp_path_factory.mktemp('png') / 'png'
+    assert analyze.main([str(bag), '--out', str(out), '--quiet', '--figure-formats', 'png']) == 0
+    return out
+
+
 def files_of(figdir) -> dict[str, set[str]]:
     """suffix -> stems of the files in ``figdir``."""
     out: dict[str, set[str]] = {}
@@ -38,9 +46,8 @@ def files_of(figdir) -> dict[str, set[str]]:
     return out
 
 
-def test_png_only_writes_png_and_data_and_the_default_all_three(bag, tmp_path):
-    only, every = tmp_path / 'png', tmp_path / 'default'
-    assert analyze.main([str(bag), '--out', str(only), '--quiet', '--figure-formats', 'png']) == 0
+def test_png_only_writes_png_and_data_and_the_default_all_three(bag, png_run, tmp_path):
+    only, every = png_run, tmp_path / 'default'
     assert analyze.main([str(bag), '--out', str(every), '--quiet']) == 0
     png = files_of(only / 'figures')
     assert set(png) == {'.png', '.csv', '.gif'}, sorted(png)
@@ -57,10 +64,9 @@ def test_png_only_writes_png_and_data_and_the_default_all_three(bag, tmp_path):
         assert b'<svg' in (every / 'figures' / f'{stem}.svg').read_bytes()[:2000], stem
 
 
-def test_no_figures_writes_the_metrics_and_the_data_and_isac_figures_draws_them_later(bag, tmp_path):
+def test_no_figures_writes_the_metrics_and_the_data_and_isac_figures_draws_them_later(bag, png_run, tmp_path):
     from isac_bringup import figures
-    drawn, data = tmp_path / 'drawn', tmp_path / 'data'
-    assert analyze.main([str(bag), '--out', str(drawn), '--quiet', '--figure-formats', 'png']) == 0
+    drawn, data = png_run, tmp_path / 'data'
     assert analyze.main([str(bag), '--out', str(data), '--quiet', '--no-figures']) == 0
     only = files_of(data / 'figures')
     assert set(only) == {'.csv'}, sorted(only)

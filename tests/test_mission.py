@@ -29,7 +29,8 @@ def quick_mission(tmp_path_factory):
     out = tmp / 'run'
     t0 = time.monotonic()
     r = run_isac('mission', '--scenario', 'quick', '--scheme', 'P2', '--params', fast_params(tmp),
-                 '--out', str(out), '--domain', 'auto', '--plan-cache', str(tmp / 'plan-cache'))
+                 '--out', str(out), '--domain', 'auto', '--plan-cache', str(tmp / 'plan-cache'),
+                 '--figure-formats', 'png')   # PNG + the GIF are looked at here (PDF/SVG: test_figures)
     print(f'quick P2 mission wall time {time.monotonic() - t0:.1f} s, output {out}')
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     return out, r
