@@ -34,8 +34,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'tests'))
 
 from helpers.cheap_cells import CHEAP_PARAMS  # noqa: E402
-from isac_bringup.cells import CellConfig, source_commit  # noqa: E402
-from isac_bringup.cluster import CellRunner  # noqa: E402
+from isac_tools.cells import CellConfig, source_commit  # noqa: E402
+from isac_tools.cluster import CellRunner  # noqa: E402
 from isac_bringup.disturbances import resolve  # noqa: E402
 from isac_bringup.domains import reserve_domain  # noqa: E402
 from isac_common.scenario import load_scenario  # noqa: E402

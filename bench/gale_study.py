@@ -15,9 +15,9 @@ Per flight: final error |p(T) - p_F|, tracking max / RMS (to the reference in fo
 sensing and rate figures of the flown path as the sensing monitor computes them: at every
 control sample (100 Hz) the true position with the beams in force (the planned slot beams of the
 revision in force, :mod:`isac_beamformer.channel` (11) / (12)), the worst margin min_j
-10 log10(Theta_r,j / Theta_j^th), the time it is below 0 dB (:func:`isac_bringup.metrics.time_below`)
+10 log10(Theta_r,j / Theta_j^th), the time it is below 0 dB (:func:`isac_analysis.metrics.time_below`)
 as a fraction of T, and the actual R_ave (trapezoid mean of the weighted sum rate over T,
-:func:`isac_bringup.metrics.trapezoid_average`).  The same figures along each plan itself are
+:func:`isac_analysis.metrics.trapezoid_average`).  The same figures along each plan itself are
 the reference.  Writes ``--json`` and ``--figure`` (actual R_ave vs time below threshold, and the
 final errors).  Usage (repo root)::
 
@@ -47,7 +47,7 @@ import numpy as np  # noqa: E402
 import replan_closed_loop as rcl  # noqa: E402  (its own sys.path set-up comes first)
 from isac_beamformer import channel  # noqa: E402
 from isac_bringup.disturbances import resolve  # noqa: E402
-from isac_bringup.metrics import time_below, trapezoid_average  # noqa: E402
+from isac_analysis.metrics import time_below, trapezoid_average  # noqa: E402
 from isac_common.scenario import load_scenario  # noqa: E402
 from isac_common.simtime import slot_of  # noqa: E402
 from isac_common.units import dbm_to_w, ratio_db  # noqa: E402

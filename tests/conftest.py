@@ -109,7 +109,7 @@ _LONGEST_FIRST = (   # module totals of a `pytest --durations=0` run, longest fi
     'tests/test_cli_pub_record.py',
     'ros2_ws/src/isac_common/test/test_fuzz.py',
     'tests/test_cli_voice.py',
-    'ros2_ws/src/isac_bringup/test/test_animation.py',
+    'ros2_ws/src/isac_analysis/test/test_animation.py',
 )
 
 

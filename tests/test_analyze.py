@@ -16,7 +16,7 @@ from graph import ISAC, ROOT
 
 import synthetic_bag as syn  # noqa: E402
 
-from isac_bringup import analyze  # noqa: E402
+from isac_analysis import analyze  # noqa: E402
 
 FIGURES = ['trajectory', 'sensing_margin', 'beam_gain', 'user_rates', 'tracking_error']
 # tests about metrics, not figure files: PNG only (PDF and SVG cost ~5 s CPU an analysis;
@@ -170,7 +170,7 @@ def test_bad_input_exits_non_zero_with_one_line(tmp_path):
 def test_samples_received_out_of_order_give_the_same_metrics(tmp_path):
     """A loaded machine can record the 100 Hz streams slightly out of order: the metrics take the
     samples in sim-time order (the final error is the last sample in time, not in arrival)."""
-    from isac_bringup import metrics as mx
+    from isac_analysis import metrics as mx
     bag = syn.write_bag(tmp_path / 'bag', t0=1.0)
     syn.write_params(tmp_path)
     data = analyze.load_mission(bag)
@@ -206,7 +206,7 @@ def test_actual_rates_are_taken_at_the_true_user_positions(tmp_path):
     assert m['actual_rate_positions'] == 'true'
     assert m['monitor_avg_rate'] == pytest.approx(2.5, abs=1e-9)
     # reference: the same odometry samples the bag holds, the plan's beams of their slot
-    from isac_bringup.metrics.series import _scenario_object
+    from isac_analysis.metrics.series import _scenario_object
     data = analyze.load_mission(bag, '/')
     scn = _scenario_object(data.scenario)
     t = data.odometry.stamp_s - 1.0

@@ -19,8 +19,8 @@ from isac_common import topics
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / 'ros2_ws' / 'src'
-PACKAGES = ('isac_common', 'uav_dynamics_sim', 'isac_beamformer', 'isac_planner', 'isac_world', 'isac_bringup',
-            'isac_live')
+PACKAGES = ('isac_common', 'uav_dynamics_sim', 'isac_beamformer', 'isac_planner', 'isac_world', 'isac_analysis',
+            'isac_bringup', 'isac_live', 'isac_tools')
 
 
 def _modules(pkg: str) -> dict[str, Path]:
@@ -105,6 +105,20 @@ def test_no_import_cycle_between_or_inside_packages() -> None:
                  for p in PACKAGES}
     assert _find_cycle(pkg_graph) is None, pkg_graph
     assert pkg_graph['isac_common'] == set()
+
+
+def test_no_package_imports_a_package_above_it() -> None:
+    """PACKAGES is the stack, bottom to top: a package imports (AST, lazy imports included) only
+    packages below it. In particular isac_analysis (what a recorded mission says) imports neither
+    isac_bringup nor isac_tools, and isac_bringup (what brings a mission up) never isac_tools."""
+    upward = []
+    for i, pkg in enumerate(PACKAGES):
+        above = set(PACKAGES[i + 1:])
+        for name, path in _modules(pkg).items():
+            for m in sorted({m.split('.')[0] for m in _imports(path, name)} & above):
+                upward.append(f'{path.relative_to(SRC).as_posix()} imports {m}')
+    assert not upward, 'imports up the stack: ' + '; '.join(upward)
+    assert PACKAGES.index('isac_analysis') < PACKAGES.index('isac_bringup') < PACKAGES.index('isac_tools')
 
 
 def test_cross_package_imports_are_declared() -> None:
@@ -315,12 +329,12 @@ RCLPY_ALLOWED = {'isac_common/node_runtime.py', 'isac_common/qos.py', 'isac_brin
 
 def test_rclpy_only_in_nodes_and_runtimes() -> None:
     """The plain modules behind the nodes import no rclpy (docs/ARCHITECTURE.md): only ``*_node.py``,
-    RCLPY_ALLOWED and ``isac_bringup/ros2cli``."""
+    RCLPY_ALLOWED and ``isac_tools/ros2cli``."""
     offenders = []
     for pkg in PACKAGES:
         for name, path in _modules(pkg).items():
             rel = path.relative_to(SRC / pkg).as_posix()
-            if path.name.endswith('_node.py') or rel in RCLPY_ALLOWED or rel.startswith('isac_bringup/ros2cli/'):
+            if path.name.endswith('_node.py') or rel in RCLPY_ALLOWED or rel.startswith('isac_tools/ros2cli/'):
                 continue
             if any(m == 'rclpy' or m.startswith('rclpy.') for m in _imports(path, name)):
                 offenders.append(rel)

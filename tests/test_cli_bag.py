@@ -209,9 +209,9 @@ def test_play_schedule_divides_the_recorded_timing_by_the_rate(test_node, tmp_pa
     """The player's pass over a bag (the synthetic mission bag: receive times at half the mission's
     speed) with an injected clock: every message is published at exactly (t_i - t_0) / rate after
     the start, in timestamp order, whatever the machine's load."""
-    from isac_bringup.bag_io import open_reader
-    from isac_bringup.ros2cli.bag import _play_once
-    from isac_bringup.ros2cli.msgyaml import get_interface
+    from isac_analysis.bag_io import open_reader
+    from isac_tools.ros2cli.bag import _play_once
+    from isac_tools.ros2cli.msgyaml import get_interface
     from synthetic_bag import write_bag
     bag = tmp_path / 'synthetic'
     write_bag(bag)

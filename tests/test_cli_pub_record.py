@@ -134,8 +134,8 @@ def test_namespace_resolves_relative_names_of_pub_and_record(tmp_path):
     (mcap,) = bag.glob('*.mcap')
     got = [(m.channel.topic, m.ros_msg.data) for m in read_ros2_messages(str(mcap))]
     assert got == [('/cli_ns/cli_test/a', 'inside')] * 4
-    from isac_bringup.bag_io import bag_metadata
-    from isac_bringup.provenance import RECORD
+    from isac_analysis.bag_io import bag_metadata
+    from isac_analysis.provenance import RECORD
     assert bag_metadata(bag, RECORD)['namespace'] == '/cli_ns'
     for verb in (['topic', 'echo', 'x'], ['topic', 'pub', 'x', 'std_msgs/msg/String'], ['service', 'call', 'x', 'y'],
                  ['bag', 'record', '-o', str(tmp_path / 'new'), 'x']):

@@ -114,7 +114,7 @@ def solved_slot(live, test_node):
 
 
 def test_service_call_prints_a_valid_response(live):
-    from isac_bringup.ros2cli.msgyaml import set_message_fields
+    from isac_tools.ros2cli.msgyaml import set_message_fields
     from isac_common.scenario import load_scenario
     from isac_msgs.srv import SolveBeamforming
     from paper_formulas import beams_gains, paper_rates
@@ -172,7 +172,7 @@ def test_echo_and_hz_during_a_real_time_flight(live, test_node, solved_slot):
 
 
 def _fly_and_measure(live, test_node, scn, pub_beams, pub_plan, slot: Any) -> None:
-    from isac_bringup.ros2cli.msgyaml import set_message_fields
+    from isac_tools.ros2cli.msgyaml import set_message_fields
     from isac_msgs.msg import BeamPatternGain, FlightStatus, SlotBeamforming
     test_node.wait_for_subscribers('/isac/beamforming', 2)   # monitor + plant
     for n in range(scn.num_slots):
@@ -225,7 +225,7 @@ def _fly_and_measure(live, test_node, scn, pub_beams, pub_plan, slot: Any) -> No
     # hz: its output on a live stream. The measured value is the machine's (a loaded machine runs
     # the plant slower than real time and delivers in bursts), so no figure of it is asserted;
     # each report's own arithmetic is (the average period lies between the min and max periods
-    # of the same window), and the exact arithmetic in isac_bringup/test/test_rate_meter.py.
+    # of the same window), and the exact arithmetic in isac_tools/test/test_rate_meter.py.
     hz.wait_for_output('window: 200', timeout=120.0)       # a full 200-message window counted
     assert hz.stop() == 0
     reports = re.findall(r'average rate: ([0-9.]+)\n\tmin: ([0-9.]+)s max: ([0-9.]+)s std dev: ([0-9.]+)s '
@@ -241,7 +241,7 @@ def _fly_and_measure(live, test_node, scn, pub_beams, pub_plan, slot: Any) -> No
 
 
 def _yaml(msg: Any) -> str:
-    from isac_bringup.ros2cli.msgyaml import message_to_yaml
+    from isac_tools.ros2cli.msgyaml import message_to_yaml
     return message_to_yaml(msg)
 
 

@@ -90,7 +90,7 @@ def test_usage_error_is_one_line_exit_2(name, module, argv, capsys):
 def test_choices_are_shown(capsys):
     _c, out, _e = _run_in_process('isac_bringup.mission', ['--help'], capsys)
     assert '{P0,P1,P2}' in out and '{planned,online}' in out
-    _c, out, _e = _run_in_process('isac_bringup.sweep', ['--help'], capsys)
+    _c, out, _e = _run_in_process('isac_tools.sweep', ['--help'], capsys)
     assert '{P0,P1,P2}' in out
 
 
@@ -136,7 +136,7 @@ def test_launcher_verbs_answer_help():
 def test_recorded_bags_say_kilted_and_bag_info_takes_the_mcap_or_the_mission(tmp_path, capsys):
     from rosbags.typesys import Stores, get_typestore
 
-    from isac_bringup.bag_io import BagWriter
+    from isac_analysis.bag_io import BagWriter
     mission = tmp_path / 'mission'
     mission.mkdir()
     ts = get_typestore(Stores.ROS2_KILTED)
@@ -150,6 +150,6 @@ def test_recorded_bags_say_kilted_and_bag_info_takes_the_mcap_or_the_mission(tmp
     assert meta['ros_distro'] == 'kilted'
     mcap = next((mission / 'bag').glob('*.mcap'))
     for target in (mission, mcap, mission / 'bag'):
-        code, out, err = _run_in_process('isac_bringup.ros2cli.bag', ['info', str(target)], capsys)
+        code, out, err = _run_in_process('isac_tools.ros2cli.bag', ['info', str(target)], capsys)
         assert code == 0, err
         assert re.search(r'^ROS Distro:\s+kilted$', out, re.M) and 'Count: 3' in out, out

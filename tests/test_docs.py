@@ -57,7 +57,7 @@ def path_exists(token: str, top: set[str]) -> bool | None:
     if first in PACKAGES:
         if len(parts) == 3 and parts[1] in ('msg', 'srv') and '.' not in parts[2]:
             return (SRC / first / parts[1] / f'{parts[2]}.{parts[1]}').is_file()   # isac_msgs/msg/Type
-        # from ros2_ws/src (`isac_planner/README.md`) or inside the Python package (`isac_bringup/cells.py`)
+        # from ros2_ws/src (`isac_planner/README.md`) or inside the Python package (`isac_tools/cells.py`)
         return (SRC / token).exists() or (SRC / first / token).exists()
     if first in PACKAGE_DIRS:
         return any((SRC / pkg / token).exists() for pkg in PACKAGES)
@@ -109,7 +109,7 @@ def test_the_path_check_can_fail() -> None:
     """The checker itself: a moved file, a package-relative module and a message type resolve the
     way the docs use them, and made-up ones are reported."""
     top = _top_level()
-    assert path_exists('isac_bringup/cells.py', top) is True
+    assert path_exists('isac_tools/cells.py', top) is True
     assert path_exists('isac_msgs/msg/PlannerStatus', top) is True
     assert path_exists('docs/ARCHITECTURE.md', top) is True
     assert path_exists('uav_dynamics_sim/vehicle.py', top) is False        # moved to isac_common
@@ -123,7 +123,7 @@ def test_the_path_check_can_fail() -> None:
 
 
 def test_metrics_doc_lists_every_field_with_its_unit() -> None:
-    """docs/METRICS.md's table against the code's catalogue (``isac_bringup.metrics.FIELDS``)."""
-    from isac_bringup.metrics import FIELDS
+    """docs/METRICS.md's table against the code's catalogue (``isac_analysis.metrics.FIELDS``)."""
+    from isac_analysis.metrics import FIELDS
     rows = dict(re.findall(r'^\| `([^`]+)` \| ([^|]+?) \|', (ROOT / 'docs' / 'METRICS.md').read_text(), flags=re.M))
     assert {k: u for k, (u, _meaning) in FIELDS.items()} == rows

@@ -18,8 +18,8 @@ import pytest
 
 import synthetic_bag as syn  # noqa: E402
 
-from isac_bringup import analyze  # noqa: E402
-from isac_bringup.figstyle import parse_formats  # noqa: E402
+from isac_analysis import analyze  # noqa: E402
+from isac_analysis.figstyle import parse_formats  # noqa: E402
 
 
 @pytest.fixture(scope='module')
@@ -58,7 +58,7 @@ def test_png_only_writes_png_and_data_and_the_default_all_three(bag, tmp_path):
 
 
 def test_no_figures_writes_the_metrics_and_the_data_and_isac_figures_draws_them_later(bag, tmp_path):
-    from isac_bringup import figures
+    from isac_analysis import figures
     drawn, data = tmp_path / 'drawn', tmp_path / 'data'
     assert analyze.main([str(bag), '--out', str(drawn), '--quiet', '--figure-formats', 'png']) == 0
     assert analyze.main([str(bag), '--out', str(data), '--quiet', '--no-figures']) == 0

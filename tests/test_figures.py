@@ -67,7 +67,7 @@ def line(fig, label: str, ax: int = 0) -> np.ndarray:
 def run(tmp_path_factory):
     """An analysed mission (in-process `isac analyze`), the plotted data of its figures, then
     `isac figures --style paper` with the bag gone."""
-    from isac_bringup import analyze, plots
+    from isac_analysis import analyze, plots
     d = tmp_path_factory.mktemp('figs')
     bag = syn.write_bag(d / 'bag', beams=True, dip=DIP, world=True)
     syn.write_params(d)
@@ -186,7 +186,7 @@ def test_user_tracks_and_true_rates_are_the_bag_world(run):
                         for r, k in zip(rx, keep) if k])
         np.testing.assert_allclose(np.asarray(c.get_offsets(), float), ref, rtol=1e-9)
     # per-user true rates: the CSV's columns, user 1 not drawn once it left
-    from isac_bringup.figure_data import FigureData
+    from isac_analysis.figure_data import FigureData
     fd = FigureData(d / 'figures')
     tab = fd.table('user_rates_true.csv')
     lines = [ln for ln in fig['user_rates_true'].axes[1].lines if not ln.get_label().startswith('_')]   # not slots
@@ -203,7 +203,7 @@ def test_user_tracks_and_true_rates_are_the_bag_world(run):
 
 
 def test_a_bag_without_the_world_draws_the_figures_it_always_had(tmp_path):
-    from isac_bringup import analyze, plots
+    from isac_analysis import analyze, plots
     bag = syn.write_bag(tmp_path / 'bag', beams=True, dip=DIP)
     syn.write_params(tmp_path)
     assert analyze.main([str(bag), '--quiet', '--figure-formats', 'png']) == 0
@@ -217,8 +217,8 @@ def test_a_bag_without_the_world_draws_the_figures_it_always_had(tmp_path):
 
 
 def test_layout_nothing_hidden(run):
-    from isac_bringup import animation, plots
-    from isac_bringup.figure_data import FigureData
+    from isac_analysis import animation, plots
+    from isac_analysis.figure_data import FigureData
     d, _before, fig = run
     # the sensing note covers none of its curve's points
     sens = fig['sensing_margin']
@@ -250,7 +250,7 @@ def test_layout_nothing_hidden(run):
 
 
 def test_figures_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
-    from isac_bringup import figures
+    from isac_analysis import figures
     for args in ([str(tmp_path / 'missing')], [str(tmp_path)], [str(tmp_path), '--style', 'poster']):
         try:
             code = figures.main(args)

@@ -23,7 +23,7 @@ def quick():
 
 
 def test_scene_positions_colours_and_grid_follow_the_state(quick):
-    from isac_bringup import beam_map as bm
+    from isac_analysis import beam_map as bm
     from isac_bringup import markers as mk
     rng = np.random.default_rng(3)
     w, gd = random_beams(rng, quick.num_users, quick.num_antennas)
@@ -82,7 +82,7 @@ def test_scene_positions_colours_and_grid_follow_the_state(quick):
 
 
 def test_scene_without_flight_data_is_grey_and_has_no_grid(quick):
-    from isac_bringup import beam_map as bm
+    from isac_analysis import beam_map as bm
     from isac_bringup import markers as mk
     arr = mk.scene_markers(quick, bm.scenario_grid(quick), mk.SceneState())
     ns = by_ns(arr)
@@ -94,7 +94,7 @@ def test_scene_without_flight_data_is_grey_and_has_no_grid(quick):
 
 
 def test_scene_users_at_their_true_positions_when_the_truth_is_known(quick):
-    from isac_bringup import beam_map as bm
+    from isac_analysis import beam_map as bm
     from isac_bringup import markers as mk
     grid, M = bm.scenario_grid(quick), quick.num_users
     truth = np.asarray(quick.users, float)[:, :2] + np.c_[np.arange(M) * 3.0, -np.arange(M) * 1.5]
@@ -129,7 +129,7 @@ def test_visualizer_node_draws_each_sample_with_its_gains(graph, test_node, quic
     """Synthetic beams, odometry and gain samples into a running visualiser: the scene of each
     sample has that sample's stamp, its red/green targets and its eq. (12) grid; malformed beams
     are ignored and the node keeps running (clean exit checked by the fixture)."""
-    from isac_bringup import beam_map as bm
+    from isac_analysis import beam_map as bm
     from isac_common import topics
     from isac_common.qos import LATCHED_QOS, STREAM_QOS
     from isac_msgs.msg import BeamPatternGain, SlotBeamforming

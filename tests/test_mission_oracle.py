@@ -77,7 +77,7 @@ def test_tasks_file_reaches_the_world_node_and_is_answered_or_given_up_once(orac
 
 
 def test_analysis_draws_the_tracks_and_the_true_rates(oracle_mission):
-    from isac_bringup.figure_data import FigureData
+    from isac_analysis.figure_data import FigureData
     from scene_check import decode
     out, _ = oracle_mission
     figs = out / 'figures'

@@ -34,8 +34,8 @@ def _bag(path):
 
 
 def test_two_namespaced_missions_share_a_domain_without_crossing(tmp_path, shared_plan_cache):
-    from isac_bringup.bag_io import bag_metadata
-    from isac_bringup.provenance import RECORD
+    from isac_analysis.bag_io import bag_metadata
+    from isac_analysis.provenance import RECORD
     from isac_common import topics
     from isac_common.scenario import load_scenario
     from isac_common.simtime import plan_time

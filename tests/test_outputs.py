@@ -20,7 +20,7 @@ from graph import ROOT
 sys.path.insert(0, str(Path(__file__).parent / 'helpers'))
 import synthetic_bag as syn  # noqa: E402
 
-from isac_bringup import analyze  # noqa: E402
+from isac_analysis import analyze  # noqa: E402
 
 # target 2 (not the Fig. 8 target 0) dips to 0.2 th at t = 5 s: below threshold on (4, 6) s
 DIP = (2, 5.0, 2.25, 1.8)

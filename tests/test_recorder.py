@@ -200,7 +200,7 @@ def check_provenance(bag: Path, storage: str, attached: dict[str, bytes], own: b
     """The record and attachments read back (mcap library / metadata.yaml and the files beside the
     .db3), then a late attachment (metrics.json) added to the closed bag: still readable, and named."""
     from bag_records import RECORD, bag_info, custom_record, git_head, mcap_records, sqlite_attachments
-    from isac_bringup.bag_io import Attachment, attach
+    from isac_analysis.bag_io import Attachment, attach
     record = custom_record(bag)
     if own:   # the recorder's own record: this tree's commit (git asked here) and its command line
         assert record['flown_commit'] == git_head() and 'recorder' in record['command_line']
@@ -290,7 +290,7 @@ def test_mcap_decodes_independently_with_mcap_ros2(graph, test_node, tmp_path):
 
 def test_sigkill_loses_at_most_the_unflushed_tail_and_repairs(graph, test_node, tmp_path):
     from isac_msgs.msg import CommRates
-    from isac_bringup.bag_io import BagError, _scan_mcap, check_bag as check_bag_dir, repair
+    from isac_analysis.bag_io import BagError, _scan_mcap, check_bag as check_bag_dir, repair
     bag = tmp_path / 'bag'
     request, attached = provenance_request(tmp_path)
     proc = start_recorder(graph, bag, flush_period_s=0.2, provenance=request)
@@ -339,7 +339,7 @@ def test_other_node_crash_and_parent_death_still_close_the_bag(graph, test_node,
     talker.signal(signal.SIGKILL)
     assert talker.wait_exit(10) == -signal.SIGKILL
     # the recorder lives on after the crash: a message sent after it reaches the bag on disk
-    from isac_bringup.bag_io import _scan_mcap
+    from isac_analysis.bag_io import _scan_mcap
     from isac_msgs.msg import CommRates
     mcap = bag / 'bag.mcap'
 

@@ -103,7 +103,7 @@ import json, sys
 import numpy as np
 from isac_common.scenario import load_scenario
 from isac_planner import PlannerOptions, plan, schemes
-from isac_bringup.figstyle import PALETTE, scheme_draw_order, scheme_label, scheme_style
+from isac_analysis.figstyle import PALETTE, scheme_draw_order, scheme_label, scheme_style
 import toy_scheme
 
 scn = load_scenario('quick')
@@ -144,8 +144,8 @@ def test_planning_with_a_scheme_of_another_distribution_runs_its_callable(toy_en
 
 
 def test_the_figures_draw_the_products_schemes_in_their_spec_styles(tmp_path: Path) -> None:
-    from isac_bringup.figstyle import scheme_draw_order, scheme_label, scheme_style
-    from isac_bringup.sweep import plot
+    from isac_analysis.figstyle import scheme_draw_order, scheme_label, scheme_style
+    from isac_tools.sweep import plot
     # the look the figures had before the styles moved into the specs (Okabe-Ito hex codes)
     assert scheme_style('P0') == ('#D55E00', 'o', '-')
     assert scheme_style('P1') == ('#0072B2', 's', '--')

@@ -104,7 +104,7 @@ def _aside(bag: Path, by_topic: dict) -> dict:
     """``by_topic`` keyed by the names the bag's graph would have at '/': a bag recorded under a
     namespace (its provenance ``namespace``; isac mission --namespace) compares with the same
     mission flown at '/', the namespace aside."""
-    from isac_bringup.provenance import bag_namespace
+    from isac_analysis.provenance import bag_namespace
     from isac_common.topics import qualified, relative
     ns = bag_namespace(Path(bag))
     out = {}

@@ -27,7 +27,7 @@ def read_bag(bag: Path) -> tuple[dict[str, str], dict[str, list[bytes]], dict[st
 
 def recorded(bag: Path, which) -> int:
     """Messages of the topics ``which`` accepts in the (still open) MCAP files of ``bag``."""
-    from isac_bringup.bag_io import _scan_mcap
+    from isac_analysis.bag_io import _scan_mcap
     return sum(1 for f in Path(bag).glob('*.mcap') for m in _scan_mcap(f).messages if which(m[0]))
 
 

@@ -64,7 +64,7 @@ def decode(bag: Path, topics_wanted):
 
 def check_mission_scenes(mission: Path) -> None:
     """The bag's /isac/markers against the bag's own scenario, gains and beams (mcap_ros2)."""
-    from isac_bringup import beam_map as bm
+    from isac_analysis import beam_map as bm
     from isac_common import topics
     from isac_common.simtime import plan_time, slot_of
     q = topics.qualified   # the mission flew at '/'

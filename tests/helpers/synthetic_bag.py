@@ -280,7 +280,7 @@ def write_params(out_dir: Path, seed: int = 7, beam_mode: str = 'online', bounds
     ``bounds`` over them)."""
     import yaml
     from isac_bringup.paths import mission_params_path
-    from isac_bringup.verdict import SECTION
+    from isac_analysis.verdict import SECTION
     verdict = yaml.safe_load(mission_params_path().read_text())[SECTION]['ros__parameters']
     p = Path(out_dir) / 'params.yaml'
     p.write_text(yaml.safe_dump({'plant': {'ros__parameters': {'seed': seed}},

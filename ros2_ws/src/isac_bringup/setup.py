@@ -18,7 +18,7 @@ setup(
     zip_safe=True,
     maintainer='isac-ros2 developers',
     maintainer_email='dev@isac-ros2.example.org',
-    description='Mission entry script, rosbag2 recorder, bag analysis and the paper figures.',
+    description='Mission entry script and its config, the rosbag2 recorder and the scene visualizer.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -11,6 +11,7 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>isac_common</exec_depend>
   <exec_depend>isac_msgs</exec_depend>
+  <exec_depend>isac_analysis</exec_depend>
   <exec_depend>isac_bringup</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

@@ -114,7 +114,7 @@ recorder:
     storage: mcap                 # mcap or sqlite3
 isac_mission:
   ros__parameters:
-    # the flight verdict of `isac mission` (isac_bringup.verdict): "done" (exit 0) only when every
+    # the flight verdict of `isac mission` (isac_analysis.verdict): "done" (exit 0) only when every
     # bound holds, else "completed with violations" (exit 3); metrics.json `verdict` says which
     flight_tolerance_m: 1.0             # final position error allowed [m]; >= the planner's terminal_tol_m (0.5 m)
     max_below_threshold_fraction: 0.01  # time with a target below its sensing threshold, of the horizon

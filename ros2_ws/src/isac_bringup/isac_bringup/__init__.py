@@ -1,1 +1,1 @@
-"""Mission entry script, rosbag2 recorder, bag analysis and the paper's figures."""
+"""Mission entry script and its config, the rosbag2 recorder and the scene visualizer."""

@@ -2,7 +2,7 @@
 whoever started it (a Dask worker killed mid-cell, a mission killed by SIGKILL or the OOM
 killer, a closed terminal).
 
-The chain a sweep/study cell relies on (``isac_bringup.cells`` -> ``isac mission`` -> nodes):
+The chain a sweep/study cell relies on (``isac_tools.cells`` -> ``isac mission`` -> nodes):
 
 - the worker starts ``isac mission`` with ``ISAC_PARENT_PID`` set to its own pid; the mission
   arms a :class:`ParentWatch` first thing: once its parent is gone (the process was re-parented)

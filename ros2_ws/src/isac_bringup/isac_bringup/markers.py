@@ -27,7 +27,7 @@ legend_threshold   LINE_LIST       Theta_th on the bar
 legend_labels      TEXT            scale ends and the threshold value (ids 0, 1, 2)
 =================  ==============  ========================================================
 
-Colours and scales: :mod:`isac_bringup.beam_map`. Header stamps are the sim time of the
+Colours and scales: :mod:`isac_analysis.beam_map`. Header stamps are the sim time of the
 sample the state describes (the BeamPatternGain it was made from).
 """
 from __future__ import annotations
@@ -41,7 +41,7 @@ import numpy as np
 from isac_common.scenario import Scenario
 from isac_common.units import w_to_dbm
 
-from . import beam_map as bm
+from isac_analysis import beam_map as bm
 
 FRAME = 'map'
 MAX_PATH_POINTS = 500

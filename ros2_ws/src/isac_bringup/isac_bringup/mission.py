@@ -6,7 +6,7 @@ isac_world, plant, planner. The entry script waits until all are discovered, sho
 phase / iteration / R_ave; flight sim time / horizon), waits for `/uav/flight_status`
 complete, stops the graph in order (recorder last, so the bag holds everything), then
 writes OUT/metrics.json and OUT/figures/ and judges the flight against its bounds
-(isac_bringup.verdict): "done" (exit 0), or "completed with violations: ..." (exit 3).
+(isac_analysis.verdict): "done" (exit 0), or "completed with violations: ..." (exit 3).
 If any process dies, or on SIGINT/SIGTERM, the others are stopped, the bag is closed, and the exit code is non-zero; OUT/FAILED then says
 why (a complete run has OUT/metrics.json and no FAILED).
 """
@@ -84,7 +84,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                     help='a plan cache: an accepted plan of exactly these inputs (scenario, planner and beamformer '
                          'parameters, planning code) is read from DIR instead of planned again, and a new one '
                          'stored there (isac_planner.plan_cache; default: none, always plan)')
-    from isac_bringup.figstyle import add_formats_argument, add_no_figures_argument
+    from isac_analysis.figstyle import add_formats_argument, add_no_figures_argument
     add_formats_argument(ap, "the analysis's figure formats")
     add_no_figures_argument(ap)
     ap.add_argument('--fly-infeasible', action='store_true',

@@ -60,7 +60,7 @@ class MissionInputs:
         defaults = _load_yaml(config_dir() / 'mission.yaml', 'default params file')
         override = _load_yaml(Path(a.params), 'params file') if a.params else {}
         params = merge_params(defaults, override, a.params or '')
-        from isac_bringup.verdict import VerdictError, bounds_from_params
+        from isac_analysis.verdict import VerdictError, bounds_from_params
         try:   # the flight verdict's bounds, refused before anything starts
             self.bounds = bounds_from_params(params, f'params file {a.params}' if a.params else 'default params')
         except VerdictError as exc:
@@ -169,7 +169,7 @@ class MissionInputs:
             self.node_params_file = self.out / 'params.namespaced.yaml'
             self.node_params_file.write_text(yaml.safe_dump(namespaced_params(params, self.namespace),
                                                             sort_keys=False))
-        from . import provenance
+        from isac_analysis import provenance
         record = provenance.mission_record('isac mission ' + shlex.join(a.argv), scn.name, scenario_file,
                                            self.params_file, params['plant']['ros__parameters'].get('seed', 0),
                                            getattr(a, 'disturbance', None),

@@ -15,13 +15,13 @@ class MissionOutputs:
         if self.args.no_analysis:
             self.say(f'bag: {self.out / "bag"} (analysis skipped)')
             return self.conclude(watcher)
-        from isac_bringup import analyze
+        from isac_analysis import analyze
         code = analyze.main([str(self.out / 'bag'), '--out', str(self.out),
                              '--figure-formats', ','.join(self.args.figure_formats),
                              *(['--no-figures'] if self.args.no_figures else [])])
         if code != 0:
             raise MissionError(f'analysis of {self.out / "bag"} failed (exit {code})', code=1)
-        from .bag_io import Attachment, BagError, attach
+        from isac_analysis.bag_io import Attachment, BagError, attach
         try:   # the bag carries its result
             attach(self.out / 'bag', [Attachment('metrics.json', (self.out / 'metrics.json').read_bytes(),
                                                  'application/json')])
@@ -30,10 +30,10 @@ class MissionOutputs:
         return self.conclude(watcher)
 
     def conclude(self, watcher: Watcher) -> int:
-        """The flight verdict (isac_bringup.verdict): exit 0 done, 3 completed with violations.
+        """The flight verdict (isac_analysis.verdict): exit 0 done, 3 completed with violations.
         From metrics.json; with --no-analysis from the plant's completion report alone (final
         error, saturation: the same numbers metrics.json would carry), sensing not judged."""
-        from isac_bringup.verdict import PLANT_BOUNDS, describe, judge
+        from isac_analysis.verdict import PLANT_BOUNDS, describe, judge
         from isac_common.cliargs import FLIGHT_VIOLATIONS
         if self.args.no_analysis:
             f = watcher.flight

@@ -153,7 +153,7 @@ def check_node_params(params: dict, scenario: Any = None) -> None:
             from isac_common.world import build_world
             build_world(scenario, world('world'), world('seed'))
         node = 'recorder'
-        from .bag_io import STORAGES
+        from isac_analysis.bag_io import STORAGES
         if params['recorder']['ros__parameters'].get('storage', 'mcap') not in STORAGES:
             raise ValueError(f'storage must be one of {", ".join(STORAGES)}, not '
                              f'{params["recorder"]["ros__parameters"]["storage"]!r}')

@@ -24,7 +24,7 @@ from isac_common import topics, validation
 from isac_common.topics import BEST_EFFORT, LATCHED, RELIABLE
 from uav_dynamics_sim import vehicle_models
 
-from .bag_io import BagWriter, make_qos
+from isac_analysis.bag_io import BagWriter, make_qos
 
 
 

@@ -26,7 +26,7 @@ from isac_common.msgdefs import message_class
 from isac_common.node_runtime import declare
 from isac_common.qos import reader_qos
 
-from .bag_io import BagError, BagWriter, ensure_type
+from isac_analysis.bag_io import BagError, BagWriter, ensure_type
 from .recorder import CONTENT_CHECKS, LogTimes, Recorder, TopicPlan, discovered_plans, initial_plans, wanted_names
 from .recorder_params import RecorderSettings, parameters
 from .recorder_runtime import run_recorder

@@ -21,7 +21,7 @@ isac_common.node_runtime.declare.
     check_messages: drop messages whose bytes do not deserialize as the topic's type
         (default true: a hostile publisher's garbage would make the bag unreadable).
     provenance (string): a provenance request file (``isac mission`` writes OUT/provenance.yaml:
-        the record and the files to attach; :mod:`isac_bringup.provenance`). Default '': the
+        the record and the files to attach; :mod:`isac_analysis.provenance`). Default '': the
         recorder's own record (commit, dirty flag, command line, package versions). Stored as
         the MCAP metadata record ``isac.provenance`` and attachments (sqlite3: files beside the
         .db3, named in metadata.yaml) and in metadata.yaml's ``custom_data``.
@@ -40,7 +40,7 @@ from typing import Any, Callable, Optional
 from isac_common import topics
 from isac_common.params import Param
 
-from .bag_io import STORAGES, BagError
+from isac_analysis.bag_io import STORAGES, BagError
 from .recorder import DEFAULT_INCLUDE_REGEX
 
 

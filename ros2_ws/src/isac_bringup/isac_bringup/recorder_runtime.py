@@ -7,7 +7,7 @@ PR_SET_PDEATHSIG, plus a parent-pid check) and the end of the ROS context. Other
 crashing is harmless: their topics simply go quiet. A SIGKILL of the recorder leaves the
 flushed part only (at most ``flush_period_s`` of data lost): a storage file without
 metadata.yaml (MCAP: no summary or footer), which readers refuse; rebuild it with
-``./isac exec python -m isac_bringup.bag_io repair BAG``.
+``./isac exec python -m isac_analysis.bag_io repair BAG``.
 
 At the end it logs the count of every topic and prints one summary line to stdout. If
 nothing was recorded the bag directory is removed and the exit code is 1; exit 2 is a
@@ -26,9 +26,9 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
-from .bag_io import BagError, BagWriter
+from isac_analysis.bag_io import BagError, BagWriter
 from .lifeline import StopFlag, die_with_parent
-from .provenance import bag_provenance
+from isac_analysis.provenance import bag_provenance
 from .recorder import drain, summary_line
 
 

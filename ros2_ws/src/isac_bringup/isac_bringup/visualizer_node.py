@@ -34,7 +34,7 @@ from isac_common.qos import SCENE_QOS, qos_for
 from isac_common.scenario import ScenarioError, load_scenario
 from isac_msgs.msg import BeamPatternGain, CommRates, SlotBeamforming, UserPositions
 
-from . import beam_map as bm
+from isac_analysis import beam_map as bm
 from . import markers as mk
 from .scene_inputs import SceneInputs, stamp_ns
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from isac_bringup.bag_io import BagError, BagWriter, check_bag, find_msg_file, load_typestore, repair
+from isac_analysis.bag_io import BagError, BagWriter, check_bag, find_msg_file, load_typestore, repair
 from isac_bringup.recorder import (BEST_EFFORT, LATCHED, RELIABLE, MISSION_TOPICS, discovered_plans,
                                    initial_plans, kind_from_publishers, summary_line)
 
@@ -30,7 +30,7 @@ def test_isac_definitions_hash_like_rosidl():
 
 KILLED_WRITER = textwrap.dedent('''
     import os, signal, sys
-    from isac_bringup.bag_io import BagWriter
+    from isac_analysis.bag_io import BagWriter
     from rosbags.typesys import Stores, get_typestore
     w = BagWriter(sys.argv[1], sys.argv[2])
     w.__enter__()

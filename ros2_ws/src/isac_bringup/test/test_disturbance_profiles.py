@@ -6,7 +6,7 @@ import pytest
 import yaml
 
 from isac_bringup import disturbances as dp
-from isac_bringup.cells import CellConfig, pack, unpack
+from isac_tools.cells import CellConfig, pack, unpack
 from isac_bringup.mission import Mission, MissionError, main as mission_main, parse_args
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'

@@ -6,7 +6,7 @@
 - Exit codes: 0 success, :data:`USAGE_ERROR` (2) for bad input (options, paths, files the
   user named), :data:`RUNTIME_ERROR` (1) for a run that failed (a process died, a solver
   gave up, a graph did not answer), :data:`FLIGHT_VIOLATIONS` (3) for a mission that flew to
-  the end but missed a bound of its flight verdict (``isac_bringup.verdict``).
+  the end but missed a bound of its flight verdict (``isac_analysis.verdict``).
 """
 from __future__ import annotations
 

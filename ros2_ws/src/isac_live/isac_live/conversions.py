@@ -27,7 +27,7 @@ from foxglove.messages import (Color, CubePrimitive, FrameTransform, LinePrimiti
                                Point3, Pose, Quaternion, SceneEntity, SceneUpdate, SpherePrimitive,
                                TextPrimitive, Timestamp, Vector3)
 
-from isac_bringup import beam_map as bm
+from isac_analysis import beam_map as bm
 from isac_bringup import markers as mk
 from isac_common import topics
 from isac_common.msgdefs import definition_text

@@ -193,8 +193,8 @@ def test_a_user_leaving_requests_one_remainder_replan_adopted_at_a_boundary_not_
     assert users is None and weights is not None and np.all(weights[:, 5] == 0) and np.all(weights[:, :5] == 1)
     assert np.hypot(*(f.sim.x[:2] - scn.goal)) < 1.0
     # as the node publishes them (PlannerStatus phase remainder) and metrics.json counts them
-    from isac_bringup import metrics as mt
-    from isac_bringup.metrics.sections import _replan
+    from isac_analysis import metrics as mt
+    from isac_analysis.metrics.sections import _replan
     from isac_planner.conversions import replan_status_msg
     from uav_dynamics_sim.conversions import stamp
     data = mt.MissionData()

@@ -300,9 +300,9 @@ def test_an_unreachable_goal_is_reported_infeasible_with_the_reason(p1):
 def _metrics_of(reports):
     """metrics.json's ``rescue`` entry and the verdict of a missed flight from the session's rescue
     reports, as the node publishes them (PlannerStatus, conversions.replan_status_msg) and the
-    analysis records them (the fields isac_bringup.analyze reads)."""
-    from isac_bringup import metrics as mt, verdict as vd
-    from isac_bringup.metrics.sections import _replan
+    analysis records them (the fields isac_analysis.analyze reads)."""
+    from isac_analysis import metrics as mt, verdict as vd
+    from isac_analysis.metrics.sections import _replan
     from isac_planner.conversions import replan_status_msg
     from uav_dynamics_sim.conversions import stamp
     data = mt.MissionData()

@@ -33,7 +33,7 @@ class SchemeError(ValueError):
 
 @dataclass(frozen=True)
 class PlotStyle:
-    """How the figures draw a scheme: ``colour`` a name of ``isac_bringup.figstyle.PALETTE``
+    """How the figures draw a scheme: ``colour`` a name of ``isac_analysis.figstyle.PALETTE``
     (the figures' one palette) or any matplotlib colour; ``draw_order``: compare figures draw
     lower numbers first (at the bottom), so that no run hides another."""
 

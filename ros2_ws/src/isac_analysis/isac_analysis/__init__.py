@@ -1,0 +1,1 @@
+"""Analysis of recorded missions: bag I/O, metrics, verdict, figures, animation, comparison (no rclpy)."""
