@@ -242,7 +242,7 @@ def test_sweep_refuses_a_scheduler_that_cannot_import_the_project(tmp_path):
         # no worker joins this scheduler: without the check the sweep would wait for one for ever
         r = run_real(['sweep', '--scheduler', address, '--scenario', 'quick', '--schemes', 'P1', '--theta-th-dbm',
                       '-25', '--out', str(out)], tmp_path, timeout=300.0)
-        one_line(r, 'sweep', address, "No module named 'isac_bringup'", './isac exec dask scheduler')
+        one_line(r, 'sweep', address, "No module named 'isac_tools'", './isac exec dask scheduler')
         assert not list((out / 'cells').glob('*')), 'a cell was run'
     finally:
         sched.terminate()

@@ -225,7 +225,7 @@ def _worker_address() -> str:
 def environment_probe() -> dict[str, str]:
     """Where this process imports the project from and at which commit: run once on the
     scheduler and on every worker before a study submits its cells (cluster.cluster_problem).
-    Unpickling this function imports isac_bringup, so a process that cannot import the project
+    Unpickling this function imports isac_tools (and, in its body, isac_bringup), so a process that cannot import the project
     fails right there, with the missing module named."""
     import isac_bringup
     return {'package': str(Path(isac_bringup.__file__).resolve().parent), 'commit': source_commit(),
