@@ -36,7 +36,7 @@ import sys
 import time
 
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-for _pkg in ('isac_bringup',):
+for _pkg in ('isac_analysis', 'isac_bringup'):
     _p = os.path.join(_ROOT, 'ros2_ws', 'src', _pkg)
     if _p not in sys.path:
         sys.path.insert(0, _p)
