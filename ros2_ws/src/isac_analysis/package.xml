@@ -10,7 +10,6 @@
   <exec_depend>isac_common</exec_depend>
   <exec_depend>isac_beamformer</exec_depend>
   <exec_depend>isac_planner</exec_depend>
-  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

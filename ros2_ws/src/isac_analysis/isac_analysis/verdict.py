@@ -115,14 +115,10 @@ def bounds_from_params(params: Mapping[str, Any], source: str = 'params') -> Fli
 
 
 def default_params_path() -> Path:
-    """isac_bringup's ``config/mission.yaml``, found where ``isac_bringup.paths.mission_params_path``
-    finds it: the installed share directory (ament index), else the source tree. Looked up by package
-    name, not imported: isac_analysis sits below isac_bringup (tests/test_architecture.py)."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        return Path(get_package_share_directory('isac_bringup')) / 'config' / 'mission.yaml'
-    except Exception:  # running from the source tree
-        return Path(__file__).resolve().parents[2] / 'isac_bringup' / 'config' / 'mission.yaml'
+    """isac_bringup's ``config/mission.yaml`` (:func:`isac_common.share.mission_params_path`: by
+    package name, not imported; isac_analysis sits below isac_bringup)."""
+    from isac_common.share import mission_params_path
+    return mission_params_path()
 
 
 def default_bounds() -> FlightBounds:

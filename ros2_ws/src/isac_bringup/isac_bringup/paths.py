@@ -1,18 +1,14 @@
-"""Where isac_bringup's shipped files are: the installed share directory, or the source tree."""
+"""Where isac_bringup's shipped files are (isac_common.share: the installed share directory, or the
+source tree)."""
 from __future__ import annotations
 
 from pathlib import Path
 
+from isac_common.share import mission_params_path, share_dir
+
+__all__ = ['config_dir', 'mission_params_path']
+
 
 def config_dir() -> Path:
-    """``share/isac_bringup/config`` of the install (ament index), else ``config/`` of the source tree."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        return Path(get_package_share_directory('isac_bringup')) / 'config'
-    except Exception:  # running from the source tree
-        return Path(__file__).resolve().parents[1] / 'config'
-
-
-def mission_params_path() -> Path:
-    """The default params of every mission (one YAML, ``node_name: ros__parameters:``)."""
-    return config_dir() / 'mission.yaml'
+    """``share/isac_bringup/config`` of the install, else ``config/`` of the source tree."""
+    return share_dir('isac_bringup') / 'config'

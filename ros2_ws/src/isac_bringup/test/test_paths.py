@@ -1,21 +1,12 @@
-"""The mission's default params file is found in one place by both packages that read it:
-isac_bringup (paths.mission_params_path) and isac_analysis, which sits below isac_bringup and
-looks it up by package name (verdict.default_params_path)."""
+"""The mission's default params file: isac_bringup (paths) and isac_analysis (the verdict's default
+bounds, below isac_bringup in the stack) both read the one isac_common.share finds."""
 from __future__ import annotations
 
-from pathlib import Path
-
-import yaml
-
-from isac_analysis import verdict
-from isac_bringup import paths
-
-SOURCE_CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'mission.yaml'
+from isac_common import share
 
 
-def test_analysis_reads_the_same_mission_yaml_as_bringup() -> None:
-    ours, theirs = paths.mission_params_path(), verdict.default_params_path()
-    assert ours.is_file() and theirs.is_file()
-    assert ours.resolve() == theirs.resolve()
-    # the same content as the source tree's config (a symlink install, or a copy of it)
-    assert yaml.safe_load(theirs.read_text()) == yaml.safe_load(SOURCE_CONFIG.read_text())
+def test_the_analysis_and_the_bringup_read_that_one_file() -> None:
+    from isac_analysis import verdict
+    from isac_bringup import paths
+    assert paths.mission_params_path() == verdict.default_params_path() == share.mission_params_path()
+    assert paths.config_dir() == share.mission_params_path().parent
