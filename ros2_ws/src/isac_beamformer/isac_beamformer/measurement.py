@@ -24,6 +24,7 @@ from isac_common.scenario import Scenario
 from isac_common.simtime import plan_time
 from isac_common.slot_world import truth_at
 from isac_common.units import ratio_db
+from isac_common.validation import odometry_position
 
 
 class Measurement:
@@ -75,7 +76,7 @@ class Measurement:
         """(BeamPatternGain, CommRates) of the odometry sample ``msg`` in ``slot`` with beams (w, G_d)."""
         from isac_msgs.msg import BeamPatternGain, CommRates
         scn = self.scn
-        pos = np.array([[msg.pose.pose.position.x, msg.pose.pose.position.y]])
+        pos = np.array([odometry_position(msg)])   # the node validated it (isac_common.validation)
         gains = channel.beam_pattern_gains(pos, w[None], gd[None], scn)[0]
         if self.truth is None:
             rates = channel.user_rates(pos, w[None], gd[None], scn)[0]

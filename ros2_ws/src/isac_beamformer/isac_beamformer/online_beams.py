@@ -76,15 +76,13 @@ def predicted_path(prof: Any, scenario: Scenario, slot: int, pos: np.ndarray, od
     if (odom is None or prof is None or not vehicle_models.known(prof.model) or prof.num_controls == 0
             or position_mode != 'slot'):
         return pos
-    from uav_dynamics_sim.predict import predict_positions, quaternion_to_euler
-    spec = vehicle_models.get(prof.model)
-    model = spec.make(scenario.vehicle_params())
+    from uav_dynamics_sim.conversions import state_from_odometry
+    from uav_dynamics_sim.predict import predict_positions
+    model = vehicle_models.get(prof.model).make(scenario.vehicle_params())
     nu = int(prof.num_controls)
     n = min(max(slot - (int(prof.first_slot) if prof.revision > 0 else 0), 0), len(prof.values) // nu - 1)
     u = np.asarray(prof.values[n * nu:(n + 1) * nu], float)
-    o, tw = odom.pose.pose.orientation, odom.twist.twist
-    x0 = spec.state_from_measurement(pos, [tw.linear.x, tw.linear.y], quaternion_to_euler(o.x, o.y, o.z, o.w),
-                                     [tw.angular.x, tw.angular.y, tw.angular.z])
+    x0 = state_from_odometry(prof.model, odom)      # its position is ``pos`` (the node's validated one)
     dt = float(prof.integration_step_s) or float(scenario.vehicle_params().integration_step_s)
     steps = int(round(max(remaining_s, 0.0) / dt))
     if steps < 1:

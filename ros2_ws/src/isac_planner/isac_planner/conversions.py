@@ -1,5 +1,5 @@
-"""A PlanResult as the latched plan messages, the beamformer service's request and answer, and a
-measured state from odometry, the disturbance estimate (no rclpy import)."""
+"""A PlanResult as the latched plan messages, the beamformer service's request and answer, the
+disturbance estimate (no rclpy import; odometry -> state is uav_dynamics_sim.conversions.state_from_odometry)."""
 from __future__ import annotations
 
 from typing import Any, Optional
@@ -151,18 +151,6 @@ def slots_from_response(resp: Any, num_slots: int, scn: Scenario, limits: Any) -
     from isac_common import validation
     validation.solve_response(resp, num_slots, scn.num_antennas, scn.num_users, scn.num_targets, limits)
     return [slot_result_from_msg(s, scn) for s in resp.slots]
-
-
-def state_from_odometry(model_id: str, odom: Any) -> np.ndarray:
-    """The state of vehicle model ``model_id`` (its spec's layout, :mod:`uav_dynamics_sim.vehicle_models`)
-    of a nav_msgs/Odometry of the plant (:func:`uav_dynamics_sim.conversions.odometry_msg`: Euler
-    angles from the quaternion, their rates in twist.angular)."""
-    from uav_dynamics_sim import vehicle_models
-    from uav_dynamics_sim.predict import quaternion_to_euler
-    p, o, tw = odom.pose.pose.position, odom.pose.pose.orientation, odom.twist.twist
-    return vehicle_models.get(model_id).state_from_measurement(
-        [p.x, p.y], [tw.linear.x, tw.linear.y], quaternion_to_euler(o.x, o.y, o.z, o.w),
-        [tw.angular.x, tw.angular.y, tw.angular.z])
 
 
 def disturbance_estimate_msg(est: Any, stamp: Any) -> Any:

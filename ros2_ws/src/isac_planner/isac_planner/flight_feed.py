@@ -19,11 +19,11 @@ class FlightFeed:
         self.observer_every, self.num_users, self.limits = observer_every, num_users, limits
 
     def on_odometry(self, msg: Any) -> None:
-        if self.drops.admit(topics.ODOMETRY, validation.odometry_state, msg) is validation.DROPPED:
+        xy = self.drops.admit(topics.ODOMETRY, validation.odometry_state, msg)
+        if xy is validation.DROPPED:
             return
         before = self.replan.observer.samples
-        p = msg.pose.pose.position
-        self.tasks.fix(plan_time(msg.header.stamp), p.x, p.y)     # the sensing-task check's position now
+        self.tasks.fix(plan_time(msg.header.stamp), *xy)     # the sensing-task check's position now
         self.replan.observe(msg, plan_time(msg.header.stamp))
         n = self.replan.observer.samples
         if self.observer_every and n != before and n % self.observer_every == 0:

@@ -153,7 +153,7 @@ class ReplanSession:
         """Feed the disturbance observer one odometry sample (under the lock) and return its state;
         a sample that is no finite 6-DoF state is left out of it (None; the bookkeeping above
         still counts it)."""
-        from .conversions import state_from_odometry
+        from uav_dynamics_sim.conversions import state_from_odometry
         try:
             x = state_from_odometry(PLANT_MODEL, msg)
         except (AttributeError, TypeError, ValueError):
@@ -307,7 +307,7 @@ class ReplanSession:
     def replan_once(self, first: int, odom: Any, t_meas: float, stop: threading.Event,
                     publish: Callable[[Any], None], report: Callable[[ReplanReport], None]) -> None:
         """One replan for the boundary tau_first (module docstring); publishes or drops it."""
-        from .conversions import state_from_odometry
+        from uav_dynamics_sim.conversions import state_from_odometry
         from .receding import predict_boundary, replan_window, revision_result, window_options
         t0 = time.monotonic()
         self.attempts += 1
@@ -399,7 +399,7 @@ class ReplanSession:
 
     def rescue_once(self, first: int, odom: Any, t_meas: float, publish: Callable[[Any], None]) -> tuple[str, str]:
         """The remainder from the boundary tau_first: (outcome, message); publishes an adopted one."""
-        from .conversions import state_from_odometry
+        from uav_dynamics_sim.conversions import state_from_odometry
         from .receding import predict_boundary, replan_window, revision_result, window_options
         scn, cfg, pif = self.scn, self.settings, self.plan_in_force
         Ts, P = scn.slot_duration_s, scn.num_slots

@@ -138,16 +138,6 @@ def test_a_failing_replan_whose_report_raises_does_not_end_the_loop(scn):
     assert any('Logger severity' in text for text in logged) and not t.is_alive()
 
 
-def test_measured_state_reads_the_plants_odometry_back():
-    pytest.importorskip('nav_msgs.msg')
-    from isac_planner.conversions import state_from_odometry
-    from uav_dynamics_sim.conversions import odometry_msg, stamp
-    x = np.array([410.0, -25.0, 3.0, -4.0, 0.2, -0.15, 0.7, 0.01, -0.02, 0.03])
-    odom = odometry_msg(x, stamp(1.5), 100.0)
-    np.testing.assert_allclose(state_from_odometry('6dof', odom), x, atol=1e-12)
-    np.testing.assert_allclose(state_from_odometry('3dof', odom), x[:4], atol=0)
-
-
 def _dynamic_plan(scn, scheme):
     from isac_planner.planner import make_model
     model, x0 = make_model(scn, scheme)

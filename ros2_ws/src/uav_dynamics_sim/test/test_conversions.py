@@ -79,3 +79,26 @@ def test_quaternion_of_euler_angles():
     assert math.isclose(qx * qx + qy * qy + qz * qz + qw * qw, 1.0)
     assert math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz)) == pytest.approx(y)
     assert math.asin(2 * (qw * qy - qz * qx)) == pytest.approx(p)
+
+
+def test_state_from_odometry_reads_a_hand_built_odometry_and_inverts_odometry_msg():
+    """The one odometry -> state: a hand-built nav_msgs/Odometry (yaw 90 deg: q = (0, 0, sin 45, cos 45),
+    no roll or pitch) gives the 6-DoF state (33) entry by entry and the 3-DoF state its first four;
+    the plant's own odometry_msg of a tilted state reads back to that state."""
+    nav = pytest.importorskip('nav_msgs.msg')
+    from uav_dynamics_sim.conversions import odometry_msg, stamp, state_from_odometry
+    odom = nav.Odometry()
+    odom.pose.pose.position.x, odom.pose.pose.position.y, odom.pose.pose.position.z = 12.0, -3.5, 100.0
+    h = math.sqrt(0.5)
+    o = odom.pose.pose.orientation
+    o.x, o.y, o.z, o.w = 0.0, 0.0, h, h
+    tw = odom.twist.twist
+    tw.linear.x, tw.linear.y, tw.linear.z = 2.0, -1.0, 9.0       # z is no state entry
+    tw.angular.x, tw.angular.y, tw.angular.z = 0.01, -0.02, 0.3
+    np.testing.assert_allclose(state_from_odometry('6dof', odom),
+                               [12.0, -3.5, 2.0, -1.0, 0.0, 0.0, math.pi / 2, 0.01, -0.02, 0.3], atol=1e-12)
+    assert state_from_odometry('3dof', odom).tolist() == [12.0, -3.5, 2.0, -1.0]
+    x = np.array([410.0, -25.0, 3.0, -4.0, 0.2, -0.15, 0.7, 0.01, -0.02, 0.03])
+    back = odometry_msg(x, stamp(1.5), 100.0)
+    np.testing.assert_allclose(state_from_odometry('6dof', back), x, atol=1e-12)
+    np.testing.assert_allclose(state_from_odometry('3dof', back), x[:4], atol=0)

@@ -29,7 +29,7 @@ from isac_common.vehicle import PLANT_MODEL, VehicleParams
 
 __all__ = ['validate_waypoints', 'validate_profile', 'profile_matches', 'Flight', 'flight_from_plan',
            'euler_to_quaternion', 'stamp', 'odometry_msg', 'control_msg', 'sample_msgs', 'flight_status_msg',
-           'revision_reference', 'splice_reference']
+           'revision_reference', 'splice_reference', 'state_from_odometry']
 
 
 def stamp(t_plan: float) -> Any:
@@ -206,6 +206,19 @@ def odometry_msg(x: np.ndarray, st: Any, altitude: float) -> Any:
     odom.twist.twist.angular.y = float(x[8])
     odom.twist.twist.angular.z = float(x[9])
     return odom
+
+
+def state_from_odometry(model_id: str, odom: Any) -> np.ndarray:
+    """The state of vehicle model ``model_id`` (its spec's layout, :mod:`uav_dynamics_sim.vehicle_models`)
+    of a nav_msgs/Odometry of the plant: the inverse of :func:`odometry_msg` (state (33): Euler
+    angles from the quaternion, their rates in twist.angular), cut to the model's entries (3-DoF:
+    position and velocity).  The one odometry -> state of the product (planner's measured state,
+    its disturbance observer, the online beamformer's path prediction)."""
+    from .predict import quaternion_to_euler
+    p, o, tw = odom.pose.pose.position, odom.pose.pose.orientation, odom.twist.twist
+    return vehicle_models.get(model_id).state_from_measurement(
+        [p.x, p.y], [tw.linear.x, tw.linear.y], quaternion_to_euler(o.x, o.y, o.z, o.w),
+        [tw.angular.x, tw.angular.y, tw.angular.z])
 
 
 def control_msg(u_applied: np.ndarray, rotor_sq: np.ndarray, saturated: bool, st: Any) -> Any:
