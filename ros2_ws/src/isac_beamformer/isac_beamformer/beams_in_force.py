@@ -1,10 +1,12 @@
 """Which planned beams are in force at a slot: the latched plan (``isac/plan/beamforming``, revision 0)
-and its replans (revision > 0), each in force from its first slot if that slot was not served yet.
+and its replans (revision > 0), each in force from its first slot if that slot was not served yet
+(the rule, shared with the plant: :class:`isac_common.revisions.RevisionsInForce`, ``catch_up``).
 No rclpy: the beamformer node hands in the schedule messages and asks for a slot's beams."""
 from __future__ import annotations
 
 from typing import Any, Optional
 
+from isac_common.revisions import RevisionsInForce
 from isac_common.simtime import plan_time, slot_of
 
 
@@ -13,22 +15,33 @@ class PlannedBeams:
 
     def __init__(self) -> None:
         self.plan: Optional[Any] = None    # the BeamformingSchedule of revision 0
-        self.revision = 0                  # revision of the slots in force (0 = the initial plan)
-        self.pending: list = []            # replans (revision > 0) waiting for their first slot
+        # asked once per served slot: a revision whose first slot got no sample comes into force at
+        # the next slot served (RevisionsInForce's catch_up); one for a served slot is refused
+        self.book: RevisionsInForce[Any] = RevisionsInForce(catch_up=True)
         self.slots: dict = {}              # slot -> SlotBeamforming of the revision in force
         self.last_served = -1              # the newest slot whose beams were published
+
+    @property
+    def revision(self) -> int:
+        """The revision of the slots in force (0 = the initial plan)."""
+        return self.book.revision
+
+    @property
+    def pending(self) -> list:
+        """Replans (revision > 0) waiting for their first slot."""
+        return self.book.pending
 
     def take(self, msg: Any) -> str:
         """Take a schedule message; '' if taken, else why it is ignored (a revision for a slot
         already served, or before any plan)."""
         if msg.revision > 0:            # a replan: in force from its first slot, if not entered yet
-            if self.plan is None or msg.first_slot <= self.last_served:
+            if self.plan is None or not self.book.offer(msg, entered=self.last_served + 1):
                 return (f'beam schedule revision {msg.revision} ignored: slot {msg.first_slot} '
                         'already served (or no plan)')
-            self.pending.append(msg)
             return ''
         self.plan = msg
-        self.revision, self.pending, self.slots = 0, [], {}
+        self.book.reset()
+        self.slots = {}
         self.last_served = -1
         return ''
 
@@ -50,18 +63,13 @@ class PlannedBeams:
 
     def slot(self, slot: int) -> tuple[Any, Optional[Any]]:
         """(the planned beams of ``slot`` in the revision in force, the revision message that came
-        into force with it or None): the newest received revision whose first slot is at or
-        before ``slot`` (a late one was refused in :meth:`take`)."""
-        due = [m for m in self.pending if m.first_slot <= slot]
-        adopted = None
-        if due:
-            rev = max(due, key=lambda m: m.revision)
-            self.pending = [m for m in self.pending if m.first_slot > slot]
-            if rev.revision > self.revision:
-                self.revision = int(rev.revision)
-                for i, s in enumerate(rev.slots):
-                    self.slots[int(rev.first_slot) + i] = s
-                adopted = rev
+        into force with it or None): the newest received revision, newer than the one in force,
+        whose first slot is at or before ``slot`` (a late one was refused in :meth:`take`)."""
+        adopted, _ = self.book.due(slot, slot)
+        if adopted is not None:
+            self.book.adopt(adopted)
+            for i, s in enumerate(adopted.slots):
+                self.slots[int(adopted.first_slot) + i] = s
         if slot in self.slots:
             return self.slots[slot], adopted
         return self.plan.slots[slot], adopted

@@ -6,8 +6,8 @@ the slot boundaries (docs/ARCHITECTURE.md, "Receding-horizon replanning").
 A revision covers slots first_slot .. P-1.  It is adopted -- the tracker's reference (and
 feed-forward) switched -- exactly at the boundary tau_first, and only if the flight has not yet
 entered that boundary: a revision that arrives later is refused and counted (no jumps into a
-running slot).  The record (revision in force, (revision, plan time) of every adoption, refusals)
-is what FlightStatus carries.
+running slot; the rule, shared with the beamformer: isac_common.revisions).  The record
+(revision in force, (revision, plan time) of every adoption, refusals) is what FlightStatus carries.
 """
 from __future__ import annotations
 
@@ -16,6 +16,8 @@ import threading
 import time
 from dataclasses import dataclass
 from typing import Any, Callable, Optional
+
+from isac_common.revisions import RevisionsInForce, boundary_position
 
 from .conversions import profile_matches, revision_reference, splice_reference
 from .reference import Reference
@@ -121,53 +123,40 @@ class ReadyRevision:
     feedforward: Optional[Any]
 
 
-def boundary_position(t_rel: float, slot_dur: float) -> tuple[Optional[int], int]:
-    """(index b of the boundary tau_b the flight stands on at ``t_rel`` or None, the first boundary
-    not yet entered): at a boundary that is b itself (it may still be switched at), between
-    boundaries the next one."""
-    rel = t_rel / slot_dur
-    b = int(round(rel))
-    if abs(rel - b) < 1e-9:
-        return b, b
-    return None, int(math.floor(rel)) + 1
-
-
 class Adoptions:
-    """Revisions ready for their boundary, and the record of what became of them.  ``add`` runs in
-    the executor's thread, ``due`` / ``adopt`` in the flight's: the ready list is locked."""
+    """Revisions ready for their boundary, and the record of what became of them: the rule is
+    :class:`isac_common.revisions.RevisionsInForce` (``catch_up`` False: asked at every control
+    period, a revision is adopted exactly at its own boundary).  ``add`` runs in the executor's
+    thread, ``due`` / ``adopt`` in the flight's: the book is locked."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._ready: list[ReadyRevision] = []
-        self.revision = 0                            # the revision in force
+        self.book: RevisionsInForce[ReadyRevision] = RevisionsInForce(catch_up=False)
         self.adopted: list[tuple[int, float]] = [(0, 0.0)]   # (revision, plan time of its switch)
-        self.refused = 0
+
+    @property
+    def revision(self) -> int:
+        """The revision in force."""
+        return self.book.revision
+
+    @property
+    def refused(self) -> int:
+        return self.book.refused
 
     @property
     def pending(self) -> bool:
-        return bool(self._ready)
+        return bool(self.book.pending)
 
     def add(self, item: ReadyRevision) -> None:
         with self._lock:
-            self._ready.append(item)
+            self.book.offer(item)
 
     def due(self, t_rel: float, slot_dur: float) -> tuple[Optional[ReadyRevision], list[ReadyRevision]]:
         """At the start of a control period (flight time ``t_rel``): (the newest ready revision whose
         first slot starts now, or None; the revisions refused now, counted: their boundary has been
-        entered already, or a newer revision is in force).  The others stay ready."""
+        entered already, or the one in force is as new or newer).  The others stay ready."""
         with self._lock:
-            at, entered = boundary_position(t_rel, slot_dur)
-            now, refused, later = [], [], []
-            for item in self._ready:
-                if at is not None and item.first_slot == at:
-                    now.append(item)
-                elif item.first_slot < entered or item.revision <= self.revision:
-                    refused.append(item)
-                else:
-                    later.append(item)
-            self._ready = later
-            self.refused += len(refused)
-        return (max(now, key=lambda it: it.revision) if now else None), refused
+            return self.book.due(*boundary_position(t_rel, slot_dur))
 
     def adopt(self, tracker: Any, item: ReadyRevision, slot_dur: float, bumpless: bool = True) -> float:
         """Switch ``tracker`` to ``item`` at its boundary and record it; returns the switch time.
@@ -181,6 +170,6 @@ class Adoptions:
                 and not tracker.reference.has_attitude):
             ref = splice_reference(tracker.reference, ref, t_switch)
         tracker.switch_reference(ref, ff, bumpless)
-        self.revision = item.revision
+        self.book.adopt(item)
         self.adopted.append((item.revision, t_switch))
         return t_switch
