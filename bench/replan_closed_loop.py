@@ -5,14 +5,14 @@ replan session composed as the nodes compose them, on one plan, open loop vs rep
 - the plan: Algorithm 1 (isac_planner.plan) with the options of the graph test
   (tests/test_replan.py: one outer iteration, 30 SQP iterations, beams in-process), cached in
   ``--cache`` (a pickle) so that several flights share it;
-- the plant: uav_dynamics_sim.plant.PlantSimulator with the tracker of the plan messages
-  (conversions.flight_from_plan on isac_planner.conversions' waypoints / profile messages, as
-  the plant node builds it), the disturbances of ``--wind`` / ``--gust`` / ``--noise`` and
+- the plant: uav_dynamics_sim.plant.PlantSimulator with the tracker of the plan
+  (conversions.flight_from_plan of the record's isac_common.plan.Plan, isac_planner.conversions.plan_of:
+  what the plant node builds from the plan messages), the disturbances of ``--wind`` / ``--gust`` / ``--noise`` and
   ``--seed``, 100 Hz control, 1 kHz physics;
 - replanning: isac_planner.replan_session.ReplanSession fed every odometry sample (the plant's
   odometry message), ``replan_once`` at every boundary the session would replan for, with the
   measurement of the boundary itself (zero latency: the replan is in time by construction); a
-  revision goes through the plant's own path (the plan messages, conversions.revision_reference,
+  revision goes through the plant's own path (its Plan, conversions.revision_reference,
   plan_adoption.Adoptions: adopted at its first slot's boundary).  ``--late N`` drops the N-th
   attempt as the graph test's delayed replan is dropped.
 
@@ -46,7 +46,7 @@ import numpy as np  # noqa: E402
 
 from isac_common.scenario import load_scenario  # noqa: E402
 from isac_planner import PlannerOptions  # noqa: E402
-from isac_planner.conversions import control_profile_msg, waypoints_msg  # noqa: E402
+from isac_planner.conversions import plan_of  # noqa: E402
 from isac_planner.replan_session import ReplanSession, ReplanSettings, replan_action  # noqa: E402
 from uav_dynamics_sim.controller import TrackerGains  # noqa: E402
 from uav_dynamics_sim.conversions import flight_from_plan, odometry_msg, revision_reference, stamp  # noqa: E402
@@ -81,8 +81,7 @@ def fly(scn, res, dist: Disturbances, settings: ReplanSettings | None, late_atte
     flown samples (plan time ``t``, true horizontal position ``pos``, the revision in force
     ``revision``) and ``records`` {revision: its plan record (``first_slot``, ``beams``)}."""
     params, gains = scn.vehicle_params(), TrackerGains()
-    st = stamp(0.0)
-    flight = flight_from_plan(waypoints_msg(res, scn, st), control_profile_msg(res, scn, st), params, gains)
+    flight = flight_from_plan(plan_of(res, scn), params, gains)
     sim = PlantSimulator(flight.x0, params, flight.tracker, dist, t0=flight.t0)
     Ts, P = scn.slot_duration_s, scn.num_slots
     adoptions = Adoptions()
@@ -98,9 +97,8 @@ def fly(scn, res, dist: Disturbances, settings: ReplanSettings | None, late_atte
     refused = []
 
     def publish(rec) -> None:
-        s = stamp(0.0)
         try:
-            ref, ff = revision_reference(waypoints_msg(rec, scn, s), control_profile_msg(rec, scn, s), params)
+            ref, ff = revision_reference(plan_of(rec, scn), params)
         except ValueError as exc:   # the plant refuses it (RevisionIntake.ready): the plan in force stays
             refused.append((int(rec.revision), str(exc)))
             return

@@ -7,6 +7,7 @@ from typing import Any, Optional
 import numpy as np
 
 from isac_beamformer.conversions import point, slot_result_from_msg, slot_to_msg
+from isac_common.plan import Plan
 from isac_common.scenario import Scenario
 
 
@@ -23,27 +24,19 @@ def _revision(msg: Any, res: Any) -> Any:
     return msg
 
 
-def control_profile_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
-    from isac_msgs.msg import ControlProfile
-    u = np.asarray(res.controls, dtype=float).reshape(len(res.slot_times) - 1, -1)
-    m = ControlProfile(model=res.model, slot_times=[float(v) for v in res.slot_times],
-                       num_controls=int(u.shape[1]) if res.model != 'none' else 0,
-                       values=u.ravel().tolist() if res.model != 'none' else [],
-                       initial_state=[float(v) for v in res.initial_state],
-                       integration_step_s=float(scn.vehicle_params().integration_step_s))
-    return _revision(_stamped(m, stamp), res)
-
-
-def waypoints_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
-    from geometry_msgs.msg import Vector3
-    from isac_msgs.msg import Waypoints
+def plan_of(res: Any, scn: Scenario) -> Plan:
+    """The :class:`isac_common.plan.Plan` of a plan record (a PlanResult, or a revision's record:
+    its ``revision`` / ``first_slot``; 0, 0 for the initial plan): what the plant flies, in process
+    or through :func:`isac_common.plan.plan_to_messages`."""
     tr = res.trajectory
-    m = Waypoints(scheme=res.scheme, t=[float(v) for v in tr.t])
-    m.position = [point(x, y, scn.altitude) for x, y in tr.position]
-    m.velocity = [Vector3(x=float(a), y=float(b), z=0.0) for a, b in tr.velocity]
-    m.acceleration = [Vector3(x=float(a), y=float(b), z=0.0) for a, b in tr.acceleration]
-    m.attitude = [Vector3(x=float(r), y=float(p), z=float(y)) for r, p, y in tr.attitude]
-    return _revision(_stamped(m, stamp), res)
+    u = np.asarray(res.controls, dtype=float).reshape(len(res.slot_times) - 1, -1)
+    return Plan(scheme=res.scheme, t=np.asarray(tr.t, dtype=float), position=np.asarray(tr.position, dtype=float),
+                velocity=np.asarray(tr.velocity, dtype=float), acceleration=np.asarray(tr.acceleration, dtype=float),
+                attitude=np.asarray(tr.attitude, dtype=float), model=res.model,
+                slot_times=np.asarray(res.slot_times, dtype=float), controls=u,
+                initial_state=np.asarray(res.initial_state, dtype=float),
+                integration_step_s=float(scn.vehicle_params().integration_step_s),
+                revision=int(getattr(res, 'revision', 0)), first_slot=int(getattr(res, 'first_slot', 0)))
 
 
 def path_msg(res: Any, scn: Scenario, stamp: Any) -> Any:

@@ -14,9 +14,9 @@ from isac_beamformer.conversions import scenario_to_msg, sensing_tasks_to_msg
 from isac_common import topics
 from isac_common.scenario import Scenario
 from isac_common.simtime import stamp_ns
-from isac_planner.conversions import (as_published, control_profile_msg, disturbance_estimate_msg, path_msg,
-                                      progress_line, replan_status_msg, schedule_msg, status_msg, task_status_msg,
-                                      waypoints_msg)
+from isac_common.plan import plan_to_messages
+from isac_planner.conversions import (as_published, disturbance_estimate_msg, path_msg, plan_of, progress_line,
+                                      replan_status_msg, schedule_msg, status_msg, task_status_msg)
 
 # the node's publishers: (type, topic)
 def output_topics() -> tuple[tuple[Any, str], ...]:
@@ -32,7 +32,6 @@ def output_topics() -> tuple[tuple[Any, str], ...]:
 # the latched plan topics in publishing order: the profile first, then the waypoints (same stamp:
 # the plant pairs them), the path and the beams
 PLAN_TOPICS = (topics.PLAN_CONTROL_PROFILE, topics.PLAN_WAYPOINTS, topics.PLAN_PATH, topics.PLAN_BEAMFORMING)
-_PLAN_MSGS = (control_profile_msg, waypoints_msg, path_msg, schedule_msg)
 
 
 class PlannerOutputs:
@@ -49,9 +48,11 @@ class PlannerOutputs:
 
     def plan(self, res: Any) -> None:
         """The latched plan topics of a plan or revision, one stamp (the plant pairs them by it)."""
-        stamp = self.now()
-        for name, make in zip(PLAN_TOPICS, _PLAN_MSGS):
-            self.pubs[name].publish(make(res, self.scenario, stamp))
+        stamp, scn = self.now(), self.scenario
+        waypoints, profile = plan_to_messages(plan_of(res, scn), scn.altitude, stamp)
+        msgs = (profile, waypoints, path_msg(res, scn, stamp), schedule_msg(res, scn, stamp))
+        for name, msg in zip(PLAN_TOPICS, msgs):
+            self.pubs[name].publish(msg)
 
     def progress(self, p: Any) -> None:
         self.pubs[topics.PLANNER_STATUS].publish(status_msg(as_published(p), self.sim_stamp))

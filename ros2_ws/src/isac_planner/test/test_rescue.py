@@ -3,7 +3,7 @@
 The plan in force is the quick scenario's initial trajectory (isac_planner.initial) with
 maximum-ratio beams and a sensing threshold 10 dB below its weakest gain (no beamformer solve; the
 gains do not bind).  The flights are uav_dynamics_sim's PlantSimulator with the tracker the plant
-node builds from the plan messages (conversions.flight_from_plan), its disturbances and its clamp
+node builds from the plan (conversions.flight_from_plan of its isac_common.plan.Plan), its disturbances and its clamp
 counter; revisions go through the plant's own intake and adoption (plan_adoption).  The rescue's
 remainder is re-integrated by scipy DOP853 of (13) written out (test_receding._dop853_grid).
 """
@@ -61,14 +61,13 @@ class Flight:
     """The plant flying a plan record as the plant node does (revisions adopted at their boundary)."""
 
     def __init__(self, scn, rec, dist):
-        from isac_planner.conversions import control_profile_msg, waypoints_msg
+        from isac_planner.conversions import plan_of
         from uav_dynamics_sim.controller import TrackerGains
-        from uav_dynamics_sim.conversions import flight_from_plan, stamp
+        from uav_dynamics_sim.conversions import flight_from_plan
         from uav_dynamics_sim.plan_adoption import Adoptions, RevisionIntake
         from uav_dynamics_sim.plant import PlantSimulator
         self.scn, self.vp = scn, scn.vehicle_params()
-        st = stamp(0.0)
-        fl = flight_from_plan(waypoints_msg(rec, scn, st), control_profile_msg(rec, scn, st), self.vp, TrackerGains())
+        fl = flight_from_plan(plan_of(rec, scn), self.vp, TrackerGains())
         self.t0, self.horizon = fl.t0, fl.horizon_s
         self.sim = PlantSimulator(fl.x0, self.vp, fl.tracker, dist, t0=fl.t0)
         self.adoptions, self.intake = Adoptions(), RevisionIntake()
@@ -90,11 +89,12 @@ class Flight:
 
     def publish(self, rec):
         """A revision through the plant's own intake (the plan messages, paired, its reference)."""
-        from isac_planner.conversions import control_profile_msg, waypoints_msg
+        from isac_common.plan import plan_to_messages
+        from isac_planner.conversions import plan_of
         from uav_dynamics_sim.conversions import stamp
-        st = stamp(self.t)
-        self.intake.ready('profile', control_profile_msg(rec, self.scn, st), self.vp, True)
-        ready = self.intake.ready('waypoints', waypoints_msg(rec, self.scn, st), self.vp, True)
+        waypoints, profile = plan_to_messages(plan_of(rec, self.scn), self.scn.altitude, stamp(self.t))
+        self.intake.ready('profile', profile, self.vp, True)
+        ready = self.intake.ready('waypoints', waypoints, self.vp, True)
         assert ready is not None
         self.adoptions.add(ready)
 

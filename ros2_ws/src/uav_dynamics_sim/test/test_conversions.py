@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from isac_common.plan import plan_from_messages
 from uav_dynamics_sim.controller import TrackerGains
 from uav_dynamics_sim.conversions import euler_to_quaternion, flight_from_plan, profile_matches, validate_profile
 from uav_dynamics_sim.models import SaturatedSixDofModel, SixDofModel
@@ -41,7 +42,7 @@ def test_3dof_plan_starts_trimmed_for_its_initial_acceleration(params):
     prof = msg.ControlProfile(model='3dof', slot_times=[0.0, 2.0], num_controls=2, values=[0.3, 1.0],
                               initial_state=[450.0, 525.0, -6.0, -12.0])
     prof.header.stamp.sec = 5
-    fl = flight_from_plan(wp, prof, params, TrackerGains())
+    fl = flight_from_plan(plan_from_messages(wp, prof), params, TrackerGains())
     assert not fl.feedforward and fl.horizon_s == pytest.approx(2.0)
     np.testing.assert_array_equal(fl.x0[:4], prof.initial_state)
     np.testing.assert_allclose(SixDofModel(params).f(fl.x0, np.zeros(3))[2:4], a0, atol=1e-9)
@@ -56,10 +57,10 @@ def test_6dof_profile_flies_feedforward_from_its_state(params):
     prof = msg.ControlProfile(model='6dof', slot_times=st.tolist(), num_controls=3, values=U.ravel().tolist(),
                               initial_state=P2_X0.tolist(), integration_step_s=0.01)
     prof.header.stamp.sec = 5
-    fl = flight_from_plan(wp, prof, params, TrackerGains())
+    fl = flight_from_plan(plan_from_messages(wp, prof), params, TrackerGains())
     assert fl.feedforward
     np.testing.assert_array_equal(fl.x0, P2_X0)
-    assert not flight_from_plan(wp, prof, params, TrackerGains(), use_feedforward=False).feedforward
+    assert not flight_from_plan(plan_from_messages(wp, prof), params, TrackerGains(), use_feedforward=False).feedforward
 
 
 def test_saturated_model_equals_36_while_no_rotor_clamps(params):

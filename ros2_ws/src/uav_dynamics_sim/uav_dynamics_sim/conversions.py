@@ -23,6 +23,7 @@ import numpy as np
 from .controller import CascadedPidTracker, TrackerGains
 from . import vehicle_models
 from .reference import Reference, plan_from_profile
+from isac_common.plan import Plan
 from isac_common.simtime import stamp_ns
 from isac_common.validation import NO_MODEL
 from isac_common.vehicle import PLANT_MODEL, VehicleParams
@@ -106,57 +107,54 @@ class Flight:
     description: str
 
 
-def _xy(vs: Any) -> Optional[np.ndarray]:
-    return np.array([[v.x, v.y] for v in vs], dtype=float) if len(vs) else None
+def _reference(plan: Plan) -> Reference:
+    """The waypoint reference of ``plan`` (its attitude only when not all zero: P0/P1 waypoints
+    carry zeros, and the tracker then trims the attitude itself)."""
+    att = plan.attitude
+    has_att = att is not None and bool(np.any(att != 0.0))
+    return Reference(plan.t, plan.position, plan.velocity, plan.acceleration, att if has_att else None)
 
 
-def flight_from_plan(wp: Any, profile: Optional[Any], params: VehicleParams, gains: TrackerGains,
-                     use_feedforward: bool = True) -> Flight:
-    """The flight of a validated plan (waypoints + its matching profile, or None); see the module
-    docstring for the start states.  Raises ValueError for a plan that cannot be flown."""
-    t = np.asarray(wp.t, dtype=float)
-    pos = np.array([[p.x, p.y] for p in wp.position], dtype=float)
-    vel, acc = _xy(wp.velocity), _xy(wp.acceleration)
-    att = np.array([[a.x, a.y, a.z] for a in wp.attitude], dtype=float) if len(wp.attitude) else None
-    spec = _spec(profile.model) if profile is not None else None
+def _feedforward(plan: Plan, spec: vehicle_models.VehicleModelSpec, params: VehicleParams) -> tuple[Any, Reference]:
+    """(feed-forward, planned-state reference) of a profile of the plant's own state (P2: (40) rolled out)."""
+    values = np.asarray(plan.controls, dtype=float).reshape(-1, spec.nu)
+    step = plan.integration_step_s or params.integration_step_s
+    return plan_from_profile(plan.slot_times, values, plan.initial_state, params, integration_step_s=step)
+
+
+def flight_from_plan(plan: Plan, params: VehicleParams, gains: TrackerGains, use_feedforward: bool = True) -> Flight:
+    """The flight of a validated plan (:class:`isac_common.plan.Plan`, e.g.
+    :func:`isac_common.plan.plan_from_messages` of the waypoints and their matching profile or
+    None); see the module docstring for the start states.  Raises ValueError for a plan that cannot
+    be flown."""
+    t = np.asarray(plan.t, dtype=float)
+    spec = _spec(plan.model) if plan.has_profile else None
     own = spec is not None and spec.plant_state       # the profile's state and controls are the plant's
     if own and use_feedforward:
-        values = np.asarray(profile.values, dtype=float).reshape(-1, spec.nu)
-        step = profile.integration_step_s or params.integration_step_s
-        ff, reference = plan_from_profile(profile.slot_times, values, profile.initial_state, params,
-                                          integration_step_s=step)
+        ff, reference = _feedforward(plan, spec, params)
         tracker = CascadedPidTracker(params, gains, reference, ff)
-        return Flight(tracker, np.asarray(profile.initial_state, dtype=float), float(t[0]), float(t[-1] - t[0]),
-                      True, f'with 6-DoF feed-forward ({len(values)} slots)')
-    has_att = att is not None and bool(np.any(att != 0.0))
-    reference = Reference(t, pos, vel, acc, att if has_att else None)
-    tracker = CascadedPidTracker(params, gains, reference, None, yaw_hold=None)
+        return Flight(tracker, np.asarray(plan.initial_state, dtype=float), float(t[0]), float(t[-1] - t[0]),
+                      True, f'with 6-DoF feed-forward ({len(plan.controls)} slots)')
+    tracker = CascadedPidTracker(params, gains, _reference(plan), None, yaw_hold=None)
     if own:
-        x0 = np.asarray(profile.initial_state, dtype=float)
+        x0 = np.asarray(plan.initial_state, dtype=float)
     else:
         x0 = tracker.reference_state(float(t[0]), yaw=0.0)
-        if profile is not None and len(profile.initial_state) >= 4:
-            x0[:4] = profile.initial_state[:4]        # the plan's own start (P1: x_hat_0 of (38d))
+        if plan.has_profile and len(plan.initial_state) >= 4:
+            x0[:4] = plan.initial_state[:4]        # the plan's own start (P1: x_hat_0 of (38d))
     return Flight(tracker, x0, float(t[0]), float(t[-1] - t[0]), False, 'with PID tracking only')
 
 
-def revision_reference(wp: Any, profile: Any, params: VehicleParams,
+def revision_reference(plan: Plan, params: VehicleParams,
                        use_feedforward: bool = True) -> tuple[Reference, Optional[Any]]:
-    """(reference, feed-forward or None) of a plan revision r > 0 (waypoints and matching profile
-    covering tau_first .. T): what the tracker switches to at tau_first, built as for the initial
-    plan (a profile of the plant's state as feed-forward with its planned states, else the waypoints)."""
-    spec = _spec(profile.model) if profile is not None else None
+    """(reference, feed-forward or None) of a plan revision r > 0 (covering tau_first .. T): what
+    the tracker switches to at tau_first, built as for the initial plan (a profile of the plant's
+    state as feed-forward with its planned states, else the waypoints)."""
+    spec = _spec(plan.model) if plan.has_profile else None
     if spec is not None and spec.plant_state and use_feedforward:
-        values = np.asarray(profile.values, dtype=float).reshape(-1, spec.nu)
-        step = profile.integration_step_s or params.integration_step_s
-        ff, reference = plan_from_profile(profile.slot_times, values, profile.initial_state, params,
-                                          integration_step_s=step)
+        ff, reference = _feedforward(plan, spec, params)
         return reference, ff
-    t = np.asarray(wp.t, dtype=float)
-    pos = np.array([[p.x, p.y] for p in wp.position], dtype=float)
-    att = np.array([[a.x, a.y, a.z] for a in wp.attitude], dtype=float) if len(wp.attitude) else None
-    has_att = att is not None and bool(np.any(att != 0.0))
-    return Reference(t, pos, _xy(wp.velocity), _xy(wp.acceleration), att if has_att else None), None
+    return _reference(plan), None
 
 
 def splice_reference(old: Reference, new: Reference, t_switch: float) -> Reference:

@@ -17,6 +17,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable, Optional
 
+from isac_common.plan import plan_from_messages
 from isac_common.revisions import RevisionsInForce, boundary_position
 
 from .conversions import profile_matches, revision_reference, splice_reference
@@ -104,7 +105,7 @@ class RevisionIntake:
             return None
         wp, prof = pair
         try:
-            ref, ff = revision_reference(wp, prof, params, use_feedforward)
+            ref, ff = revision_reference(plan_from_messages(wp, prof), params, use_feedforward)
         except ValueError as exc:
             raise ValueError(f'plan revision {wp.revision} refused: {exc}') from None
         return ReadyRevision(int(wp.revision), int(wp.first_slot), ref, ff)

@@ -1,6 +1,6 @@
 """The plant's plan and flight, without rclpy (the plant node wires it): the initial plan's waypoints
 and profile taken in either order and paired by stamp (:class:`.plan_adoption.PlanIntake`), the
-flight it defines (:func:`.conversions.flight_from_plan`) flown in a thread of its own
+flight it defines (:func:`.conversions.flight_from_plan` of its :class:`isac_common.plan.Plan`) flown in a thread of its own
 (:func:`.flight_loop.run_flight`: lock-step on the slots' beams, real-time pacing), plan revisions
 paired and adopted at their slot boundary or refused (:mod:`.plan_adoption`), and the flight's
 statuses (waiting, flying, complete, aborted) with their log lines.  One mission per plant run."""
@@ -10,6 +10,7 @@ import threading
 import time
 from typing import Any, Callable, Optional
 
+from isac_common.plan import plan_from_messages
 from isac_common.simtime import slot_of
 from uav_dynamics_sim.conversions import Flight, completion, flight_from_plan, validate_profile, validate_waypoints
 from uav_dynamics_sim.flight_loop import BeamGate, Pacer, run_flight
@@ -86,7 +87,8 @@ class PlantFlight:
             self.log.warning('no control profile with the plan\'s stamp arrived: flying the waypoints')
         cfg = self.cfg
         try:
-            flight = flight_from_plan(wp, profile, cfg.params, cfg.gains, bool(self.pv('use_feedforward')))
+            flight = flight_from_plan(plan_from_messages(wp, profile), cfg.params, cfg.gains,
+                                      bool(self.pv('use_feedforward')))
             sim = PlantSimulator(flight.x0, cfg.params, flight.tracker, cfg.disturbances, t0=flight.t0,
                                  physics_rate_hz=float(self.pv('physics_rate_hz')),
                                  saturate=bool(self.pv('rotor_saturation')))
