@@ -1,5 +1,7 @@
-"""A PlanResult as the latched plan messages, the beamformer service's request and answer, the
-disturbance estimate (no rclpy import; odometry -> state is uav_dynamics_sim.conversions.state_from_odometry)."""
+"""A PlanResult as a :class:`isac_common.plan.Plan` (:func:`plan_of`; its waypoints and profile messages are
+isac_common.plan.plan_to_messages') and as the path and beam-schedule messages, the beamformer service's
+request and answer, the disturbance estimate (no rclpy import; odometry -> state is
+uav_dynamics_sim.conversions.state_from_odometry)."""
 from __future__ import annotations
 
 from typing import Any, Optional
