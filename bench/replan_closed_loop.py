@@ -79,13 +79,14 @@ def fly(scn, res, dist: Disturbances, settings: ReplanSettings | None, late_atte
     """One flight of ``res``; ``settings`` None: open loop (revision 0 only); ``bumpless``: the
     plant's switch (plan_adoption.Adoptions.adopt).  ``trace``: also return, under 'trace', the
     flown samples (plan time ``t``, true horizontal position ``pos``, the revision in force
-    ``revision``) and ``records`` {revision: its plan record (``first_slot``, ``beams``)}."""
+    ``revision``) and ``records`` {revision: its isac_common.plan.Plan (``first_slot``, ``beams``)}."""
     params, gains = scn.vehicle_params(), TrackerGains()
-    flight = flight_from_plan(plan_of(res, scn), params, gains)
+    plan0 = plan_of(res, scn)
+    flight = flight_from_plan(plan0, params, gains)
     sim = PlantSimulator(flight.x0, params, flight.tracker, dist, t0=flight.t0)
     Ts, P = scn.slot_duration_s, scn.num_slots
     adoptions = Adoptions()
-    records = {0: res}                      # revision -> its record (revision 0: the plan itself)
+    records = {0: plan0}                    # revision -> its Plan (revision 0: the plan itself)
     session = None
     outcomes, latencies, messages = [], [], []
     if settings is not None:
@@ -98,12 +99,13 @@ def fly(scn, res, dist: Disturbances, settings: ReplanSettings | None, late_atte
 
     def publish(rec) -> None:
         try:
-            ref, ff = revision_reference(plan_of(rec, scn), params)
+            plan = plan_of(rec, scn)
+            ref, ff = revision_reference(plan, params)
         except ValueError as exc:   # the plant refuses it (RevisionIntake.ready): the plan in force stays
             refused.append((int(rec.revision), str(exc)))
             return
         adoptions.add(ReadyRevision(int(rec.revision), int(rec.first_slot), ref, ff))
-        records[int(rec.revision)] = rec
+        records[plan.revision] = plan
 
     def report(r) -> None:
         outcomes.append((r.first_slot, r.outcome))

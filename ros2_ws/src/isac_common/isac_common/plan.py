@@ -43,6 +43,11 @@ class Plan:
     first_slot: int = 0
     stamp: Any = None                      # builtin_interfaces/Time of its messages (pairs them)
     has_profile: bool = True
+    # the planner's side only (its BeamformingSchedule: isac_planner.conversions.schedule_msg, which
+    # needs the scenario and isac_beamformer's slot conversion): each slot's beams (P' slot results,
+    # (w, G_d) of (3)) and the slot boundaries' positions q_n (P' + 1, 2) or None
+    beams: Optional[list] = None
+    boundaries: Optional[np.ndarray] = None
 
 
 def _vectors(rows: Any, n: int) -> list:

@@ -38,14 +38,16 @@ def plan_of(res: Any, scn: Scenario) -> Plan:
                 slot_times=np.asarray(res.slot_times, dtype=float), controls=u,
                 initial_state=np.asarray(res.initial_state, dtype=float),
                 integration_step_s=float(scn.vehicle_params().integration_step_s),
-                revision=int(getattr(res, 'revision', 0)), first_slot=int(getattr(res, 'first_slot', 0)))
+                revision=int(getattr(res, 'revision', 0)), first_slot=int(getattr(res, 'first_slot', 0)),
+                beams=getattr(res, 'beams', None), boundaries=getattr(res, 'waypoints', None))
 
 
-def path_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
+def path_msg(plan: Plan, scn: Scenario, stamp: Any) -> Any:
+    """nav_msgs/Path of the plan's waypoint positions (at the scenario's altitude)."""
     from geometry_msgs.msg import PoseStamped
     from nav_msgs.msg import Path
     m = _stamped(Path(), stamp)
-    for x, y in res.trajectory.position:
+    for x, y in plan.position:
         ps = PoseStamped()
         ps.header = m.header
         ps.pose.position = point(x, y, scn.altitude)
@@ -54,18 +56,20 @@ def path_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
     return m
 
 
-def schedule_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
+def schedule_msg(plan: Plan, scn: Scenario, stamp: Any) -> Any:
+    """isac_msgs/BeamformingSchedule of the plan's beams: slot first_slot + n at its design point (the
+    slot result's own position, else the slot's first boundary q_n), between its slot times."""
     from isac_msgs.msg import BeamformingSchedule
-    st = np.asarray(res.slot_times, dtype=float)
-    m = BeamformingSchedule(scheme=res.scheme)
-    first = int(getattr(res, 'first_slot', 0))
-    for n, b in enumerate(res.beams):
-        pos = np.asarray(getattr(b, 'position', res.waypoints[n] if res.waypoints is not None else (0, 0)))
+    st = np.asarray(plan.slot_times, dtype=float)
+    m = BeamformingSchedule(scheme=plan.scheme)
+    first = int(plan.first_slot)
+    for n, b in enumerate(plan.beams or ()):
+        pos = np.asarray(getattr(b, 'position', plan.boundaries[n] if plan.boundaries is not None else (0, 0)))
         s = slot_to_msg(b, first + n, pos, scn, st[n], st[n + 1])
         s.header.stamp = stamp
-        s.revision = int(getattr(res, 'revision', 0))
+        s.revision = int(plan.revision)
         m.slots.append(s)
-    return _revision(_stamped(m, stamp), res)
+    return _revision(_stamped(m, stamp), plan)
 
 
 def status_msg(p: Any, stamp: Any) -> Any:

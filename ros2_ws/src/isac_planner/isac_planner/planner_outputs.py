@@ -49,8 +49,9 @@ class PlannerOutputs:
     def plan(self, res: Any) -> None:
         """The latched plan topics of a plan or revision, one stamp (the plant pairs them by it)."""
         stamp, scn = self.now(), self.scenario
-        waypoints, profile = plan_to_messages(plan_of(res, scn), scn.altitude, stamp)
-        msgs = (profile, waypoints, path_msg(res, scn, stamp), schedule_msg(res, scn, stamp))
+        plan = plan_of(res, scn)
+        waypoints, profile = plan_to_messages(plan, scn.altitude, stamp)
+        msgs = (profile, waypoints, path_msg(plan, scn, stamp), schedule_msg(plan, scn, stamp))
         for name, msg in zip(PLAN_TOPICS, msgs):
             self.pubs[name].publish(msg)
 
