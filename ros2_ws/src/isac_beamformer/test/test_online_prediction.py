@@ -48,3 +48,38 @@ def test_prediction_rejects_a_diverging_rollout() -> None:
     model = ThreeDofModel(SCN.vehicle_params())
     with pytest.raises(ValueError, match='diverged'):
         predict_positions(model, [np.inf, 0.0, 0.0, 0.0], [0.0, 0.0], 0.01, 3)
+
+
+@pytest.mark.parametrize('model_id, x0, controls', [
+    ('3dof', SCN.initial_state_3dof, [[2.0, -1.2], [1.0, 0.4]]),
+    ('6dof', SCN.initial_state_6dof, [[100.0, -50.0, 10.0], [-80.0, 30.0, 0.0]]),
+])
+def test_online_slot_path_from_the_plants_odometry(model_id, x0, controls) -> None:
+    """online_beams.predicted_path from the plant's odometry message of the state at slot 1's start
+    (uav_dynamics_sim.conversions.odometry_msg; read back by state_from_odometry) with the
+    profile's slot-1 control held: the DOP853 flight of slot 1 (a wrong state entry, slot index or
+    control is metres off)."""
+    pytest.importorskip('nav_msgs.msg')
+    from isac_msgs.msg import ControlProfile
+    from isac_beamformer.online_beams import predicted_path
+    from uav_dynamics_sim.conversions import odometry_msg, stamp
+    model = vehicle_models.get(model_id).make(SCN.vehicle_params())
+    Ts = SCN.slot_duration_s
+
+    def fly(x, u):
+        sol = solve_ivp(lambda _t, y: model.f(y, np.asarray(u, float)), (0.0, Ts), np.asarray(x, float),
+                        method='DOP853', t_eval=np.linspace(0.0, Ts, K + 1), rtol=1e-11, atol=1e-10)
+        assert sol.success
+        return sol.y.T
+    x1 = fly(x0, controls[0])[-1]
+    x_odom = np.zeros(10)
+    x_odom[:len(x1)] = x1                       # a 3-DoF state: level, no rates (what its model assumes)
+    odom = odometry_msg(x_odom, stamp(Ts), SCN.altitude)
+    prof = ControlProfile(model=model_id, slot_times=[0.0, Ts, 2 * Ts], num_controls=len(controls[0]),
+                          values=[float(v) for u in controls for v in u], initial_state=[float(v) for v in x0],
+                          integration_step_s=Ts / K)
+    path = predicted_path(prof, SCN, 1, x1[:2].copy(), odom, Ts, 'slot')
+    truth = fly(x1, controls[1])[:, :2]
+    assert path.shape == (K + 1, 2)
+    err = float(np.abs(path - truth).max())
+    assert err < 1e-7, err
