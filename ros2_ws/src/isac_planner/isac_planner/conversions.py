@@ -1,5 +1,7 @@
-"""A PlanResult as the latched plan messages, the beamformer service's request and answer, and a
-measured state from odometry, the disturbance estimate (no rclpy import)."""
+"""A PlanResult as a :class:`isac_common.plan.Plan` (:func:`plan_of`; its waypoints and profile messages are
+isac_common.plan.plan_to_messages') and as the path and beam-schedule messages, the beamformer service's
+request and answer, the disturbance estimate (no rclpy import; odometry -> state is
+uav_dynamics_sim.conversions.state_from_odometry)."""
 from __future__ import annotations
 
 from typing import Any, Optional
@@ -7,6 +9,7 @@ from typing import Any, Optional
 import numpy as np
 
 from isac_beamformer.conversions import point, slot_result_from_msg, slot_to_msg
+from isac_common.plan import Plan
 from isac_common.scenario import Scenario
 
 
@@ -23,34 +26,28 @@ def _revision(msg: Any, res: Any) -> Any:
     return msg
 
 
-def control_profile_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
-    from isac_msgs.msg import ControlProfile
-    u = np.asarray(res.controls, dtype=float).reshape(len(res.slot_times) - 1, -1)
-    m = ControlProfile(model=res.model, slot_times=[float(v) for v in res.slot_times],
-                       num_controls=int(u.shape[1]) if res.model != 'none' else 0,
-                       values=u.ravel().tolist() if res.model != 'none' else [],
-                       initial_state=[float(v) for v in res.initial_state],
-                       integration_step_s=float(scn.vehicle_params().integration_step_s))
-    return _revision(_stamped(m, stamp), res)
-
-
-def waypoints_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
-    from geometry_msgs.msg import Vector3
-    from isac_msgs.msg import Waypoints
+def plan_of(res: Any, scn: Scenario) -> Plan:
+    """The :class:`isac_common.plan.Plan` of a plan record (a PlanResult, or a revision's record:
+    its ``revision`` / ``first_slot``; 0, 0 for the initial plan): what the plant flies, in process
+    or through :func:`isac_common.plan.plan_to_messages`."""
     tr = res.trajectory
-    m = Waypoints(scheme=res.scheme, t=[float(v) for v in tr.t])
-    m.position = [point(x, y, scn.altitude) for x, y in tr.position]
-    m.velocity = [Vector3(x=float(a), y=float(b), z=0.0) for a, b in tr.velocity]
-    m.acceleration = [Vector3(x=float(a), y=float(b), z=0.0) for a, b in tr.acceleration]
-    m.attitude = [Vector3(x=float(r), y=float(p), z=float(y)) for r, p, y in tr.attitude]
-    return _revision(_stamped(m, stamp), res)
+    u = np.asarray(res.controls, dtype=float).reshape(len(res.slot_times) - 1, -1)
+    return Plan(scheme=res.scheme, t=np.asarray(tr.t, dtype=float), position=np.asarray(tr.position, dtype=float),
+                velocity=np.asarray(tr.velocity, dtype=float), acceleration=np.asarray(tr.acceleration, dtype=float),
+                attitude=np.asarray(tr.attitude, dtype=float), model=res.model,
+                slot_times=np.asarray(res.slot_times, dtype=float), controls=u,
+                initial_state=np.asarray(res.initial_state, dtype=float),
+                integration_step_s=float(scn.vehicle_params().integration_step_s),
+                revision=int(getattr(res, 'revision', 0)), first_slot=int(getattr(res, 'first_slot', 0)),
+                beams=getattr(res, 'beams', None), boundaries=getattr(res, 'waypoints', None))
 
 
-def path_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
+def path_msg(plan: Plan, scn: Scenario, stamp: Any) -> Any:
+    """nav_msgs/Path of the plan's waypoint positions (at the scenario's altitude)."""
     from geometry_msgs.msg import PoseStamped
     from nav_msgs.msg import Path
     m = _stamped(Path(), stamp)
-    for x, y in res.trajectory.position:
+    for x, y in plan.position:
         ps = PoseStamped()
         ps.header = m.header
         ps.pose.position = point(x, y, scn.altitude)
@@ -59,18 +56,20 @@ def path_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
     return m
 
 
-def schedule_msg(res: Any, scn: Scenario, stamp: Any) -> Any:
+def schedule_msg(plan: Plan, scn: Scenario, stamp: Any) -> Any:
+    """isac_msgs/BeamformingSchedule of the plan's beams: slot first_slot + n at its design point (the
+    slot result's own position, else the slot's first boundary q_n), between its slot times."""
     from isac_msgs.msg import BeamformingSchedule
-    st = np.asarray(res.slot_times, dtype=float)
-    m = BeamformingSchedule(scheme=res.scheme)
-    first = int(getattr(res, 'first_slot', 0))
-    for n, b in enumerate(res.beams):
-        pos = np.asarray(getattr(b, 'position', res.waypoints[n] if res.waypoints is not None else (0, 0)))
+    st = np.asarray(plan.slot_times, dtype=float)
+    m = BeamformingSchedule(scheme=plan.scheme)
+    first = int(plan.first_slot)
+    for n, b in enumerate(plan.beams or ()):
+        pos = np.asarray(getattr(b, 'position', plan.boundaries[n] if plan.boundaries is not None else (0, 0)))
         s = slot_to_msg(b, first + n, pos, scn, st[n], st[n + 1])
         s.header.stamp = stamp
-        s.revision = int(getattr(res, 'revision', 0))
+        s.revision = int(plan.revision)
         m.slots.append(s)
-    return _revision(_stamped(m, stamp), res)
+    return _revision(_stamped(m, stamp), plan)
 
 
 def status_msg(p: Any, stamp: Any) -> Any:
@@ -151,18 +150,6 @@ def slots_from_response(resp: Any, num_slots: int, scn: Scenario, limits: Any) -
     from isac_common import validation
     validation.solve_response(resp, num_slots, scn.num_antennas, scn.num_users, scn.num_targets, limits)
     return [slot_result_from_msg(s, scn) for s in resp.slots]
-
-
-def state_from_odometry(model_id: str, odom: Any) -> np.ndarray:
-    """The state of vehicle model ``model_id`` (its spec's layout, :mod:`uav_dynamics_sim.vehicle_models`)
-    of a nav_msgs/Odometry of the plant (:func:`uav_dynamics_sim.conversions.odometry_msg`: Euler
-    angles from the quaternion, their rates in twist.angular)."""
-    from uav_dynamics_sim import vehicle_models
-    from uav_dynamics_sim.predict import quaternion_to_euler
-    p, o, tw = odom.pose.pose.position, odom.pose.pose.orientation, odom.twist.twist
-    return vehicle_models.get(model_id).state_from_measurement(
-        [p.x, p.y], [tw.linear.x, tw.linear.y], quaternion_to_euler(o.x, o.y, o.z, o.w),
-        [tw.angular.x, tw.angular.y, tw.angular.z])
 
 
 def disturbance_estimate_msg(est: Any, stamp: Any) -> Any:

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from isac_common.plan import plan_from_messages
 from uav_dynamics_sim.controller import TrackerGains
 from uav_dynamics_sim.conversions import euler_to_quaternion, flight_from_plan, profile_matches, validate_profile
 from uav_dynamics_sim.models import SaturatedSixDofModel, SixDofModel
@@ -41,7 +42,7 @@ def test_3dof_plan_starts_trimmed_for_its_initial_acceleration(params):
     prof = msg.ControlProfile(model='3dof', slot_times=[0.0, 2.0], num_controls=2, values=[0.3, 1.0],
                               initial_state=[450.0, 525.0, -6.0, -12.0])
     prof.header.stamp.sec = 5
-    fl = flight_from_plan(wp, prof, params, TrackerGains())
+    fl = flight_from_plan(plan_from_messages(wp, prof), params, TrackerGains())
     assert not fl.feedforward and fl.horizon_s == pytest.approx(2.0)
     np.testing.assert_array_equal(fl.x0[:4], prof.initial_state)
     np.testing.assert_allclose(SixDofModel(params).f(fl.x0, np.zeros(3))[2:4], a0, atol=1e-9)
@@ -56,10 +57,10 @@ def test_6dof_profile_flies_feedforward_from_its_state(params):
     prof = msg.ControlProfile(model='6dof', slot_times=st.tolist(), num_controls=3, values=U.ravel().tolist(),
                               initial_state=P2_X0.tolist(), integration_step_s=0.01)
     prof.header.stamp.sec = 5
-    fl = flight_from_plan(wp, prof, params, TrackerGains())
+    fl = flight_from_plan(plan_from_messages(wp, prof), params, TrackerGains())
     assert fl.feedforward
     np.testing.assert_array_equal(fl.x0, P2_X0)
-    assert not flight_from_plan(wp, prof, params, TrackerGains(), use_feedforward=False).feedforward
+    assert not flight_from_plan(plan_from_messages(wp, prof), params, TrackerGains(), use_feedforward=False).feedforward
 
 
 def test_saturated_model_equals_36_while_no_rotor_clamps(params):
@@ -79,3 +80,26 @@ def test_quaternion_of_euler_angles():
     assert math.isclose(qx * qx + qy * qy + qz * qz + qw * qw, 1.0)
     assert math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz)) == pytest.approx(y)
     assert math.asin(2 * (qw * qy - qz * qx)) == pytest.approx(p)
+
+
+def test_state_from_odometry_reads_a_hand_built_odometry_and_inverts_odometry_msg():
+    """The one odometry -> state: a hand-built nav_msgs/Odometry (yaw 90 deg: q = (0, 0, sin 45, cos 45),
+    no roll or pitch) gives the 6-DoF state (33) entry by entry and the 3-DoF state its first four;
+    the plant's own odometry_msg of a tilted state reads back to that state."""
+    nav = pytest.importorskip('nav_msgs.msg')
+    from uav_dynamics_sim.conversions import odometry_msg, stamp, state_from_odometry
+    odom = nav.Odometry()
+    odom.pose.pose.position.x, odom.pose.pose.position.y, odom.pose.pose.position.z = 12.0, -3.5, 100.0
+    h = math.sqrt(0.5)
+    o = odom.pose.pose.orientation
+    o.x, o.y, o.z, o.w = 0.0, 0.0, h, h
+    tw = odom.twist.twist
+    tw.linear.x, tw.linear.y, tw.linear.z = 2.0, -1.0, 9.0       # z is no state entry
+    tw.angular.x, tw.angular.y, tw.angular.z = 0.01, -0.02, 0.3
+    np.testing.assert_allclose(state_from_odometry('6dof', odom),
+                               [12.0, -3.5, 2.0, -1.0, 0.0, 0.0, math.pi / 2, 0.01, -0.02, 0.3], atol=1e-12)
+    assert state_from_odometry('3dof', odom).tolist() == [12.0, -3.5, 2.0, -1.0]
+    x = np.array([410.0, -25.0, 3.0, -4.0, 0.2, -0.15, 0.7, 0.01, -0.02, 0.03])
+    back = odometry_msg(x, stamp(1.5), 100.0)
+    np.testing.assert_allclose(state_from_odometry('6dof', back), x, atol=1e-12)
+    np.testing.assert_allclose(state_from_odometry('3dof', back), x[:4], atol=0)
