@@ -44,8 +44,8 @@ REPO_ROOT = Path(__file__).resolve().parents[4]   # the source tree (symlink ins
 WORLD_PROFILE = 'static'      # a record without a world of its own: users and targets do not move (the paper's)
 # the distributions whose versions a run depends on (requirements.txt pins them)
 DISTRIBUTIONS = ('ros-rclpy', 'rosbags', 'numpy', 'scipy', 'cvxpy', 'clarabel', 'numba', 'matplotlib',
-                 'foxglove-sdk', 'isac_bringup', 'isac_planner', 'isac_beamformer', 'uav_dynamics_sim',
-                 'isac_common', 'isac_msgs')
+                 'foxglove-sdk', 'isac_bringup', 'isac_analysis', 'isac_tools', 'isac_live', 'isac_world',
+                 'isac_planner', 'isac_beamformer', 'uav_dynamics_sim', 'isac_common', 'isac_msgs')
 _MEDIA_TYPES = {'.yaml': 'application/yaml', '.yml': 'application/yaml', '.json': 'application/json'}
 
 
