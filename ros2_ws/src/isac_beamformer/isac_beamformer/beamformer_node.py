@@ -49,7 +49,7 @@ class BeamformerNode(Node):
         self.queue = self.work.queue = RequestQueue(self.work.run, self.work.reply, concurrent=cfg.concurrent,
                                                     queued=cfg.queued, max_wait_s=cfg.max_wait_s)
         self.planned, self.world = PlannedBeams(), online_beams.OnlineWorld(self.scenario, cfg.users)
-        self.profile: ControlProfile | None = None    # the plan's, for the online path prediction
+        self.profiles = online_beams.ProfilesByRevision()   # the plan's, for the online path prediction
         self.last_odometry: Odometry | None = None
         # reentrant: a request waiting for its solver (a suspended coroutine) holds no thread
         self.create_service(SolveBeamforming, topics.SOLVE_BEAMFORMING, self.on_solve,
@@ -107,9 +107,9 @@ class BeamformerNode(Node):
         if self.pv('beam_mode') == 'online':
             self.world.reports.apply(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
             t, dur = plan_time(msg.header.stamp), horizon / len(self.planned.plan.slots)
-            out = online_beams.solve_online(self.world, slot, pos, planned, self.profile, msg, (slot + 1) * dur - t, t,
-                                            self.pv('online_beam_position'), solve_service.solver_options(self.pv),
-                                            self.get_logger().warning)
+            out = online_beams.solve_online(self.world, slot, pos, planned, self.profiles.in_force(self.planned.revision),
+                                            msg, (slot + 1) * dur - t, t, self.pv('online_beam_position'),
+                                            solve_service.solver_options(self.pv), self.get_logger().warning)
         else:
             out = copy.deepcopy(planned)
             out.status = 'planned'
@@ -120,7 +120,7 @@ class BeamformerNode(Node):
         if self.drops.admit(topics.PLAN_CONTROL_PROFILE, validation.control_profile, msg,
                             self.limits, vehicle_models.profile_sizes()) is validation.DROPPED:
             return
-        self.profile = msg
+        self.profiles.offer(msg)
 
     def on_user_reports(self, msg: UserReports) -> None:
         """Held until the flight reaches their receipt stamp (sim time), however early they arrive."""

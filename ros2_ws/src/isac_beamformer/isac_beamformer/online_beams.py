@@ -67,6 +67,26 @@ class OnlineWorld:
         return SlotWorld(users=users, user_weights=weights, targets=targets, gain_thresholds_w=thresholds)
 
 
+class ProfilesByRevision:
+    """The plan's control profiles by revision, so that a slot's path is predicted with the profile
+    of the revision whose beams are in force there, not with the newest received: a replan that
+    arrives during slot s for boundary f > s (or one the plant refuses, arriving late) must not
+    drive the prediction of slot s.  A revision-0 profile is a new initial plan: it replaces all."""
+
+    def __init__(self) -> None:
+        self.by_revision: dict[int, Any] = {}
+
+    def offer(self, prof: Any) -> None:
+        r = int(prof.revision)
+        if r == 0:
+            self.by_revision = {}
+        self.by_revision[r] = prof
+
+    def in_force(self, revision: int) -> Any:
+        """The profile of ``revision`` (the beams' revision in force), or None when it has none (P0)."""
+        return self.by_revision.get(int(revision))
+
+
 def predicted_path(prof: Any, scenario: Scenario, slot: int, pos: np.ndarray, odom: Any, remaining_s: float,
                    position_mode: str) -> np.ndarray:
     """The rest of the slot's path: the model rolled out from the measured state (odometry ``odom``)

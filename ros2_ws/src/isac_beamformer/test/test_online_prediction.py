@@ -83,3 +83,19 @@ def test_online_slot_path_from_the_plants_odometry(model_id, x0, controls) -> No
     assert path.shape == (K + 1, 2)
     err = float(np.abs(path - truth).max())
     assert err < 1e-7, err
+
+
+def test_a_slot_is_predicted_with_the_profile_of_the_revision_in_force_not_the_newest():
+    """A replan for a later boundary (or one the plant refuses) arrives while a slot is flown: the
+    slot's path is predicted with the profile of the revision whose beams are in force there."""
+    from isac_beamformer.online_beams import ProfilesByRevision
+    from isac_msgs.msg import ControlProfile
+    book = ProfilesByRevision()
+    p0, p1, p2 = (ControlProfile(revision=r, first_slot=f) for r, f in ((0, 0), (1, 2), (2, 4)))
+    for p in (p0, p1, p2):
+        book.offer(p)
+    assert book.in_force(0) is p0 and book.in_force(1) is p1 and book.in_force(2) is p2
+    assert book.in_force(3) is None                       # a revision without a profile (P0): none
+    fresh = ControlProfile(revision=0)                    # a new initial plan replaces them all
+    book.offer(fresh)
+    assert book.in_force(0) is fresh and book.in_force(1) is None and book.in_force(2) is None
