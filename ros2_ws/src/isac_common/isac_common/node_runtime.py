@@ -64,14 +64,14 @@ def declare(node: Node, params: Iterable[Param]) -> Callable[[str], Any]:
 
 
 def await_readers(node: Node, publisher: Any, names: Iterable[str], timeout_s: float) -> list[str]:
-    """Wait (bounded by ``timeout_s``) until the nodes ``names`` of this node's namespace read
+    """Wait (bounded by ``timeout_s``) until the nodes ``names`` (plain node names) of this node's namespace read
     ``publisher``'s topic and the writer has matched at least that many readers; returns the names
     still missing (empty: all matched).  Why: a reliable volatile writer delivers only to readers it
     has matched, so a sample published while a recorder's reader is still being discovered (seconds
     on a loaded machine) never reaches the bag.  Matched on the writer's side suffices: its reliable
     history then keeps the sample for that reader until acknowledged."""
     import time
-    wanted = {n.strip() for n in names if n.strip()}
+    wanted = set(names)
     deadline = time.monotonic() + timeout_s
     while True:
         infos = node.get_subscriptions_info_by_topic(publisher.topic_name)

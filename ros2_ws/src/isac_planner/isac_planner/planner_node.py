@@ -73,7 +73,7 @@ class PlannerNode(Node):
         if cfg.users is not None:   # the users as the UAV hears them (never the ground truth isac/world/users)
             self.create_subscription(UserReports, topics.USER_REPORTS, feed.on_user_reports,
                                      qos_for(topics.USER_REPORTS), callback_group=flight)
-        readers = [n for n in str(pv('await_status_readers')).split(',') if n.strip()]
+        readers = [n.strip() for n in str(pv('await_status_readers')).split(',') if n.strip()]
         if readers:
             log.info(f'waiting up to {pv("service_timeout_s"):g} s for readers of {topics.PLANNER_STATUS}: '
                      f'{", ".join(readers)}')
